@@ -1,0 +1,141 @@
+"""Typed, validated configuration of the SFS stage.
+
+One frozen dataclass per concern, gathered in :class:`SFSConfig`.  Every value is
+checked in ``__post_init__`` so a bad setting fails before the first frame, with the
+bad value quoted in the message.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from sfs.errors import SFSConfigError
+
+#: Names accepted by ``SFSConfig.model``.
+MODELS = ("paper", "near-light", "inverse-sqrt")
+#: Names accepted by ``SFSConfig.integrator``.
+INTEGRATORS = ("dct", "dft")
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise SFSConfigError(message)
+
+
+@dataclass(frozen=True, slots=True)
+class PreprocessConfig:
+    """Parameters of the paper's preprocessing (Sec. IV: grayscale, saliva, blanking).
+
+    Attributes
+    ----------
+    field_stop : bool
+        Detect the endoscope's field stop (black border of a circular or cropped view)
+        and exclude it from every estimate.
+    field_stop_threshold : float
+        Brightness (0..1) under which a border-connected pixel belongs to the field stop.
+    dark_threshold : float
+        Brightness (0..1) under which a pixel inside the field is "processed as blank"
+        (the paper, Sec. IV-B): no light reached it, so shading says nothing there.
+    highlight_window : int
+        Odd side, in pixels, of the window whose median and median absolute deviation
+        define a saliva highlight outlier.
+    highlight_k : float
+        A pixel brighter than ``median + highlight_k * MAD`` of its window is an outlier
+        (the paper uses 3).
+    """
+
+    field_stop: bool = True
+    field_stop_threshold: float = 0.04
+    dark_threshold: float = 0.02
+    highlight_window: int = 15
+    highlight_k: float = 3.0
+
+    def __post_init__(self) -> None:
+        _require(0.0 <= self.field_stop_threshold < 1.0,
+                 f"field_stop_threshold must be in [0, 1), got {self.field_stop_threshold!r}")
+        _require(0.0 <= self.dark_threshold < 1.0,
+                 f"dark_threshold must be in [0, 1), got {self.dark_threshold!r}")
+        _require(isinstance(self.highlight_window, int) and self.highlight_window >= 3
+                 and self.highlight_window % 2 == 1,
+                 f"highlight_window must be an odd integer >= 3, got {self.highlight_window!r}")
+        _require(self.highlight_k > 0.0, f"highlight_k must be > 0, got {self.highlight_k!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """Camera geometry and response.
+
+    Attributes
+    ----------
+    hfov_deg : float
+        Horizontal field of view in degrees, used when ``intrinsics`` is not given.
+        Endoscopes are wide-angle; 90 degrees is a typical value.
+    intrinsics : tuple of 4 floats or None
+        ``(fx, fy, cx, cy)`` in pixels of the full-resolution input image.
+    gamma : float
+        Camera response: linear radiance is ``(I / 255) ** gamma``.  1.0 means a linear
+        sensor; sRGB-encoded video is close to 2.2.
+    """
+
+    hfov_deg: float = 90.0
+    intrinsics: tuple[float, float, float, float] | None = None
+    gamma: float = 1.0
+
+    def __post_init__(self) -> None:
+        _require(0.0 < self.hfov_deg < 179.0, f"hfov_deg must be in (0, 179), got {self.hfov_deg!r}")
+        if self.intrinsics is not None:
+            _require(len(self.intrinsics) == 4 and all(math.isfinite(v) for v in self.intrinsics),
+                     f"intrinsics must be four finite numbers FX,FY,CX,CY, got {self.intrinsics!r}")
+            _require(self.intrinsics[0] > 0 and self.intrinsics[1] > 0,
+                     f"intrinsics fx and fy must be > 0, got {self.intrinsics!r}")
+        _require(0.1 <= self.gamma <= 5.0, f"gamma must be in [0.1, 5], got {self.gamma!r}")
+
+    def pinhole(self, height: int, width: int, *, scale: float = 1.0) -> tuple[float, float, float, float]:
+        """Return ``(fx, fy, cx, cy)`` for an image of ``height`` x ``width`` pixels.
+
+        ``scale`` maps full-resolution intrinsics to a resized working image
+        (``scale = working_width / input_width``).
+        """
+        if self.intrinsics is not None:
+            fx, fy, cx, cy = self.intrinsics
+            # Pixel centres: a resize by s maps coordinate c to (c + 0.5) * s - 0.5.
+            return (fx * scale, fy * scale, (cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5)
+        f = (width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+        return (f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SFSConfig:
+    """Everything the SFS stage needs.
+
+    Attributes
+    ----------
+    model : str
+        One of :data:`MODELS`.
+    integrator : str
+        Gradient-field integrator for the paper model, one of :data:`INTEGRATORS`.
+    n_levels : int
+        Number of contour levels of the 3-D contour map's top view.
+    work_size : tuple of 2 ints or None
+        ``(width, height)`` to run SFS at; the depth is resized back to the input size.
+    preprocess, camera :
+        See :class:`PreprocessConfig` and :class:`CameraConfig`.
+    """
+
+    model: str = "paper"
+    integrator: str = "dct"
+    n_levels: int = 10
+    work_size: tuple[int, int] | None = None
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+    def __post_init__(self) -> None:
+        _require(self.model in MODELS, f"model must be one of {', '.join(MODELS)}; got {self.model!r}")
+        _require(self.integrator in INTEGRATORS,
+                 f"integrator must be one of {', '.join(INTEGRATORS)}; got {self.integrator!r}")
+        _require(isinstance(self.n_levels, int) and 2 <= self.n_levels <= 64,
+                 f"n_levels must be an integer in [2, 64], got {self.n_levels!r}")
+        if self.work_size is not None:
+            _require(len(self.work_size) == 2 and all(isinstance(v, int) and v >= 16 for v in self.work_size),
+                     f"work_size must be two integers WIDTH,HEIGHT >= 16, got {self.work_size!r}")
