@@ -1,0 +1,206 @@
+"""What an oralstream MCAP recording holds: topics, schemas and their encoders/decoders.
+
+Shared by the MCAP sink (writing), the replay source (reading) and the ``inspect`` /
+``recover`` tools, so a topic name or an encoding is defined once.
+
+Topics, one message per frame each, ``log_time = publish_time = frame.timestamp_ns``:
+
+========================  ============================  ==================================
+topic                     schema (encoding)             content
+========================  ============================  ==================================
+``/camera/image``         foxglove.CompressedImage      the input frame, JPEG (or PNG for a
+                          (protobuf)                    lossless recording)
+``/sfs/depth``            foxglove.RawImage (protobuf)  normalized depth, ``32FC1``, NaN
+                                                        where invalid
+``/nav/command``          oralstream.NavCommand (json)  :class:`nav.command.NavCommand`;
+                                                        only frames that have one
+``/pipeline/latency``     oralstream.PipelineLatency    per-stage wall time and the
+                          (json)                        capture-to-sink latency
+========================  ============================  ==================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from collections.abc import Mapping
+from typing import Any
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.timestamp_pb2 import Timestamp
+
+from nav.command import NavCommand
+from stream.errors import StreamError
+
+TOPIC_IMAGE = "/camera/image"
+TOPIC_DEPTH = "/sfs/depth"
+TOPIC_NAV = "/nav/command"
+TOPIC_LATENCY = "/pipeline/latency"
+
+#: ``frame_id`` of the camera's optical frame in every image message.
+CAMERA_FRAME_ID = "camera"
+NAV_SCHEMA_NAME = "oralstream.NavCommand"
+LATENCY_SCHEMA_NAME = "oralstream.PipelineLatency"
+#: CompressedImage formats this module writes and reads back.
+IMAGE_FORMATS = ("jpeg", "png")
+#: Foxglove's encoding of a single-channel float32 image.
+DEPTH_ENCODING = "32FC1"
+
+_JSON_TYPES: dict[type, dict[str, Any]] = {
+    bool: {"type": "boolean"},
+    int: {"type": "integer"},
+    # NavCommand.to_json_dict writes NaN as null: JSON has no NaN.
+    float: {"type": ["number", "null"]},
+    str: {"type": "string"},
+}
+
+
+class McapCodecError(StreamError, ValueError):
+    """A frame's data cannot be encoded to, or decoded from, its MCAP message."""
+
+
+def nav_json_schema() -> dict[str, Any]:
+    """JSON schema of ``/nav/command``, generated from :class:`NavCommand`'s fields.
+
+    Generated rather than written out so a field the navigation stage adds appears in
+    the schema without a second edit here.
+    """
+    hints = typing.get_type_hints(NavCommand)
+    properties = {}
+    for field in dataclasses.fields(NavCommand):
+        annotation = hints[field.name]
+        if annotation not in _JSON_TYPES:
+            raise TypeError(f"NavCommand.{field.name} has type {annotation!r}, which has no JSON schema mapping; "
+                            f"add it to stream.mcap_schema._JSON_TYPES")
+        properties[field.name] = dict(_JSON_TYPES[annotation])
+    return {
+        "title": NAV_SCHEMA_NAME,
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+    }
+
+
+def latency_json_schema() -> dict[str, Any]:
+    """JSON schema of ``/pipeline/latency``."""
+    return {
+        "title": LATENCY_SCHEMA_NAME,
+        "type": "object",
+        "properties": {
+            "frame": {"type": "integer"},
+            "timestamp_ns": {"type": "integer"},
+            "stages_ms": {"type": "object", "additionalProperties": {"type": "number"}},
+            "latency_ms": {"type": ["number", "null"]},
+        },
+        "required": ["frame", "timestamp_ns", "stages_ms", "latency_ms"],
+    }
+
+
+def _timestamp(timestamp_ns: int) -> Timestamp:
+    seconds, nanos = divmod(int(timestamp_ns), 1_000_000_000)
+    return Timestamp(seconds=seconds, nanos=nanos)
+
+
+def encode_image(image: np.ndarray, *, timestamp_ns: int, image_format: str = "jpeg",
+                 jpeg_quality: int = 90) -> CompressedImage:
+    """Compress an input frame into a ``foxglove.CompressedImage``.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) uint8 BGR, or (H, W) uint8 or uint16 gray
+        The frame as the source delivered it.
+    timestamp_ns : int
+        Media time of the frame.
+    image_format : {"jpeg", "png"}
+        ``"png"`` is lossless (uint16 kept as is); ``"jpeg"`` stores uint16 gray as its
+        top 8 bits, since baseline JPEG has no 16-bit mode.
+    jpeg_quality : int
+        1..100, used for ``"jpeg"`` only.
+    """
+    if image_format not in IMAGE_FORMATS:
+        raise McapCodecError(f"image format must be one of {', '.join(IMAGE_FORMATS)}; got {image_format!r}")
+    gray = image.ndim == 2
+    if not (image.size and (gray or (image.ndim == 3 and image.shape[2] == 3))
+            and (image.dtype == np.uint8 or (gray and image.dtype == np.uint16))):
+        raise McapCodecError(f"cannot store a {image.shape} {image.dtype} image; pass (H, W, 3) uint8 BGR or "
+                             f"(H, W) uint8/uint16 gray")
+    if image.dtype == np.uint16 and image_format == "jpeg":
+        image = (image >> 8).astype(np.uint8)
+    if image_format == "jpeg":
+        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    else:
+        ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise McapCodecError(f"OpenCV could not encode a {image.shape} {image.dtype} image as {image_format}")
+    return CompressedImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID,
+                           data=encoded.tobytes(), format=image_format)
+
+
+def decode_image(message: CompressedImage) -> np.ndarray:
+    """Decode a ``foxglove.CompressedImage`` back to the array :func:`encode_image` took.
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3) uint8 BGR, or (H, W) uint8/uint16 gray
+    """
+    if message.format not in IMAGE_FORMATS:
+        raise McapCodecError(f"CompressedImage format {message.format!r} is not supported; "
+                              f"supported: {', '.join(IMAGE_FORMATS)}")
+    image = cv2.imdecode(np.frombuffer(message.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise McapCodecError(f"the {len(message.data)}-byte {message.format} payload does not decode; "
+                              f"the message is damaged")
+    return image
+
+
+def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
+    """Pack a normalized depth map into a ``foxglove.RawImage`` (``32FC1``, little-endian).
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W) float
+        Relative depth in [0, 1], NaN where invalid (NaN is kept: it marks no estimate).
+    """
+    if depth.ndim != 2:
+        raise McapCodecError(f"depth must be a 2-D (H, W) array, got shape {depth.shape}")
+    height, width = depth.shape
+    return RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
+                    encoding=DEPTH_ENCODING, step=4 * width, data=np.ascontiguousarray(depth, dtype="<f4").tobytes())
+
+
+def decode_depth(message: RawImage) -> np.ndarray:
+    """Unpack a ``32FC1`` ``foxglove.RawImage``.
+
+    Returns
+    -------
+    ndarray, shape (H, W) float32
+    """
+    if message.encoding != DEPTH_ENCODING:
+        raise McapCodecError(f"depth RawImage encoding must be {DEPTH_ENCODING!r}, got {message.encoding!r}")
+    rows = np.frombuffer(message.data, dtype="<f4").reshape(message.height, message.step // 4)
+    return rows[:, : message.width].astype(np.float32)
+
+
+def encode_json(payload: Mapping[str, Any]) -> bytes:
+    """Serialize a JSON message; NaN is refused (it is not JSON), so encoders map it to null."""
+    return json.dumps(payload, allow_nan=False, separators=(",", ":")).encode("utf-8")
+
+
+def nav_payload(nav: NavCommand) -> dict[str, Any]:
+    """The ``/nav/command`` message for one frame's command."""
+    return nav.to_json_dict()
+
+
+def latency_payload(*, frame: int, timestamp_ns: int, timings_ns: Mapping[str, int],
+                    latency_ms: float | None) -> dict[str, Any]:
+    """The ``/pipeline/latency`` message: stage wall times and capture-to-sink latency in ms."""
+    return {
+        "frame": int(frame),
+        "timestamp_ns": int(timestamp_ns),
+        "stages_ms": {name: ns / 1e6 for name, ns in timings_ns.items()},
+        "latency_ms": latency_ms,
+    }

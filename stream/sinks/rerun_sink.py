@@ -1,0 +1,312 @@
+"""Rerun visualization: the camera, depth in 3-D, the paper's side and top views, and time series.
+
+:func:`stream.sinks.choose_targets` is the one place that decides where the data goes (a
+file, a running viewer, a served web viewer or a spawned desktop viewer), like Rerun's
+``script_setup``; :class:`RerunSink` only logs.  Static data (the pinhole camera,
+annotation colours, the view layout) is logged once; per frame the ``frame`` and
+``media_time`` timelines are set and everything else is logged on the writer thread.
+
+Entity paths::
+
+    camera                 Pinhole (static), viewed from the camera
+    camera/image           JPEG of the input frame
+    camera/highlight       saliva highlight mask (segmentation overlay)
+    camera/depth           DepthImage under the pinhole: a 3-D surface
+    camera/steer           steering arrow from the image centre
+    sfs/brightness         preprocessed grayscale that SFS shaded from
+    sfs/top_view           contour levels of the 3-D contour map (segmentation)
+    sfs/top_view/lumen     measured lumen centroid
+    side_view/{profile,lower,upper}   per-row depth profile and its envelope
+    metrics/{fps,latency_ms,stage_ms/<stage>}
+    nav/{lumen_x,lumen_y,steer_x,steer_y,confidence,slope}
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+import rerun_cli
+
+from stream.config import AppConfig
+from stream.errors import SinkError
+from stream.frame import Frame
+from stream.sinks import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
+from stream.sinks.writer import BackgroundWriter, WriterStats, latency_ms
+
+APPLICATION_ID = "oralstream"
+#: The spawned viewer drops the oldest data beyond this; a long run must not eat the machine.
+VIEWER_MEMORY_LIMIT = "25%"
+#: Log data a served viewer buffers for late-connecting browsers.
+SERVER_MEMORY_LIMIT = "1GiB"
+#: Seconds ``close`` waits for buffered data to reach the file or viewer.
+FLUSH_TIMEOUT_S = 10.0
+#: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
+#: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
+#: and Rerun reserves 0 for "no depth", which is where NaN goes.
+DEPTH_NEAR = 0.25
+
+
+def _require_free_port(bind: str, port: int) -> None:
+    with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind((bind, port))
+        except OSError as exc:
+            raise SinkError(f"cannot serve the Rerun viewer on {bind}:{port}: {exc.strerror}; stop the program "
+                            f"using that port (another viewer?) or pass --connect to use it") from exc
+
+
+class _WebViewerServer:
+    """A ``rerun --serve-web`` process bound to one address.
+
+    The SDK's own ``serve_web_viewer`` always listens on every interface; the CLI
+    takes ``--bind``, so a loopback bind really is loopback-only.
+    """
+
+    def __init__(self, bind: str) -> None:
+        for port in (GRPC_PORT, WEB_VIEWER_PORT):
+            _require_free_port(bind, port)
+        executable = Path(rerun_cli.__file__).parent / "rerun"
+        self._process = subprocess.Popen(
+            [str(executable), "--serve-web", "--bind", bind, "--port", str(GRPC_PORT),
+             "--web-viewer-port", str(WEB_VIEWER_PORT), "--server-memory-limit", SERVER_MEMORY_LIMIT],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.grpc_url = grpc_url(bind)
+
+    def stop(self) -> None:
+        self._process.terminate()
+        try:
+            self._process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+
+
+def _blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="camera", name="camera",
+                                  contents=["camera/image", "camera/highlight", "camera/steer"]),
+                rrb.Spatial2DView(origin="sfs/brightness", name="brightness (SFS input)"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="/", contents=["camera", "camera/depth"], name="depth 3-D"),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin="sfs/top_view", name="top view"),
+                    rrb.Spatial2DView(origin="side_view", name="side view (depth per row)"),
+                ),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="nav", name="steering"),
+                rrb.TimeSeriesView(origin="metrics", name="timing"),
+            ),
+            column_shares=[2, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _level_colors(n_levels: int) -> list[tuple[int, int, int]]:
+    """One colour per contour level, 0 (near) to n_levels - 1 (deep), as the paper's figures: deep is blue."""
+    ramp = np.linspace(255, 0, n_levels).astype(np.uint8).reshape(-1, 1)
+    bgr = cv2.applyColorMap(ramp, cv2.COLORMAP_JET).reshape(-1, 3)
+    return [(int(r), int(g), int(b)) for b, g, r in bgr]
+
+
+def _finite_runs(values: np.ndarray) -> list[np.ndarray]:
+    """Indices of the maximal runs of finite values (a line strip must not cross a NaN gap)."""
+    finite = np.isfinite(values)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.astype(np.int8), [0]))))
+    return [np.arange(start, stop) for start, stop in zip(edges[::2], edges[1::2], strict=True) if stop - start > 1]
+
+
+def _profile_strips(profile: np.ndarray, *, width: float) -> list[np.ndarray]:
+    """Side view strips: x = depth scaled to ``width`` pixels, y = image row."""
+    strips = []
+    for rows in _finite_runs(profile):
+        strips.append(np.column_stack((profile[rows] * width, rows)).astype(np.float32))
+    return strips
+
+
+class RerunSink:
+    """Log frames to Rerun from a background thread.
+
+    Parameters
+    ----------
+    targets : RerunTargets
+        From :func:`stream.sinks.choose_targets`.
+    config : AppConfig
+        The camera model (pinhole intrinsics) and the number of contour levels.
+    log : callable (str) -> None
+        Receives where the data goes, one line per problem, and the final counts.
+    queue_size : int
+        Frames that may wait for the writer thread before new ones are dropped.
+    """
+
+    name = "rerun"
+
+    def __init__(self, targets: RerunTargets, *, config: AppConfig, log: Callable[[str], None],
+                 queue_size: int = 16) -> None:
+        self._config = config
+        self._log = log
+        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        self._server: _WebViewerServer | None = None
+        self._static_logged = False
+        self._prev_timestamp_ns: int | None = None
+        self._closed = False
+        # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
+        # writer reports once and counts, instead of a RerunWarning per frame on stderr.
+        rr.set_strict_mode(True)
+        try:
+            self._rec.set_sinks(*self._log_sinks(targets))
+            self._rec.send_blueprint(_blueprint())
+        except BaseException:
+            if self._server is not None:
+                self._server.stop()
+            raise
+        self._writer = BackgroundWriter("rerun", self._handle, finish=self._finish, log=log, fatal=(OSError,),
+                                        transient=(ValueError, TypeError, cv2.error),
+                                        queue_size=queue_size)
+
+    def _log_sinks(self, targets: RerunTargets) -> list[Any]:
+        sinks: list[Any] = []
+        if targets.rrd:
+            sinks.append(rr.FileSink(targets.rrd))
+            reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
+            self._log(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
+        if targets.connect:
+            sinks.append(rr.GrpcSink(targets.connect))
+            self._log(f"rerun: streaming to the viewer at {targets.connect}")
+        if targets.serve_bind:
+            self._server = _WebViewerServer(targets.serve_bind)
+            sinks.append(rr.GrpcSink(self._server.grpc_url))
+            reach = "loopback only: this machine" if is_loopback(targets.serve_bind) \
+                else f"reachable by anyone who can reach {targets.serve_bind}"
+            self._log(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
+                      f"this run ends")
+        if targets.spawn:
+            try:
+                rr.spawn(connect=False, port=GRPC_PORT, memory_limit=VIEWER_MEMORY_LIMIT, recording=self._rec)
+            except RuntimeError as exc:
+                raise SinkError(f"cannot start the Rerun viewer: {exc}; pass --rrd PATH, --connect URL or "
+                                f"--headless") from exc
+            sinks.append(rr.GrpcSink(grpc_url("127.0.0.1")))
+            self._log(f"rerun: spawned the viewer (memory limit {VIEWER_MEMORY_LIMIT})")
+        return sinks
+
+    def write(self, frame: Frame) -> None:
+        """Queue ``frame``; returns at once (logging runs on the writer thread)."""
+        self._writer.submit(frame)
+
+    def close(self) -> None:
+        """Log what is queued, flush to every target and disconnect; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.close()
+        if self._server is not None:
+            self._server.stop()
+
+    def stats(self) -> WriterStats:
+        """Frames logged, dropped for a full queue, and lost to errors so far."""
+        return self._writer.stats()
+
+    def _log_static(self, height: int, width: int) -> None:
+        fx, fy, cx, cy = self._config.sfs.camera.pinhole(height, width)
+        rec = self._rec
+        rec.log("camera", rr.Pinhole(focal_length=[fx, fy], principal_point=[cx, cy], width=width, height=height,
+                                     camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=DEPTH_NEAR),
+                static=True)
+        rec.log("camera/highlight", rr.AnnotationContext([(1, "saliva highlight", (255, 0, 255))]), static=True)
+        levels = [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._config.sfs.n_levels))]
+        rec.log("sfs/top_view", rr.AnnotationContext(levels), static=True)
+        for axis in ("x", "y"):
+            rec.log(f"nav/lumen_{axis}", rr.SeriesLines(names=f"lumen {axis} (measured)", colors=(200, 120, 0)),
+                    static=True)
+            rec.log(f"nav/steer_{axis}", rr.SeriesLines(names=f"steer {axis} (smoothed)", colors=(0, 160, 255)),
+                    static=True)
+
+    def _handle(self, frame: Frame, arrival_ns: int) -> None:
+        rec = self._rec
+        height, width = frame.image.shape[:2]
+        if not self._static_logged:
+            self._log_static(height, width)
+            self._static_logged = True
+        rec.set_time("frame", sequence=frame.index)
+        rec.set_time("media_time", duration=np.timedelta64(frame.timestamp_ns, "ns"))
+
+        # Baseline JPEG is 8-bit: a uint16 gray frame is shown by its top 8 bits.
+        image = (frame.image >> 8).astype(np.uint8) if frame.image.dtype == np.uint16 else frame.image
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._config.sinks.jpeg_quality])
+        if not ok:
+            raise ValueError(f"OpenCV could not encode frame {frame.index} ({frame.image.shape} "
+                             f"{frame.image.dtype}) as JPEG")
+        rec.log("camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        self._log_depth(frame)
+        self._log_nav(frame, height, width)
+        self._log_metrics(frame, arrival_ns)
+
+    def _log_depth(self, frame: Frame) -> None:
+        result = frame.depth
+        if result is None:
+            return
+        rec = self._rec
+        shown = np.where(np.isfinite(result.depth), DEPTH_NEAR + result.depth * (1.0 - DEPTH_NEAR), 0.0)
+        rec.log("camera/depth", rr.DepthImage(shown.astype(np.float32), meter=1.0, colormap="turbo"))
+        rec.log("camera/highlight", rr.SegmentationImage(result.highlight_mask.astype(np.uint8), opacity=0.5))
+        brightness = np.clip(np.nan_to_num(result.brightness), 0.0, 1.0)
+        rec.log("sfs/brightness", rr.Image((brightness * 255.0).astype(np.uint8)))
+        levels = result.top_view.levels
+        rec.log("sfs/top_view", rr.SegmentationImage(np.where(levels >= 0, levels + 1, 0).astype(np.uint16)))
+        side = result.side_view
+        height = float(len(side.profile_y))
+        for name, profile in (("profile", side.profile_y), ("lower", side.lower_y), ("upper", side.upper_y)):
+            rec.log(f"side_view/{name}", rr.LineStrips2D(_profile_strips(np.asarray(profile), width=height)))
+
+    def _log_nav(self, frame: Frame, height: int, width: int) -> None:
+        nav = frame.nav
+        if nav is None:
+            return
+        rec = self._rec
+        for name in ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope"):
+            value = float(getattr(nav, name))
+            if np.isfinite(value):
+                rec.log(f"nav/{name}", rr.Scalars(value))
+        # Normalized coordinates span -1..1 over the half width/height around the centre.
+        centre = (width / 2.0, height / 2.0)
+        if np.isfinite(nav.steer_x) and np.isfinite(nav.steer_y):
+            vector = (nav.steer_x * width / 2.0, nav.steer_y * height / 2.0)
+            color = (0, 220, 0) if nav.advance else (255, 160, 0)
+            rec.log("camera/steer", rr.Arrows2D(origins=[centre], vectors=[vector], colors=[color], radii=2.0))
+        if np.isfinite(nav.lumen_x) and np.isfinite(nav.lumen_y):
+            lumen = (centre[0] * (1.0 + nav.lumen_x), centre[1] * (1.0 + nav.lumen_y))
+            rec.log("sfs/top_view/lumen", rr.Points2D([lumen], radii=4.0, colors=[(255, 255, 255)],
+                                                      labels=["lumen"]))
+
+    def _log_metrics(self, frame: Frame, arrival_ns: int) -> None:
+        rec = self._rec
+        if self._prev_timestamp_ns is not None and frame.timestamp_ns > self._prev_timestamp_ns:
+            rec.log("metrics/fps", rr.Scalars(1e9 / (frame.timestamp_ns - self._prev_timestamp_ns)))
+        self._prev_timestamp_ns = frame.timestamp_ns
+        latency = latency_ms(frame, arrival_ns)
+        if latency is not None:
+            rec.log("metrics/latency_ms", rr.Scalars(latency))
+        for stage, duration_ns in frame.timings_ns.items():
+            rec.log(f"metrics/stage_ms/{stage}", rr.Scalars(duration_ns / 1e6))
+
+    def _finish(self) -> None:
+        try:
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            raise SinkError(f"not all Rerun data was delivered: {exc}") from exc
+        finally:
+            self._rec.disconnect()

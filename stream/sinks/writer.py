@@ -1,0 +1,206 @@
+"""A writer thread behind a bounded queue: keeps encoding and I/O off the pipeline loop.
+
+A sink's ``write`` hands the frame to :meth:`BackgroundWriter.submit`, which never
+blocks: when the queue is full the frame is dropped and counted (the disk or the
+encoder is slower than the stream; holding the loop would stall the live camera).
+The thread calls the sink's ``handle`` once per frame and ``finish`` once at the end,
+so all state of the underlying writer is touched by that one thread only.
+
+Two kinds of error, both reported through ``log``, neither raised into the pipeline:
+
+- *fatal* (e.g. ``OSError`` from a full disk): reported once; the thread calls
+  ``finish`` to finalize what it can and then refuses every further frame;
+- *transient* (a frame the target cannot take): the first is reported, all are
+  counted, the next frame is tried normally.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from stream.frame import Frame
+
+#: Seconds ``close`` waits for the thread to drain and finalize before giving up on it.
+CLOSE_TIMEOUT_S = 30.0
+
+
+@dataclass(frozen=True, slots=True)
+class WriterStats:
+    """What happened to the frames a sink was given.
+
+    Attributes
+    ----------
+    written : int
+        Frames handed to the output completely (for a file written in chunks, those in
+        the chunk open at a fatal error are lost with it).
+    dropped_overflow : int
+        Frames dropped because the queue was full.
+    errors : int
+        Frames lost to an error: transient failures, the frame a fatal error hit, and
+        every frame refused after it.
+    """
+
+    written: int = 0
+    dropped_overflow: int = 0
+    errors: int = 0
+
+
+def latency_ms(frame: Frame, arrival_ns: int) -> float | None:
+    """Capture-to-sink latency of ``frame`` in ms; None when the source set no ``capture_ns``."""
+    if frame.capture_ns <= 0:
+        return None
+    return (arrival_ns - frame.capture_ns) / 1e6
+
+
+class BackgroundWriter:
+    """Run ``handle(frame, arrival_ns)`` for each submitted frame on one writer thread.
+
+    Parameters
+    ----------
+    name : str
+        Used in every message, e.g. ``"mcap run.mcap"``.
+    handle : callable (Frame, int) -> None
+        Writes one frame; ``arrival_ns`` is ``time.monotonic_ns()`` at ``submit``.
+    finish : callable () -> None
+        Flushes and finalizes the output; called once, on the thread, after the last frame.
+    log : callable (str) -> None
+        Where reports go.
+    fatal : tuple of exception types
+        Errors after which the output is lost for good.
+    transient : tuple of exception types
+        Errors that lose one frame only.
+    queue_size : int
+        Frames that may wait for the thread.
+    """
+
+    def __init__(self, name: str, handle: Callable[[Frame, int], None], *, finish: Callable[[], None],
+                 log: Callable[[str], None], fatal: tuple[type[Exception], ...] = (OSError,),
+                 transient: tuple[type[Exception], ...] = (), queue_size: int = 32) -> None:
+        if not isinstance(queue_size, int) or queue_size < 1:
+            raise ValueError(f"queue_size must be an integer >= 1, got {queue_size!r}")
+        self.name = name
+        self._handle = handle
+        self._finish = finish
+        self._log = log
+        self._fatal = fatal
+        self._transient = transient
+        self._queue: queue.Queue[tuple[Frame, int] | None] = queue.Queue(maxsize=queue_size)
+        self._lock = threading.Lock()
+        self._written = 0
+        self._dropped = 0
+        self._errors = 0
+        self._failed = False
+        self._closed = False
+        self._reported_transient = False
+        self._thread = threading.Thread(target=self._run, name=f"oralstream-{name}", daemon=True)
+        self._thread.start()
+
+    @property
+    def accepting(self) -> bool:
+        """False once closed or after a fatal error."""
+        return not (self._closed or self._failed)
+
+    def stats(self) -> WriterStats:
+        """Counts so far (safe to call from any thread)."""
+        with self._lock:
+            return WriterStats(written=self._written, dropped_overflow=self._dropped, errors=self._errors)
+
+    def submit(self, frame: Frame) -> None:
+        """Queue ``frame`` for the thread; never blocks, never raises for a full queue."""
+        arrival_ns = time.monotonic_ns()
+        if not self.accepting:
+            with self._lock:
+                self._errors += 1
+            return
+        try:
+            self._queue.put_nowait((frame, arrival_ns))
+        except queue.Full:
+            with self._lock:
+                self._dropped += 1
+                first = self._dropped == 1
+            if first:
+                self._log(f"{self.name}: writer queue full ({self._queue.maxsize} frames): dropping frames; the "
+                          f"output is slower than the stream (the count is reported at close)")
+
+    def close(self) -> WriterStats:
+        """Let the thread write what is queued, finalize the output and stop; idempotent."""
+        if self._closed:
+            return self.stats()
+        self._closed = True
+        deadline = time.monotonic() + CLOSE_TIMEOUT_S
+        stuck = False
+        if self._thread.is_alive():
+            try:
+                self._queue.put(None, timeout=CLOSE_TIMEOUT_S)
+            except queue.Full:
+                stuck = True
+            else:
+                self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
+                stuck = self._thread.is_alive()
+        if stuck:
+            self._log(f"{self.name}: still writing after {CLOSE_TIMEOUT_S:.0f} s; giving up on it (the output may "
+                      f"lack its index; chunks already on disk stay readable)")
+        stats = self.stats()
+        if stats.dropped_overflow or stats.errors:
+            self._log(f"{self.name}: {stats.written} frames written, {stats.dropped_overflow} dropped (queue full), "
+                      f"{stats.errors} lost to errors")
+        return stats
+
+    def _run(self) -> None:
+        try:
+            self._consume()
+        except BaseException:
+            # A bug, not an I/O problem: stop taking frames so nothing piles up behind a
+            # dead thread, say so, and let the traceback reach stderr.
+            self._failed = True
+            self._log(f"{self.name}: writer thread crashed (traceback on stderr); this output stops, the other "
+                      f"sinks go on")
+            raise
+
+    def _consume(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            if self._failed:
+                with self._lock:
+                    self._errors += 1
+                continue
+            self._write_one(*item)
+        if not self._failed:
+            try:
+                self._finish()
+            except self._fatal as exc:
+                self._failed = True
+                self._log(f"{self.name}: finalizing failed: {exc}; frames already on disk stay readable")
+
+    def _write_one(self, frame: Frame, arrival_ns: int) -> None:
+        try:
+            self._handle(frame, arrival_ns)
+        except self._fatal as exc:
+            self._failed = True
+            with self._lock:
+                self._errors += 1
+            self._log(f"{self.name}: write failed at frame {frame.index}: {exc}; this output stops, the other sinks "
+                      f"go on; what reached the disk before stays readable; {self._finalize_after_failure()}")
+        except self._transient as exc:
+            with self._lock:
+                self._errors += 1
+            if not self._reported_transient:
+                self._reported_transient = True
+                self._log(f"{self.name}: frame {frame.index} could not be logged: {exc} (later failures are only "
+                          f"counted)")
+        else:
+            with self._lock:
+                self._written += 1
+
+    def _finalize_after_failure(self) -> str:
+        try:
+            self._finish()
+        except self._fatal as exc:
+            return f"finalizing failed too ({exc})"
+        return "the output was finalized"

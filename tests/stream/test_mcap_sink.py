@@ -1,0 +1,335 @@
+"""The MCAP sink: written files read back with the mcap reader and the protobuf decoder."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from nav.command import NavCommand
+from sfs.depth import DepthResult
+from sfs.views import side_view, top_view
+from stream.config import AppConfig, SinkConfig
+from stream.errors import SinkError
+from stream.frame import Frame
+from stream.mcap_schema import (
+    TOPIC_DEPTH,
+    TOPIC_IMAGE,
+    TOPIC_LATENCY,
+    TOPIC_NAV,
+    decode_depth,
+    decode_image,
+)
+from stream.sinks import check_output_path, open_sinks
+from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
+from stream.sinks.writer import BackgroundWriter
+
+FPS = 30
+HEIGHT, WIDTH = 48, 64
+
+
+def tube_scene(index: int, *, height: int = HEIGHT, width: int = WIDTH) -> tuple[np.ndarray, np.ndarray]:
+    """A lit tube seen down its axis: depth and the image a light at the camera makes of it.
+
+    The wall's distance grows toward a lumen that drifts with ``index``; brightness
+    falls off as the inverse square of distance (point light at the camera).  Outside
+    a circular field stop there is no depth (NaN).
+
+    Returns
+    -------
+    depth : ndarray, shape (H, W) float32, normalized to [0, 1], NaN outside the field
+    image : ndarray, shape (H, W, 3) uint8 BGR
+    """
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    u = (x - width / 2) / (width / 2)
+    v = (y - height / 2) / (height / 2)
+    lumen = (0.3 * math.cos(index / 7), 0.3 * math.sin(index / 7))
+    distance = 1.0 + 3.0 / (1.0 + 4.0 * ((u - lumen[0]) ** 2 + (v - lumen[1]) ** 2))
+    field = u**2 + v**2 <= 0.95**2
+    radiance = np.clip(0.9 / distance**2, 0.0, 1.0)
+    gray = np.where(field, radiance * 255.0, 0.0).astype(np.uint8)
+    depth = (distance - distance.min()) / (distance.max() - distance.min())
+    return np.where(field, depth, np.nan).astype(np.float32), cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+
+
+def make_frames(count: int, *, nav_every: int = 2, height: int = HEIGHT, width: int = WIDTH) -> list[Frame]:
+    """Frames at 30 fps with depth results, and a NavCommand on every ``nav_every``-th frame."""
+    frames = []
+    for index in range(count):
+        depth, image = tube_scene(index, height=height, width=width)
+        valid = np.isfinite(depth)
+        highlight = np.zeros(depth.shape, dtype=bool)
+        highlight[height // 3, width // 3: width // 3 + 3] = True
+        result = DepthResult(depth=depth, brightness=image[..., 0].astype(np.float32) / 255.0, field_mask=valid,
+                             valid_mask=valid, highlight_mask=highlight, side_view=side_view(depth),
+                             top_view=top_view(depth, n_levels=10), model="paper")
+        nav = None
+        if index % nav_every == 0:
+            nav = NavCommand(frame=index, timestamp_ns=index * 10**9 // FPS, lumen_x=0.3 * math.cos(index / 7),
+                             lumen_y=float("nan") if index == 0 else 0.3 * math.sin(index / 7), slope=-0.5,
+                             steer_x=0.25, steer_y=-0.1, advance=index % 4 == 0, confidence=0.8, valid=True,
+                             innovation_nis=1.5, gated=False, coasting=False)
+        frame = Frame(index=index, timestamp_ns=index * 10**9 // FPS, image=image, source="synthetic",
+                      capture_ns=time.monotonic_ns(), depth=result, nav=nav)
+        frames.append(frame.with_timing("sfs", 4_000_000 + index).with_timing("nav", 250_000))
+    return frames
+
+
+def write_all(sink, frames: list[Frame], *, wait: bool = True) -> None:
+    """Hand every frame to ``sink``; with ``wait``, block (bounded) until the writer thread is idle.
+
+    Waiting keeps the tests independent of machine speed: a slow shared CI box must not
+    turn into dropped frames.
+    """
+    for frame in frames:
+        sink.write(frame)
+        if wait:
+            deadline = time.monotonic() + 30.0
+            while handled(sink.stats()) < frame.index + 1 and time.monotonic() < deadline:
+                time.sleep(0.001)
+
+
+def handled(stats) -> int:
+    """Frames the writer has dealt with, one way or another."""
+    return stats.written + stats.dropped_overflow + stats.errors
+
+
+def read_by_topic(data: bytes) -> dict[str, list]:
+    """Decode every message of a finished MCAP, ``{topic: [(schema, message, decoded)]}``."""
+    factory = DecoderFactory()
+    out: dict[str, list] = {}
+    for schema, channel, message in make_reader(io.BytesIO(data)).iter_messages():
+        decoder = factory.decoder_for(channel.message_encoding, schema)
+        decoded = decoder(message.data) if decoder is not None else json.loads(message.data)
+        out.setdefault(channel.topic, []).append((schema, message, decoded))
+    return out
+
+
+def read_until_cut(data: bytes) -> list:
+    """Messages a front-to-back reader gets from ``data`` before the file ends or breaks off."""
+    messages = []
+    try:
+        for schema, channel, message in NonSeekingReader(io.BytesIO(data)).iter_messages(log_time_order=False):
+            messages.append((schema, channel, message))
+    except EndOfFile:
+        pass
+    return messages
+
+
+@pytest.fixture
+def recorded(tmp_path: Path) -> tuple[list[Frame], dict[str, list], list[str]]:
+    frames = make_frames(12)
+    logs: list[str] = []
+    sink = McapSink(tmp_path / "run.mcap", log=logs.append, jpeg_quality=90)
+    write_all(sink, frames)
+    sink.close()
+    return frames, read_by_topic((tmp_path / "run.mcap").read_bytes()), logs
+
+
+def test_topics_have_foxglove_and_oralstream_schemas(recorded) -> None:
+    _, by_topic, logs = recorded
+    names = {topic: entries[0][0].name for topic, entries in by_topic.items()}
+    assert names == {TOPIC_IMAGE: "foxglove.CompressedImage", TOPIC_DEPTH: "foxglove.RawImage",
+                     TOPIC_NAV: "oralstream.NavCommand", TOPIC_LATENCY: "oralstream.PipelineLatency"}
+    nav_schema = json.loads(by_topic[TOPIC_NAV][0][0].data)
+    assert set(nav_schema["properties"]) == set(NavCommand.__dataclass_fields__)
+    assert logs == []
+
+
+def test_one_message_per_frame_per_topic_at_the_frame_time(recorded) -> None:
+    frames, by_topic, _ = recorded
+    all_times = [f.timestamp_ns for f in frames]
+    nav_times = [f.timestamp_ns for f in frames if f.nav is not None]
+    for topic, expected in ((TOPIC_IMAGE, all_times), (TOPIC_DEPTH, all_times), (TOPIC_LATENCY, all_times),
+                            (TOPIC_NAV, nav_times)):
+        messages = [entry[1] for entry in by_topic[topic]]
+        assert [m.log_time for m in messages] == expected, topic
+        assert [m.publish_time for m in messages] == expected, topic
+
+
+def test_depth_reads_back_bit_exact_with_nan_where_invalid(recorded) -> None:
+    frames, by_topic, _ = recorded
+    for frame, (_, _, raw) in zip(frames, by_topic[TOPIC_DEPTH], strict=True):
+        assert raw.encoding == "32FC1" and raw.step == 4 * WIDTH and raw.frame_id == "camera"
+        depth = decode_depth(raw)
+        assert depth.shape == frame.depth.depth.shape
+        assert np.array_equal(np.isnan(depth), np.isnan(frame.depth.depth))
+        assert np.array_equal(depth, frame.depth.depth, equal_nan=True)
+
+
+def test_jpeg_decodes_to_the_input_size_and_close_to_it(recorded) -> None:
+    frames, by_topic, _ = recorded
+    for frame, (_, _, compressed) in zip(frames, by_topic[TOPIC_IMAGE], strict=True):
+        assert compressed.format == "jpeg" and compressed.frame_id == "camera"
+        image = decode_image(compressed)
+        assert image.shape == frame.image.shape
+        # Quality 90 on a smooth shaded scene: mean error well under 3 grey levels.
+        assert np.abs(image.astype(np.int16) - frame.image).mean() < 3.0
+
+
+def test_nav_and_latency_payloads_carry_the_frame_values(recorded) -> None:
+    frames, by_topic, _ = recorded
+    with_nav = [f for f in frames if f.nav is not None]
+    for frame, (_, _, payload) in zip(with_nav, by_topic[TOPIC_NAV], strict=True):
+        assert payload == frame.nav.to_json_dict()
+    assert by_topic[TOPIC_NAV][0][2]["lumen_y"] is None  # NaN is stored as JSON null
+    for frame, (_, _, payload) in zip(frames, by_topic[TOPIC_LATENCY], strict=True):
+        assert payload["frame"] == frame.index and payload["timestamp_ns"] == frame.timestamp_ns
+        assert payload["stages_ms"] == {name: ns / 1e6 for name, ns in frame.timings_ns.items()}
+        assert payload["latency_ms"] >= 0.0
+
+
+def test_a_crash_loses_at_most_the_open_chunk(tmp_path: Path) -> None:
+    frames = make_frames(105)  # 3.5 s at 30 fps
+    path = tmp_path / "crash.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    write_all(sink, frames)
+    on_disk_at_crash = path.read_bytes()  # what a killed process leaves: no summary, no footer
+    sink.close()
+
+    images = [m for _, channel, m in read_until_cut(on_disk_at_crash) if channel.topic == TOPIC_IMAGE]
+    frames_per_chunk = CHUNK_SPAN_NS * FPS // 10**9
+    assert len(frames) - frames_per_chunk <= len(images) < len(frames)
+    assert [m.log_time for m in images] == [f.timestamp_ns for f in frames[: len(images)]]
+
+
+class FullDisk(io.RawIOBase):
+    """A file whose disk fills after ``capacity`` bytes: a write that does not fit raises ENOSPC."""
+
+    def __init__(self, capacity: int) -> None:
+        self.data = bytearray()
+        self.capacity = capacity
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, chunk) -> int:
+        if len(self.data) + len(chunk) > self.capacity:
+            raise OSError(28, "No space left on device")
+        self.data += bytes(chunk)
+        return len(chunk)
+
+    def tell(self) -> int:
+        return len(self.data)
+
+
+def test_a_full_disk_is_reported_once_and_earlier_chunks_stay_readable(tmp_path: Path) -> None:
+    frames = make_frames(105)
+    reference = tmp_path / "reference.mcap"
+    full = McapSink(reference, log=lambda line: None)
+    write_all(full, frames)
+    full.close()
+
+    disk = FullDisk(capacity=reference.stat().st_size // 2)
+    logs: list[str] = []
+    sink = McapSink(disk, log=logs.append)
+    write_all(sink, frames)
+    sink.close()
+    sink.close()
+
+    failures = [line for line in logs if "write failed" in line]
+    assert len(failures) == 1 and "No space left" in failures[0]
+    assert sink.stats().errors >= 1
+    images = [m for _, channel, m in read_until_cut(bytes(disk.data)) if channel.topic == TOPIC_IMAGE]
+    assert len(images) >= CHUNK_SPAN_NS * FPS // 10**9
+    assert [m.log_time for m in images] == [f.timestamp_ns for f in frames[: len(images)]]
+
+
+def test_a_frame_that_cannot_be_encoded_is_counted_and_the_rest_written(tmp_path: Path) -> None:
+    frames = make_frames(5)
+    frames[2] = frames[2].with_(image=np.zeros((HEIGHT, WIDTH, 2), dtype=np.uint8))
+    logs: list[str] = []
+    sink = McapSink(tmp_path / "bad.mcap", log=logs.append)
+    write_all(sink, frames)
+    sink.close()
+    assert (sink.stats().written, sink.stats().errors) == (4, 1)
+    assert sum("could not be logged" in line for line in logs) == 1
+    images = read_by_topic((tmp_path / "bad.mcap").read_bytes())[TOPIC_IMAGE]
+    assert [m.log_time for _, m, _ in images] == [f.timestamp_ns for i, f in enumerate(frames) if i != 2]
+
+
+def test_overflow_drops_new_frames_counts_them_and_says_so() -> None:
+    started, release = threading.Event(), threading.Event()
+    handled: list[int] = []
+
+    def slow_handle(frame: Frame, arrival_ns: int) -> None:
+        started.set()
+        release.wait(timeout=30.0)
+        handled.append(frame.index)
+
+    logs: list[str] = []
+    writer = BackgroundWriter("test", slow_handle, finish=lambda: None, log=logs.append, queue_size=2)
+    frames = make_frames(5)
+    writer.submit(frames[0])
+    assert started.wait(timeout=30.0)
+    for frame in frames[1:]:
+        writer.submit(frame)
+    release.set()
+    stats = writer.close()
+    assert (stats.written, stats.dropped_overflow, stats.errors) == (3, 2, 0)
+    assert handled == [0, 1, 2]
+    assert sum("writer queue full" in line for line in logs) == 1
+    assert "2 dropped" in logs[-1]
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_crashing_writer_thread_stops_the_sink_and_says_so() -> None:
+    def buggy_handle(frame: Frame, arrival_ns: int) -> None:
+        raise KeyError("a bug")
+
+    logs: list[str] = []
+    writer = BackgroundWriter("test", buggy_handle, finish=lambda: None, log=logs.append, queue_size=2)
+    frames = make_frames(4)
+    writer.submit(frames[0])
+    deadline = time.monotonic() + 30.0
+    while writer.accepting and time.monotonic() < deadline:
+        time.sleep(0.001)
+    for frame in frames[1:]:
+        writer.submit(frame)
+    stats = writer.close()
+    assert not writer.accepting
+    assert (stats.written, stats.dropped_overflow, stats.errors) == (0, 0, 3)
+    assert any("writer thread crashed" in line for line in logs)
+
+
+def test_open_sinks_builds_only_the_mcap_sink_when_headless(tmp_path: Path) -> None:
+    config = AppConfig(sinks=SinkConfig(mcap=str(tmp_path / "run.mcap"), headless=True))
+    sinks = open_sinks(config, log=lambda line: None)
+    assert [type(s).__name__ for s in sinks] == ["McapSink"]
+    sinks[0].close()
+    assert make_reader(open(tmp_path / "run.mcap", "rb")).get_summary() is not None
+
+
+def test_mcap_path_that_is_a_directory_is_refused_before_the_first_frame(tmp_path: Path) -> None:
+    config = AppConfig(sinks=SinkConfig(mcap=str(tmp_path), headless=True))
+    with pytest.raises(SinkError, match="is a directory"):
+        open_sinks(config, log=lambda line: None)
+
+
+def test_mcap_path_in_a_missing_folder_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SinkError, match="does not exist"):
+        check_output_path(tmp_path / "missing" / "run.mcap", flag="--mcap", suffix=".mcap")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder")
+def test_mcap_path_in_a_read_only_folder_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "ro"
+    folder.mkdir(mode=0o500)
+    with pytest.raises(SinkError, match="not writable"):
+        check_output_path(folder / "run.mcap", flag="--mcap", suffix=".mcap")
+
+
+def test_bad_jpeg_quality_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SinkError, match="jpeg_quality"):
+        McapSink(tmp_path / "q.mcap", log=lambda line: None, jpeg_quality=0)

@@ -1,0 +1,126 @@
+"""Replaying ``/camera/image`` of an MCAP file written by the sink."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import Writer
+
+from stream.config import SourceConfig
+from stream.errors import NoFramesError, SourceError, SourceNotFoundError
+from stream.frame import Frame
+from stream.mcap_schema import TOPIC_IMAGE, TOPIC_LATENCY, encode_image
+from stream.sinks.mcap_sink import FrameWriter, McapSink
+from stream.sources.mcap_source import McapSource
+from stream.stage import Source
+from tests.stream.test_mcap_sink import FPS, make_frames, write_all
+
+
+def replay(path: Path) -> tuple[McapSource, list[Frame]]:
+    source = McapSource(str(path), SourceConfig())
+    frames = []
+    while (frame := source.read()) is not None:
+        frames.append(frame)
+    source.close()
+    return source, frames
+
+
+def test_replay_gives_the_recorded_frames_at_their_times(tmp_path: Path) -> None:
+    recorded = make_frames(20)
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    write_all(sink, recorded)
+    sink.close()
+
+    source, replayed = replay(path)
+    assert isinstance(source, Source) and source.live is False
+    assert source.fps == pytest.approx(FPS, rel=1e-6)
+    assert [f.timestamp_ns for f in replayed] == [f.timestamp_ns for f in recorded]
+    assert [f.index for f in replayed] == list(range(len(recorded)))
+    for original, frame in zip(recorded, replayed, strict=True):
+        assert frame.image.shape == original.image.shape and frame.source == str(path)
+        # JPEG at quality 90 of a smooth scene: under 3 grey levels on average.
+        assert np.abs(frame.image.astype(np.int16) - original.image).mean() < 3.0
+    assert source.read() is None
+
+
+def test_lossless_png_frames_replay_bit_exact(tmp_path: Path) -> None:
+    rng = np.random.default_rng(7)
+    images = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8),
+              rng.integers(0, 65536, (24, 32), dtype=np.uint16)]
+    path = tmp_path / "lossless.mcap"
+    with open(path, "wb") as file:
+        writer = FrameWriter(file)
+        for index, image in enumerate(images):
+            timestamp_ns = 5_000_000_000 + index * 40_000_000
+            writer.write_messages(timestamp_ns, {TOPIC_IMAGE: encode_image(image, timestamp_ns=timestamp_ns,
+                                                                           image_format="png")})
+        writer.finish()
+
+    source, replayed = replay(path)
+    assert source.fps == pytest.approx(25.0)
+    for image, frame in zip(images, replayed, strict=True):
+        assert frame.image.dtype == image.dtype and np.array_equal(frame.image, image)
+    assert [f.timestamp_ns for f in replayed] == [5_000_000_000, 5_040_000_000]
+
+
+def test_missing_file_is_source_not_found(tmp_path: Path) -> None:
+    with pytest.raises(SourceNotFoundError, match="does not exist"):
+        McapSource(str(tmp_path / "absent.mcap"), SourceConfig())
+
+
+def test_directory_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SourceError, match="is a directory"):
+        McapSource(str(tmp_path), SourceConfig())
+
+
+def test_a_file_that_is_not_mcap_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "notes.mcap"
+    path.write_text("just some text, long enough to look like a header and a footer " * 4)
+    with pytest.raises(SourceError, match="not an MCAP file"):
+        McapSource(str(path), SourceConfig())
+
+
+def test_an_empty_file_is_not_mcap(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    path.touch()
+    with pytest.raises(SourceError, match="not an MCAP file"):
+        McapSource(str(path), SourceConfig())
+
+
+def test_an_unfinished_recording_points_to_recover(tmp_path: Path) -> None:
+    path = tmp_path / "crashed.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    write_all(sink, make_frames(75))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes())  # the file as a killed process leaves it
+    sink.close()
+    with pytest.raises(SourceError, match=r"not a complete MCAP recording.*oralstream recover"):
+        McapSource(str(cut), SourceConfig())
+
+
+def test_a_recording_without_an_image_topic_has_no_frames(tmp_path: Path) -> None:
+    path = tmp_path / "latency_only.mcap"
+    with open(path, "wb") as file:
+        writer = FrameWriter(file)
+        writer.write_messages(0, {TOPIC_LATENCY: {"frame": 0, "timestamp_ns": 0, "stages_ms": {}, "latency_ms": 1.0}})
+        writer.finish()
+    with pytest.raises(NoFramesError, match="no /camera/image topic"):
+        McapSource(str(path), SourceConfig())
+
+
+def test_an_image_topic_without_messages_has_no_frames(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    with open(path, "wb") as file:
+        writer = Writer(file)
+        writer.start()
+        schema = writer.register_schema(name="foxglove.CompressedImage", encoding=SchemaEncoding.JSONSchema,
+                                        data=json.dumps({"type": "object"}).encode())
+        writer.register_channel(topic=TOPIC_IMAGE, message_encoding=MessageEncoding.JSON, schema_id=schema)
+        writer.finish()
+    with pytest.raises(NoFramesError, match="no message"):
+        McapSource(str(path), SourceConfig())
