@@ -3,7 +3,8 @@
 Coordinates follow the image convention of the paper's top view: x to the right,
 y down, both normalized to -1..1 over the half width and half height, origin at the
 image centre.  A lumen up-left of centre has negative x and negative y, and so does
-the steering direction toward it.
+the steering direction toward it.  With intrinsics ``fx, fy`` of a W x H image, a point
+``(x, y)`` is the ray ``(x W / (2 fx), y H / (2 fy), 1)`` in the camera frame.
 """
 
 from __future__ import annotations
@@ -24,25 +25,41 @@ class NavCommand:
     timestamp_ns : int
         That frame's timestamp (ns).
     lumen_x, lumen_y : float
-        Raw measured lumen centroid (normalized image coordinates); NaN when not measured.
+        Raw measured lumen centroid, this frame only (normalized image coordinates); NaN
+        when the frame gave no measurement.
     slope : float
-        Side-view descending slope of the depth profile (normalized depth per normalized
-        image height); NaN when not measured.
+        Side-view descending slope: least-squares slope of the per-row median depth
+        against normalized y (normalized depth per normalized half height).  Positive:
+        deeper toward the bottom of the image, the elbow bends toward +y.  NaN when fewer
+        than three rows have depth.
     steer_x, steer_y : float
-        Kalman-smoothed direction the tip should turn toward (normalized image coordinates).
+        Kalman-smoothed point the tip should turn toward (normalized image coordinates;
+        may leave -1..1 while coasting extrapolates past the edge).  NaN while the filter
+        has no state (before the first measurement, after ``reset_gap_s`` without one):
+        hold still.
     advance : bool
-        True when moving forward is judged safe: the lumen is ahead and not a wall.
+        True when moving forward is judged safe: this frame's measurement was accepted,
+        the smoothed lumen is within ``NavConfig.advance_radius`` of the centre (ahead, not
+        off to a wall) and the confidence is at least ``NavConfig.advance_confidence``.
     confidence : float
-        Evidence behind this frame's measurement, 0..1.
+        Evidence behind this frame's measurement, 0..1: support x distinctness of the
+        deep region x agreement of the top and side views.
     valid : bool
-        False when the frame gave nothing to steer by (blank, saturated, occluded).
+        False when the frame gave nothing to steer by (blank, saturated, occluded, or too
+        little evidence: confidence below ``NavConfig.min_confidence``).
     innovation_nis : float
         Normalized innovation squared of the measurement (Mahalanobis distance squared);
-        NaN when no measurement was offered to the filter.
+        NaN when no measurement was offered to the filter or it (re)started on it.
     gated : bool
         True when the measurement was rejected by the chi-square gate.
     coasting : bool
-        True when the filter only predicted on this frame.
+        True when the filter only predicted on this frame (no valid measurement, or gated).
+    bend : int
+        Bend direction read from ``slope``: +1 toward +y (down), -1 toward -y (up), 0 when
+        ``|slope|`` is below ``NavConfig.bend_slope``.
+    support : float
+        Fraction of the field of view with a usable (valid, unsaturated) depth, 0..1 (NaN in a command
+        built by hand without it).
     """
 
     frame: int
@@ -58,6 +75,8 @@ class NavCommand:
     innovation_nis: float
     gated: bool
     coasting: bool
+    bend: int = 0
+    support: float = math.nan
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain dict for JSON: NaN becomes ``None`` (JSON has no NaN)."""

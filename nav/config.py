@@ -14,40 +14,75 @@ class NavConfig:
     Attributes
     ----------
     deep_fraction : float
-        The lumen is the deepest ``deep_fraction`` of the valid depth pixels.
+        The lumen is the deepest ``deep_fraction`` of the field (blank pixels count as deepest).
+        0.05 measured best on rendered elbows (benchmarks/bench_nav.py): larger fractions pull
+        the centroid toward the image centre, smaller ones follow depth noise.
+    min_support : float
+        A frame where less than this fraction of the field has a usable depth estimate gives no
+        measurement (blank, saturated or occluded frame).
+    saturation_level : float
+        Linear brightness (0..1) at or above which a pixel is saturated: its shading, and so its
+        depth, says nothing, and it does not support the estimate.
+    bend_slope : float
+        Side-view slope (normalized depth per normalized image height) below which, in absolute
+        value, no bend is read.
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
         units^2 / s^3).
+    initial_velocity_std : float
+        Standard deviation of the lumen's image velocity when the filter starts (normalized
+        units / s).
     measurement_noise : float
         Standard deviation of a full-confidence lumen measurement (normalized units).
     gate_chi2 : float
-        Mahalanobis gate on the innovation (chi-square, 2 degrees of freedom).
+        Mahalanobis gate on the innovation (chi-square, 2 degrees of freedom; 13.8 passes 99.9 %
+        of consistent measurements).
     max_gated : int
-        After this many consecutive gated measurements the gate opens (re-acquire).
+        After this many consecutive gated measurements the filter re-initializes on the
+        measurement (re-acquire instead of locking out forever).
     reset_gap_s : float
-        A gap between frames longer than this resets the filter.
+        When no measurement has been accepted for longer than this (a gap between frames or a
+        long coast), the filter forgets its state.
     min_confidence : float
         Measurements below this confidence are not used (predict only).
+    advance_radius : float
+        Forward motion is allowed only while the smoothed steering point lies within this
+        normalized radius of the image centre (the lumen is ahead).
+    advance_confidence : float
+        ... and the frame's confidence is at least this.
     """
 
-    deep_fraction: float = 0.1
+    deep_fraction: float = 0.05
+    min_support: float = 0.05
+    saturation_level: float = 0.98
+    bend_slope: float = 0.05
     process_noise: float = 2.0
+    initial_velocity_std: float = 0.5
     measurement_noise: float = 0.05
     gate_chi2: float = 13.8
     max_gated: int = 5
     reset_gap_s: float = 1.0
     min_confidence: float = 0.2
+    advance_radius: float = 0.5
+    advance_confidence: float = 0.4
 
     def __post_init__(self) -> None:
         checks = [
             (0.0 < self.deep_fraction < 1.0, "deep_fraction must be in (0, 1)", self.deep_fraction),
+            (0.0 < self.min_support <= 1.0, "min_support must be in (0, 1]", self.min_support),
+            (0.0 < self.saturation_level <= 1.0, "saturation_level must be in (0, 1]", self.saturation_level),
+            (self.bend_slope >= 0.0, "bend_slope must be >= 0", self.bend_slope),
             (self.process_noise > 0.0, "process_noise must be > 0", self.process_noise),
+            (self.initial_velocity_std > 0.0, "initial_velocity_std must be > 0", self.initial_velocity_std),
             (self.measurement_noise > 0.0, "measurement_noise must be > 0", self.measurement_noise),
             (self.gate_chi2 > 0.0, "gate_chi2 must be > 0", self.gate_chi2),
             (isinstance(self.max_gated, int) and self.max_gated >= 1, "max_gated must be an integer >= 1",
              self.max_gated),
             (self.reset_gap_s > 0.0, "reset_gap_s must be > 0", self.reset_gap_s),
             (0.0 <= self.min_confidence <= 1.0, "min_confidence must be in [0, 1]", self.min_confidence),
+            (self.advance_radius > 0.0, "advance_radius must be > 0", self.advance_radius),
+            (0.0 <= self.advance_confidence <= 1.0, "advance_confidence must be in [0, 1]",
+             self.advance_confidence),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -1,0 +1,249 @@
+"""Navigation accuracy on rendered bent-tube videos, beside the trivial darkest-region cue.
+
+Renders a hard oral-elbow video with :mod:`sfs.render` (mucosal albedo texture with vessel-like
+lines, wet highlights, a light guide offset from the lens, the tip swaying and swinging toward
+the walls so the lumen drifts to the edge and out of view, an over-exposed stretch and a stretch
+with the lens covered), runs each frame in-process through ``sfs.depth.DepthEstimator`` and
+``nav.navigator.Navigator`` (the same two objects the ``sfs`` and ``nav`` stages hold), and prints
+for each depth source (the renderer's true depth, the ``paper`` and ``inverse-sqrt`` SFS models)
+and for the trivial cue (centroid of the darkest tenth of the field, unsmoothed) measured on the
+same frames:
+
+* the angle between the steering ray and the true lumen direction ``Rendering.lumen_dir``:
+  a normalized image point ``(x, y)`` is the camera ray ``(x W / 2 fx, y H / 2 fy, 1)``; the
+  angle between 3-D rays is well defined at the image centre, where 2-D directions from the
+  centre are not.  Median and 90th percentile over frames with the lumen in view, and over
+  frames with it out of view;
+* jitter: the second difference of the steering ray over three consecutive frames,
+  ``|r_(k+1) - 2 r_k + r_(k-1)|`` (unit 3-vectors, in degrees; median and p90), over triples that
+  all have a ray.  A direction turning smoothly (the tip's swing) has a near-zero second
+  difference, so this counts frame-to-frame noise and jumps, not the lumen's true motion; the
+  true lumen direction's own value is printed for reference;
+* behaviour per stretch (normal, lumen out of view, over-exposed, lens covered): fraction of
+  frames valid, coasting and advancing, and the mean confidence.
+
+Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
+dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
+``.npz`` per frame outside the repository for reruns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator, DepthResult, normalize_depth
+from sfs.preprocess import to_gray
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.views import side_view, top_view
+
+FPS = 30.0
+STRETCHES = ("normal", "out of view", "over-exposed", "lens covered")
+
+
+@dataclass(frozen=True)
+class VideoFrame:
+    image: np.ndarray
+    depth: np.ndarray
+    radiance: np.ndarray
+    field_mask: np.ndarray
+    lumen_dir: np.ndarray
+    in_view: bool
+    stretch: str
+
+
+def tip_path(scene: ElbowScene, n_frames: int) -> list[TipPose]:
+    """Advance through the elbow while swaying off the centreline and swinging toward the walls."""
+    t = np.linspace(0.0, 1.0, n_frames)
+    s = 2.0 + t * (scene.length_mm - scene.exit_mm - 2.0)
+    a, b = scene.semi_axes_mm
+    offset_x = 0.35 * a * np.sin(2 * np.pi * 1.3 * t)
+    offset_y = 0.35 * b * np.sin(2 * np.pi * 0.9 * t + 1.0)
+    # Swings up to 35 deg: at the extremes the lumen leaves the 90 deg field of view.
+    yaw = 35.0 * np.sin(2 * np.pi * 1.7 * t)
+    pitch = 30.0 * np.sin(2 * np.pi * 1.1 * t + 2.0) + 5.0
+    return [TipPose(s_mm=float(s[k]), offset_mm=(float(offset_x[k]), float(offset_y[k])),
+                    yaw_deg=float(yaw[k]), pitch_deg=float(pitch[k])) for k in range(n_frames)]
+
+
+def render_video(n_frames: int, width: int, height: int, cache: Path | None) -> tuple[list[VideoFrame], tuple]:
+    scene = ElbowScene(albedo_variation=0.35, albedo_seed=3)
+    camera = EndoscopeCamera(width=width, height=height, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
+    bright = EndoscopeCamera(width=width, height=height, light_offset_mm=(2.0, 1.0), noise_sigma=1.0,
+                             light_power=camera.light_power * 40.0)
+    over = range(int(0.45 * n_frames), int(0.45 * n_frames) + max(3, n_frames // 15))
+    covered = range(int(0.75 * n_frames), int(0.75 * n_frames) + max(3, n_frames // 20))
+    frames = []
+    for k, pose in enumerate(tip_path(scene, n_frames)):
+        used = bright if k in over else camera
+        key = zlib.crc32(repr((scene, used, pose, k)).encode())
+        path = None if cache is None else cache / f"nav_{key:08x}.npz"
+        if path is not None and path.exists():
+            data = np.load(path)
+            image, depth, radiance, field = data["image"], data["depth"], data["radiance"], data["field"]
+            lumen_dir, in_view = data["lumen_dir"], bool(data["in_view"])
+        else:
+            rendering = render_elbow(scene, used, pose, highlights=6, seed=k)
+            image, depth, radiance, field = (rendering.image, rendering.depth, rendering.radiance,
+                                             rendering.field_mask)
+            lumen_dir, in_view = np.array(rendering.lumen_dir), rendering.lumen_xy is not None
+            if path is not None:
+                np.savez_compressed(path, image=image, depth=depth, radiance=radiance, field=field,
+                                    lumen_dir=lumen_dir, in_view=in_view)
+        stretch = "normal" if in_view else "out of view"
+        if k in over:
+            stretch = "over-exposed"
+        if k in covered:
+            # Mucus over the lens: nothing comes back.
+            image = np.zeros_like(image)
+            stretch = "lens covered"
+        frames.append(VideoFrame(image=image, depth=depth, radiance=radiance, field_mask=field,
+                                 lumen_dir=lumen_dir, in_view=in_view, stretch=stretch))
+    return frames, camera.intrinsics
+
+
+def truth_depth(frame: VideoFrame) -> DepthResult:
+    """The renderer's z-depth, normalized like the SFS output; escaped rays are blank."""
+    field = frame.field_mask & (frame.image.reshape((*frame.image.shape[:2], -1)).max(axis=2) > 0)
+    valid = field & np.isfinite(frame.depth)
+    depth = normalize_depth(frame.depth, valid)
+    return DepthResult(depth=depth, brightness=np.clip(frame.radiance, 0.0, 1.0).astype(np.float32),
+                       field_mask=field, valid_mask=valid, highlight_mask=np.zeros(valid.shape, bool),
+                       side_view=side_view(depth), top_view=top_view(depth, n_levels=10), model="truth")
+
+
+def trivial_cue(image: np.ndarray, field_mask: np.ndarray) -> tuple[float, float]:
+    """Centroid of the darkest tenth of the field (normalized coordinates), unsmoothed."""
+    gray = to_gray(image)
+    h, w = gray.shape
+    if not field_mask.any():
+        return math.nan, math.nan
+    threshold = np.quantile(gray[field_mask], 0.1)
+    rows, cols = np.nonzero(field_mask & (gray <= threshold))
+    return float(((cols - (w - 1) / 2) / (w / 2)).mean()), float(((rows - (h - 1) / 2) / (h / 2)).mean())
+
+
+def ray(x: float, y: float, intrinsics: tuple, size: tuple[int, int]) -> np.ndarray:
+    fx, fy, _, _ = intrinsics
+    w, h = size
+    v = np.array([x * w / (2 * fx), y * h / (2 * fy), 1.0])
+    return v / np.linalg.norm(v)
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip(a @ b, -1.0, 1.0))))
+
+
+def second_difference_deg(rays: list[np.ndarray | None]) -> np.ndarray:
+    """``|r_(k+1) - 2 r_k + r_(k-1)|`` in degrees for each triple of consecutive rays that all exist."""
+    triples = zip(rays, rays[1:], rays[2:], strict=False)
+    return np.array([math.degrees(float(np.linalg.norm(c - 2 * b + a))) for a, b, c in triples
+                     if a is not None and b is not None and c is not None])
+
+
+def summarize(name: str, points: np.ndarray, frames: list[VideoFrame], intrinsics: tuple, size: tuple[int, int],
+              commands: list | None) -> None:
+    rays = [None if not np.all(np.isfinite(p)) else ray(p[0], p[1], intrinsics, size) for p in points]
+    errors = np.array([math.nan if r is None else angle_deg(r, f.lumen_dir) for r, f in zip(rays, frames, strict=True)])
+    in_view = np.array([f.stretch == "normal" for f in frames])
+    out_view = np.array([f.stretch == "out of view" for f in frames])
+    jitter = second_difference_deg(rays)
+
+    def stats(values: np.ndarray) -> str:
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            return "    n/a      n/a"
+        return f"{np.median(values):7.1f}  {np.percentile(values, 90):7.1f}"
+
+    no_ray = sum(r is None for r in rays)
+    print(f"{name:22s} {stats(errors[in_view])}   {stats(errors[out_view])}   {stats(jitter)}   {no_ray:5d}")
+    if commands is None:
+        return
+    for stretch in STRETCHES:
+        chosen = [c for c, f in zip(commands, frames, strict=True) if f.stretch == stretch]
+        if not chosen:
+            continue
+        rates = {key: np.mean([getattr(c, key) for c in chosen]) for key in ("valid", "coasting", "advance", "gated",
+                                                                              "confidence")}
+        shares = "  ".join(f"{key} {value:4.2f}" for key, value in rates.items())
+        print(f"    {stretch:14s} n={len(chosen):4d} {shares}")
+
+
+def with_field(result: DepthResult, field_mask: np.ndarray) -> DepthResult:
+    """The SFS result with the renderer's field of view: field pixels the SFS left out are blank."""
+    valid = result.valid_mask & field_mask
+    depth = np.where(valid, result.depth, np.nan).astype(np.float32)
+    return DepthResult(depth=depth, brightness=result.brightness, field_mask=field_mask, valid_mask=valid,
+                       highlight_mask=result.highlight_mask, side_view=side_view(depth),
+                       top_view=result.top_view, model=result.model)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of the rendered video")
+    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered frames (outside the repo)")
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
+
+    start = time.perf_counter()
+    frames, intrinsics = render_video(args.frames, width, height, args.cache)
+    print(f"rendered {len(frames)} frames {width}x{height} in {time.perf_counter() - start:.0f} s; stretches: "
+          + ", ".join(f"{s} {sum(f.stretch == s for f in frames)}" for s in STRETCHES))
+    print("pipeline: in-process DepthEstimator + Navigator (default NavConfig); angles between 3-D rays")
+    print(f"{'steering source':22s} {'in view':>16s}   {'out of view':>16s}   {'jitter (2nd diff)':>16s}   no ray")
+    print(f"{'':22s} {'median      p90':>16s}   {'median      p90':>16s}   {'median      p90':>16s}")
+
+    size = (width, height)
+    nav_ms = []
+    trivial_field = None
+    camera = CameraConfig(hfov_deg=90.0)
+    sources = {"truth depth": (None, False), "sfs paper": ("paper", False),
+               "sfs inverse-sqrt": ("inverse-sqrt", False), "paper, true field": ("paper", True)}
+    for name, (model, true_field) in sources.items():
+        estimator = None if model is None else DepthEstimator(SFSConfig(model=model, camera=camera))
+        navigator = Navigator(NavConfig())
+        commands, fields = [], []
+        for k, frame in enumerate(frames):
+            result = truth_depth(frame) if estimator is None else estimator(frame.image)
+            if true_field:
+                result = with_field(result, frame.field_mask & (to_gray(frame.image) > 0))
+            t0 = time.perf_counter()
+            commands.append(navigator.update(result, frame=k, timestamp_ns=round(k * 1e9 / FPS)))
+            nav_ms.append((time.perf_counter() - t0) * 1e3)
+            fields.append(result.field_mask)
+        if model == "paper" and not true_field:
+            trivial_field = fields
+        summarize(name, np.array([[c.steer_x, c.steer_y] for c in commands]), frames, intrinsics, size, commands)
+        raw = np.array([[c.lumen_x, c.lumen_y] for c in commands])
+        summarize("  (raw, unsmoothed)", raw, frames, intrinsics, size, None)
+    trivial = np.array([trivial_cue(f.image, m) for f, m in zip(frames, trivial_field, strict=True)])
+    summarize("trivial darkest 10%", trivial, frames, intrinsics, size, None)
+    trivial_true = np.array([trivial_cue(f.image, f.field_mask) for f in frames])
+    summarize("  (renderer's field)", trivial_true, frames, intrinsics, size, None)
+    ms = np.array(nav_ms)
+    truth_jitter = second_difference_deg([f.lumen_dir for f in frames])
+    print(f"true lumen direction jitter: median {np.median(truth_jitter):.2f}, "
+          f"p90 {np.percentile(truth_jitter, 90):.2f} deg")
+    quartiles = np.percentile(ms, [25, 75])
+    print(f"Navigator.update: median {np.median(ms):.2f} ms, IQR {quartiles[0]:.2f}..{quartiles[1]:.2f} ms per "
+          f"{width}x{height} frame ({ms.size} calls)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,245 @@
+"""Per-frame navigation features read from the depth map and its two views.
+
+The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
+
+* on the oral section plane, from the **top view** of the 3-D contour map: where the
+  section's centre, the dark deep lumen, lies relative to the image centre.  Here: the
+  centroid of the deepest ``deep_fraction`` of the field, in normalized image coordinates
+  (x right, y down, -1..1 over half width and half height, 0 at the image centre).
+* perpendicular to it, from the **side (left) view**: "the curve's descending slope"
+  (Sec. IV-B) shows which way the oral elbow bends.  Here: the least-squares slope of the
+  per-row median depth against normalized y (``sfs.views.side_view``); positive means
+  deeper toward the bottom of the image, an elbow bending toward +y.
+
+Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
+reached them) are the farthest of all, so they rank as deepest; saturated pixels carry
+no shading and are left out.  The features also say how much of the field supported the
+estimate, how distinct the deep region is, whether the two views agree, and a confidence
+made of these three.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from nav.config import NavConfig
+from nav.errors import NavInputError
+from sfs.views import SideView, side_view
+
+#: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
+#: region, and a strided grid keeps the per-frame cost well under a millisecond.
+_GRID_WIDTH = 160
+#: The lumen centroid is "at the centre" (no direction to agree or disagree with) within this radius.
+_CENTRE_RADIUS = 0.2
+#: Full support score when at least this fraction of the field has a usable depth.
+_FULL_SUPPORT = 0.5
+#: A deep region elongated up to this aspect ratio (as an ellipse) still counts as fully compact.
+_COMPACT_ASPECT = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class LumenFeatures:
+    """What one depth map says about where to steer.
+
+    Attributes
+    ----------
+    lumen_x, lumen_y : float
+        Centroid of the deep region, weighted by depth beyond its threshold (normalized
+        image coordinates); NaN when not valid.
+    slope : float
+        Side-view slope d(depth)/d(y) over rows (normalized depth per normalized image
+        half height); NaN when fewer than three rows have depth.
+    slope_x : float
+        The same over columns, d(depth)/d(x).
+    bend : int
+        Bend direction the side view implies along y: +1 toward +y (down), -1 toward -y
+        (up), 0 when ``|slope| < bend_slope``.
+    support : float
+        Fraction of the field with a usable (valid, unsaturated) depth, 0..1.
+    distinctness : float
+        How clearly the deep region is one compact region, 0..1 (see :func:`lumen_features`).
+    agreement : float
+        Agreement of the side-view slopes with the lumen's direction, 0..1.
+    confidence : float
+        ``support score * distinctness * agreement``, 0..1; 0 when not valid.
+    valid : bool
+        False when the frame has nothing to steer by (blank, saturated, occluded field).
+    """
+
+    lumen_x: float
+    lumen_y: float
+    slope: float
+    slope_x: float
+    bend: int
+    support: float
+    distinctness: float
+    agreement: float
+    confidence: float
+    valid: bool
+
+    @property
+    def lumen(self) -> np.ndarray | None:
+        """``(lumen_x, lumen_y)`` as an array of shape (2,), or None when not valid."""
+        return np.array([self.lumen_x, self.lumen_y]) if self.valid else None
+
+
+def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndarray | None,
+                  brightness: np.ndarray | None) -> None:
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or min(depth.shape) < 2:
+        raise NavInputError(
+            f"depth must be a 2-D array of at least 2x2, got shape {getattr(depth, 'shape', type(depth))}"
+        )
+    if depth.dtype not in (np.float32, np.float64):
+        raise NavInputError(f"depth must be float32 or float64 (NaN = no estimate), got {depth.dtype}")
+    for name, mask in (("valid_mask", valid_mask), ("field_mask", field_mask)):
+        if mask is None and name == "field_mask":
+            continue
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != depth.shape:
+            raise NavInputError(
+                f"{name} must be a bool array of the depth's shape {depth.shape}, got "
+                f"{getattr(mask, 'dtype', type(mask))} {getattr(mask, 'shape', '')}"
+            )
+    if brightness is not None and (not isinstance(brightness, np.ndarray) or brightness.shape != depth.shape):
+        raise NavInputError(
+            f"brightness must be an array of the depth's shape {depth.shape}, got "
+            f"{getattr(brightness, 'shape', type(brightness))}"
+        )
+
+
+def _profile_slope(profile: np.ndarray) -> float:
+    """Least-squares slope of a profile against its normalized coordinate (-1..1)."""
+    n = profile.size
+    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    finite = np.isfinite(profile)
+    if np.count_nonzero(finite) < 3:
+        return math.nan
+    c, p = coord[finite], profile[finite].astype(np.float64)
+    c_centred = c - c.mean()
+    return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+
+
+def _compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
+    """1 for a disc (up to aspect ``_COMPACT_ASPECT``), falling as the region stretches into a band.
+
+    For a uniform ellipse of area A and major-axis variance l, ``A / (4 pi l)`` is its minor
+    over major axis ratio; a band along a wall scores near 0.
+    """
+    if xs.size < 3:
+        return 0.0
+    largest_variance = float(np.linalg.eigvalsh(np.cov(np.stack([xs, ys])))[-1])
+    if largest_variance <= 0.0:
+        return 0.0
+    ratio = xs.size * cell_area / (4.0 * math.pi * largest_variance)
+    return min(1.0, _COMPACT_ASPECT * ratio)
+
+
+def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slope: float) -> float:
+    """(1 + cos) / 2 of the angle between the slope vector and the lumen's direction.
+
+    The side view points where depth increases; the lumen is the deepest place.  A centred
+    lumen, or a flat profile, makes no directional claim, so there is nothing to disagree with.
+    """
+    lx, ly = lumen
+    gx, gy = (0.0 if not math.isfinite(s) else s for s in slopes)
+    lumen_norm, slope_norm = math.hypot(lx, ly), math.hypot(gx, gy)
+    if lumen_norm < _CENTRE_RADIUS or slope_norm < max(bend_slope, 1e-9):
+        return 1.0
+    cosine = (lx * gx + ly * gy) / (lumen_norm * slope_norm)
+    return 0.5 * (1.0 + cosine)
+
+
+def _invalid(slope: float, slope_x: float, bend: int, support: float) -> LumenFeatures:
+    return LumenFeatures(lumen_x=math.nan, lumen_y=math.nan, slope=slope, slope_x=slope_x, bend=bend,
+                         support=support, distinctness=0.0, agreement=0.0, confidence=0.0, valid=False)
+
+
+def lumen_features(
+    depth: np.ndarray,
+    valid_mask: np.ndarray,
+    *,
+    config: NavConfig,
+    field_mask: np.ndarray | None = None,
+    brightness: np.ndarray | None = None,
+    side: SideView | None = None,
+) -> LumenFeatures:
+    """Read the lumen position, the side-view bend and their evidence from one depth map.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), float32 or float64
+        Relative depth normalized to [0, 1] (0 nearest, 1 farthest), NaN where no estimate.
+    valid_mask : ndarray, shape (H, W), bool
+        Pixels with a depth estimate.  Pixels of the field outside it are blank (no light
+        came back) and rank as the deepest.
+    config : NavConfig
+        ``deep_fraction``, ``min_support``, ``saturation_level`` and ``bend_slope`` are used.
+    field_mask : ndarray, shape (H, W), bool, optional
+        The endoscope's field of view; default all True.
+    brightness : ndarray, shape (H, W), float, optional
+        Linear brightness 0..1; pixels at or above ``saturation_level`` are left out.
+    side : SideView, optional
+        The depth's side view if already computed (``DepthResult.side_view``); else it is
+        computed here with :func:`sfs.views.side_view`.
+
+    Returns
+    -------
+    LumenFeatures
+        ``distinctness`` is the product of the dominance of the largest connected deep
+        region (its share of all deep pixels) and its compactness (1 for a disc, near 0 for
+        a band along a wall).  ``confidence`` is ``min(1, support / 0.5) * distinctness *
+        agreement``.
+    """
+    _check_inputs(depth, valid_mask, field_mask, brightness)
+    side = side_view(depth) if side is None else side
+    slope, slope_x = _profile_slope(side.profile_y), _profile_slope(side.profile_x)
+    bend = 0 if not math.isfinite(slope) or abs(slope) < config.bend_slope else int(math.copysign(1, slope))
+
+    h, w = depth.shape
+    stride = max(1, math.ceil(w / _GRID_WIDTH))
+    grid = (slice(None, None, stride), slice(None, None, stride))
+    d = depth[grid]
+    field = np.ones(d.shape, dtype=bool) if field_mask is None else field_mask[grid]
+    usable = valid_mask[grid] & field & np.isfinite(d)
+    if brightness is not None:
+        usable &= brightness[grid] < config.saturation_level
+    blank = field & ~valid_mask[grid]
+    n_field = int(np.count_nonzero(field))
+    support = float(np.count_nonzero(usable)) / n_field if n_field else 0.0
+    if support < config.min_support:
+        return _invalid(slope, slope_x, bend, support)
+
+    n_blank = int(np.count_nonzero(blank))
+    n_deep = max(1, math.ceil(config.deep_fraction * (n_blank + np.count_nonzero(usable))))
+    if n_blank >= n_deep:
+        deep, threshold = blank, 1.0
+    else:
+        usable_depth = d[usable]
+        threshold = np.partition(usable_depth, usable_depth.size - (n_deep - n_blank))[
+            usable_depth.size - (n_deep - n_blank)]
+        deep = blank | (usable & (d >= threshold))
+
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(deep.astype(np.uint8), connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    largest = 1 + int(np.argmax(areas))
+    rows, cols = np.nonzero(labels == largest)
+    # Grid index -> full-resolution pixel -> normalized coordinate about the image centre.
+    xs = (cols * stride - (w - 1) / 2.0) / (w / 2.0)
+    ys = (rows * stride - (h - 1) / 2.0) / (h / 2.0)
+    # Each pixel weighs by how far it lies beyond the threshold (blank ones the most), so the
+    # centroid leans toward the deepest part rather than the rim of the region.
+    excess = np.where(blank[rows, cols], 1.0, d[rows, cols]) - threshold
+    weights = excess + 1e-3
+    lumen_x, lumen_y = float(xs @ weights / weights.sum()), float(ys @ weights / weights.sum())
+
+    dominance = float(areas.max()) / float(areas.sum())
+    # Compactness in pixels, where a round lumen is round (normalized coordinates are not isotropic).
+    distinctness = dominance * _compactness(cols * float(stride), rows * float(stride), float(stride**2))
+    agreement = _agreement((lumen_x, lumen_y), (slope_x, slope), config.bend_slope)
+    confidence = min(1.0, support / _FULL_SUPPORT) * distinctness * agreement
+    return LumenFeatures(lumen_x=lumen_x, lumen_y=lumen_y, slope=slope, slope_x=slope_x, bend=bend,
+                         support=support, distinctness=distinctness, agreement=agreement,
+                         confidence=confidence, valid=True)

@@ -1,0 +1,207 @@
+"""Kalman filter on the steering point: where the lumen sits in the image, and how it moves.
+
+State ``[x, vx, y, vy]`` in normalized image coordinates (x right, y down, -1..1 over half
+width and height) and their rates per second; a constant-velocity model driven by white
+acceleration.  ``F`` and ``Q`` are rebuilt from each frame's ``dt``, taken from the frame
+timestamps (never a clock), with ``Q`` in the exact discretized white-acceleration form
+(``filterpy.common.Q_continuous_white_noise``: ``q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` per axis).
+
+Around filterpy's :class:`~filterpy.kalman.KalmanFilter`:
+
+* ``R`` scales with the measurement's confidence: ``R = (sigma / confidence)^2 I``.
+* A chi-square gate on the normalized innovation squared ``NIS = y^T S^-1 y``,
+  ``S = H P H^T + R``, rejects outliers before they reach the state.  After ``max_gated``
+  consecutive rejections the filter re-initializes on the measurement: the scene really
+  moved (the tip swung to another wall), and a gate that rejects forever would steer on a
+  stale prediction.
+* Frames without a usable measurement only predict (coasting).  When nothing has been
+  accepted for longer than ``reset_gap_s`` the state is forgotten and the next measurement
+  starts afresh.
+* ``KalmanFilter.update`` in filterpy 2.0 uses the Joseph form
+  ``P = (I - KH) P (I - KH)^T + K R K^T`` (``kalman_filter.py``, ``update``), which keeps
+  ``P`` positive semi-definite for any gain; ``P`` is re-symmetrized after each step against
+  round-off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+
+from nav.config import NavConfig
+from nav.errors import NavInputError, NavTimestampError
+
+#: Measurement matrix: the filter observes the lumen position (x, y) of the state [x, vx, y, vy].
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True, slots=True)
+class FilterStep:
+    """What one :meth:`SteeringFilter.step` did.
+
+    Attributes
+    ----------
+    position : ndarray, shape (2,)
+        Filtered lumen position ``(x, y)`` (normalized image coordinates); NaN while the
+        filter has no state (before the first measurement, after a reset).
+    velocity : ndarray, shape (2,)
+        Its rate (normalized units / s); NaN without state.
+    nis : float
+        Normalized innovation squared of the offered measurement; NaN when none was offered
+        or the filter (re-)initialized on it.
+    gated : bool
+        The measurement was rejected by the chi-square gate.
+    coasting : bool
+        The filter only predicted (no usable measurement, or it was gated).
+    reset : bool
+        The filter forgot its state on this step (long gap) or re-initialized on the
+        measurement (gate lock-out broken).
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    nis: float
+    gated: bool
+    coasting: bool
+    reset: bool
+
+
+class SteeringFilter:
+    """Gated, coasting constant-velocity Kalman filter on the lumen position.
+
+    Parameters
+    ----------
+    config : NavConfig
+        ``process_noise``, ``initial_velocity_std``, ``measurement_noise``, ``gate_chi2``,
+        ``max_gated``, ``reset_gap_s`` and ``min_confidence`` are used.
+    """
+
+    def __init__(self, config: NavConfig) -> None:
+        self._config = config
+        self._kf = KalmanFilter(dim_x=4, dim_z=2)
+        self._kf.H = _H.copy()
+        self._initialized = False
+        self._last_ns: int | None = None
+        self._last_accepted_ns: int | None = None
+        self._n_gated = 0
+
+    @property
+    def initialized(self) -> bool:
+        """True while the filter holds a state."""
+        return self._initialized
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """State covariance ``P``, shape (4, 4), order ``[x, vx, y, vy]`` (a copy)."""
+        return self._kf.P.copy()
+
+    def step(self, measurement: np.ndarray | None, *, confidence: float, timestamp_ns: int) -> FilterStep:
+        """Advance to ``timestamp_ns`` and fold in ``measurement`` if it is usable.
+
+        Parameters
+        ----------
+        measurement : ndarray, shape (2,), or None
+            Measured lumen position ``(x, y)``; None when the frame gave none.
+        confidence : float
+            Evidence behind the measurement, in [0, 1]; below ``min_confidence`` the
+            measurement is ignored and the filter coasts.
+        timestamp_ns : int
+            The frame's media timestamp; must increase from call to call.
+
+        Returns
+        -------
+        FilterStep
+        """
+        z = self._check(measurement, confidence, timestamp_ns)
+        cfg = self._config
+        reset = False
+        if self._initialized and (timestamp_ns - self._last_accepted_ns) * 1e-9 > cfg.reset_gap_s:
+            self._initialized = False
+            reset = True
+        dt = None if self._last_ns is None else (timestamp_ns - self._last_ns) * 1e-9
+        self._last_ns = timestamp_ns
+        usable = z is not None and confidence >= cfg.min_confidence
+
+        if not self._initialized:
+            if usable:
+                self._initialize(z, confidence, timestamp_ns)
+            return self._result(nis=math.nan, gated=False, coasting=not usable, reset=reset)
+
+        self._predict(dt)
+        if not usable:
+            return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
+
+        R = self._measurement_covariance(confidence)
+        innovation = z - _H @ self._kf.x[:, 0]
+        S = _H @ self._kf.P @ _H.T + R
+        nis = float(innovation @ np.linalg.solve(S, innovation))
+        if nis > cfg.gate_chi2:
+            self._n_gated += 1
+            if self._n_gated < cfg.max_gated:
+                return self._result(nis=nis, gated=True, coasting=True, reset=reset)
+            # The gate has rejected max_gated measurements in a row: trust the camera.
+            self._initialize(z, confidence, timestamp_ns)
+            return self._result(nis=nis, gated=False, coasting=False, reset=True)
+
+        self._kf.update(z, R=R)
+        self._symmetrize()
+        self._n_gated = 0
+        self._last_accepted_ns = timestamp_ns
+        return self._result(nis=nis, gated=False, coasting=False, reset=reset)
+
+    def _check(self, measurement: np.ndarray | None, confidence: float, timestamp_ns: int) -> np.ndarray | None:
+        if not isinstance(timestamp_ns, int | np.integer):
+            raise NavInputError(f"timestamp_ns must be an integer (ns), got {timestamp_ns!r}")
+        if self._last_ns is not None and timestamp_ns <= self._last_ns:
+            raise NavTimestampError(
+                f"timestamp_ns must increase: got {timestamp_ns} after {self._last_ns}; "
+                "pass each frame's media timestamp, in order"
+            )
+        if not (0.0 <= confidence <= 1.0):
+            raise NavInputError(f"confidence must be in [0, 1], got {confidence!r}")
+        if measurement is None:
+            return None
+        z = np.asarray(measurement, dtype=np.float64)
+        if z.shape != (2,) or not np.all(np.isfinite(z)):
+            raise NavInputError(
+                f"measurement must be two finite numbers (x, y) or None, got {measurement!r}"
+            )
+        return z
+
+    def _measurement_covariance(self, confidence: float) -> np.ndarray:
+        # Less evidence, wider noise; the floor keeps R finite for a zero-confidence call.
+        sigma = self._config.measurement_noise / max(confidence, 1e-3)
+        return np.eye(2) * sigma**2
+
+    def _initialize(self, z: np.ndarray, confidence: float, timestamp_ns: int) -> None:
+        kf = self._kf
+        kf.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
+        position_var = self._measurement_covariance(confidence)[0, 0]
+        velocity_var = self._config.initial_velocity_std**2
+        kf.P = np.diag([position_var, velocity_var, position_var, velocity_var])
+        self._initialized = True
+        self._n_gated = 0
+        self._last_accepted_ns = timestamp_ns
+
+    def _predict(self, dt: float) -> None:
+        F_axis = np.array([[1.0, dt], [0.0, 1.0]])
+        F = np.kron(np.eye(2), F_axis)
+        Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=self._config.process_noise, block_size=2)
+        self._kf.predict(F=F, Q=Q)
+        self._symmetrize()
+
+    def _symmetrize(self) -> None:
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+
+    def _result(self, *, nis: float, gated: bool, coasting: bool, reset: bool) -> FilterStep:
+        if self._initialized:
+            x = self._kf.x[:, 0]
+            position, velocity = np.array([x[0], x[2]]), np.array([x[1], x[3]])
+        else:
+            position = velocity = np.full(2, np.nan)
+        return FilterStep(position=position, velocity=velocity, nis=nis, gated=gated, coasting=coasting,
+                          reset=reset)

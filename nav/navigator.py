@@ -1,0 +1,82 @@
+"""Depth maps and timestamps in, a steering command out.
+
+:class:`Navigator` reads the lumen features of each depth map (:mod:`nav.features`),
+smooths the lumen position with the gated, coasting Kalman filter (:mod:`nav.filter`)
+and turns both into a :class:`~nav.command.NavCommand`.  Its only state is the filter;
+time comes from the frame timestamps passed in, never from a clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from nav.command import NavCommand
+from nav.config import NavConfig
+from nav.errors import NavConfigError, NavInputError
+from nav.features import lumen_features
+from nav.filter import SteeringFilter
+from sfs.views import SideView
+
+
+class DepthLike(Protocol):
+    """What the navigator reads of an :class:`sfs.depth.DepthResult`."""
+
+    depth: np.ndarray
+    brightness: np.ndarray
+    field_mask: np.ndarray
+    valid_mask: np.ndarray
+    side_view: SideView
+
+
+class Navigator:
+    """Turn each frame's depth into a smoothed steering command.
+
+    Parameters
+    ----------
+    config : NavConfig
+    """
+
+    def __init__(self, config: NavConfig) -> None:
+        if not isinstance(config, NavConfig):
+            raise NavConfigError(f"config must be a NavConfig, got {type(config).__name__}")
+        self.config = config
+        self._filter = SteeringFilter(config)
+
+    def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
+        """Read one frame's depth and return its command.
+
+        Parameters
+        ----------
+        depth : DepthResult or alike
+            ``depth`` (H, W) normalized to [0, 1] with NaN where no estimate,
+            ``valid_mask``, ``field_mask`` (bool, (H, W)), ``brightness`` (linear, (H, W))
+            and ``side_view``.
+        frame : int
+            Index of the frame (copied into the command).
+        timestamp_ns : int
+            The frame's media timestamp; must increase from call to call.
+
+        Returns
+        -------
+        NavCommand
+        """
+        if not isinstance(frame, int | np.integer):
+            raise NavInputError(f"frame must be an integer index, got {frame!r}")
+        cfg = self.config
+        features = lumen_features(depth.depth, depth.valid_mask, config=cfg, field_mask=depth.field_mask,
+                                  brightness=depth.brightness, side=depth.side_view)
+        valid = features.valid and features.confidence >= cfg.min_confidence
+        step = self._filter.step(features.lumen if valid else None, confidence=features.confidence,
+                                 timestamp_ns=timestamp_ns)
+        steer_x, steer_y = (float(v) for v in step.position)
+        ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
+        advance = valid and not step.coasting and ahead and features.confidence >= cfg.advance_confidence
+        return NavCommand(
+            frame=int(frame), timestamp_ns=int(timestamp_ns), lumen_x=features.lumen_x, lumen_y=features.lumen_y,
+            slope=features.slope, steer_x=steer_x, steer_y=steer_y, advance=advance,
+            confidence=features.confidence, valid=valid, innovation_nis=step.nis, gated=step.gated,
+            coasting=step.coasting, bend=features.bend, support=features.support,
+        )

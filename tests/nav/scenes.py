@@ -1,0 +1,46 @@
+"""Depth results for navigation tests: analytic deep regions, and rendered oral-elbow truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sfs.depth import DepthResult, normalize_depth
+from sfs.views import side_view, top_view
+
+
+def depth_result(depth: np.ndarray, valid_mask: np.ndarray, *, field_mask: np.ndarray | None = None,
+                 brightness: np.ndarray | None = None) -> DepthResult:
+    """Wrap a normalized depth map as the SFS stage would deliver it."""
+    field = np.ones(depth.shape, dtype=bool) if field_mask is None else field_mask
+    depth = np.where(valid_mask, depth, np.nan).astype(np.float32)
+    light = np.full(depth.shape, 0.5, np.float32) if brightness is None else brightness.astype(np.float32)
+    return DepthResult(depth=depth, brightness=light, field_mask=field, valid_mask=valid_mask.copy(),
+                       highlight_mask=np.zeros(depth.shape, dtype=bool), side_view=side_view(depth),
+                       top_view=top_view(depth, n_levels=10), model="truth")
+
+
+def blob_depth(x0: float, y0: float, *, shape: tuple[int, int] = (120, 160), sigma: float = 0.25) -> np.ndarray:
+    """Normalized depth of a round deep region centred at normalized (x0, y0)."""
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    r2 = (x - (w - 1) / 2 - x0 * w / 2) ** 2 + (y - (h - 1) / 2 - y0 * h / 2) ** 2
+    depth = np.exp(-r2 / (2 * (sigma * h / 2) ** 2))
+    return ((depth - depth.min()) / (depth.max() - depth.min())).astype(np.float32)
+
+
+def blob_result(x0: float, y0: float, **kwargs) -> DepthResult:
+    depth = blob_depth(x0, y0, **kwargs)
+    return depth_result(depth, np.ones(depth.shape, dtype=bool))
+
+
+def truth_result(rendering) -> DepthResult:
+    """The renderer's true z-depth, normalized like the SFS output; escaped rays are blank."""
+    valid = np.isfinite(rendering.depth) & rendering.field_mask
+    depth = normalize_depth(rendering.depth, valid)
+    return depth_result(depth, valid, field_mask=rendering.field_mask,
+                        brightness=np.clip(rendering.radiance, 0.0, 1.0))
+
+
+def blank_result(shape: tuple[int, int] = (120, 160)) -> DepthResult:
+    """A frame where nothing came back (lens covered)."""
+    return depth_result(np.full(shape, np.nan, np.float32), np.zeros(shape, dtype=bool))

@@ -1,0 +1,38 @@
+"""NavConfig: every check rejects its bad value with the value quoted."""
+
+from __future__ import annotations
+
+import pytest
+
+from nav.config import NavConfig
+from nav.errors import NavConfigError
+
+
+def test_defaults_are_valid():
+    NavConfig()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("deep_fraction", 0.0),
+        ("deep_fraction", 1.0),
+        ("min_support", 0.0),
+        ("saturation_level", 1.5),
+        ("bend_slope", -0.1),
+        ("process_noise", 0.0),
+        ("initial_velocity_std", -1.0),
+        ("measurement_noise", 0.0),
+        ("gate_chi2", 0.0),
+        ("max_gated", 0),
+        ("max_gated", 2.5),
+        ("reset_gap_s", 0.0),
+        ("min_confidence", 1.2),
+        ("advance_radius", 0.0),
+        ("advance_confidence", -0.1),
+    ],
+)
+def test_bad_value_is_rejected_and_quoted(field, value):
+    with pytest.raises(NavConfigError, match=field) as info:
+        NavConfig(**{field: value})
+    assert repr(value) in str(info.value)

@@ -1,0 +1,178 @@
+"""lumen_features on analytic depth maps whose deep region is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nav.config import NavConfig
+from nav.errors import NavInputError
+from nav.features import lumen_features
+from sfs.views import side_view
+
+H, W = 120, 160
+CONFIG = NavConfig()
+
+
+def _grid(h: int = H, w: int = W) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized coordinates of pixel centres (x right, y down, -1..1 over half sizes)."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    return (x - (w - 1) / 2) / (w / 2), (y - (h - 1) / 2) / (h / 2)
+
+
+def _blob(x0: float, y0: float, *, sigma: float = 0.25, h: int = H, w: int = W) -> np.ndarray:
+    """Depth of a round deep region at (x0, y0) (round in pixels), normalized to [0, 1]."""
+    x, y = _grid(h, w)
+    r2 = ((x - x0) * w / 2) ** 2 + ((y - y0) * h / 2) ** 2
+    depth = np.exp(-r2 / (2 * (sigma * h / 2) ** 2))
+    return ((depth - depth.min()) / (depth.max() - depth.min())).astype(np.float32)
+
+
+def _all_valid(depth: np.ndarray) -> np.ndarray:
+    return np.ones(depth.shape, dtype=bool)
+
+
+@pytest.mark.parametrize(("x0", "y0"), [(0.0, 0.0), (-0.4, -0.3), (0.5, 0.2), (0.1, 0.5), (-0.3, 0.45)])
+def test_centroid_of_a_known_deep_blob(x0, y0):
+    # The deepest tenth of a round Gaussian blob is a disc centred on it: centroid within 0.02.
+    depth = _blob(x0, y0)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    assert features.valid
+    assert abs(features.lumen_x - x0) < 0.02 and abs(features.lumen_y - y0) < 0.02
+    assert features.distinctness > 0.9
+
+
+def test_blank_hole_in_the_field_is_the_lumen():
+    # Sec. IV-B: where no light came back the SFS stage blanks the pixel; that is the far
+    # lumen.  A blank disc at (0.3, -0.2) inside a near wall (depth increasing toward it,
+    # NaN in the hole) gives a centroid within 0.02 of the disc centre.
+    x, y = _grid()
+    r2 = ((x - 0.3) * W / 2) ** 2 + ((y + 0.2) * H / 2) ** 2
+    hole = r2 < 15.0**2
+    depth = (0.8 * np.exp(-r2 / (2 * 40.0**2))).astype(np.float32)
+    depth[hole] = np.nan
+    features = lumen_features(depth, ~hole, config=CONFIG)
+    assert features.valid
+    assert abs(features.lumen_x - 0.3) < 0.02 and abs(features.lumen_y + 0.2) < 0.02
+    assert features.support == pytest.approx(1.0 - hole.mean(), abs=0.02)
+
+
+def test_field_mask_limits_the_search():
+    # A deeper spot outside the field (the scope's black border) must not be the lumen.
+    depth = _blob(0.2, 0.1)
+    x, y = _grid()
+    field = x**2 + y**2 < 0.9**2
+    depth[~field] = 1.0
+    features = lumen_features(depth, field.copy(), config=CONFIG, field_mask=field)
+    assert abs(features.lumen_x - 0.2) < 0.02 and abs(features.lumen_y - 0.1) < 0.02
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_side_view_slope_gives_the_bend(sign):
+    # Depth rising toward +y (sign 1) or -y (sign -1): the side view's descending slope has
+    # that sign, bend follows it, and the ramp's slope 0.25 is recovered within 0.05.
+    _, y = _grid()
+    depth = (0.5 + 0.25 * sign * y).astype(np.float32)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    assert features.bend == sign
+    assert features.slope == pytest.approx(sign * 0.25, abs=0.05)
+
+
+def test_centred_blob_has_no_bend():
+    depth = _blob(0.0, 0.0)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    assert features.bend == 0 and abs(features.slope) < CONFIG.bend_slope
+
+
+def test_wall_is_less_distinct_than_a_lumen():
+    # Facing a tilted wall the deepest tenth is a band along one edge: low distinctness
+    # (< 0.3), while a lumen blob scores > 0.9.
+    x, _ = _grid()
+    wall = ((x + 1) / 2).astype(np.float32)
+    features = lumen_features(wall, _all_valid(wall), config=CONFIG)
+    assert features.distinctness < 0.3
+    assert features.confidence < 0.3
+
+
+def test_noise_has_no_distinct_deep_region():
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.0, 1.0, (H, W)).astype(np.float32)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    assert features.distinctness < 0.1
+    assert features.confidence < CONFIG.min_confidence
+
+
+def test_side_view_disagreeing_with_the_lumen_lowers_confidence():
+    # A wide deep region tilts the per-row and per-column medians toward it (agreement > 0.9);
+    # the side view of the point-mirrored map points away from the lumen (agreement < 0.2).
+    depth = _blob(0.5, 0.3, sigma=0.6)
+    agreeing = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    flipped = side_view(depth[::-1, ::-1].copy())
+    disagreeing = lumen_features(depth, _all_valid(depth), config=CONFIG, side=flipped)
+    assert agreeing.agreement > 0.9
+    assert disagreeing.agreement < 0.2
+    assert disagreeing.confidence < 0.25 * agreeing.confidence
+
+
+def test_mirrored_depth_mirrors_the_features():
+    depth = _blob(0.35, -0.25)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    mirrored = lumen_features(depth[:, ::-1].copy(), _all_valid(depth), config=CONFIG)
+    assert mirrored.lumen_x == pytest.approx(-features.lumen_x, abs=1e-9)
+    assert mirrored.lumen_y == pytest.approx(features.lumen_y, abs=1e-9)
+    assert mirrored.confidence == pytest.approx(features.confidence, abs=1e-9)
+
+
+def test_large_frame_uses_the_same_geometry():
+    # A 480x640 frame is read on a strided grid; the centroid stays within 0.02.
+    depth = _blob(-0.3, 0.2, h=480, w=640)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    assert abs(features.lumen_x + 0.3) < 0.02 and abs(features.lumen_y - 0.2) < 0.02
+
+
+def test_blank_frame_is_not_valid():
+    depth = np.full((H, W), np.nan, dtype=np.float32)
+    features = lumen_features(depth, np.zeros((H, W), dtype=bool), config=CONFIG)
+    assert not features.valid and features.confidence == 0.0 and features.support == 0.0
+    assert features.lumen is None
+
+
+def test_saturated_frame_is_not_valid():
+    depth = _blob(0.2, 0.2)
+    brightness = np.ones((H, W), dtype=np.float32)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG, brightness=brightness)
+    assert not features.valid and features.support == 0.0
+
+
+def test_empty_field_is_not_valid():
+    depth = _blob(0.2, 0.2)
+    none = np.zeros((H, W), dtype=bool)
+    features = lumen_features(depth, none, config=CONFIG, field_mask=none)
+    assert not features.valid
+
+
+def test_rejects_1d_depth():
+    with pytest.raises(NavInputError, match="2-D"):
+        lumen_features(np.zeros(10, np.float32), np.ones(10, bool), config=CONFIG)
+
+
+def test_rejects_integer_depth():
+    with pytest.raises(NavInputError, match="float32 or float64"):
+        lumen_features(np.zeros((H, W), np.uint8), np.ones((H, W), bool), config=CONFIG)
+
+
+def test_rejects_valid_mask_of_wrong_shape():
+    with pytest.raises(NavInputError, match="valid_mask"):
+        lumen_features(np.zeros((H, W), np.float32), np.ones((H, W + 1), bool), config=CONFIG)
+
+
+def test_rejects_non_bool_field_mask():
+    with pytest.raises(NavInputError, match="field_mask"):
+        lumen_features(np.zeros((H, W), np.float32), np.ones((H, W), bool), config=CONFIG,
+                       field_mask=np.ones((H, W), np.uint8))
+
+
+def test_rejects_brightness_of_wrong_shape():
+    with pytest.raises(NavInputError, match="brightness"):
+        lumen_features(np.zeros((H, W), np.float32), np.ones((H, W), bool), config=CONFIG,
+                       brightness=np.ones((H, 3), np.float32))

@@ -1,0 +1,229 @@
+"""SteeringFilter on synthetic measurement sequences with known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nav.config import NavConfig
+from nav.errors import NavInputError, NavTimestampError
+from nav.filter import SteeringFilter
+
+FPS = 30.0
+FRAME_NS = int(1e9 / FPS)
+
+
+def _assert_covariance_ok(filt: SteeringFilter) -> None:
+    P = filt.covariance
+    assert np.array_equal(P, P.T), "P must stay exactly symmetric"
+    assert np.linalg.eigvalsh(P).min() >= -1e-12, "P must stay positive semi-definite"
+
+
+def _track(filt, times_s, truth, rng, sigma, confidence=1.0):
+    estimates, steps = [], []
+    for t, p in zip(times_s, truth, strict=True):
+        z = p + rng.normal(0.0, sigma, 2)
+        step = filt.step(z, confidence=confidence, timestamp_ns=round(t * 1e9))
+        _assert_covariance_ok(filt)
+        estimates.append(step.position)
+        steps.append(step)
+    return np.array(estimates), steps
+
+
+def test_constant_velocity_target_tracked_without_lag():
+    # A constant-velocity target is inside the model: after convergence the CV filter has no
+    # steady-state lag (|mean error| < 0.01) and averages the noise: the RMS error is below
+    # 0.7 sigma and below the filter's own reported position sigma (which also budgets for
+    # process noise this truth does not have).
+    config = NavConfig(measurement_noise=0.03, process_noise=0.2)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(0)
+    t = np.arange(300) / FPS
+    truth = np.array([-0.4, 0.3]) + t[:, None] * np.array([0.3, -0.2])
+    estimates, steps = _track(filt, t, truth, rng, sigma=config.measurement_noise)
+    error = estimates[60:] - truth[60:]
+    assert np.all(np.abs(error.mean(axis=0)) < 0.01)
+    rms = np.sqrt((error**2).mean())
+    assert rms < 0.7 * config.measurement_noise
+    assert rms < np.sqrt(filt.covariance[0, 0])
+    assert not any(s.gated for s in steps[60:])
+
+
+def test_filter_is_consistent_on_its_own_model():
+    # Truth drawn from the filter's own model (white acceleration of the configured spectral
+    # density, measurement noise sigma): the NIS is chi-square with 2 dof, mean 2 (bound
+    # 1.7..2.3 over 1000 steps), and the reported position variance matches the actual
+    # squared error (ratio 0.75..1.33).
+    config = NavConfig(measurement_noise=0.03, process_noise=1.0)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(4)
+    dt = 1.0 / FPS
+    n = 1060
+    accel = rng.normal(0.0, np.sqrt(config.process_noise / dt), (n, 2))
+    velocity = np.cumsum(accel * dt, axis=0)
+    truth = np.cumsum(velocity * dt, axis=0)
+    t = np.arange(n) * dt
+    estimates, steps = _track(filt, t, truth, rng, sigma=config.measurement_noise)
+    nis = np.array([s.nis for s in steps[60:]])
+    assert 1.7 < nis.mean() < 2.3
+    squared_error = ((estimates[60:] - truth[60:]) ** 2).mean()
+    reported = filt.covariance[[0, 2], [0, 2]].mean()
+    assert 0.75 < squared_error / reported < 1.33
+
+
+def test_variable_dt_and_dropped_frames_keep_tracking():
+    # Frame times jitter by +-30 % and 30 % of frames never arrive: with F and Q built from
+    # each dt the filter still tracks a constant-velocity target within 0.8 sigma RMS.
+    config = NavConfig(measurement_noise=0.03, process_noise=0.2)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(1)
+    t = np.arange(400) / FPS + rng.uniform(-0.3, 0.3, 400) / FPS
+    t = t[rng.uniform(size=400) > 0.3]
+    truth = np.array([0.5, -0.5]) + t[:, None] * np.array([-0.25, 0.25])
+    estimates, _ = _track(filt, t, truth, rng, sigma=config.measurement_noise)
+    error = estimates[40:] - truth[40:]
+    assert np.sqrt((error**2).mean()) < 0.8 * config.measurement_noise
+
+
+def test_longer_dt_predicts_with_more_uncertainty():
+    # Q and F come from dt: the predicted position variance after a 0.2 s gap exceeds the
+    # one after 0.033 s from the same posterior.
+    variances = []
+    for gap_ns in (FRAME_NS, 6 * FRAME_NS):
+        filt = SteeringFilter(NavConfig())
+        filt.step(np.array([0.1, 0.1]), confidence=1.0, timestamp_ns=0)
+        filt.step(np.array([0.1, 0.1]), confidence=1.0, timestamp_ns=FRAME_NS)
+        filt.step(None, confidence=0.0, timestamp_ns=FRAME_NS + gap_ns)
+        variances.append(filt.covariance[0, 0])
+    assert variances[1] > variances[0]
+
+
+def test_single_outlier_is_gated_and_does_not_move_the_state():
+    config = NavConfig(measurement_noise=0.02)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(2)
+    truth = np.array([0.2, -0.1])
+    for k in range(60):
+        filt.step(truth + rng.normal(0, 0.02, 2), confidence=1.0, timestamp_ns=k * FRAME_NS)
+    step = filt.step(truth + np.array([0.8, 0.6]), confidence=1.0, timestamp_ns=60 * FRAME_NS)
+    assert step.gated and step.coasting
+    assert step.nis > config.gate_chi2
+    assert np.linalg.norm(step.position - truth) < 0.02
+    after = filt.step(truth, confidence=1.0, timestamp_ns=61 * FRAME_NS)
+    assert not after.gated
+
+
+def test_gate_cannot_lock_out_forever():
+    # The lumen really jumps (the tip swung): after max_gated rejections the filter
+    # re-initializes on the measurement and follows the new position.
+    config = NavConfig(measurement_noise=0.02, max_gated=4)
+    filt = SteeringFilter(config)
+    for k in range(60):
+        filt.step(np.array([-0.5, 0.0]), confidence=1.0, timestamp_ns=k * FRAME_NS)
+    new_position = np.array([0.5, 0.4])
+    steps = [filt.step(new_position, confidence=1.0, timestamp_ns=(60 + k) * FRAME_NS) for k in range(8)]
+    assert [s.gated for s in steps[: config.max_gated - 1]] == [True] * (config.max_gated - 1)
+    reacquired = steps[config.max_gated - 1]
+    assert reacquired.reset and not reacquired.gated
+    assert np.allclose(reacquired.position, new_position)
+    assert not any(s.gated for s in steps[config.max_gated :])
+    _assert_covariance_ok(filt)
+
+
+def test_missing_measurements_coast_then_recover():
+    # 10 frames without measurement: predict-only along the estimated velocity (error within
+    # 3 reported sigma after 0.33 s of coasting), the position variance grows every frame, and the
+    # first measurement afterwards is accepted, not gated.
+    config = NavConfig(measurement_noise=0.02, process_noise=0.2)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(3)
+    velocity = np.array([0.2, 0.1])
+    for k in range(90):
+        filt.step(np.array([-0.3, -0.2]) + k / FPS * velocity + rng.normal(0, 0.02, 2), confidence=1.0,
+                  timestamp_ns=k * FRAME_NS)
+    variances = []
+    for k in range(90, 100):
+        step = filt.step(None, confidence=0.0, timestamp_ns=k * FRAME_NS)
+        assert step.coasting and not step.gated and np.isnan(step.nis)
+        variances.append(filt.covariance[0, 0])
+        _assert_covariance_ok(filt)
+    truth = np.array([-0.3, -0.2]) + 99 / FPS * velocity
+    sigma = np.sqrt(filt.covariance[[0, 2], [0, 2]])
+    assert np.all(np.abs(step.position - truth) < 3 * sigma)
+    assert np.linalg.norm(step.position - truth) < 0.1
+    assert np.all(np.diff(variances) > 0)
+    recovered = filt.step(truth + velocity / FPS, confidence=1.0, timestamp_ns=100 * FRAME_NS)
+    assert not recovered.coasting and not recovered.gated
+
+
+def test_low_confidence_measurement_is_ignored():
+    config = NavConfig(min_confidence=0.3)
+    filt = SteeringFilter(config)
+    filt.step(np.array([0.0, 0.0]), confidence=1.0, timestamp_ns=0)
+    step = filt.step(np.array([0.5, 0.5]), confidence=0.29, timestamp_ns=FRAME_NS)
+    assert step.coasting and np.isnan(step.nis)
+    assert np.allclose(step.position, 0.0)
+
+
+def test_lower_confidence_moves_the_state_less():
+    # R = (sigma / confidence)^2: the same innovation pulls a half-confidence update less.
+    moves = []
+    for confidence in (1.0, 0.5):
+        filt = SteeringFilter(NavConfig())
+        filt.step(np.array([0.0, 0.0]), confidence=1.0, timestamp_ns=0)
+        step = filt.step(np.array([0.05, 0.0]), confidence=confidence, timestamp_ns=FRAME_NS)
+        moves.append(step.position[0])
+    assert 0.0 < moves[1] < moves[0]
+
+
+def test_no_state_before_first_measurement():
+    filt = SteeringFilter(NavConfig())
+    step = filt.step(None, confidence=0.0, timestamp_ns=0)
+    assert not filt.initialized and np.all(np.isnan(step.position)) and step.coasting
+
+
+def test_long_gap_resets_on_the_next_measurement():
+    config = NavConfig(reset_gap_s=0.5)
+    filt = SteeringFilter(config)
+    for k in range(30):
+        filt.step(np.array([-0.5, -0.5]), confidence=1.0, timestamp_ns=k * FRAME_NS)
+    step = filt.step(np.array([0.6, 0.6]), confidence=1.0, timestamp_ns=29 * FRAME_NS + int(0.6e9))
+    assert step.reset and not step.gated
+    assert np.allclose(step.position, [0.6, 0.6])
+
+
+def test_long_coast_forgets_the_state():
+    config = NavConfig(reset_gap_s=0.5)
+    filt = SteeringFilter(config)
+    filt.step(np.array([0.2, 0.2]), confidence=1.0, timestamp_ns=0)
+    steps = [filt.step(None, confidence=0.0, timestamp_ns=k * FRAME_NS) for k in range(1, 20)]
+    assert not filt.initialized
+    assert sum(s.reset for s in steps) == 1
+    assert np.all(np.isnan(steps[-1].position))
+
+
+def test_rejects_non_increasing_timestamp():
+    filt = SteeringFilter(NavConfig())
+    filt.step(None, confidence=0.0, timestamp_ns=100)
+    with pytest.raises(NavTimestampError, match="must increase"):
+        filt.step(None, confidence=0.0, timestamp_ns=100)
+
+
+def test_rejects_float_timestamp():
+    with pytest.raises(NavInputError, match="integer"):
+        SteeringFilter(NavConfig()).step(None, confidence=0.0, timestamp_ns=1.5)
+
+
+def test_rejects_measurement_of_wrong_shape():
+    with pytest.raises(NavInputError, match="two finite numbers"):
+        SteeringFilter(NavConfig()).step(np.zeros(3), confidence=1.0, timestamp_ns=0)
+
+
+def test_rejects_nan_measurement():
+    with pytest.raises(NavInputError, match="two finite numbers"):
+        SteeringFilter(NavConfig()).step(np.array([np.nan, 0.0]), confidence=1.0, timestamp_ns=0)
+
+
+def test_rejects_confidence_out_of_range():
+    with pytest.raises(NavInputError, match="confidence"):
+        SteeringFilter(NavConfig()).step(np.zeros(2), confidence=1.5, timestamp_ns=0)
