@@ -1,0 +1,109 @@
+"""What a run prints on the terminal: warnings, a progress line and a summary.
+
+Everything goes to one text stream (stderr in the CLI).  On a terminal the progress is
+one line rewritten in place a few times a second; otherwise (a log file, a pipe) a
+plain line is printed for the first frame and then every :data:`PIPE_INTERVAL_S`
+seconds, so logs stay readable.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any, TextIO
+
+from stream.stats import RunStats
+
+#: Seconds between progress updates on a terminal and in a pipe or file.
+TTY_INTERVAL_S = 0.25
+PIPE_INTERVAL_S = 5.0
+
+_CLEAR_LINE = "\r\x1b[K"
+
+
+def _ms(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f} ms"
+
+
+def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str]) -> str:
+    """The end-of-run summary, a few lines.
+
+    Parameters
+    ----------
+    stats : dict
+        The ``--stats-json`` report (:meth:`stream.stats.RunStats.to_json_dict`).
+    stop_reason : str
+        Why the run stopped (:attr:`stream.pipeline.RunResult.stop_reason`).
+    source : str
+        The ``--source`` given.
+    outputs : sequence of str
+        Files written, in the order to list them.
+    """
+    why = {"end": "end of stream", "max_frames": "--max-frames reached"}.get(stop_reason, stop_reason)
+    latency = stats["latency_ms"]
+    lines = [
+        f"oralstream: {stats['frames']} frames from {source} ({why})",
+        f"  throughput  {stats['fps']:.1f} fps, {stats['dropped']} dropped",
+        f"  latency     p50 {_ms(latency['p50'])}  p95 {_ms(latency['p95'])}  p99 {_ms(latency['p99'])}  "
+        f"max {_ms(latency['max'])}",
+    ]
+    for name, stage in stats["stages_ms"].items():
+        lines.append(f"  stage {name:<5} p50 {_ms(stage['p50'])}  p95 {_ms(stage['p95'])}  max {_ms(stage['max'])}")
+    if outputs:
+        lines.append(f"  wrote       {', '.join(outputs)}")
+    return "\n".join(lines)
+
+
+class Console:
+    """Warnings, progress and the summary on one stream.
+
+    Parameters
+    ----------
+    stream : text stream
+        Where to write (the CLI passes ``sys.stderr``).
+    quiet : bool
+        No progress and no summary; warnings still show.
+    """
+
+    def __init__(self, stream: TextIO, *, quiet: bool = False) -> None:
+        self._stream = stream
+        self._quiet = quiet
+        self._tty = stream.isatty()
+        self._interval_s = TTY_INTERVAL_S if self._tty else PIPE_INTERVAL_S
+        self._last_update = -float("inf")
+        self._line_shown = False
+
+    def end_line(self) -> None:
+        """Finish the progress line on a terminal, so the next output starts on its own line."""
+        if self._line_shown:
+            self._stream.write("\n")
+            self._line_shown = False
+
+    def warn(self, message: str) -> None:
+        """Print one warning line (above the progress line on a terminal)."""
+        if self._line_shown:
+            self._stream.write(_CLEAR_LINE)
+            self._line_shown = False
+        self._stream.write(f"oralstream: warning: {message}\n")
+        self._stream.flush()
+
+    def progress(self, stats: RunStats) -> None:
+        """Show frames, rate and drops, at most every ``interval`` seconds (and for the first frame)."""
+        now = time.monotonic()
+        if self._quiet or (stats.frames > 1 and now - self._last_update < self._interval_s):
+            return
+        self._last_update = now
+        line = f"oralstream: {stats.frames} frames  {stats.fps:5.1f} fps  {stats.dropped} dropped"
+        if self._tty:
+            self._stream.write(f"{_CLEAR_LINE}{line}")
+            self._line_shown = True
+        else:
+            self._stream.write(f"{line}\n")
+        self._stream.flush()
+
+    def summary(self, stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str]) -> None:
+        """End the progress line and print :func:`format_summary` (unless quiet)."""
+        self.end_line()
+        if not self._quiet:
+            self._stream.write(format_summary(stats, stop_reason=stop_reason, source=source, outputs=outputs) + "\n")
+        self._stream.flush()

@@ -1,0 +1,42 @@
+"""The SFS stage: relative depth for every frame.
+
+A thin wrapper of :class:`sfs.depth.DepthEstimator` that adds temporal reuse: the
+previous frame's :class:`~sfs.depth.DepthResult` is passed as ``prior``, so models that
+refine an initial guess start from the last answer.  The prior is dropped when the
+image size changes (a camera reopened at another resolution).
+"""
+
+from __future__ import annotations
+
+from sfs.config import SFSConfig
+from sfs.depth import DepthEstimator, DepthResult
+from stream.frame import Frame
+
+
+class SFSStage:
+    """Adds ``depth`` to each frame (stage name ``"sfs"``).
+
+    Parameters
+    ----------
+    config : SFSConfig
+        Passed to :class:`~sfs.depth.DepthEstimator`, which validates it.
+    """
+
+    name = "sfs"
+
+    def __init__(self, config: SFSConfig) -> None:
+        self._estimator = DepthEstimator(config)
+        self._previous: DepthResult | None = None
+
+    def process(self, frame: Frame) -> Frame:
+        """Return ``frame.with_(depth=...)``, using the previous frame's depth as prior."""
+        prior = self._previous
+        if prior is not None and prior.depth.shape != frame.image.shape[:2]:
+            prior = None
+        result = self._estimator(frame.image, prior=prior)
+        self._previous = result
+        return frame.with_(depth=result)
+
+    def close(self) -> None:
+        """Forget the prior; the estimator holds no resources."""
+        self._previous = None

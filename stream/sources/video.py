@@ -1,0 +1,115 @@
+"""Video files (mp4, avi, mkv, mov, ...) decoded by OpenCV.
+
+Timestamps come from the container: ``CAP_PROP_POS_MSEC`` read after each frame is
+decoded.  Some containers report 0 or jump backwards (streams without presentation
+times, broken muxers); such a value is replaced by the previous timestamp plus one
+frame period (``1 / fps``), so timestamps always increase and a file with no usable
+times at all gets exactly ``index / fps``.  ``fps`` comes from ``CAP_PROP_FPS``; when
+the container gives none, ``SourceConfig.fps`` or 30 is used, with a warning.
+
+A truncated file delivers the frames before the cut and then ends normally.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+
+from stream.config import SourceConfig
+from stream.errors import NoFramesError, SourceError
+from stream.frame import Frame
+from stream.sources.images import DEFAULT_IMAGE_FPS
+
+
+class VideoFileSource:
+    """Frames of a video file, in decoding order.
+
+    The file is opened and its first frame decoded in the constructor, so a file that
+    is empty, not a video, or holds no decodable frame fails before the pipeline starts.
+
+    Parameters
+    ----------
+    path : Path
+        An existing file.
+    uri : str
+        What the user passed to ``--source``.
+    config : SourceConfig
+        ``fps`` is the fallback rate when the container has none.
+    log : callable
+        Receives one-line warnings.
+
+    Raises
+    ------
+    SourceError
+        The file is empty or OpenCV cannot open it as a video.
+    NoFramesError
+        The file opened but not a single frame decoded.
+    """
+
+    live = False
+
+    def __init__(self, path: Path, *, uri: str, config: SourceConfig, log: Callable[[str], None]) -> None:
+        self.uri = uri
+        if path.stat().st_size == 0:
+            raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
+        self._capture = cv2.VideoCapture(str(path))
+        if not self._capture.isOpened():
+            raise SourceError(f"video file {uri!r} cannot be opened as a video (not a video, corrupt, or a codec "
+                              "this OpenCV build lacks); check it with ffprobe, or convert it with "
+                              "'ffmpeg -i IN -c:v mjpeg OUT.avi'")
+        container_fps = self._capture.get(cv2.CAP_PROP_FPS)
+        if math.isfinite(container_fps) and 0.0 < container_fps <= 1000.0:
+            self.fps = float(container_fps)
+        else:
+            self.fps = config.fps or DEFAULT_IMAGE_FPS
+            log(f"video file {uri!r} reports no valid frame rate ({container_fps!r}); assuming {self.fps:g} fps")
+        self._period_ns = 1e9 / self.fps
+        self._index = 0
+        self._last_timestamp_ns: int | None = None
+        self._pending = self._next()
+        if self._pending is None:
+            self._capture.release()
+            raise NoFramesError(f"video file {uri!r} opened but no frame could be decoded from it; "
+                                "the file is truncated before its first frame or uses an unsupported codec")
+
+    def _timestamp_ns(self) -> int:
+        container_ns = self._capture.get(cv2.CAP_PROP_POS_MSEC) * 1e6
+        previous = self._last_timestamp_ns
+        if previous is None:
+            valid = math.isfinite(container_ns) and container_ns >= 0.0
+            fallback = 0
+        else:
+            valid = math.isfinite(container_ns) and container_ns > previous
+            fallback = round(previous + self._period_ns)
+        return round(container_ns) if valid else fallback
+
+    def _next(self) -> Frame | None:
+        ok, image = self._capture.read()
+        if not ok or image is None or image.size == 0:
+            return None
+        timestamp_ns = self._timestamp_ns()
+        frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,
+                      capture_ns=time.monotonic_ns())
+        self._index += 1
+        self._last_timestamp_ns = timestamp_ns
+        return frame
+
+    def read(self) -> Frame | None:
+        """Return the next decoded frame, or ``None`` at the end of the file (or at a cut)."""
+        if self._pending is not None:
+            frame, self._pending = self._pending, None
+            return frame
+        if self._capture is None:
+            return None
+        return self._next()
+
+    def close(self) -> None:
+        """Release the decoder; later reads return ``None``."""
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+        self._pending = None

@@ -1,0 +1,145 @@
+"""Run statistics: frames, drops, throughput, latency and per-stage time percentiles.
+
+Memory stays bounded on runs of any length: each series (latency, each stage's time)
+keeps a fixed-size uniform reservoir sample (Vitter's algorithm R) of
+:data:`RESERVOIR_SIZE` values.  Up to that many frames the percentiles are exact;
+beyond it they are those of a uniform random sample of the whole run (the seed is
+fixed, so a run's numbers are reproducible).  Maxima are tracked exactly.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from stream.errors import ConfigError
+
+#: Values kept per series; percentiles are exact for runs up to this many frames.
+RESERVOIR_SIZE = 4096
+
+
+class Reservoir:
+    """A uniform random sample of a stream of values, of fixed size, plus the exact max.
+
+    Parameters
+    ----------
+    size : int
+        Values kept.
+    seed : int
+        Seed of the replacement choices.
+    """
+
+    def __init__(self, size: int = RESERVOIR_SIZE, *, seed: int = 0) -> None:
+        if size < 1:
+            raise ConfigError(f"reservoir size must be >= 1, got {size!r}")
+        self._size = size
+        self._values: list[float] = []
+        self._seen = 0
+        self._random = random.Random(seed)
+        self.max = float("nan")
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    @property
+    def seen(self) -> int:
+        """How many values were added in total."""
+        return self._seen
+
+    def add(self, value: float) -> None:
+        """Offer one value to the sample."""
+        self._seen += 1
+        if not value <= self.max:
+            self.max = float(value)
+        if len(self._values) < self._size:
+            self._values.append(float(value))
+            return
+        slot = self._random.randrange(self._seen)
+        if slot < self._size:
+            self._values[slot] = float(value)
+
+    def percentiles(self, qs: tuple[float, ...]) -> list[float]:
+        """Percentiles ``qs`` (0..100, linear interpolation) of the sample; NaN when empty."""
+        if not self._values:
+            return [float("nan")] * len(qs)
+        return [float(v) for v in np.percentile(np.asarray(self._values), qs)]
+
+
+class RunStats:
+    """Accumulates what the ``--stats-json`` report needs, frame by frame.
+
+    Times are given in integer nanoseconds and reported in milliseconds.  ``fps`` is
+    frames processed divided by the processing wall time: from the start of the first
+    frame's processing to the end of the last one's.
+    """
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.dropped = 0
+        self._latency = Reservoir()
+        self._stages: dict[str, Reservoir] = {}
+        self._first_start_ns: int | None = None
+        self._last_end_ns: int | None = None
+
+    def add_frame(self, *, start_ns: int, end_ns: int, latency_ns: int, timings_ns: Mapping[str, int]) -> None:
+        """Record one processed frame.
+
+        Parameters
+        ----------
+        start_ns, end_ns : int
+            Monotonic times when the loop began and finished the frame.
+        latency_ns : int
+            Capture (or release, for files) to result after the last stage.
+        timings_ns : mapping of str to int
+            Wall time of each stage on this frame (``Frame.timings_ns``).
+        """
+        if self._first_start_ns is None:
+            self._first_start_ns = start_ns
+        self._last_end_ns = end_ns
+        self.frames += 1
+        self._latency.add(latency_ns / 1e6)
+        for name, duration_ns in timings_ns.items():
+            self._stages.setdefault(name, Reservoir()).add(duration_ns / 1e6)
+
+    @property
+    def wall_s(self) -> float:
+        """Processing wall time so far, in seconds (0 before the first frame)."""
+        if self._first_start_ns is None or self._last_end_ns is None:
+            return 0.0
+        return (self._last_end_ns - self._first_start_ns) / 1e9
+
+    @property
+    def fps(self) -> float:
+        """Frames processed per second of processing wall time (0 until measurable)."""
+        wall = self.wall_s
+        return self.frames / wall if wall > 0.0 else 0.0
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The ``--stats-json`` report.
+
+        Returns
+        -------
+        dict
+            ``{"frames", "dropped", "fps", "latency_ms": {"p50", "p95", "p99", "max"},
+            "stages_ms": {stage: {"p50", "p95", "max"}}}``; statistics of an empty series
+            are ``None`` (JSON has no NaN).
+        """
+        def finite(value: float) -> float | None:
+            return value if np.isfinite(value) else None
+
+        p50, p95, p99 = self._latency.percentiles((50.0, 95.0, 99.0))
+        stages = {}
+        for name, series in self._stages.items():
+            s50, s95 = series.percentiles((50.0, 95.0))
+            stages[name] = {"p50": finite(s50), "p95": finite(s95), "max": finite(series.max)}
+        return {
+            "frames": self.frames,
+            "dropped": self.dropped,
+            "fps": self.fps,
+            "latency_ms": {"p50": finite(p50), "p95": finite(p95), "p99": finite(p99),
+                           "max": finite(self._latency.max)},
+            "stages_ms": stages,
+        }

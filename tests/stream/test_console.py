@@ -1,0 +1,60 @@
+"""Terminal output: a rewritten progress line on a TTY, sparse plain lines in a pipe, and the summary."""
+
+from __future__ import annotations
+
+import io
+
+from stream.console import Console, format_summary
+from stream.stats import RunStats
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def stats_after(frames: int) -> RunStats:
+    stats = RunStats()
+    for k in range(frames):
+        stats.add_frame(start_ns=k * 1_000_000, end_ns=(k + 1) * 1_000_000, latency_ns=2_000_000,
+                        timings_ns={"sfs": 1_000_000})
+    return stats
+
+
+def test_pipe_gets_the_first_frame_then_rate_limited_lines() -> None:
+    out = io.StringIO()
+    console = Console(out)
+    for frames in range(1, 50):
+        console.progress(stats_after(frames))
+    lines = out.getvalue().splitlines()
+    # 49 updates within far less than the pipe interval: only the first one is printed.
+    assert len(lines) == 1 and lines[0].startswith("oralstream: 1 frames")
+    assert "\r" not in out.getvalue()
+
+
+def test_terminal_line_is_rewritten_and_warnings_start_on_a_clean_line() -> None:
+    out = Terminal()
+    console = Console(out)
+    console.progress(stats_after(1))
+    console.warn("camera stalled")
+    console.end_line()
+    text = out.getvalue()
+    assert text.startswith("\r\x1b[K") and "\r\x1b[Koralstream: warning: camera stalled\n" in text
+
+
+def test_quiet_prints_warnings_only() -> None:
+    out = io.StringIO()
+    console = Console(out, quiet=True)
+    console.progress(stats_after(3))
+    console.warn("w")
+    console.summary(stats_after(3).to_json_dict(), stop_reason="end", source="clip.avi", outputs=[])
+    assert out.getvalue() == "oralstream: warning: w\n"
+
+
+def test_summary_states_the_figures() -> None:
+    report = stats_after(10).to_json_dict()
+    text = format_summary(report, stop_reason="SIGINT", source="clip.avi", outputs=["run.mcap"])
+    assert "10 frames from clip.avi (SIGINT)" in text
+    assert "1000.0 fps, 0 dropped" in text  # 10 frames in 10 ms
+    assert "p50 2.0 ms" in text and "stage sfs" in text and "run.mcap" in text
+    assert len(text.splitlines()) <= 24  # one screen

@@ -1,0 +1,243 @@
+"""The pipeline loop: pacing, the drop policy, statistics, shutdown on signals and on errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from sfs.errors import SFSConfigError
+from stream import pipeline
+from stream.config import AppConfig, PipelineConfig, SinkConfig
+from stream.errors import SinkError, SourceError
+from stream.frame import Frame
+from stream.pipeline import run_pipeline
+
+
+def config(**pipeline) -> AppConfig:
+    return AppConfig(pipeline=PipelineConfig(**pipeline))
+
+
+class ListSource:
+    """A file-like source of ``n`` tiny frames at ``fps``; can fail at a given read."""
+
+    live = False
+
+    def __init__(self, n: int, *, fps: float = 100.0, fail_at: int | None = None) -> None:
+        self.uri, self.fps = "list", fps
+        self._n, self._fail_at, self._next = n, fail_at, 0
+        self.closed = False
+        self.reads = 0
+
+    def read(self) -> Frame | None:
+        self.reads += 1
+        k = self._next
+        if k == self._fail_at:
+            raise SourceError(f"read {k} failed")
+        if k >= self._n:
+            return None
+        self._next += 1
+        return Frame(index=k, timestamp_ns=round(k * 1e9 / self.fps), image=np.full((8, 8), k % 256, np.uint8),
+                     source=self.uri)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class SteppedLiveSource:
+    """A live camera that delivers a frame only when allowed, so drops happen deterministically."""
+
+    live = True
+
+    def __init__(self) -> None:
+        self.uri, self.fps = "fake-camera", 30.0
+        self._allowed = threading.Semaphore(1)
+        self._reads_started = 0
+        self._started = threading.Condition()
+        self._closed = threading.Event()
+        self.closed = False
+
+    def allow(self, frames: int) -> None:
+        """Let ``frames`` more frames through and wait until each was handed to the pipeline."""
+        with self._started:
+            # The reader is blocked in read number `started`; it loops read -> hand over -> read, so
+            # once read number started + frames begins, the frames allowed here were all handed over.
+            target = self._reads_started + frames
+        self._allowed.release(frames)
+        with self._started:
+            assert self._started.wait_for(lambda: self._reads_started >= target, timeout=5.0)
+
+    def read(self) -> Frame | None:
+        with self._started:
+            k = self._reads_started
+            self._reads_started += 1
+            self._started.notify_all()
+        while not self._allowed.acquire(timeout=0.05):
+            if self._closed.is_set():
+                return None
+        return Frame(index=k, timestamp_ns=k * 33_000_000, image=np.zeros((8, 8), np.uint8), source=self.uri,
+                     capture_ns=time.monotonic_ns())
+
+    def close(self) -> None:
+        self.closed = True
+        self._closed.set()
+
+
+class Stage:
+    """Records what it saw; sleeps ``delay_s``; runs ``action(frame)`` if given."""
+
+    def __init__(self, name: str = "work", *, delay_s: float = 0.0, action=None) -> None:
+        self.name, self._delay_s, self._action = name, delay_s, action
+        self.seen: list[int] = []
+        self.closed = False
+
+    def process(self, frame: Frame) -> Frame:
+        self.seen.append(frame.index)
+        if self._delay_s:
+            time.sleep(self._delay_s)
+        if self._action is not None:
+            self._action(frame)
+        return frame
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class Sink:
+    name = "record"
+
+    def __init__(self) -> None:
+        self.frames: list[Frame] = []
+        self.closed = False
+
+    def write(self, frame: Frame) -> None:
+        self.frames.append(frame)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_asap_file_never_drops_even_behind_a_slow_stage() -> None:
+    sink = Sink()
+    result = run_pipeline(config(pace="asap", queue_size=2), source=ListSource(20), stages=[Stage(delay_s=0.005)],
+                          sinks=[sink])
+    assert result.stop_reason == "end" and result.exit_code == 0
+    assert [f.index for f in sink.frames] == list(range(20))
+    assert result.stats["frames"] == 20 and result.stats["dropped"] == 0
+
+
+def test_realtime_file_plays_at_its_own_rate(make_clip) -> None:
+    path = make_clip(frames=10, fps=20.0)  # 9 frame periods: 0.45 s from first to last frame
+    sink = Sink()
+    started = time.monotonic()
+    result = run_pipeline(config(pace="realtime"), source=str(path), stages=[], sinks=[sink])
+    elapsed = time.monotonic() - started
+    assert result.stats["frames"] == 10
+    assert elapsed >= 0.8 * 0.45
+    # Each frame was released no earlier than its media time after the first.
+    release = [f.capture_ns for f in sink.frames]
+    media = [f.timestamp_ns for f in sink.frames]
+    assert all(r - release[0] >= m - media[0] for r, m in zip(release, media, strict=True))
+
+
+def test_live_source_behind_a_slow_stage_keeps_only_the_newest_frame() -> None:
+    source = SteppedLiveSource()
+    # While frame k is processed the camera delivers three more: the loop must take the last of them.
+    stage = Stage(action=lambda frame: source.allow(3))
+    sink = Sink()
+    result = run_pipeline(config(max_frames=4, queue_size=4), source=source, stages=[stage], sinks=[sink])
+    assert stage.seen == [0, 3, 6, 9]
+    assert result.stats["dropped"] == 4 * 2 and result.stop_reason == "max_frames"
+    assert source.closed and sink.closed
+
+
+def test_stats_report_is_complete_and_consistent() -> None:
+    stages = [Stage("slow", delay_s=0.01), Stage("fast")]
+    result = run_pipeline(config(pace="asap"), source=ListSource(15), stages=stages, sinks=[Sink()])
+    stats = result.stats
+    assert set(stats) == {"frames", "dropped", "fps", "latency_ms", "stages_ms"}
+    assert set(stats["latency_ms"]) == {"p50", "p95", "p99", "max"}
+    assert set(stats["stages_ms"]) == {"slow", "fast"}
+    assert stats["frames"] == 15 and stats["dropped"] == 0
+    latency = stats["latency_ms"]
+    assert latency["p50"] <= latency["p95"] <= latency["p99"] <= latency["max"]
+    slow = stats["stages_ms"]["slow"]
+    assert 10.0 <= slow["p50"] <= slow["p95"] <= slow["max"]  # sleep(0.01) lasts at least 10 ms
+    # Each frame's latency contains its stage times, so every order statistic does too.
+    assert latency["p50"] >= slow["p50"] and latency["max"] >= slow["max"]
+    # Every frame took at least 10 ms of processing wall time.
+    assert 0.0 < stats["fps"] <= 100.0
+
+
+def test_max_frames_stops_early_and_closes_everything() -> None:
+    source, stage, sink = ListSource(50), Stage(), Sink()
+    result = run_pipeline(config(pace="asap", max_frames=7), source=source, stages=[stage], sinks=[sink])
+    assert result.stop_reason == "max_frames" and len(sink.frames) == 7
+    assert source.closed and stage.closed and sink.closed
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_finishes_the_frame_in_flight_then_stops(signum: int, code: int) -> None:
+    def send_at_third(frame: Frame) -> None:
+        if frame.index == 2:
+            os.kill(os.getpid(), signum)
+
+    source, stage, sink = ListSource(100), Stage(action=send_at_third), Sink()
+    previous = signal.getsignal(signum)
+    result = run_pipeline(config(pace="asap"), source=source, stages=[stage], sinks=[sink])
+    assert result.stop_reason == signal.Signals(signum).name and result.exit_code == code
+    assert [f.index for f in sink.frames] == [0, 1, 2]  # the frame in flight reached the sinks
+    assert source.closed and stage.closed and sink.closed
+    assert signal.getsignal(signum) is previous  # handlers restored
+
+
+def test_a_second_sigint_interrupts_at_once_and_still_closes_the_sinks() -> None:
+    def send_twice(frame: Frame) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    source, sink = ListSource(100), Sink()
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(config(pace="asap"), source=source, stages=[Stage(action=send_twice)], sinks=[sink])
+    assert sink.closed and source.closed
+
+
+def test_a_failing_stage_propagates_after_closing_everything() -> None:
+    def fail(frame: Frame) -> None:
+        if frame.index == 3:
+            raise SinkError("disk full")
+
+    source, sink = ListSource(10), Sink()
+    with pytest.raises(SinkError, match="disk full"):
+        run_pipeline(config(pace="asap"), source=source, stages=[Stage(action=fail)], sinks=[sink])
+    assert len(sink.frames) == 3 and sink.closed and source.closed
+
+
+def test_a_source_error_mid_stream_reaches_the_caller() -> None:
+    source, sink = ListSource(10, fail_at=4), Sink()
+    with pytest.raises(SourceError, match="read 4 failed"):
+        run_pipeline(config(pace="asap"), source=source, stages=[], sinks=[sink])
+    assert [f.index for f in sink.frames] == [0, 1, 2, 3] and sink.closed and source.closed
+
+
+def test_a_bad_sink_path_fails_before_the_first_frame(tmp_path) -> None:
+    source, stage = ListSource(10), Stage()
+    bad = AppConfig(sinks=SinkConfig(mcap=str(tmp_path / "missing" / "run.mcap"), headless=True))
+    with pytest.raises(SinkError, match="does not exist"):
+        run_pipeline(bad, source=source, stages=[stage])
+    assert stage.seen == [] and source.closed and stage.closed
+
+
+def test_a_bad_stage_setting_fails_before_the_source_is_read(monkeypatch) -> None:
+    def reject(config: AppConfig) -> list:
+        raise SFSConfigError("model 'magic' is not available")
+
+    monkeypatch.setattr(pipeline, "default_stages", reject)
+    source = ListSource(10)
+    with pytest.raises(SFSConfigError, match="magic"):
+        run_pipeline(AppConfig(), source=source, sinks=[])
+    assert source.reads == 0 and source.closed  # never read, still closed
