@@ -1,0 +1,188 @@
+"""Regenerate recordings/ from scratch: short rendered clips, their truth, and their goldens.
+
+Run from the repository root::
+
+    python scripts/make_recordings.py            # render, write, re-bless goldens
+    python scripts/make_recordings.py --out DIR  # somewhere else (e.g. to compare)
+
+Each clip is rendered by the project's physical renderer (:mod:`sfs.render`: the
+paper's oral elbow seen from a scope tip with a point light) and written as
+
+* ``<clip>.mcap``: the input frames, lossless (PNG on ``/camera/image``, through the
+  ``oralstream record`` sink), which is what ``oralstream regress`` replays;
+* ``<clip>.avi``: the same frames as MJPG, for ``oralstream --source <clip>.avi``;
+* ``<clip>.truth.jsonl``: per-frame ground truth from the renderer (tip pose, true
+  lumen position, true depth statistics in mm, blank and highlight flags);
+* ``<clip>.golden.jsonl``: the pipeline's figures on the ``.mcap`` with the default
+  configuration (:mod:`stream.regress`), i.e. this script re-blesses the goldens.
+
+Everything is seeded: the same code and library versions give the same files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+# The project need not be installed: import it from the repository this script lives in.
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from sfs.render import ElbowScene, EndoscopeCamera, Rendering, TipPose, elbow_path, render_elbow  # noqa: E402
+from stream.frame import Frame  # noqa: E402
+from stream.record import RawRecordingSink  # noqa: E402
+from stream.regress import bless, regress_config  # noqa: E402
+
+TRUTH_FORMAT = "oralstream-truth/1"
+FPS = 30.0
+WIDTH, HEIGHT = 320, 240
+#: The scope's light is covered (lens against the tongue): a tiny fraction of the exposure.
+BLANK_LIGHT_FRACTION = 1e-4
+
+
+@dataclass(frozen=True, slots=True)
+class Clip:
+    """One recording: a tip path through a scene, and what the renderer adds on top.
+
+    Attributes
+    ----------
+    name : str
+        File stem in recordings/.
+    frames : int
+        Number of frames (at :data:`FPS`).
+    start_mm, end_mm : float
+        Arc length of the tip along the centreline at the first and last frame.
+    sway_mm, swing_deg : float
+        Lateral sway and tip swing of the path (see ``sfs.render.elbow_path``).
+    highlights, teeth : int
+        Saliva spots per frame and teeth patches.
+    saturate : bool
+        Saliva spots saturate the sensor.
+    blank : tuple of 2 ints
+        Frames ``[first, last)`` rendered with the light covered.
+    color : bool
+        BGR frames (else gray: a third of the PNG size).
+    seed : int
+        Seed of the path, the noise and the spots.
+    """
+
+    name: str
+    frames: int
+    start_mm: float
+    end_mm: float
+    sway_mm: float = 0.0
+    swing_deg: float = 0.0
+    highlights: int = 0
+    teeth: int = 0
+    saturate: bool = False
+    blank: tuple[int, int] = (0, 0)
+    color: bool = False
+    seed: int = 0
+
+
+SCENE = ElbowScene(albedo_variation=0.15, albedo_seed=3)
+CLIPS = (
+    # Through the mouth toward the bend, teeth in view at first.
+    Clip("oral_elbow_approach", frames=40, start_mm=2.0, end_mm=30.0, sway_mm=0.8, swing_deg=4.0, teeth=6,
+         color=True, seed=1),
+    # Through the bend: the lumen swings down and away.
+    Clip("oral_elbow_pass", frames=40, start_mm=30.0, end_mm=85.0, sway_mm=1.5, swing_deg=8.0, seed=2),
+    # Wet mucosa with saturated saliva spots, and the light covered for 10 frames.
+    Clip("oral_elbow_saliva_blank", frames=40, start_mm=15.0, end_mm=45.0, sway_mm=1.0, swing_deg=5.0,
+         highlights=5, saturate=True, blank=(15, 25), seed=3),
+)
+
+
+def _timestamp_ns(index: int) -> int:
+    return round(index * 1e9 / FPS)
+
+
+def _rounded(value: float | None, digits: int = 6) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return float(f"{value:.{digits}g}")
+
+
+def _truth(index: int, pose: TipPose, rendering: Rendering, *, blank: bool) -> dict:
+    depth = rendering.depth[np.isfinite(rendering.depth)].astype(np.float64)
+    stats = {"nan_fraction": 1.0 - depth.size / rendering.depth.size}
+    if depth.size:
+        p05, p50, p95 = np.percentile(depth, (5, 50, 95))
+        stats.update(min=depth.min(), p05=p05, p50=p50, p95=p95, max=depth.max(), mean=depth.mean())
+    lumen = rendering.lumen_xy
+    return {
+        "index": index,
+        "timestamp_ns": _timestamp_ns(index),
+        "pose": {"s_mm": _rounded(pose.s_mm), "offset_mm": [_rounded(v) for v in pose.offset_mm],
+                 "yaw_deg": _rounded(pose.yaw_deg), "pitch_deg": _rounded(pose.pitch_deg)},
+        "blank": blank,
+        # Renderer round-off leaves ~1e-17 where the lumen is exactly centred: write 0.
+        "lumen_x": None if lumen is None else _rounded(round(lumen[0], 9)),
+        "lumen_y": None if lumen is None else _rounded(round(lumen[1], 9)),
+        "depth_mm": {key: _rounded(float(value)) for key, value in stats.items()},
+        "highlight_fraction": _rounded(float(rendering.highlight_mask.mean())),
+    }
+
+
+def make_clip(clip: Clip, out: Path) -> None:
+    """Render ``clip`` and write its .mcap, .avi and truth into ``out``."""
+    camera = EndoscopeCamera(width=WIDTH, height=HEIGHT, color=clip.color)
+    blank_camera = dataclasses.replace(camera, light_power=camera.light_power * BLANK_LIGHT_FRACTION)
+    poses = elbow_path(SCENE, clip.frames, start_mm=clip.start_mm, end_mm=clip.end_mm, sway_mm=clip.sway_mm,
+                       swing_deg=clip.swing_deg, seed=clip.seed)
+    recording = RawRecordingSink(out / f"{clip.name}.mcap")
+    video = cv2.VideoWriter(str(out / f"{clip.name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (WIDTH, HEIGHT),
+                            clip.color)
+    header = {"format": TRUTH_FORMAT, "clip": clip.name, "fps": FPS, "frames": clip.frames,
+              "scene": dataclasses.asdict(SCENE), "camera": dataclasses.asdict(camera),
+              "clip_settings": dataclasses.asdict(clip),
+              "notes": "depth_mm is the renderer's z-depth in mm; lumen_x/y are normalized image coordinates "
+                       "(x right, y down, -1..1), null when the lumen is out of view"}
+    lines = [json.dumps(header, sort_keys=True)]
+    try:
+        for index, pose in enumerate(poses):
+            blank = clip.blank[0] <= index < clip.blank[1]
+            rendering = render_elbow(SCENE, blank_camera if blank else camera, pose, highlights=clip.highlights,
+                                     teeth=clip.teeth, saturate=clip.saturate, seed=clip.seed * 1000 + index)
+            recording.write(Frame(index=index, timestamp_ns=_timestamp_ns(index), image=rendering.image,
+                                  source=clip.name))
+            video.write(rendering.image)
+            lines.append(json.dumps(_truth(index, pose, rendering, blank=blank)))
+            print(f"\r{clip.name}: frame {index + 1}/{clip.frames}", end="", file=sys.stderr, flush=True)
+    finally:
+        recording.close()
+        video.release()
+    print(file=sys.stderr)
+    (out / f"{clip.name}.truth.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=REPO / "recordings", help="folder to write (default: recordings/)")
+    parser.add_argument("--clips", nargs="*", default=None, help="only these clip names (default: all)")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    chosen = [c for c in CLIPS if args.clips is None or c.name in args.clips]
+    unknown = sorted(set(args.clips or ()) - {c.name for c in CLIPS})
+    if unknown:
+        parser.error(f"unknown clip {unknown[0]!r}; known: {', '.join(c.name for c in CLIPS)}")
+    config = regress_config()
+    for clip in chosen:
+        make_clip(clip, args.out)
+        golden = bless(args.out / f"{clip.name}.mcap", config)
+        print(f"{clip.name}: wrote .mcap, .avi, .truth.jsonl; blessed {golden.name}")
+    total = sum(p.stat().st_size for p in args.out.iterdir() if p.is_file())
+    print(f"{args.out}: {total / 2**20:.2f} MiB in total")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""``oralstream record``: store a source's raw input frames losslessly, for bit-exact replay.
+
+A session recorded from a live endoscope (or any source) becomes an MCAP file holding
+only ``/camera/image``: each frame as a PNG ``foxglove.CompressedImage`` (lossless,
+uint16 gray kept as is), with ``log_time = publish_time = frame.timestamp_ns``.
+Replaying it with ``--source rec.mcap`` gives the pipeline the very same pixels and
+timestamps, so a run on the recording reproduces the run on the live input.
+
+Recording is a pipeline run with no processing stages and one sink: the pipeline
+loop already owns capture, drops (a live camera keeps the newest frame when the disk
+or the encoder falls behind, and every drop is counted), ``--max-frames`` and
+SIGINT/SIGTERM, on which the sink is closed and the file finalized.  The sink encodes
+on the loop's thread, so a file source is recorded without a single drop.  Topics,
+encodings and chunking (one chunk per second of media time, so a crash loses at most
+that) are the MCAP sink's: :class:`stream.sinks.mcap_sink.FrameWriter` and
+:func:`stream.mcap_schema.encode_image`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from stream.config import AppConfig, load_config
+from stream.errors import ConfigError, SinkError
+from stream.frame import Frame
+from stream.mcap_schema import TOPIC_IMAGE, encode_image
+from stream.pipeline import RunResult, run_pipeline
+from stream.sinks.mcap_sink import FrameWriter
+from stream.sources import open_source
+
+
+class RawRecordingSink:
+    """Sink ``"record"``: each frame's input image as a PNG on ``/camera/image``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file to create (truncated if it exists).
+
+    Raises
+    ------
+    SinkError
+        ``path`` is a directory, its folder is missing, or it cannot be created.
+    """
+
+    name = "record"
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise SinkError(f"--out {str(self.path)!r} is a directory; pass a file name such as rec.mcap")
+        try:
+            self._file = self.path.open("wb")
+        except OSError as exc:
+            raise SinkError(f"cannot create {str(self.path)!r} ({exc.strerror}); pass --out a path in an existing, "
+                            "writable folder") from None
+        self._writer: FrameWriter | None = FrameWriter(self._file)
+        self.frames = 0
+
+    def write(self, frame: Frame) -> None:
+        """Encode and write ``frame.image`` at ``frame.timestamp_ns``."""
+        if self._writer is None:
+            raise SinkError(f"recording {str(self.path)!r} is already closed; no frame can be added")
+        message = encode_image(frame.image, timestamp_ns=frame.timestamp_ns, image_format="png")
+        try:
+            self._writer.write_messages(frame.timestamp_ns, {TOPIC_IMAGE: message}, sequence=frame.index)
+        except OSError as exc:
+            raise SinkError(f"writing {str(self.path)!r} failed ({exc}); the chunks already on disk can be "
+                            f"rescued with `oralstream recover {self.path} --out fixed.mcap`") from None
+        self.frames += 1
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file; idempotent."""
+        if self._writer is None:
+            return
+        writer, self._writer = self._writer, None
+        try:
+            writer.finish()
+        finally:
+            self._file.close()
+
+
+def record(source: str, out: str | Path, config: AppConfig, *,
+           log: Callable[[str], None] = lambda line: print(line, file=sys.stderr)) -> RunResult:
+    """Record the raw frames of ``source`` into ``out``.
+
+    Parameters
+    ----------
+    source : str
+        Anything ``--source`` accepts (camera, video, images, another recording).
+    out : str or Path
+        The ``.mcap`` file to write; must not be ``source`` itself.
+    config : AppConfig
+        ``source`` (capture format) and ``pipeline.max_frames`` are used; files are
+        read as fast as possible.
+    log : callable
+        Receives one-line warnings.
+
+    Returns
+    -------
+    RunResult
+        ``stats["frames"]`` frames were written; ``stop_reason`` tells why it stopped.
+    """
+    out_path = Path(out)
+    if out_path.exists() and Path(source).exists() and out_path.resolve() == Path(source).resolve():
+        raise ConfigError(f"--out {str(out_path)!r} is the source itself; write the recording to another file")
+    run_config = dataclasses.replace(config, pipeline=dataclasses.replace(config.pipeline, pace="asap"))
+    # The source first: a source that fails to open leaves no empty recording behind.
+    opened = open_source(source, run_config.source, log=log)
+    try:
+        sink = RawRecordingSink(out_path)
+    except SinkError:
+        opened.close()
+        raise
+    return run_pipeline(run_config, source=opened, stages=[], sinks=[sink], log=log)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``oralstream record``."""
+    parser = subparsers.add_parser(
+        "record", help="store a source's raw frames losslessly in an MCAP file for bit-exact replay",
+        description="Record the input frames of --source (PNG in foxglove.CompressedImage on /camera/image, with "
+                    "their timestamps) so that `oralstream --source OUT.mcap` replays the same pixels. "
+                    "Ctrl-C stops and finalizes the file.")
+    parser.add_argument("--source", required=True, help="camera (v4l2:N, /dev/videoN), video, image folder or .mcap")
+    parser.add_argument("--out", required=True, help="the .mcap file to write")
+    parser.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    parser.add_argument("--width", type=int, default=None, help="requested camera width")
+    parser.add_argument("--height", type=int, default=None, help="requested camera height")
+    parser.add_argument("--fps", type=float, default=None, help="requested camera frame rate")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record, print a one-line summary, and exit 0 (130 / 143 when stopped by a signal)."""
+    source = {key: value for key, value in (("width", args.width), ("height", args.height), ("fps", args.fps))
+              if value is not None}
+    config = load_config(overrides={"source": source, "pipeline": {"max_frames": args.max_frames}})
+    result = record(args.source, args.out, config)
+    print(f"recorded {result.stats['frames']} frames ({result.stats['dropped']} dropped) from {args.source} to "
+          f"{args.out} ({result.stop_reason})")
+    return result.exit_code
