@@ -41,7 +41,8 @@ class PreprocessConfig:
         Odd side, in pixels, of the window whose median and median absolute deviation
         define a saliva highlight outlier.
     highlight_k : float
-        A pixel brighter than ``median + highlight_k * MAD`` of its window is an outlier
+        A pixel brighter than ``median + highlight_k * 1.4826 * MAD`` of its window (three
+        scaled MADs, the MATLAB ``isoutlier`` convention) is an outlier
         (the paper uses 3).
     """
 
@@ -117,6 +118,9 @@ class SFSConfig:
         Gradient-field integrator for the paper model, one of :data:`INTEGRATORS`.
     n_levels : int
         Number of contour levels of the 3-D contour map's top view.
+    max_slant_deg : float
+        The paper model's largest surface slant phi (eq. 3), in degrees: ``E / Emax`` is
+        clamped so ``tan(phi)`` stays finite where the image is nearly black.
     work_size : tuple of 2 ints or None
         ``(width, height)`` to run SFS at; the depth is resized back to the input size.
     preprocess, camera :
@@ -126,6 +130,7 @@ class SFSConfig:
     model: str = "paper"
     integrator: str = "dct"
     n_levels: int = 10
+    max_slant_deg: float = 80.0
     work_size: tuple[int, int] | None = None
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -136,6 +141,7 @@ class SFSConfig:
                  f"integrator must be one of {', '.join(INTEGRATORS)}; got {self.integrator!r}")
         _require(isinstance(self.n_levels, int) and 2 <= self.n_levels <= 64,
                  f"n_levels must be an integer in [2, 64], got {self.n_levels!r}")
+        _require(0.0 < self.max_slant_deg < 90.0, f"max_slant_deg must be in (0, 90), got {self.max_slant_deg!r}")
         if self.work_size is not None:
             _require(len(self.work_size) == 2 and all(isinstance(v, int) and v >= 16 for v in self.work_size),
                      f"work_size must be two integers WIDTH,HEIGHT >= 16, got {self.work_size!r}")

@@ -1,0 +1,127 @@
+"""The two views of the 3-D contour map ``z(x, y)`` (Sec. IV, Figs. 1-5 (c) and (d)).
+
+* The **left (side) view** looks along the x axis: for each image row the depth profile
+  (its median over the row) and the envelope (min and max) of the surface.  The paper
+  reads the bend of the "oral elbow" from it: "the curve's descending slope is
+  calculated from the side view".  The same seen along the y axis, one value per
+  column, lets navigation read a bend in either image axis.
+* The **top view** is the contour map itself: each pixel's depth level.  The paper
+  reads the oral cross-section and the endoscope's position on it from it.
+
+Both are NaN-safe (pixels without estimate are NaN in the depth) and vectorized.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sfs.errors import ImageFormatError
+
+
+@dataclass(frozen=True, slots=True)
+class SideView:
+    """Depth profiles of the contour map seen from the side.
+
+    Attributes
+    ----------
+    profile_y, lower_y, upper_y : ndarray, shape (H,), float32
+        Median, minimum and maximum depth of each image row (the paper's left view);
+        NaN for a row without estimate.
+    profile_x, lower_x, upper_x : ndarray, shape (W,), float32
+        The same for each image column (the view along y).
+    """
+
+    profile_y: np.ndarray
+    lower_y: np.ndarray
+    upper_y: np.ndarray
+    profile_x: np.ndarray
+    lower_x: np.ndarray
+    upper_x: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class TopView:
+    """The contour map seen from above.
+
+    Attributes
+    ----------
+    levels : ndarray, shape (H, W), int16
+        Contour level of each pixel, ``0`` (nearest) to ``n_levels - 1`` (deepest);
+        -1 where there is no estimate.
+    n_levels : int
+    """
+
+    levels: np.ndarray
+    n_levels: int
+
+
+def _check_depth(depth: np.ndarray) -> None:
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.size == 0:
+        raise ImageFormatError(f"depth must be a non-empty 2-D array, got {getattr(depth, 'shape', type(depth))}")
+    if depth.dtype not in (np.float32, np.float64):
+        raise ImageFormatError(f"depth must be float32 or float64 (NaN = no estimate), got {depth.dtype}")
+
+
+def _profiles(depth: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Median, min and max along ``axis`` ignoring NaN (NaN where all are NaN)."""
+    lines = depth if axis == 1 else np.ascontiguousarray(depth.T)
+    # NaN sorts last in numpy, so each line's valid values come first, in order.
+    ordered = np.sort(lines, axis=1)
+    count = np.count_nonzero(~np.isnan(lines), axis=1)
+    index = np.arange(lines.shape[0])
+    # Index 0 for an all-NaN line; its result is replaced by NaN below.
+    median = 0.5 * (ordered[index, np.maximum((count - 1) // 2, 0)] + ordered[index, count // 2])
+    median[count == 0] = np.nan
+    with np.errstate(invalid="ignore"):
+        # fmin / fmax skip NaN and return NaN only for an all-NaN line, which is wanted.
+        lower = np.fmin.reduce(lines, axis=1)
+        upper = np.fmax.reduce(lines, axis=1)
+    return median.astype(np.float32), lower.astype(np.float32), upper.astype(np.float32)
+
+
+def side_view(depth: np.ndarray) -> SideView:
+    """Left view (per row) and bottom view (per column) of the contour map.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), float
+        Depth, NaN where there is no estimate.
+
+    Returns
+    -------
+    SideView
+    """
+    _check_depth(depth)
+    profile_y, lower_y, upper_y = _profiles(depth, axis=1)
+    profile_x, lower_x, upper_x = _profiles(depth, axis=0)
+    return SideView(profile_y=profile_y, lower_y=lower_y, upper_y=upper_y,
+                    profile_x=profile_x, lower_x=lower_x, upper_x=upper_x)
+
+
+def top_view(depth: np.ndarray, *, n_levels: int) -> TopView:
+    """Top view: quantize a depth normalized to [0, 1] into ``n_levels`` contour levels.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), float
+        Normalized depth in [0, 1], NaN where there is no estimate.
+    n_levels : int
+        Number of levels (>= 2); level ``k`` holds depths in ``[k, k + 1) / n_levels``,
+        the last level also holds 1.0.
+
+    Returns
+    -------
+    TopView
+    """
+    _check_depth(depth)
+    if not isinstance(n_levels, int) or n_levels < 2:
+        raise ImageFormatError(f"n_levels must be an integer >= 2, got {n_levels!r}")
+    invalid = np.isnan(depth)
+    scaled = np.clip(depth * np.float32(n_levels), 0, n_levels - 1)
+    with np.errstate(invalid="ignore"):
+        # NaN casts to an arbitrary integer; those pixels are overwritten just below.
+        levels = scaled.astype(np.int16)
+    levels[invalid] = -1
+    return TopView(levels=levels, n_levels=n_levels)

@@ -1,0 +1,162 @@
+"""``oralstream depth``: one image in, its relative depth map out (and the paper's figure).
+
+::
+
+    oralstream depth IMAGE --out DEPTH.npy [--model NAME] [--integrator dct|dft]
+                     [--hfov DEG | --intrinsics FX,FY,CX,CY] [--gamma G] [--figure FIG.png]
+
+The depth is written as a float32 ``.npy`` of the image's size, normalized to [0, 1]
+(0 nearest, 1 deepest), NaN where there is no estimate.  Every problem with the inputs
+or outputs is one line on stderr, ``oralstream depth: error: <file>: <problem>; <fix>``,
+and exit code 2.  Until ``stream.cli`` wires it in, run it as
+``python -m stream.depth_cli IMAGE --out DEPTH.npy``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sfs.config import INTEGRATORS, MODELS, CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator
+from sfs.errors import SFSError
+from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundError, StreamError
+
+PROG = "oralstream depth"
+#: Exit code for a usage or input/output problem (argparse's convention).
+EXIT_USAGE = 2
+
+
+def _intrinsics(text: str) -> tuple[float, float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected four numbers FX,FY,CX,CY in pixels, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("image", help="the image (png, jpg, bmp, tif; 8- or 16-bit, gray or colour)")
+    parser.add_argument("--out", required=True, help="where to write the depth map (float32 .npy)")
+    parser.add_argument("--model", choices=MODELS, default="paper", help="shading model (default: paper)")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default="dct",
+                        help="gradient integrator of the paper model (default: dct)")
+    camera = parser.add_mutually_exclusive_group()
+    camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
+                        help="horizontal field of view in degrees (default: 90)")
+    camera.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
+                        help="pinhole intrinsics in pixels of the image")
+    parser.add_argument("--gamma", type=float, default=1.0,
+                        help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")
+    parser.add_argument("--figure", default=None, metavar="FIG.png",
+                        help="also write the paper's combined figure: image, 3-D contour map, left and top views")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``oralstream depth``; the command runs with :func:`run`."""
+    parser = subparsers.add_parser(
+        "depth", help="estimate the relative depth of one image",
+        description="Estimate the relative depth of one endoscope image by shape from shading and write it as a "
+                    "float32 .npy (0 nearest, 1 deepest, NaN without estimate).")
+    _add_arguments(parser)
+    return parser
+
+
+def read_image(path: str) -> np.ndarray:
+    """Read an image file as cv2 delivers it (8- or 16-bit, gray, BGR or BGRA).
+
+    Raises
+    ------
+    SourceNotFoundError
+        When ``path`` does not exist.
+    SourceError
+        When it is a directory or not a decodable image.
+    """
+    file = Path(path)
+    if not file.exists():
+        raise SourceNotFoundError(f"{path}: no such file; check the path")
+    if file.is_dir():
+        raise SourceError(f"{path}: is a directory; pass one image file")
+    try:
+        data = np.fromfile(file, dtype=np.uint8)
+    except OSError as error:
+        raise SourceError(f"{path}: cannot be read ({error.strerror}); check its permissions") from error
+    # imdecode, unlike imread, neither warns on stderr nor trips over non-ASCII paths.
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise SourceError(f"{path}: not a readable image; pass a png, jpg, bmp or tif file")
+    return image
+
+
+def _check_output(path: str, flag: str) -> Path:
+    file = Path(path)
+    if file.is_dir():
+        raise SinkError(f"{path}: {flag} is a directory; give a file name such as {file / 'depth.npy'}")
+    if not file.parent.is_dir():
+        raise SinkError(f"{path}: folder {file.parent} does not exist; create it first")
+    return file
+
+
+def _config(args: argparse.Namespace) -> SFSConfig:
+    try:
+        camera = CameraConfig(hfov_deg=90.0 if args.hfov is None else args.hfov, intrinsics=args.intrinsics,
+                              gamma=args.gamma)
+        return SFSConfig(model=args.model, integrator=args.integrator, camera=camera)
+    except SFSError as error:
+        raise ConfigError(f"{args.image}: {error}; fix --hfov, --intrinsics or --gamma") from error
+
+
+def _depth(args: argparse.Namespace) -> None:
+    out = _check_output(args.out, "--out")
+    figure = None if args.figure is None else _check_output(args.figure, "--figure")
+    config = _config(args)
+    image = read_image(args.image)
+    try:
+        result = DepthEstimator(config)(image)
+    except SFSError as error:
+        raise SourceError(f"{args.image}: {error}") from error
+    try:
+        with out.open("wb") as stream:
+            np.save(stream, result.depth.astype(np.float32, copy=False))
+    except OSError as error:
+        raise SinkError(f"{args.out}: cannot be written ({error.strerror}); choose a writable path") from error
+    if figure is not None:
+        # matplotlib is imported only for --figure: it costs ~0.5 s to load.
+        from stream.figure import write_depth_figure
+
+        try:
+            write_depth_figure(figure, image, result, title=Path(args.image).name)
+        except OSError as error:
+            raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") from error
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``oralstream depth`` with parsed arguments; return the exit code.
+
+    0 on success; 2 with one line ``oralstream depth: error: ...`` on stderr for a
+    missing or unreadable image, an unwritable output or a bad setting.
+    """
+    try:
+        _depth(args)
+    except (StreamError, SFSError) as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Stand-alone entry point: ``python -m stream.depth_cli IMAGE --out DEPTH.npy ...``."""
+    parser = argparse.ArgumentParser(prog=PROG, description="Estimate the relative depth of one endoscope image.")
+    _add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""The depth contract (sfs.depth): every model, the working size, the prior, bad inputs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import MODELS, DepthEstimator, DepthResult, estimate_depth, normalize_depth
+from sfs.errors import ImageFormatError, SFSConfigError
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from tests.sfs.scenes import fitted_pearson
+
+CAMERA = EndoscopeCamera(width=160, height=120)
+
+
+@pytest.fixture(scope="module")
+def elbow():
+    """An endoscope frame inside the oral elbow (circular field stop, dark lumen ahead)."""
+    return render_elbow(ElbowScene(), CAMERA, TipPose(s_mm=5.0), seed=1)
+
+
+def _config(model: str, **changes) -> SFSConfig:
+    return SFSConfig(model=model, camera=CameraConfig(intrinsics=CAMERA.intrinsics), **changes)
+
+
+def _check_contract(result: DepthResult, shape: tuple[int, int], model: str) -> None:
+    assert result.model == model
+    assert result.depth.dtype == np.float32 and result.depth.shape == shape
+    assert result.brightness.dtype == np.float32 and result.brightness.shape == shape
+    for mask in (result.field_mask, result.valid_mask, result.highlight_mask):
+        assert mask.dtype == bool and mask.shape == shape
+    finite = result.depth[result.valid_mask]
+    assert np.isfinite(finite).all() and finite.min() >= 0.0 and finite.max() <= 1.0
+    assert np.array_equal(result.valid_mask, ~np.isnan(result.depth))
+    assert not (result.valid_mask & ~result.field_mask).any()
+    assert result.side_view.profile_y.shape == (shape[0],) and result.side_view.profile_x.shape == (shape[1],)
+    assert result.top_view.levels.shape == shape
+    assert np.array_equal(result.top_view.levels < 0, ~result.valid_mask)
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_contract_for_each_model(elbow, model):
+    result = DepthEstimator(_config(model))(elbow.image)
+    _check_contract(result, elbow.image.shape[:2], model)
+    # NaN outside the field stop; both ends of the range used.
+    assert np.isnan(result.depth[~elbow.field_mask]).all()
+    assert np.nanmin(result.depth) == 0.0 and np.nanmax(result.depth) == 1.0
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_depth_follows_the_rendered_truth(elbow, model):
+    result = DepthEstimator(_config(model))(elbow.image)
+    mask = result.valid_mask & np.isfinite(elbow.depth)
+    # Measured on this frame: paper r = 0.90, inverse-sqrt r = 0.94.  Bound 0.8: the
+    # deep end must be the lumen, and the walls must deepen toward it.
+    assert fitted_pearson(result.depth, elbow.depth, mask) > 0.8
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_work_size_returns_the_input_size(elbow, model):
+    full = DepthEstimator(_config(model))(elbow.image)
+    small = DepthEstimator(_config(model, work_size=(80, 60)))(elbow.image)
+    _check_contract(small, elbow.image.shape[:2], model)
+    both = small.valid_mask & full.valid_mask
+    # Half the resolution, the same depth map: r > 0.95 against the full-size result.
+    assert fitted_pearson(small.depth, full.depth, both) > 0.95
+
+
+def test_gray_and_colour_inputs_agree(elbow):
+    gray = cv2.cvtColor(elbow.image, cv2.COLOR_BGR2GRAY)
+    estimator = DepthEstimator(_config("paper"))
+    # Equal up to float32 FFT round-off (pocketfft's SIMD path depends on buffer alignment).
+    np.testing.assert_allclose(estimator(gray).depth, estimator(elbow.image).depth, atol=1e-6, equal_nan=True)
+
+
+def test_estimator_is_repeatable_and_leaves_the_input_alone(elbow):
+    image = elbow.image.copy()
+    estimator = DepthEstimator(_config("inverse-sqrt"))
+    first = estimator(image)
+    second = estimator(image, prior=first)
+    np.testing.assert_array_equal(first.depth, second.depth)
+    np.testing.assert_array_equal(image, elbow.image)
+
+
+def test_estimate_depth_uses_the_default_config(elbow):
+    result = estimate_depth(elbow.image)
+    assert result.model == SFSConfig().model
+    _check_contract(result, elbow.image.shape[:2], result.model)
+
+
+def test_normalize_maps_the_robust_range_to_unit():
+    raw = np.linspace(-5.0, 5.0, 10000).reshape(100, 100)
+    raw[0, 0] = 1e6  # one spike must not squeeze the rest
+    depth = normalize_depth(raw, np.ones(raw.shape, bool))
+    assert depth[0, 0] == 1.0
+    # 1st..99th percentile -> 0..1: the middle of the ramp stays within 1 % of 0.5.
+    assert float(np.median(depth)) == pytest.approx(0.5, abs=0.01)
+    assert (depth == 0.0).mean() == pytest.approx(0.01, abs=0.005)
+
+
+def test_normalize_flat_depth_is_nearest():
+    depth = normalize_depth(np.full((8, 8), 3.0), np.ones((8, 8), bool))
+    assert np.all(depth == 0.0)
+
+
+def test_no_valid_pixel_gives_all_nan():
+    result = estimate_depth(np.zeros((32, 32), np.uint8))
+    assert np.isnan(result.depth).all() and not result.valid_mask.any()
+    assert np.isnan(result.side_view.profile_y).all()
+
+
+def test_rejects_prior_of_another_size(elbow):
+    estimator = DepthEstimator(_config("paper"))
+    prior = estimator(elbow.image[:64, :64])
+    with pytest.raises(ImageFormatError, match="prior"):
+        estimator(elbow.image, prior=prior)
+
+
+def test_rejects_a_config_that_is_not_sfsconfig():
+    with pytest.raises(SFSConfigError, match="SFSConfig"):
+        DepthEstimator({"model": "paper"})  # type: ignore[arg-type]
+
+
+def test_rejects_bad_image():
+    with pytest.raises(ImageFormatError, match="dtype"):
+        DepthEstimator(SFSConfig())(np.zeros((32, 32), np.int64))
+
+
+def test_unregistered_model_is_a_config_error(monkeypatch):
+    # A name sfs.config accepts but the registry lacks (a model module left out).
+    monkeypatch.delitem(MODELS, "near-light")
+    with pytest.raises(SFSConfigError, match="not available"):
+        DepthEstimator(SFSConfig(model="near-light"))

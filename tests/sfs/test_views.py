@@ -1,0 +1,80 @@
+"""Side and top views of the 3-D contour map (sfs.views)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sfs.errors import ImageFormatError
+from sfs.views import side_view, top_view
+
+
+def _depth_with_holes(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    depth = rng.random((30, 40)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = np.nan
+    depth[7] = np.nan  # a row without estimate
+    depth[:, 11] = np.nan  # a column without estimate
+    return depth
+
+
+def _reference(function, depth, axis):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices, expected here
+        return function(depth, axis=axis)
+
+
+def test_side_view_matches_nan_aware_reductions():
+    depth = _depth_with_holes()
+    view = side_view(depth)
+    for ours, function, axis in [
+        (view.profile_y, np.nanmedian, 1), (view.lower_y, np.nanmin, 1), (view.upper_y, np.nanmax, 1),
+        (view.profile_x, np.nanmedian, 0), (view.lower_x, np.nanmin, 0), (view.upper_x, np.nanmax, 0),
+    ]:
+        assert ours.dtype == np.float32
+        np.testing.assert_allclose(ours, _reference(function, depth, axis), rtol=1e-6, equal_nan=True)
+
+
+def test_side_view_shapes_and_empty_lines():
+    view = side_view(_depth_with_holes())
+    assert view.profile_y.shape == (30,) and view.profile_x.shape == (40,)
+    assert np.isnan(view.profile_y[7]) and np.isnan(view.upper_x[11])
+
+
+def test_side_view_of_a_slope_shows_the_slope():
+    # A wall receding downward (deeper at the bottom), like the paper's larynx case (Fig. 2).
+    depth = np.tile(np.linspace(0.0, 1.0, 50, dtype=np.float32)[:, None], (1, 20))
+    view = side_view(depth)
+    assert np.all(np.diff(view.profile_y) > 0)
+    assert np.ptp(view.profile_x) == 0.0
+
+
+def test_top_view_levels():
+    depth = np.array([[0.0, 0.05, 0.1, 0.49], [0.5, 0.95, 1.0, np.nan]], np.float32)
+    view = top_view(depth, n_levels=10)
+    assert view.levels.dtype == np.int16
+    assert view.levels.tolist() == [[0, 0, 1, 4], [5, 9, 9, -1]]
+    assert view.n_levels == 10
+
+
+def test_top_view_is_monotone_in_depth():
+    depth = np.linspace(0.0, 1.0, 1000, dtype=np.float32).reshape(20, 50)
+    levels = top_view(depth, n_levels=7).levels.ravel()
+    assert np.all(np.diff(levels) >= 0) and levels.min() == 0 and levels.max() == 6
+
+
+def test_rejects_wrong_ndim():
+    with pytest.raises(ImageFormatError, match="2-D"):
+        side_view(np.zeros(5, np.float32))
+
+
+def test_rejects_integer_depth():
+    with pytest.raises(ImageFormatError, match="float32 or float64"):
+        top_view(np.zeros((4, 4), np.int32), n_levels=4)
+
+
+def test_rejects_too_few_levels():
+    with pytest.raises(ImageFormatError, match="n_levels"):
+        top_view(np.zeros((4, 4), np.float32), n_levels=1)
