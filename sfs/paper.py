@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from sfs.integrate import INTEGRATORS
@@ -108,7 +107,13 @@ def surface_gradients(brightness: np.ndarray, valid_mask: np.ndarray, *,
     e_y[:-1, :] *= valid_mask[1:, :] & valid_mask[:-1, :]
     # Eq. 4-5 (departures 1-3): |grad z| = tan(phi) along -grad E.  The floor on |grad E|
     # only matters where both differences are 0, and there p = q = 0 * finite = 0.
-    scale = np.maximum(cv2.magnitude(e_x, e_y), np.float32(1e-30))
+    # |grad E| by plain numpy, not cv2.magnitude: OpenCV's SIMD path rounds differently
+    # with the arrays' memory alignment (1 ulp), which made repeated runs on the same image
+    # differ and golden replays flaky; numpy is bit-reproducible and within 0.1 ms.
+    scale = e_x * e_x
+    scale += e_y * e_y
+    np.sqrt(scale, out=scale)
+    np.maximum(scale, np.float32(1e-30), out=scale)
     np.divide(tan_slant, scale, out=scale)
     np.negative(scale, out=scale)
     np.multiply(scale, e_x, out=p)
