@@ -1,0 +1,261 @@
+"""The near-light perspective model, ``model="near-light"``.
+
+An endoscope's light sits at the lens: a point light at the projection centre with
+inverse-square falloff, seen by a pinhole camera (Okatani & Deguchi 1997).  For a
+Lambertian wall of unknown constant albedo ``rho`` at z-depth ``z(x, y)`` along the ray
+``m = (a, b, 1)``, ``a = (x - cx) / fx``, ``b = (y - cy) / fy``, the image irradiance
+equation is::
+
+    E = rho * beam(alpha) * cos(theta) / r^2,     r = z |m|,     cos(alpha) = 1 / |m|      (1)
+
+and with ``u = ln z`` and its derivatives ``(p, q) = (du/da, du/db)`` the perspective
+normal gives (Prados & Faugeras 2005, Sec. 2, light at the optical centre)::
+
+    cos(theta) = 1 / (|m| W),     W = sqrt(p^2 + q^2 + (1 + a p + b q)^2)                 (2)
+
+so that, taking logs::
+
+    u = g - (1/2) ln W(grad u) + (1/2) ln rho,     g = -(1/2) ln(E / beam) - (3/2) ln |m|  (3)
+
+The albedo only shifts ``u`` (scales ``z``), so relative depth needs no albedo at all:
+``(1/2) ln rho`` is dropped.  Prados & Faugeras show that with the ``1/r^2`` term this
+equation is well posed (its viscosity solution is unique with no boundary data).
+
+Solver.  ``g`` alone (the falloff cue ``z = cos(alpha)^(3/2) / sqrt(E / beam)``, exact for
+a wall facing the camera) is the initialization.  The correction ``-(1/2) ln W`` of (3) is
+then applied by a relaxed fixed-point iteration, ``c <- (1 - w) c + w (-(1/2) ln W(grad(g + c)))``,
+with the gradient of a lightly smoothed ``g + c`` taken only between valid pixels, on a grid
+at most ``correction_width`` pixels wide (``g`` keeps the full resolution).
+
+Measured (``benchmarks/bench_accuracy.py``, Pearson r after an affine fit): on rendered oral
+elbows the first few relaxed iterations raise r from ~0.92 to 0.95-0.98, but iterating on
+drifts to a worse fixed point (on a tilted plane the error falls for ~6 iterations, then
+grows): this discrete fixed point is not the viscosity solution of Prados & Faugeras, so the
+iteration is deliberately truncated (``iterations=3``, ``relaxation=0.15``), an
+early-stopping regularization, not a converged PDE solve.  On data the model does not
+describe exactly the correction does not help: SimCol3D r 0.909 with ``iterations=0``
+against 0.884 with 3 (0.955 / 0.950 read as gamma 2.2), the real sinus frames Spearman 0.711
+against 0.664.  A monotone (upwind) solver of eq. (3) is the way to a converged answer.
+
+Temporal reuse.  ``init`` (e.g. the previous frame's depth, any scale and offset) is fitted
+affinely to the falloff cue and its correction ``ln z_init - g`` replaces the zero start.
+Measured on a rendered clip of a swaying, advancing tip (320x240, 12 frames): seeding from
+the previous frame's output lowers r (0.96-0.97 fresh against 0.74-0.97 seeded, with 0, 1
+or 3 further iterations), because the seed carries the previous view's geometry and the
+truncated iteration cannot undo it.  The registry entry therefore does not use the prior.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from sfs.errors import ImageFormatError, SFSConfigError
+
+if TYPE_CHECKING:
+    from sfs.config import SFSConfig
+    from sfs.depth import ModelContext
+    from sfs.preprocess import Preprocessed
+
+#: Brightness floor of the falloff cue: the preprocessing's default blanking threshold.
+MIN_BRIGHTNESS = 0.02
+
+
+def falloff_log_depth(brightness: np.ndarray, *, fx: float, fy: float, cx: float, cy: float,
+                      beam_sigma_deg: float | None = None,
+                      min_brightness: float = MIN_BRIGHTNESS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The falloff term ``g`` of eq. (3) and the normalized ray coordinates.
+
+    Returns
+    -------
+    g : ndarray, shape (H, W), float32
+        ``-(1/2) ln(E / beam) - (3/2) ln |m|``: log z-depth of a wall facing the camera.
+    a, b : ndarray, shape (1, W) and (H, 1), float32
+        Normalized ray coordinates ``(x - cx) / fx`` and ``(y - cy) / fy``.
+    """
+    height, width = brightness.shape
+    a = ((np.arange(width, dtype=np.float32) - np.float32(cx)) / np.float32(fx))[None, :]
+    b = ((np.arange(height, dtype=np.float32) - np.float32(cy)) / np.float32(fy))[:, None]
+    ray_norm_sq = 1.0 + a * a + b * b
+    radiance = np.maximum(brightness.astype(np.float32, copy=False), np.float32(min_brightness))
+    g = np.float32(-0.5) * np.log(radiance) - np.float32(0.75) * np.log(ray_norm_sq)
+    if beam_sigma_deg is not None:
+        # Dividing E by the beam profile: + (1/2) ln beam = -(1/4) (alpha / sigma)^2.
+        alpha = np.arccos(1.0 / np.sqrt(ray_norm_sq))
+        g += np.float32(-0.25) * (alpha / np.float32(np.radians(beam_sigma_deg))) ** 2
+    return g, a, b
+
+
+def _difference_weights(valid: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Weights of the forward and backward differences along ``axis`` between valid neighbours.
+
+    Central differences where both neighbours are valid, one-sided where one is, zero where
+    neither is: the field stop and blank pixels never enter a gradient.
+    """
+    has_forward = np.zeros(valid.shape, dtype=bool)
+    has_backward = np.zeros(valid.shape, dtype=bool)
+    if axis == 1:
+        has_forward[:, :-1] = valid[:, 1:] & valid[:, :-1]
+        has_backward[:, 1:] = has_forward[:, :-1]
+    else:
+        has_forward[:-1] = valid[1:] & valid[:-1]
+        has_backward[1:] = has_forward[:-1]
+    count = np.maximum(has_forward.astype(np.float32) + has_backward, 1.0)
+    return has_forward / count, has_backward / count
+
+
+def _gradient(u: np.ndarray, weights: tuple[np.ndarray, np.ndarray], axis: int, scale: float) -> np.ndarray:
+    """Weighted difference of ``u`` along ``axis`` times ``scale`` (pixels -> normalized coordinates)."""
+    forward_weight, backward_weight = weights
+    step = np.diff(u, axis=axis)
+    forward = np.zeros_like(u)
+    backward = np.zeros_like(u)
+    if axis == 1:
+        forward[:, :-1] = step
+        backward[:, 1:] = step
+    else:
+        forward[:-1] = step
+        backward[1:] = step
+    return np.float32(scale) * (forward_weight * forward + backward_weight * backward)
+
+
+def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: float, fy: float, cx: float, cy: float,
+                     init: np.ndarray | None = None, iterations: int = 3, relaxation: float = 0.15,
+                     smoothing_px: float = 1.0, correction_width: int = 320, beam_sigma_deg: float | None = None,
+                     min_brightness: float = MIN_BRIGHTNESS) -> np.ndarray:
+    """Relative z-depth from the near-light image irradiance equation (see the module docstring).
+
+    Parameters
+    ----------
+    brightness : ndarray, shape (H, W), float
+        Linear radiance ``E`` in [0, 1] (gamma removed, highlights replaced).
+    valid_mask : ndarray, shape (H, W), bool
+        Pixels with a measurement; the others take no part in any gradient.
+    fx, fy, cx, cy : float
+        Pinhole intrinsics in pixels of this image.
+    init : ndarray, shape (H, W), or None
+        A depth guess of any scale and offset (larger = farther; NaN where unknown),
+        such as the previous frame's depth.
+    iterations : int
+        Relaxed fixed-point iterations of eq. (3); 0 returns the falloff cue.
+    relaxation : float
+        Weight ``w`` in (0, 1] of each new correction.
+    smoothing_px : float
+        Standard deviation, in pixels of the correction grid, of the Gaussian applied
+        before differentiating (0 = none).
+    correction_width : int
+        The correction is computed on an image at most this wide (area-downsampled, the
+        same aspect) and upsampled; ``g`` keeps the full resolution.  Wider images were
+        measured less accurate with the same iterations, and 4x slower.
+    beam_sigma_deg : float or None
+        Known Gaussian beam profile of the light, or None for isotropic.
+    min_brightness : float
+        Floor of ``E`` (a black pixel would be infinitely far).
+
+    Returns
+    -------
+    depth : ndarray, shape (H, W), float32
+        z-depth up to one unknown scale, larger = farther; values outside
+        ``valid_mask`` are finite but meaningless.
+
+    Raises
+    ------
+    ImageFormatError
+        When the arrays' shapes disagree or the brightness is not 2-D.
+    SFSConfigError
+        For an out-of-range parameter.
+    """
+    brightness = np.asarray(brightness)
+    if brightness.ndim != 2:
+        raise ImageFormatError(f"brightness must be a 2-D (H, W) array, got shape {brightness.shape}")
+    if valid_mask.shape != brightness.shape:
+        raise ImageFormatError(f"valid_mask shape {valid_mask.shape} differs from brightness shape {brightness.shape}")
+    if init is not None and init.shape != brightness.shape:
+        raise ImageFormatError(f"init shape {init.shape} differs from brightness shape {brightness.shape}; "
+                               "resize the previous depth to this frame first")
+    if not (isinstance(iterations, int) and 0 <= iterations <= 100):
+        raise SFSConfigError(f"iterations must be an integer in [0, 100], got {iterations!r}")
+    if not 0.0 < relaxation <= 1.0:
+        raise SFSConfigError(f"relaxation must be in (0, 1], got {relaxation!r}")
+    if not smoothing_px >= 0.0:
+        raise SFSConfigError(f"smoothing_px must be >= 0, got {smoothing_px!r}")
+    if beam_sigma_deg is not None and not beam_sigma_deg > 0.0:
+        raise SFSConfigError(f"beam_sigma_deg must be > 0 or None, got {beam_sigma_deg!r}")
+    if not 0.0 < min_brightness < 1.0:
+        raise SFSConfigError(f"min_brightness must be in (0, 1), got {min_brightness!r}")
+    if not (isinstance(correction_width, int) and correction_width >= 16):
+        raise SFSConfigError(f"correction_width must be an integer >= 16, got {correction_width!r}")
+    if not (fx > 0.0 and fy > 0.0):
+        raise SFSConfigError(f"fx and fy must be > 0, got {fx!r}, {fy!r}")
+
+    g, a, b = falloff_log_depth(brightness, fx=fx, fy=fy, cx=cx, cy=cy, beam_sigma_deg=beam_sigma_deg,
+                                min_brightness=min_brightness)
+    valid = np.asarray(valid_mask, dtype=bool)
+    start = np.zeros_like(g) if init is None else _initial_correction(g, valid, init)
+    height, width = g.shape
+    if width <= correction_width:
+        return np.exp(g + _correction(g, valid, start, a, b, fx, fy, iterations, relaxation, smoothing_px))
+    scale = correction_width / width
+    size = (correction_width, max(round(height * scale), 8))
+    sx, sy = size[0] / width, size[1] / height
+    # Pixel centres: a resize by s maps coordinate c to (c + 0.5) * s - 0.5.
+    g_small, a_small, b_small = falloff_log_depth(
+        cv2.resize(np.ascontiguousarray(brightness, dtype=np.float32), size, interpolation=cv2.INTER_AREA),
+        fx=fx * sx, fy=fy * sy, cx=(cx + 0.5) * sx - 0.5, cy=(cy + 0.5) * sy - 0.5,
+        beam_sigma_deg=beam_sigma_deg, min_brightness=min_brightness)
+    valid_small = cv2.resize(valid.view(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    start_small = cv2.resize(start, size, interpolation=cv2.INTER_AREA)
+    correction = _correction(g_small, valid_small, start_small, a_small, b_small, fx * sx, fy * sy, iterations,
+                             relaxation, smoothing_px)
+    return np.exp(g + cv2.resize(correction, (width, height), interpolation=cv2.INTER_LINEAR))
+
+
+def _correction(g: np.ndarray, valid: np.ndarray, correction: np.ndarray, a: np.ndarray, b: np.ndarray, fx: float,
+                fy: float, iterations: int, relaxation: float, smoothing_px: float) -> np.ndarray:
+    """The relaxed fixed-point iteration of eq. (3) for ``c = u - g``, float32 (H, W)."""
+    weight = np.float32(relaxation)
+    weights_x, weights_y = _difference_weights(valid, 1), _difference_weights(valid, 0)
+    valid_weight = valid.astype(np.float32)
+    if smoothing_px > 0.0:
+        blurred_weight = np.maximum(cv2.GaussianBlur(valid_weight, (0, 0), smoothing_px), np.float32(1e-6))
+    for _ in range(iterations):
+        log_depth = g + correction
+        if smoothing_px > 0.0:
+            # Normalized convolution: blank and field-stop pixels do not leak into the blur.
+            log_depth = cv2.GaussianBlur(log_depth * valid_weight, (0, 0), smoothing_px) / blurred_weight
+        p, q = _gradient(log_depth, weights_x, 1, fx), _gradient(log_depth, weights_y, 0, fy)
+        shading = 1.0 + a * p + b * q
+        # Eq. (3): -(1/2) ln W = -(1/4) ln W^2.
+        new = np.float32(-0.25) * np.log(p * p + q * q + shading * shading)
+        correction = (1.0 - weight) * correction + weight * new
+    return correction.astype(np.float32)
+
+
+def _initial_correction(g: np.ndarray, valid: np.ndarray, init: np.ndarray) -> np.ndarray:
+    """``ln z_init - g`` with ``z_init`` the affine fit of ``init`` to the falloff depth ``exp(g)``."""
+    falloff = np.exp(g)
+    both = valid & np.isfinite(init)
+    if both.sum() < 3 or np.ptp(init[both]) == 0.0:
+        return np.zeros_like(g)
+    design = np.stack([init[both].astype(np.float64), np.ones(int(both.sum()))], axis=1)
+    (scale, offset), *_ = np.linalg.lstsq(design, falloff[both].astype(np.float64), rcond=None)
+    if not scale > 0.0:
+        return np.zeros_like(g)
+    fitted = scale * init + offset
+    # A fitted depth at or below zero (an init much flatter than this frame) carries no usable log.
+    usable = both & (fitted > 0.05 * falloff)
+    correction = np.zeros_like(g)
+    correction[usable] = (np.log(fitted[usable]) - g[usable]).astype(np.float32)
+    return correction
+
+
+def model_near_light(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
+    """Registry entry for :data:`sfs.depth.MODELS` (``"near-light"``).
+
+    ``context.prior`` is not used: seeding from the previous frame of a moving tip was
+    measured to lower the accuracy (see the module docstring).
+    """
+    return depth_near_light(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx,
+                            cy=context.cy, min_brightness=max(config.preprocess.dark_threshold, 1e-3))
