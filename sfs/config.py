@@ -44,6 +44,10 @@ class PreprocessConfig:
         A pixel brighter than ``median + highlight_k * 1.4826 * MAD`` of its window (three
         scaled MADs, the MATLAB ``isoutlier`` convention) is an outlier
         (the paper uses 3).
+    saturated_spots : bool
+        Also treat small saturated spots (and their rims) as highlights, a departure from
+        the paper whose window rule misses spots larger than about half the window (see
+        :func:`sfs.preprocess.saturated_spot_mask`).  ``False`` reproduces the paper's rule.
     """
 
     field_stop: bool = True
@@ -51,6 +55,7 @@ class PreprocessConfig:
     dark_threshold: float = 0.02
     highlight_window: int = 15
     highlight_k: float = 3.0
+    saturated_spots: bool = True
 
     def __post_init__(self) -> None:
         _require(0.0 <= self.field_stop_threshold < 1.0,

@@ -2,13 +2,16 @@
 
 1. Grayscale: a colour frame becomes one brightness channel in [0, 1].
 2. Field stop: the endoscope's black border (a circular view, a circle cut by the
-   sensor's edges, a rectangular crop, or none) is found and excluded.
+   sensor's edges, a rectangular crop, or none) is found and excluded.  It is a fixed
+   geometric mask, fitted to where the border steps from black to lit, so a dark lumen
+   reaching the edge of the view stays inside the field (see :func:`field_stop_mask`).
 3. Blanking: "there is almost no light illumination in the deep part of the mouth ...
    The dark area is processed as blank" (Sec. IV-B).  Pixels inside the field darker
    than ``dark_threshold`` get no estimate.
 4. Saliva highlights: "If an element differs from the area median by more than three
    times the absolute deviation of the median, we consider it an outlier and replace it
-   with its nearest non-outlier" (Sec. IV-B).
+   with its nearest non-outlier" (Sec. IV-B); saturated specular spots are added to the
+   outliers (a departure, below).
 5. Camera response: linear radiance ``E = gray ** gamma``, the brightness every shading
    model uses.
 
@@ -37,6 +40,17 @@ Decisions, where the paper is silent:
 * The rule only catches spots smaller than about half the window: inside a larger
   specular patch the window's median is itself bright.  The window is
   ``PreprocessConfig.highlight_window`` (15 px by default).
+* Departure: saturated specular spots (:func:`saturated_spot_mask`) are outliers too,
+  whatever their size, and are left out of the window statistics.  A mirror reflection
+  of the light saturates and stands far above the diffuse wall around it; a broad
+  saturated region is over-exposure and is left as it is, for navigation to see.
+* Departure: the replacement is the nearest non-outlier at least ``_FILL_GUARD`` px from
+  every outlier.  The pixels right next to a flagged one are the spot's faint tail, below
+  three MADs but still raised above the mucosa.  On 30 rendered bent-tube frames with 6
+  wet spots each (the navigation benchmark's camera), the mean error on the pixels the
+  spots changed by more than 3 grey levels is 0.195 in the raw frame, 0.175 after the
+  paper's rule alone, 0.150 with the saturated spots, 0.113 with the guard as well; the
+  saturated-spot step flags no pixel of the clean renderings of the same frames.
 * Only valid pixels (not field stop, not blank) should count in a window's statistics:
   otherwise a window straddling the black border, the rim of a dark lumen or a lit
   object's silhouette has a black median, and every bright pixel along the inside of
@@ -56,18 +70,53 @@ import numpy as np
 from sfs.config import CameraConfig, PreprocessConfig
 from sfs.errors import ImageFormatError
 
+#: 8-bit grey level at and above which a pixel is saturated.
+_SATURATED_LEVEL = 250
+#: A saturated region is a specular spot when the valid pixels within this many px of it ...
+_SPOT_RING = 5
+#: ... average at most this fraction of full scale ...
+_SPOT_RING_LEVEL = 0.86
+#: ... and it covers at most this fraction of the valid pixels.
+_SPOT_MAX_AREA = 0.02
+#: Highlights are replaced from pixels at least this many px away from any of them.
+_FILL_GUARD = 2
 #: Scale that makes the MAD a consistent estimate of a Gaussian's standard deviation.
 MAD_SCALE = 1.4826
 #: Smallest image side the SFS core accepts (window statistics and gradients need room).
 MIN_SIDE = 8
-#: A boundary point lies on the fitted circle when within this fraction of the radius
-#: (or 1.5 px, whichever is larger) ...
+#: A border row or column belongs to a rectangular crop of the sensor when this fraction
+#: of it is dark.
+_STOP_LINE = 0.95
+#: Side of the window, in pixels, within which a field stop's edge steps from black ...
+_STEP_REACH = 5
+#: ... (the dark side stays below this fraction of the field stop threshold) ...
+_STEP_DARK = 0.5
+#: ... to lit (the lit side reaches this multiple of it).
+_STEP_LIT = 2.0
+#: Without a circle, a dark region reaching the crop's edge keeps its own shape as the
+#: stop when at least this fraction of its boundary is a step.
+_STEP_SHARE = 0.5
+#: Fewest step points, and fewest on the circle, to fit one.
+_MIN_STEP_POINTS = 20
+#: Circle hypotheses tried, each through three step points, and step points each is scored on.
+_RANSAC_TRIALS = 128
+_RANSAC_SCORED = 256
+#: Steps of the 3-D R-sequence, powers of the inverse of the plastic number's 3-D analogue
+#: (the real root of x**4 = x + 1).
+_R3_STEPS = 1.0 / 1.2207440846057596 ** np.arange(1, 4)
+#: A step point lies on a circle when within this fraction of its radius (or 1.5 px,
+#: whichever is larger) ...
 _CIRCLE_RESIDUAL = 0.01
-#: ... and the field is circular when this fraction of its boundary points does.
+#: ... and the circle is the stop when this fraction of the step points does ...
 _CIRCLE_SUPPORT = 0.6
-#: Successive refits keep the boundary points within these fractions of the radius of
-#: the previous fit (a dark lumen touching the border dents the boundary).
-_CIRCLE_BANDS = (0.05, 0.02, 0.01)
+#: ... spread over an arc of at least this many degrees (counted in bins of
+#: ``_ARC_BIN_DEG``) ...
+_MIN_ARC_DEG = 90.0
+_ARC_BIN_DEG = 5.0
+#: ... with a radius of at least this fraction of the image's smaller side ...
+_MIN_RADIUS = 0.25
+#: ... and at most this fraction of the lit pixels more than 2 px outside it.
+_OUTSIDE_LIT = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,77 +199,201 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
     """Find the endoscope's field of view.
 
-    The field stop is the dark border of the image: pixels below ``threshold`` that are
-    connected to the image border.  It is opened morphologically (thin dark lines along
-    the border are noise, not a stop), and when the boundary of the remaining field is a
-    circle (an endoscope's round view, possibly cut by the sensor's edges) the field is
-    replaced by the fitted disc, so that a dark lumen touching the border is not mistaken
-    for the stop.
+    The field stop is a fixed geometric mask: a rectangular crop of the sensor, a circle
+    (an endoscope's round view, possibly cut by the sensor's edges) inside it, or
+    nothing.  The dark region connected to the image border (pixels below
+    ``threshold``, opened by 5 px) is where to look for it, but it is not the stop
+    itself: a dark lumen reaching the edge of the view merges with it.  So:
+
+    1. Rows and columns that are (almost) entirely dark are the crop.
+    2. Boundary points of the remaining field where the brightness steps from black to
+       lit within 2 px are the stop's edge; where it fades through the threshold, it is
+       a lumen (see :func:`_step_edge`).
+    3. A circle fitted robustly to those step points (RANSAC, then least squares on the
+       inliers) is the stop when it is supported along an arc of at least 90 degrees and
+       leaves out almost no lit pixel (:func:`_fit_disc`).
+    4. Without such a circle, dark regions that reach the crop's edge through steps keep
+       their own shape (an irregular stop); those that fade into it are lumen, inside
+       the field.
 
     Parameters
     ----------
     gray : ndarray, shape (H, W), float32
         Brightness in [0, 1].
     threshold : float
-        Brightness under which a border-connected pixel belongs to the field stop.
+        Brightness under which a border-connected pixel may belong to the field stop.
 
     Returns
     -------
     field_mask : ndarray, shape (H, W), bool
-        True inside the field.  All True when the image has no dark border.
+        True inside the field.  All True when the image has no dark border, all False
+        when it is dark throughout.
     """
     height, width = gray.shape
     dark = (gray < threshold).astype(np.uint8)
     # A stop is a region, not a line of dark pixels: open away anything thinner than 5 px.
     dark = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
     count, labels = cv2.connectedComponents(dark, connectivity=4)
-    if count == 1:
-        return np.ones((height, width), bool)
     border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
     stop_labels = np.unique(border[border > 0])
-    if stop_labels.size == 0:
+    if count == 1 or stop_labels.size == 0:
         return np.ones((height, width), bool)
-    stop = np.isin(labels, stop_labels)
-    field = ~stop
-    disc = _fit_disc(field)
-    return disc if disc is not None else field
+    is_border_label = np.zeros(count, bool)
+    is_border_label[stop_labels] = True
+    border_dark = is_border_label[labels]
+    crop = np.zeros((height, width), bool)
+    sides = _crop_sides(border_dark)
+    if sides is None:
+        return crop
+    top, bottom, left, right = sides
+    crop[top:bottom, left:right] = True
+    inner_dark = border_dark & crop
+    if not inner_dark.any():
+        return crop
+    edge, step = _step_edge(gray, inner_dark, (top, bottom, left, right), threshold=threshold)
+    disc = _fit_disc(step, gray >= threshold)
+    if disc is not None:
+        return disc & crop
+    if step.sum() >= _STEP_SHARE * edge.sum():
+        return crop & ~inner_dark
+    return crop
 
 
-def _fit_disc(field: np.ndarray) -> np.ndarray | None:
-    """Return the disc fitted to the field's boundary, or None when it is not circular.
+def _crop_sides(border_dark: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Sides ``(top, bottom, left, right)`` (slice bounds) of the sensor's rectangular crop.
 
-    Only boundary pixels inside the image count (the sensor's edge is a straight cut, not
-    part of the circle).  Algebraic (Kasa) least-squares fit, refitted on the points near
-    the previous fit; the boundary is circular when most of it lies on the final circle.
+    A side is a run of dark rows (or columns) from the image border that ends in a
+    straight cut: the first line inside is mostly lit.  A run that ends in a mostly dark
+    line is the outside of a circle, or a lumen filling the circle's chord there, and
+    does not crop.  None when the image is dark throughout.
     """
-    height, width = field.shape
-    eroded = cv2.erode(field.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    edge = field & ~eroded
-    edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = False
-    rows, cols = np.nonzero(edge)
-    if rows.size < 20:
+    lit_rows = np.flatnonzero(border_dark.mean(axis=1) < _STOP_LINE)
+    lit_cols = np.flatnonzero(border_dark.mean(axis=0) < _STOP_LINE)
+    if lit_rows.size == 0 or lit_cols.size == 0:
+        return None
+    height, width = border_dark.shape
+    top, bottom, left, right = lit_rows[0], lit_rows[-1] + 1, lit_cols[0], lit_cols[-1] + 1
+    inside = border_dark[top:bottom, left:right]
+    top = top if inside[0].mean() <= 0.5 else 0
+    bottom = bottom if inside[-1].mean() <= 0.5 else height
+    left = left if inside[:, 0].mean() <= 0.5 else 0
+    right = right if inside[:, -1].mean() <= 0.5 else width
+    return int(top), int(bottom), int(left), int(right)
+
+
+def _step_edge(gray: np.ndarray, dark: np.ndarray, crop: tuple[int, int, int, int], *,
+               threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary of the lit field against ``dark`` inside the crop, and its step points.
+
+    A field stop is black and noise-free right up to a lit wall: within 2 px of a step
+    point the dark side stays below ``_STEP_DARK * threshold`` and the lit side reaches
+    ``_STEP_LIT * threshold``.  A lumen's brightness instead fades through the threshold
+    over several pixels, so its rim fails one of the two.  The crop's own sides (the
+    sensor's straight cut) are not boundary.
+
+    Returns
+    -------
+    edge, step : ndarray, shape (H, W), bool
+    """
+    top, bottom, left, right = crop
+    field = np.zeros(gray.shape, np.uint8)
+    field[top:bottom, left:right] = 1
+    field[dark] = 0
+    # erode's default border keeps the image's sides from eroding; the crop's sides do.
+    edge = (field & ~cv2.erode(field, np.ones((3, 3), np.uint8))).astype(bool)
+    edge[[top, bottom - 1], :] = False
+    edge[:, [left, right - 1]] = False
+    reach = np.ones((_STEP_REACH, _STEP_REACH), np.uint8)
+    lit_near = cv2.dilate(gray, reach)
+    dark_near = cv2.dilate(np.where(dark, gray, np.float32(0.0)), reach)
+    step = edge & (lit_near >= _STEP_LIT * threshold) & (dark_near <= _STEP_DARK * threshold)
+    return edge, step
+
+
+def _fit_disc(step: np.ndarray, lit: np.ndarray) -> np.ndarray | None:
+    """Return the disc of the field stop's circle through the step points, or None.
+
+    RANSAC over deterministic point triples (the same frame always gives the same mask)
+    picks the circle with most step points within ``max(1.5 px, _CIRCLE_RESIDUAL * r)``;
+    two algebraic (Kasa) least-squares refits on those inliers follow.  The circle is
+    the stop when its centre lies in the image, its radius is between
+    ``_MIN_RADIUS * min(H, W)`` and half the image diagonal, at least ``_CIRCLE_SUPPORT``
+    of the step points lie on it along an arc of ``_MIN_ARC_DEG`` or more, and at most
+    ``_OUTSIDE_LIT`` of the lit pixels fall more than 2 px outside it.
+    """
+    height, width = step.shape
+    rows, cols = np.nonzero(step)
+    if rows.size < _MIN_STEP_POINTS:
         return None
     x, y = cols.astype(np.float64), rows.astype(np.float64)
-    circle = _kasa_circle(x, y)
-    # Refit on the points near the previous fit with a shrinking band: a dark lumen that
-    # merges with the stop dents the boundary and biases the first, all-points fit.
-    for band in _CIRCLE_BANDS:
+    # Triples from the 3-D R-sequence (Roberts 2018), a low-discrepancy sequence: spread
+    # over all combinations, cheap, and the same for the same frame.
+    triples = (((0.5 + np.arange(1, _RANSAC_TRIALS + 1)[:, None] * _R3_STEPS) % 1.0) * x.size).astype(np.intp)
+    centre_x, centre_y, radius = _circumcircles(x[triples], y[triples])
+    plausible = ((centre_x >= 0) & (centre_x <= width - 1) & (centre_y >= 0) & (centre_y <= height - 1)
+                 & (radius >= _MIN_RADIUS * min(height, width)) & (radius <= 0.5 * np.hypot(height, width)))
+    if not plausible.any():
+        return None
+    centre_x, centre_y, radius = centre_x[plausible], centre_y[plausible], radius[plausible]
+    # Hypotheses are scored on an even subsample of the points: the circle that gathers
+    # the most of all points gathers the most of a uniform share of them.
+    stride = max(1, x.size // _RANSAC_SCORED)
+    squared = (x[::stride] - centre_x[:, None]) ** 2 + (y[::stride] - centre_y[:, None]) ** 2
+    tolerance = np.maximum(1.5, _CIRCLE_RESIDUAL * radius)[:, None]
+    near = (squared > (radius[:, None] - tolerance) ** 2) & (squared < (radius[:, None] + tolerance) ** 2)
+    best = np.argmax(near.sum(axis=1))
+    cx, cy, r = centre_x[best], centre_y[best], radius[best]
+    on_circle = _on_circle(x, y, cx, cy, r)
+    for _ in range(2):
+        circle = _kasa_circle(x[on_circle], y[on_circle])
         if circle is None:
             return None
-        near = np.abs(np.hypot(x - circle[0], y - circle[1]) - circle[2]) < max(1.5, band * circle[2])
-        if near.sum() < 20:
+        cx, cy, r = circle
+        on_circle = _on_circle(x, y, cx, cy, r)
+        if on_circle.sum() < _MIN_STEP_POINTS:
             return None
-        circle = _kasa_circle(x[near], y[near])
-    if circle is None:
+    if not (0 <= cx <= width - 1 and 0 <= cy <= height - 1
+            and _MIN_RADIUS * min(height, width) <= r <= 0.5 * np.hypot(height, width)):
         return None
-    cx, cy, radius = circle
-    on_circle = np.abs(np.hypot(x - cx, y - cy) - radius) < max(1.5, _CIRCLE_RESIDUAL * radius)
     if on_circle.mean() < _CIRCLE_SUPPORT:
         return None
-    yy, xx = np.ogrid[:height, :width]
-    # The boundary pixels are the outermost field pixels, so the circle passes through
-    # their centres; half a pixel more keeps them inside.
-    return (xx - cx) ** 2 + (yy - cy) ** 2 <= (radius + 0.5) ** 2
+    angles = np.degrees(np.arctan2(y[on_circle] - cy, x[on_circle] - cx)) + 180.0
+    n_bins = round(360.0 / _ARC_BIN_DEG)
+    arc_bins = np.count_nonzero(np.bincount((angles / _ARC_BIN_DEG).astype(np.intp) % n_bins, minlength=n_bins))
+    if arc_bins * _ARC_BIN_DEG < _MIN_ARC_DEG:
+        return None
+    yy = np.arange(height, dtype=np.float32)[:, None] - np.float32(cy)
+    xx = np.arange(width, dtype=np.float32)[None, :] - np.float32(cx)
+    squared = xx * xx + yy * yy
+    if np.count_nonzero(lit & (squared > np.float32((r + 2.0) ** 2))) > _OUTSIDE_LIT * np.count_nonzero(lit):
+        return None
+    # The step points are the outermost field pixels, so the circle passes through their
+    # centres; half a pixel more keeps them inside.
+    return squared <= np.float32((r + 0.5) ** 2)
+
+
+def _on_circle(x: np.ndarray, y: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
+    """Points within ``max(1.5 px, _CIRCLE_RESIDUAL * r)`` of the circle (squared distances: no square root)."""
+    tolerance = max(1.5, _CIRCLE_RESIDUAL * r)
+    squared = (x - cx) ** 2 + (y - cy) ** 2
+    return (squared > max(r - tolerance, 0.0) ** 2) & (squared < (r + tolerance) ** 2)
+
+
+def _circumcircles(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Circles through point triples ``x, y`` of shape (N, 3): centres and radii, shape (N,).
+
+    Collinear triples give an infinite radius, which no plausibility bound accepts.
+    """
+    ax, bx, cx = x.T
+    ay, by, cy = y.T
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    det = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centre_x = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / det
+        centre_y = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / det
+    radius = np.hypot(ax - centre_x, ay - centre_y)
+    radius[~np.isfinite(radius)] = np.inf
+    return centre_x, centre_y, radius
 
 
 def _kasa_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
@@ -234,21 +407,21 @@ def _kasa_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | N
     return float(cx), float(cy), float(np.sqrt(radius_sq))
 
 
-def _nearest_fill(values: np.ndarray, sites: np.ndarray, targets: np.ndarray) -> np.ndarray:
+def _nearest_fill(values: np.ndarray, sites: np.ndarray, targets: np.ndarray, *, pad: int) -> np.ndarray:
     """Replace each ``targets`` pixel by the value of its nearest ``sites`` pixel.
 
-    Works on the bounding box of the targets padded by one pixel when that padding ring
-    holds only sites (or the image edge): then every target's nearest site is inside the
-    box (the box is convex), so the result equals a whole-image fill at a fraction of the
-    cost.  Otherwise the whole image is used.  Returns ``values`` itself when there is
-    nothing to replace or no site.
+    Works on the bounding box of the targets padded by ``pad`` pixels when the padded
+    box's outermost ring holds only sites (or the image edge): then every target's
+    nearest site is inside the box (the box is convex), so the result equals a
+    whole-image fill at a fraction of the cost.  Otherwise the whole image is used.
+    Returns ``values`` itself when there is nothing to replace or no site.
     """
     left, top, box_width, box_height = cv2.boundingRect(targets.view(np.uint8))
     if box_width == 0:
         return values
     height, width = values.shape
-    top, bottom = max(top - 1, 0), min(top + box_height + 1, height)
-    left, right = max(left - 1, 0), min(left + box_width + 1, width)
+    top, bottom = max(top - pad, 0), min(top + box_height + pad, height)
+    left, right = max(left - pad, 0), min(left + box_width + pad, width)
     box_sites = sites[top:bottom, left:right]
     ring = np.ones(box_sites.shape, bool)
     ring[1:-1, 1:-1] = False
@@ -335,6 +508,60 @@ def highlight_mask(gray8: np.ndarray, valid_mask: np.ndarray, *, window: int, k:
     return (gray8.astype(np.float32) - median > k * np.maximum(MAD_SCALE * mad, 1.0)) & valid_mask
 
 
+def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
+    """Detect specular spots that saturate the sensor, with their unsaturated rim.
+
+    A departure from the paper, whose window rule (:func:`highlight_mask`) misses any
+    spot wider than about half its window.  A saturated region (grey level >=
+    ``_SATURATED_LEVEL``) is a specular spot when it stands out from its surroundings:
+    the valid pixels within ``_SPOT_RING`` px of it average at most ``_SPOT_RING_LEVEL``
+    of full scale (a mirror reflection of the light is far brighter than the diffuse wall
+    around it, while a near wall that over-exposes fades out of saturation slowly), and
+    it covers at most ``_SPOT_MAX_AREA`` of the valid pixels (a broad saturated region
+    is over-exposure, which navigation must see as such).  A spot's rim, the specular
+    lobe's bright but unsaturated flank, is the ring pixels more than halfway from the
+    ring's mean up to saturation (the lobe's extent at half its height above the wall).
+
+    Parameters
+    ----------
+    gray8 : ndarray, shape (H, W), uint8
+        Grayscale frame.
+    valid_mask : ndarray, shape (H, W), bool
+        Pixels with an estimate; only they are tested and only they form the rings.
+
+    Returns
+    -------
+    spots : ndarray, shape (H, W), bool
+    """
+    spots = np.zeros(gray8.shape, bool)
+    saturated = (gray8 >= _SATURATED_LEVEL) & valid_mask
+    if not saturated.any():
+        return spots
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(saturated.view(np.uint8), connectivity=8)
+    small = stats[:, cv2.CC_STAT_AREA] <= _SPOT_MAX_AREA * np.count_nonzero(valid_mask)
+    small[0] = False
+    if not small.any():
+        return spots
+    # Dilating the label image gives each pixel near a region that region's label (the
+    # larger one where two are that close); labels are exact in float32 up to 2**24.
+    ring_side = 2 * _SPOT_RING + 1
+    near_label = cv2.dilate(labels.astype(np.float32), np.ones((ring_side, ring_side), np.uint8))
+    ring_index = np.flatnonzero((near_label > 0) & ~saturated & valid_mask)
+    ring_label = near_label.ravel()[ring_index].astype(np.intp)
+    ring_value = gray8.ravel()[ring_index]
+    ring_count = np.bincount(ring_label, minlength=count)
+    ring_sum = np.bincount(ring_label, weights=ring_value, minlength=count)
+    is_spot = small & (ring_count > 0) & (ring_sum <= _SPOT_RING_LEVEL * 255.0 * ring_count)
+    if not is_spot.any():
+        return spots
+    saturated_index = np.flatnonzero(saturated)
+    spots.ravel()[saturated_index[is_spot[labels.ravel()[saturated_index]]]] = True
+    # The lobe's rim: ring pixels more than halfway from their ring's mean up to saturation.
+    rim_level = (ring_sum / np.maximum(ring_count, 1) + _SATURATED_LEVEL) / 2.0
+    spots.ravel()[ring_index[is_spot[ring_label] & (ring_value > rim_level[ring_label])]] = True
+    return spots
+
+
 def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig) -> Preprocessed:
     """Run the paper's preprocessing (Sec. IV) on one frame.
 
@@ -358,10 +585,14 @@ def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig
         field = np.ones(gray.shape, bool)
     valid = field & (gray >= config.dark_threshold)
     gray8 = np.round(gray * 255.0).astype(np.uint8)
-    highlights = highlight_mask(gray8, valid, window=config.highlight_window, k=config.highlight_k)
-    # The replacement is the nearest valid non-outlier: a blank or field-stop pixel is
-    # not a measurement of the mucosa.
-    cleaned = _nearest_fill(gray, valid & ~highlights, highlights)
+    # Saturated spots are left out of the window statistics, so their rims stand out there.
+    spots = saturated_spot_mask(gray8, valid) if config.saturated_spots else np.zeros(gray.shape, bool)
+    highlights = highlight_mask(gray8, valid & ~spots, window=config.highlight_window, k=config.highlight_k) | spots
+    # The replacement is the nearest valid non-outlier (a blank or field-stop pixel is
+    # not a measurement of the mucosa) at least _FILL_GUARD px from any outlier.
+    guard_side = 2 * _FILL_GUARD + 1
+    guarded = cv2.dilate(highlights.view(np.uint8), np.ones((guard_side, guard_side), np.uint8)).view(bool)
+    cleaned = _nearest_fill(gray, valid & ~guarded, highlights, pad=_FILL_GUARD + 1)
     if camera.gamma != 1.0:
         # cv2.pow is ~5x faster than np.power on float32 (0.6 vs 2.7 ms per 480x640).
         brightness = cv2.pow(cleaned, camera.gamma)

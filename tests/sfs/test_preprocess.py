@@ -8,10 +8,13 @@ import pytest
 
 from sfs.config import CameraConfig, PreprocessConfig
 from sfs.errors import ImageFormatError
-from sfs.preprocess import field_stop_mask, preprocess, to_gray
+from sfs.preprocess import field_stop_mask, highlight_mask, preprocess, saturated_spot_mask, to_gray
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from tests.sfs.scenes import sphere, to_uint8
 
 NO_STOP = PreprocessConfig(field_stop=False)
+#: The navigation benchmark's textured oral elbow (benchmarks/bench_nav.py).
+HARD_SCENE = ElbowScene(albedo_variation=0.35, albedo_seed=3)
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -100,6 +103,69 @@ def test_field_stop_found_on_a_rectangular_crop():
     assert _iou(found, field) > 0.99
 
 
+def _fading_lumen(wall: np.ndarray, *, centre: tuple[float, float], radius: float) -> np.ndarray:
+    """Darken ``wall`` into a lumen: black (noise only) within ``radius``, fading back over 25 px."""
+    height, width = wall.shape
+    y, x = np.mgrid[:height, :width]
+    distance = np.hypot(x - centre[0], y - centre[1])
+    fade = np.clip((distance - radius) / 25.0, 0.0, 1.0)
+    noise = np.abs(np.random.default_rng(5).normal(0.0, 1.0 / 255.0, wall.shape))
+    return (wall * fade + np.where(fade == 0.0, noise, 0.0)).astype(np.float32)
+
+
+def test_field_stop_crop_keeps_a_fading_lumen_at_its_edge():
+    # A rectangular crop whose left edge the lumen reaches: the crop is the field, the lumen inside it.
+    wall = _fading_lumen(_vignetted(), centre=(50.0, 120.0), radius=30.0)
+    field = np.zeros(wall.shape, bool)
+    field[:, 40:280] = True
+    found = field_stop_mask(np.where(field, wall, 0.0).astype(np.float32), threshold=0.04)
+    assert _iou(found, field) > 0.99
+
+
+def test_field_stop_of_an_irregular_sharp_stop_keeps_its_shape():
+    # Neither circle nor rectangle (a hexagonal stop): the dark border itself is the stop.
+    wall = _vignetted()
+    hexagon = cv2.ellipse2Poly((160, 120), (115, 115), 0, 0, 360, 60)
+    field = cv2.fillConvexPoly(np.zeros(wall.shape, np.uint8), hexagon, 1).astype(bool)
+    found = field_stop_mask(np.where(field, wall, 0.0).astype(np.float32), threshold=0.04)
+    assert _iou(found, field) > 0.99
+
+
+def test_dark_frame_has_an_empty_field():
+    # Lens covered: no pixel of the frame can be told from the stop.
+    assert not field_stop_mask(np.zeros((240, 320), np.float32), threshold=0.04).any()
+
+
+@pytest.mark.parametrize(("field_stop", "pose"), [
+    ("circle", TipPose(s_mm=80.0, yaw_deg=25.0, pitch_deg=20.0)),
+    ("circle", TipPose(s_mm=65.0, yaw_deg=-25.0, pitch_deg=25.0)),
+    ("crop", TipPose(s_mm=70.0, yaw_deg=30.0)),
+])
+def test_field_stop_of_a_rendered_elbow_with_the_lumen_on_the_border(field_stop, pose):
+    # The tip swung toward the wall puts the dark lumen against the field stop (the
+    # navigation benchmark's hard frames); the former border-connected rule cut it out
+    # (IoU 0.85-0.87, 4-6 % of the lumen kept).  Measured now: IoU >= 0.997, >= 99.7 %
+    # of the lumen kept.  Bounds: IoU >= 0.98 with the renderer's field, >= 98 % of the
+    # lumen (field pixels darker than the stop threshold) inside the found field.
+    camera = EndoscopeCamera(width=320, height=240, field_stop=field_stop, light_offset_mm=(2.0, 1.0),
+                             noise_sigma=1.0)
+    rendering = render_elbow(HARD_SCENE, camera, pose, seed=1)
+    gray = to_gray(rendering.image)
+    lumen = rendering.field_mask & (gray < 0.04)
+    assert lumen.sum() > 0.05 * rendering.field_mask.sum()
+    found = field_stop_mask(gray, threshold=0.04)
+    assert _iou(found, rendering.field_mask) >= 0.98
+    assert (found & lumen).sum() >= 0.98 * lumen.sum()
+
+
+def test_rendered_elbow_without_a_stop_keeps_the_lumen_at_the_image_edge():
+    camera = EndoscopeCamera(width=320, height=240, field_stop="none", light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
+    rendering = render_elbow(HARD_SCENE, camera, TipPose(s_mm=80.0, yaw_deg=25.0, pitch_deg=20.0), seed=1)
+    gray = to_gray(rendering.image)
+    assert (gray < 0.04).mean() > 0.1  # the lumen reaches the image's edge
+    assert field_stop_mask(gray, threshold=0.04).all()
+
+
 def test_no_field_stop_gives_an_all_true_mask():
     assert field_stop_mask(_vignetted(), threshold=0.04).all()
 
@@ -141,7 +207,8 @@ def test_highlights_are_replaced_by_their_surroundings():
     pre = preprocess(spotted, NO_STOP, CameraConfig())
     before = np.abs(spotted - clean)[spot_mask].mean()
     after = np.abs(pre.brightness - clean)[spot_mask].mean()
-    # Measured: 0.21 -> 0.054 (the nearest non-outlier is often a spot's faint tail).
+    # Measured: 0.21 -> 0.017 (0.054 when the nearest non-outlier may be a spot's faint
+    # tail; the replacement now comes from at least 2 px away from any outlier).
     # Bound: at least 65 % of the spots' error removed, at most 1.5x the spot area flagged.
     assert after < 0.35 * before
     assert pre.highlight_mask.sum() < 1.5 * spot_mask.sum()
@@ -168,6 +235,66 @@ def test_flat_image_flags_nothing():
     # MAD = 0 everywhere: the one-grey-level floor keeps a flat frame clean.
     pre = preprocess(np.full((64, 64), 100, np.uint8), NO_STOP, CameraConfig())
     assert not pre.highlight_mask.any()
+
+
+def test_saturated_patch_larger_than_the_window_is_replaced():
+    # A flat saturated disc 24 px across on a bright wall: inside it the 15 px window's
+    # median is itself saturated, so the paper's rule alone flags only its rim (26 %).
+    clean = _vignetted()
+    y, x = np.mgrid[:240, :320]
+    distance = np.hypot(x - 160.0, y - 120.0)
+    lobe = np.where(distance <= 12.0, 1.0, np.exp(-((distance - 12.0) ** 2) / 8.0))
+    spotted = np.maximum(clean, lobe).astype(np.float32)
+    patch = np.abs(spotted - clean) > 3.0 / 255.0
+    gray8 = np.round(spotted * 255.0).astype(np.uint8)
+    paper_only = highlight_mask(gray8, np.ones(clean.shape, bool), window=15, k=3.0)
+    assert (paper_only & patch).sum() < 0.5 * patch.sum()
+    pre = preprocess(spotted, NO_STOP, CameraConfig())
+    # Measured: 93 % of the patch flagged (its faint tail is not), error 0.19 -> 0.013.
+    # Bounds: >= 90 % flagged, >= 90 % of the error removed.
+    assert (pre.highlight_mask & patch).sum() >= 0.9 * patch.sum()
+    assert np.abs(pre.brightness - clean)[patch].mean() < 0.1 * np.abs(spotted - clean)[patch].mean()
+
+
+SPOT_POSE = TipPose(s_mm=53.0, offset_mm=(-3.4, -2.8), yaw_deg=18.0, pitch_deg=9.0)
+BENCH_CAMERA = EndoscopeCamera(width=320, height=240, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_rendered_wet_spots_are_replaced(seed):
+    # The renderer's default saliva droplets (12, up to ~25 px across, many saturated)
+    # against the same frame rendered without them (same seed, same sensor noise).
+    # Error on the pixels the spots raised by more than 3 grey levels, measured:
+    # paper's rule alone 0.96 / 0.81 of the raw error (seeds 7 / 8), now 0.57 / 0.38.
+    # Bound: at most 0.7 of the raw error left.
+    spotted = render_elbow(HARD_SCENE, BENCH_CAMERA, SPOT_POSE, highlights=12, seed=seed)
+    clean = to_gray(render_elbow(HARD_SCENE, BENCH_CAMERA, SPOT_POSE, seed=seed).image)
+    pre = preprocess(spotted.image, PreprocessConfig(), CameraConfig())
+    raised = spotted.highlight_mask & pre.valid_mask & (np.abs(pre.gray - clean) > 3.0 / 255.0)
+    assert raised.sum() > 300
+    before = np.abs(pre.gray - clean)[raised].mean()
+    after = np.abs(pre.brightness - clean)[raised].mean()
+    assert after <= 0.7 * before
+
+
+def test_clean_rendering_is_left_untouched():
+    # The same frame without spots: no pixel flagged, by either rule.
+    pre = preprocess(render_elbow(HARD_SCENE, BENCH_CAMERA, SPOT_POSE, seed=7).image, PreprocessConfig(),
+                     CameraConfig())
+    assert not pre.highlight_mask.any()
+    assert np.array_equal(pre.brightness, pre.gray)
+
+
+def test_over_exposure_is_not_a_specular_spot():
+    # 40x the light: ~93 % of the field saturates.  That is over-exposure, which navigation
+    # must see as saturated brightness, not a spot to paint over.
+    camera = EndoscopeCamera(width=320, height=240, light_offset_mm=(2.0, 1.0), noise_sigma=1.0,
+                             light_power=40.0 * BENCH_CAMERA.light_power)
+    pre = preprocess(render_elbow(HARD_SCENE, camera, SPOT_POSE, seed=7).image, PreprocessConfig(), CameraConfig())
+    gray8 = np.round(pre.gray * 255.0).astype(np.uint8)
+    assert (gray8[pre.field_mask] >= 250).mean() > 0.8
+    assert not saturated_spot_mask(gray8, pre.valid_mask).any()
+    assert np.array_equal(pre.brightness >= 0.98, pre.gray >= 0.98)
 
 
 def test_dark_outliers_are_kept():
