@@ -1,0 +1,172 @@
+"""A full disk or a failing write in a sink: one clear report, the other sink goes on, what was written stays readable.
+
+Three ways to fail a write, all real: ``/dev/full`` (every write is ``ENOSPC``), a file
+size limit on the process (``RLIMIT_FSIZE``; writes past it fail with ``EFBIG``), and a
+file object that starts failing after a given number of bytes.
+"""
+
+from __future__ import annotations
+
+import errno
+import resource
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stream.cli import EXIT_ERROR, main
+from stream.config import AppConfig, PipelineConfig, SinkConfig
+from stream.frame import Frame
+from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
+from stream.mcap_tools import inspect_mcap, recover_mcap
+from stream.pipeline import run_pipeline
+from stream.sinks import RerunTargets
+from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
+from stream.sinks.rerun_sink import RerunSink
+from tests.conftest import endoscope_frame
+from tests.reliability.helpers import assert_one_error_line, rrd_frames, rrd_rows, run_cli, topic_counts
+
+FPS = 20.0
+FRAMES = 60
+TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY)
+FRAMES_PER_CHUNK = round(CHUNK_SPAN_NS * FPS / 1e9)
+RUN = ("--headless", "--pace", "asap", "--quiet")
+
+
+@pytest.fixture
+def clip(make_clip) -> Path:
+    return make_clip(frames=FRAMES, size=(160, 120), fps=FPS)
+
+
+def warnings_in(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("oralstream: warning: ")]
+
+
+def test_mcap_on_a_full_disk_is_reported_once_and_the_rrd_gets_every_frame(
+        clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    rrd = tmp_path / "run.rrd"
+    assert main(["--source", str(clip), "--mcap", "/dev/full", "--rrd", str(rrd), *RUN]) == 0
+    err = capfd.readouterr().err
+    assert "Traceback" not in err
+    failures = [line for line in warnings_in(err) if "write failed" in line]
+    assert len(failures) == 1 and "No space left on device" in failures[0] and "/dev/full" in failures[0]
+    assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
+
+
+def test_rrd_on_a_full_disk_fails_before_the_first_frame_in_one_line(
+        clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    # Rerun writes the .rrd header when the sink opens, so a full disk shows before any work.
+    mcap = tmp_path / "run.mcap"
+    assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_ERROR
+    err = capfd.readouterr().err
+    errors = "".join(line + "\n" for line in err.splitlines() if not line.startswith("oralstream: warning: "))
+    assert_one_error_line(errors, "Rerun output", "No space left on device")
+    info = inspect_mcap(mcap)  # the MCAP sink opened first: closed and finalized, with no frame
+    assert info.complete and info.message_count == 0
+
+
+def test_stats_json_on_a_full_disk_is_one_error_line_after_the_outputs_are_complete(
+        clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    mcap = tmp_path / "run.mcap"
+    status = main(["--source", str(clip), "--mcap", str(mcap), "--stats-json", "/dev/full", *RUN])
+    assert status == EXIT_ERROR
+    assert_one_error_line(capfd.readouterr().err, "--stats-json", "/dev/full")
+    assert topic_counts(mcap) == dict.fromkeys(TOPICS, FRAMES)
+
+
+def _limit_file_size(limit: int) -> None:
+    # Without SIG_IGN the kernel kills the process with SIGXFSZ at the limit; ignored,
+    # the write fails with EFBIG, as a full disk fails with ENOSPC.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, tmp_path: Path) -> None:
+    mcap, rrd, fixed = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "fixed.mcap"
+    limit = 1_500_000  # about two MCAP chunks and 20 frames of .rrd at 160x120
+    result = run_cli("--source", str(clip), "--mcap", str(mcap), "--rrd", str(rrd), "--headless", "--pace", "asap",
+                     preexec_fn=lambda: _limit_file_size(limit))
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    mcap_failures = [line for line in warnings_in(result.stderr) if line.startswith("oralstream: warning: mcap")
+                     and "write failed" in line]
+    assert len(mcap_failures) == 1 and "File too large" in mcap_failures[0]
+    assert any("rerun:" in line for line in warnings_in(result.stderr))
+    assert mcap.stat().st_size == limit and rrd.stat().st_size == limit
+
+    # Every chunk that reached the disk whole is recovered; the one the limit cut is lost.
+    recovered = recover_mcap(mcap, fixed)
+    assert recovered.source.problem is not None and "truncated" in recovered.source.problem
+    counts = topic_counts(fixed)
+    assert FRAMES_PER_CHUNK <= counts[TOPIC_IMAGE] < FRAMES
+    assert all(counts[topic] == counts[TOPIC_IMAGE] for topic in TOPICS)
+    # Rerun's own reader loads the .rrd up to the cut.
+    assert 0 < rrd_rows(rrd, "/camera/image") < FRAMES
+
+
+class FailingFile:
+    """A real file that fails every write with ENOSPC once ``limit`` bytes are in it."""
+
+    def __init__(self, path: Path, limit: int) -> None:
+        self._file = path.open("wb")
+        self._limit = limit
+        self.name = str(path)
+
+    def write(self, data: bytes) -> int:
+        if self._file.tell() + len(data) > self._limit:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self._file.write(data)
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class ClipSource:
+    """``FRAMES`` endoscope frames at ``FPS``, as a file source delivers them."""
+
+    live = False
+    fps = FPS
+    uri = "synthetic"
+
+    def __init__(self) -> None:
+        self._next = 0
+
+    def read(self) -> Frame | None:
+        if self._next >= FRAMES:
+            return None
+        index, self._next = self._next, self._next + 1
+        return Frame(index=index, timestamp_ns=round(index * 1e9 / FPS), image=endoscope_frame(index),
+                     source=self.uri)
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_failing_mcap_file_object_stops_that_sink_only(tmp_path: Path) -> None:
+    mcap_path, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
+    failing = FailingFile(mcap_path, limit=1_200_000)  # the first chunk fits, the second does not
+    logs: list[str] = []
+    config = AppConfig(pipeline=PipelineConfig(pace="asap"), sinks=SinkConfig(headless=True))
+    # The writer queues are as deep as the clip: this test is about failures, not overflow.
+    sinks = [McapSink(failing, log=logs.append, queue_size=FRAMES),
+             RerunSink(RerunTargets(rrd=str(rrd)), config=config, log=logs.append, queue_size=FRAMES)]
+    result = run_pipeline(config, source=ClipSource(), sinks=sinks, log=logs.append)
+    failing.close()
+
+    assert result.stop_reason == "end" and result.stats["frames"] == FRAMES
+    failures = [line for line in logs if "write failed" in line]
+    assert len(failures) == 1 and "No space left on device" in failures[0]
+    mcap_stats = sinks[0].stats()
+    assert mcap_stats.errors > 0 and mcap_stats.written + mcap_stats.errors == FRAMES
+    assert sinks[1].stats().written == FRAMES
+    assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
+    kept = recover_mcap(mcap_path, tmp_path / "fixed.mcap").messages // len(TOPICS)
+    assert kept >= FRAMES_PER_CHUNK
+    assert np.all(np.diff(sorted(topic_counts(tmp_path / "fixed.mcap").values())) == 0)
