@@ -36,6 +36,8 @@ PROG = "oralstream"
 EXIT_ERROR = 2
 #: Exit status when a second Ctrl-C interrupts the clean stop.
 EXIT_INTERRUPTED = 130
+#: Exit status when stdout's reader closed the pipe (128 + SIGPIPE, as a shell reports it).
+EXIT_BROKEN_PIPE = 141
 
 #: Subcommands besides ``run``: name -> (module, its function that registers the subparser,
 #: its function that runs the parsed arguments and returns the exit status).  A new
@@ -184,7 +186,10 @@ def _quiet_native_logs() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``oralstream`` and ``python -m stream``; returns the exit status."""
+    """Entry point of ``oralstream`` and ``python -m stream``; returns the exit status.
+
+    A second Ctrl-C (``KeyboardInterrupt``) does not return: the process exits with 130 at once.
+    """
     arguments = list(sys.argv[1:] if argv is None else argv)
     names = {"run", *SUBCOMMANDS}
     if not arguments or (arguments[0] not in names and arguments[0] not in ("-h", "--help")):
@@ -192,10 +197,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_native_logs()
     try:
         args = build_parser([arguments[0]] if arguments[0] in names else None).parse_args(arguments)
-        return args.handler(args)
+        status = args.handler(args)
+        sys.stdout.flush()  # a closed stdout pipe surfaces here, inside this try, not at exit
+        return status
     except (StreamError, SFSError, NavError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_ERROR
+    except BrokenPipeError:
+        # Whoever read our stdout went away (`oralstream inspect f.mcap | head`): no
+        # traceback; point stdout at /dev/null so the interpreter's final flush is quiet.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # A second Ctrl-C means now: skip the exit handlers, such as Rerun's, which waits
+        # seconds for an unreachable viewer (the pipeline has already closed what it could).
+        os._exit(EXIT_INTERRUPTED)

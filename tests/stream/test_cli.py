@@ -180,3 +180,23 @@ def test_the_entry_point_reports_a_bad_source_in_one_line(tmp_path) -> None:
     _, err = process.communicate(timeout=60)
     assert process.returncode == 2
     assert len(err.splitlines()) == 1 and err.startswith("oralstream: error: ") and "Traceback" not in err
+
+
+def test_closed_stdout_pipe_is_not_a_traceback(tmp_path):
+    """`oralstream inspect rec.mcap | head -1` must end quietly, not with BrokenPipeError."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    recording = repo / "recordings" / "oral_elbow_pass.mcap"
+    child = subprocess.Popen([sys.executable, "-m", "stream", "inspect", str(recording)], cwd=tmp_path,
+                             env={"PYTHONPATH": str(repo), "PATH": "/usr/bin:/bin"},
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Close our end before the child (which takes ~1 s to import) writes: every write fails.
+    child.stdout.close()
+    stderr = child.stderr.read()
+    child.wait(timeout=60)
+    assert "Traceback" not in stderr
+    assert "BrokenPipeError" not in stderr
+    assert child.returncode == 141
