@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from sfs.config import SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
+from sfs.errors import ImageFormatError
+from stream.errors import SourceError
 from stream.frame import Frame
 
 
@@ -33,7 +35,12 @@ class SFSStage:
         prior = self._previous
         if prior is not None and prior.depth.shape != frame.image.shape[:2]:
             prior = None
-        result = self._estimator(frame.image, prior=prior)
+        try:
+            result = self._estimator(frame.image, prior=prior)
+        except ImageFormatError as error:
+            # Name the input and the fix: the SFS core only knows it got a bad array.
+            raise SourceError(f"{frame.source!r} frame {frame.index}: {error}; pass 8- or 16-bit gray or colour "
+                              "images of at least 8x8 pixels") from error
         self._previous = result
         return frame.with_(depth=result)
 

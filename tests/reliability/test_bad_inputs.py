@@ -322,7 +322,7 @@ def test_image_too_small_for_shading_is_one_error_line(shape: tuple[int, int, in
     image = tmp_path / "sliver.png"
     assert cv2.imwrite(str(image), np.full(shape, 128, np.uint8))
     assert main(["--source", str(image), *RUN]) == EXIT_ERROR
-    assert_one_error_line(capfd.readouterr().err, str(shape[:2]))
+    assert_one_error_line(capfd.readouterr().err, str(shape[:2]), "sliver.png", "at least 8x8 pixels")
 
 
 def test_blank_saturated_and_nan_frames_inside_a_stream_do_not_stop_it(tmp_path: Path,
