@@ -17,9 +17,20 @@ Data sets (columns):
 * ``sinus`` -- the 6 real sinus frames, Spearman rank correlation at the SfM points visible in
   each frame (structure.ply projected with motion.yaml and the intrinsics), mean over frames.
 
+Rows: every registered model, then variants of the near-light model (``near-light/...``), each
+called on the same preprocessed frames:
+
+* ``near-light/falloff`` -- ``iterations=0``: the falloff cue ``g`` of eq. (3) alone;
+* ``near-light/falloff-beam40`` -- the same with a 40-degree Gaussian beam divided out (a value
+  chosen earlier on the sinus frames, so its sinus column is not held out);
+* ``near-light/converged`` -- :func:`sfs.nearlight_solver.depth_near_light_converged`, the robust
+  continued Gauss-Newton of eq. (4) (its ``smoothness`` and ``robust_scale`` were chosen on
+  3-pose renders of these same elbow scenes).
+
 Metrics: Pearson r after the best scale + offset fit (mean over frames), RMSE of that fit as a
-fraction of the truth's range (in brackets), Spearman for ``sinus``; and the median ms per frame
-of preprocessing + model on a 480x640 render.
+fraction of the truth's range (in brackets), Spearman for ``sinus``; SimCol also as frames 0-4 /
+5-9 (``simcol[0-4|5-9]``, linear read); and the median ms per frame of preprocessing + model on a
+480x640 render.
 
 Run: ``python benchmarks/bench_accuracy.py [--poses N] [--skip-data]``.  Takes about a minute.
 """
@@ -42,8 +53,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import data_root, format_table, pearson_affine, rmse_fraction, spearman, time_call
 from sfs.config import CameraConfig, PreprocessConfig, SFSConfig
 from sfs.cues import ray_cosine
-from sfs.depth import MODELS, ModelContext
-from sfs.preprocess import preprocess
+from sfs.depth import MODELS, ModelContext, ModelFunction
+from sfs.nearlight import depth_near_light
+from sfs.nearlight_solver import depth_near_light_converged
+from sfs.preprocess import Preprocessed, preprocess
 from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
 
 
@@ -59,22 +72,38 @@ class Sample:
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
 
 
-def run_model(name: str, sample: Sample) -> tuple[np.ndarray, np.ndarray]:
-    """Raw depth of ``sample`` by model ``name`` and the mask of pixels it estimated."""
-    config = SFSConfig(model=name, camera=sample.camera, preprocess=sample.preprocess)
+def _near_light_variant(solver: Callable[..., np.ndarray], **options: object) -> ModelFunction:
+    """A model function calling ``solver`` with ``options`` the way the registry calls the near-light model."""
+    def model(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
+        return solver(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx, cy=context.cy,
+                      min_brightness=max(config.preprocess.dark_threshold, 1e-3), **options)
+    return model
+
+
+#: Near-light variants compared with the registered models (see the module docstring).
+VARIANTS: dict[str, ModelFunction] = {
+    "near-light/falloff": _near_light_variant(depth_near_light, iterations=0),
+    "near-light/falloff-beam40": _near_light_variant(depth_near_light, iterations=0, beam_sigma_deg=40.0),
+    "near-light/converged": _near_light_variant(depth_near_light_converged),
+}
+
+
+def run_model(model: ModelFunction, sample: Sample) -> tuple[np.ndarray, np.ndarray]:
+    """Raw depth of ``sample`` by ``model`` and the mask of pixels it estimated."""
+    config = SFSConfig(camera=sample.camera, preprocess=sample.preprocess)
     pre = preprocess(sample.image, config.preprocess, config.camera)
     height, width = pre.brightness.shape
     fx, fy, cx, cy = config.camera.pinhole(height, width)
     context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy),
                            prior=None)
-    return MODELS[name](pre, config, context), pre.valid_mask
+    return model(pre, config, context), pre.valid_mask
 
 
-def score(name: str, samples: list[Sample]) -> str:
+def score(model: ModelFunction, samples: list[Sample]) -> str:
     """Mean Pearson r (and RMSE fraction) over dense samples, or mean Spearman over sparse ones."""
     pearsons, rmses, ranks = [], [], []
     for sample in samples:
-        depth, valid = run_model(name, sample)
+        depth, valid = run_model(model, sample)
         if sample.truth is not None:
             pearsons.append(pearson_affine(depth, sample.truth, valid))
             rmses.append(rmse_fraction(depth, sample.truth, valid))
@@ -127,6 +156,9 @@ def simcol_sets(root: Path) -> Iterator[tuple[str, list[Sample]]]:
             depth = depth_png.astype(np.float64) / 255.0 / 256.0 * 20.0
             samples.append(Sample(image, camera, truth=np.where(depth > 0, depth, np.nan)))
         yield label, samples
+        if gamma == 1.0:
+            yield f"{label}[0-4]", samples[:5]
+            yield f"{label}[5-9]", samples[5:]
 
 
 def mozart_set(root: Path) -> Iterator[tuple[str, list[Sample]]]:
@@ -205,12 +237,12 @@ def sinus_set(root: Path, *, work_width: int = 480) -> Iterator[tuple[str, list[
     yield "sinus", samples
 
 
-def timing_ms(name: str) -> str:
-    """Median ms of preprocessing + model ``name`` on one 480x640 render."""
+def timing_ms(model: ModelFunction) -> str:
+    """Median ms of preprocessing + ``model`` on one 480x640 render."""
     rendering = render_elbow(ElbowScene(), EndoscopeCamera(), elbow_path(ElbowScene(), 1, start_mm=20.0,
                                                                          end_mm=20.0)[0])
     sample = Sample(rendering.image, CameraConfig(intrinsics=rendering.intrinsics))
-    call: Callable[[], object] = lambda: run_model(name, sample)  # noqa: E731
+    call: Callable[[], object] = lambda: run_model(model, sample)  # noqa: E731
     return f"{time_call(call, repeats=7, warmup=1).median_ms:.1f}"
 
 
@@ -226,9 +258,10 @@ def main() -> None:
     else:
         for loader in (simcol_sets, mozart_set, sinus_set):
             sets.extend(loader(root))
-    models = sorted(MODELS)
+    models = {**{name: MODELS[name] for name in sorted(MODELS)}, **VARIANTS}
     header = ["model", *(label for label, _ in sets), "ms@480x640"]
-    rows = [[name, *(score(name, samples) for _, samples in sets), timing_ms(name)] for name in models]
+    rows = [[name, *(score(model, samples) for _, samples in sets), timing_ms(model)]
+            for name, model in models.items()]
     print(format_table(header, rows))
 
 

@@ -25,24 +25,31 @@ Solver.  ``g`` alone (the falloff cue ``z = cos(alpha)^(3/2) / sqrt(E / beam)``,
 a wall facing the camera) is the initialization.  The correction ``-(1/2) ln W`` of (3) is
 then applied by a relaxed fixed-point iteration, ``c <- (1 - w) c + w (-(1/2) ln W(grad(g + c)))``,
 with the gradient of a lightly smoothed ``g + c`` taken only between valid pixels, on a grid
-at most ``correction_width`` pixels wide (``g`` keeps the full resolution).
+at most ``correction_width`` pixels wide (valid-only area average of ``E``; ``g`` keeps the
+full resolution and the correction is extended past the valid region by its nearest value).
 
-Measured (``benchmarks/bench_accuracy.py``, Pearson r after an affine fit): on rendered oral
-elbows the first few relaxed iterations raise r from ~0.92 to 0.95-0.98, but iterating on
-drifts to a worse fixed point (on a tilted plane the error falls for ~6 iterations, then
-grows): this discrete fixed point is not the viscosity solution of Prados & Faugeras, so the
-iteration is deliberately truncated (``iterations=3``, ``relaxation=0.15``), an
-early-stopping regularization, not a converged PDE solve.  On data the model does not
-describe exactly the correction does not help: SimCol3D r 0.909 with ``iterations=0``
-against 0.884 with 3 (0.955 / 0.950 read as gamma 2.2), the real sinus frames Spearman 0.711
-against 0.664.  A monotone (upwind) solver of eq. (3) is the way to a converged answer.
+Why truncated.  The fixed-point map's Jacobian, ``-(1/2) (dlnW/dp d/da + dlnW/dq d/db)``,
+has a spectral radius above 1 wherever the wall is oblique, so the iteration drifts when
+run long (on a tilted plane the error falls for ~6 iterations, then grows).  It is stopped
+at ``iterations=3``, ``relaxation=0.15``: an early-stopping regularization that applies
+part of the correction.  :func:`sfs.nearlight_solver.depth_near_light_converged` solves eq.
+(3) to convergence (a robust, continued Gauss-Newton; with its smoothness term near zero
+it recovers a tilted plane and a sphere rendered with eq. (1) to 0.2 %, where this
+iteration leaves 10 % and 6 %), and measures no better on the benchmark: on the
+rendered elbows -0.026 to +0.008 from this iteration scene by scene (-0.008 on the mean);
+on SimCol3D and the sinus frames a little better than it (0.892 / 0.953 / 0.685 against
+0.884 / 0.950 / 0.673) but below the falloff cue alone; at ~13x the cost.
 
-Temporal reuse.  ``init`` (e.g. the previous frame's depth, any scale and offset) is fitted
-affinely to the falloff cue and its correction ``ln z_init - g`` replaces the zero start.
-Measured on a rendered clip of a swaying, advancing tip (320x240, 12 frames): seeding from
-the previous frame's output lowers r (0.96-0.97 fresh against 0.74-0.97 seeded, with 0, 1
-or 3 further iterations), because the seed carries the previous view's geometry and the
-truncated iteration cannot undo it.  The registry entry therefore does not use the prior.
+Measured (``benchmarks/bench_accuracy.py``, Pearson r after an affine fit): rendered oral
+elbows r 0.95-0.97 against 0.91-0.96 for the falloff cue; but on data the
+model does not describe exactly the correction does not help: SimCol3D r 0.884 against
+0.909 with ``iterations=0`` (0.950 / 0.955 read as gamma 2.2), the real sinus frames
+Spearman 0.673 against 0.716.
+
+Temporal reuse was measured and dropped: seeding the correction from the previous
+frame's depth (affinely fitted to this frame's falloff cue) lowered r on a rendered clip
+of a swaying, advancing tip (0.96-0.97 fresh against 0.74-0.97 seeded), because the seed
+carries the previous view's geometry and three relaxed steps cannot undo it.
 """
 
 from __future__ import annotations
@@ -121,9 +128,81 @@ def _gradient(u: np.ndarray, weights: tuple[np.ndarray, np.ndarray], axis: int, 
     return np.float32(scale) * (forward_weight * forward + backward_weight * backward)
 
 
+def check_inputs(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: float, fy: float,
+                 beam_sigma_deg: float | None, min_brightness: float) -> np.ndarray:
+    """The checks shared by the near-light solvers; returns ``brightness`` as a 2-D float32 array.
+
+    Raises
+    ------
+    ImageFormatError
+        When the arrays' shapes disagree or the brightness is not 2-D.
+    SFSConfigError
+        For an out-of-range ``fx``, ``fy``, ``beam_sigma_deg`` or ``min_brightness``.
+    """
+    brightness = np.asarray(brightness)
+    if brightness.ndim != 2:
+        raise ImageFormatError(f"brightness must be a 2-D (H, W) array, got shape {brightness.shape}")
+    if valid_mask.shape != brightness.shape:
+        raise ImageFormatError(f"valid_mask shape {valid_mask.shape} differs from brightness shape {brightness.shape}")
+    if beam_sigma_deg is not None and not beam_sigma_deg > 0.0:
+        raise SFSConfigError(f"beam_sigma_deg must be > 0 or None, got {beam_sigma_deg!r}")
+    if not 0.0 < min_brightness < 1.0:
+        raise SFSConfigError(f"min_brightness must be in (0, 1), got {min_brightness!r}")
+    if not (fx > 0.0 and fy > 0.0):
+        raise SFSConfigError(f"fx and fy must be > 0, got {fx!r}, {fy!r}")
+    return brightness.astype(np.float32, copy=False)
+
+
+def coarse_grid(brightness: np.ndarray, valid: np.ndarray, max_width: int, *, fx: float, fy: float, cx: float,
+                cy: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+    """The valid-only area average of ``brightness`` on a grid at most ``max_width`` wide.
+
+    A plain area average would mix the black of the field stop and of blank pixels into
+    the edge of the valid region, which the falloff cue reads as a far wall.  An image no
+    wider than ``max_width`` is returned as it is.
+
+    Returns
+    -------
+    brightness : ndarray, shape (h, w), float32
+    valid : ndarray, shape (h, w), bool
+        Coarse pixels at least half covered by valid ones.
+    intrinsics : tuple of 4 floats
+        ``(fx, fy, cx, cy)`` of the coarse grid.
+    """
+    height, width = brightness.shape
+    if width <= max_width:
+        return brightness, valid, (fx, fy, cx, cy)
+    size = (max_width, max(round(height * max_width / width), 8))
+    sx, sy = size[0] / width, size[1] / height
+    coverage = cv2.resize(valid.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    total = cv2.resize(np.where(valid, brightness, np.float32(0.0)), size, interpolation=cv2.INTER_AREA)
+    # Pixel centres: a resize by s maps coordinate c to (c + 0.5) * s - 0.5.
+    intrinsics = (fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5)
+    return total / np.maximum(coverage, np.float32(1e-6)), coverage >= 0.5, intrinsics
+
+
+def apply_correction(g: np.ndarray, correction: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``exp(g + correction)``, the coarse log-depth ``correction`` extended and upsampled to ``g``'s grid.
+
+    Pixels outside ``known`` take the correction of the nearest known pixel first, so the
+    bilinear upsampling does not blend a zero correction into the edge of the valid region.
+    """
+    if not known.any():
+        return np.exp(g)
+    if not known.all():
+        _, labels = cv2.distanceTransformWithLabels((~known).view(np.uint8), cv2.DIST_L2, 3,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+        by_label = np.zeros(int(labels.max()) + 1, np.float32)
+        by_label[labels[known]] = correction[known]
+        correction = by_label[labels]
+    if correction.shape != g.shape:
+        correction = cv2.resize(correction, (g.shape[1], g.shape[0]), interpolation=cv2.INTER_LINEAR)
+    return np.exp(g + correction)
+
+
 def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: float, fy: float, cx: float, cy: float,
-                     init: np.ndarray | None = None, iterations: int = 3, relaxation: float = 0.15,
-                     smoothing_px: float = 1.0, correction_width: int = 320, beam_sigma_deg: float | None = None,
+                     iterations: int = 3, relaxation: float = 0.15, smoothing_px: float = 1.0,
+                     correction_width: int = 320, beam_sigma_deg: float | None = None,
                      min_brightness: float = MIN_BRIGHTNESS) -> np.ndarray:
     """Relative z-depth from the near-light image irradiance equation (see the module docstring).
 
@@ -135,9 +214,6 @@ def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: floa
         Pixels with a measurement; the others take no part in any gradient.
     fx, fy, cx, cy : float
         Pinhole intrinsics in pixels of this image.
-    init : ndarray, shape (H, W), or None
-        A depth guess of any scale and offset (larger = farther; NaN where unknown),
-        such as the previous frame's depth.
     iterations : int
         Relaxed fixed-point iterations of eq. (3); 0 returns the falloff cue.
     relaxation : float
@@ -146,9 +222,9 @@ def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: floa
         Standard deviation, in pixels of the correction grid, of the Gaussian applied
         before differentiating (0 = none).
     correction_width : int
-        The correction is computed on an image at most this wide (area-downsampled, the
-        same aspect) and upsampled; ``g`` keeps the full resolution.  Wider images were
-        measured less accurate with the same iterations, and 4x slower.
+        The correction is computed on a grid at most this wide (see :func:`coarse_grid`)
+        and upsampled; ``g`` keeps the full resolution.  Wider grids were measured less
+        accurate with the same iterations, and 4x slower.
     beam_sigma_deg : float or None
         Known Gaussian beam profile of the light, or None for isotropic.
     min_brightness : float
@@ -167,59 +243,38 @@ def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: floa
     SFSConfigError
         For an out-of-range parameter.
     """
-    brightness = np.asarray(brightness)
-    if brightness.ndim != 2:
-        raise ImageFormatError(f"brightness must be a 2-D (H, W) array, got shape {brightness.shape}")
-    if valid_mask.shape != brightness.shape:
-        raise ImageFormatError(f"valid_mask shape {valid_mask.shape} differs from brightness shape {brightness.shape}")
-    if init is not None and init.shape != brightness.shape:
-        raise ImageFormatError(f"init shape {init.shape} differs from brightness shape {brightness.shape}; "
-                               "resize the previous depth to this frame first")
+    brightness = check_inputs(brightness, valid_mask, fx=fx, fy=fy, beam_sigma_deg=beam_sigma_deg,
+                              min_brightness=min_brightness)
     if not (isinstance(iterations, int) and 0 <= iterations <= 100):
         raise SFSConfigError(f"iterations must be an integer in [0, 100], got {iterations!r}")
     if not 0.0 < relaxation <= 1.0:
         raise SFSConfigError(f"relaxation must be in (0, 1], got {relaxation!r}")
     if not smoothing_px >= 0.0:
         raise SFSConfigError(f"smoothing_px must be >= 0, got {smoothing_px!r}")
-    if beam_sigma_deg is not None and not beam_sigma_deg > 0.0:
-        raise SFSConfigError(f"beam_sigma_deg must be > 0 or None, got {beam_sigma_deg!r}")
-    if not 0.0 < min_brightness < 1.0:
-        raise SFSConfigError(f"min_brightness must be in (0, 1), got {min_brightness!r}")
     if not (isinstance(correction_width, int) and correction_width >= 16):
         raise SFSConfigError(f"correction_width must be an integer >= 16, got {correction_width!r}")
-    if not (fx > 0.0 and fy > 0.0):
-        raise SFSConfigError(f"fx and fy must be > 0, got {fx!r}, {fy!r}")
 
-    g, a, b = falloff_log_depth(brightness, fx=fx, fy=fy, cx=cx, cy=cy, beam_sigma_deg=beam_sigma_deg,
+    g, _, _ = falloff_log_depth(brightness, fx=fx, fy=fy, cx=cx, cy=cy, beam_sigma_deg=beam_sigma_deg,
                                 min_brightness=min_brightness)
-    valid = np.asarray(valid_mask, dtype=bool)
-    start = np.zeros_like(g) if init is None else _initial_correction(g, valid, init)
-    height, width = g.shape
-    if width <= correction_width:
-        return np.exp(g + _correction(g, valid, start, a, b, fx, fy, iterations, relaxation, smoothing_px))
-    scale = correction_width / width
-    size = (correction_width, max(round(height * scale), 8))
-    sx, sy = size[0] / width, size[1] / height
-    # Pixel centres: a resize by s maps coordinate c to (c + 0.5) * s - 0.5.
-    g_small, a_small, b_small = falloff_log_depth(
-        cv2.resize(np.ascontiguousarray(brightness, dtype=np.float32), size, interpolation=cv2.INTER_AREA),
-        fx=fx * sx, fy=fy * sy, cx=(cx + 0.5) * sx - 0.5, cy=(cy + 0.5) * sy - 0.5,
-        beam_sigma_deg=beam_sigma_deg, min_brightness=min_brightness)
-    valid_small = cv2.resize(valid.view(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    start_small = cv2.resize(start, size, interpolation=cv2.INTER_AREA)
-    correction = _correction(g_small, valid_small, start_small, a_small, b_small, fx * sx, fy * sy, iterations,
-                             relaxation, smoothing_px)
-    return np.exp(g + cv2.resize(correction, (width, height), interpolation=cv2.INTER_LINEAR))
+    if iterations == 0:
+        return np.exp(g)
+    small, valid_small, (sfx, sfy, scx, scy) = coarse_grid(brightness, np.asarray(valid_mask, dtype=bool),
+                                                           correction_width, fx=fx, fy=fy, cx=cx, cy=cy)
+    g_small, a, b = falloff_log_depth(small, fx=sfx, fy=sfy, cx=scx, cy=scy, beam_sigma_deg=beam_sigma_deg,
+                                      min_brightness=min_brightness)
+    correction = _correction(g_small, valid_small, a, b, sfx, sfy, iterations, relaxation, smoothing_px)
+    return apply_correction(g, correction, valid_small)
 
 
-def _correction(g: np.ndarray, valid: np.ndarray, correction: np.ndarray, a: np.ndarray, b: np.ndarray, fx: float,
-                fy: float, iterations: int, relaxation: float, smoothing_px: float) -> np.ndarray:
-    """The relaxed fixed-point iteration of eq. (3) for ``c = u - g``, float32 (H, W)."""
+def _correction(g: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray, fx: float, fy: float,
+                iterations: int, relaxation: float, smoothing_px: float) -> np.ndarray:
+    """The relaxed fixed-point iteration of eq. (3) for ``c = u - g`` from ``c = 0``, float32 (H, W)."""
     weight = np.float32(relaxation)
     weights_x, weights_y = _difference_weights(valid, 1), _difference_weights(valid, 0)
     valid_weight = valid.astype(np.float32)
     if smoothing_px > 0.0:
         blurred_weight = np.maximum(cv2.GaussianBlur(valid_weight, (0, 0), smoothing_px), np.float32(1e-6))
+    correction = np.zeros_like(g)
     for _ in range(iterations):
         log_depth = g + correction
         if smoothing_px > 0.0:
@@ -233,29 +288,12 @@ def _correction(g: np.ndarray, valid: np.ndarray, correction: np.ndarray, a: np.
     return correction.astype(np.float32)
 
 
-def _initial_correction(g: np.ndarray, valid: np.ndarray, init: np.ndarray) -> np.ndarray:
-    """``ln z_init - g`` with ``z_init`` the affine fit of ``init`` to the falloff depth ``exp(g)``."""
-    falloff = np.exp(g)
-    both = valid & np.isfinite(init)
-    if both.sum() < 3 or np.ptp(init[both]) == 0.0:
-        return np.zeros_like(g)
-    design = np.stack([init[both].astype(np.float64), np.ones(int(both.sum()))], axis=1)
-    (scale, offset), *_ = np.linalg.lstsq(design, falloff[both].astype(np.float64), rcond=None)
-    if not scale > 0.0:
-        return np.zeros_like(g)
-    fitted = scale * init + offset
-    # A fitted depth at or below zero (an init much flatter than this frame) carries no usable log.
-    usable = both & (fitted > 0.05 * falloff)
-    correction = np.zeros_like(g)
-    correction[usable] = (np.log(fitted[usable]) - g[usable]).astype(np.float32)
-    return correction
-
-
 def model_near_light(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
     """Registry entry for :data:`sfs.depth.MODELS` (``"near-light"``).
 
     ``context.prior`` is not used: seeding from the previous frame of a moving tip was
-    measured to lower the accuracy (see the module docstring).
+    measured to lower the accuracy (see the module docstring).  The truncated iteration,
+    not the converged solver: it measures more accurate on the rendered elbows at ~1/13 the cost.
     """
     return depth_near_light(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx,
                             cy=context.cy, min_brightness=max(config.preprocess.dark_threshold, 1e-3))

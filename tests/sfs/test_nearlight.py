@@ -8,7 +8,7 @@ import pytest
 from sfs.config import CameraConfig, PreprocessConfig, SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.errors import ImageFormatError, SFSConfigError
-from sfs.nearlight import depth_near_light, falloff_log_depth
+from sfs.nearlight import apply_correction, coarse_grid, depth_near_light, falloff_log_depth
 from sfs.paper import depth_paper
 from sfs.preprocess import preprocess
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
@@ -124,14 +124,6 @@ def test_pixels_outside_the_valid_mask_do_not_matter():
     np.testing.assert_allclose(second[pre.valid_mask], first[pre.valid_mask], rtol=1e-5)
 
 
-def test_init_with_the_truth_and_no_iteration_returns_it():
-    rendering, pre = _rendered(TipPose(s_mm=30.0))
-    # Any scale and offset: the init is fitted affinely to the falloff cue.
-    init = 3.0 * rendering.depth - 5.0
-    estimate = _near_light(rendering, pre, init=init, iterations=0)
-    assert _pearson(estimate, rendering.depth, pre.valid_mask) > 0.999
-
-
 def test_wide_frames_use_the_coarse_correction_grid_consistently():
     camera = EndoscopeCamera(width=640, height=480)
     rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=30.0), seed=1)
@@ -139,6 +131,29 @@ def test_wide_frames_use_the_coarse_correction_grid_consistently():
     near = _pearson(_near_light(rendering, pre), rendering.depth, pre.valid_mask)
     falloff = _pearson(_near_light(rendering, pre, iterations=0), rendering.depth, pre.valid_mask)
     assert near >= 0.96 and near > falloff
+
+
+def test_coarse_grid_averages_only_valid_pixels():
+    brightness = np.full((48, 64), 0.4, np.float32)
+    valid = np.ones((48, 64), bool)
+    valid[:, :20] = False
+    brightness[~valid] = 0.0
+    small, valid_small, (fx, fy, cx, cy) = coarse_grid(brightness, valid, 16, fx=32.0, fy=32.0, cx=31.5, cy=23.5)
+    # Blank pixels must not darken the edge of the valid region: every coarse pixel with data is 0.4.
+    np.testing.assert_allclose(small[valid_small], 0.4, rtol=1e-6)
+    assert small.shape == (12, 16) and not valid_small[:, :4].any() and valid_small[:, 6:].all()
+    # Pixel centres map as (c + 0.5) * s - 0.5: the image centre stays the centre.
+    assert (fx, fy, cx, cy) == (8.0, 8.0, 7.5, 5.5)
+
+
+def test_correction_is_extended_past_the_valid_region():
+    g = np.zeros((6, 8), np.float32)
+    correction = np.zeros((6, 8), np.float32)
+    known = np.zeros((6, 8), bool)
+    known[:, :4] = True
+    correction[known] = 0.3
+    # Unknown pixels take the nearest known correction, not 0.
+    np.testing.assert_allclose(apply_correction(g, correction, known), np.exp(0.3), rtol=1e-6)
 
 
 def test_registered_as_the_near_light_model():
@@ -160,14 +175,13 @@ def test_falloff_log_depth_matches_its_formula():
 _GOOD = dict(fx=50.0, fy=50.0, cx=15.5, cy=11.5)
 
 
-@pytest.mark.parametrize(("brightness", "valid", "init"), [
-    (np.zeros((24, 32, 3), np.float32), np.ones((24, 32), bool), None),
-    (np.zeros((24, 32), np.float32), np.ones((24, 30), bool), None),
-    (np.zeros((24, 32), np.float32), np.ones((24, 32), bool), np.ones((12, 16))),
+@pytest.mark.parametrize(("brightness", "valid"), [
+    (np.zeros((24, 32, 3), np.float32), np.ones((24, 32), bool)),
+    (np.zeros((24, 32), np.float32), np.ones((24, 30), bool)),
 ])
-def test_bad_shapes_are_rejected(brightness, valid, init):
+def test_bad_shapes_are_rejected(brightness, valid):
     with pytest.raises(ImageFormatError):
-        depth_near_light(brightness, valid, init=init, **_GOOD)
+        depth_near_light(brightness, valid, **_GOOD)
 
 
 @pytest.mark.parametrize("kwargs", [
