@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from sfs.errors import SFSConfigError
 
 #: Names accepted by ``SFSConfig.model``.
-MODELS = ("paper", "near-light", "inverse-sqrt")
+MODELS = ("paper", "near-light", "near-light-exact", "inverse-sqrt")
 #: Names accepted by ``SFSConfig.integrator``.
 INTEGRATORS = ("dct", "dft")
 
@@ -118,7 +118,11 @@ class SFSConfig:
     Attributes
     ----------
     model : str
-        One of :data:`MODELS`.
+        One of :data:`MODELS`.  ``"near-light"`` (the default) is the point-light-at-the-tip
+        model of :mod:`sfs.nearlight`, chosen by benchmarks/bench_accuracy.py: best on the
+        rendered oral-elbow scenes and tied with the best cue on SimCol3D (gamma 2.2) and the
+        real sinus frames.  ``"paper"`` is the seed paper's method, ``"inverse-sqrt"`` the
+        shading-free falloff cue, ``"near-light-exact"`` the converged (slow, offline) solve.
     integrator : str
         Gradient-field integrator for the paper model, one of :data:`INTEGRATORS`.
     n_levels : int
@@ -132,7 +136,7 @@ class SFSConfig:
         See :class:`PreprocessConfig` and :class:`CameraConfig`.
     """
 
-    model: str = "paper"
+    model: str = "near-light"
     integrator: str = "dct"
     n_levels: int = 10
     max_slant_deg: float = 80.0

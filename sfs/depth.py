@@ -35,6 +35,7 @@ from sfs.config import SFSConfig
 from sfs.cues import depth_inverse_sqrt, ray_cosine
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.nearlight import model_near_light
+from sfs.nearlight_solver import depth_near_light_converged
 from sfs.paper import depth_paper
 from sfs.preprocess import Preprocessed, preprocess, to_gray
 from sfs.views import SideView, TopView, side_view, top_view
@@ -113,11 +114,20 @@ def _model_inverse_sqrt(pre: Preprocessed, config: SFSConfig, context: ModelCont
     return depth_inverse_sqrt(pre.brightness, context.ray_cosine)
 
 
+def _model_near_light_exact(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
+    # The converged solve of the near-light irradiance equation: ~200-500 ms a frame, so
+    # for single images (`oralstream depth`) and offline study, not for video.
+    return depth_near_light_converged(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy,
+                                      cx=context.cx, cy=context.cy,
+                                      min_brightness=max(config.preprocess.dark_threshold, 1e-3))
+
+
 #: The model registry (see the module docstring).
 MODELS: dict[str, ModelFunction] = {
     "paper": _model_paper,
     "inverse-sqrt": _model_inverse_sqrt,
     "near-light": model_near_light,
+    "near-light-exact": _model_near_light_exact,
 }
 
 

@@ -45,7 +45,8 @@ def _intrinsics(text: str) -> tuple[float, float, float, float]:
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", help="the image (png, jpg, bmp, tif; 8- or 16-bit, gray or colour)")
     parser.add_argument("--out", required=True, help="where to write the depth map (float32 .npy)")
-    parser.add_argument("--model", choices=MODELS, default="paper", help="shading model (default: paper)")
+    parser.add_argument("--model", choices=MODELS, default=SFSConfig().model,
+                        help=f"shading model (default: {SFSConfig().model})")
     parser.add_argument("--integrator", choices=INTEGRATORS, default="dct",
                         help="gradient integrator of the paper model (default: dct)")
     camera = parser.add_mutually_exclusive_group()

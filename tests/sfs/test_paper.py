@@ -39,7 +39,8 @@ def _convex_cap(seed: int, height: int = 128, width: int = 160) -> Scene:
 @pytest.mark.parametrize("integrator", ["dct", "dft"])
 def test_sphere_shape_is_recovered(integrator):
     scene = sphere()
-    result = estimate_depth(to_uint8(scene.brightness), SFSConfig(integrator=integrator, preprocess=NO_STOP))
+    config = SFSConfig(model="paper", integrator=integrator, preprocess=NO_STOP)
+    result = estimate_depth(to_uint8(scene.brightness), config)
     # Measured r = 0.999 (dct) and 0.999 (dft) on the 8-bit image.
     assert fitted_pearson(result.depth, scene.depth, result.valid_mask) > 0.99
 
@@ -50,7 +51,7 @@ def test_random_convex_surfaces_are_recovered(seed):
     # point, true for convex caps; frontal light cannot tell a bump from a dip (E depends
     # on |grad z| only), so on a general random surface no tilt rule can work.
     scene = _convex_cap(seed)
-    result = estimate_depth(to_uint8(scene.brightness), SFSConfig(preprocess=NO_STOP))
+    result = estimate_depth(to_uint8(scene.brightness), SFSConfig(model="paper", preprocess=NO_STOP))
     mask = result.valid_mask & scene.mask
     # Measured r = 0.990..0.995 over these seeds.
     assert fitted_pearson(result.depth, scene.depth, mask) > 0.98
@@ -59,7 +60,7 @@ def test_random_convex_surfaces_are_recovered(seed):
 def test_sphere_centre_is_nearest():
     # The sign convention: brighter is nearer, "the further the object, the darker".
     scene = sphere()
-    result = estimate_depth(to_uint8(scene.brightness), SFSConfig(preprocess=NO_STOP))
+    result = estimate_depth(to_uint8(scene.brightness), SFSConfig(model="paper", preprocess=NO_STOP))
     centre = result.depth[55:65, 75:85]
     rim = result.depth[scene.mask & (scene.brightness < 0.3)]
     assert np.nanmax(centre) < np.nanmin(rim)

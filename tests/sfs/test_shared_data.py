@@ -77,7 +77,7 @@ def test_mozart_paper_model_follows_the_height_map():
     folder = _need("mozart")
     height = scipy.io.loadmat(folder / "mozart.mat")["mozart"]
     image = scipy.io.loadmat(folder / "I.mat")["I"].astype(np.float32)
-    config = SFSConfig(integrator="dft", preprocess=PreprocessConfig(field_stop=False))
+    config = SFSConfig(model="paper", integrator="dft", preprocess=PreprocessConfig(field_stop=False))
     result = DepthEstimator(config)(image)
     face = result.valid_mask & (height > 0)
     # Measured r = 0.76 with the DFT (0.24 with the DCT: the silhouette's clamped slopes
