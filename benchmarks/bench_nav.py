@@ -2,8 +2,9 @@
 
 Renders a hard oral-elbow video with :mod:`sfs.render` (mucosal albedo texture with vessel-like
 lines, wet highlights, a light guide offset from the lens, the tip swaying and swinging toward
-the walls so the lumen drifts to the edge and out of view, an over-exposed stretch and a stretch
-with the lens covered), runs each frame in-process through ``sfs.depth.DepthEstimator`` and
+the walls so the lumen drifts to the edge and out of view, a stretch lit from a light guide moved
+far off the lens so the walls facing away from it fall into shadow, an over-exposed stretch and a
+stretch with the lens covered), runs each frame in-process through ``sfs.depth.DepthEstimator`` and
 ``nav.navigator.Navigator`` (the same two objects the ``sfs`` and ``nav`` stages hold), and prints
 for each depth source (the renderer's true depth, the ``paper`` and ``inverse-sqrt`` SFS models)
 and for the trivial cue (centroid of the darkest tenth of the field, unsmoothed) measured on the
@@ -12,15 +13,19 @@ same frames:
 * the angle between the steering ray and the true lumen direction ``Rendering.lumen_dir``:
   a normalized image point ``(x, y)`` is the camera ray ``(x W / 2 fx, y H / 2 fy, 1)``; the
   angle between 3-D rays is well defined at the image centre, where 2-D directions from the
-  centre are not.  Median and 90th percentile over frames with the lumen in view, and over
-  frames with it out of view;
+  centre are not.  Median and 90th percentile over frames with the lumen in view, over the
+  shadowed frames, and over frames with it out of view;
+* with the lumen out of view, the steering ray cannot reach it (the best ray at the rim is
+  still the lumen's angle minus the half field of view off), so the table also gives the
+  angle between the 2-D directions from the image centre to the steering point and to the
+  lumen's projection ("edge dir."): does the command turn toward the right edge;
 * jitter: the second difference of the steering ray over three consecutive frames,
   ``|r_(k+1) - 2 r_k + r_(k-1)|`` (unit 3-vectors, in degrees; median and p90), over triples that
   all have a ray.  A direction turning smoothly (the tip's swing) has a near-zero second
   difference, so this counts frame-to-frame noise and jumps, not the lumen's true motion; the
   true lumen direction's own value is printed for reference;
-* behaviour per stretch (normal, lumen out of view, over-exposed, lens covered): fraction of
-  frames valid, coasting and advancing, and the mean confidence.
+* behaviour per stretch (normal, shadowed, lumen out of view, over-exposed, lens covered):
+  fraction of frames valid, coasting and advancing, and the mean confidence.
 
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
@@ -50,7 +55,10 @@ from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from sfs.views import side_view, top_view
 
 FPS = 30.0
-STRETCHES = ("normal", "out of view", "over-exposed", "lens covered")
+STRETCHES = ("normal", "shadowed", "out of view", "over-exposed", "lens covered")
+#: Light guide position (mm from the lens) of the ordinary and of the shadowed stretch.
+LIGHT_OFFSET_MM = (2.0, 1.0)
+SHADOW_LIGHT_OFFSET_MM = (6.0, -3.0)
 
 
 @dataclass(frozen=True)
@@ -80,14 +88,16 @@ def tip_path(scene: ElbowScene, n_frames: int) -> list[TipPose]:
 
 def render_video(n_frames: int, width: int, height: int, cache: Path | None) -> tuple[list[VideoFrame], tuple]:
     scene = ElbowScene(albedo_variation=0.35, albedo_seed=3)
-    camera = EndoscopeCamera(width=width, height=height, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
-    bright = EndoscopeCamera(width=width, height=height, light_offset_mm=(2.0, 1.0), noise_sigma=1.0,
+    camera = EndoscopeCamera(width=width, height=height, light_offset_mm=LIGHT_OFFSET_MM, noise_sigma=1.0)
+    bright = EndoscopeCamera(width=width, height=height, light_offset_mm=LIGHT_OFFSET_MM, noise_sigma=1.0,
                              light_power=camera.light_power * 40.0)
+    shadowing = EndoscopeCamera(width=width, height=height, light_offset_mm=SHADOW_LIGHT_OFFSET_MM, noise_sigma=1.0)
+    shadowed = range(int(0.6 * n_frames), int(0.6 * n_frames) + max(3, n_frames // 10))
     over = range(int(0.45 * n_frames), int(0.45 * n_frames) + max(3, n_frames // 15))
     covered = range(int(0.75 * n_frames), int(0.75 * n_frames) + max(3, n_frames // 20))
     frames = []
     for k, pose in enumerate(tip_path(scene, n_frames)):
-        used = bright if k in over else camera
+        used = bright if k in over else shadowing if k in shadowed else camera
         key = zlib.crc32(repr((scene, used, pose, k)).encode())
         path = None if cache is None else cache / f"nav_{key:08x}.npz"
         if path is not None and path.exists():
@@ -103,6 +113,8 @@ def render_video(n_frames: int, width: int, height: int, cache: Path | None) -> 
                 np.savez_compressed(path, image=image, depth=depth, radiance=radiance, field=field,
                                     lumen_dir=lumen_dir, in_view=in_view)
         stretch = "normal" if in_view else "out of view"
+        if k in shadowed and in_view:
+            stretch = "shadowed"
         if k in over:
             stretch = "over-exposed"
         if k in covered:
@@ -146,6 +158,14 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(a @ b, -1.0, 1.0))))
 
 
+def edge_direction_error_deg(point: np.ndarray, lumen_dir: np.ndarray) -> float:
+    """Angle between the image-plane directions from the centre to ``point`` and toward the lumen."""
+    if not np.all(np.isfinite(point)) or math.hypot(*point) == 0.0:
+        return math.nan
+    return angle_deg(np.append(point / np.linalg.norm(point), 0.0),
+                     np.append(lumen_dir[:2] / np.linalg.norm(lumen_dir[:2]), 0.0))
+
+
 def second_difference_deg(rays: list[np.ndarray | None]) -> np.ndarray:
     """``|r_(k+1) - 2 r_k + r_(k-1)|`` in degrees for each triple of consecutive rays that all exist."""
     triples = zip(rays, rays[1:], rays[2:], strict=False)
@@ -158,7 +178,11 @@ def summarize(name: str, points: np.ndarray, frames: list[VideoFrame], intrinsic
     rays = [None if not np.all(np.isfinite(p)) else ray(p[0], p[1], intrinsics, size) for p in points]
     errors = np.array([math.nan if r is None else angle_deg(r, f.lumen_dir) for r, f in zip(rays, frames, strict=True)])
     in_view = np.array([f.stretch == "normal" for f in frames])
+    shadow = np.array([f.stretch == "shadowed" for f in frames])
     out_view = np.array([f.stretch == "out of view" for f in frames])
+    # Square pixels and a centred principal point (EndoscopeCamera): normalized x, y scale to the ray's by W/H.
+    edge = np.array([edge_direction_error_deg(np.array([p[0] * size[0] / size[1], p[1]]), f.lumen_dir)
+                     for p, f in zip(points, frames, strict=True)])
     jitter = second_difference_deg(rays)
 
     def stats(values: np.ndarray) -> str:
@@ -168,7 +192,8 @@ def summarize(name: str, points: np.ndarray, frames: list[VideoFrame], intrinsic
         return f"{np.median(values):7.1f}  {np.percentile(values, 90):7.1f}"
 
     no_ray = sum(r is None for r in rays)
-    print(f"{name:22s} {stats(errors[in_view])}   {stats(errors[out_view])}   {stats(jitter)}   {no_ray:5d}")
+    print(f"{name:22s} {stats(errors[in_view])}   {stats(errors[shadow])}   {stats(errors[out_view])}   "
+          f"{stats(edge[out_view])}   {stats(jitter)}   {no_ray:5d}")
     if commands is None:
         return
     for stretch in STRETCHES:
@@ -204,19 +229,21 @@ def main(argv: list[str] | None = None) -> int:
     frames, intrinsics = render_video(args.frames, width, height, args.cache)
     print(f"rendered {len(frames)} frames {width}x{height} in {time.perf_counter() - start:.0f} s; stretches: "
           + ", ".join(f"{s} {sum(f.stretch == s for f in frames)}" for s in STRETCHES))
-    print("pipeline: in-process DepthEstimator + Navigator (default NavConfig); angles between 3-D rays")
-    print(f"{'steering source':22s} {'in view':>16s}   {'out of view':>16s}   {'jitter (2nd diff)':>16s}   no ray")
-    print(f"{'':22s} {'median      p90':>16s}   {'median      p90':>16s}   {'median      p90':>16s}")
+    print("pipeline: in-process DepthEstimator + Navigator (default NavConfig, the SFS camera); "
+          "angles between 3-D rays, edge dir. between 2-D directions")
+    columns = ("in view", "shadowed", "out of view", "edge dir.", "jitter (2nd d.)")
+    print(f"{'steering source':22s} " + "   ".join(f"{c:>16s}" for c in columns) + "   no ray")
+    print(f"{'':22s} " + "   ".join(f"{'median      p90':>16s}" for _ in columns))
 
     size = (width, height)
     nav_ms = []
     trivial_field = None
-    camera = CameraConfig(hfov_deg=90.0)
+    camera = CameraConfig(hfov_deg=90.0)  # the renderer's EndoscopeCamera default
     sources = {"truth depth": (None, False), "sfs paper": ("paper", False),
                "sfs inverse-sqrt": ("inverse-sqrt", False), "paper, true field": ("paper", True)}
     for name, (model, true_field) in sources.items():
         estimator = None if model is None else DepthEstimator(SFSConfig(model=model, camera=camera))
-        navigator = Navigator(NavConfig())
+        navigator = Navigator(NavConfig(), camera=camera)
         commands, fields = [], []
         for k, frame in enumerate(frames):
             result = truth_depth(frame) if estimator is None else estimator(frame.image)

@@ -14,9 +14,23 @@ class NavConfig:
     Attributes
     ----------
     deep_fraction : float
-        The lumen is the deepest ``deep_fraction`` of the field (blank pixels count as deepest).
-        0.05 measured best on rendered elbows (benchmarks/bench_nav.py): larger fractions pull
-        the centroid toward the image centre, smaller ones follow depth noise.
+        The lumen is the ``deep_fraction`` of the field with the highest lumen score (blank
+        pixels score highest; see :mod:`nav.features`).  0.05 measured best on rendered
+        elbows (benchmarks/bench_nav.py): larger fractions pull the centroid toward the image
+        centre, smaller ones follow depth noise.
+    depth_offset : float
+        The normalized depth ``d`` is z-depth up to an unknown scale and offset; the lumen
+        score takes the ray distance as ``(d + depth_offset) / cos(alpha)``, so this is the
+        assumed nearest z in units of the depth range.  Larger values lean the lumen toward
+        the periphery: at the rim of a 90 deg field a wall outranks a lumen that is deeper by
+        less than ``depth_offset * (sqrt(2) - 1)``.  On the rendered elbow
+        (benchmarks/bench_nav.py, paper model) the p90 steering error with the lumen in
+        view is 14.1 / 12.6 / 11.5 deg for 0.5 / 1 / 2; 1 keeps a centred lumen safely
+        ahead of the rim.
+    darkness_weight : float
+        Weight of the darkness rank against the ray-distance rank in the lumen score (0:
+        depth alone, 1: brightness alone); the lumen is dark as well as deep, while a wall
+        at grazing incidence reads deep but is lit.  0.5 measured best.
     min_support : float
         A frame where less than this fraction of the field has a usable depth estimate gives no
         measurement (blank, saturated or occluded frame).
@@ -53,6 +67,8 @@ class NavConfig:
     """
 
     deep_fraction: float = 0.05
+    depth_offset: float = 1.0
+    darkness_weight: float = 0.5
     min_support: float = 0.05
     saturation_level: float = 0.98
     bend_slope: float = 0.05
@@ -69,6 +85,8 @@ class NavConfig:
     def __post_init__(self) -> None:
         checks = [
             (0.0 < self.deep_fraction < 1.0, "deep_fraction must be in (0, 1)", self.deep_fraction),
+            (self.depth_offset >= 0.0, "depth_offset must be >= 0", self.depth_offset),
+            (0.0 <= self.darkness_weight <= 1.0, "darkness_weight must be in [0, 1]", self.darkness_weight),
             (0.0 < self.min_support <= 1.0, "min_support must be in (0, 1]", self.min_support),
             (0.0 < self.saturation_level <= 1.0, "saturation_level must be in (0, 1]", self.saturation_level),
             (self.bend_slope >= 0.0, "bend_slope must be >= 0", self.bend_slope),

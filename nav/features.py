@@ -11,9 +11,27 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
   per-row median depth against normalized y (``sfs.views.side_view``); positive means
   deeper toward the bottom of the image, an elbow bending toward +y.
 
+"Deepest" ranks pixels by a lumen score, not by the normalized z-depth itself:
+
+* **Ray distance, not z-depth.**  The lumen is the far end of the tube along the line of
+  sight, and z = r cos(alpha) shrinks toward the periphery (alpha the ray's angle to the
+  optical axis), which pulled a lumen at the edge of the field toward the image centre.
+  The normalized depth d is z up to an unknown scale and offset, z ~ d + ``depth_offset``
+  (the nearest z in units of the depth range; not recoverable from d, so configured), and
+  the ray distance is r ~ (d + ``depth_offset``) / cos(alpha).
+* **Dark and deep.**  Walls at grazing incidence read as deep in shading-based depth but
+  are lit; the lumen is both far and dark.  The score is the mean of the pixel's rank by r
+  and its rank by darkness (linear brightness), weighted by ``darkness_weight``: ranks, so
+  that neither cue's units or affine normalization matter.
+* The score is smoothed over a few grid samples (depth noise would otherwise scatter
+  the deep region into specks), and the lumen is the plain centroid of the whole deep
+  region.  At the rim of the field the deep region is a crescent broken by noise; the
+  centroid of its largest piece only, weighted toward its deepest values, wandered with
+  the noise (bench_nav, paper model: p90 error in view 15.2 deg against 13.7).
+
 Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
-reached them) are the farthest of all, so they rank as deepest; saturated pixels carry
-no shading and are left out.  The features also say how much of the field supported the
+reached them) are the farthest of all, so they score highest; saturated pixels carry
+no shading and score lowest.  The features also say how much of the field supported the
 estimate, how distinct the deep region is, whether the two views agree, and a confidence
 made of these three.
 """
@@ -31,8 +49,11 @@ from nav.errors import NavInputError
 from sfs.views import SideView, side_view
 
 #: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
-#: region, and a strided grid keeps the per-frame cost well under a millisecond.
+#: region, and a strided grid keeps the per-frame cost to a few milliseconds.
 _GRID_WIDTH = 160
+#: Standard deviation (grid samples) of the Gaussian that smooths the lumen score: about
+#: 1 % of the grid width, well below a lumen's size, enough to merge noise specks.
+_SCORE_SIGMA = 1.5
 #: The lumen centroid is "at the centre" (no direction to agree or disagree with) within this radius.
 _CENTRE_RADIUS = 0.2
 #: Full support score when at least this fraction of the field has a usable depth.
@@ -48,8 +69,8 @@ class LumenFeatures:
     Attributes
     ----------
     lumen_x, lumen_y : float
-        Centroid of the deep region, weighted by depth beyond its threshold (normalized
-        image coordinates); NaN when not valid.
+        Centroid of the deep region, the ``deep_fraction`` of the field with the highest
+        lumen score (normalized image coordinates); NaN when not valid.
     slope : float
         Side-view slope d(depth)/d(y) over rows (normalized depth per normalized image
         half height); NaN when fewer than three rows have depth.
@@ -88,7 +109,7 @@ class LumenFeatures:
 
 
 def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndarray | None,
-                  brightness: np.ndarray | None) -> None:
+                  brightness: np.ndarray | None, ray_cosine: np.ndarray | None) -> None:
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or min(depth.shape) < 2:
         raise NavInputError(
             f"depth must be a 2-D array of at least 2x2, got shape {getattr(depth, 'shape', type(depth))}"
@@ -103,11 +124,12 @@ def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndar
                 f"{name} must be a bool array of the depth's shape {depth.shape}, got "
                 f"{getattr(mask, 'dtype', type(mask))} {getattr(mask, 'shape', '')}"
             )
-    if brightness is not None and (not isinstance(brightness, np.ndarray) or brightness.shape != depth.shape):
-        raise NavInputError(
-            f"brightness must be an array of the depth's shape {depth.shape}, got "
-            f"{getattr(brightness, 'shape', type(brightness))}"
-        )
+    for name, array in (("brightness", brightness), ("ray_cosine", ray_cosine)):
+        if array is not None and (not isinstance(array, np.ndarray) or array.shape != depth.shape):
+            raise NavInputError(
+                f"{name} must be an array of the depth's shape {depth.shape}, got "
+                f"{getattr(array, 'shape', type(array))}"
+            )
 
 
 def _profile_slope(profile: np.ndarray) -> float:
@@ -152,6 +174,41 @@ def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slo
     return 0.5 * (1.0 + cosine)
 
 
+def _ranks(values: np.ndarray) -> np.ndarray:
+    """Rank of each value among all, scaled to [0, 1]; ties share their mean rank (a constant scores 0.5)."""
+    n = values.size
+    if n < 2:
+        return np.full(n, 0.5)
+    order = np.argsort(values)  # ties get their mean rank below, so the sort need not be stable
+    ordered = values[order]
+    starts_group = np.empty(n, dtype=bool)
+    starts_group[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=starts_group[1:])
+    starts = np.flatnonzero(starts_group)
+    ends = np.append(starts[1:], n)
+    ranks = np.empty(n)
+    ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
+    return ranks
+
+
+def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
+                 cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
+    """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
+    distance = d[usable] + np.float32(config.depth_offset)
+    if cos_alpha is not None:
+        distance /= cos_alpha[usable]
+    rank = _ranks(distance)
+    if brightness is not None:
+        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(-brightness[usable])
+    score = np.zeros(d.shape, dtype=np.float32)
+    score[usable] = rank
+    score[blank] = 1.0
+    # Normalized convolution over the field, so the field stop's black does not read as near.
+    weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA)
+    smoothed = cv2.GaussianBlur(np.where(field, score, 0.0).astype(np.float32), (0, 0), _SCORE_SIGMA)
+    return smoothed / np.maximum(weight, np.float32(1e-3))
+
+
 def _invalid(slope: float, slope_x: float, bend: int, support: float) -> LumenFeatures:
     return LumenFeatures(lumen_x=math.nan, lumen_y=math.nan, slope=slope, slope_x=slope_x, bend=bend,
                          support=support, distinctness=0.0, agreement=0.0, confidence=0.0, valid=False)
@@ -165,6 +222,7 @@ def lumen_features(
     field_mask: np.ndarray | None = None,
     brightness: np.ndarray | None = None,
     side: SideView | None = None,
+    ray_cosine: np.ndarray | None = None,
 ) -> LumenFeatures:
     """Read the lumen position, the side-view bend and their evidence from one depth map.
 
@@ -174,26 +232,32 @@ def lumen_features(
         Relative depth normalized to [0, 1] (0 nearest, 1 farthest), NaN where no estimate.
     valid_mask : ndarray, shape (H, W), bool
         Pixels with a depth estimate.  Pixels of the field outside it are blank (no light
-        came back) and rank as the deepest.
+        came back) and score as the deepest.
     config : NavConfig
-        ``deep_fraction``, ``min_support``, ``saturation_level`` and ``bend_slope`` are used.
+        ``deep_fraction``, ``depth_offset``, ``darkness_weight``, ``min_support``,
+        ``saturation_level`` and ``bend_slope`` are used.
     field_mask : ndarray, shape (H, W), bool, optional
         The endoscope's field of view; default all True.
     brightness : ndarray, shape (H, W), float, optional
-        Linear brightness 0..1; pixels at or above ``saturation_level`` are left out.
+        Linear brightness 0..1; pixels at or above ``saturation_level`` are left out, and
+        darker pixels score as more lumen-like.  Without it the score is the ray distance alone.
     side : SideView, optional
         The depth's side view if already computed (``DepthResult.side_view``); else it is
         computed here with :func:`sfs.views.side_view`.
+    ray_cosine : ndarray, shape (H, W), float, optional
+        Cosine of each pixel's ray to the optical axis (:func:`sfs.cues.ray_cosine`), to rank
+        by ray distance rather than z-depth; without it the two are taken as equal (a
+        narrow field of view).
 
     Returns
     -------
     LumenFeatures
         ``distinctness`` is the product of the dominance of the largest connected deep
         region (its share of all deep pixels) and its compactness (1 for a disc, near 0 for
-        a band along a wall).  ``confidence`` is ``min(1, support / 0.5) * distinctness *
-        agreement``.
+        a band along a wall).  The lumen position is the centroid of the whole deep region.
+        ``confidence`` is ``min(1, support / 0.5) * distinctness * agreement``.
     """
-    _check_inputs(depth, valid_mask, field_mask, brightness)
+    _check_inputs(depth, valid_mask, field_mask, brightness, ray_cosine)
     side = side_view(depth) if side is None else side
     slope, slope_x = _profile_slope(side.profile_y), _profile_slope(side.profile_x)
     bend = 0 if not math.isfinite(slope) or abs(slope) < config.bend_slope else int(math.copysign(1, slope))
@@ -212,29 +276,23 @@ def lumen_features(
     if support < config.min_support:
         return _invalid(slope, slope_x, bend, support)
 
-    n_blank = int(np.count_nonzero(blank))
-    n_deep = max(1, math.ceil(config.deep_fraction * (n_blank + np.count_nonzero(usable))))
-    if n_blank >= n_deep:
-        deep, threshold = blank, 1.0
-    else:
-        usable_depth = d[usable]
-        threshold = np.partition(usable_depth, usable_depth.size - (n_deep - n_blank))[
-            usable_depth.size - (n_deep - n_blank)]
-        deep = blank | (usable & (d >= threshold))
+    score = _lumen_score(d, usable, blank, field, config=config,
+                         cos_alpha=None if ray_cosine is None else ray_cosine[grid],
+                         brightness=None if brightness is None else brightness[grid])
+    candidates = usable | blank
+    n_deep = max(1, math.ceil(config.deep_fraction * np.count_nonzero(candidates)))
+    ranked = score[candidates]
+    threshold = np.partition(ranked, ranked.size - n_deep)[ranked.size - n_deep]
+    deep = candidates & (score >= threshold)
+
+    rows, cols = np.nonzero(deep)
+    # Grid index -> full-resolution pixel -> normalized coordinate about the image centre.
+    lumen_x = float(((cols * stride - (w - 1) / 2.0) / (w / 2.0)).mean())
+    lumen_y = float(((rows * stride - (h - 1) / 2.0) / (h / 2.0)).mean())
 
     _, labels, stats, _ = cv2.connectedComponentsWithStats(deep.astype(np.uint8), connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA]
-    largest = 1 + int(np.argmax(areas))
-    rows, cols = np.nonzero(labels == largest)
-    # Grid index -> full-resolution pixel -> normalized coordinate about the image centre.
-    xs = (cols * stride - (w - 1) / 2.0) / (w / 2.0)
-    ys = (rows * stride - (h - 1) / 2.0) / (h / 2.0)
-    # Each pixel weighs by how far it lies beyond the threshold (blank ones the most), so the
-    # centroid leans toward the deepest part rather than the rim of the region.
-    excess = np.where(blank[rows, cols], 1.0, d[rows, cols]) - threshold
-    weights = excess + 1e-3
-    lumen_x, lumen_y = float(xs @ weights / weights.sum()), float(ys @ weights / weights.sum())
-
+    rows, cols = np.nonzero(labels == 1 + int(np.argmax(areas)))
     dominance = float(areas.max()) / float(areas.sum())
     # Compactness in pixels, where a round lumen is round (normalized coordinates are not isotropic).
     distinctness = dominance * _compactness(cols * float(stride), rows * float(stride), float(stride**2))

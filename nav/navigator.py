@@ -18,6 +18,8 @@ from nav.config import NavConfig
 from nav.errors import NavConfigError, NavInputError
 from nav.features import lumen_features
 from nav.filter import SteeringFilter
+from sfs.config import CameraConfig
+from sfs.cues import ray_cosine
 from sfs.views import SideView
 
 
@@ -37,13 +39,28 @@ class Navigator:
     Parameters
     ----------
     config : NavConfig
+    camera : CameraConfig
+        The camera the depth was computed for (``SFSConfig.camera``; the same default): its
+        pinhole turns z-depth into ray distance for the lumen score (:mod:`nav.features`).
     """
 
-    def __init__(self, config: NavConfig) -> None:
+    def __init__(self, config: NavConfig, *, camera: CameraConfig | None = None) -> None:
         if not isinstance(config, NavConfig):
             raise NavConfigError(f"config must be a NavConfig, got {type(config).__name__}")
+        camera = CameraConfig() if camera is None else camera
+        if not isinstance(camera, CameraConfig):
+            raise NavConfigError(f"camera must be an sfs.config.CameraConfig, got {type(camera).__name__}")
         self.config = config
+        self.camera = camera
         self._filter = SteeringFilter(config)
+        # Ray cosines per image size: a stream keeps one size, so this is computed once.
+        self._ray_cosines: dict[tuple[int, int], np.ndarray] = {}
+
+    def _ray_cosine(self, shape: tuple[int, int]) -> np.ndarray:
+        if shape not in self._ray_cosines:
+            fx, fy, cx, cy = self.camera.pinhole(*shape)
+            self._ray_cosines[shape] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
+        return self._ray_cosines[shape]
 
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
@@ -67,7 +84,8 @@ class Navigator:
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
         features = lumen_features(depth.depth, depth.valid_mask, config=cfg, field_mask=depth.field_mask,
-                                  brightness=depth.brightness, side=depth.side_view)
+                                  brightness=depth.brightness, side=depth.side_view,
+                                  ray_cosine=self._ray_cosine(depth.depth.shape))
         valid = features.valid and features.confidence >= cfg.min_confidence
         step = self._filter.step(features.lumen if valid else None, confidence=features.confidence,
                                  timestamp_ns=timestamp_ns)

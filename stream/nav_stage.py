@@ -5,6 +5,7 @@ from __future__ import annotations
 from nav.config import NavConfig
 from nav.errors import NavInputError
 from nav.navigator import Navigator
+from sfs.config import CameraConfig
 from stream.frame import Frame
 
 
@@ -16,12 +17,15 @@ class NavStage:
     config : NavConfig
         Passed to the :class:`~nav.navigator.Navigator`, whose filter is this stage's only
         state; ``dt`` comes from ``frame.timestamp_ns``.
+    camera : CameraConfig, optional
+        The SFS stage's camera (``AppConfig.sfs.camera``), so the navigator ranks by ray
+        distance with the same intrinsics; default ``CameraConfig()``, the SFS default.
     """
 
     name = "nav"
 
-    def __init__(self, config: NavConfig) -> None:
-        self._navigator = Navigator(config)
+    def __init__(self, config: NavConfig, *, camera: CameraConfig | None = None) -> None:
+        self._navigator = Navigator(config, camera=camera)
 
     def process(self, frame: Frame) -> Frame:
         """Return ``frame`` with its :class:`~nav.command.NavCommand` attached.

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from sfs.config import CameraConfig
 from sfs.depth import DepthResult, normalize_depth
 from sfs.views import side_view, top_view
+
+#: A narrow-field camera: every ray is within 2.5 deg of the axis, so ray distance and z-depth
+#: differ by under 0.1 % and an analytic z-depth blob's centre is where the navigator ranks deepest.
+NARROW_CAMERA = CameraConfig(hfov_deg=5.0)
 
 
 def depth_result(depth: np.ndarray, valid_mask: np.ndarray, *, field_mask: np.ndarray | None = None,

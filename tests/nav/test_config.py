@@ -17,6 +17,8 @@ def test_defaults_are_valid():
     [
         ("deep_fraction", 0.0),
         ("deep_fraction", 1.0),
+        ("depth_offset", -0.5),
+        ("darkness_weight", 1.5),
         ("min_support", 0.0),
         ("saturation_level", 1.5),
         ("bend_slope", -0.1),

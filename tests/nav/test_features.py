@@ -172,7 +172,55 @@ def test_rejects_non_bool_field_mask():
                        field_mask=np.ones((H, W), np.uint8))
 
 
+def test_rejects_ray_cosine_of_wrong_shape():
+    with pytest.raises(NavInputError, match="ray_cosine"):
+        lumen_features(np.zeros((H, W), np.float32), np.ones((H, W), bool), config=CONFIG,
+                       ray_cosine=np.ones((W, H), np.float32))
+
+
 def test_rejects_brightness_of_wrong_shape():
     with pytest.raises(NavInputError, match="brightness"):
         lumen_features(np.zeros((H, W), np.float32), np.ones((H, W), bool), config=CONFIG,
                        brightness=np.ones((H, 3), np.float32))
+
+
+def test_dark_deep_region_wins_over_a_lit_one():
+    # Two equally deep blobs; the left one is lit (a wall at grazing incidence reads deep in
+    # shading-based depth but is bright), the right one is dark.  The lumen is dark and
+    # deep: the centroid lies within 0.05 of the dark blob, and with darkness_weight 0 the
+    # depth alone cannot tell them apart (the centroid falls between them).
+    depth = np.maximum(_blob(-0.5, 0.0, sigma=0.15), _blob(0.5, 0.0, sigma=0.15))
+    x, _ = _grid()
+    brightness = np.where(x < 0.0, 0.8, 0.1).astype(np.float32)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG, brightness=brightness)
+    assert abs(features.lumen_x - 0.5) < 0.05 and abs(features.lumen_y) < 0.05
+    depth_only = lumen_features(depth, _all_valid(depth), config=NavConfig(darkness_weight=0.0),
+                                brightness=brightness)
+    assert abs(depth_only.lumen_x) < 0.1
+
+
+def test_uniform_brightness_leaves_the_depth_ranking_alone():
+    # Ranks: a constant brightness ties everywhere and adds the same score to every pixel.
+    depth = _blob(0.3, -0.2)
+    without = lumen_features(depth, _all_valid(depth), config=CONFIG)
+    uniform = lumen_features(depth, _all_valid(depth), config=CONFIG, brightness=np.full((H, W), 0.4, np.float32))
+    assert uniform.lumen_x == pytest.approx(without.lumen_x, abs=1e-9)
+    assert uniform.lumen_y == pytest.approx(without.lumen_y, abs=1e-9)
+
+
+def test_ray_distance_leans_toward_the_periphery():
+    # A flat wall facing the camera has one z-depth everywhere; its ray distance
+    # z / cos(alpha) grows toward the corners.  With the ray cosines of a 90 deg field the
+    # deepest pixels are the four corners (centroid at the centre, no compact region); with
+    # all cosines 1 ranking by ray distance is ranking by z-depth.
+    x, y = _grid()
+    fx = (W / 2) / np.tan(np.radians(45.0))
+    cos_alpha = 1.0 / np.sqrt(1.0 + (x * W / 2 / fx) ** 2 + (y * H / 2 / fx) ** 2)
+    tilted = _blob(0.4, 0.3)
+    by_z = lumen_features(tilted, _all_valid(tilted), config=CONFIG)
+    by_ones = lumen_features(tilted, _all_valid(tilted), config=CONFIG, ray_cosine=np.ones((H, W)))
+    assert by_ones.lumen_x == by_z.lumen_x and by_ones.lumen_y == by_z.lumen_y
+    wall = np.full((H, W), 0.5, np.float32)
+    corners = lumen_features(wall, _all_valid(wall), config=CONFIG, ray_cosine=cos_alpha)
+    assert abs(corners.lumen_x) < 0.05 and abs(corners.lumen_y) < 0.05
+    assert corners.distinctness < 0.5

@@ -7,6 +7,7 @@ from the image centre, this stays well defined when the lumen is near the centre
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -17,6 +18,7 @@ from nav.config import NavConfig
 from nav.features import lumen_features
 from nav.navigator import Navigator
 from sfs.config import SFSConfig
+from sfs.cues import ray_cosine
 from sfs.depth import DepthEstimator
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from tests.nav.scenes import truth_result
@@ -47,13 +49,17 @@ def _bend_frame(direction_deg: float):
     return render_elbow(ElbowScene(bend_direction_deg=direction_deg), CAMERA, TipPose(s_mm=25.0))
 
 
+def _poses() -> list[TipPose]:
+    """24 poses advancing toward the bend while swaying and swinging (lumen mostly in view)."""
+    return [TipPose(s_mm=5 + 1.2 * k, offset_mm=(1.5 * math.sin(k / 4), math.cos(k / 5)),
+                    yaw_deg=12 * math.sin(k / 4), pitch_deg=-8 + 8 * math.sin(k / 5 + 1)) for k in range(24)]
+
+
 @functools.cache
-def _swinging_video():
-    """24 frames advancing toward the bend while swaying and swinging (lumen mostly in view)."""
+def _swinging_video(noise_sigma: float = CAMERA.noise_sigma):
     scene = ElbowScene(albedo_variation=0.2)
-    poses = [TipPose(s_mm=5 + 1.2 * k, offset_mm=(1.5 * math.sin(k / 4), math.cos(k / 5)),
-                     yaw_deg=12 * math.sin(k / 4), pitch_deg=-8 + 8 * math.sin(k / 5 + 1)) for k in range(24)]
-    return [render_elbow(scene, CAMERA, pose, highlights=3, seed=k) for k, pose in enumerate(poses)]
+    camera = dataclasses.replace(CAMERA, noise_sigma=noise_sigma)
+    return [render_elbow(scene, camera, pose, highlights=3, seed=k) for k, pose in enumerate(_poses())]
 
 
 @pytest.mark.parametrize("source", ["truth", "inverse-sqrt", "paper"])
@@ -77,7 +83,7 @@ def test_side_view_slope_shows_which_way_the_elbow_bends(source, direction_deg, 
 @pytest.mark.parametrize(("source", "bound_deg"), [("truth", 10.0), ("inverse-sqrt", 15.0), ("paper", 18.0)])
 def test_steering_points_at_the_true_lumen(source, bound_deg):
     # Median angle between the smoothed steering ray and the true lumen direction over the
-    # frames with the lumen in view (measured: truth 6, inverse-sqrt 11, paper 13 deg).
+    # frames with the lumen in view (measured: truth 8.8, inverse-sqrt 10.3, paper 13.3 deg).
     navigator = Navigator(NavConfig())
     errors = []
     for k, rendering in enumerate(_swinging_video()):
@@ -91,17 +97,76 @@ def test_steering_points_at_the_true_lumen(source, bound_deg):
 
 def test_smoothing_reduces_frame_to_frame_jitter():
     # The second difference of the direction, |r(k+1) - 2 r(k) + r(k-1)|, is near zero for a
-    # smooth swing and large for noise: the filtered ray's median is below the raw one's.
+    # smooth swing and large for noise.  With a noisy sensor (6 grey levels, a dim scene at
+    # high gain) the raw lumen of the paper model jitters; the filtered ray's median second
+    # difference is below the raw one's (measured 0.018 vs 0.027).  At the default 0.5 grey
+    # levels the smoothed lumen score leaves the raw ray as smooth as the swing itself.
     navigator = Navigator(NavConfig())
     raw, smoothed = [], []
-    for k, rendering in enumerate(_swinging_video()):
-        command = navigator.update(_depth(rendering, "inverse-sqrt"), frame=k, timestamp_ns=k * FRAME_NS)
-        if command.valid:
-            raw.append(_ray(command.lumen_x, command.lumen_y))
-            smoothed.append(_ray(command.steer_x, command.steer_y))
+    for k, rendering in enumerate(_swinging_video(noise_sigma=6.0)):
+        command = navigator.update(_depth(rendering, "paper"), frame=k, timestamp_ns=k * FRAME_NS)
+        raw.append(_ray(command.lumen_x, command.lumen_y) if command.valid else None)
+        smoothed.append(_ray(command.steer_x, command.steer_y) if command.valid else None)
 
     def jitter(rays):
-        return np.median([np.linalg.norm(c - 2 * b + a) for a, b, c in zip(rays, rays[1:], rays[2:], strict=False)])
+        triples = zip(rays, rays[1:], rays[2:], strict=False)
+        return np.median([np.linalg.norm(c - 2 * b + a) for a, b, c in triples
+                          if a is not None and b is not None and c is not None])
 
-    assert len(raw) >= 12
+    assert sum(r is not None for r in raw) >= 12
     assert jitter(smoothed) < jitter(raw)
+
+
+@pytest.mark.parametrize(("source", "bound_deg"), [("truth", 12.0), ("inverse-sqrt", 20.0), ("paper", 20.0)])
+def test_light_guide_far_off_the_lens_still_points_at_the_lumen(source, bound_deg):
+    # The light guide 6.7 mm off the lens: walls facing away from it fall into shadow, dark
+    # but near.  Median error over the frames with the lumen in view stays within the bound
+    # (measured: truth 9.1, inverse-sqrt 15.0, paper 15.9 deg).
+    camera = dataclasses.replace(CAMERA, light_offset_mm=(6.0, -3.0))
+    scene = ElbowScene(albedo_variation=0.2)
+    navigator = Navigator(NavConfig())
+    errors = []
+    for k, pose in enumerate(_poses()):
+        rendering = render_elbow(scene, camera, pose, highlights=3, seed=k)
+        command = navigator.update(_depth(rendering, source), frame=k, timestamp_ns=k * FRAME_NS)
+        if rendering.lumen_xy is not None and math.isfinite(command.steer_x):
+            errors.append(_angle_deg(_ray(command.steer_x, command.steer_y), np.array(rendering.lumen_dir)))
+    assert len(errors) >= 10
+    assert np.median(errors) < bound_deg
+
+
+@pytest.mark.parametrize("source", ["truth", "inverse-sqrt", "paper"])
+def test_lumen_out_of_view_turns_toward_its_edge_without_advancing(source):
+    # The tip swung 60 deg left of the tube: the lumen lies beyond the right edge of the
+    # image.  The command turns right (image-plane direction within 25 deg of the lumen's;
+    # measured 18-20), never advances, and the confidence is below 0.5 (measured 0.34-0.39;
+    # 0.65 is the mean with the lumen in view on benchmarks/bench_nav.py).
+    rendering = render_elbow(ElbowScene(albedo_variation=0.2), CAMERA, TipPose(s_mm=10.0, yaw_deg=-60.0))
+    assert rendering.lumen_xy is None
+    navigator = Navigator(NavConfig())
+    for k in range(10):
+        command = navigator.update(_depth(rendering, source), frame=k, timestamp_ns=k * FRAME_NS)
+        assert not command.advance
+    lumen = np.array(rendering.lumen_dir[:2])
+    steer = np.array([command.steer_x * CAMERA.width / CAMERA.height, command.steer_y])  # square pixels
+    cosine = steer @ lumen / (np.linalg.norm(steer) * np.linalg.norm(lumen))
+    assert math.degrees(math.acos(min(1.0, cosine))) < 25.0
+    assert command.confidence < 0.5
+
+
+@pytest.mark.parametrize("source", ["truth", "paper"])
+def test_ray_distance_brings_a_lumen_at_the_rim_closer(source):
+    # Tip turned 35 deg left: the lumen sits at 0.7 of the half width, near the field stop,
+    # where z = r cos(alpha) understates how far it is.  Ranking by ray distance puts the
+    # lumen closer to the truth than ranking by z-depth (measured truth 8.3 -> 7.7,
+    # paper 11.0 -> 7.8 deg).
+    rendering = render_elbow(ElbowScene(), CAMERA, TipPose(s_mm=10.0, yaw_deg=-35.0))
+    depth = _depth(rendering, source)
+    fx, fy, cx, cy = CAMERA.intrinsics
+    errors = []
+    for cosines in (None, ray_cosine(depth.depth.shape, fx=fx, fy=fy, cx=cx, cy=cy)):
+        features = lumen_features(depth.depth, depth.valid_mask, config=NavConfig(), field_mask=depth.field_mask,
+                                  brightness=depth.brightness, side=depth.side_view, ray_cosine=cosines)
+        errors.append(_angle_deg(_ray(features.lumen_x, features.lumen_y), np.array(rendering.lumen_dir)))
+    by_z, by_ray = errors
+    assert by_ray < by_z

@@ -11,7 +11,7 @@ from nav.errors import NavInputError
 from stream.frame import Frame
 from stream.nav_stage import NavStage
 from stream.stage import Stage
-from tests.nav.scenes import blob_result
+from tests.nav.scenes import NARROW_CAMERA, blob_result
 
 
 def _frame(index: int, depth=None) -> Frame:
@@ -25,7 +25,7 @@ def test_is_a_stage_named_nav():
 
 
 def test_adds_the_command_and_leaves_the_input_frame_alone():
-    stage = NavStage(NavConfig())
+    stage = NavStage(NavConfig(), camera=NARROW_CAMERA)
     frame = _frame(7, blob_result(-0.3, 0.2))
     out = stage.process(frame)
     assert frame.nav is None
