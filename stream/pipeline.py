@@ -82,7 +82,7 @@ def default_stages(config: AppConfig) -> list[Stage]:
     from stream.nav_stage import NavStage
     from stream.sfs_stage import SFSStage
 
-    return [SFSStage(config.sfs), NavStage(config.nav)]
+    return [SFSStage(config.sfs), NavStage(config.nav, camera=config.sfs.camera)]
 
 
 class _Stop:

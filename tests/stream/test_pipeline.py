@@ -241,3 +241,13 @@ def test_a_bad_stage_setting_fails_before_the_source_is_read(monkeypatch) -> Non
     with pytest.raises(SFSConfigError, match="magic"):
         run_pipeline(AppConfig(), source=source, sinks=[])
     assert source.reads == 0 and source.closed  # never read, still closed
+
+
+def test_default_stages_share_one_camera_model():
+    """Navigation ranks the lumen by ray distance, so it must use the SFS stage's intrinsics."""
+    from stream.config import load_config
+    from stream.pipeline import default_stages
+
+    config = load_config(overrides={"sfs": {"camera": {"hfov_deg": 120.0}}})
+    _, nav_stage = default_stages(config)
+    assert nav_stage._navigator.camera == config.sfs.camera
