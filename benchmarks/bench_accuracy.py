@@ -23,9 +23,10 @@ called on the same preprocessed frames:
 * ``near-light/falloff`` -- ``iterations=0``: the falloff cue ``g`` of eq. (3) alone;
 * ``near-light/falloff-beam40`` -- the same with a 40-degree Gaussian beam divided out (a value
   chosen earlier on the sinus frames, so its sinus column is not held out);
-* ``near-light/converged`` -- :func:`sfs.nearlight_solver.depth_near_light_converged`, the robust
-  continued Gauss-Newton of eq. (4) (its ``smoothness`` and ``robust_scale`` were chosen on
-  3-pose renders of these same elbow scenes).
+
+The registered ``near-light-exact`` row is :func:`sfs.nearlight_solver.depth_near_light_converged`,
+the robust continued Gauss-Newton of eq. (4) (its ``smoothness`` and ``robust_scale`` were chosen
+on 3-pose renders of these same elbow scenes).
 
 Metrics: Pearson r after the best scale + offset fit (mean over frames), RMSE of that fit as a
 fraction of the truth's range (in brackets), Spearman for ``sinus``; SimCol also as frames 0-4 /
@@ -55,7 +56,6 @@ from sfs.config import CameraConfig, PreprocessConfig, SFSConfig
 from sfs.cues import ray_cosine
 from sfs.depth import MODELS, ModelContext, ModelFunction
 from sfs.nearlight import depth_near_light
-from sfs.nearlight_solver import depth_near_light_converged
 from sfs.preprocess import Preprocessed, preprocess
 from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
 
@@ -84,7 +84,6 @@ def _near_light_variant(solver: Callable[..., np.ndarray], **options: object) ->
 VARIANTS: dict[str, ModelFunction] = {
     "near-light/falloff": _near_light_variant(depth_near_light, iterations=0),
     "near-light/falloff-beam40": _near_light_variant(depth_near_light, iterations=0, beam_sigma_deg=40.0),
-    "near-light/converged": _near_light_variant(depth_near_light_converged),
 }
 
 
