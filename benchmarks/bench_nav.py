@@ -6,7 +6,7 @@ the walls so the lumen drifts to the edge and out of view, a stretch lit from a 
 far off the lens so the walls facing away from it fall into shadow, an over-exposed stretch and a
 stretch with the lens covered), runs each frame in-process through ``sfs.depth.DepthEstimator`` and
 ``nav.navigator.Navigator`` (the same two objects the ``sfs`` and ``nav`` stages hold), and prints
-for each depth source (the renderer's true depth, the ``paper`` and ``inverse-sqrt`` SFS models)
+for each depth source (the renderer's true depth, the ``near-light``, ``paper`` and ``inverse-sqrt`` SFS models)
 and for the trivial cue (centroid of the darkest tenth of the field, unsmoothed) measured on the
 same frames:
 
@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     nav_ms = []
     trivial_field = None
     camera = CameraConfig(hfov_deg=90.0)  # the renderer's EndoscopeCamera default
-    sources = {"truth depth": (None, False), "sfs paper": ("paper", False),
+    sources = {"truth depth": (None, False), "sfs near-light": ("near-light", False), "sfs paper": ("paper", False),
                "sfs inverse-sqrt": ("inverse-sqrt", False), "paper, true field": ("paper", True)}
     for name, (model, true_field) in sources.items():
         estimator = None if model is None else DepthEstimator(SFSConfig(model=model, camera=camera))
