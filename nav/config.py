@@ -42,12 +42,18 @@ class NavConfig:
         value, no bend is read.
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
-        units^2 / s^3).
+        units^2 / s^3): the lag-against-jitter knob.  Chosen with ``measurement_noise`` on the
+        rendered elbow (benchmarks/bench_nav.py, near-light model, 30 fps, constant R; in-view error
+        median / p90, steering second difference median / p90, deg): 2 / 0.05 gives
+        7.0 / 13.8, 0.28 / 1.15; 0.3 / 0.07 gives 7.9 / 13.3, 0.21 / 0.77; 0.1 / 0.1 gives
+        8.4 / 13.9, 0.19 / 0.76 and advances on 8 instead of 14 of the 21 frames with the lumen
+        ahead.  The trivial darkest-region cue jitters 0.35 / 1.24.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
     measurement_noise : float
-        Standard deviation of a full-confidence lumen measurement (normalized units).
+        Standard deviation of a lumen measurement (normalized units), whatever its confidence
+        (see :mod:`nav.filter`).
     gate_chi2 : float
         Mahalanobis gate on the innovation (chi-square, 2 degrees of freedom; 13.8 passes 99.9 %
         of consistent measurements).
@@ -72,9 +78,9 @@ class NavConfig:
     min_support: float = 0.05
     saturation_level: float = 0.98
     bend_slope: float = 0.05
-    process_noise: float = 2.0
+    process_noise: float = 0.3
     initial_velocity_std: float = 0.5
-    measurement_noise: float = 0.05
+    measurement_noise: float = 0.07
     gate_chi2: float = 13.8
     max_gated: int = 5
     reset_gap_s: float = 1.0

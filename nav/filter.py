@@ -8,7 +8,15 @@ timestamps (never a clock), with ``Q`` in the exact discretized white-accelerati
 
 Around filterpy's :class:`~filterpy.kalman.KalmanFilter`:
 
-* ``R`` scales with the measurement's confidence: ``R = (sigma / confidence)^2 I``.
+* ``R = sigma^2 I`` whatever the measurement's confidence; confidence only decides whether a
+  measurement is used (``min_confidence``).  The lumen confidence ranks how lumen-like the deep
+  region looks, not how noisy its centroid is: on the rendered elbow (benchmarks/bench_nav.py)
+  the raw lumen's frame-to-frame step does not correlate with it (Spearman -0.03, near-light
+  model), while it swings from 0.2 to 1 between consecutive frames.  ``R = (sigma /
+  confidence)^2`` turned those swings into 25-fold swings of ``R``: the filter lagged through
+  the low-confidence frames and jumped on the next confident one.  With the default noises the
+  steering ray's second-difference p90 is 1.05 deg with that ``R`` and 0.77 with a constant
+  one, the p90 error with the lumen in view 15.1 against 13.3 deg.
 * A chi-square gate on the normalized innovation squared ``NIS = y^T S^-1 y``,
   ``S = H P H^T + R``, rejects outliers before they reach the state.  After ``max_gated``
   consecutive rejections the filter re-initializes on the measurement: the scene really
@@ -128,14 +136,14 @@ class SteeringFilter:
 
         if not self._initialized:
             if usable:
-                self._initialize(z, confidence, timestamp_ns)
+                self._initialize(z, timestamp_ns)
             return self._result(nis=math.nan, gated=False, coasting=not usable, reset=reset)
 
         self._predict(dt)
         if not usable:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
 
-        R = self._measurement_covariance(confidence)
+        R = self._measurement_covariance()
         innovation = z - _H @ self._kf.x[:, 0]
         S = _H @ self._kf.P @ _H.T + R
         nis = float(innovation @ np.linalg.solve(S, innovation))
@@ -144,7 +152,7 @@ class SteeringFilter:
             if self._n_gated < cfg.max_gated:
                 return self._result(nis=nis, gated=True, coasting=True, reset=reset)
             # The gate has rejected max_gated measurements in a row: trust the camera.
-            self._initialize(z, confidence, timestamp_ns)
+            self._initialize(z, timestamp_ns)
             return self._result(nis=nis, gated=False, coasting=False, reset=True)
 
         self._kf.update(z, R=R)
@@ -172,15 +180,13 @@ class SteeringFilter:
             )
         return z
 
-    def _measurement_covariance(self, confidence: float) -> np.ndarray:
-        # Less evidence, wider noise; the floor keeps R finite for a zero-confidence call.
-        sigma = self._config.measurement_noise / max(confidence, 1e-3)
-        return np.eye(2) * sigma**2
+    def _measurement_covariance(self) -> np.ndarray:
+        return np.eye(2) * self._config.measurement_noise**2
 
-    def _initialize(self, z: np.ndarray, confidence: float, timestamp_ns: int) -> None:
+    def _initialize(self, z: np.ndarray, timestamp_ns: int) -> None:
         kf = self._kf
         kf.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
-        position_var = self._measurement_covariance(confidence)[0, 0]
+        position_var = self._config.measurement_noise**2
         velocity_var = self._config.initial_velocity_std**2
         kf.P = np.diag([position_var, velocity_var, position_var, velocity_var])
         self._initialized = True

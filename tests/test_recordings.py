@@ -104,7 +104,7 @@ def test_navigation_change_fails_on_navigation_fields_only() -> None:
     assert first.frame >= 1
     report = comparison.report()
     assert f"first divergence: frame {first.frame}, {first.field}" in report
-    assert "nav.measurement_noise: 0.05 -> 0.2" in report
+    assert f"nav.measurement_noise: {NavConfig().measurement_noise} -> 0.2" in report
     # Depth is computed before navigation and must not move.
     assert not {m.field.split("[")[0] for m in comparison.mismatches} & DEPTH_FIELDS
 

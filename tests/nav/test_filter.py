@@ -165,15 +165,19 @@ def test_low_confidence_measurement_is_ignored():
     assert np.allclose(step.position, 0.0)
 
 
-def test_lower_confidence_moves_the_state_less():
-    # R = (sigma / confidence)^2: the same innovation pulls a half-confidence update less.
+def test_confidence_above_the_floor_does_not_change_the_gain():
+    # R = sigma^2 whatever the confidence (nav.filter): the lumen confidence swings 0.2..1 between
+    # frames without the centroid getting noisier, and a confidence-scaled R made the steering
+    # jump.  The same innovation moves the state by the same amount at confidence 1 and 0.3
+    # (min_confidence 0.2), and by a positive amount below the measurement.
     moves = []
-    for confidence in (1.0, 0.5):
+    for confidence in (1.0, 0.3):
         filt = SteeringFilter(NavConfig())
         filt.step(np.array([0.0, 0.0]), confidence=1.0, timestamp_ns=0)
         step = filt.step(np.array([0.05, 0.0]), confidence=confidence, timestamp_ns=FRAME_NS)
         moves.append(step.position[0])
-    assert 0.0 < moves[1] < moves[0]
+    assert 0.0 < moves[0] < 0.05
+    assert moves[1] == moves[0]
 
 
 def test_no_state_before_first_measurement():

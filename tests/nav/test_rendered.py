@@ -83,7 +83,7 @@ def test_side_view_slope_shows_which_way_the_elbow_bends(source, direction_deg, 
 @pytest.mark.parametrize(("source", "bound_deg"), [("truth", 10.0), ("inverse-sqrt", 15.0), ("paper", 18.0)])
 def test_steering_points_at_the_true_lumen(source, bound_deg):
     # Median angle between the smoothed steering ray and the true lumen direction over the
-    # frames with the lumen in view (measured: truth 8.8, inverse-sqrt 10.3, paper 13.3 deg).
+    # frames with the lumen in view (measured: truth 9.0, inverse-sqrt 10.5, paper 13.3 deg).
     navigator = Navigator(NavConfig())
     errors = []
     for k, rendering in enumerate(_swinging_video()):
@@ -99,7 +99,7 @@ def test_smoothing_reduces_frame_to_frame_jitter():
     # The second difference of the direction, |r(k+1) - 2 r(k) + r(k-1)|, is near zero for a
     # smooth swing and large for noise.  With a noisy sensor (6 grey levels, a dim scene at
     # high gain) the raw lumen of the paper model jitters; the filtered ray's median second
-    # difference is below the raw one's (measured 0.018 vs 0.027).  At the default 0.5 grey
+    # difference is below the raw one's (measured 0.015 vs 0.027).  At the default 0.5 grey
     # levels the smoothed lumen score leaves the raw ray as smooth as the swing itself.
     navigator = Navigator(NavConfig())
     raw, smoothed = [], []
@@ -121,7 +121,7 @@ def test_smoothing_reduces_frame_to_frame_jitter():
 def test_light_guide_far_off_the_lens_still_points_at_the_lumen(source, bound_deg):
     # The light guide 6.7 mm off the lens: walls facing away from it fall into shadow, dark
     # but near.  Median error over the frames with the lumen in view stays within the bound
-    # (measured: truth 9.1, inverse-sqrt 15.0, paper 15.9 deg).
+    # (measured: truth 8.9, inverse-sqrt 12.3, paper 15.2 deg).
     camera = dataclasses.replace(CAMERA, light_offset_mm=(6.0, -3.0))
     scene = ElbowScene(albedo_variation=0.2)
     navigator = Navigator(NavConfig())
