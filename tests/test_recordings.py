@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from nav.config import NavConfig
 from stream.cli import main
 from stream.config import SourceConfig, load_config
 from stream.mcap_tools import inspect_mcap, recover_mcap
