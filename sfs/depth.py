@@ -225,18 +225,21 @@ class DepthEstimator:
             For an unusable image, or a ``prior`` of another size.
         """
         config = self.config
-        gray = to_gray(image)
-        input_shape = gray.shape
+        if config.work_size is None:
+            # preprocess converts and checks the image itself: converting it here too would
+            # repeat the float image's checks (~0.6 ms per 480x640 frame).
+            pre = preprocess(image, config.preprocess, config.camera)
+            input_shape = pre.gray.shape
+        else:
+            gray = to_gray(image)
+            input_shape = gray.shape
+            pre = preprocess(cv2.resize(gray, config.work_size, interpolation=cv2.INTER_AREA), config.preprocess,
+                             config.camera)
+        work_shape = pre.gray.shape
         if prior is not None and (not isinstance(prior, DepthResult) or prior.depth.shape != input_shape):
             got = prior.depth.shape if isinstance(prior, DepthResult) else type(prior).__name__
             raise ImageFormatError(f"prior must be a DepthResult of the same size {input_shape}, got {got}; "
                                    "pass prior=None after a change of resolution")
-        if config.work_size is None:
-            work = gray
-        else:
-            work = cv2.resize(gray, config.work_size, interpolation=cv2.INTER_AREA)
-        work_shape = work.shape
-        pre = preprocess(work, config.preprocess, config.camera)
         pinhole = self._pinhole(input_shape, work_shape)
         prior_depth = None
         if prior is not None:

@@ -89,36 +89,38 @@ def surface_gradients(brightness: np.ndarray, valid_mask: np.ndarray, *,
     """
     brightness = brightness.astype(np.float32, copy=False)
     e_max = max_brightness(brightness, valid_mask)
-    p = np.zeros_like(brightness)
-    q = np.zeros_like(brightness)
     if e_max <= 0.0:
-        return p, q
-    # Eq. 3: cos(phi) = E / Emax, clamped (departure 5).
-    cos_slant = np.clip(brightness * np.float32(1.0 / e_max), np.float32(math.cos(math.radians(max_slant_deg))),
-                        np.float32(1.0))
-    tan_slant = np.sqrt(np.float32(1.0) - cos_slant * cos_slant)
+        return np.zeros_like(brightness), np.zeros_like(brightness)
+    # Eq. 3: cos(phi) = E / Emax, clamped (departure 5); tan(phi) = sqrt(1 - cos^2) / cos,
+    # in place: every full-image pass and temporary costs ~0.1-0.3 ms at 480x640.
+    cos_slant = brightness * np.float32(1.0 / e_max)
+    np.clip(cos_slant, np.float32(math.cos(math.radians(max_slant_deg))), np.float32(1.0), out=cos_slant)
+    tan_slant = cos_slant * cos_slant
+    np.subtract(np.float32(1.0), tan_slant, out=tan_slant)
+    np.sqrt(tan_slant, out=tan_slant)
     tan_slant /= cos_slant
-    # Eq. 2: forward differences; none for the last column / row or across an invalid pixel.
-    e_x = np.zeros_like(brightness)
-    e_y = np.zeros_like(brightness)
-    np.subtract(brightness[:, 1:], brightness[:, :-1], out=e_x[:, :-1])
-    np.subtract(brightness[1:, :], brightness[:-1, :], out=e_y[:-1, :])
-    e_x[:, :-1] *= valid_mask[:, 1:] & valid_mask[:, :-1]
-    e_y[:-1, :] *= valid_mask[1:, :] & valid_mask[:-1, :]
+    # Eq. 2, negated (pixel minus its forward neighbour, -E_x and -E_y): grad z runs along
+    # -grad E (departure 3), so these become p and q by one multiplication.  None for the
+    # last column / row or across an invalid pixel.
+    fall_x = np.zeros_like(brightness)
+    fall_y = np.zeros_like(brightness)
+    np.subtract(brightness[:, :-1], brightness[:, 1:], out=fall_x[:, :-1])
+    np.subtract(brightness[:-1, :], brightness[1:, :], out=fall_y[:-1, :])
+    fall_x[:, :-1] *= valid_mask[:, 1:] & valid_mask[:, :-1]
+    fall_y[:-1, :] *= valid_mask[1:, :] & valid_mask[:-1, :]
     # Eq. 4-5 (departures 1-3): |grad z| = tan(phi) along -grad E.  The floor on |grad E|
     # only matters where both differences are 0, and there p = q = 0 * finite = 0.
     # |grad E| by plain numpy, not cv2.magnitude: OpenCV's SIMD path rounds differently
     # with the arrays' memory alignment (1 ulp), which made repeated runs on the same image
     # differ and golden replays flaky; numpy is bit-reproducible and within 0.1 ms.
-    scale = e_x * e_x
-    scale += e_y * e_y
+    scale = fall_x * fall_x
+    scale += fall_y * fall_y
     np.sqrt(scale, out=scale)
     np.maximum(scale, np.float32(1e-30), out=scale)
     np.divide(tan_slant, scale, out=scale)
-    np.negative(scale, out=scale)
-    np.multiply(scale, e_x, out=p)
-    np.multiply(scale, e_y, out=q)
-    return p, q
+    fall_x *= scale
+    fall_y *= scale
+    return fall_x, fall_y
 
 
 def depth_paper(brightness: np.ndarray, valid_mask: np.ndarray, *, max_slant_deg: float,

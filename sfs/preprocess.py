@@ -63,6 +63,7 @@ Decisions, where the paper is silent:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -117,6 +118,10 @@ _ARC_BIN_DEG = 5.0
 _MIN_RADIUS = 0.25
 #: ... and at most this fraction of the lit pixels more than 2 px outside it.
 _OUTSIDE_LIT = 0.01
+_OPEN_KERNEL = np.ones((5, 5), np.uint8)
+_EDGE_KERNEL = np.ones((3, 3), np.uint8)
+#: Value the flood fill gives the border-connected dark regions (the dark mask is 0 / 1).
+_BORDER_DARK = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,17 +235,17 @@ def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
         when it is dark throughout.
     """
     height, width = gray.shape
-    dark = (gray < threshold).astype(np.uint8)
+    dark = (gray < threshold).view(np.uint8)
     # A stop is a region, not a line of dark pixels: open away anything thinner than 5 px.
-    dark = cv2.morphologyEx(dark, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
-    count, labels = cv2.connectedComponents(dark, connectivity=4)
-    border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-    stop_labels = np.unique(border[border > 0])
-    if count == 1 or stop_labels.size == 0:
+    dark = cv2.morphologyEx(dark, cv2.MORPH_OPEN, _OPEN_KERNEL)
+    # The dark regions touching the image border: a one-pixel dark frame around the image
+    # touches all of them, so one 4-connected flood fill from the frame's corner marks
+    # them all (0.2 ms per 480x640 frame, against ~2 ms to label every region).
+    framed = cv2.copyMakeBorder(dark, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    cv2.floodFill(framed, None, (0, 0), _BORDER_DARK, flags=4)
+    border_dark = framed[1:-1, 1:-1] == _BORDER_DARK
+    if not border_dark.any():
         return np.ones((height, width), bool)
-    is_border_label = np.zeros(count, bool)
-    is_border_label[stop_labels] = True
-    border_dark = is_border_label[labels]
     crop = np.zeros((height, width), bool)
     sides = _crop_sides(border_dark)
     if sides is None:
@@ -267,8 +272,9 @@ def _crop_sides(border_dark: np.ndarray) -> tuple[int, int, int, int] | None:
     line is the outside of a circle, or a lumen filling the circle's chord there, and
     does not crop.  None when the image is dark throughout.
     """
-    lit_rows = np.flatnonzero(border_dark.mean(axis=1) < _STOP_LINE)
-    lit_cols = np.flatnonzero(border_dark.mean(axis=0) < _STOP_LINE)
+    # count / length is the mean, exactly, without converting the mask to float64.
+    lit_rows = np.flatnonzero(np.count_nonzero(border_dark, axis=1) / border_dark.shape[1] < _STOP_LINE)
+    lit_cols = np.flatnonzero(np.count_nonzero(border_dark, axis=0) / border_dark.shape[0] < _STOP_LINE)
     if lit_rows.size == 0 or lit_cols.size == 0:
         return None
     height, width = border_dark.shape
@@ -297,16 +303,27 @@ def _step_edge(gray: np.ndarray, dark: np.ndarray, crop: tuple[int, int, int, in
     """
     top, bottom, left, right = crop
     field = np.zeros(gray.shape, np.uint8)
-    field[top:bottom, left:right] = 1
-    field[dark] = 0
+    np.logical_not(dark[top:bottom, left:right], out=field[top:bottom, left:right].view(bool))
     # erode's default border keeps the image's sides from eroding; the crop's sides do.
-    edge = (field & ~cv2.erode(field, np.ones((3, 3), np.uint8))).astype(bool)
+    edge = cv2.subtract(field, cv2.erode(field, _EDGE_KERNEL)).view(bool)
     edge[[top, bottom - 1], :] = False
     edge[:, [left, right - 1]] = False
-    reach = np.ones((_STEP_REACH, _STEP_REACH), np.uint8)
-    lit_near = cv2.dilate(gray, reach)
-    dark_near = cv2.dilate(np.where(dark, gray, np.float32(0.0)), reach)
-    step = edge & (lit_near >= _STEP_LIT * threshold) & (dark_near <= _STEP_DARK * threshold)
+    # The brightest pixel, and the brightest dark one, within reach of each edge point: the
+    # 5x5 maximum cv2.dilate would give, taken at the few thousand edge points only.
+    # Brightness is >= 0, so padding with 0 leaves every maximum as it is.
+    half = _STEP_REACH // 2
+    points = np.flatnonzero(edge)
+    rows, cols = np.divmod(points, gray.shape[1])
+    window = (_STEP_REACH, _STEP_REACH)
+    near = np.lib.stride_tricks.sliding_window_view(
+        cv2.copyMakeBorder(gray, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0), window)[rows, cols]
+    near_dark = np.lib.stride_tricks.sliding_window_view(
+        cv2.copyMakeBorder(dark.view(np.uint8), half, half, half, half, cv2.BORDER_CONSTANT, value=0),
+        window)[rows, cols].view(bool)
+    is_step = ((near.max(axis=(1, 2)) >= _STEP_LIT * threshold)
+               & (np.where(near_dark, near, np.float32(0.0)).max(axis=(1, 2)) <= _STEP_DARK * threshold))
+    step = np.zeros_like(edge)
+    step.ravel()[points[is_step]] = True
     return edge, step
 
 
@@ -322,7 +339,8 @@ def _fit_disc(step: np.ndarray, lit: np.ndarray) -> np.ndarray | None:
     ``_OUTSIDE_LIT`` of the lit pixels fall more than 2 px outside it.
     """
     height, width = step.shape
-    rows, cols = np.nonzero(step)
+    # flatnonzero, not np.nonzero: the 2-D form is ~20x slower.
+    rows, cols = np.divmod(np.flatnonzero(step), width)
     if rows.size < _MIN_STEP_POINTS:
         return None
     x, y = cols.astype(np.float64), rows.astype(np.float64)
@@ -497,15 +515,27 @@ def highlight_mask(gray8: np.ndarray, valid_mask: np.ndarray, *, window: int, k:
     # the valid pixels, and their large deviations can only raise the MAD (fewer flags
     # at the edge of the field, never more).  A constant fill (nearest valid value)
     # instead makes a zero-spread plateau next to the edge that flags the edge itself.
-    checker = (np.indices(small.shape).sum(axis=0) % 2 * 255).astype(np.uint8)
-    small[small_invalid] = checker[small_invalid]
+    np.copyto(small, _checkerboard(small.shape), where=small_invalid)
     small_window = max(3, (window // 2) | 1)
     small_median = cv2.medianBlur(small, small_window)
-    median = cv2.resize(small_median, (width, height), interpolation=cv2.INTER_LINEAR).astype(np.float32)
-    mad = cv2.resize(_window_mad(small, small_median, small_window), (width, height),
-                     interpolation=cv2.INTER_LINEAR)
-    # The one-grey-level floor: see the module docstring.
-    return (gray8.astype(np.float32) - median > k * np.maximum(MAD_SCALE * mad, 1.0)) & valid_mask
+    median = cv2.resize(small_median, (width, height), interpolation=cv2.INTER_LINEAR)
+    # gray8 - median in int16 and k * max(MAD_SCALE * MAD, 1) in place: the same numbers
+    # as in float32, with half the full-size passes.  The floor: see the module docstring.
+    deviation = cv2.subtract(gray8, median, dtype=cv2.CV_16S)
+    threshold = cv2.resize(_window_mad(small, small_median, small_window), (width, height),
+                           interpolation=cv2.INTER_LINEAR)
+    threshold *= MAD_SCALE
+    np.maximum(threshold, 1.0, out=threshold)
+    threshold *= k
+    return np.greater(deviation, threshold) & valid_mask
+
+
+@lru_cache(maxsize=8)
+def _checkerboard(shape: tuple[int, int]) -> np.ndarray:
+    """The 0/255 checkerboard that stands in for pixels without estimate (read-only, cached per shape)."""
+    checker = (np.indices(shape).sum(axis=0) % 2 * 255).astype(np.uint8)
+    checker.flags.writeable = False
+    return checker
 
 
 def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
@@ -537,15 +567,21 @@ def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray
     saturated = (gray8 >= _SATURATED_LEVEL) & valid_mask
     if not saturated.any():
         return spots
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(saturated.view(np.uint8), connectivity=8)
-    small = stats[:, cv2.CC_STAT_AREA] <= _SPOT_MAX_AREA * np.count_nonzero(valid_mask)
+    # Areas by a count over the saturated pixels: the statistics of connectedComponentsWithStats
+    # cost 2 ms per 480x640 frame, the labelling alone 0.3 ms.
+    count, labels = cv2.connectedComponents(saturated.view(np.uint8), connectivity=8)
+    saturated_index = np.flatnonzero(saturated)
+    area = np.bincount(labels.ravel()[saturated_index], minlength=count)
+    small = area <= _SPOT_MAX_AREA * np.count_nonzero(valid_mask)
     small[0] = False
     if not small.any():
         return spots
     # Dilating the label image gives each pixel near a region that region's label (the
-    # larger one where two are that close); labels are exact in float32 up to 2**24.
+    # larger one where two are that close), in the smallest type that holds every label
+    # exactly: uint8 dilates ~4x faster than float32.
+    label_type = np.uint8 if count <= 2**8 else np.uint16 if count <= 2**16 else np.float32
     ring_side = 2 * _SPOT_RING + 1
-    near_label = cv2.dilate(labels.astype(np.float32), np.ones((ring_side, ring_side), np.uint8))
+    near_label = cv2.dilate(labels.astype(label_type), np.ones((ring_side, ring_side), np.uint8))
     ring_index = np.flatnonzero((near_label > 0) & ~saturated & valid_mask)
     ring_label = near_label.ravel()[ring_index].astype(np.intp)
     ring_value = gray8.ravel()[ring_index]
@@ -554,7 +590,6 @@ def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray
     is_spot = small & (ring_count > 0) & (ring_sum <= _SPOT_RING_LEVEL * 255.0 * ring_count)
     if not is_spot.any():
         return spots
-    saturated_index = np.flatnonzero(saturated)
     spots.ravel()[saturated_index[is_spot[labels.ravel()[saturated_index]]]] = True
     # The lobe's rim: ring pixels more than halfway from their ring's mean up to saturation.
     rim_level = (ring_sum / np.maximum(ring_count, 1) + _SATURATED_LEVEL) / 2.0

@@ -105,16 +105,13 @@ def _timestamp(timestamp_ns: int) -> Timestamp:
     return Timestamp(seconds=seconds, nanos=nanos)
 
 
-def encode_image(image: np.ndarray, *, timestamp_ns: int, image_format: str = "jpeg",
-                 jpeg_quality: int = 90) -> CompressedImage:
-    """Compress an input frame into a ``foxglove.CompressedImage``.
+def compress_image(image: np.ndarray, *, image_format: str = "jpeg", jpeg_quality: int = 90) -> bytes:
+    """Compress an input frame to the bytes of a JPEG or PNG file.
 
     Parameters
     ----------
     image : ndarray, shape (H, W, 3) uint8 BGR, or (H, W) uint8 or uint16 gray
         The frame as the source delivered it.
-    timestamp_ns : int
-        Media time of the frame.
     image_format : {"jpeg", "png"}
         ``"png"`` is lossless (uint16 kept as is); ``"jpeg"`` stores uint16 gray as its
         top 8 bits, since baseline JPEG has no 16-bit mode.
@@ -136,8 +133,20 @@ def encode_image(image: np.ndarray, *, timestamp_ns: int, image_format: str = "j
         ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise McapCodecError(f"OpenCV could not encode a {image.shape} {image.dtype} image as {image_format}")
-    return CompressedImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID,
-                           data=encoded.tobytes(), format=image_format)
+    return encoded.tobytes()
+
+
+def image_message(data: bytes, *, timestamp_ns: int, image_format: str = "jpeg") -> CompressedImage:
+    """Wrap the bytes of a compressed frame (:func:`compress_image`) into a ``foxglove.CompressedImage``."""
+    return CompressedImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, data=data,
+                           format=image_format)
+
+
+def encode_image(image: np.ndarray, *, timestamp_ns: int, image_format: str = "jpeg",
+                 jpeg_quality: int = 90) -> CompressedImage:
+    """Compress an input frame into a ``foxglove.CompressedImage`` (see :func:`compress_image`)."""
+    return image_message(compress_image(image, image_format=image_format, jpeg_quality=jpeg_quality),
+                         timestamp_ns=timestamp_ns, image_format=image_format)
 
 
 def decode_image(message: CompressedImage) -> np.ndarray:

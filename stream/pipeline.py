@@ -299,7 +299,8 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
         if sinks is None:
             from stream.sinks import open_sinks  # Imported here: only a default run needs every sink.
 
-            sinks = open_sinks(config, log=log)
+            # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
+            sinks = open_sinks(config, log=log, live=opened_source.live)
         sink_list = list(sinks)
         # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
         # even if a later close fails), then the source and the stages.

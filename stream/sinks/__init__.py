@@ -2,8 +2,9 @@
 
 :func:`open_sinks` checks every output path before the first frame, so a typo fails
 in one line instead of after a long run.  Each sink encodes and writes on its own
-background thread (:mod:`stream.sinks.writer`); a failing sink reports once through
-``log`` and stops while the others go on.
+background thread (:mod:`stream.sinks.writer`) behind a bounded queue: for a file or a
+replay a full queue makes the pipeline wait, for a live source it drops the frame and
+counts it.  A failing sink reports once through ``log`` and stops while the others go on.
 """
 
 from __future__ import annotations
@@ -127,11 +128,13 @@ def check_output_path(path: str | Path, *, flag: str, suffix: str) -> Path:
     return target
 
 
-def open_sinks(config: AppConfig, *, log: Callable[[str], None]) -> list[Sink]:
+def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = False) -> list[Sink]:
     """Build the sinks ``config.sinks`` asks for, after checking all their paths.
 
-    Returns ``[]`` when nothing is asked for and ``--headless`` rules out a viewer.
-    Sinks built before a failing one are closed before the error propagates.
+    ``live`` is the source's: sinks of a live source drop (and count) frames their queue
+    has no room for; otherwise ``write`` waits, and no frame is lost.  Returns ``[]``
+    when nothing is asked for and ``--headless`` rules out a viewer.  Sinks built before
+    a failing one are closed before the error propagates.
     """
     settings = config.sinks
     if settings.mcap:
@@ -142,16 +145,20 @@ def open_sinks(config: AppConfig, *, log: Callable[[str], None]) -> list[Sink]:
 
     sinks: list[Sink] = []
     try:
-        # Imported here: each pulls a heavy library (rerun alone takes ~0.6 s) that a run
-        # without that sink never needs.
+        # Imported here: each pulls a heavy library (rerun alone takes ~0.6 s, the JPEG
+        # cache the protobuf schemas) that a run without sinks never needs.
+        from stream.sinks.jpeg import JpegCache
+
+        jpeg = JpegCache(quality=settings.jpeg_quality)
         if settings.mcap:
             from stream.sinks.mcap_sink import McapSink
 
-            sinks.append(McapSink(settings.mcap, log=log, jpeg_quality=settings.jpeg_quality))
+            sinks.append(McapSink(settings.mcap, log=log, jpeg_quality=settings.jpeg_quality, drop_when_full=live,
+                                  jpeg=jpeg))
         if targets is not None:
             from stream.sinks.rerun_sink import RerunSink
 
-            sinks.append(RerunSink(targets, config=config, log=log))
+            sinks.append(RerunSink(targets, config=config, log=log, drop_when_full=live, jpeg=jpeg))
     except SinkError:
         for sink in sinks:
             sink.close()

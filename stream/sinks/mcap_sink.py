@@ -35,13 +35,14 @@ from stream.mcap_schema import (
     TOPIC_NAV,
     McapCodecError,
     encode_depth,
-    encode_image,
     encode_json,
+    image_message,
     latency_json_schema,
     latency_payload,
     nav_json_schema,
     nav_payload,
 )
+from stream.sinks.jpeg import JpegCache
 from stream.sinks.writer import BackgroundWriter, WriterStats, latency_ms
 
 #: Media time covered by one chunk: the most a crash can lose.
@@ -117,10 +118,10 @@ class FrameWriter:
         self._stream.flush()
 
 
-def frame_messages(frame: Frame, *, arrival_ns: int, jpeg_quality: int) -> dict[str, Any]:
+def frame_messages(frame: Frame, *, arrival_ns: int, jpeg: JpegCache) -> dict[str, Any]:
     """Encode everything ``frame`` carries into ``{topic: message}`` (``/nav/command`` only with a command)."""
     messages: dict[str, Any] = {
-        TOPIC_IMAGE: encode_image(frame.image, timestamp_ns=frame.timestamp_ns, jpeg_quality=jpeg_quality),
+        TOPIC_IMAGE: image_message(jpeg.jpeg(frame), timestamp_ns=frame.timestamp_ns),
     }
     if frame.depth is not None:
         messages[TOPIC_DEPTH] = encode_depth(frame.depth.depth, timestamp_ns=frame.timestamp_ns)
@@ -145,15 +146,22 @@ class McapSink:
     jpeg_quality : int
         Quality of ``/camera/image``.
     queue_size : int
-        Frames that may wait for the writer thread before new ones are dropped.
+        Frames that may wait for the writer thread.
+    drop_when_full : bool
+        Drop and count frames that find the queue full (a live source) instead of making
+        ``write`` wait (a file or replay, which must never lose a frame).
+    jpeg : JpegCache or None
+        Shared with the other sinks so each frame is encoded once (its quality then
+        overrides ``jpeg_quality``); None makes the sink its own.
     """
 
     name = "mcap"
 
     def __init__(self, output: str | Path | BinaryIO, *, log: Callable[[str], None], jpeg_quality: int = 90,
-                 queue_size: int = 32) -> None:
+                 queue_size: int = 32, drop_when_full: bool = False, jpeg: JpegCache | None = None) -> None:
         if not 1 <= jpeg_quality <= 100:
             raise SinkError(f"jpeg_quality must be in [1, 100], got {jpeg_quality!r}")
+        self._jpeg = jpeg if jpeg is not None else JpegCache(quality=jpeg_quality)
         if isinstance(output, str | Path):
             label = str(output)
             try:
@@ -165,17 +173,17 @@ class McapSink:
         else:
             label, self._file, stream = getattr(output, "name", "<stream>"), None, output
         self.path = label
-        self._jpeg_quality = jpeg_quality
         try:
             self._frame_writer = FrameWriter(stream)
         except OSError as exc:
             self._close_file()
             raise SinkError(f"cannot write MCAP file {label!r}: {exc}; check the disk and the path") from exc
         self._writer = BackgroundWriter(f"mcap {label}", self._handle, finish=self._finish, log=log,
-                                        fatal=(OSError,), transient=(McapCodecError,), queue_size=queue_size)
+                                        fatal=(OSError,), transient=(McapCodecError,), queue_size=queue_size,
+                                        drop_when_full=drop_when_full)
 
     def write(self, frame: Frame) -> None:
-        """Queue ``frame``; returns at once (encoding and I/O run on the writer thread)."""
+        """Queue ``frame`` (encoding and I/O run on the writer thread); waits only for a full queue."""
         self._writer.submit(frame)
 
     def close(self) -> None:
@@ -189,7 +197,7 @@ class McapSink:
     def _handle(self, frame: Frame, arrival_ns: int) -> None:
         # Encode every message before writing any, so a frame that fails to encode
         # leaves no partial frame in the file.
-        messages = frame_messages(frame, arrival_ns=arrival_ns, jpeg_quality=self._jpeg_quality)
+        messages = frame_messages(frame, arrival_ns=arrival_ns, jpeg=self._jpeg)
         self._frame_writer.write_messages(frame.timestamp_ns, messages, sequence=frame.index)
 
     def _finish(self) -> None:

@@ -10,7 +10,7 @@ Entity paths::
 
     camera                 Pinhole (static), viewed from the camera
     camera/image           JPEG of the input frame
-    camera/highlight       saliva highlight mask (segmentation overlay)
+    camera/highlight       saliva highlight pixels (points over the image)
     camera/depth           DepthImage under the pinhole: a 3-D surface
     camera/steer           steering arrow from the image centre
     sfs/brightness         preprocessed grayscale that SFS shaded from
@@ -40,6 +40,7 @@ from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
 from stream.sinks import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
+from stream.sinks.jpeg import JpegCache
 from stream.sinks.writer import BackgroundWriter, WriterStats, latency_ms
 
 APPLICATION_ID = "oralstream"
@@ -53,6 +54,9 @@ FLUSH_TIMEOUT_S = 10.0
 #: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
 #: and Rerun reserves 0 for "no depth", which is where NaN goes.
 DEPTH_NEAR = 0.25
+#: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
+#: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
+DEPTH_METER = 10_000.0
 
 
 def _require_free_port(bind: str, port: int) -> None:
@@ -115,6 +119,18 @@ def _blueprint() -> rrb.Blueprint:
     )
 
 
+def _depth_u16(depth: np.ndarray) -> np.ndarray:
+    """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
+    shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
+    return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
+
+
+def _pixel_centres(mask: np.ndarray) -> np.ndarray:
+    """Image coordinates (x, y) of the centres of the True pixels of ``mask``, shape (N, 2) float32."""
+    rows, cols = np.divmod(np.flatnonzero(mask), mask.shape[1])
+    return np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
+
+
 def _level_colors(n_levels: int) -> list[tuple[int, int, int]]:
     """One colour per contour level, 0 (near) to n_levels - 1 (deep), as the paper's figures: deep is blue."""
     ramp = np.linspace(255, 0, n_levels).astype(np.uint8).reshape(-1, 1)
@@ -149,14 +165,21 @@ class RerunSink:
     log : callable (str) -> None
         Receives where the data goes, one line per problem, and the final counts.
     queue_size : int
-        Frames that may wait for the writer thread before new ones are dropped.
+        Frames that may wait for the writer thread.
+    drop_when_full : bool
+        Drop and count frames that find the queue full (a live source) instead of making
+        ``write`` wait (a file or replay).
+    jpeg : JpegCache or None
+        The camera image's JPEG, shared with the other sinks; None makes the sink its own
+        at ``config.sinks.jpeg_quality``.
     """
 
     name = "rerun"
 
     def __init__(self, targets: RerunTargets, *, config: AppConfig, log: Callable[[str], None],
-                 queue_size: int = 16) -> None:
+                 queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None) -> None:
         self._config = config
+        self._jpeg = jpeg if jpeg is not None else JpegCache(quality=config.sinks.jpeg_quality)
         self._log = log
         self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         self._server: _WebViewerServer | None = None
@@ -169,13 +192,17 @@ class RerunSink:
         try:
             self._rec.set_sinks(*self._log_sinks(targets))
             self._rec.send_blueprint(_blueprint())
-        except BaseException:
+        except BaseException as exc:
             if self._server is not None:
                 self._server.stop()
+            if isinstance(exc, RuntimeError):
+                # Rerun's native side failed, e.g. writing the .rrd header to a full disk.
+                raise SinkError(f"cannot start the Rerun output: {exc}; free disk space or pass another --rrd "
+                                f"or --connect") from exc
             raise
         self._writer = BackgroundWriter("rerun", self._handle, finish=self._finish, log=log, fatal=(OSError,),
                                         transient=(ValueError, TypeError, cv2.error),
-                                        queue_size=queue_size)
+                                        queue_size=queue_size, drop_when_full=drop_when_full)
 
     def _log_sinks(self, targets: RerunTargets) -> list[Any]:
         sinks: list[Any] = []
@@ -204,7 +231,7 @@ class RerunSink:
         return sinks
 
     def write(self, frame: Frame) -> None:
-        """Queue ``frame``; returns at once (logging runs on the writer thread)."""
+        """Queue ``frame`` (logging runs on the writer thread); waits only for a full queue."""
         self._writer.submit(frame)
 
     def close(self) -> None:
@@ -244,13 +271,8 @@ class RerunSink:
         rec.set_time("frame", sequence=frame.index)
         rec.set_time("media_time", duration=np.timedelta64(frame.timestamp_ns, "ns"))
 
-        # Baseline JPEG is 8-bit: a uint16 gray frame is shown by its top 8 bits.
-        image = (frame.image >> 8).astype(np.uint8) if frame.image.dtype == np.uint16 else frame.image
-        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._config.sinks.jpeg_quality])
-        if not ok:
-            raise ValueError(f"OpenCV could not encode frame {frame.index} ({frame.image.shape} "
-                             f"{frame.image.dtype}) as JPEG")
-        rec.log("camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        # A uint16 gray frame is shown by its top 8 bits (baseline JPEG is 8-bit).
+        rec.log("camera/image", rr.EncodedImage(contents=self._jpeg.jpeg(frame), media_type="image/jpeg"))
         self._log_depth(frame)
         self._log_nav(frame, height, width)
         self._log_metrics(frame, arrival_ns)
@@ -260,13 +282,20 @@ class RerunSink:
         if result is None:
             return
         rec = self._rec
-        shown = np.where(np.isfinite(result.depth), DEPTH_NEAR + result.depth * (1.0 - DEPTH_NEAR), 0.0)
-        rec.log("camera/depth", rr.DepthImage(shown.astype(np.float32), meter=1.0, colormap="turbo"))
-        rec.log("camera/highlight", rr.SegmentationImage(result.highlight_mask.astype(np.uint8), opacity=0.5))
-        brightness = np.clip(np.nan_to_num(result.brightness), 0.0, 1.0)
-        rec.log("sfs/brightness", rr.Image((brightness * 255.0).astype(np.uint8)))
+        # Display data goes in the smallest form that shows it without visible loss: uint16
+        # depth, highlight pixels as points, JPEG brightness and uint8 levels, rather than
+        # float32 depth and full-frame uint8 / uint16 images, cut the sink's CPU per 640x480
+        # frame from ~15 to ~11 ms (encoding and writing the .rrd), measured side by side.
+        rec.log("camera/depth", rr.DepthImage(_depth_u16(result.depth), meter=DEPTH_METER, colormap="turbo"))
+        rec.log("camera/highlight", rr.Points2D(_pixel_centres(result.highlight_mask), radii=0.5, class_ids=1))
+        brightness = cv2.convertScaleAbs(result.brightness, alpha=255.0)
+        ok, jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
+        if not ok:
+            raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
+        rec.log("sfs/brightness", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
         levels = result.top_view.levels
-        rec.log("sfs/top_view", rr.SegmentationImage(np.where(levels >= 0, levels + 1, 0).astype(np.uint16)))
+        rec.log("sfs/top_view", rr.SegmentationImage((levels + 1).astype(np.uint8)))
         side = result.side_view
         height = float(len(side.profile_y))
         for name, profile in (("profile", side.profile_y), ("lower", side.lower_y), ("upper", side.upper_y)):

@@ -1,8 +1,13 @@
 """A writer thread behind a bounded queue: keeps encoding and I/O off the pipeline loop.
 
-A sink's ``write`` hands the frame to :meth:`BackgroundWriter.submit`, which never
-blocks: when the queue is full the frame is dropped and counted (the disk or the
-encoder is slower than the stream; holding the loop would stall the live camera).
+A sink's ``write`` hands the frame to :meth:`BackgroundWriter.submit`.  When the queue
+is full (the disk or the encoder is slower than the stream) the policy depends on the
+source:
+
+- a file or a replay (the default) **waits** for room: the loop slows to the sink's
+  pace and no frame is ever lost (backpressure);
+- a live camera (``drop_when_full=True``) must not be held: the frame is dropped,
+  counted, reported once at once and again, with the count, at close.
 The thread calls the sink's ``handle`` once per frame and ``finish`` once at the end,
 so all state of the underlying writer is touched by that one thread only.
 
@@ -16,6 +21,7 @@ Two kinds of error, both reported through ``log``, neither raised into the pipel
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -26,6 +32,12 @@ from stream.frame import Frame
 
 #: Seconds ``close`` waits for the thread to drain and finalize before giving up on it.
 CLOSE_TIMEOUT_S = 30.0
+#: How often a waiting ``submit`` checks that the writer thread is still alive.
+_WAIT_POLL_S = 0.5
+#: Niceness added to each writer thread (Linux schedules threads one by one): with two
+#: cores shared by SFS, two writer threads and Rerun's own, the frame being computed
+#: gets the CPU first, so a writer's burst does not become capture-to-command latency.
+WRITER_NICENESS = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,11 +87,15 @@ class BackgroundWriter:
         Errors that lose one frame only.
     queue_size : int
         Frames that may wait for the thread.
+    drop_when_full : bool
+        Drop (and count) a frame that finds the queue full, rather than wait for room:
+        for live sources only (see the module docstring).
     """
 
     def __init__(self, name: str, handle: Callable[[Frame, int], None], *, finish: Callable[[], None],
                  log: Callable[[str], None], fatal: tuple[type[Exception], ...] = (OSError,),
-                 transient: tuple[type[Exception], ...] = (), queue_size: int = 32) -> None:
+                 transient: tuple[type[Exception], ...] = (), queue_size: int = 32,
+                 drop_when_full: bool = False) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ValueError(f"queue_size must be an integer >= 1, got {queue_size!r}")
         self.name = name
@@ -88,6 +104,7 @@ class BackgroundWriter:
         self._log = log
         self._fatal = fatal
         self._transient = transient
+        self._drop_when_full = drop_when_full
         self._queue: queue.Queue[tuple[Frame, int] | None] = queue.Queue(maxsize=queue_size)
         self._lock = threading.Lock()
         self._written = 0
@@ -110,11 +127,17 @@ class BackgroundWriter:
             return WriterStats(written=self._written, dropped_overflow=self._dropped, errors=self._errors)
 
     def submit(self, frame: Frame) -> None:
-        """Queue ``frame`` for the thread; never blocks, never raises for a full queue."""
+        """Queue ``frame`` for the thread; never raises for a full queue.
+
+        With a full queue it waits for room, or drops the frame with ``drop_when_full``.
+        """
         arrival_ns = time.monotonic_ns()
         if not self.accepting:
             with self._lock:
                 self._errors += 1
+            return
+        if not self._drop_when_full:
+            self._wait_and_put((frame, arrival_ns))
             return
         try:
             self._queue.put_nowait((frame, arrival_ns))
@@ -125,6 +148,17 @@ class BackgroundWriter:
             if first:
                 self._log(f"{self.name}: writer queue full ({self._queue.maxsize} frames): dropping frames; the "
                           f"output is slower than the stream (the count is reported at close)")
+
+    def _wait_and_put(self, item: tuple[Frame, int]) -> None:
+        """Put ``item`` once there is room; a thread that died meanwhile loses it as an error."""
+        while self._thread.is_alive():
+            try:
+                self._queue.put(item, timeout=_WAIT_POLL_S)
+                return
+            except queue.Full:
+                continue
+        with self._lock:
+            self._errors += 1
 
     def close(self) -> WriterStats:
         """Let the thread write what is queued, finalize the output and stop; idempotent."""
@@ -151,6 +185,7 @@ class BackgroundWriter:
         return stats
 
     def _run(self) -> None:
+        _lower_priority()
         try:
             self._consume()
         except BaseException:
@@ -204,3 +239,16 @@ class BackgroundWriter:
         except self._fatal as exc:
             return f"finalizing failed too ({exc})"
         return "the output was finalized"
+
+
+def _lower_priority() -> None:
+    """Make the calling thread :data:`WRITER_NICENESS` nicer; a no-op where threads cannot be reniced."""
+    if not hasattr(os, "setpriority"):
+        return
+    thread_id = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, thread_id, min(19, os.getpriority(os.PRIO_PROCESS, thread_id)
+                                                       + WRITER_NICENESS))
+    except OSError:
+        # A sandbox may refuse even lowering a priority; the writer then runs as it is.
+        return

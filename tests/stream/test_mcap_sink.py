@@ -269,7 +269,8 @@ def test_overflow_drops_new_frames_counts_them_and_says_so() -> None:
         handled.append(frame.index)
 
     logs: list[str] = []
-    writer = BackgroundWriter("test", slow_handle, finish=lambda: None, log=logs.append, queue_size=2)
+    writer = BackgroundWriter("test", slow_handle, finish=lambda: None, log=logs.append, queue_size=2,
+                              drop_when_full=True)
     frames = make_frames(5)
     writer.submit(frames[0])
     assert started.wait(timeout=30.0)

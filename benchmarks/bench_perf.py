@@ -1,0 +1,569 @@
+"""Performance suite (issue 7): per stage, the whole pipeline, the paper's literal method, memory.
+
+Everything is measured side by side in one run on the same rendered oral-elbow frames
+(:func:`sfs.render.render_elbow`, rendered once per size and cached with the MJPG clips in
+``$TMPDIR/oralstream-bench-perf``):
+
+(a) **stages** at 320x240, 640x480 and 1280x720, median and inter-quartile range of the
+    wall time per frame and of the CPU time of the process (all threads), which a loaded
+    machine inflates less: decode (the MJPG clip through the project's video source),
+    preprocessing, gradients (eq. 2-5), integration (eq. 9, the configured integrator),
+    near-light refinement (when the model is registered), the whole SFS stage,
+    navigation, and the MCAP and Rerun sinks (the work of their writer threads: a batch
+    of frames written through the sink and closed, per frame);
+(b) **reference**: the SFS stage against a literal numpy reading of the paper's method
+    (:func:`paper_literal`, written here as a yardstick, not project code), the two timed
+    alternately on the same frames; the speed ratio is the median of the per-pair ratios;
+(c) **pipeline**: the real command, ``python -m stream --source CLIP --headless --mcap ...
+    --rrd ... --stats-json ...`` in a child process: ``--pace asap`` (fps) at each size,
+    with full-size SFS and with ``--work-size``, and ``--pace realtime`` (drops, p50/p99
+    capture-to-command latency); each child's peak RSS is its ``VmHWM`` (polled) and its
+    CPU time comes from ``os.wait4``; frames the sinks dropped or lost are read from their
+    close report;
+(d) **accuracy** of ``--work-size``: Pearson r of the depth against the render's truth
+    at full size and at the working size.
+
+Figures are printed and saved as JSON (``benchmarks/results/perf-<time>.json`` unless
+``--json``); ``--compare OLD.json`` prints an earlier run's figures next to this run's.
+
+Run::
+
+    cd /work/main && /work/venv/bin/python benchmarks/bench_perf.py            # everything, ~6 min
+    /work/venv/bin/python benchmarks/bench_perf.py --only stages,reference --repeats 15
+    /work/venv/bin/python benchmarks/bench_perf.py --compare benchmarks/results/perf-OLD.json
+
+A machine shared with other work makes every figure noisy; compare runs by their ratios,
+medians and CPU times, and look at ``load_avg`` in the JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import scipy.ndimage
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import REPO_ROOT, format_table, pearson_affine
+from sfs.config import SFSConfig
+from sfs.depth import MODELS, DepthEstimator, ModelContext
+from sfs.integrate import INTEGRATORS
+from sfs.paper import surface_gradients
+from sfs.preprocess import preprocess
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from stream.config import AppConfig, SourceConfig
+from stream.frame import Frame
+from stream.nav_stage import NavStage
+from stream.sfs_stage import SFSStage
+from stream.sinks import RerunTargets
+from stream.sinks.mcap_sink import McapSink
+from stream.sinks.rerun_sink import RerunSink
+from stream.sources import open_source
+
+SIZES = ((320, 240), (640, 480), (1280, 720))
+FPS = 30.0
+#: Tip positions along the tube (mm) of the rendered views; each view is swept sideways in the clip.
+TIP_POSITIONS_MM = (6.0, 12.0, 18.0)
+#: Saliva highlights per rendered view, so the highlight filter has work to do.
+HIGHLIGHTS = 20
+CACHE = Path(tempfile.gettempdir()) / "oralstream-bench-perf"
+RESULTS = Path(__file__).resolve().parent / "results"
+#: How often a running child's peak RSS is read.
+_RSS_POLL_S = 0.1
+_SINK_REPORT = re.compile(r"(\d+) frames written, (\d+) dropped \(queue full\), (\d+) lost to errors")
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def renderings(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Rendered views of the oral elbow at ``size = (W, H)`` and their truth, cached.
+
+    Returns
+    -------
+    images : ndarray, shape (V, H, W, 3), uint8 BGR
+    depths : ndarray, shape (V, H, W), float32
+        z-depth in mm, NaN where there is none.
+    """
+    width, height = size
+    path = CACHE / f"elbow_{width}x{height}_h{HIGHLIGHTS}.npz"
+    if not path.exists():
+        CACHE.mkdir(parents=True, exist_ok=True)
+        camera = EndoscopeCamera(width=width, height=height)
+        views = [render_elbow(ElbowScene(), camera, TipPose(s_mm=s), highlights=HIGHLIGHTS, seed=k)
+                 for k, s in enumerate(TIP_POSITIONS_MM)]
+        np.savez(path, images=np.stack([v.image for v in views]), depths=np.stack([v.depth for v in views]))
+    with np.load(path) as cached:
+        return cached["images"], cached["depths"]
+
+
+def views(size: tuple[int, int]) -> np.ndarray:
+    """The rendered images of :func:`renderings`, shape (V, H, W, 3) uint8."""
+    return renderings(size)[0]
+
+
+def frame_images(size: tuple[int, int], count: int) -> list[np.ndarray]:
+    """``count`` distinct frames: the views swept sideways, as in the clips."""
+    stack = views(size)
+    step = max(1, size[0] // 40)
+    return [np.roll(stack[k % len(stack)], (k // len(stack)) * step, axis=1) for k in range(count)]
+
+
+def clip(size: tuple[int, int], frames: int) -> Path:
+    """An MJPG ``.avi`` of ``frames`` frames at :data:`FPS` (cached)."""
+    width, height = size
+    path = CACHE / f"clip_{width}x{height}_h{HIGHLIGHTS}_{frames}.avi"
+    if path.exists():
+        return path
+    stack = views(size)
+    partial = path.with_suffix(".partial.avi")
+    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"MJPG"), FPS, size)
+    if not writer.isOpened():
+        raise SystemExit(f"bench_perf: OpenCV cannot write MJPG to {partial}")
+    sweep = width  # frames per view: one full sideways sweep, then the next view
+    for index in range(frames):
+        view, shift = divmod(index, sweep)
+        writer.write(np.roll(stack[view % len(stack)], shift, axis=1))
+    writer.release()
+    partial.rename(path)
+    return path
+
+
+# ----------------------------------------------------------------------------- the paper, literally
+
+def paper_literal(image: np.ndarray) -> np.ndarray:
+    """The paper's method read literally, in float64 numpy: a speed yardstick, not project code.
+
+    Grayscale; the saliva outliers of Sec. IV-B by ``scipy.ndimage.median_filter`` (15x15
+    median, MAD as the median of the absolute deviations, three scaled MADs) replaced by
+    their nearest non-outlier (``distance_transform_edt``); eq. 2 forward differences;
+    eq. 3; eq. 5 as printed, dividing by ``Lx`` and ``Ly``, with zeros nudged to a tiny
+    value only so that it runs; eq. 9 by Frankot-Chellappa with ``numpy.fft`` and the
+    frequency grids rebuilt for every frame.  Its depth is not meant to be accurate (eq. 5
+    as printed is singular); only its cost is used.
+    """
+    tiny = 1e-9
+    b, g, r = (image[:, :, k].astype(np.float64) / 255.0 for k in range(3))
+    gray = 0.299 * r + 0.587 * g + 0.114 * b
+    median = scipy.ndimage.median_filter(gray, size=15)
+    deviation = np.abs(gray - median)
+    mad = 1.4826 * scipy.ndimage.median_filter(deviation, size=15)
+    outlier = deviation > 3.0 * mad
+    _, (rows, cols) = scipy.ndimage.distance_transform_edt(outlier, return_indices=True)
+    brightness = gray[rows, cols]
+    # Eq. 2.
+    e_x = np.zeros_like(brightness)
+    e_y = np.zeros_like(brightness)
+    e_x[:, :-1] = brightness[:, 1:] - brightness[:, :-1]
+    e_y[:-1, :] = brightness[1:, :] - brightness[:-1, :]
+    # Eq. 3 and eq. 5 as printed.
+    e_max = brightness.max()
+    slant_term = brightness / np.sqrt(np.maximum(e_max ** 2 - brightness ** 2, tiny))
+    magnitude = np.sqrt(e_x ** 2 + e_y ** 2)
+    p = slant_term * magnitude / np.where(e_x == 0.0, tiny, e_x)
+    q = slant_term * magnitude / np.where(e_y == 0.0, tiny, e_y)
+    # Eq. 9, Frankot-Chellappa.
+    height, width = p.shape
+    wx, wy = np.meshgrid(np.fft.fftfreq(width) * 2.0 * np.pi, np.fft.fftfreq(height) * 2.0 * np.pi)
+    denominator = wx ** 2 + wy ** 2
+    denominator[0, 0] = 1.0
+    z_hat = (-1j * wx * np.fft.fft2(p) - 1j * wy * np.fft.fft2(q)) / denominator
+    z_hat[0, 0] = 0.0
+    return np.real(np.fft.ifft2(z_hat))
+
+
+# ----------------------------------------------------------------------------- timing
+
+def _stats(samples: Sequence[float]) -> dict[str, float]:
+    q1, median, q3 = np.percentile(np.asarray(samples, float), [25, 50, 75])
+    return {"median": float(median), "iqr": float(q3 - q1), "n": len(samples)}
+
+
+def time_frames(call: Callable[[int], object], *, repeats: int, warmup: int = 2) -> dict[str, Any]:
+    """Wall and process-CPU milliseconds of ``call(k)`` for k = 0..repeats-1 after ``warmup`` calls."""
+    for k in range(warmup):
+        call(k)
+    wall, cpu = [], []
+    for k in range(repeats):
+        w0, c0 = time.perf_counter_ns(), time.process_time_ns()
+        call(k)
+        wall.append((time.perf_counter_ns() - w0) / 1e6)
+        cpu.append((time.process_time_ns() - c0) / 1e6)
+    return {"wall_ms": _stats(wall), "cpu_ms": _stats(cpu)}
+
+
+def time_sink(make: Callable[[Path], Any], frames: Sequence[Frame], *, batches: int) -> dict[str, Any]:
+    """Per-frame cost of a sink: ``batches`` times, a fresh sink takes every frame and is closed.
+
+    ``write`` blocks while the writer queue is full (a file source), so the time from the
+    first write to the end of ``close`` is the writer thread's work on the whole batch.
+    """
+    wall, cpu = [], []
+    with tempfile.TemporaryDirectory(prefix="bench-sink-") as folder:
+        for batch in range(batches + 1):
+            sink = make(Path(folder) / f"out{batch}")
+            w0, c0 = time.perf_counter_ns(), time.process_time_ns()
+            for frame in frames:
+                sink.write(frame)
+            sink.close()
+            if batch == 0:
+                continue  # warm-up: imports, first allocations
+            wall.append((time.perf_counter_ns() - w0) / 1e6 / len(frames))
+            cpu.append((time.process_time_ns() - c0) / 1e6 / len(frames))
+    return {"wall_ms": _stats(wall), "cpu_ms": _stats(cpu)}
+
+
+def processed_frames(images: Sequence[np.ndarray], config: AppConfig, *, count: int) -> list[Frame]:
+    """``count`` frames as the sinks get them (SFS and navigation results, timings, capture time).
+
+    The distinct ``images`` are processed once and repeated under new indices and timestamps.
+    """
+    sfs_stage, nav_stage = SFSStage(config.sfs), NavStage(config.nav)
+    distinct = []
+    for index, image in enumerate(images):
+        frame = Frame(index=index, timestamp_ns=round(index * 1e9 / FPS), image=image, source="bench",
+                      capture_ns=time.monotonic_ns())
+        for stage in (sfs_stage, nav_stage):
+            began = time.perf_counter_ns()
+            frame = stage.process(frame).with_timing(stage.name, time.perf_counter_ns() - began)
+        distinct.append(frame)
+    return [distinct[k % len(distinct)].with_(index=k, timestamp_ns=round(k * 1e9 / FPS)) for k in range(count)]
+
+
+#: Distinct frames per size that the stage timings cycle through: enough to vary the
+#: content, few enough that a 1280x720 run does not hold gigabytes of intermediate results.
+POOL = 6
+
+
+def bench_stages(size: tuple[int, int], *, repeats: int, sink_frames: int, sink_batches: int) -> dict[str, Any]:
+    """Section (a) at one size."""
+    config = AppConfig()
+    sfs_config = config.sfs
+    images = frame_images(size, POOL)
+    results: dict[str, Any] = {}
+
+    source = open_source(str(clip(size, repeats + 3)), SourceConfig(), log=lambda line: None)
+    try:
+        results["decode"] = time_frames(lambda k: source.read(), repeats=repeats)
+    finally:
+        source.close()
+
+    pres = [preprocess(image, sfs_config.preprocess, sfs_config.camera) for image in images]
+    results["preprocessing"] = time_frames(
+        lambda k: preprocess(images[k % POOL], sfs_config.preprocess, sfs_config.camera), repeats=repeats)
+    results["gradients"] = time_frames(
+        lambda k: surface_gradients(pres[k % POOL].brightness, pres[k % POOL].valid_mask,
+                                    max_slant_deg=sfs_config.max_slant_deg), repeats=repeats)
+    gradients = [surface_gradients(pre.brightness, pre.valid_mask, max_slant_deg=sfs_config.max_slant_deg)
+                 for pre in pres]
+    integrate = INTEGRATORS[sfs_config.integrator]
+    results["integration"] = time_frames(lambda k: integrate(*gradients[k % POOL]), repeats=repeats)
+    if "near-light" in MODELS:
+        results["near-light"] = _time_near_light(size, images, pres, repeats=repeats)
+
+    stage = SFSStage(sfs_config)
+    frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
+              for k, image in enumerate(images)]
+    results["sfs stage"] = time_frames(lambda k: stage.process(frames[k % POOL]), repeats=repeats)
+    with_depth = [stage.process(frame) for frame in frames]
+    nav = NavStage(config.nav)
+    # Navigation filters over time: each call gets the next timestamp.
+    results["navigation"] = time_frames(
+        lambda k: nav.process(with_depth[k % POOL].with_(index=k, timestamp_ns=round(k * 1e9 / FPS))),
+        repeats=repeats, warmup=0)
+
+    sink_input = processed_frames(images, config, count=sink_frames)
+    quality = config.sinks.jpeg_quality
+    results["mcap sink"] = time_sink(lambda path: McapSink(path.with_suffix(".mcap"), log=lambda line: None,
+                                                           jpeg_quality=quality),
+                                     sink_input, batches=sink_batches)
+    results["rerun sink"] = time_sink(lambda path: RerunSink(RerunTargets(rrd=str(path.with_suffix(".rrd"))),
+                                                             config=config, log=lambda line: None),
+                                      sink_input, batches=sink_batches)
+    return results
+
+
+def _time_near_light(size: tuple[int, int], images: Sequence[np.ndarray], pres: Sequence[Any], *,
+                     repeats: int) -> dict[str, Any]:
+    """The near-light model alone, on the preprocessed frames (with the previous one's depth as prior)."""
+    config = SFSConfig(model="near-light")
+    estimator = DepthEstimator(config)
+    priors = [estimator(image).depth for image in images]
+    height, width = size[1], size[0]
+    fx, fy, cx, cy = config.camera.pinhole(height, width)
+    from sfs.cues import ray_cosine  # only this section needs the ray grid
+
+    rays = ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy)
+    model = MODELS["near-light"]
+    return time_frames(lambda k: model(pres[k % POOL], config,
+                                       ModelContext(fx, fy, cx, cy, ray_cosine=rays, prior=priors[(k - 1) % POOL])),
+                       repeats=repeats)
+
+
+def bench_reference(size: tuple[int, int], *, repeats: int) -> dict[str, Any]:
+    """Section (b): the SFS stage (default model, and the paper model) and the literal method, alternately."""
+    images = frame_images(size, repeats)
+    frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
+              for k, image in enumerate(images)]
+    stages = {"sfs stage": SFSStage(SFSConfig()), "sfs stage, paper model": SFSStage(SFSConfig(model="paper"))}
+    for stage in stages.values():
+        stage.process(frames[0])
+    paper_literal(images[0])
+    times: dict[str, list[float]] = {name: [] for name in (*stages, "paper literal")}
+    ratios: dict[str, list[float]] = {name: [] for name in stages}
+    for k in range(repeats):
+        for name, stage in stages.items():
+            began = time.perf_counter_ns()
+            stage.process(frames[k])
+            times[name].append((time.perf_counter_ns() - began) / 1e6)
+        began = time.perf_counter_ns()
+        paper_literal(images[k])
+        times["paper literal"].append((time.perf_counter_ns() - began) / 1e6)
+        for name in stages:
+            ratios[name].append(times["paper literal"][-1] / times[name][-1])
+    return {"size": f"{size[0]}x{size[1]}", "model": SFSConfig().model,
+            "ms": {name: _stats(values) for name, values in times.items()},
+            "speed_ratio": {name: _stats(values) for name, values in ratios.items()}}
+
+
+def bench_work_size_accuracy(pairs: Sequence[tuple[tuple[int, int], tuple[int, int]]]) -> dict[str, Any]:
+    """Section (d): what ``--work-size`` costs in accuracy, Pearson r of the depth against the render's truth."""
+    results = {}
+    for size, work in pairs:
+        images, depths = renderings(size)
+        scores = {}
+        for label, work_size in (("full", None), (f"work {work[0]}x{work[1]}", work)):
+            estimator = DepthEstimator(SFSConfig(work_size=work_size))
+            scores[label] = float(np.mean([pearson_affine(estimator(image).depth, truth)
+                                           for image, truth in zip(images, depths, strict=True)]))
+        results[f"{size[0]}x{size[1]}"] = scores
+    return results
+
+
+# ----------------------------------------------------------------------------- whole pipeline
+
+def _peak_rss_kib(pid: int) -> int:
+    """``VmHWM`` of a live process in KiB (0 once it has gone)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return 0
+    match = re.search(r"^VmHWM:\s+(\d+) kB", status, re.MULTILINE)
+    return int(match.group(1)) if match else 0
+
+
+def run_cli(source: Path, *, pace: str, extra: Sequence[str] = ()) -> dict[str, Any]:
+    """Run the command once with both sinks; its stats, peak RSS and what the sinks lost."""
+    with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
+        out = Path(folder)
+        command = [sys.executable, "-m", "stream", "--source", str(source), "--pace", pace, "--headless",
+                   "--mcap", str(out / "run.mcap"), "--rrd", str(out / "run.rrd"),
+                   "--stats-json", str(out / "stats.json"), "--quiet", *extra]
+        env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+        with open(out / "stderr.txt", "w+") as stderr:
+            child = subprocess.Popen(command, cwd=REPO_ROOT, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.DEVNULL, stderr=stderr)
+            # The child's own peak (VmHWM), polled: the ru_maxrss of wait4 would also count
+            # this (forked) benchmark's memory, which Linux carries across exec.
+            peak_kib = 0
+            while True:
+                pid, status, usage = os.wait4(child.pid, os.WNOHANG)
+                if pid:
+                    break
+                peak_kib = max(peak_kib, _peak_rss_kib(child.pid))
+                time.sleep(_RSS_POLL_S)
+            child.returncode = os.waitstatus_to_exitcode(status)
+            stderr.seek(0)
+            log = stderr.read()
+        if child.returncode != 0:
+            raise SystemExit(f"bench_perf: {' '.join(command)} exited {child.returncode}:\n{log}")
+        stats = json.loads((out / "stats.json").read_text())
+        sink_lost = sum(int(m.group(2)) + int(m.group(3)) for m in _SINK_REPORT.finditer(log))
+        return {
+            "command": " ".join(["python -m stream", *command[3:]]),
+            "frames": stats["frames"], "fps": stats["fps"], "dropped": stats["dropped"], "sink_lost": sink_lost,
+            "latency_ms": stats["latency_ms"], "stages_ms": stats["stages_ms"],
+            "peak_rss_mib": peak_kib / 1024.0,
+            # All threads, start-up included: the cost a loaded machine inflates least.
+            "cpu_ms_per_frame": (usage.ru_utime + usage.ru_stime) * 1e3 / max(stats["frames"], 1),
+            "mcap_mib": (out / "run.mcap").stat().st_size / 2**20, "rrd_mib": (out / "run.rrd").stat().st_size / 2**20,
+        }
+
+
+#: The command-line runs of section (c): (input size, pace, extra flags).  Full-size SFS at
+#: each size, then ``--work-size`` (and the lighter paper model) where full size is too slow.
+RUNS: tuple[tuple[tuple[int, int], str, tuple[str, ...]], ...] = (
+    ((320, 240), "asap", ()),
+    ((640, 480), "asap", ()),
+    ((640, 480), "asap", ("--work-size", "320x240")),
+    ((640, 480), "asap", ("--model", "paper", "--work-size", "320x240")),
+    ((1280, 720), "asap", ()),
+    ((1280, 720), "asap", ("--work-size", "640x360")),
+    ((640, 480), "realtime", ()),
+    ((640, 480), "realtime", ("--work-size", "320x240")),
+    ((1280, 720), "realtime", ("--work-size", "640x360")),
+    ((1280, 720), "realtime", ("--work-size", "320x180")),
+)
+
+
+def bench_pipeline(*, frames: int, realtime_frames: int) -> dict[str, Any]:
+    """Section (c): every run of :data:`RUNS`."""
+    runs = {}
+    for size, pace, extra in RUNS:
+        count = frames if pace == "asap" else realtime_frames
+        if pace == "asap" and size[0] >= 1280 and not extra:
+            count = max(count // 3, 30)  # full-size 1280x720 is slow; a third of the frames gives the same medians
+        name = " ".join([pace, f"{size[0]}x{size[1]}", *extra])
+        runs[name] = run_cli(clip(size, count), pace=pace, extra=extra)
+    return runs
+
+
+# ----------------------------------------------------------------------------- report
+
+def _cell(entry: dict[str, float]) -> str:
+    return f"{entry['median']:.2f} ±{entry['iqr'] / 2:.2f}"
+
+
+def print_stages(stages: dict[str, dict[str, Any]]) -> None:
+    sizes = list(stages)
+    names = list(dict.fromkeys(name for size in sizes for name in stages[size]))
+    header = ["stage (ms per frame)", *(f"{s} wall" for s in sizes), *(f"{s} cpu" for s in sizes)]
+    rows = []
+    for name in names:
+        walls = [_cell(stages[s][name]["wall_ms"]) if name in stages[s] else "-" for s in sizes]
+        cpus = [_cell(stages[s][name]["cpu_ms"]) if name in stages[s] else "-" for s in sizes]
+        rows.append([name, *walls, *cpus])
+    print("(a) stages: median ±half-IQR; cpu = process CPU time, all threads (sinks: per frame of a batch)")
+    print(format_table(header, rows))
+
+
+def print_reference(reference: dict[str, Any]) -> None:
+    n = reference["ms"]["paper literal"]["n"]
+    print(f"(b) SFS stage vs the paper read literally ({reference['size']}, alternating, n={n}; "
+          f"default model {reference['model']!r}):")
+    print("    " + "   ".join(f"{name} {_cell(entry)} ms" for name, entry in reference["ms"].items()))
+    for name, ratio in reference["speed_ratio"].items():
+        print(f"    speed ratio, paper literal / {name}: median {ratio['median']:.1f}x (IQR {ratio['iqr']:.1f})")
+
+
+def print_accuracy(accuracy: dict[str, dict[str, float]]) -> None:
+    print(f"(d) --work-size and accuracy: Pearson r of the default model's ({SFSConfig().model!r}) depth vs the "
+          f"render's z-depth (mean of {len(TIP_POSITIONS_MM)} views)")
+    for size, scores in accuracy.items():
+        print(f"    {size}: " + "   ".join(f"{label} r = {value:.3f}" for label, value in scores.items()))
+
+
+def print_pipeline(runs: dict[str, Any]) -> None:
+    header = ["run (both sinks)", "frames", "fps", "dropped", "sink lost", "lat p50", "lat p99", "lat max",
+              "sfs p50", "cpu/frame", "peak RSS MiB"]
+    rows = []
+    for name, run in runs.items():
+        latency = run["latency_ms"]
+        rows.append([name, run["frames"], f"{run['fps']:.1f}", run["dropped"], run["sink_lost"],
+                     f"{latency['p50']:.1f}", f"{latency['p99']:.1f}", f"{latency['max']:.1f}",
+                     f"{run['stages_ms']['sfs']['p50']:.1f}", f"{run['cpu_ms_per_frame']:.1f}",
+                     f"{run['peak_rss_mib']:.0f}"])
+    print("(c) pipeline: python -m stream --source CLIP --headless --mcap --rrd (ms; latency: capture to command;"
+          " cpu/frame: the child's CPU time, all threads, start-up included, per frame)")
+    print(format_table(header, rows))
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, float]:
+    if isinstance(tree, dict):
+        flat: dict[str, float] = {}
+        for key, value in tree.items():
+            flat.update(_flatten(value, f"{prefix}/{key}" if prefix else str(key)))
+        return flat
+    return {prefix: float(tree)} if isinstance(tree, int | float) and not isinstance(tree, bool) else {}
+
+
+def print_comparison(old: dict[str, Any], new: dict[str, Any]) -> None:
+    """Every figure present in both runs: old, new, new / old."""
+    flat_old, flat_new = _flatten(old["figures"]), _flatten(new["figures"])
+    keys = [key for key in flat_new if key in flat_old and not key.endswith(("/n", "/iqr", "frames"))]
+    rows = [[key, f"{flat_old[key]:.3g}", f"{flat_new[key]:.3g}",
+             f"{flat_new[key] / flat_old[key]:.2f}" if flat_old[key] else "-"] for key in keys]
+    print(f"comparison with {old['meta']['time']} (git {old['meta']['git']}):")
+    print(format_table(["figure", "old", "new", "new/old"], rows))
+
+
+def metadata() -> dict[str, Any]:
+    git = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO_ROOT, capture_output=True, text=True)
+    return {"time": datetime.now().isoformat(timespec="seconds"), "git": git.stdout.strip(),
+            "host": platform.node(), "cpus": os.cpu_count(), "load_avg": os.getloadavg(),
+            "python": platform.python_version(), "numpy": np.__version__, "opencv": cv2.__version__,
+            "argv": sys.argv[1:]}
+
+
+SECTIONS = ("stages", "reference", "accuracy", "pipeline")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {SECTIONS}")
+    parser.add_argument("--sizes", default=",".join(f"{w}x{h}" for w, h in SIZES), help="stage sizes, WxH,...")
+    parser.add_argument("--repeats", type=int, default=30, help="timed frames per stage and size")
+    parser.add_argument("--sink-frames", type=int, default=30, help="frames per sink batch")
+    parser.add_argument("--sink-batches", type=int, default=5, help="timed sink batches")
+    parser.add_argument("--reference-repeats", type=int, default=9, help="alternating stage/literal pairs")
+    parser.add_argument("--frames", type=int, default=600, help="frames of the asap runs")
+    parser.add_argument("--realtime-frames", type=int, default=300, help="frames of the realtime runs (30 fps)")
+    parser.add_argument("--work-sizes", default="640x480:320x240,1280x720:640x360",
+                        help="input:work size pairs of the accuracy section")
+    parser.add_argument("--json", type=Path, help="where to save the figures (default benchmarks/results/)")
+    parser.add_argument("--compare", type=Path, help="an earlier run's JSON to print side by side")
+    args = parser.parse_args(argv)
+    sections = set(args.only.split(","))
+    if not sections <= set(SECTIONS):
+        parser.error(f"--only takes sections of {SECTIONS}, got {args.only!r}")
+    sizes = [tuple(int(v) for v in text.split("x")) for text in args.sizes.split(",")]
+    work_sizes = dict(pair.split(":") for pair in args.work_sizes.split(","))
+
+    meta = metadata()
+    print(f"bench_perf {meta['time']}  git {meta['git']}  {meta['cpus']} cpus  load {meta['load_avg']}")
+    figures: dict[str, Any] = {}
+    if "stages" in sections:
+        figures["stages"] = {f"{w}x{h}": bench_stages((w, h), repeats=args.repeats, sink_frames=args.sink_frames,
+                                                      sink_batches=args.sink_batches) for w, h in sizes}
+        print_stages(figures["stages"])
+    if "reference" in sections:
+        figures["reference"] = bench_reference((640, 480), repeats=args.reference_repeats)
+        print_reference(figures["reference"])
+    if "accuracy" in sections:
+        figures["accuracy"] = bench_work_size_accuracy(
+            [(tuple(int(v) for v in size.split("x")), tuple(int(v) for v in work.split("x")))
+             for size, work in work_sizes.items()])
+        print_accuracy(figures["accuracy"])
+    if "pipeline" in sections:
+        figures["pipeline"] = bench_pipeline(frames=args.frames, realtime_frames=args.realtime_frames)
+        print_pipeline(figures["pipeline"])
+    own_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    figures["bench_peak_rss_mib"] = own_peak
+    print(f"peak RSS of this process (stages, sinks, reference): {own_peak:.0f} MiB")
+    meta["load_avg_end"] = os.getloadavg()
+    report = {"meta": meta, "figures": figures}
+    path = args.json or RESULTS / f"perf-{datetime.now():%Y%m%d-%H%M%S}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"saved {path}")
+    if args.compare is not None:
+        print_comparison(json.loads(args.compare.read_text()), report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

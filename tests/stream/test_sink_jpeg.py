@@ -1,0 +1,45 @@
+"""The JPEG cache the sinks share: one encoding per frame, bounded, the same bytes as a fresh encoding."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from stream.mcap_schema import compress_image
+from stream.sinks.jpeg import JpegCache
+from tests.stream.test_mcap_sink import make_frames
+
+
+def test_a_frame_is_encoded_once_and_decodes_to_its_image() -> None:
+    cache = JpegCache(quality=90)
+    frame = make_frames(1)[0]
+    first = cache.jpeg(frame)
+    assert cache.jpeg(frame) is first
+    assert first == compress_image(frame.image, jpeg_quality=90)
+    decoded = cv2.imdecode(np.frombuffer(first, np.uint8), cv2.IMREAD_COLOR)
+    # JPEG at quality 90 of a smooth 8-bit image: within a few grey levels on average.
+    assert np.abs(decoded.astype(int) - frame.image.astype(int)).mean() < 3.0
+
+
+def test_only_the_newest_frames_are_kept() -> None:
+    cache = JpegCache(quality=80, capacity=3)
+    frames = make_frames(5)
+    first = cache.jpeg(frames[0])
+    for frame in frames[1:4]:
+        cache.jpeg(frame)
+    again = cache.jpeg(frames[0])  # forgotten after three newer frames: encoded anew
+    assert again is not first and again == first
+    newest = cache.jpeg(frames[3])
+    assert cache.jpeg(frames[3]) is newest
+
+
+@pytest.mark.parametrize("quality", [0, 101])
+def test_quality_out_of_range_is_refused(quality: int) -> None:
+    with pytest.raises(ValueError, match="quality"):
+        JpegCache(quality=quality)
+
+
+def test_capacity_below_one_is_refused() -> None:
+    with pytest.raises(ValueError, match="capacity"):
+        JpegCache(quality=90, capacity=0)
