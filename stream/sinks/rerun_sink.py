@@ -17,6 +17,7 @@ Entity paths::
     sfs/top_view           contour levels of the 3-D contour map (segmentation)
     sfs/top_view/lumen     measured lumen centroid
     side_view/{profile,lower,upper}   per-row depth profile and its envelope
+    side_view/slope                   navigation's fitted descending slope of that profile
     metrics/{fps,latency_ms,stage_ms/<stage>}
     nav/{lumen_x,lumen_y,steer_x,steer_y,confidence,slope}
 """
@@ -151,6 +152,23 @@ def _profile_strips(profile: np.ndarray, *, width: float) -> list[np.ndarray]:
     for rows in _finite_runs(profile):
         strips.append(np.column_stack((profile[rows] * width, rows)).astype(np.float32))
     return strips
+
+
+def _slope_line(profile: np.ndarray, slope: float, *, width: float) -> np.ndarray | None:
+    """The side view's fitted descending-slope line, in the side view's coordinates.
+
+    ``slope`` is navigation's least-squares slope of ``profile`` against the row coordinate
+    normalized to -1..1 (``nav.features``); the line passes through the profile's mean at
+    the mean coordinate of its finite rows, as a least-squares line does.
+    """
+    rows = np.flatnonzero(np.isfinite(profile))
+    if rows.size < 2:
+        return None
+    coord = (rows - (profile.size - 1) / 2.0) / (profile.size / 2.0)
+    intercept = float(profile[rows].mean()) - slope * float(coord.mean())
+    ends = np.array([rows[0], rows[-1]], np.float64)
+    depth = intercept + slope * (ends - (profile.size - 1) / 2.0) / (profile.size / 2.0)
+    return np.column_stack((depth * width, ends)).astype(np.float32)
 
 
 class RerunSink:
@@ -316,6 +334,10 @@ class RerunSink:
             vector = (nav.steer_x * width / 2.0, nav.steer_y * height / 2.0)
             color = (0, 220, 0) if nav.advance else (255, 160, 0)
             rec.log("camera/steer", rr.Arrows2D(origins=[centre], vectors=[vector], colors=[color], radii=2.0))
+        if np.isfinite(nav.slope) and frame.depth is not None:
+            line = _slope_line(np.asarray(frame.depth.side_view.profile_y), nav.slope, width=float(height))
+            if line is not None:
+                rec.log("side_view/slope", rr.LineStrips2D([line], colors=[(255, 80, 80)], labels=["slope"]))
         if np.isfinite(nav.lumen_x) and np.isfinite(nav.lumen_y):
             lumen = (centre[0] * (1.0 + nav.lumen_x), centre[1] * (1.0 + nav.lumen_y))
             rec.log("sfs/top_view/lumen", rr.Points2D([lumen], radii=4.0, colors=[(255, 255, 255)],

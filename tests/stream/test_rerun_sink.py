@@ -6,13 +6,14 @@ from collections import defaultdict
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
-from stream.sinks.rerun_sink import RerunSink
+from stream.sinks.rerun_sink import RerunSink, _slope_line
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)
@@ -49,7 +50,8 @@ def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
                    "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav"):
         assert logged[entity] == every, entity
     with_nav = {f.index for f in frames if f.nav is not None}
-    for entity in ("/nav/steer_x", "/nav/steer_y", "/nav/lumen_x", "/nav/confidence", "/camera/steer"):
+    for entity in ("/nav/steer_x", "/nav/steer_y", "/nav/lumen_x", "/nav/confidence", "/camera/steer",
+                   "/side_view/slope"):
         assert logged[entity] == with_nav, entity
     # Frame 0's lumen_y is NaN: neither the series nor the lumen marker gets a point.
     assert logged["/nav/lumen_y"] == with_nav - {0}
@@ -140,3 +142,16 @@ def test_a_frame_rerun_cannot_take_is_counted_and_reported_once(tmp_path: Path) 
     sink.close()
     assert (sink.stats().written, sink.stats().errors) == (3, 1)
     assert sum("could not be logged" in line for line in logs) == 1
+
+
+def test_slope_line_is_the_least_squares_fit_of_the_side_view() -> None:
+    """The drawn slope line goes through a linear profile exactly (x = depth x height, y = row)."""
+    rows = 101
+    coord = (np.arange(rows) - (rows - 1) / 2.0) / (rows / 2.0)
+    profile = 0.5 + 0.2 * coord
+    profile[:10] = np.nan  # rows without an estimate at the top
+    line = _slope_line(profile, 0.2, width=float(rows))
+    assert line is not None
+    np.testing.assert_allclose(line[:, 1], [10, rows - 1])
+    np.testing.assert_allclose(line[:, 0], profile[[10, rows - 1]] * rows, rtol=1e-5)
+    assert _slope_line(np.full(rows, np.nan), 0.2, width=float(rows)) is None
