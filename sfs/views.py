@@ -64,21 +64,20 @@ def _check_depth(depth: np.ndarray) -> None:
         raise ImageFormatError(f"depth must be float32 or float64 (NaN = no estimate), got {depth.dtype}")
 
 
-def _profiles(depth: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Median, min and max along ``axis`` ignoring NaN (NaN where all are NaN)."""
-    lines = depth if axis == 1 else np.ascontiguousarray(depth.T)
-    # NaN sorts last in numpy, so each line's valid values come first, in order.
-    ordered = np.sort(lines, axis=1)
-    count = np.count_nonzero(~np.isnan(lines), axis=1)
+def _line_profiles(lines: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Median, min and max of each row of ``lines`` ignoring NaN (NaN where all are NaN).
+
+    ``lines`` (shape (L, N), a fresh C-contiguous copy) is sorted in place; ``count``
+    (shape (L,)) is each row's number of non-NaN values.
+    """
+    # NaN sorts last in numpy, so each row's valid values come first, in order, and
+    # one sort gives the median, the min and the max.
+    lines.sort(axis=1)
     index = np.arange(lines.shape[0])
-    # Index 0 for an all-NaN line; its result is replaced by NaN below.
-    median = 0.5 * (ordered[index, np.maximum((count - 1) // 2, 0)] + ordered[index, count // 2])
-    median[count == 0] = np.nan
-    with np.errstate(invalid="ignore"):
-        # fmin / fmax skip NaN and return NaN only for an all-NaN line, which is wanted.
-        lower = np.fmin.reduce(lines, axis=1)
-        upper = np.fmax.reduce(lines, axis=1)
-    return median.astype(np.float32), lower.astype(np.float32), upper.astype(np.float32)
+    # Index 0 for an all-NaN row, which holds NaN there: its three results are NaN.
+    last = np.maximum(count - 1, 0)
+    median = 0.5 * (lines[index, last // 2] + lines[index, count // 2])
+    return median, lines[:, 0], lines[index, last]
 
 
 def side_view(depth: np.ndarray) -> SideView:
@@ -94,8 +93,26 @@ def side_view(depth: np.ndarray) -> SideView:
     SideView
     """
     _check_depth(depth)
-    profile_y, lower_y, upper_y = _profiles(depth, axis=1)
-    profile_x, lower_x, upper_x = _profiles(depth, axis=0)
+    valid = ~np.isnan(depth)
+    # A sum of booleans in int32 is about twice as fast as count_nonzero along an axis.
+    count_y = valid.sum(axis=1, dtype=np.int32)
+    count_x = valid.sum(axis=0, dtype=np.int32)
+    profiles_y = [np.full(depth.shape[0], np.nan, np.float32) for _ in range(3)]
+    profiles_x = [np.full(depth.shape[1], np.nan, np.float32) for _ in range(3)]
+    rows, columns = np.flatnonzero(count_y), np.flatnonzero(count_x)
+    if rows.size:
+        # Only the bounding box of the estimate is sorted: rows and columns without
+        # estimate are NaN in every profile, and the scope's round field stop leaves
+        # about a quarter of a 4:3 frame outside it.
+        box_y, box_x = slice(rows[0], rows[-1] + 1), slice(columns[0], columns[-1] + 1)
+        box = depth[box_y, box_x]
+        along_x = _line_profiles(np.array(box, order="C"), count_y[box_y])
+        along_y = _line_profiles(np.array(box.T, order="C"), count_x[box_x])
+        for profile, values in zip(profiles_y, along_x, strict=True):
+            profile[box_y] = values
+        for profile, values in zip(profiles_x, along_y, strict=True):
+            profile[box_x] = values
+    (profile_y, lower_y, upper_y), (profile_x, lower_x, upper_x) = profiles_y, profiles_x
     return SideView(profile_y=profile_y, lower_y=lower_y, upper_y=upper_y,
                     profile_x=profile_x, lower_x=lower_x, upper_x=upper_x)
 

@@ -32,6 +32,10 @@ from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundErr
 
 #: Bytes of the MCAP magic that opens and closes every file.
 _MAGIC_SIZE = 8
+#: What decompressing a damaged chunk raises: zstandard's ``ZstdError``, and lz4.frame's
+#: bare ``RuntimeError`` ("LZ4F_decompress failed with code: ERROR_..."), which has no
+#: class of its own: catch them only around reading an MCAP file, where nothing else raises it.
+CHUNK_DECOMPRESSION_ERRORS = (ZstdError, RuntimeError)
 
 
 class NotMcapError(StreamError, ValueError):
@@ -139,7 +143,7 @@ class _RecordScan:
     ``intact_bytes`` describe the end of the file.  Chunks are expanded into the
     schemas, channels and messages they hold; a chunk cut by the end of the data is
     dropped whole (its CRC and length cannot be checked), and so is a chunk whose
-    zstd data or CRC is corrupt (reading stops there: what follows cannot be trusted
+    compressed data or CRC is corrupt (reading stops there: what follows cannot be trusted
     to be aligned on records).
     """
 
@@ -172,7 +176,7 @@ class _RecordScan:
             where = "after the footer" if self.footer is not None else "inside a record or before the footer"
             self.problem = f"truncated: the data ends {where} at byte {self._stream.position}"
             return
-        except (CRCValidationError, RecordLengthLimitExceeded, ZstdError) as exc:
+        except (CRCValidationError, RecordLengthLimitExceeded, *CHUNK_DECOMPRESSION_ERRORS) as exc:
             self.problem = f"damaged after byte {self.intact_bytes}: {exc}"
             return
         # StreamReader stops right after the footer's closing magic.

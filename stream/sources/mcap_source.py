@@ -18,12 +18,14 @@ from pathlib import Path
 
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.reader import DecodedMessageTuple, make_reader
+from mcap.stream_reader import CRCValidationError
 from mcap_protobuf.decoder import DecoderFactory
 
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_IMAGE, McapCodecError, decode_image
+from stream.mcap_tools import CHUNK_DECOMPRESSION_ERRORS
 
 
 class McapSource:
@@ -68,7 +70,9 @@ class McapSource:
     def _open_reader(self) -> float | None:
         """Check the file and its image topic; return the mean frame rate (Hz)."""
         try:
-            self._reader = make_reader(self._file, decoder_factories=[DecoderFactory()])
+            # Damage inside an lz4 chunk often decompresses without error (literals are
+            # copied as they are); the chunk's CRC (~0.3 ms per 640x480 frame) catches it.
+            self._reader = make_reader(self._file, validate_crcs=True, decoder_factories=[DecoderFactory()])
         except (InvalidMagic, EndOfFile, struct.error) as exc:
             raise SourceError(f"{self.uri!r} is not an MCAP file ({exc}); pass a .mcap recording written by "
                               f"oralstream (--mcap or `oralstream record`)") from exc
@@ -105,7 +109,7 @@ class McapSource:
                     raise NoFramesError(f"{self.uri!r}: no {TOPIC_IMAGE} message could be read")
                 return None
             image = decode_image(record.decoded_message)
-        except (McapError, McapCodecError, struct.error) as exc:
+        except (McapError, McapCodecError, struct.error, CRCValidationError, *CHUNK_DECOMPRESSION_ERRORS) as exc:
             error = NoFramesError if self._index == 0 else SourceError
             raise error(f"{self.uri!r}: image {self._index} of {TOPIC_IMAGE} cannot be read ({exc}); the file is "
                         f"damaged, try `oralstream recover {self.uri} --out fixed.mcap`") from exc

@@ -37,6 +37,51 @@ def test_side_view_matches_nan_aware_reductions():
         np.testing.assert_allclose(ours, _reference(function, depth, axis), rtol=1e-6, equal_nan=True)
 
 
+def _random_nan_pattern(rng: np.random.Generator, dtype: type) -> np.ndarray:
+    """A depth with a random shape and NaN fraction, some all-NaN rows and columns and ties."""
+    height, width = rng.integers(1, 40, size=2)
+    depth = rng.random((height, width)).astype(dtype)
+    depth[rng.random(depth.shape) < rng.random()] = np.nan
+    depth[rng.random(height) < 0.2] = np.nan
+    depth[:, rng.random(width) < 0.2] = np.nan
+    if rng.random() < 0.3:
+        depth = np.round(depth * 4) / 4  # repeated values
+    return depth
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_side_view_equals_nan_reductions_on_random_nan_patterns(dtype):
+    # The median is the mean of the two middle values, as in np.nanmedian: results must be exactly equal.
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        depth = _random_nan_pattern(rng, dtype)
+        view = side_view(depth)
+        for ours, function, axis in [
+            (view.profile_y, np.nanmedian, 1), (view.lower_y, np.nanmin, 1), (view.upper_y, np.nanmax, 1),
+            (view.profile_x, np.nanmedian, 0), (view.lower_x, np.nanmin, 0), (view.upper_x, np.nanmax, 0),
+        ]:
+            reference = _reference(function, depth, axis).astype(np.float32)
+            np.testing.assert_array_equal(ours, reference, strict=True, err_msg=f"shape {depth.shape}")
+
+
+def test_side_view_of_a_round_field_is_nan_outside_it():
+    # The scope's field stop: a disc in a 4:3 frame, NaN around it (rows and columns of the border included).
+    y, x = np.mgrid[:48, :64]
+    depth = np.hypot(x - 31.5, y - 23.5).astype(np.float32) / 30.0
+    depth[np.hypot(x - 31.5, y - 23.5) > 20.0] = np.nan
+    view = side_view(depth)
+    inside_y, inside_x = np.any(~np.isnan(depth), axis=1), np.any(~np.isnan(depth), axis=0)
+    assert not inside_y.all() and not inside_x.all()
+    for ours, inside in [(view.profile_y, inside_y), (view.lower_x, inside_x), (view.upper_y, inside_y)]:
+        np.testing.assert_array_equal(np.isnan(ours), ~inside)
+    np.testing.assert_array_equal(view.profile_x, _reference(np.nanmedian, depth, 0).astype(np.float32))
+
+
+def test_side_view_without_any_estimate_is_all_nan():
+    view = side_view(np.full((5, 7), np.nan, np.float32))
+    assert np.isnan(view.profile_y).all() and np.isnan(view.upper_x).all() and view.lower_x.shape == (7,)
+
+
 def test_side_view_shapes_and_empty_lines():
     view = side_view(_depth_with_holes())
     assert view.profile_y.shape == (30,) and view.profile_x.shape == (40,)

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 from nav.command import NavCommand
@@ -188,6 +190,21 @@ def test_nav_and_latency_payloads_carry_the_frame_values(recorded) -> None:
         assert payload["frame"] == frame.index and payload["timestamp_ns"] == frame.timestamp_ns
         assert payload["stages_ms"] == {name: ns / 1e6 for name, ns in frame.timings_ns.items()}
         assert payload["latency_ms"] >= 0.0
+
+
+def test_chunks_are_lz4_and_pass_their_crc(tmp_path: Path) -> None:
+    # lz4 costs less writer CPU than zstd (module docstring); every chunk must still decompress to its CRC.
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    write_all(sink, make_frames(45))
+    sink.close()
+    with open(path, "rb") as file:
+        chunks = [record for record in StreamReader(file, emit_chunks=True).records if isinstance(record, Chunk)]
+    assert len(chunks) == 2 and {chunk.compression for chunk in chunks} == {"lz4"}
+    assert all(len(chunk.data) < chunk.uncompressed_size for chunk in chunks)
+    # breakup_chunk raises on a CRC mismatch; image, depth and latency on every frame, nav on every other one.
+    messages = [r for chunk in chunks for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+    assert len(messages) == 3 * 45 + 23
 
 
 def test_a_crash_loses_at_most_the_open_chunk(tmp_path: Path) -> None:

@@ -7,17 +7,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_IMAGE, TOPIC_LATENCY, encode_image
-from stream.sinks.mcap_sink import FrameWriter, McapSink
+from stream.sinks.jpeg import JpegCache
+from stream.sinks.mcap_sink import FrameWriter, McapSink, frame_messages
 from stream.sources.mcap_source import McapSource
 from stream.stage import Source
 from tests.stream.test_mcap_sink import FPS, make_frames, write_all
+from tests.stream.test_mcap_tools import chunk_data_offsets
 
 
 def replay(path: Path) -> tuple[McapSource, list[Frame]]:
@@ -124,3 +127,39 @@ def test_an_image_topic_without_messages_has_no_frames(tmp_path: Path) -> None:
         writer.finish()
     with pytest.raises(NoFramesError, match="no message"):
         McapSource(str(path), SourceConfig())
+
+
+@pytest.mark.parametrize("compression", [CompressionType.LZ4, CompressionType.ZSTD])
+@pytest.mark.parametrize("damage", ["codec header", "inside the data"])
+def test_a_damaged_chunk_is_a_one_line_error_after_the_intact_frames(tmp_path: Path, compression: CompressionType,
+                                                                     damage: str) -> None:
+    # Overwriting the codec's frame header makes zstd raise ZstdError and lz4 a RuntimeError; bytes
+    # flipped inside the data may decompress without error (lz4 copies literals) and only fail the CRC.
+    recorded = make_frames(75)  # 2.5 s at 30 fps: three chunks of at most 1 s
+    path = tmp_path / "run.mcap"
+    with open(path, "wb") as file:
+        writer = FrameWriter(file, compression=compression)
+        jpeg = JpegCache(quality=90)
+        for frame in recorded:
+            writer.write_messages(frame.timestamp_ns, frame_messages(frame, arrival_ns=0, jpeg=jpeg),
+                                  sequence=frame.index)
+        writer.finish()
+    with open(path, "rb") as file:
+        second_chunk = sorted(make_reader(file).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
+    raw = bytearray(path.read_bytes())
+    data_at = chunk_data_offsets(path)[1]
+    if damage == "codec header":
+        raw[data_at:data_at + 8] = bytes(8)
+    else:
+        middle = data_at + (second_chunk.chunk_start_offset + second_chunk.chunk_length - data_at) // 2
+        raw[middle:middle + 16] = bytes(b ^ 0xFF for b in raw[middle:middle + 16])
+    path.write_bytes(bytes(raw))
+
+    source = McapSource(str(path), SourceConfig())
+    intact = sum(frame.timestamp_ns < second_chunk.message_start_time for frame in recorded)
+    assert 0 < intact < len(recorded)
+    for index in range(intact):
+        assert source.read().index == index
+    with pytest.raises(SourceError, match=r"^[^\n]*image \d+ of /camera/image cannot be read.*damaged.*recover"):
+        source.read()
+    source.close()

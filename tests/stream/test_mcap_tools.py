@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from stream.cli import main
 from stream.errors import ConfigError, SourceNotFoundError
@@ -37,11 +37,11 @@ CAMERA_PERIOD_NS = 33_333_333  # 30 Hz
 NAV_PERIOD_NS = 100_000_000  # 10 Hz
 
 
-def _write_recording(path: Path, *, seed: int = 0) -> None:
+def _write_recording(path: Path, *, seed: int = 0, compression: CompressionType = CompressionType.ZSTD) -> None:
     """Two topics at 30 Hz and 10 Hz with incompressible payloads, in small chunks."""
     rng = np.random.default_rng(seed)
     with path.open("wb") as f:
-        writer = Writer(f, chunk_size=2048)
+        writer = Writer(f, chunk_size=2048, compression=compression)
         writer.start(profile="test", library="test-writer")
         schema = writer.register_schema("test.Blob", "jsonschema", json.dumps({"type": "object"}).encode())
         camera = writer.register_channel("/camera/image", "json", schema)
@@ -87,6 +87,21 @@ def _chunk_spans(path: Path) -> list[tuple[int, int]]:
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     return sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in summary.chunk_indexes)
+
+
+def chunk_data_offsets(path: Path) -> list[int]:
+    """File offset of each chunk's compressed data, in file order.
+
+    A chunk record is opcode (1 byte), record length (8), start and end time (8 + 8),
+    uncompressed size (8), CRC (4), compression name (4-byte length + text), data length (8), data.
+    """
+    raw = path.read_bytes()
+    offsets = []
+    for start, _ in _chunk_spans(path):
+        assert raw[start] == 0x06  # chunk opcode
+        name_length = int.from_bytes(raw[start + 37:start + 41], "little")
+        offsets.append(start + 41 + name_length + 8)
+    return offsets
 
 
 def _summary_start(path: Path) -> int:
@@ -194,6 +209,26 @@ def test_damaged_chunk_stops_reading_and_keeps_earlier_chunks(recording: Path, t
     fixed = tmp_path / "fixed.mcap"
     recover_mcap(damaged, fixed)
     assert _all_messages(fixed) == _messages_of_chunks_ending_before(recording, start)
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4])
+def test_chunk_that_does_not_decompress_is_reported_damaged(tmp_path: Path, compression: CompressionType,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    # The codec's frame header of the third chunk is overwritten: zstd raises ZstdError, lz4 a RuntimeError.
+    path = tmp_path / "rec.mcap"
+    _write_recording(path, compression=compression)
+    spans, data_at = _chunk_spans(path), chunk_data_offsets(path)
+    raw = bytearray(path.read_bytes())
+    raw[data_at[2]:data_at[2] + 8] = bytes(8)
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(raw))
+    info = inspect_mcap(damaged)
+    assert not info.complete and info.problem.startswith(f"damaged after byte {spans[2][0]}")
+    assert run_inspect(argparse.Namespace(recording=str(damaged))) == 1
+    assert "damaged" in capsys.readouterr().out
+    fixed = tmp_path / "fixed.mcap"
+    recover_mcap(damaged, fixed)
+    assert _all_messages(fixed) == _messages_of_chunks_ending_before(path, spans[2][0])
 
 
 def test_cut_inside_the_header_recovers_an_empty_valid_file(recording: Path, tmp_path: Path) -> None:
