@@ -9,7 +9,10 @@
 Flags override the ``--config`` TOML file; everything is validated before the first
 frame.  Every error of the project reaches the user as one line,
 ``oralstream: error: <message>``, with exit status 2.  A run ends with 0 at the end of
-the stream or at ``--max-frames``, 130 after SIGINT (Ctrl-C), 143 after SIGTERM.
+the stream or at ``--max-frames``, 130 after SIGINT (Ctrl-C), 143 after SIGTERM, and 1
+when it reached its end but an output was lost on the way (a full disk, a write error,
+a viewer that could not be reached): the other outputs are complete, and the summary
+names the failed one and the frames it lost.
 """
 
 from __future__ import annotations
@@ -152,6 +155,14 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return {name: values for name, values in sections.items() if values}
 
 
+def _loss(lost: int, given: int) -> str:
+    # "At least": a file written in chunks also loses the frames of the chunk that failed,
+    # which its sink had counted as written (stream.sinks.writer.WriterStats).
+    if lost:
+        return f"at least {lost} of {given} frames lost"
+    return f"all {given} frames were handed to it; its last ones may be missing"
+
+
 def _run(args: argparse.Namespace) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
     from stream.pipeline import run_pipeline
@@ -166,7 +177,13 @@ def _run(args: argparse.Namespace) -> int:
         result = run_pipeline(config, source=args.source, log=console.warn, progress=console.progress)
     finally:
         console.end_line()  # so an error message starts on its own line
-    outputs = [path for path in (config.sinks.mcap, config.sinks.rrd) if path]
+    sinks = config.sinks
+    # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
+    labels = {"mcap": sinks.mcap, "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
+    failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
+              for failure in result.sink_failures}
+    failed_sinks = {failure.sink for failure in result.sink_failures}
+    outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd)) if path and sink not in failed_sinks]
     if stats_path is not None:
         try:
             stats_path.write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
@@ -174,7 +191,8 @@ def _run(args: argparse.Namespace) -> int:
             raise SinkError(f"--stats-json {str(stats_path)!r} cannot be written ({error.strerror}); "
                             "pass a writable path") from error
         outputs.append(str(stats_path))
-    console.summary(result.stats, stop_reason=result.stop_reason, source=args.source, outputs=outputs)
+    console.summary(result.stats, stop_reason=result.stop_reason, source=args.source, outputs=outputs,
+                    failed=failed)
     return result.exit_code
 
 

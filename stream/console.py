@@ -9,7 +9,7 @@ seconds, so logs stay readable.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
 
 from stream.stats import RunStats
@@ -25,7 +25,8 @@ def _ms(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.1f} ms"
 
 
-def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str]) -> str:
+def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str],
+                   failed: Mapping[str, str] | None = None) -> str:
     """The end-of-run summary, a few lines.
 
     Parameters
@@ -38,6 +39,8 @@ def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outp
         The ``--source`` given.
     outputs : sequence of str
         Files written, in the order to list them.
+    failed : mapping of str to str, or None
+        Outputs that were lost -> what happened to them, one ``FAILED`` line each.
     """
     why = {"end": "end of stream", "max_frames": "--max-frames reached"}.get(stop_reason, stop_reason)
     latency = stats["latency_ms"]
@@ -51,6 +54,8 @@ def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outp
         lines.append(f"  stage {name:<5} p50 {_ms(stage['p50'])}  p95 {_ms(stage['p95'])}  max {_ms(stage['max'])}")
     if outputs:
         lines.append(f"  wrote       {', '.join(outputs)}")
+    for output, what in (failed or {}).items():
+        lines.append(f"  FAILED      {output}: {what}")
     return "\n".join(lines)
 
 
@@ -101,9 +106,11 @@ class Console:
             self._stream.write(f"{line}\n")
         self._stream.flush()
 
-    def summary(self, stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str]) -> None:
+    def summary(self, stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str],
+                failed: Mapping[str, str] | None = None) -> None:
         """End the progress line and print :func:`format_summary` (unless quiet)."""
         self.end_line()
         if not self._quiet:
-            self._stream.write(format_summary(stats, stop_reason=stop_reason, source=source, outputs=outputs) + "\n")
+            self._stream.write(format_summary(stats, stop_reason=stop_reason, source=source, outputs=outputs,
+                                              failed=failed) + "\n")
         self._stream.flush()

@@ -24,6 +24,10 @@ time a file frame waited for its turn.
 Shutdown: SIGINT or SIGTERM lets the frame in flight finish, then stops (a frame
 waiting on the pacer is dropped); a second signal raises ``KeyboardInterrupt`` at once.
 Either way every sink, stage and the source are closed (sinks first) before returning.
+
+A sink whose output is lost (a full disk, a write error) does not stop the run: the
+other sinks go on, and the result names the failed sink and the frames it lost
+(:attr:`RunResult.sink_failures`), which makes the exit status :data:`EXIT_SINK_FAILED`.
 """
 
 from __future__ import annotations
@@ -36,16 +40,19 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Protocol, cast, runtime_checkable
 
 from stream.config import AppConfig
 from stream.frame import Frame
+from stream.sinks.writer import WriterStats
 from stream.sources import open_source
 from stream.stage import Sink, Source, Stage
 from stream.stats import RunStats
 
 #: Exit status of a run by why it stopped: 128 + the signal number for signals.
 EXIT_CODES = {"end": 0, "max_frames": 0, "SIGINT": 130, "SIGTERM": 143}
+#: Exit status of a run that reached its end but lost (part of) an output.
+EXIT_SINK_FAILED = 1
 
 # How often the loop looks at the stop flag while waiting for a frame.
 _POLL_S = 0.1
@@ -53,6 +60,40 @@ _POLL_S = 0.1
 _READER_JOIN_S = 1.0
 
 _LOG = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class CountingSink(Sink, Protocol):
+    """A sink that counts what happened to its frames (every sink of :mod:`stream.sinks` does)."""
+
+    def stats(self) -> WriterStats: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SinkFailure:
+    """A sink whose output stopped for good during the run.
+
+    Attributes
+    ----------
+    sink : str
+        The sink's ``name`` (``"mcap"``, ``"rerun"``).
+    reason : str
+        What stopped it (:attr:`stream.sinks.writer.WriterStats.failure`).
+    written : int
+        Frames it wrote before it stopped.
+    given : int
+        Frames the pipeline handed it.
+    """
+
+    sink: str
+    reason: str
+    written: int
+    given: int
+
+    @property
+    def lost(self) -> int:
+        """Frames handed to the sink that it did not write."""
+        return self.given - self.written
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,15 +106,38 @@ class RunResult:
         The ``--stats-json`` report (see :meth:`stream.stats.RunStats.to_json_dict`).
     stop_reason : str
         ``"end"`` (end of stream), ``"max_frames"``, ``"SIGINT"`` or ``"SIGTERM"``.
+    sink_failures : tuple of SinkFailure
+        The sinks whose output was lost, in the order they were opened; empty when all
+        completed.
     """
 
     stats: dict[str, Any]
     stop_reason: str
+    sink_failures: tuple[SinkFailure, ...] = ()
 
     @property
     def exit_code(self) -> int:
-        """0 for a complete run, 128 + signal number when stopped by a signal."""
-        return EXIT_CODES[self.stop_reason]
+        """128 + signal number when stopped by a signal; else 1 if an output was lost, 0 for a complete run.
+
+        A signal keeps its status even when an output failed, as shells and service
+        managers read 130 / 143 as "stopped on request"; the failure is in the summary.
+        """
+        status = EXIT_CODES[self.stop_reason]
+        if status == 0 and self.sink_failures:
+            return EXIT_SINK_FAILED
+        return status
+
+
+def _sink_failures(sinks: Sequence[Sink], *, frames: int) -> tuple[SinkFailure, ...]:
+    """The closed ``sinks`` that report a lost output, each with the ``frames`` it was handed."""
+    failures = []
+    for sink in sinks:
+        if isinstance(sink, CountingSink):
+            counts = sink.stats()
+            if counts.failure is not None:
+                failures.append(SinkFailure(sink=sink.name, reason=counts.failure, written=counts.written,
+                                            given=frames))
+    return tuple(failures)
 
 
 def default_stages(config: AppConfig) -> list[Stage]:
@@ -273,7 +337,8 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
     Returns
     -------
     RunResult
-        With ``stop_reason`` ``"SIGINT"`` / ``"SIGTERM"`` when a signal stopped it.
+        With ``stop_reason`` ``"SIGINT"`` / ``"SIGTERM"`` when a signal stopped it, and
+        ``sink_failures`` naming each sink whose output was lost.
 
     Raises
     ------
@@ -315,4 +380,6 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
                        realtime=config.pipeline.pace == "realtime", max_frames=config.pipeline.max_frames,
                        progress=progress)
         stats.dropped = handoff.dropped
-    return RunResult(stats=stats.to_json_dict(), stop_reason=reason)
+    # Read after the ExitStack closed the sinks: a failure in finalizing counts too.
+    return RunResult(stats=stats.to_json_dict(), stop_reason=reason,
+                     sink_failures=_sink_failures(sink_list, frames=stats.frames))

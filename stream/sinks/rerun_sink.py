@@ -42,7 +42,7 @@ from stream.errors import SinkError
 from stream.frame import Frame
 from stream.sinks import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.jpeg import JpegCache
-from stream.sinks.writer import BackgroundWriter, WriterStats, latency_ms
+from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
 
 APPLICATION_ID = "oralstream"
 #: The spawned viewer drops the oldest data beyond this; a long run must not eat the machine.
@@ -51,6 +51,13 @@ VIEWER_MEMORY_LIMIT = "25%"
 SERVER_MEMORY_LIMIT = "1GiB"
 #: Seconds ``close`` waits for buffered data to reach the file or viewer.
 FLUSH_TIMEOUT_S = 10.0
+#: With ``--connect`` the flush waits for a viewer that may be gone, and Rerun's disconnect
+#: then waits up to 5 s more for a last connection attempt (not configurable in the SDK):
+#: a stop must end within 5 s, so the flush gets this long and ``close`` gives up on the
+#: writer thread after CONNECT_CLOSE_TIMEOUT_S.  A reachable viewer on a LAN takes a
+#: run's tail in well under a second.
+CONNECT_FLUSH_TIMEOUT_S = 1.0
+CONNECT_CLOSE_TIMEOUT_S = 2.0
 #: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
 #: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
 #: and Rerun reserves 0 for "no depth", which is where NaN goes.
@@ -204,6 +211,7 @@ class RerunSink:
         self._static_logged = False
         self._prev_timestamp_ns: int | None = None
         self._closed = False
+        self._flush_timeout_s = CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S
         # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
         # writer reports once and counts, instead of a RerunWarning per frame on stderr.
         rr.set_strict_mode(True)
@@ -220,7 +228,9 @@ class RerunSink:
             raise
         self._writer = BackgroundWriter("rerun", self._handle, finish=self._finish, log=log, fatal=(OSError,),
                                         transient=(ValueError, TypeError, cv2.error),
-                                        queue_size=queue_size, drop_when_full=drop_when_full)
+                                        queue_size=queue_size, drop_when_full=drop_when_full,
+                                        close_timeout_s=CONNECT_CLOSE_TIMEOUT_S if targets.connect
+                                        else CLOSE_TIMEOUT_S)
 
     def _log_sinks(self, targets: RerunTargets) -> list[Any]:
         sinks: list[Any] = []
@@ -253,11 +263,19 @@ class RerunSink:
         self._writer.submit(frame)
 
     def close(self) -> None:
-        """Log what is queued, flush to every target and disconnect; idempotent."""
+        """Log what is queued, flush to every target and disconnect; idempotent.
+
+        With ``--connect`` this takes at most :data:`CONNECT_CLOSE_TIMEOUT_S`, even when
+        the viewer is gone.
+        """
         if self._closed:
             return
         self._closed = True
         self._writer.close()
+        if self._writer.running:
+            # Given up on while Rerun waits for an unreachable viewer: Rerun's exit handler
+            # would wait for that same viewer again and hold the process seconds past the stop.
+            rr.unregister_shutdown()
         if self._server is not None:
             self._server.stop()
 
@@ -356,7 +374,7 @@ class RerunSink:
 
     def _finish(self) -> None:
         try:
-            self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            self._rec.flush(timeout_sec=self._flush_timeout_s)
         except RuntimeError as exc:
             raise SinkError(f"not all Rerun data was delivered: {exc}") from exc
         finally:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from stream.frame import Frame
 
-#: Seconds ``close`` waits for the thread to drain and finalize before giving up on it.
+#: Seconds ``close`` waits, by default, for the thread to drain and finalize before giving up on it.
 CLOSE_TIMEOUT_S = 30.0
 #: How often a waiting ``submit`` checks that the writer thread is still alive.
 _WAIT_POLL_S = 0.5
@@ -54,11 +54,16 @@ class WriterStats:
     errors : int
         Frames lost to an error: transient failures, the frame a fatal error hit, and
         every frame refused after it.
+    failure : str or None
+        Why the output stopped for good (a fatal write or finalize error, a crashed
+        thread, a close that gave up waiting), e.g. ``"write failed at frame 20: [Errno
+        28] No space left on device"``; None while the output is whole.
     """
 
     written: int = 0
     dropped_overflow: int = 0
     errors: int = 0
+    failure: str | None = None
 
 
 def latency_ms(frame: Frame, arrival_ns: int) -> float | None:
@@ -90,14 +95,18 @@ class BackgroundWriter:
     drop_when_full : bool
         Drop (and count) a frame that finds the queue full, rather than wait for room:
         for live sources only (see the module docstring).
+    close_timeout_s : float
+        How long ``close`` waits for the thread to drain and finalize before giving up on it.
     """
 
     def __init__(self, name: str, handle: Callable[[Frame, int], None], *, finish: Callable[[], None],
                  log: Callable[[str], None], fatal: tuple[type[Exception], ...] = (OSError,),
                  transient: tuple[type[Exception], ...] = (), queue_size: int = 32,
-                 drop_when_full: bool = False) -> None:
+                 drop_when_full: bool = False, close_timeout_s: float = CLOSE_TIMEOUT_S) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ValueError(f"queue_size must be an integer >= 1, got {queue_size!r}")
+        if not close_timeout_s > 0:
+            raise ValueError(f"close_timeout_s must be > 0 seconds, got {close_timeout_s!r}")
         self.name = name
         self._handle = handle
         self._finish = finish
@@ -105,12 +114,13 @@ class BackgroundWriter:
         self._fatal = fatal
         self._transient = transient
         self._drop_when_full = drop_when_full
+        self._close_timeout_s = close_timeout_s
         self._queue: queue.Queue[tuple[Frame, int] | None] = queue.Queue(maxsize=queue_size)
         self._lock = threading.Lock()
         self._written = 0
         self._dropped = 0
         self._errors = 0
-        self._failed = False
+        self._failure: str | None = None
         self._closed = False
         self._reported_transient = False
         self._thread = threading.Thread(target=self._run, name=f"oralstream-{name}", daemon=True)
@@ -119,12 +129,23 @@ class BackgroundWriter:
     @property
     def accepting(self) -> bool:
         """False once closed or after a fatal error."""
-        return not (self._closed or self._failed)
+        return not (self._closed or self._failure is not None)
+
+    @property
+    def running(self) -> bool:
+        """True while the writer thread is alive (after ``close``: it is stuck and was given up on)."""
+        return self._thread.is_alive()
 
     def stats(self) -> WriterStats:
         """Counts so far (safe to call from any thread)."""
         with self._lock:
-            return WriterStats(written=self._written, dropped_overflow=self._dropped, errors=self._errors)
+            return WriterStats(written=self._written, dropped_overflow=self._dropped, errors=self._errors,
+                               failure=self._failure)
+
+    def _fail(self, failure: str) -> None:
+        """Record why the output stopped for good; the first reason is the one reported."""
+        with self._lock:
+            self._failure = self._failure or failure
 
     def submit(self, frame: Frame) -> None:
         """Queue ``frame`` for the thread; never raises for a full queue.
@@ -165,19 +186,20 @@ class BackgroundWriter:
         if self._closed:
             return self.stats()
         self._closed = True
-        deadline = time.monotonic() + CLOSE_TIMEOUT_S
+        deadline = time.monotonic() + self._close_timeout_s
         stuck = False
         if self._thread.is_alive():
             try:
-                self._queue.put(None, timeout=CLOSE_TIMEOUT_S)
+                self._queue.put(None, timeout=self._close_timeout_s)
             except queue.Full:
                 stuck = True
             else:
                 self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
                 stuck = self._thread.is_alive()
         if stuck:
-            self._log(f"{self.name}: still writing after {CLOSE_TIMEOUT_S:.0f} s; giving up on it (the output may "
-                      f"lack its index; chunks already on disk stay readable)")
+            self._fail(f"still writing after {self._close_timeout_s:g} s, given up")
+            self._log(f"{self.name}: still writing after {self._close_timeout_s:g} s; giving up on it (the output "
+                      f"may lack its index; chunks already on disk stay readable)")
         stats = self.stats()
         if stats.dropped_overflow or stats.errors:
             self._log(f"{self.name}: {stats.written} frames written, {stats.dropped_overflow} dropped (queue full), "
@@ -191,7 +213,7 @@ class BackgroundWriter:
         except BaseException:
             # A bug, not an I/O problem: stop taking frames so nothing piles up behind a
             # dead thread, say so, and let the traceback reach stderr.
-            self._failed = True
+            self._fail("writer thread crashed")
             self._log(f"{self.name}: writer thread crashed (traceback on stderr); this output stops, the other "
                       f"sinks go on")
             raise
@@ -201,23 +223,23 @@ class BackgroundWriter:
             item = self._queue.get()
             if item is None:
                 break
-            if self._failed:
+            if self._failure is not None:
                 with self._lock:
                     self._errors += 1
                 continue
             self._write_one(*item)
-        if not self._failed:
+        if self._failure is None:
             try:
                 self._finish()
             except self._fatal as exc:
-                self._failed = True
+                self._fail(f"finalizing failed: {exc}")
                 self._log(f"{self.name}: finalizing failed: {exc}; frames already on disk stay readable")
 
     def _write_one(self, frame: Frame, arrival_ns: int) -> None:
         try:
             self._handle(frame, arrival_ns)
         except self._fatal as exc:
-            self._failed = True
+            self._fail(f"write failed at frame {frame.index}: {exc}")
             with self._lock:
                 self._errors += 1
             self._log(f"{self.name}: write failed at frame {frame.index}: {exc}; this output stops, the other sinks "

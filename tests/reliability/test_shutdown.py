@@ -10,6 +10,7 @@ second SIGINT forcing the exit even when the clean stop is stuck.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -88,8 +89,28 @@ def _unused_port() -> int:
         return probe.getsockname()[1]
 
 
+def test_a_sigint_with_an_unreachable_viewer_stops_within_5_s_with_the_mcap_complete(clip: Path,
+                                                                                      tmp_path: Path) -> None:
+    # Rerun waits for a viewer that is not there both in its flush and in its disconnect
+    # (5 s, not configurable); the Rerun sink bounds its close for a --connect target.
+    viewer = f"rerun+http://127.0.0.1:{_unused_port()}/proxy"
+    mcap = tmp_path / "run.mcap"
+    child = Child(["--source", str(clip), "--connect", viewer, "--mcap", str(mcap)])
+    child.wait_for_frames(10)
+    child.signal(signal.SIGINT)
+    status = child.wait(timeout=CLEAN_STOP_S)
+
+    assert status == 130
+    assert "Traceback" not in child.stderr
+    assert f"FAILED      {viewer}: " in child.stderr  # the viewer got nothing: the summary says so
+    info = inspect_mcap(mcap)
+    assert info.complete and info.has_summary
+    frames = int(re.search(r"oralstream: (\d+) frames from", child.stderr).group(1))
+    assert frames >= 10 and topic_counts(mcap) == dict.fromkeys(TOPICS, frames)
+
+
 def test_a_second_sigint_forces_the_exit_while_the_clean_stop_is_stuck(clip: Path, tmp_path: Path) -> None:
-    # A viewer that went away: on the clean stop the Rerun sink waits to flush to it.
+    # A viewer that went away: on the clean stop the Rerun sink waits (up to its bound) to flush to it.
     viewer = f"rerun+http://127.0.0.1:{_unused_port()}/proxy"
     mcap = tmp_path / "run.mcap"
     child = Child(["--source", str(clip), "--connect", viewer, "--mcap", str(mcap)])

@@ -20,7 +20,7 @@ from stream.config import AppConfig, PipelineConfig, SinkConfig
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
 from stream.mcap_tools import inspect_mcap, recover_mcap
-from stream.pipeline import run_pipeline
+from stream.pipeline import EXIT_SINK_FAILED, run_pipeline
 from stream.sinks import RerunTargets
 from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
 from stream.sinks.rerun_sink import RerunSink
@@ -43,14 +43,26 @@ def warnings_in(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.startswith("oralstream: warning: ")]
 
 
-def test_mcap_on_a_full_disk_is_reported_once_and_the_rrd_gets_every_frame(
+def summary_line(err: str, label: str) -> str:
+    """The summary's ``wrote`` or ``FAILED`` line(s), joined; empty when there is none."""
+    return "\n".join(line for line in err.splitlines() if line.startswith(f"  {label} "))
+
+
+def test_mcap_on_a_full_disk_is_reported_once_exits_1_and_the_rrd_gets_every_frame(
         clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
     rrd = tmp_path / "run.rrd"
-    assert main(["--source", str(clip), "--mcap", "/dev/full", "--rrd", str(rrd), *RUN]) == 0
+    status = main(["--source", str(clip), "--mcap", "/dev/full", "--rrd", str(rrd), "--headless", "--pace", "asap"])
+    assert status == EXIT_SINK_FAILED
     err = capfd.readouterr().err
     assert "Traceback" not in err
     failures = [line for line in warnings_in(err) if "write failed" in line]
     assert len(failures) == 1 and "No space left on device" in failures[0] and "/dev/full" in failures[0]
+    # The summary lists the .rrd as written and the MCAP as failed, with the frames it lost:
+    # ENOSPC hits when the first chunk (frames 0..FRAMES_PER_CHUNK-1) is flushed.
+    assert summary_line(err, "wrote").endswith(str(rrd))
+    failed = summary_line(err, "FAILED")
+    assert failed.startswith("  FAILED      /dev/full: write failed at frame") and "No space left on device" in failed
+    assert f"at least {FRAMES - FRAMES_PER_CHUNK} of {FRAMES} frames lost" in failed
     assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
 
 
@@ -87,8 +99,11 @@ def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, t
     limit = 1_500_000  # about two MCAP chunks and 20 frames of .rrd at 160x120
     result = run_cli("--source", str(clip), "--mcap", str(mcap), "--rrd", str(rrd), "--headless", "--pace", "asap",
                      preexec_fn=lambda: _limit_file_size(limit))
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == EXIT_SINK_FAILED, result.stderr
     assert "Traceback" not in result.stderr
+    failed = summary_line(result.stderr, "FAILED")
+    assert f"  FAILED      {mcap}: write failed at frame" in failed and "File too large" in failed
+    assert str(mcap) not in summary_line(result.stderr, "wrote")
     mcap_failures = [line for line in warnings_in(result.stderr) if line.startswith("oralstream: warning: mcap")
                      and "write failed" in line]
     assert len(mcap_failures) == 1 and "File too large" in mcap_failures[0]
@@ -161,10 +176,15 @@ def test_a_failing_mcap_file_object_stops_that_sink_only(tmp_path: Path) -> None
     failing.close()
 
     assert result.stop_reason == "end" and result.stats["frames"] == FRAMES
+    assert result.exit_code == EXIT_SINK_FAILED
+    (sink_failure,) = result.sink_failures  # the MCAP only: Rerun completed
+    assert sink_failure.sink == "mcap" and "No space left on device" in sink_failure.reason
     failures = [line for line in logs if "write failed" in line]
     assert len(failures) == 1 and "No space left on device" in failures[0]
     mcap_stats = sinks[0].stats()
     assert mcap_stats.errors > 0 and mcap_stats.written + mcap_stats.errors == FRAMES
+    assert (sink_failure.written, sink_failure.lost, sink_failure.given) == (mcap_stats.written, mcap_stats.errors,
+                                                                             FRAMES)
     assert sinks[1].stats().written == FRAMES
     assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
     kept = recover_mcap(mcap_path, tmp_path / "fixed.mcap").messages // len(TOPICS)

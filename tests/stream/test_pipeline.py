@@ -15,7 +15,8 @@ from stream import pipeline
 from stream.config import AppConfig, PipelineConfig, SinkConfig
 from stream.errors import SinkError, SourceError
 from stream.frame import Frame
-from stream.pipeline import run_pipeline
+from stream.pipeline import EXIT_SINK_FAILED, RunResult, SinkFailure, run_pipeline
+from stream.sinks.writer import BackgroundWriter, WriterStats
 
 
 def config(**pipeline) -> AppConfig:
@@ -119,6 +120,46 @@ class Sink:
 
     def close(self) -> None:
         self.closed = True
+
+
+class DiskFullSink:
+    """A sink on a real writer thread whose output fails with ENOSPC from frame ``fail_at`` on."""
+
+    name = "disk"
+
+    def __init__(self, fail_at: int) -> None:
+        self._fail_at = fail_at
+        self.logs: list[str] = []
+        self._writer = BackgroundWriter("disk", self._handle, finish=lambda: None, log=self.logs.append)
+
+    def _handle(self, frame: Frame, arrival_ns: int) -> None:
+        if frame.index >= self._fail_at:
+            raise OSError(28, "No space left on device")
+
+    def write(self, frame: Frame) -> None:
+        self._writer.submit(frame)
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def stats(self) -> WriterStats:
+        return self._writer.stats()
+
+
+def test_a_lost_output_gives_exit_1_naming_the_sink_and_its_lost_frames_while_the_other_sink_completes() -> None:
+    broken, whole = DiskFullSink(fail_at=4), Sink()
+    result = run_pipeline(config(pace="asap"), source=ListSource(10), stages=[], sinks=[broken, whole])
+    assert result.stop_reason == "end" and result.exit_code == EXIT_SINK_FAILED == 1
+    (failure,) = result.sink_failures
+    assert (failure.sink, failure.written, failure.given, failure.lost) == ("disk", 4, 10, 6)
+    assert failure.reason.startswith("write failed at frame 4:") and "No space left on device" in failure.reason
+    assert [f.index for f in whole.frames] == list(range(10))
+
+
+def test_a_signal_keeps_its_exit_status_when_an_output_was_lost() -> None:
+    failure = SinkFailure(sink="mcap", reason="write failed at frame 3: disk full", written=3, given=9)
+    assert RunResult(stats={}, stop_reason="SIGINT", sink_failures=(failure,)).exit_code == 130
+    assert RunResult(stats={}, stop_reason="max_frames", sink_failures=(failure,)).exit_code == EXIT_SINK_FAILED
 
 
 def test_asap_file_never_drops_even_behind_a_slow_stage() -> None:
