@@ -93,8 +93,7 @@ def run_model(model: ModelFunction, sample: Sample) -> tuple[np.ndarray, np.ndar
     pre = preprocess(sample.image, config.preprocess, config.camera)
     height, width = pre.brightness.shape
     fx, fy, cx, cy = config.camera.pinhole(height, width)
-    context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy),
-                           prior=None)
+    context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy))
     return model(pre, config, context), pre.valid_mask
 
 

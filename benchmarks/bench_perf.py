@@ -273,7 +273,7 @@ def bench_stages(size: tuple[int, int], *, repeats: int, sink_frames: int, sink_
     integrate = INTEGRATORS[sfs_config.integrator]
     results["integration"] = time_frames(lambda k: integrate(*gradients[k % POOL]), repeats=repeats)
     if "near-light" in MODELS:
-        results["near-light"] = _time_near_light(size, images, pres, repeats=repeats)
+        results["near-light"] = _time_near_light(size, pres, repeats=repeats)
 
     stage = SFSStage(sfs_config)
     frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
@@ -297,12 +297,10 @@ def bench_stages(size: tuple[int, int], *, repeats: int, sink_frames: int, sink_
     return results
 
 
-def _time_near_light(size: tuple[int, int], images: Sequence[np.ndarray], pres: Sequence[Any], *,
+def _time_near_light(size: tuple[int, int], pres: Sequence[Any], *,
                      repeats: int) -> dict[str, Any]:
-    """The near-light model alone, on the preprocessed frames (with the previous one's depth as prior)."""
+    """The near-light model alone, on the preprocessed frames."""
     config = SFSConfig(model="near-light")
-    estimator = DepthEstimator(config)
-    priors = [estimator(image).depth for image in images]
     height, width = size[1], size[0]
     fx, fy, cx, cy = config.camera.pinhole(height, width)
     from sfs.cues import ray_cosine  # only this section needs the ray grid
@@ -310,7 +308,7 @@ def _time_near_light(size: tuple[int, int], images: Sequence[np.ndarray], pres: 
     rays = ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy)
     model = MODELS["near-light"]
     return time_frames(lambda k: model(pres[k % POOL], config,
-                                       ModelContext(fx, fy, cx, cy, ray_cosine=rays, prior=priors[(k - 1) % POOL])),
+                                       ModelContext(fx, fy, cx, cy, ray_cosine=rays)),
                        repeats=repeats)
 
 

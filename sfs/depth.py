@@ -33,7 +33,7 @@ import numpy as np
 
 from sfs.config import SFSConfig
 from sfs.cues import depth_inverse_sqrt, ray_cosine
-from sfs.errors import ImageFormatError, SFSConfigError
+from sfs.errors import SFSConfigError
 from sfs.nearlight import model_near_light
 from sfs.nearlight_solver import depth_near_light_converged
 from sfs.paper import depth_paper
@@ -89,9 +89,10 @@ class ModelContext:
         Pinhole intrinsics in working-size pixels.
     ray_cosine : ndarray, shape (h, w), float32
         Cosine of each pixel ray's angle to the optical axis (cached per size).
-    prior : ndarray, shape (h, w), float32, or None
-        The previous frame's normalized depth resized to the working size (NaN where
-        it had no estimate), for models that refine an initial guess.
+
+    There is no previous-frame prior: seeding the near-light iteration from the last
+    frame was measured to lower its accuracy on a moving tip (see :mod:`sfs.nearlight`),
+    so every model starts from the current image alone.
     """
 
     fx: float
@@ -99,7 +100,6 @@ class ModelContext:
     cx: float
     cy: float
     ray_cosine: np.ndarray
-    prior: np.ndarray | None
 
 
 ModelFunction = Callable[[Preprocessed, SFSConfig, ModelContext], np.ndarray]
@@ -203,7 +203,7 @@ class DepthEstimator:
             self._ray_cosines[key] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
         return self._ray_cosines[key]
 
-    def __call__(self, image: np.ndarray, *, prior: DepthResult | None = None) -> DepthResult:
+    def __call__(self, image: np.ndarray) -> DepthResult:
         """Estimate the depth of one frame.
 
         Parameters
@@ -211,8 +211,6 @@ class DepthEstimator:
         image : ndarray
             (H, W) uint8/uint16 gray, (H, W, 3) BGR or (H, W, 4) BGRA (see
             :func:`sfs.preprocess.to_gray`).
-        prior : DepthResult or None
-            The previous frame's result, passed to models that refine a guess.
 
         Returns
         -------
@@ -222,7 +220,7 @@ class DepthEstimator:
         Raises
         ------
         ImageFormatError
-            For an unusable image, or a ``prior`` of another size.
+            For an unusable image.
         """
         config = self.config
         if config.work_size is None:
@@ -236,16 +234,8 @@ class DepthEstimator:
             pre = preprocess(cv2.resize(gray, config.work_size, interpolation=cv2.INTER_AREA), config.preprocess,
                              config.camera)
         work_shape = pre.gray.shape
-        if prior is not None and (not isinstance(prior, DepthResult) or prior.depth.shape != input_shape):
-            got = prior.depth.shape if isinstance(prior, DepthResult) else type(prior).__name__
-            raise ImageFormatError(f"prior must be a DepthResult of the same size {input_shape}, got {got}; "
-                                   "pass prior=None after a change of resolution")
         pinhole = self._pinhole(input_shape, work_shape)
-        prior_depth = None
-        if prior is not None:
-            prior_depth = prior.depth if work_shape == input_shape else cv2.resize(
-                prior.depth, (work_shape[1], work_shape[0]), interpolation=cv2.INTER_NEAREST)
-        context = ModelContext(*pinhole, ray_cosine=self._ray_cosine(work_shape, pinhole), prior=prior_depth)
+        context = ModelContext(*pinhole, ray_cosine=self._ray_cosine(work_shape, pinhole))
         depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
         brightness, field, highlights = pre.brightness, pre.field_mask, pre.highlight_mask
         if work_shape != input_shape:

@@ -291,8 +291,8 @@ def _correction(g: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray, 
 def model_near_light(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
     """Registry entry for :data:`sfs.depth.MODELS` (``"near-light"``).
 
-    ``context.prior`` is not used: seeding from the previous frame of a moving tip was
-    measured to lower the accuracy (see the module docstring).  The truncated iteration,
+    Each frame starts from its own falloff cue: seeding from the previous frame of a moving
+    tip was measured to lower the accuracy (see the module docstring).  The truncated iteration,
     not the converged solver: it measures more accurate on the rendered elbows at ~1/13 the cost.
     """
     return depth_near_light(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx,

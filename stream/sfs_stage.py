@@ -1,15 +1,15 @@
 """The SFS stage: relative depth for every frame.
 
-A thin wrapper of :class:`sfs.depth.DepthEstimator` that adds temporal reuse: the
-previous frame's :class:`~sfs.depth.DepthResult` is passed as ``prior``, so models that
-refine an initial guess start from the last answer.  The prior is dropped when the
-image size changes (a camera reopened at another resolution).
+A thin wrapper of :class:`sfs.depth.DepthEstimator`.  Each frame is estimated from its
+own image: reusing the previous frame's depth as the starting guess was measured to
+lower the near-light model's accuracy on a moving tip (see :mod:`sfs.nearlight`), so the
+stage keeps no state between frames and a change of image size needs no reset.
 """
 
 from __future__ import annotations
 
 from sfs.config import SFSConfig
-from sfs.depth import DepthEstimator, DepthResult
+from sfs.depth import DepthEstimator
 from sfs.errors import ImageFormatError
 from stream.errors import SourceError
 from stream.frame import Frame
@@ -28,22 +28,16 @@ class SFSStage:
 
     def __init__(self, config: SFSConfig) -> None:
         self._estimator = DepthEstimator(config)
-        self._previous: DepthResult | None = None
 
     def process(self, frame: Frame) -> Frame:
-        """Return ``frame.with_(depth=...)``, using the previous frame's depth as prior."""
-        prior = self._previous
-        if prior is not None and prior.depth.shape != frame.image.shape[:2]:
-            prior = None
+        """Return ``frame.with_(depth=...)``."""
         try:
-            result = self._estimator(frame.image, prior=prior)
+            result = self._estimator(frame.image)
         except ImageFormatError as error:
             # Name the input and the fix: the SFS core only knows it got a bad array.
             raise SourceError(f"{frame.source!r} frame {frame.index}: {error}; pass 8- or 16-bit gray or colour "
                               "images of at least 8x8 pixels") from error
-        self._previous = result
         return frame.with_(depth=result)
 
     def close(self) -> None:
-        """Forget the prior; the estimator holds no resources."""
-        self._previous = None
+        """Nothing to release: the estimator holds only configuration and caches."""

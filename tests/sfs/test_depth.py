@@ -1,4 +1,4 @@
-"""The depth contract (sfs.depth): every model, the working size, the prior, bad inputs."""
+"""The depth contract (sfs.depth): every model, the working size, bad inputs."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_estimator_is_repeatable_and_leaves_the_input_alone(elbow):
     image = elbow.image.copy()
     estimator = DepthEstimator(_config("inverse-sqrt"))
     first = estimator(image)
-    second = estimator(image, prior=first)
+    second = estimator(image)
     np.testing.assert_array_equal(first.depth, second.depth)
     np.testing.assert_array_equal(image, elbow.image)
 
@@ -109,13 +109,6 @@ def test_no_valid_pixel_gives_all_nan():
     result = estimate_depth(np.zeros((32, 32), np.uint8))
     assert np.isnan(result.depth).all() and not result.valid_mask.any()
     assert np.isnan(result.side_view.profile_y).all()
-
-
-def test_rejects_prior_of_another_size(elbow):
-    estimator = DepthEstimator(_config("paper"))
-    prior = estimator(elbow.image[:64, :64])
-    with pytest.raises(ImageFormatError, match="prior"):
-        estimator(elbow.image, prior=prior)
 
 
 def test_rejects_a_config_that_is_not_sfsconfig():

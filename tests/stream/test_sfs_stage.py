@@ -1,12 +1,10 @@
-"""The SFS stage: depth added to each frame, the previous result reused as prior, reset on a size change."""
+"""The SFS stage: depth added to each frame, at whatever size each frame comes."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from sfs.config import SFSConfig
-from sfs.depth import DepthEstimator
-from stream import sfs_stage
 from stream.frame import Frame
 from stream.sfs_stage import SFSStage
 from tests.conftest import endoscope_frame
@@ -30,18 +28,9 @@ def test_adds_normalized_depth_and_leaves_the_input_frame_alone() -> None:
     assert stage.name == "sfs"
 
 
-def test_previous_result_is_the_prior_until_the_size_changes(monkeypatch) -> None:
-    priors = []
-
-    class SpyEstimator(DepthEstimator):
-        def __call__(self, image, *, prior=None):
-            priors.append(prior)
-            return super().__call__(image, prior=prior)
-
-    monkeypatch.setattr(sfs_stage, "DepthEstimator", SpyEstimator)
+def test_a_change_of_image_size_mid_stream_is_estimated_at_the_new_size() -> None:
     stage = SFSStage(SFSConfig())
     outputs = [stage.process(frame(k)) for k in range(3)]
     resized = stage.process(frame(3, size=(80, 60)))  # a camera reopened at another resolution
-    assert priors[0] is None
-    assert priors[1] is outputs[0].depth and priors[2] is outputs[1].depth
-    assert priors[3] is None and resized.depth.depth.shape == (60, 80)
+    assert all(out.depth.depth.shape == (120, 160) for out in outputs)
+    assert resized.depth.depth.shape == (60, 80)
