@@ -209,7 +209,7 @@ class RerunSink:
         self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         self._server: _WebViewerServer | None = None
         self._static_logged = False
-        self._prev_timestamp_ns: int | None = None
+        self._prev_arrival_ns: int | None = None
         self._closed = False
         self._flush_timeout_s = CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S
         # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
@@ -363,9 +363,11 @@ class RerunSink:
 
     def _log_metrics(self, frame: Frame, arrival_ns: int) -> None:
         rec = self._rec
-        if self._prev_timestamp_ns is not None and frame.timestamp_ns > self._prev_timestamp_ns:
-            rec.log("metrics/fps", rr.Scalars(1e9 / (frame.timestamp_ns - self._prev_timestamp_ns)))
-        self._prev_timestamp_ns = frame.timestamp_ns
+        # Processing rate: frames handed to the sink per second of wall time (the media
+        # rate is fixed by the file and says nothing about keeping up).
+        if self._prev_arrival_ns is not None and arrival_ns > self._prev_arrival_ns:
+            rec.log("metrics/fps", rr.Scalars(1e9 / (arrival_ns - self._prev_arrival_ns)))
+        self._prev_arrival_ns = arrival_ns
         latency = latency_ms(frame, arrival_ns)
         if latency is not None:
             rec.log("metrics/latency_ms", rr.Scalars(latency))
