@@ -49,6 +49,8 @@ LATENCY_SCHEMA_NAME = "oralstream.PipelineLatency"
 IMAGE_FORMATS = ("jpeg", "png")
 #: Foxglove's encoding of a single-channel float32 image.
 DEPTH_ENCODING = "32FC1"
+#: Key of ``RawImage.data`` on the wire: field number 6, wire type 2 (length-delimited).
+_RAW_IMAGE_DATA_TAG = bytes([RawImage.DESCRIPTOR.fields_by_name["data"].number << 3 | 2])
 
 _JSON_TYPES: dict[type, dict[str, Any]] = {
     bool: {"type": "boolean"},
@@ -166,19 +168,45 @@ def decode_image(message: CompressedImage) -> np.ndarray:
     return image
 
 
-def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
-    """Pack a normalized depth map into a ``foxglove.RawImage`` (``32FC1``, little-endian).
+def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> tuple[bytes, memoryview]:
+    """Serialize a normalized depth map as a ``foxglove.RawImage`` (``32FC1``, little-endian), in two pieces.
+
+    Written one after the other, ``head`` and ``pixels`` are the protobuf message; the
+    pixels are never copied on the way to the file (building a ``RawImage`` and calling
+    ``SerializeToString`` copies them twice: 1.6 ms per 1280x720 frame).  The ``data``
+    field comes last, after ``frame_id`` (field 7): protobuf parsers accept fields in any
+    order, and it lets ``head`` be serialized by the protobuf library itself.
 
     Parameters
     ----------
     depth : ndarray, shape (H, W) float
         Relative depth in [0, 1], NaN where invalid (NaN is kept: it marks no estimate).
+
+    Returns
+    -------
+    head : bytes
+        Every field but ``data``, then ``data``'s tag and length.
+    pixels : memoryview
+        The bytes of ``depth`` as little-endian float32, row by row (a view of ``depth``
+        itself when it is one already).
     """
     if depth.ndim != 2:
         raise McapCodecError(f"depth must be a 2-D (H, W) array, got shape {depth.shape}")
     height, width = depth.shape
-    return RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
-                    encoding=DEPTH_ENCODING, step=4 * width, data=np.ascontiguousarray(depth, dtype="<f4").tobytes())
+    pixels = memoryview(np.ascontiguousarray(depth, dtype="<f4")).cast("B")
+    fields = RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
+                      encoding=DEPTH_ENCODING, step=4 * width).SerializeToString()
+    return fields + _RAW_IMAGE_DATA_TAG + _varint(len(pixels)), pixels
+
+
+def _varint(value: int) -> bytes:
+    """Protobuf's base-128 varint of a non-negative integer."""
+    out = bytearray()
+    while value > 0x7F:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
 
 
 def decode_depth(message: RawImage) -> np.ndarray:

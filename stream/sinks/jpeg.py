@@ -1,8 +1,10 @@
 """The camera image as JPEG, encoded once per frame for every sink that stores it.
 
-Both sinks keep the input frame as JPEG at ``sinks.jpeg_quality``; encoding it costs ~1.5
-ms of CPU per 640x480 frame and ~5 ms per 1280x720 one, and two cores are shared by SFS
-and both writer threads.  :func:`stream.sinks.open_sinks` gives both sinks one
+Both sinks keep the input frame as JPEG at ``sinks.jpeg_quality``; encoding it costs ~1.2
+ms of CPU per 640x480 frame and ~3.3 ms per 1280x720 one (OpenCV's libjpeg-turbo with
+its defaults, already the fast ones: 4:2:0 chroma, no Huffman optimization, which would
+cost 50 % more for 5 % fewer bytes), and two cores are shared by SFS and both writer
+threads.  :func:`stream.sinks.open_sinks` gives both sinks one
 :class:`JpegCache`; the first writer thread to reach a frame encodes it, the other
 reuses the bytes.
 """

@@ -6,17 +6,22 @@ import io
 import json
 import math
 import os
+import struct
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import cv2
+import lz4.frame
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Chunk, Message
+from mcap.records import Chunk, Message, MessageIndex
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 
 from nav.command import NavCommand
@@ -32,9 +37,12 @@ from stream.mcap_schema import (
     TOPIC_NAV,
     decode_depth,
     decode_image,
+    encode_depth,
+    encode_json,
 )
 from stream.sinks import check_output_path, open_sinks
-from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
+from stream.sinks.jpeg import JpegCache
+from stream.sinks.mcap_sink import CHUNK_SPAN_NS, FrameWriter, McapSink, _topic_schema, frame_messages
 from stream.sinks.writer import BackgroundWriter
 
 FPS = 30
@@ -205,6 +213,129 @@ def test_chunks_are_lz4_and_pass_their_crc(tmp_path: Path) -> None:
     # breakup_chunk raises on a CRC mismatch; image, depth and latency on every frame, nav on every other one.
     messages = [r for chunk in chunks for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
     assert len(messages) == 3 * 45 + 23
+
+
+def _serialized(message) -> bytes:
+    """The bytes of one :func:`frame_messages` value as they go into the file."""
+    if isinstance(message, dict):
+        return encode_json(message)
+    if isinstance(message, tuple):
+        return b"".join(bytes(piece) for piece in message)
+    return message.SerializeToString()
+
+
+def _write_both(frames: list[Frame], compression: CompressionType) -> tuple[bytes, bytes]:
+    """The same frames through FrameWriter and through the mcap library's Writer, chunked at the same frames."""
+    jpeg = JpegCache(quality=90)
+    encoded = [frame_messages(frame, arrival_ns=frame.capture_ns, jpeg=jpeg) for frame in frames]
+    ours = io.BytesIO()
+    writer = FrameWriter(ours, compression=compression)
+    for frame, messages in zip(frames, encoded, strict=True):
+        writer.write_messages(frame.timestamp_ns, messages, sequence=frame.index)
+    writer.finish()
+
+    library = io.BytesIO()
+    reference = Writer(library, chunk_size=2**40, compression=compression)
+    reference.start(profile="", library="oralstream")
+    channels: dict[str, int] = {}
+    chunk_start = frames[0].timestamp_ns
+    for frame, messages in zip(frames, encoded, strict=True):
+        if frame.timestamp_ns - chunk_start >= CHUNK_SPAN_NS:
+            reference.flush()
+            chunk_start = frame.timestamp_ns
+        for topic, message in messages.items():
+            if topic not in channels:
+                schema, encoding = _topic_schema(topic)
+                channels[topic] = reference.register_channel(
+                    topic, encoding, reference.register_schema(schema.name, schema.encoding, schema.data))
+            reference.add_message(channels[topic], log_time=frame.timestamp_ns, publish_time=frame.timestamp_ns,
+                                  data=_serialized(message), sequence=frame.index)
+    reference.finish()
+    return ours.getvalue(), library.getvalue()
+
+
+@pytest.mark.parametrize("compression", [CompressionType.LZ4, CompressionType.ZSTD, CompressionType.NONE])
+def test_the_file_holds_what_the_mcap_library_writer_would_write(compression: CompressionType) -> None:
+    ours, library = _write_both(make_frames(70), compression)
+    summaries = [make_reader(io.BytesIO(data)).get_summary() for data in (ours, library)]
+    ours_summary, library_summary = summaries
+    assert ours_summary.statistics == library_summary.statistics
+    assert ours_summary.schemas == library_summary.schemas and ours_summary.channels == library_summary.channels
+    assert len(ours_summary.chunk_indexes) == len(library_summary.chunk_indexes) == 3
+    for mine, theirs in zip(ours_summary.chunk_indexes, library_summary.chunk_indexes, strict=True):
+        assert (mine.message_start_time, mine.message_end_time, mine.uncompressed_size, mine.compression) == \
+            (theirs.message_start_time, theirs.message_end_time, theirs.uncompressed_size, theirs.compression)
+        assert mine.message_index_offsets.keys() == theirs.message_index_offsets.keys()
+
+    def messages(data: bytes) -> list[tuple]:
+        return [(channel.topic, m.log_time, m.publish_time, m.sequence, m.data)
+                for _, channel, m in make_reader(io.BytesIO(data)).iter_messages()]
+
+    # The seeking reader finds the messages through the summary's chunk indexes; the streaming one
+    # reads front to back and checks every chunk's CRC.
+    assert messages(ours) == messages(library)
+    with_crcs = [m for m in StreamReader(io.BytesIO(ours), validate_crcs=True).records if isinstance(m, Message)]
+    assert len(with_crcs) == len(messages(library))
+
+
+def _first_record(data: bytes, offset: int, **options):
+    """The record that starts at byte ``offset`` of an MCAP file."""
+    return next(iter(StreamReader(io.BytesIO(data[offset:]), skip_magic=True, **options).records))
+
+
+def test_message_indexes_point_at_their_messages() -> None:
+    data, _ = _write_both(make_frames(40), CompressionType.LZ4)
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    for chunk_index in summary.chunk_indexes:
+        chunk = _first_record(data, chunk_index.chunk_start_offset, emit_chunks=True)
+        assert isinstance(chunk, Chunk)
+        records = lz4.frame.decompress(chunk.data)
+        # Walk the records (opcode, u64 length, body); a message body starts with its channel id,
+        # sequence and log time.
+        messages_at, at = {}, 0
+        while at < len(records):
+            opcode, length = records[at], int.from_bytes(records[at + 1:at + 9], "little")
+            if opcode == 0x05:
+                channel_id, _, log_time = struct.unpack_from("<HIQ", records, at + 9)
+                messages_at[at] = (channel_id, log_time)
+            at += 9 + length
+        indexed = {}
+        for channel_id, index_offset in chunk_index.message_index_offsets.items():
+            index = _first_record(data, index_offset)
+            assert isinstance(index, MessageIndex) and index.channel_id == channel_id
+            indexed.update({offset: (channel_id, log_time) for log_time, offset in index.records})
+        assert indexed == messages_at
+
+
+def test_the_footer_crc_covers_the_summary_and_the_footer_fields() -> None:
+    data, _ = _write_both(make_frames(10), CompressionType.LZ4)
+    footer_at = len(data) - 8 - (1 + 8 + 8 + 8 + 4)  # before the magic: opcode, length, two offsets, CRC
+    summary_start, _, crc = struct.unpack_from("<QQI", data, footer_at + 9)
+    assert summary_start > 0
+    assert crc == zlib.crc32(data[summary_start:footer_at + 1 + 8 + 8 + 8])
+
+
+def test_depth_pieces_are_the_raw_image_protobuf_serializes() -> None:
+    # Any float input (here float64, transposed: neither float32 nor C-contiguous) becomes little-endian float32.
+    depth = np.random.default_rng(3).random((WIDTH, HEIGHT)).T
+    depth[5, 7] = np.nan
+    head, pixels = encode_depth(depth, timestamp_ns=1_234_567_891_000)
+    parsed = RawImage.FromString(head + bytes(pixels))
+    canonical = RawImage(frame_id="camera", width=WIDTH, height=HEIGHT, encoding="32FC1", step=4 * WIDTH,
+                         data=depth.astype("<f4").tobytes())
+    canonical.timestamp.seconds, canonical.timestamp.nanos = 1234, 567_891_000
+    assert parsed == canonical
+
+
+def test_a_topic_that_is_not_oralstreams_is_refused() -> None:
+    writer = FrameWriter(io.BytesIO())
+    with pytest.raises(ValueError, match="'/camera/raw'"):
+        writer.write_messages(0, {"/camera/raw": {"frame": 0}})
+
+
+def test_a_chunk_span_that_is_not_positive_is_refused() -> None:
+    with pytest.raises(ValueError, match="chunk_span_ns"):
+        FrameWriter(io.BytesIO(), chunk_span_ns=0)
 
 
 def test_a_crash_loses_at_most_the_open_chunk(tmp_path: Path) -> None:
