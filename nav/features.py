@@ -150,12 +150,16 @@ def _compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     For a uniform ellipse of area A and major-axis variance l, ``A / (4 pi l)`` is its minor
     over major axis ratio; a band along a wall scores near 0.
     """
-    if xs.size < 3:
+    n = xs.size
+    if n < 3:
         return 0.0
-    largest_variance = float(np.linalg.eigvalsh(np.cov(np.stack([xs, ys])))[-1])
+    dx, dy = xs - xs.mean(), ys - ys.mean()
+    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
+    # Largest eigenvalue of the 2x2 covariance [[var_x, cov_xy], [cov_xy, var_y]].
+    largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
     if largest_variance <= 0.0:
         return 0.0
-    ratio = xs.size * cell_area / (4.0 * math.pi * largest_variance)
+    ratio = n * cell_area / (4.0 * math.pi * largest_variance)
     return min(1.0, _COMPACT_ASPECT * ratio)
 
 
@@ -175,15 +179,32 @@ def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slo
 
 
 def _ranks(values: np.ndarray) -> np.ndarray:
-    """Rank of each value among all, scaled to [0, 1]; ties share their mean rank (a constant scores 0.5)."""
+    """Rank of each value among all, scaled to [0, 1]; ties share their mean rank (a constant scores 0.5).
+
+    ``values`` is float32 without NaN, fewer than 2**30 of them.
+    """
     n = values.size
     if n < 2:
         return np.full(n, 0.5)
-    order = np.argsort(values)  # ties get their mean rank below, so the sort need not be stable
-    ordered = values[order]
+    # An argsort by one sort of 64-bit keys, the value's order-preserving bits above its index:
+    # numpy sorts float64 with SIMD, about five times as fast as it argsorts float32 (and 1.3
+    # times as fast as it sorts int64).
+    # * adding 0 turns -0.0 into 0.0, so that equal values have equal bits;
+    # * flipping all but the sign bit of a negative float32 makes its bits, read as int32, sort
+    #   in float order; adding 2**31 makes them 0 .. 2**32 - 1;
+    # * shifted above a 30-bit index, the keys stay below 2**62, and non-negative int64 below
+    #   the NaN patterns sort like the float64 with the same bits.
+    bits = (values + np.float32(0.0)).view(np.int32)
+    keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
+    keys += 2**31
+    keys <<= 30
+    keys |= np.arange(n, dtype=np.int64)
+    keys.view(np.float64).sort()
+    order = (keys & (2**30 - 1)).astype(np.intp)
+    keys >>= 30
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
-    np.not_equal(ordered[1:], ordered[:-1], out=starts_group[1:])
+    np.not_equal(keys[1:], keys[:-1], out=starts_group[1:])
     starts = np.flatnonzero(starts_group)
     ends = np.append(starts[1:], n)
     ranks = np.empty(n)
@@ -194,19 +215,31 @@ def _ranks(values: np.ndarray) -> np.ndarray:
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
                  cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
     """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
-    distance = d[usable] + np.float32(config.depth_offset)
+    # Ranked in float32 (the SFS output's precision), which the fast ranking needs.
+    distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
     if cos_alpha is not None:
         distance /= cos_alpha[usable]
     rank = _ranks(distance)
     if brightness is not None:
-        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(-brightness[usable])
+        darkness = -brightness[usable].astype(np.float32, copy=False)
+        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
+    # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
     score[blank] = 1.0
     # Normalized convolution over the field, so the field stop's black does not read as near.
     weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA)
-    smoothed = cv2.GaussianBlur(np.where(field, score, 0.0).astype(np.float32), (0, 0), _SCORE_SIGMA)
+    smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
     return smoothed / np.maximum(weight, np.float32(1e-3))
+
+
+def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th sample of each ``stride``-th row, as a contiguous copy.
+
+    Operations on the strided view cost several times more than on the copy, and each
+    grid array is read a few times.
+    """
+    return np.ascontiguousarray(array[::stride, ::stride])
 
 
 def _invalid(slope: float, slope_x: float, bend: int, support: float) -> LumenFeatures:
@@ -264,35 +297,40 @@ def lumen_features(
 
     h, w = depth.shape
     stride = max(1, math.ceil(w / _GRID_WIDTH))
-    grid = (slice(None, None, stride), slice(None, None, stride))
-    d = depth[grid]
-    field = np.ones(d.shape, dtype=bool) if field_mask is None else field_mask[grid]
-    usable = valid_mask[grid] & field & np.isfinite(d)
+    d, valid = _on_grid(depth, stride), _on_grid(valid_mask, stride)
+    field = np.ones(d.shape, dtype=bool) if field_mask is None else _on_grid(field_mask, stride)
+    brightness = None if brightness is None else _on_grid(brightness, stride)
+    usable = valid & field & np.isfinite(d)
     if brightness is not None:
-        usable &= brightness[grid] < config.saturation_level
-    blank = field & ~valid_mask[grid]
+        usable &= brightness < config.saturation_level
+    blank = field & ~valid
     n_field = int(np.count_nonzero(field))
     support = float(np.count_nonzero(usable)) / n_field if n_field else 0.0
     if support < config.min_support:
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else ray_cosine[grid],
-                         brightness=None if brightness is None else brightness[grid])
+                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
     candidates = usable | blank
     n_deep = max(1, math.ceil(config.deep_fraction * np.count_nonzero(candidates)))
     ranked = score[candidates]
     threshold = np.partition(ranked, ranked.size - n_deep)[ranked.size - n_deep]
     deep = candidates & (score >= threshold)
 
-    rows, cols = np.nonzero(deep)
+    # Flat indices of the deep samples: np.nonzero of a 2-D mask costs ten times as much.
+    deep_index = np.flatnonzero(deep)
+    rows, cols = np.divmod(deep_index, deep.shape[1])
     # Grid index -> full-resolution pixel -> normalized coordinate about the image centre.
     lumen_x = float(((cols * stride - (w - 1) / 2.0) / (w / 2.0)).mean())
     lumen_y = float(((rows * stride - (h - 1) / 2.0) / (h / 2.0)).mean())
 
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(deep.astype(np.uint8), connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    rows, cols = np.nonzero(labels == 1 + int(np.argmax(areas)))
+    # Areas by counting the deep samples' labels: OpenCV's connectedComponentsWithStats takes
+    # five times as long as the labelling alone.
+    n_labels, labels = cv2.connectedComponents(deep.astype(np.uint8), connectivity=8)
+    deep_labels = labels.ravel()[deep_index]
+    areas = np.bincount(deep_labels, minlength=n_labels)[1:]
+    largest = deep_labels == 1 + int(np.argmax(areas))
+    rows, cols = rows[largest], cols[largest]
     dominance = float(areas.max()) / float(areas.sum())
     # Compactness in pixels, where a round lumen is round (normalized coordinates are not isotropic).
     distinctness = dominance * _compactness(cols * float(stride), rows * float(stride), float(stride**2))

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import rankdata
 
 from nav.config import NavConfig
 from nav.errors import NavInputError
-from nav.features import lumen_features
+from nav.features import _compactness, _ranks, lumen_features
 from sfs.views import side_view
 
 H, W = 120, 160
@@ -224,3 +225,29 @@ def test_ray_distance_leans_toward_the_periphery():
     corners = lumen_features(wall, _all_valid(wall), config=CONFIG, ray_cosine=cos_alpha)
     assert abs(corners.lumen_x) < 0.05 and abs(corners.lumen_y) < 0.05
     assert corners.distinctness < 0.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ranks_are_the_mean_ranks_of_the_values(seed):
+    # The key-sort ranking against scipy's tie-averaged ranks, on float32 values of both
+    # signs, a zero of each sign (equal values), many ties, infinities and extreme magnitudes.
+    rng = np.random.default_rng(seed)
+    values = np.concatenate([
+        rng.normal(0.0, 1.0, 3000), np.round(rng.normal(0.0, 1.0, 3000), 1), [0.0, -0.0, np.inf, -np.inf],
+        rng.choice([-1.0, 1.0], 500) * 10.0 ** rng.uniform(-40, 38, 500),
+    ]).astype(np.float32)
+    rng.shuffle(values)
+    expected = (rankdata(values, method="average") - 1.0) / (values.size - 1)
+    np.testing.assert_allclose(_ranks(values), expected, rtol=0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("aspect", [1.0, 2.0, 4.0, 8.0])
+def test_compactness_is_the_axis_ratio_of_an_ellipse(aspect):
+    # A uniform ellipse sampled on the pixel grid: compactness = min(1, 2 * minor / major) within 3 %.
+    minor = 12.0
+    y, x = np.mgrid[-100:101, -100:101].astype(np.float64)
+    inside = (x / (minor * aspect)) ** 2 + (y / minor) ** 2 <= 1.0
+    # Rotated by 30 deg: the covariance has an off-diagonal term.
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    xs, ys = c * x[inside] - s * y[inside], s * x[inside] + c * y[inside]
+    assert _compactness(xs, ys, 1.0) == pytest.approx(min(1.0, 2.0 / aspect), rel=0.03)

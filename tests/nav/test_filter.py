@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from filterpy.common import Q_continuous_white_noise
 
 from nav.config import NavConfig
 from nav.errors import NavInputError, NavTimestampError
@@ -231,3 +232,21 @@ def test_rejects_nan_measurement():
 def test_rejects_confidence_out_of_range():
     with pytest.raises(NavInputError, match="confidence"):
         SteeringFilter(NavConfig()).step(np.zeros(2), confidence=1.5, timestamp_ns=0)
+
+
+def test_prediction_adds_the_exact_white_acceleration_noise():
+    # P after coasting steps of changing dt equals F P F^T + Q with filterpy's Q_continuous_white_noise
+    # for each dt (the filter writes F and Q in place; no dt may leak into the next step).
+    config = NavConfig()
+    filt = SteeringFilter(config)
+    filt.step(np.array([0.1, -0.2]), confidence=1.0, timestamp_ns=0)
+    expected = filt.covariance
+    now_ns = 0
+    for dt_ns in (FRAME_NS, 3 * FRAME_NS, FRAME_NS // 2):
+        now_ns += dt_ns
+        filt.step(None, confidence=0.0, timestamp_ns=now_ns)
+        dt = dt_ns * 1e-9
+        F = np.kron(np.eye(2), np.array([[1.0, dt], [0.0, 1.0]]))
+        Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=config.process_noise, block_size=2)
+        expected = F @ expected @ F.T + Q
+        np.testing.assert_allclose(filt.covariance, expected, rtol=1e-12, atol=0.0)
