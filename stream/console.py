@@ -32,7 +32,8 @@ def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outp
     Parameters
     ----------
     stats : dict
-        The ``--stats-json`` report (:meth:`stream.stats.RunStats.to_json_dict`).
+        The ``--stats-json`` report (:meth:`stream.stats.RunStats.to_json_dict`); each of its
+        ``"sinks"`` gets a line with the same counts.
     stop_reason : str
         Why the run stopped (:attr:`stream.pipeline.RunResult.stop_reason`).
     source : str
@@ -52,6 +53,11 @@ def format_summary(stats: dict[str, Any], *, stop_reason: str, source: str, outp
     ]
     for name, stage in stats["stages_ms"].items():
         lines.append(f"  stage {name:<5} p50 {_ms(stage['p50'])}  p95 {_ms(stage['p95'])}  max {_ms(stage['max'])}")
+    for name, sink in stats["sinks"].items():
+        # The reason of a failure is on its FAILED line, under the output's own name.
+        state = "" if sink["failure"] is None else ", failed"
+        lines.append(f"  sink  {name:<5} {sink['written']} of {sink['given']} written, {sink['dropped']} dropped, "
+                     f"{sink['errors']} errors{state}")
     if outputs:
         lines.append(f"  wrote       {', '.join(outputs)}")
     for output, what in (failed or {}).items():

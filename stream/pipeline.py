@@ -381,5 +381,8 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
                        progress=progress)
         stats.dropped = handoff.dropped
     # Read after the ExitStack closed the sinks: a failure in finalizing counts too.
+    for sink in sink_list:
+        if isinstance(sink, CountingSink):
+            stats.add_sink(sink.name, sink.stats())
     return RunResult(stats=stats.to_json_dict(), stop_reason=reason,
                      sink_failures=_sink_failures(sink_list, frames=stats.frames))

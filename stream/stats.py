@@ -1,4 +1,4 @@
-"""Run statistics: frames, drops, throughput, latency and per-stage time percentiles.
+"""Run statistics: frames, drops, throughput, latency, per-stage time percentiles and each sink's counts.
 
 Memory stays bounded on runs of any length: each series (latency, each stage's time)
 keeps a fixed-size uniform reservoir sample (Vitter's algorithm R) of
@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import random
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from stream.errors import ConfigError
+
+if TYPE_CHECKING:
+    from stream.sinks.writer import WriterStats
 
 #: Values kept per series; percentiles are exact for runs up to this many frames.
 RESERVOIR_SIZE = 4096
@@ -73,7 +76,8 @@ class RunStats:
 
     Times are given in integer nanoseconds and reported in milliseconds.  ``fps`` is
     frames processed divided by the processing wall time: from the start of the first
-    frame's processing to the end of the last one's.
+    frame's processing to the end of the last one's.  Every processed frame is handed to
+    every sink, so ``frames`` is also what each sink was given.
     """
 
     def __init__(self) -> None:
@@ -81,6 +85,7 @@ class RunStats:
         self.dropped = 0
         self._latency = Reservoir()
         self._stages: dict[str, Reservoir] = {}
+        self._sinks: dict[str, WriterStats] = {}
         self._first_start_ns: int | None = None
         self._last_end_ns: int | None = None
 
@@ -104,6 +109,25 @@ class RunStats:
         for name, duration_ns in timings_ns.items():
             self._stages.setdefault(name, Reservoir()).add(duration_ns / 1e6)
 
+    def add_sink(self, name: str, counts: WriterStats) -> None:
+        """Record what happened to the frames a sink was given, once it has closed.
+
+        Parameters
+        ----------
+        name : str
+            The sink's ``name`` (``"mcap"``, ``"rerun"``), its key in the report.
+        counts : WriterStats
+            The sink's ``stats()`` after ``close()``, so that a failure in finalizing counts.
+
+        Raises
+        ------
+        ConfigError
+            When a sink of that name was already recorded: the report has one entry per name.
+        """
+        if name in self._sinks:
+            raise ConfigError(f"sink {name!r} is recorded twice; each sink of a run needs its own name")
+        self._sinks[name] = counts
+
     @property
     def wall_s(self) -> float:
         """Processing wall time so far, in seconds (0 before the first frame)."""
@@ -124,8 +148,14 @@ class RunStats:
         -------
         dict
             ``{"frames", "dropped", "fps", "latency_ms": {"p50", "p95", "p99", "max"},
-            "stages_ms": {stage: {"p50", "p95", "max"}}}``; statistics of an empty series
-            are ``None`` (JSON has no NaN).
+            "stages_ms": {stage: {"p50", "p95", "max"}}, "sinks": {sink: {"given", "written",
+            "dropped", "errors", "failure"}}}``; statistics of an empty series are ``None``
+            (JSON has no NaN).  Top-level ``dropped`` counts frames the source delivered that
+            were never processed; a sink's ``given`` is ``frames``, its ``dropped`` the frames
+            its full queue dropped, ``errors`` the frames lost to errors and ``failure`` why its
+            output stopped for good, or ``None`` (:class:`stream.sinks.writer.WriterStats`).
+            For a file written in chunks, ``written`` may include frames of the chunk a fatal
+            error lost, so ``given - written`` is a lower bound of the frames lost.
         """
         def finite(value: float) -> float | None:
             return value if np.isfinite(value) else None
@@ -142,4 +172,7 @@ class RunStats:
             "latency_ms": {"p50": finite(p50), "p95": finite(p95), "p99": finite(p99),
                            "max": finite(self._latency.max)},
             "stages_ms": stages,
+            "sinks": {name: {"given": self.frames, "written": counts.written, "dropped": counts.dropped_overflow,
+                             "errors": counts.errors, "failure": counts.failure}
+                      for name, counts in self._sinks.items()},
         }

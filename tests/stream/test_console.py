@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 
 from stream.console import Console, format_summary
+from stream.sinks.writer import WriterStats
 from stream.stats import RunStats
 
 
@@ -58,3 +59,19 @@ def test_summary_states_the_figures() -> None:
     assert "1000.0 fps, 0 dropped" in text  # 10 frames in 10 ms
     assert "p50 2.0 ms" in text and "stage sfs" in text and "run.mcap" in text
     assert len(text.splitlines()) <= 24  # one screen
+
+
+def test_summary_gives_each_sink_the_counts_of_the_report() -> None:
+    stats = stats_after(10)
+    stats.add_sink("mcap", WriterStats(written=10))
+    stats.add_sink("rerun", WriterStats(written=4, dropped_overflow=1, errors=5, failure="write failed at frame 5"))
+    report = stats.to_json_dict()
+    text = format_summary(report, stop_reason="end", source="clip.avi", outputs=["run.mcap"],
+                          failed={"run.rrd": "write failed at frame 5; at least 6 of 10 frames lost"})
+    lines = text.splitlines()
+    for name, sink in report["sinks"].items():
+        (line,) = [line for line in lines if line.startswith(f"  sink  {name} ")]
+        counts = f"{sink['written']} of {sink['given']} written, {sink['dropped']} dropped, {sink['errors']} errors"
+        assert counts in line
+        assert line.endswith(", failed") == (sink["failure"] is not None)
+    assert "  FAILED      run.rrd: write failed at frame 5; at least 6 of 10 frames lost" in lines

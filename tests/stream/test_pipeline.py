@@ -154,6 +154,9 @@ def test_a_lost_output_gives_exit_1_naming_the_sink_and_its_lost_frames_while_th
     assert (failure.sink, failure.written, failure.given, failure.lost) == ("disk", 4, 10, 6)
     assert failure.reason.startswith("write failed at frame 4:") and "No space left on device" in failure.reason
     assert [f.index for f in whole.frames] == list(range(10))
+    # The report counts the same (the recording sink keeps no counts, so it has no entry).
+    assert result.stats["sinks"] == {"disk": {"given": 10, "written": 4, "dropped": 0, "errors": 6,
+                                              "failure": failure.reason}}
 
 
 def test_a_signal_keeps_its_exit_status_when_an_output_was_lost() -> None:
@@ -200,7 +203,7 @@ def test_stats_report_is_complete_and_consistent() -> None:
     stages = [Stage("slow", delay_s=0.01), Stage("fast")]
     result = run_pipeline(config(pace="asap"), source=ListSource(15), stages=stages, sinks=[Sink()])
     stats = result.stats
-    assert set(stats) == {"frames", "dropped", "fps", "latency_ms", "stages_ms"}
+    assert set(stats) == {"frames", "dropped", "fps", "latency_ms", "stages_ms", "sinks"}
     assert set(stats["latency_ms"]) == {"p50", "p95", "p99", "max"}
     assert set(stats["stages_ms"]) == {"slow", "fast"}
     assert stats["frames"] == 15 and stats["dropped"] == 0

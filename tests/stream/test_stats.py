@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from stream.errors import ConfigError
+from stream.sinks.writer import WriterStats
 from stream.stats import RESERVOIR_SIZE, Reservoir, RunStats
 
 
@@ -44,9 +45,28 @@ def test_empty_run_reports_none_not_nan() -> None:
     report = RunStats().to_json_dict()
     assert report["frames"] == 0 and report["fps"] == 0.0
     assert report["latency_ms"] == {"p50": None, "p95": None, "p99": None, "max": None}
-    assert report["stages_ms"] == {}
+    assert report["stages_ms"] == {} and report["sinks"] == {}
 
 
 def test_reservoir_size_must_be_positive() -> None:
     with pytest.raises(ConfigError, match="got 0"):
         Reservoir(0)
+
+
+def test_sinks_report_their_counts_against_the_frames_they_were_given() -> None:
+    stats = RunStats()
+    for k in range(12):
+        stats.add_frame(start_ns=k, end_ns=k + 1, latency_ns=1, timings_ns={})
+    stats.add_sink("mcap", WriterStats(written=12))
+    stats.add_sink("rerun", WriterStats(written=5, dropped_overflow=3, errors=4, failure="viewer lost"))
+    assert stats.to_json_dict()["sinks"] == {
+        "mcap": {"given": 12, "written": 12, "dropped": 0, "errors": 0, "failure": None},
+        "rerun": {"given": 12, "written": 5, "dropped": 3, "errors": 4, "failure": "viewer lost"},
+    }
+
+
+def test_a_sink_name_recorded_twice_is_rejected() -> None:
+    stats = RunStats()
+    stats.add_sink("mcap", WriterStats())
+    with pytest.raises(ConfigError, match="'mcap' is recorded twice"):
+        stats.add_sink("mcap", WriterStats())
