@@ -54,6 +54,7 @@ carries the previous view's geometry and three relaxed steps cannot undo it.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import cv2
@@ -80,52 +81,98 @@ def falloff_log_depth(brightness: np.ndarray, *, fx: float, fy: float, cx: float
     g : ndarray, shape (H, W), float32
         ``-(1/2) ln(E / beam) - (3/2) ln |m|``: log z-depth of a wall facing the camera.
     a, b : ndarray, shape (1, W) and (H, 1), float32
-        Normalized ray coordinates ``(x - cx) / fx`` and ``(y - cy) / fy``.
+        Normalized ray coordinates ``(x - cx) / fx`` and ``(y - cy) / fy`` (read-only,
+        shared by every call with the same grid).
     """
     height, width = brightness.shape
-    a = ((np.arange(width, dtype=np.float32) - np.float32(cx)) / np.float32(fx))[None, :]
-    b = ((np.arange(height, dtype=np.float32) - np.float32(cy)) / np.float32(fy))[:, None]
-    ray_norm_sq = 1.0 + a * a + b * b
-    radiance = np.maximum(brightness.astype(np.float32, copy=False), np.float32(min_brightness))
-    g = np.float32(-0.5) * np.log(radiance) - np.float32(0.75) * np.log(ray_norm_sq)
-    if beam_sigma_deg is not None:
-        # Dividing E by the beam profile: + (1/2) ln beam = -(1/4) (alpha / sigma)^2.
-        alpha = np.arccos(1.0 / np.sqrt(ray_norm_sq))
-        g += np.float32(-0.25) * (alpha / np.float32(np.radians(beam_sigma_deg))) ** 2
+    a, b, ray_term, beam_term = _ray_grid(height, width, float(fx), float(fy), float(cx), float(cy),
+                                          None if beam_sigma_deg is None else float(beam_sigma_deg))
+    g = np.maximum(brightness.astype(np.float32, copy=False), np.float32(min_brightness))
+    # cv2.log is ~3.5x faster than np.log on float32 here; they differ by ~1 ulp (2e-7).
+    cv2.log(g, g)
+    g *= np.float32(-0.5)
+    g -= ray_term
+    if beam_term is not None:
+        g += beam_term
     return g, a, b
 
 
-def _difference_weights(valid: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """Weights of the forward and backward differences along ``axis`` between valid neighbours.
+@lru_cache(maxsize=8)
+def _ray_grid(height: int, width: int, fx: float, fy: float, cx: float,
+              cy: float, beam_sigma_deg: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Per-grid terms of eq. (3), cached (read-only): ``a``, ``b``, ``(3/2) ln |m|`` and ``(1/2) ln beam``.
 
+    A stream keeps one image size and intrinsics, so the logarithms and the arccos are
+    taken once, not per frame.
+    """
+    a = ((np.arange(width, dtype=np.float32) - np.float32(cx)) / np.float32(fx))[None, :]
+    b = ((np.arange(height, dtype=np.float32) - np.float32(cy)) / np.float32(fy))[:, None]
+    ray_norm_sq = 1.0 + a * a + b * b
+    ray_term = np.float32(0.75) * np.log(ray_norm_sq)
+    beam_term = None
+    if beam_sigma_deg is not None:
+        # Dividing E by the beam profile: + (1/2) ln beam = -(1/4) (alpha / sigma)^2.
+        alpha = np.arccos(1.0 / np.sqrt(ray_norm_sq))
+        beam_term = np.float32(-0.25) * (alpha / np.float32(np.radians(beam_sigma_deg))) ** 2
+    for term in (a, b, ray_term, beam_term):
+        if term is not None:
+            term.flags.writeable = False
+    return a, b, ray_term, beam_term
+
+
+def _difference_weights(valid: np.ndarray, offset: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which differences between flat pixels ``k`` and ``k + offset`` join two valid ones, and the weights.
+
+    ``offset`` 1 differences along a row, ``offset`` W (the image width) along a column.
     Central differences where both neighbours are valid, one-sided where one is, zero where
     neither is: the field stop and blank pixels never enter a gradient.
+
+    Parameters
+    ----------
+    valid : ndarray, shape (H, W), bool
+
+    Returns
+    -------
+    pair : ndarray, shape (H * W - offset,), float32
+        1 where the difference between flat pixels ``k`` and ``k + offset`` joins two valid
+        pixels of the same row (``offset`` 1) or column, else 0.
+    weight : ndarray, shape (H * W,), float32
+        ``scale`` over the number of valid differences at the pixel (1 or 2; ``scale``
+        where there is none, whose sum of differences is 0 anyway).  ``scale / count`` is
+        exact, so ``weight * (forward + backward)`` rounds as ``scale * (sum / count)``.
     """
-    has_forward = np.zeros(valid.shape, dtype=bool)
-    has_backward = np.zeros(valid.shape, dtype=bool)
-    if axis == 1:
-        has_forward[:, :-1] = valid[:, 1:] & valid[:, :-1]
-        has_backward[:, 1:] = has_forward[:, :-1]
-    else:
-        has_forward[:-1] = valid[1:] & valid[:-1]
-        has_backward[1:] = has_forward[:-1]
-    count = np.maximum(has_forward.astype(np.float32) + has_backward, 1.0)
-    return has_forward / count, has_backward / count
+    flat = valid.ravel()
+    size = flat.size
+    # joins[offset + k]: the difference from k to k + offset is valid; zero-padded both ends,
+    # so joins[offset:] is each pixel's forward difference and joins[:size] its backward one.
+    joins = np.zeros(size + offset, bool)
+    np.logical_and(flat[offset:], flat[:-offset], out=joins[offset:size])
+    if offset == 1:
+        # The last pixel of a row and the first of the next are not neighbours.
+        joins[valid.shape[1]::valid.shape[1]] = False
+    # scale - scale / 2 where both differences are valid (exact), else scale.
+    weight = np.logical_and(joins[offset:], joins[:size]).astype(np.float32)
+    weight *= np.float32(-0.5 * scale)
+    weight += np.float32(scale)
+    return joins[offset:size].astype(np.float32), weight
 
 
-def _gradient(u: np.ndarray, weights: tuple[np.ndarray, np.ndarray], axis: int, scale: float) -> np.ndarray:
-    """Weighted difference of ``u`` along ``axis`` times ``scale`` (pixels -> normalized coordinates)."""
-    forward_weight, backward_weight = weights
-    step = np.diff(u, axis=axis)
-    forward = np.zeros_like(u)
-    backward = np.zeros_like(u)
-    if axis == 1:
-        forward[:, :-1] = step
-        backward[:, 1:] = step
-    else:
-        forward[:-1] = step
-        backward[1:] = step
-    return np.float32(scale) * (forward_weight * forward + backward_weight * backward)
+def _gradient(u: np.ndarray, pair: np.ndarray, weight: np.ndarray, offset: int, out: np.ndarray,
+              step: np.ndarray) -> np.ndarray:
+    """Weighted difference of flat ``u`` between pixels ``offset`` apart, into flat ``out``.
+
+    ``out = weight * (forward + backward)``, the differences counted only between valid
+    pixels (``pair``, see :func:`_difference_weights`).  ``step`` is a scratch buffer of
+    ``u.size + offset`` values whose first and last ``offset`` are zero.  Flat 1-D
+    slices keep every pass contiguous.
+    """
+    size = u.size
+    inner = step[offset:size]
+    np.subtract(u[offset:], u[:-offset], out=inner)
+    inner *= pair
+    np.add(step[offset:], step[:size], out=out)
+    out *= weight
+    return out
 
 
 def check_inputs(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: float, fy: float,
@@ -188,7 +235,7 @@ def apply_correction(g: np.ndarray, correction: np.ndarray, known: np.ndarray) -
     bilinear upsampling does not blend a zero correction into the edge of the valid region.
     """
     if not known.any():
-        return np.exp(g)
+        return cv2.exp(g)
     if not known.all():
         _, labels = cv2.distanceTransformWithLabels((~known).view(np.uint8), cv2.DIST_L2, 3,
                                                     labelType=cv2.DIST_LABEL_PIXEL)
@@ -197,7 +244,9 @@ def apply_correction(g: np.ndarray, correction: np.ndarray, known: np.ndarray) -
         correction = by_label[labels]
     if correction.shape != g.shape:
         correction = cv2.resize(correction, (g.shape[1], g.shape[0]), interpolation=cv2.INTER_LINEAR)
-    return np.exp(g + correction)
+    log_depth = g + correction
+    # cv2.exp is ~4.5x faster than np.exp on float32 here; they differ by <= 2e-7 relative.
+    return cv2.exp(log_depth, log_depth)
 
 
 def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: float, fy: float, cx: float, cy: float,
@@ -254,12 +303,20 @@ def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: floa
     if not (isinstance(correction_width, int) and correction_width >= 16):
         raise SFSConfigError(f"correction_width must be an integer >= 16, got {correction_width!r}")
 
-    g, _, _ = falloff_log_depth(brightness, fx=fx, fy=fy, cx=cx, cy=cy, beam_sigma_deg=beam_sigma_deg,
+    g, a, b = falloff_log_depth(brightness, fx=fx, fy=fy, cx=cx, cy=cy, beam_sigma_deg=beam_sigma_deg,
                                 min_brightness=min_brightness)
     if iterations == 0:
+        # np.exp, not cv2.exp: the falloff cue stays bit-identical to that of
+        # sfs.nearlight_solver.depth_near_light_converged(iterations=0).
         return np.exp(g)
     small, valid_small, (sfx, sfy, scx, scy) = coarse_grid(brightness, np.asarray(valid_mask, dtype=bool),
                                                            correction_width, fx=fx, fy=fy, cx=cx, cy=cy)
+    if small is brightness:
+        # An image no wider than correction_width is its own coarse grid: g serves both, and
+        # with no upsampling the correction needs no extension past the valid pixels (their
+        # own correction is finite, and what the model returns there is meaningless anyway).
+        log_depth = g + _correction(g, valid_small, a, b, sfx, sfy, iterations, relaxation, smoothing_px)
+        return cv2.exp(log_depth, log_depth)
     g_small, a, b = falloff_log_depth(small, fx=sfx, fy=sfy, cx=scx, cy=scy, beam_sigma_deg=beam_sigma_deg,
                                       min_brightness=min_brightness)
     correction = _correction(g_small, valid_small, a, b, sfx, sfy, iterations, relaxation, smoothing_px)
@@ -268,24 +325,67 @@ def depth_near_light(brightness: np.ndarray, valid_mask: np.ndarray, *, fx: floa
 
 def _correction(g: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray, fx: float, fy: float,
                 iterations: int, relaxation: float, smoothing_px: float) -> np.ndarray:
-    """The relaxed fixed-point iteration of eq. (3) for ``c = u - g`` from ``c = 0``, float32 (H, W)."""
+    """The relaxed fixed-point iteration of eq. (3) for ``c = u - g`` from ``c = 0``, float32 (H, W).
+
+    Every per-pixel array is a buffer allocated once per frame and written in place: at a
+    320x240 working size an iteration is ~20 passes over 77k pixels, and fresh temporaries
+    (with their page faults) cost more than the arithmetic.
+
+    Only the bounding box of the valid pixels, widened by the blur's reach, is iterated
+    (the scope's round field stop leaves about a quarter of a 4:3 frame outside it): the
+    valid pixels' values are the same as on the whole grid, since their blur windows stay
+    inside the box and their differences involve valid pixels only.  Outside the box the
+    correction is 0.
+    """
+    full_correction = np.zeros_like(g)
+    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if rows.size == 0:
+        return full_correction
+    # OpenCV's own kernel size for a float32 Gaussian of this sigma, made explicit so the box
+    # is widened by exactly its reach.
+    ksize = (round(8.0 * smoothing_px + 1.0) | 1) if smoothing_px > 0.0 else 1
+    reach = ksize // 2
+    box = (slice(max(rows[0] - reach, 0), rows[-1] + 1 + reach), slice(max(cols[0] - reach, 0), cols[-1] + 1 + reach))
+    g, valid, a, b = np.ascontiguousarray(g[box]), np.ascontiguousarray(valid[box]), a[:, box[1]], b[box[0]]
     weight = np.float32(relaxation)
-    weights_x, weights_y = _difference_weights(valid, 1), _difference_weights(valid, 0)
+    keep = np.float32(1.0) - weight
+    height, width = g.shape
+    pair_x, weight_x = _difference_weights(valid, 1, fx)
+    pair_y, weight_y = _difference_weights(valid, width, fy)
+    step_x = np.zeros(height * width + 1, np.float32)
+    step_y = np.zeros(height * width + width, np.float32)
     valid_weight = valid.astype(np.float32)
     if smoothing_px > 0.0:
-        blurred_weight = np.maximum(cv2.GaussianBlur(valid_weight, (0, 0), smoothing_px), np.float32(1e-6))
+        blurred_weight = np.maximum(cv2.GaussianBlur(valid_weight, (ksize, ksize), smoothing_px), np.float32(1e-6))
     correction = np.zeros_like(g)
+    log_depth, p, q, shading, scratch = (np.empty_like(g) for _ in range(5))
     for _ in range(iterations):
-        log_depth = g + correction
+        np.add(g, correction, out=log_depth)
         if smoothing_px > 0.0:
             # Normalized convolution: blank and field-stop pixels do not leak into the blur.
-            log_depth = cv2.GaussianBlur(log_depth * valid_weight, (0, 0), smoothing_px) / blurred_weight
-        p, q = _gradient(log_depth, weights_x, 1, fx), _gradient(log_depth, weights_y, 0, fy)
-        shading = 1.0 + a * p + b * q
-        # Eq. (3): -(1/2) ln W = -(1/4) ln W^2.
-        new = np.float32(-0.25) * np.log(p * p + q * q + shading * shading)
-        correction = (1.0 - weight) * correction + weight * new
-    return correction.astype(np.float32)
+            log_depth *= valid_weight
+            cv2.GaussianBlur(log_depth, (ksize, ksize), smoothing_px, dst=log_depth)
+            log_depth /= blurred_weight
+        _gradient(log_depth.ravel(), pair_x, weight_x, 1, p.ravel(), step_x)
+        _gradient(log_depth.ravel(), pair_y, weight_y, width, q.ravel(), step_y)
+        # shading = 1 + a p + b q and W^2 = p^2 + q^2 + shading^2, in that order of rounding.
+        np.multiply(a, p, out=shading)
+        shading += np.float32(1.0)
+        np.multiply(b, q, out=scratch)
+        shading += scratch
+        shading *= shading
+        p *= p
+        q *= q
+        p += q
+        p += shading
+        # Eq. (3): -(1/2) ln W = -(1/4) ln W^2 (cv2.log: see falloff_log_depth).
+        cv2.log(p, p)
+        p *= np.float32(-0.25)
+        correction *= keep
+        p *= weight
+        correction += p
+    full_correction[box] = correction
+    return full_correction
 
 
 def model_near_light(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:

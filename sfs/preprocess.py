@@ -198,7 +198,9 @@ def to_gray(image: np.ndarray) -> np.ndarray:
         # cvtColor keeps the dtype; float64 is not supported by it, float32 is.
         source = image.astype(np.float32) if image.dtype == np.float64 else image
         image = cv2.cvtColor(source, code)
-    return (image.astype(np.float32) * np.float32(scale)).astype(np.float32, copy=False)
+    gray = image.astype(np.float32)  # always a copy, scaled in place
+    gray *= np.float32(scale)
+    return gray
 
 
 def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
@@ -272,9 +274,10 @@ def _crop_sides(border_dark: np.ndarray) -> tuple[int, int, int, int] | None:
     line is the outside of a circle, or a lumen filling the circle's chord there, and
     does not crop.  None when the image is dark throughout.
     """
-    # count / length is the mean, exactly, without converting the mask to float64.
-    lit_rows = np.flatnonzero(np.count_nonzero(border_dark, axis=1) / border_dark.shape[1] < _STOP_LINE)
-    lit_cols = np.flatnonzero(np.count_nonzero(border_dark, axis=0) / border_dark.shape[0] < _STOP_LINE)
+    # count / length is the mean, exactly, without converting the mask to float64; an int32
+    # sum of booleans counts about twice as fast as count_nonzero along an axis.
+    lit_rows = np.flatnonzero(border_dark.sum(axis=1, dtype=np.int32) / border_dark.shape[1] < _STOP_LINE)
+    lit_cols = np.flatnonzero(border_dark.sum(axis=0, dtype=np.int32) / border_dark.shape[0] < _STOP_LINE)
     if lit_rows.size == 0 or lit_cols.size == 0:
         return None
     height, width = border_dark.shape
@@ -314,14 +317,17 @@ def _step_edge(gray: np.ndarray, dark: np.ndarray, crop: tuple[int, int, int, in
     half = _STEP_REACH // 2
     points = np.flatnonzero(edge)
     rows, cols = np.divmod(points, gray.shape[1])
-    window = (_STEP_REACH, _STEP_REACH)
-    near = np.lib.stride_tricks.sliding_window_view(
-        cv2.copyMakeBorder(gray, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0), window)[rows, cols]
-    near_dark = np.lib.stride_tricks.sliding_window_view(
-        cv2.copyMakeBorder(dark.view(np.uint8), half, half, half, half, cv2.BORDER_CONSTANT, value=0),
-        window)[rows, cols].view(bool)
-    is_step = ((near.max(axis=(1, 2)) >= _STEP_LIT * threshold)
-               & (np.where(near_dark, near, np.float32(0.0)).max(axis=(1, 2)) <= _STEP_DARK * threshold))
+    padded_width = gray.shape[1] + 2 * half
+    # Flat indices of each point's window in the padded images (its top-left corner is the
+    # point itself, shifted by the padding): one gather, ~5x faster than fancy indexing a
+    # sliding-window view.
+    reach = np.arange(_STEP_REACH)
+    windows = (rows * padded_width + cols)[:, None] + (reach[:, None] * padded_width + reach).ravel()
+    near = cv2.copyMakeBorder(gray, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0).ravel()[windows]
+    near_dark = cv2.copyMakeBorder(dark.view(np.uint8), half, half, half, half, cv2.BORDER_CONSTANT,
+                                   value=0).ravel()[windows].view(bool)
+    is_step = ((near.max(axis=1) >= _STEP_LIT * threshold)
+               & (np.where(near_dark, near, np.float32(0.0)).max(axis=1) <= _STEP_DARK * threshold))
     step = np.zeros_like(edge)
     step.ravel()[points[is_step]] = True
     return edge, step
@@ -415,14 +421,27 @@ def _circumcircles(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _kasa_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
-    """Least-squares circle ``(cx, cy, radius)`` through points, or None if degenerate."""
-    design = np.column_stack([x, y, np.ones_like(x)])
-    solution, *_ = np.linalg.lstsq(design, x * x + y * y, rcond=None)
-    cx, cy = solution[0] / 2.0, solution[1] / 2.0
-    radius_sq = solution[2] + cx * cx + cy * cy
+    """Least-squares (Kasa) circle ``(cx, cy, radius)`` through points, or None if degenerate.
+
+    Fits ``u^2 + v^2 = A u + B v + C`` in coordinates ``u, v`` centred on the points' mean,
+    where the normal equations split into ``C = mean(u^2 + v^2)`` and a 2x2 system: the
+    least-squares circle of ``np.linalg.lstsq`` on the raw coordinates (to within 1e-8 px) at a
+    fraction of its cost, and better conditioned.  Collinear points have no circle.
+    """
+    mean_x, mean_y = x.mean(), y.mean()
+    u, v = x - mean_x, y - mean_y
+    z = u * u + v * v
+    suu, suv, svv = u @ u, u @ v, v @ v
+    det = suu * svv - suv * suv
+    if not det > 1e-12 * suu * svv:
+        return None
+    suz, svz = u @ z, v @ z
+    half_a = 0.5 * (svv * suz - suv * svz) / det
+    half_b = 0.5 * (suu * svz - suv * suz) / det
+    radius_sq = z.mean() + half_a * half_a + half_b * half_b
     if not np.isfinite(radius_sq) or radius_sq <= 0.0:
         return None
-    return float(cx), float(cy), float(np.sqrt(radius_sq))
+    return float(mean_x + half_a), float(mean_y + half_b), float(np.sqrt(radius_sq))
 
 
 def _nearest_fill(values: np.ndarray, sites: np.ndarray, targets: np.ndarray, *, pad: int) -> np.ndarray:
@@ -477,7 +496,8 @@ def _window_mad(image: np.ndarray, median: np.ndarray, window: int) -> np.ndarra
     """
     step = window
     half = window // 2
-    padded = np.pad(image, half, mode="edge")
+    # Replicated border, as np.pad(mode="edge") but ~10x faster.
+    padded = cv2.copyMakeBorder(image, half, half, half, half, cv2.BORDER_REPLICATE)
     windows = np.lib.stride_tricks.sliding_window_view(padded, (window, window))[::step, ::step]
     centre_median = median[::step, ::step].astype(np.int16)
     deviation = np.abs(windows.astype(np.int16) - centre_median[:, :, None, None]).reshape(

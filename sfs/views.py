@@ -8,13 +8,18 @@
 * The **top view** is the contour map itself: each pixel's depth level.  The paper
   reads the oral cross-section and the endoscope's position on it from it.
 
-Both are NaN-safe (pixels without estimate are NaN in the depth) and vectorized.
+Both are NaN-safe (pixels without estimate are NaN in the depth) and vectorized.  A
+depth computed at a working size and upsampled to the input size gets the side view of
+the working-size depth, its profiles upsampled the same way (:func:`resize_side_view`):
+sorting every row and column of the upsampled depth costs ~4x more for the same profiles
+to within interpolation (measured: see tests/sfs/test_views.py).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from sfs.errors import ImageFormatError
@@ -117,6 +122,37 @@ def side_view(depth: np.ndarray) -> SideView:
                     profile_x=profile_x, lower_x=lower_x, upper_x=upper_x)
 
 
+def resize_side_view(view: SideView, *, height: int, width: int) -> SideView:
+    """The side view of a depth map linearly resized to ``height`` x ``width``, from the view of the original.
+
+    Each profile is resized as :func:`cv2.resize` with ``INTER_LINEAR`` resizes the depth
+    along that axis (pixel centres aligned, NaN spreading to the interpolated values that
+    touch it), so row ``Y`` of the result blends the rows of the original that row ``Y``
+    of the resized depth blends.  The median of a blend of two rows is not exactly the
+    blend of their medians: the profiles agree with those of the resized depth to within
+    the depth's variation between neighbouring rows.
+
+    Parameters
+    ----------
+    view : SideView
+        Of the original depth, shape (h, w).
+    height, width : int
+        Size of the resized depth.
+
+    Returns
+    -------
+    SideView
+        Profiles of shape (height,) and (width,), float32.
+    """
+    def along(profile: np.ndarray, length: int) -> np.ndarray:
+        column = np.ascontiguousarray(profile, dtype=np.float32).reshape(-1, 1)
+        return cv2.resize(column, (1, length), interpolation=cv2.INTER_LINEAR).ravel()
+
+    return SideView(profile_y=along(view.profile_y, height), lower_y=along(view.lower_y, height),
+                    upper_y=along(view.upper_y, height), profile_x=along(view.profile_x, width),
+                    lower_x=along(view.lower_x, width), upper_x=along(view.upper_x, width))
+
+
 def top_view(depth: np.ndarray, *, n_levels: int) -> TopView:
     """Top view: quantize a depth normalized to [0, 1] into ``n_levels`` contour levels.
 
@@ -135,10 +171,13 @@ def top_view(depth: np.ndarray, *, n_levels: int) -> TopView:
     _check_depth(depth)
     if not isinstance(n_levels, int) or n_levels < 2:
         raise ImageFormatError(f"n_levels must be an integer >= 2, got {n_levels!r}")
-    invalid = np.isnan(depth)
-    scaled = np.clip(depth * np.float32(n_levels), 0, n_levels - 1)
-    with np.errstate(invalid="ignore"):
-        # NaN casts to an arbitrary integer; those pixels are overwritten just below.
-        levels = scaled.astype(np.int16)
-    levels[invalid] = -1
+    scaled = depth * depth.dtype.type(n_levels)
+    np.clip(scaled, 0, n_levels - 1, out=scaled)
+    # No estimate (NaN) becomes level -1 before the cast, in place: two passes fewer than a
+    # boolean mask (cv2.patchNaNs takes float32 only).
+    if scaled.dtype == np.float32:
+        cv2.patchNaNs(scaled, -1.0)
+    else:
+        np.copyto(scaled, -1.0, where=np.isnan(scaled))
+    levels = scaled.astype(np.int16)
     return TopView(levels=levels, n_levels=n_levels)

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from sfs.config import CameraConfig, PreprocessConfig, SFSConfig
-from sfs.depth import DepthEstimator
+from sfs.depth import DepthEstimator, normalize_depth
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.nearlight import apply_correction, coarse_grid, depth_near_light, falloff_log_depth
 from sfs.paper import depth_paper
@@ -198,3 +199,52 @@ def test_bad_parameters_are_rejected(kwargs):
     arguments = {**_GOOD, **kwargs}
     with pytest.raises(SFSConfigError):
         depth_near_light(np.full((24, 32), 0.5, np.float32), np.ones((24, 32), bool), **arguments)
+
+
+def _literal_iteration(brightness: np.ndarray, valid: np.ndarray, *, fx: float, fy: float, cx: float, cy: float,
+                       min_brightness: float, iterations: int = 3, relaxation: float = 0.15,
+                       smoothing_px: float = 1.0) -> np.ndarray:
+    """Eq. (3) and the relaxed iteration written out plainly (float64, np.log, one-sided differences at edges)."""
+    height, width = brightness.shape
+    a = (np.arange(width) - cx)[None, :] / fx
+    b = (np.arange(height) - cy)[:, None] / fy
+    g = -0.5 * np.log(np.maximum(brightness, min_brightness)) - 0.75 * np.log(1.0 + a * a + b * b)
+    weight = valid.astype(np.float64)
+    blurred_weight = np.maximum(cv2.GaussianBlur(weight, (0, 0), smoothing_px), 1e-6)
+
+    def derivative(u: np.ndarray, axis: int) -> np.ndarray:
+        # Mean of the differences to valid neighbours along the axis (0 without any).
+        u, ok = np.moveaxis(u, axis, -1), np.moveaxis(valid, axis, -1)
+        step = np.diff(u, axis=-1) * (ok[..., 1:] & ok[..., :-1])
+        pair = (ok[..., 1:] & ok[..., :-1]).astype(np.float64)
+        total, count = np.zeros_like(u), np.zeros_like(u)
+        total[..., :-1] += step
+        total[..., 1:] += step
+        count[..., :-1] += pair
+        count[..., 1:] += pair
+        return np.moveaxis(total / np.maximum(count, 1.0), -1, axis)
+
+    correction = np.zeros_like(g)
+    for _ in range(iterations):
+        u = cv2.GaussianBlur((g + correction) * weight, (0, 0), smoothing_px) / blurred_weight
+        p, q = fx * derivative(u, 1), fy * derivative(u, 0)
+        new = -0.25 * np.log(p * p + q * q + (1 + a * p + b * q) ** 2)
+        correction = (1 - relaxation) * correction + relaxation * new
+    return np.exp(g + correction)
+
+
+@pytest.mark.parametrize("size", [(320, 240), (640, 480)])
+def test_fast_iteration_matches_the_literal_formula(size):
+    # The in-place float32 iteration (cv2.log / cv2.exp, flat differences) against eq. (3)
+    # written out in float64: measured max |difference| of the normalized depth 6e-6 at
+    # 320x240 and 2.2e-5 at 640x480; bound 1e-4, a thousandth of a contour level at 10 levels.
+    camera = EndoscopeCamera(width=size[0], height=size[1])
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=12.0), highlights=6, seed=2)
+    pre = preprocess(rendering.image, PreprocessConfig(), CameraConfig())
+    fx, fy, cx, cy = rendering.intrinsics
+    fast = depth_near_light(pre.brightness, pre.valid_mask, fx=fx, fy=fy, cx=cx, cy=cy, min_brightness=0.02,
+                            correction_width=size[0])
+    literal = _literal_iteration(pre.brightness.astype(np.float64), pre.valid_mask, fx=fx, fy=fy, cx=cx, cy=cy,
+                                 min_brightness=0.02)
+    difference = normalize_depth(fast, pre.valid_mask) - normalize_depth(literal, pre.valid_mask)
+    assert np.nanmax(np.abs(difference)) <= 1e-4

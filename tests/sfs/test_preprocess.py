@@ -8,7 +8,14 @@ import pytest
 
 from sfs.config import CameraConfig, PreprocessConfig
 from sfs.errors import ImageFormatError
-from sfs.preprocess import field_stop_mask, highlight_mask, preprocess, saturated_spot_mask, to_gray
+from sfs.preprocess import (
+    _kasa_circle,
+    field_stop_mask,
+    highlight_mask,
+    preprocess,
+    saturated_spot_mask,
+    to_gray,
+)
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from tests.sfs.scenes import sphere, to_uint8
 
@@ -348,3 +355,27 @@ def test_rejects_float_out_of_range():
 def test_rejects_non_array():
     with pytest.raises(ImageFormatError, match="numpy array"):
         to_gray([[0, 1], [2, 3]])  # type: ignore[arg-type]
+
+
+# --- the field stop's circle fit ------------------------------------------------------------
+
+def test_circle_fit_equals_the_least_squares_solution_on_pixel_arcs():
+    # The centred normal equations against np.linalg.lstsq on the raw coordinates (the
+    # algebraic Kasa fit both solve), on rounded pixel coordinates of arcs from 30 to 360
+    # degrees: measured max difference 2.4e-9 px over 2000 arcs; bound 1e-6 px.
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        count, arc, radius = rng.integers(20, 2000), rng.uniform(0.5, 2 * np.pi), rng.uniform(50.0, 400.0)
+        angle = rng.uniform(0.0, arc, count)
+        x = np.round(rng.uniform(0, 640) + radius * np.cos(angle))
+        y = np.round(rng.uniform(0, 480) + radius * np.sin(angle))
+        solution, *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x * x + y * y, rcond=None)
+        cx, cy = solution[0] / 2.0, solution[1] / 2.0
+        expected = (cx, cy, np.sqrt(solution[2] + cx * cx + cy * cy))
+        np.testing.assert_allclose(_kasa_circle(x, y), expected, rtol=0.0, atol=1e-6)
+
+
+def test_collinear_points_have_no_circle():
+    x = np.arange(30.0)
+    assert _kasa_circle(x, 2.0 * x + 5.0) is None
+

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import warnings
 
+import cv2
 import numpy as np
 import pytest
 
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator
 from sfs.errors import ImageFormatError
-from sfs.views import side_view, top_view
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.views import resize_side_view, side_view, top_view
 
 
 def _depth_with_holes(seed: int = 0) -> np.ndarray:
@@ -123,3 +127,33 @@ def test_rejects_integer_depth():
 def test_rejects_too_few_levels():
     with pytest.raises(ImageFormatError, match="n_levels"):
         top_view(np.zeros((4, 4), np.float32), n_levels=1)
+
+
+def test_resized_side_view_of_a_depth_constant_along_rows_is_exact():
+    # Each row of the resized depth blends two constant rows, so its median, min and max are
+    # that blend: exactly the resized profile (to float32 rounding).
+    depth = np.repeat(np.linspace(0.0, 1.0, 30, dtype=np.float32)[:, None] ** 2, 40, axis=1)
+    depth[:4] = np.nan
+    resized = cv2.resize(depth, (100, 75), interpolation=cv2.INTER_LINEAR)
+    expected, view = side_view(resized), resize_side_view(side_view(depth), height=75, width=100)
+    for name in ("profile_y", "lower_y", "upper_y"):
+        np.testing.assert_allclose(getattr(view, name), getattr(expected, name), atol=1e-6, equal_nan=True)
+    assert view.profile_x.shape == (100,) and view.profile_y.dtype == np.float32
+
+
+@pytest.mark.parametrize("s_mm", [5.0, 12.0, 20.0])
+def test_resized_side_view_follows_the_side_view_of_the_resized_depth(s_mm):
+    # DepthEstimator at half the input size returns the working depth's side view resized.
+    # Measured on these frames, |difference| to the side view of the returned depth: median
+    # over rows <= 0.007, max 0.125 (the envelopes at the field's edge, where the resized
+    # depth loses the working depth's outermost pixels to NaN).  Bounds 0.01 and 0.15.
+    camera = EndoscopeCamera(width=320, height=240)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=s_mm), highlights=6, seed=1)
+    config = SFSConfig(camera=CameraConfig(intrinsics=camera.intrinsics), work_size=(160, 120))
+    result = DepthEstimator(config)(rendering.image)
+    exact = side_view(result.depth)
+    for name in ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x"):
+        resized, expected = getattr(result.side_view, name), getattr(exact, name)
+        assert np.array_equal(np.isnan(resized), np.isnan(expected))
+        difference = np.abs(resized - expected)[~np.isnan(expected)]
+        assert np.median(difference) <= 0.01 and difference.max() <= 0.15
