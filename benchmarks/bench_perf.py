@@ -344,7 +344,7 @@ def bench_work_size_accuracy(pairs: Sequence[tuple[tuple[int, int], tuple[int, i
     for size, work in pairs:
         images, depths = renderings(size)
         scores = {}
-        for label, work_size in (("full", None), (f"work {work[0]}x{work[1]}", work)):
+        for label, work_size in (("full", "full"), (f"work {work[0]}x{work[1]}", work)):
             estimator = DepthEstimator(SFSConfig(work_size=work_size))
             scores[label] = float(np.mean([pearson_affine(estimator(image).depth, truth)
                                            for image, truth in zip(images, depths, strict=True)]))

@@ -162,7 +162,7 @@ def timing(root: Path | None, repeats: int) -> tuple[list[str], dict[str, dict[s
     lines = [f"(d) time per 480x640 frame ({source}), {repeats} repeats after 3 warm-ups:",
              "    wall median [IQR] ms | process CPU median ms (all threads)"]
     figures: dict[str, dict[str, float]] = {}
-    for work_size in (None, (320, 240)):
+    for work_size in ("full", (320, 240)):
         for label, model, integrator in VARIANTS:
             estimator = DepthEstimator(SFSConfig(model=model, integrator=integrator, work_size=work_size,
                                                  camera=CameraConfig(gamma=2.2)))
@@ -177,7 +177,7 @@ def timing(root: Path | None, repeats: int) -> tuple[list[str], dict[str, dict[s
             stats = timing_stats(wall)
             q1, q3 = np.percentile(np.asarray(wall) / 1e6, [25, 75])
             cpu_ms = float(np.median(cpu) / 1e6)
-            key = f"{label} @ {'640x480' if work_size is None else '320x240'}"
+            key = f"{label} @ {'640x480' if work_size == 'full' else '320x240'}"
             figures[key] = {"median_ms": stats.median_ms, "iqr_ms": stats.iqr_ms, "cpu_median_ms": cpu_ms}
             lines.append(f"  {key:<26s} {stats.median_ms:6.1f} [{q1:5.1f} .. {q3:5.1f}] | {cpu_ms:6.1f}")
     return lines, figures

@@ -16,6 +16,17 @@ from sfs.errors import SFSConfigError
 MODELS = ("paper", "near-light", "near-light-exact", "inverse-sqrt")
 #: Names accepted by ``SFSConfig.integrator``.
 INTEGRATORS = ("dct", "dft")
+#: Named values of ``SFSConfig.work_size`` (besides an explicit ``(width, height)``).
+WORK_SIZES = ("auto", "full")
+#: Width, in pixels, that ``work_size="auto"`` runs SFS at when the input is wider.  Measured,
+#: Pearson r of the default model's depth against the truth on bench_perf's elbow views: 0.975
+#: at 320x240 (full size 0.971), 0.976 at 640x480 (0.970), 0.962 at 1280x720 (0.942); on 7
+#: rendered 640x480 scenes, SimCol3D (475x475) and the sinus frames (480 wide, Spearman) from
+#: -0.004 (a tight bend) to +0.03 (sinus) against full size.  256 and 288 px were no more
+#: accurate and slower; the navigation benchmark's angles were unchanged.
+WORK_WIDTH = 240
+#: Smallest working side accepted or produced.
+MIN_WORK_SIDE = 16
 
 
 def _require(condition: bool, message: str) -> None:
@@ -130,8 +141,11 @@ class SFSConfig:
     max_slant_deg : float
         The paper model's largest surface slant phi (eq. 3), in degrees: ``E / Emax`` is
         clamped so ``tan(phi)`` stays finite where the image is nearly black.
-    work_size : tuple of 2 ints or None
-        ``(width, height)`` to run SFS at; the depth is resized back to the input size.
+    work_size : {"auto", "full"} or tuple of 2 ints
+        Size SFS runs at; everything is resized back to the input size.  ``"auto"`` (the
+        default): the input size when it is at most :data:`WORK_WIDTH` px wide, else that
+        width with the aspect kept (see :meth:`working_size`).  ``"full"``: always the
+        input size.  ``(width, height)``: that size.
     preprocess, camera :
         See :class:`PreprocessConfig` and :class:`CameraConfig`.
     """
@@ -140,7 +154,7 @@ class SFSConfig:
     integrator: str = "dct"
     n_levels: int = 10
     max_slant_deg: float = 80.0
-    work_size: tuple[int, int] | None = None
+    work_size: tuple[int, int] | str = "auto"
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
 
@@ -151,6 +165,24 @@ class SFSConfig:
         _require(isinstance(self.n_levels, int) and 2 <= self.n_levels <= 64,
                  f"n_levels must be an integer in [2, 64], got {self.n_levels!r}")
         _require(0.0 < self.max_slant_deg < 90.0, f"max_slant_deg must be in (0, 90), got {self.max_slant_deg!r}")
-        if self.work_size is not None:
-            _require(len(self.work_size) == 2 and all(isinstance(v, int) and v >= 16 for v in self.work_size),
-                     f"work_size must be two integers WIDTH,HEIGHT >= 16, got {self.work_size!r}")
+        if isinstance(self.work_size, str):
+            _require(self.work_size in WORK_SIZES,
+                     f"work_size must be {' or '.join(map(repr, WORK_SIZES))} or two integers WIDTH,HEIGHT; "
+                     f"got {self.work_size!r}")
+        else:
+            _require(isinstance(self.work_size, tuple) and len(self.work_size) == 2
+                     and all(isinstance(v, int) and v >= MIN_WORK_SIDE for v in self.work_size),
+                     f"work_size must be 'auto', 'full' or two integers WIDTH,HEIGHT >= {MIN_WORK_SIDE}, "
+                     f"got {self.work_size!r}")
+
+    def working_size(self, height: int, width: int) -> tuple[int, int]:
+        """``(width, height)`` SFS runs at for an input of ``height`` x ``width`` pixels.
+
+        ``"auto"`` keeps the aspect ratio: the height is rounded, and at least
+        :data:`MIN_WORK_SIDE` (or the input height, when that is smaller).
+        """
+        if self.work_size == "full" or (self.work_size == "auto" and width <= WORK_WIDTH):
+            return width, height
+        if self.work_size == "auto":
+            return WORK_WIDTH, max(round(height * WORK_WIDTH / width), min(height, MIN_WORK_SIDE))
+        return self.work_size

@@ -2,8 +2,8 @@
 
 :class:`DepthEstimator` holds only its configuration and caches (pixel-ray grids per
 image size; the integrators cache their own frequency grids), so one instance serves a
-whole stream.  It runs at ``SFSConfig.work_size`` when set and returns everything at the
-input size.
+whole stream.  It runs at the working size ``SFSConfig.working_size`` picks (by default
+at most :data:`sfs.config.WORK_WIDTH` px wide) and returns everything at the input size.
 
 Models are looked up in :data:`MODELS`, a dict from ``SFSConfig.model`` name to a
 function ``(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> depth``
@@ -38,7 +38,7 @@ from sfs.nearlight import model_near_light
 from sfs.nearlight_solver import depth_near_light_converged
 from sfs.paper import depth_paper
 from sfs.preprocess import Preprocessed, preprocess, to_gray
-from sfs.views import SideView, TopView, side_view, top_view
+from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
 #: Percentiles of the valid raw depth mapped to 0 and 1.
 NORMALIZE_PERCENTILES = (1.0, 99.0)
@@ -223,32 +223,38 @@ class DepthEstimator:
             For an unusable image.
         """
         config = self.config
-        if config.work_size is None:
-            # preprocess converts and checks the image itself: converting it here too would
-            # repeat the float image's checks (~0.6 ms per 480x640 frame).
+        # Only the input's size is needed to pick the working size; to_gray / preprocess check
+        # the image itself (converting it here too would repeat the float image's checks).
+        shape = image.shape[:2] if isinstance(image, np.ndarray) and image.ndim in (2, 3) else None
+        work_size = None if shape is None else config.working_size(*shape)
+        if work_size is None or work_size == (shape[1], shape[0]):
             pre = preprocess(image, config.preprocess, config.camera)
             input_shape = pre.gray.shape
         else:
             gray = to_gray(image)
             input_shape = gray.shape
-            pre = preprocess(cv2.resize(gray, config.work_size, interpolation=cv2.INTER_AREA), config.preprocess,
+            pre = preprocess(cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA), config.preprocess,
                              config.camera)
         work_shape = pre.gray.shape
         pinhole = self._pinhole(input_shape, work_shape)
         context = ModelContext(*pinhole, ray_cosine=self._ray_cosine(work_shape, pinhole))
         depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
         brightness, field, highlights = pre.brightness, pre.field_mask, pre.highlight_mask
+        side = side_view(depth)
         if work_shape != input_shape:
             size = (input_shape[1], input_shape[0])
+            side = resize_side_view(side, height=input_shape[0], width=input_shape[1])
             # Linear resize spreads NaN by one working pixel at the edge of the estimate;
             # valid_mask follows the resized depth so the two always agree.
             depth = cv2.resize(depth, size, interpolation=cv2.INTER_LINEAR)
             brightness = cv2.resize(brightness, size, interpolation=cv2.INTER_LINEAR)
-            field = cv2.resize(field.view(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-            highlights = cv2.resize(highlights.view(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+            # Both masks in one nearest-neighbour resize: bit 0 the field, bit 1 the highlights.
+            masks = cv2.resize(field.view(np.uint8) | (highlights.view(np.uint8) << 1), size,
+                               interpolation=cv2.INTER_NEAREST)
+            field, highlights = (masks & 1).view(bool), (masks >> 1).view(bool)
         valid = ~np.isnan(depth)
         return DepthResult(depth=depth, brightness=brightness, field_mask=field, valid_mask=valid,
-                           highlight_mask=highlights, side_view=side_view(depth),
+                           highlight_mask=highlights, side_view=side,
                            top_view=top_view(depth, n_levels=config.n_levels), model=config.model)
 
 

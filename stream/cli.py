@@ -28,7 +28,7 @@ from typing import Any, NoReturn
 import cv2
 
 from nav.errors import NavError
-from sfs.config import INTEGRATORS, MODELS
+from sfs.config import INTEGRATORS, MODELS, WORK_SIZES, WORK_WIDTH
 from sfs.errors import SFSError
 from stream.config import PACES, load_config
 from stream.console import Console
@@ -80,7 +80,10 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     lens.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view in degrees")
     lens.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pinhole intrinsics in input pixels")
     sfs.add_argument("--gamma", type=float, metavar="G", help="camera response: linear = (I/255)**G")
-    sfs.add_argument("--work-size", metavar="WxH", help="run SFS at this size, e.g. 320x240")
+    sfs.add_argument("--work-size", metavar="auto|full|WxH",
+                     help=f"size SFS runs at: auto (default: inputs wider than {WORK_WIDTH} px are scaled to that "
+                          "width, aspect kept), full (the input size) or WxH, e.g. 320x240; depth and masks are "
+                          "always returned at the input size")
     out = parser.add_argument_group("outputs")
     out.add_argument("--mcap", metavar="PATH", help="record frames, depth and commands to this MCAP file")
     out.add_argument("--rrd", metavar="PATH", help="save the Rerun recording to this .rrd file")
@@ -140,9 +143,11 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         camera["intrinsics"] = _numbers(args.intrinsics, flag="--intrinsics", separator=",", count=4, kind=float,
                                         example="300,300,160,120")
     sfs = given(model=args.model, integrator=args.integrator)
-    if args.work_size is not None:
+    if args.work_size in WORK_SIZES:
+        sfs["work_size"] = args.work_size
+    elif args.work_size is not None:
         sfs["work_size"] = _numbers(args.work_size, flag="--work-size", separator="x", count=2, kind=int,
-                                     example="320x240")
+                                     example="320x240 (or auto, full)")
     if camera:
         sfs["camera"] = camera
     sections = {

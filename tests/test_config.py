@@ -27,6 +27,18 @@ def test_lists_become_tuples(tmp_path) -> None:
     assert config.sfs.work_size == (320, 240)
 
 
+@pytest.mark.parametrize(("text", "expected"), [
+    ("", "auto"),
+    ('[sfs]\nwork_size = "auto"\n', "auto"),
+    ('[sfs]\nwork_size = "full"\n', "full"),
+    ("[sfs]\nwork_size = [256, 192]\n", (256, 192)),
+])
+def test_work_size_from_toml(tmp_path, text: str, expected) -> None:
+    path = tmp_path / "run.toml"
+    path.write_text(text)
+    assert load_config(path).sfs.work_size == expected
+
+
 @pytest.mark.parametrize(
     ("text", "needle"),
     [
@@ -39,6 +51,8 @@ def test_lists_become_tuples(tmp_path) -> None:
         ("[sfs.preprocess]\nhighlight_window = 4\n", "highlight_window"),
         ("[nav]\ngate_chi2 = 0\n", "gate_chi2"),
         ("[sfs]\nwork_size = [320]\n", "work_size"),
+        ("[sfs]\nwork_size = 'half'\n", "work_size must be 'auto' or 'full'"),
+        ("[sfs]\nwork_size = 320\n", "work_size"),
         ("pipeline = 3\n", "[pipeline] must be a table"),
         ("[pipeline\npace = 'asap'\n", "not valid TOML"),
     ],

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 
-from sfs.config import CameraConfig, SFSConfig
+from sfs.config import WORK_WIDTH, CameraConfig, SFSConfig
 from sfs.depth import MODELS, DepthEstimator, DepthResult, estimate_depth, normalize_depth
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
@@ -126,3 +128,45 @@ def test_unregistered_model_is_a_config_error(monkeypatch):
     monkeypatch.delitem(MODELS, "near-light")
     with pytest.raises(SFSConfigError, match="not available"):
         DepthEstimator(SFSConfig(model="near-light"))
+
+
+# --- the working size ---------------------------------------------------------------------
+
+@pytest.mark.parametrize(("work_size", "input_hw", "expected"), [
+    ("auto", (480, 640), (WORK_WIDTH, round(480 * WORK_WIDTH / 640))),
+    ("auto", (720, 1280), (WORK_WIDTH, round(720 * WORK_WIDTH / 1280))),
+    ("auto", (475, 475), (WORK_WIDTH, WORK_WIDTH)),
+    ("auto", (120, WORK_WIDTH), (WORK_WIDTH, 120)),  # not wider than WORK_WIDTH: the input size
+    ("auto", (10, 4 * WORK_WIDTH), (WORK_WIDTH, 10)),  # the height floor never exceeds the input height
+    ("full", (720, 1280), (1280, 720)),
+    ((200, 100), (480, 640), (200, 100)),
+])
+def test_working_size(work_size, input_hw, expected):
+    assert SFSConfig(work_size=work_size).working_size(*input_hw) == expected
+
+
+def test_auto_is_the_default_and_keeps_a_narrow_input_at_full_size(elbow):
+    # The 160x120 test frame is narrower than WORK_WIDTH: "auto" and "full" are the same run.
+    assert SFSConfig().work_size == "auto"
+    auto = DepthEstimator(_config("near-light"))(elbow.image)
+    full = DepthEstimator(_config("near-light", work_size="full"))(elbow.image)
+    np.testing.assert_array_equal(auto.depth, full.depth)
+
+
+def test_auto_work_size_of_a_wide_frame_follows_the_full_size_depth():
+    camera = EndoscopeCamera(width=640, height=480)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=12.0), highlights=6, seed=2)
+    config = SFSConfig(camera=CameraConfig(intrinsics=camera.intrinsics))
+    auto = DepthEstimator(config)(rendering.image)
+    _check_contract(auto, (480, 640), config.model)
+    full = DepthEstimator(replace(config, work_size="full"))(rendering.image)
+    # Measured: r 0.98 against the truth at both sizes on this frame; bound 0.95 (the accuracy
+    # benchmark compares them on many frames).
+    for result in (auto, full):
+        assert fitted_pearson(result.depth, rendering.depth, result.valid_mask & np.isfinite(rendering.depth)) > 0.95
+
+
+@pytest.mark.parametrize("work_size", ["half", "", None, (320,), (320, 240, 1), (320.0, 240), (8, 240), [320, 240]])
+def test_rejects_a_bad_work_size(work_size):
+    with pytest.raises(SFSConfigError, match="work_size"):
+        SFSConfig(work_size=work_size)
