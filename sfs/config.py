@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from sfs.errors import SFSConfigError
 
 #: Names accepted by ``SFSConfig.model``.
-MODELS = ("paper", "near-light", "near-light-exact", "inverse-sqrt")
+MODELS = ("paper", "near-light", "near-light-smooth", "near-light-exact", "inverse-sqrt")
 #: Names accepted by ``SFSConfig.integrator``.
 INTEGRATORS = ("dct", "dft")
 #: Named values of ``SFSConfig.work_size`` (besides an explicit ``(width, height)``).
@@ -133,7 +133,8 @@ class SFSConfig:
         model of :mod:`sfs.nearlight`, chosen by benchmarks/bench_accuracy.py: best on the
         rendered oral-elbow scenes and tied with the best cue on SimCol3D (gamma 2.2) and the
         real sinus frames.  ``"paper"`` is the seed paper's method, ``"inverse-sqrt"`` the
-        shading-free falloff cue, ``"near-light-exact"`` the converged (slow, offline) solve.
+        shading-free falloff cue, ``"near-light-exact"`` the converged (slow, offline) solve,
+        ``"near-light-smooth"`` the near-light model on albedo-smoothed brightness (:mod:`sfs.albedo`).
     integrator : str
         Gradient-field integrator for the paper model, one of :data:`INTEGRATORS`.
     n_levels : int

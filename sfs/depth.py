@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from sfs.albedo import model_near_light_smooth
 from sfs.config import SFSConfig
 from sfs.cues import depth_inverse_sqrt, ray_cosine
 from sfs.errors import SFSConfigError
@@ -127,6 +128,7 @@ MODELS: dict[str, ModelFunction] = {
     "paper": _model_paper,
     "inverse-sqrt": _model_inverse_sqrt,
     "near-light": model_near_light,
+    "near-light-smooth": model_near_light_smooth,
     "near-light-exact": _model_near_light_exact,
 }
 
