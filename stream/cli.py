@@ -91,7 +91,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--serve", action="store_true", default=None, help="serve a Rerun web viewer")
     out.add_argument("--bind", metavar="ADDR", help="address the web viewer binds (default 127.0.0.1)")
     out.add_argument("--headless", action="store_true", default=None, help="open no viewer")
-    out.add_argument("--stats-json", metavar="PATH", help="write frames, drops, fps and latency here at the end")
+    out.add_argument("--stats-json", metavar="PATH",
+                     help="write frames, drops, fps, latency and each sink's counts here at the end")
     out.add_argument("--quiet", action="store_true", help="no progress line and no summary")
 
 
