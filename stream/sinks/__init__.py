@@ -25,6 +25,11 @@ from stream.stage import Sink
 GRPC_PORT = 9876
 WEB_VIEWER_PORT = 9090
 
+# Rerun reads RUST_LOG when it is first imported (by stream.sinks.rerun_sink, below this
+# package): keep its notice, once per .rrd, that a file without a footer seeks slower off
+# stderr (the sink leaves the footer out on purpose), and nothing else.
+os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
+
 
 @dataclass(frozen=True, slots=True)
 class RerunTargets:

@@ -6,20 +6,26 @@ file, a running viewer, a served web viewer or a spawned desktop viewer), like R
 annotation colours, the view layout) is logged once; per frame the ``frame`` and
 ``media_time`` timelines are set and everything else is logged on the writer thread.
 
+The SFS outputs (depth, brightness, top view) are shown at a display size at most
+:data:`DISPLAY_WIDTH` wide: SFS runs at that width by default and resizes its results up
+to the input size, so showing them smaller loses nothing and cuts what Rerun encodes and
+writes by 7x at 640x480.  The depth therefore has its own pinhole, at the display size,
+beside the input image's (both at the same pose, ``camera``).
+
 Entity paths::
 
-    camera                 Pinhole (static), viewed from the camera
-    camera/image           JPEG of the input frame
-    camera/highlight       saliva highlight pixels (points over the image)
-    camera/depth           DepthImage under the pinhole: a 3-D surface
-    camera/steer           steering arrow from the image centre
-    sfs/brightness         preprocessed grayscale that SFS shaded from
-    sfs/top_view           contour levels of the 3-D contour map (segmentation)
+    camera/image           Pinhole at the input size (static) and the input frame as JPEG
+    camera/image/highlight saliva highlight pixels (points over the image)
+    camera/image/steer     steering arrow from the image centre
+    camera/depth           Pinhole at the display size (static) and the DepthImage: a 3-D surface
+    sfs/brightness         preprocessed grayscale that SFS shaded from (display size)
+    sfs/top_view           contour levels of the 3-D contour map (segmentation, display size)
     sfs/top_view/lumen     measured lumen centroid
     side_view/{profile,lower,upper}   per-row depth profile and its envelope
     side_view/slope                   navigation's fitted descending slope of that profile
     metrics/{fps,latency_ms,stage_ms/<stage>}
-    nav/{lumen_x,lumen_y,steer_x,steer_y,confidence,slope}
+    nav/{lumen,steer}                 x and y of the measured lumen and the smoothed steering point
+    nav/{confidence,slope}
 """
 
 from __future__ import annotations
@@ -28,8 +34,10 @@ import socket
 import subprocess
 import uuid
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import cv2
 import numpy as np
@@ -37,6 +45,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 import rerun_cli
 
+from sfs.config import WORK_WIDTH
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
@@ -58,6 +67,10 @@ FLUSH_TIMEOUT_S = 10.0
 #: run's tail in well under a second.
 CONNECT_FLUSH_TIMEOUT_S = 1.0
 CONNECT_CLOSE_TIMEOUT_S = 2.0
+#: Seconds opening the sink waits for a ``--connect`` viewer to accept a TCP connection.
+#: Rerun's own connect blocks 5 s for a viewer that is not there, and then buffers
+#: everything for it; a viewer that does not answer this probe is not streamed to.
+CONNECT_PROBE_TIMEOUT_S = 1.0
 #: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
 #: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
 #: and Rerun reserves 0 for "no depth", which is where NaN goes.
@@ -65,6 +78,13 @@ DEPTH_NEAR = 0.25
 #: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
 #: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
 DEPTH_METER = 10_000.0
+#: Widest display of the SFS outputs: SFS's default working width, so at the default
+#: settings the display holds every pixel SFS computed (and no more).
+DISPLAY_WIDTH = WORK_WIDTH
+#: Annotation classes: the highlight points, and the steering arrow's two states.
+HIGHLIGHT_CLASS = 1
+ADVANCE_CLASS = 1
+HOLD_CLASS = 2
 
 
 def _require_free_port(bind: str, port: int) -> None:
@@ -102,16 +122,34 @@ class _WebViewerServer:
             self._process.wait()
 
 
+def viewer_unreachable(url: str) -> str | None:
+    """Why nothing accepts a connection at the host and port of ``url``; None when something does.
+
+    A URL Rerun cannot parse is left to Rerun's own error (None).
+    """
+    parts = urlsplit(url)
+    try:
+        host, port = parts.hostname, parts.port or GRPC_PORT
+    except ValueError:
+        return None
+    if host is None:
+        return None
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_PROBE_TIMEOUT_S):
+            return None
+    except OSError as exc:
+        return exc.strerror or str(exc) or type(exc).__name__
+
+
 def _blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin="camera", name="camera",
-                                  contents=["camera/image", "camera/highlight", "camera/steer"]),
+                rrb.Spatial2DView(origin="camera/image", name="camera"),
                 rrb.Spatial2DView(origin="sfs/brightness", name="brightness (SFS input)"),
             ),
             rrb.Vertical(
-                rrb.Spatial3DView(origin="/", contents=["camera", "camera/depth"], name="depth 3-D"),
+                rrb.Spatial3DView(origin="/", contents=["camera/depth"], name="depth 3-D"),
                 rrb.Horizontal(
                     rrb.Spatial2DView(origin="sfs/top_view", name="top view"),
                     rrb.Spatial2DView(origin="side_view", name="side view (depth per row)"),
@@ -127,10 +165,27 @@ def _blueprint() -> rrb.Blueprint:
     )
 
 
+def display_size(height: int, width: int) -> tuple[int, int]:
+    """``(width, height)`` the SFS outputs of a ``height`` x ``width`` frame are shown at (aspect kept)."""
+    if width <= DISPLAY_WIDTH:
+        return width, height
+    return DISPLAY_WIDTH, max(1, round(height * DISPLAY_WIDTH / width))
+
+
 def _depth_u16(depth: np.ndarray) -> np.ndarray:
     """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
     shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
     return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
+
+
+def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` at ``size = (width, height)`` by nearest pixel (NaN and labels stay as they are)."""
+    step_y, step_x = image.shape[0] // size[1], image.shape[1] // size[0]
+    if image.shape[:2] == (size[1] * step_y, size[0] * step_x):
+        # An integer factor (480x360 or 960x540 to 240 wide): every step-th pixel is the
+        # one cv2's nearest resize picks, as a view; cv2 would spread the work on threads.
+        return image[::step_y, ::step_x]
+    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
 
 
 def _pixel_centres(mask: np.ndarray) -> np.ndarray:
@@ -208,15 +263,22 @@ class RerunSink:
         self._log = log
         self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         self._server: _WebViewerServer | None = None
-        self._static_logged = False
+        #: ``(width, height)`` of the SFS outputs as shown; None until the first frame.
+        self._display: tuple[int, int] | None = None
         self._prev_arrival_ns: int | None = None
         self._closed = False
+        #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
+        self._viewer_lost: str | None = None
         self._flush_timeout_s = CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S
         # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
         # writer reports once and counts, instead of a RerunWarning per frame on stderr.
         rr.set_strict_mode(True)
         try:
-            self._rec.set_sinks(*self._log_sinks(targets))
+            sinks = self._log_sinks(targets)
+            #: False when the only target was an unreachable viewer: then nothing is logged.
+            self._has_target = bool(sinks)
+            if self._has_target:
+                self._rec.set_sinks(*sinks)
             self._rec.send_blueprint(_blueprint())
         except BaseException as exc:
             if self._server is not None:
@@ -235,12 +297,24 @@ class RerunSink:
     def _log_sinks(self, targets: RerunTargets) -> list[Any]:
         sinks: list[Any] = []
         if targets.rrd:
-            sinks.append(rr.FileSink(targets.rrd))
+            # Without the footer (an index of every chunk, for random access) the file sink's
+            # memory stays flat: the footer's index is held in memory until the file is closed,
+            # ~7 KiB per chunk, about one chunk per frame (4-7 MiB more per 1000 frames, 0.4-0.7
+            # GiB an hour at 30 fps; measured in docs/faults.md's soak).  The file is a valid
+            # .rrd that the viewer, `rerun rrd print` and rerun.chunk.RrdReader.stream() read
+            # front to back; `rerun rrd optimize` adds a footer offline.
+            sinks.append(rr.FileSink(targets.rrd, write_footer=False))
             reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
             self._log(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
         if targets.connect:
-            sinks.append(rr.GrpcSink(targets.connect))
-            self._log(f"rerun: streaming to the viewer at {targets.connect}")
+            problem = viewer_unreachable(targets.connect)
+            if problem is None:
+                sinks.append(rr.GrpcSink(targets.connect))
+                self._log(f"rerun: streaming to the viewer at {targets.connect}")
+            else:
+                self._viewer_lost = f"no viewer answered ({problem})"
+                self._log(f"rerun: no Rerun viewer at {targets.connect} ({problem}); not streaming to it (start the "
+                          f"viewer, e.g. `rerun`, before the run)")
         if targets.serve_bind:
             self._server = _WebViewerServer(targets.serve_bind)
             sinks.append(rr.GrpcSink(self._server.grpc_url))
@@ -280,40 +354,67 @@ class RerunSink:
             self._server.stop()
 
     def stats(self) -> WriterStats:
-        """Frames logged, dropped for a full queue, and lost to errors so far."""
-        return self._writer.stats()
+        """Frames logged, dropped for a full queue, and lost to errors so far.
 
-    def _log_static(self, height: int, width: int) -> None:
-        fx, fy, cx, cy = self._config.sfs.camera.pinhole(height, width)
+        An unreachable ``--connect`` viewer is a failure; when it was the only target, every
+        frame given counts as lost.
+        """
+        stats = self._writer.stats()
+        if self._viewer_lost is None:
+            return stats
+        if not self._has_target:
+            stats = replace(stats, written=0, errors=stats.errors + stats.written)
+        return replace(stats, failure=stats.failure or self._viewer_lost)
+
+    def _log_static(self, height: int, width: int, display: tuple[int, int]) -> None:
         rec = self._rec
-        rec.log("camera", rr.Pinhole(focal_length=[fx, fy], principal_point=[cx, cy], width=width, height=height,
-                                     camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=DEPTH_NEAR),
+        camera = self._config.sfs.camera
+        display_width, display_height = display
+        for entity, (h, w, scale) in (("camera/image", (height, width, 1.0)),
+                                      ("camera/depth", (display_height, display_width, display_width / width))):
+            fx, fy, cx, cy = camera.pinhole(h, w, scale=scale)
+            rec.log(entity, rr.Pinhole(focal_length=[fx, fy], principal_point=[cx, cy], width=w, height=h,
+                                       camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=DEPTH_NEAR),
+                    static=True)
+        # What does not change from frame to frame is logged once, static: per frame only the
+        # positions (and the arrow's class) are converted and written.
+        rec.log("camera/image/highlight", rr.AnnotationContext([(HIGHLIGHT_CLASS, "saliva highlight", (255, 0, 255))]),
                 static=True)
-        rec.log("camera/highlight", rr.AnnotationContext([(1, "saliva highlight", (255, 0, 255))]), static=True)
+        rec.log("camera/image/highlight", rr.Points2D.from_fields(radii=0.5, class_ids=HIGHLIGHT_CLASS), static=True)
+        rec.log("camera/image/steer", rr.AnnotationContext([(ADVANCE_CLASS, "advance", (0, 220, 0)),
+                                                            (HOLD_CLASS, "hold", (255, 160, 0))]), static=True)
+        # Normalized coordinates span -1..1 over the half width/height around the centre.
+        rec.log("camera/image/steer", rr.Arrows2D.from_fields(origins=[(width / 2.0, height / 2.0)], radii=2.0),
+                static=True)
         levels = [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._config.sfs.n_levels))]
         rec.log("sfs/top_view", rr.AnnotationContext(levels), static=True)
-        for axis in ("x", "y"):
-            rec.log(f"nav/lumen_{axis}", rr.SeriesLines(names=f"lumen {axis} (measured)", colors=(200, 120, 0)),
-                    static=True)
-            rec.log(f"nav/steer_{axis}", rr.SeriesLines(names=f"steer {axis} (smoothed)", colors=(0, 160, 255)),
-                    static=True)
+        rec.log("sfs/top_view/lumen", rr.Points2D.from_fields(radii=4.0, colors=[(255, 255, 255)], labels=["lumen"]),
+                static=True)
+        rec.log("side_view/slope", rr.LineStrips2D.from_fields(colors=[(255, 80, 80)], labels=["slope"]), static=True)
+        rec.log("nav/lumen", rr.SeriesLines(names=["lumen x (measured)", "lumen y (measured)"],
+                                            colors=[(200, 120, 0), (240, 190, 90)]), static=True)
+        rec.log("nav/steer", rr.SeriesLines(names=["steer x (smoothed)", "steer y (smoothed)"],
+                                            colors=[(0, 160, 255), (120, 210, 255)]), static=True)
 
     def _handle(self, frame: Frame, arrival_ns: int) -> None:
+        if not self._has_target:
+            return  # logged data would pile up in memory for a sink that never comes
         rec = self._rec
         height, width = frame.image.shape[:2]
-        if not self._static_logged:
-            self._log_static(height, width)
-            self._static_logged = True
+        if self._display is None:
+            self._display = display_size(height, width)
+            self._log_static(height, width, self._display)
+        display = self._display
         rec.set_time("frame", sequence=frame.index)
         rec.set_time("media_time", duration=np.timedelta64(frame.timestamp_ns, "ns"))
 
         # A uint16 gray frame is shown by its top 8 bits (baseline JPEG is 8-bit).
         rec.log("camera/image", rr.EncodedImage(contents=self._jpeg.jpeg(frame), media_type="image/jpeg"))
-        self._log_depth(frame)
-        self._log_nav(frame, height, width)
+        self._log_depth(frame, display)
+        self._log_nav(frame, height, width, display)
         self._log_metrics(frame, arrival_ns)
 
-    def _log_depth(self, frame: Frame) -> None:
+    def _log_depth(self, frame: Frame, display: tuple[int, int]) -> None:
         result = frame.depth
         if result is None:
             return
@@ -321,45 +422,53 @@ class RerunSink:
         # Display data goes in the smallest form that shows it without visible loss: uint16
         # depth, highlight pixels as points, JPEG brightness and uint8 levels, rather than
         # float32 depth and full-frame uint8 / uint16 images, cut the sink's CPU per 640x480
-        # frame from ~15 to ~11 ms (encoding and writing the .rrd), measured side by side.
-        rec.log("camera/depth", rr.DepthImage(_depth_u16(result.depth), meter=DEPTH_METER, colormap="turbo"))
-        rec.log("camera/highlight", rr.Points2D(_pixel_centres(result.highlight_mask), radii=0.5, class_ids=1))
-        brightness = cv2.convertScaleAbs(result.brightness, alpha=255.0)
+        # frame from ~15 to ~11 ms (encoding and writing the .rrd), measured side by side; the
+        # display size, styling logged once and x/y series in pairs took it to ~7 ms.
+        # Nearest-pixel resizing keeps NaN (no depth) and the levels exact.
+        rec.log("camera/depth", rr.DepthImage(_depth_u16(_resized(result.depth, display)), meter=DEPTH_METER,
+                                              colormap="turbo"))
+        rec.log("camera/image/highlight", rr.Points2D.from_fields(positions=_pixel_centres(result.highlight_mask)))
+        brightness = cv2.convertScaleAbs(_resized(result.brightness, display), alpha=255.0)
         ok, jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
         if not ok:
             raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
         rec.log("sfs/brightness", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
         # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
-        levels = result.top_view.levels
+        levels = _resized(result.top_view.levels, display)
         rec.log("sfs/top_view", rr.SegmentationImage((levels + 1).astype(np.uint8)))
         side = result.side_view
         height = float(len(side.profile_y))
         for name, profile in (("profile", side.profile_y), ("lower", side.lower_y), ("upper", side.upper_y)):
             rec.log(f"side_view/{name}", rr.LineStrips2D(_profile_strips(np.asarray(profile), width=height)))
 
-    def _log_nav(self, frame: Frame, height: int, width: int) -> None:
+    def _log_nav(self, frame: Frame, height: int, width: int, display: tuple[int, int]) -> None:
         nav = frame.nav
         if nav is None:
             return
         rec = self._rec
-        for name in ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope"):
+        # x and y of a point are measured (or smoothed) together: one entity, two series.
+        lumen_known = np.isfinite(nav.lumen_x) and np.isfinite(nav.lumen_y)
+        steer_known = np.isfinite(nav.steer_x) and np.isfinite(nav.steer_y)
+        if lumen_known:
+            rec.log("nav/lumen", rr.Scalars([nav.lumen_x, nav.lumen_y]))
+        if steer_known:
+            rec.log("nav/steer", rr.Scalars([nav.steer_x, nav.steer_y]))
+        for name in ("confidence", "slope"):
             value = float(getattr(nav, name))
             if np.isfinite(value):
                 rec.log(f"nav/{name}", rr.Scalars(value))
-        # Normalized coordinates span -1..1 over the half width/height around the centre.
-        centre = (width / 2.0, height / 2.0)
-        if np.isfinite(nav.steer_x) and np.isfinite(nav.steer_y):
+        if steer_known:
             vector = (nav.steer_x * width / 2.0, nav.steer_y * height / 2.0)
-            color = (0, 220, 0) if nav.advance else (255, 160, 0)
-            rec.log("camera/steer", rr.Arrows2D(origins=[centre], vectors=[vector], colors=[color], radii=2.0))
+            rec.log("camera/image/steer", rr.Arrows2D.from_fields(vectors=[vector], class_ids=ADVANCE_CLASS
+                                                                  if nav.advance else HOLD_CLASS))
         if np.isfinite(nav.slope) and frame.depth is not None:
             line = _slope_line(np.asarray(frame.depth.side_view.profile_y), nav.slope, width=float(height))
             if line is not None:
-                rec.log("side_view/slope", rr.LineStrips2D([line], colors=[(255, 80, 80)], labels=["slope"]))
-        if np.isfinite(nav.lumen_x) and np.isfinite(nav.lumen_y):
-            lumen = (centre[0] * (1.0 + nav.lumen_x), centre[1] * (1.0 + nav.lumen_y))
-            rec.log("sfs/top_view/lumen", rr.Points2D([lumen], radii=4.0, colors=[(255, 255, 255)],
-                                                      labels=["lumen"]))
+                rec.log("side_view/slope", rr.LineStrips2D.from_fields(strips=[line]))
+        if lumen_known:
+            # On the top view, which is at the display size.
+            lumen = (display[0] / 2.0 * (1.0 + nav.lumen_x), display[1] / 2.0 * (1.0 + nav.lumen_y))
+            rec.log("sfs/top_view/lumen", rr.Points2D.from_fields(positions=[lumen]))
 
     def _log_metrics(self, frame: Frame, arrival_ns: int) -> None:
         rec = self._rec

@@ -110,16 +110,20 @@ def test_a_sigint_with_an_unreachable_viewer_stops_within_5_s_with_the_mcap_comp
 
 
 def test_a_second_sigint_forces_the_exit_while_the_clean_stop_is_stuck(clip: Path, tmp_path: Path) -> None:
-    # A viewer that went away: on the clean stop the Rerun sink waits (up to its bound) to flush to it.
-    viewer = f"rerun+http://127.0.0.1:{_unused_port()}/proxy"
-    mcap = tmp_path / "run.mcap"
-    child = Child(["--source", str(clip), "--connect", viewer, "--mcap", str(mcap)])
-    child.wait_for_frames(5)
-    child.signal(signal.SIGINT)
-    with pytest.raises(subprocess.TimeoutExpired):
-        child.process.wait(timeout=0.5)  # the clean stop is stuck, as this test needs
-    child.signal(signal.SIGINT)
-    status = child.wait(timeout=FORCED_EXIT_S)
+    # A viewer that hangs (accepts the connection, never answers): on the clean stop the Rerun
+    # sink waits (up to its bound) to flush to it.
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as hung:
+        hung.bind(("127.0.0.1", 0))
+        hung.listen()
+        viewer = f"rerun+http://127.0.0.1:{hung.getsockname()[1]}/proxy"
+        mcap = tmp_path / "run.mcap"
+        child = Child(["--source", str(clip), "--connect", viewer, "--mcap", str(mcap)])
+        child.wait_for_frames(5)
+        child.signal(signal.SIGINT)
+        with pytest.raises(subprocess.TimeoutExpired):
+            child.process.wait(timeout=0.5)  # the clean stop is stuck, as this test needs
+        child.signal(signal.SIGINT)
+        status = child.wait(timeout=FORCED_EXIT_S)
 
     assert status == 130
     assert "oralstream: interrupted" in child.stderr

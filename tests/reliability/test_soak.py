@@ -5,6 +5,11 @@ resident memory of the ``oralstream`` process grows after the warm-up (the first
 the soak's rate, 1.3 KiB a frame (64 MiB over 50,000 frames), plus 8 MiB for the swing
 between two samples of a flat run (+-4 MiB in the full soak), i.e. 16 MiB.  The slope the
 full soak judges by is too noisy over a few thousand frames.
+
+With the Rerun sink the warm-up is the first 25 %: its buffers (and the allocator's
+arenas of its threads) fill over the first ~1500 frames, +10 MiB from frame 800 to 1500
+and flat after that in a 6000-frame run; the 50,000-frame soak then stays within +2.7 MiB
+(docs/faults.md).
 """
 
 from __future__ import annotations
@@ -22,11 +27,11 @@ FRAMES = 6000
 BOUND_MIB = 64 * FRAMES / 50_000 + 8.0
 
 
-def soak(sinks: str, tmp_path: Path) -> dict:
+def soak(sinks: str, tmp_path: Path, *, warmup: float = 0.1) -> dict:
     out = tmp_path / "soak.json"
     result = subprocess.run([sys.executable, str(REPO / "benchmarks" / "soak.py"), "--frames", str(FRAMES),
-                             "--sinks", sinks, "--json", str(out)], cwd=REPO, capture_output=True, text=True,
-                            timeout=900)
+                             "--sinks", sinks, "--warmup", str(warmup), "--json", str(out)], cwd=REPO,
+                            capture_output=True, text=True, timeout=900)
     assert out.exists(), result.stdout + result.stderr
     figures = json.loads(out.read_text())
     assert figures["status"] == 0 and figures["frames"] == FRAMES, result.stdout
@@ -42,8 +47,9 @@ def test_pipeline_and_mcap_memory_stays_flat(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the Rerun .rrd file sink holds 4-7 MiB more per 1000 frames until "
-                                       "it is closed (rerun-sdk 0.41; cf. rerun-io/rerun#12623); see docs/faults.md")
 def test_memory_with_both_sinks_stays_flat(tmp_path: Path) -> None:
-    figures = soak("both", tmp_path)
+    # With the .rrd's footer, Rerun held its chunk index in memory until the close: 4-7 MiB
+    # more per 1000 frames (docs/faults.md, "before"); the sink now writes none.
+    figures = soak("both", tmp_path, warmup=0.25)
+    assert figures["mcap_complete"]
     assert figures["growth_mib"] <= BOUND_MIB, figures["lines"]

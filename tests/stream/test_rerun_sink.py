@@ -2,22 +2,30 @@
 
 from __future__ import annotations
 
+import socket
+import subprocess
 from collections import defaultdict
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+import rerun_cli
 from rerun.chunk import RrdReader
 
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
-from stream.sinks.rerun_sink import RerunSink, _slope_line
+from stream.sinks.rerun_sink import DEPTH_METER, DEPTH_NEAR, DISPLAY_WIDTH, RerunSink, _slope_line, display_size
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)
 NO_DISPLAY: dict[str, str] = {}
+RERUN = Path(rerun_cli.__file__).parent / "rerun"
+
+# The sink writes no footer (flat memory); RrdReader says so once per file.
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
 
 
 def frames_logged(path: Path) -> dict[str, set[int]]:
@@ -33,6 +41,21 @@ def static_entities(path: Path) -> set[str]:
     return {chunk.entity_path for chunk in RrdReader(path).stream() if chunk.is_static}
 
 
+def first_row(path: Path, entity: str, column: str, *, static: bool = False) -> Any:
+    """The first value logged to ``column`` (e.g. ``"Pinhole:resolution"``) of ``entity``."""
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and chunk.is_static == static and column in batch.schema.names:
+            return batch.column(column).to_pylist()[0][0]
+    raise AssertionError(f"{entity} has no {column}")
+
+
+def unused_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
     frames = make_frames(6, nav_every=2)
     path = tmp_path / "run.rrd"
@@ -45,21 +68,24 @@ def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
     assert sink.stats().written == len(frames) and sink.stats().errors == 0
     logged = frames_logged(path)
     every = set(range(len(frames)))
-    for entity in ("/camera/image", "/camera/depth", "/camera/highlight", "/sfs/brightness", "/sfs/top_view",
+    for entity in ("/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/brightness", "/sfs/top_view",
                    "/side_view/profile", "/side_view/lower", "/side_view/upper", "/metrics/latency_ms",
                    "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav"):
         assert logged[entity] == every, entity
     with_nav = {f.index for f in frames if f.nav is not None}
-    for entity in ("/nav/steer_x", "/nav/steer_y", "/nav/lumen_x", "/nav/confidence", "/camera/steer",
-                   "/side_view/slope"):
+    for entity in ("/nav/steer", "/nav/confidence", "/nav/slope", "/camera/image/steer", "/side_view/slope"):
         assert logged[entity] == with_nav, entity
-    # Frame 0's lumen_y is NaN: neither the series nor the lumen marker gets a point.
-    assert logged["/nav/lumen_y"] == with_nav - {0}
+    # Frame 0's lumen_y is NaN: neither the lumen series (x and y together) nor its marker gets a point.
+    assert logged["/nav/lumen"] == with_nav - {0}
     assert logged["/sfs/top_view/lumen"] == with_nav - {0}
     assert logged["/metrics/fps"] == every - {0}
-    assert {"/camera", "/camera/highlight", "/sfs/top_view"} <= static_entities(path)
+    assert {"/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/top_view"} <= static_entities(path)
     assert len(RrdReader(path).blueprints()) == 1
     assert any(str(path) in line for line in logs)
+    # Rerun's own check that the file loads (a footer, the chunk index, is left out on purpose).
+    verify = subprocess.run([str(RERUN), "rrd", "verify", "--check-footers", "false", str(path)],
+                            capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
 
 
 def test_frames_without_depth_or_nav_log_only_the_image_and_timing(tmp_path: Path) -> None:
@@ -142,6 +168,89 @@ def test_a_frame_rerun_cannot_take_is_counted_and_reported_once(tmp_path: Path) 
     sink.close()
     assert (sink.stats().written, sink.stats().errors) == (3, 1)
     assert sum("could not be logged" in line for line in logs) == 1
+
+
+def shown_depth(path: Path) -> np.ndarray:
+    """The first DepthImage of ``/camera/depth`` as logged (uint16, display size)."""
+    depth_format = first_row(path, "/camera/depth", "DepthImage:format")
+    buffer = np.frombuffer(bytes(first_row(path, "/camera/depth", "DepthImage:buffer")), np.uint16)
+    return buffer.reshape(depth_format["height"], depth_format["width"])
+
+
+def test_sfs_outputs_are_shown_at_the_display_size_under_a_pinhole_with_the_same_rays(tmp_path: Path) -> None:
+    """640x480 frames: the depth at DISPLAY_WIDTH wide, each pixel on the ray of its input pixels."""
+    frames = make_frames(3, height=480, width=640)
+    path = tmp_path / "vga.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+
+    width, height = display_size(480, 640)
+    assert width == DISPLAY_WIDTH < 640 and height == round(480 * DISPLAY_WIDTH / 640)
+    assert shown_depth(path).shape == (height, width)
+    assert first_row(path, "/camera/depth", "Pinhole:resolution", static=True) == [width, height]
+    assert first_row(path, "/camera/image", "Pinhole:resolution", static=True) == [640.0, 480.0]
+    # image_from_camera is column-major: fx, 0, 0, 0, fy, 0, cx, cy, 1.
+    full = first_row(path, "/camera/image", "Pinhole:image_from_camera", static=True)
+    shown = first_row(path, "/camera/depth", "Pinhole:image_from_camera", static=True)
+    # Display pixel centre u covers input coordinate (u + 0.5) / scale - 0.5: the same ray in both pinholes.
+    scale = width / 640
+    for u in (0.0, width / 3, width - 1.0):
+        np.testing.assert_allclose((u - shown[6]) / shown[0], ((u + 0.5) / scale - 0.5 - full[6]) / full[0],
+                                   atol=1e-9)
+    for v in (0.0, height - 1.0):
+        np.testing.assert_allclose((v - shown[7]) / shown[4], ((v + 0.5) / scale - 0.5 - full[7]) / full[4],
+                                   atol=1e-9)
+    # The lumen marker is on the top view, at the display size (frame 0's lumen is NaN: frame 2 has the first).
+    nav = frames[2].nav
+    assert nav is not None
+    lumen = first_row(path, "/sfs/top_view/lumen", "Points2D:positions")
+    np.testing.assert_allclose(lumen, [width / 2 * (1.0 + nav.lumen_x), height / 2 * (1.0 + nav.lumen_y)], atol=1e-3)
+
+
+@pytest.mark.parametrize(("height", "width"), [(360, 480), (300, 500)], ids=["integer-factor", "fractional"])
+def test_each_shown_depth_is_its_nearest_source_pixel(height: int, width: int, tmp_path: Path) -> None:
+    """Nearest pixel as OpenCV picks it (source index floor(i * H / h)), no blending; NaN (no depth) is 0."""
+    frames = make_frames(1, height=height, width=width)
+    path = tmp_path / "depth.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    shown_width, shown_height = display_size(height, width)
+    shown = shown_depth(path)
+    assert shown.shape == (shown_height, shown_width)
+    rows, cols = np.arange(shown_height) * height // shown_height, np.arange(shown_width) * width // shown_width
+    source = frames[0].depth.depth[np.ix_(rows, cols)]
+    finite = np.isfinite(source)
+    assert finite.any() and (~finite).any()
+    # The shown depth is DEPTH_NEAR + d (1 - DEPTH_NEAR) in units of 1 / DEPTH_METER.
+    np.testing.assert_allclose(shown[finite] / DEPTH_METER, DEPTH_NEAR + source[finite] * (1 - DEPTH_NEAR),
+                               atol=1.0 / DEPTH_METER)
+    assert not shown[~finite].any()
+
+
+def test_an_unreachable_viewer_is_reported_once_and_counts_every_frame_as_lost(tmp_path: Path) -> None:
+    viewer = f"rerun+http://127.0.0.1:{unused_port()}/proxy"
+    frames = make_frames(4)
+    logs: list[str] = []
+    sink = RerunSink(RerunTargets(connect=viewer), config=AppConfig(), log=logs.append)
+    write_all(sink, frames)
+    sink.close()
+    stats = sink.stats()
+    assert (stats.written, stats.errors) == (0, len(frames))
+    assert stats.failure is not None and "no viewer answered" in stats.failure
+    assert sum(viewer in line and "not streaming" in line for line in logs) == 1
+
+
+def test_an_unreachable_viewer_leaves_the_rrd_whole(tmp_path: Path) -> None:
+    viewer = f"rerun+http://127.0.0.1:{unused_port()}/proxy"
+    frames = make_frames(4)
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path), connect=viewer), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    assert sink.stats().written == len(frames) and "no viewer answered" in sink.stats().failure
+    assert frames_logged(path)["/camera/image"] == set(range(len(frames)))
 
 
 def test_slope_line_is_the_least_squares_fit_of_the_side_view() -> None:
