@@ -25,7 +25,14 @@ same frames:
   difference, so this counts frame-to-frame noise and jumps, not the lumen's true motion; the
   true lumen direction's own value is printed for reference;
 * behaviour per stretch (normal, shadowed, lumen out of view, over-exposed, lens covered):
-  fraction of frames valid, coasting and advancing, and the mean confidence.
+  fraction of frames valid, coasting and advancing, and the mean confidence;
+* chatter and reaction: how often ``valid`` and ``advance`` flip over the video (each real loss
+  stretch accounts for two flips of ``valid``), and the most frames ``valid`` stays true into an
+  over-exposed or lens-covered stretch and ``advance`` into an out-of-view one (0: it drops on
+  the stretch's first frame);
+* a second, easy clip: 40 frames with the tip along the tube, approaching the bend with the lumen
+  in view throughout (the confidence should not fall below ``min_confidence`` on any of them):
+  confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
@@ -35,6 +42,7 @@ dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import sys
 import time
@@ -51,7 +59,7 @@ from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult, normalize_depth
 from sfs.preprocess import to_gray
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, elbow_path, render_elbow
 from sfs.views import side_view, top_view
 
 FPS = 30.0
@@ -86,6 +94,35 @@ def tip_path(scene: ElbowScene, n_frames: int) -> list[TipPose]:
                     yaw_deg=float(yaw[k]), pitch_deg=float(pitch[k])) for k in range(n_frames)]
 
 
+def render_cached(scene: ElbowScene, camera: EndoscopeCamera, pose: TipPose, k: int, cache: Path | None) -> tuple:
+    """Frame ``k`` (6 wet spots, seed ``k``): image, depth, radiance, field, lumen_dir, in_view; cached."""
+    key = zlib.crc32(repr((scene, camera, pose, k)).encode())
+    path = None if cache is None else cache / f"nav_{key:08x}.npz"
+    if path is not None and path.exists():
+        data = np.load(path)
+        return (data["image"], data["depth"], data["radiance"], data["field"], data["lumen_dir"],
+                bool(data["in_view"]))
+    rendering = render_elbow(scene, camera, pose, highlights=6, seed=k)
+    lumen_dir, in_view = np.array(rendering.lumen_dir), rendering.lumen_xy is not None
+    if path is not None:
+        np.savez_compressed(path, image=rendering.image, depth=rendering.depth, radiance=rendering.radiance,
+                            field=rendering.field_mask, lumen_dir=lumen_dir, in_view=in_view)
+    return rendering.image, rendering.depth, rendering.radiance, rendering.field_mask, lumen_dir, in_view
+
+
+def aligned_video(width: int, height: int, cache: Path | None) -> list[VideoFrame]:
+    """40 frames with the tip along the tube (sway 0.8 mm, swing 4 deg) from 2 to 30 mm, toward the bend."""
+    scene = ElbowScene(albedo_variation=0.35, albedo_seed=3)
+    camera = EndoscopeCamera(width=width, height=height, light_offset_mm=LIGHT_OFFSET_MM, noise_sigma=1.0)
+    poses = elbow_path(scene, 40, start_mm=2.0, end_mm=30.0, sway_mm=0.8, swing_deg=4.0, seed=1)
+    frames = []
+    for k, pose in enumerate(poses):
+        image, depth, radiance, field, lumen_dir, in_view = render_cached(scene, camera, pose, k, cache)
+        frames.append(VideoFrame(image=image, depth=depth, radiance=radiance, field_mask=field,
+                                 lumen_dir=lumen_dir, in_view=in_view, stretch="aligned"))
+    return frames
+
+
 def render_video(n_frames: int, width: int, height: int, cache: Path | None) -> tuple[list[VideoFrame], tuple]:
     scene = ElbowScene(albedo_variation=0.35, albedo_seed=3)
     camera = EndoscopeCamera(width=width, height=height, light_offset_mm=LIGHT_OFFSET_MM, noise_sigma=1.0)
@@ -98,20 +135,7 @@ def render_video(n_frames: int, width: int, height: int, cache: Path | None) -> 
     frames = []
     for k, pose in enumerate(tip_path(scene, n_frames)):
         used = bright if k in over else shadowing if k in shadowed else camera
-        key = zlib.crc32(repr((scene, used, pose, k)).encode())
-        path = None if cache is None else cache / f"nav_{key:08x}.npz"
-        if path is not None and path.exists():
-            data = np.load(path)
-            image, depth, radiance, field = data["image"], data["depth"], data["radiance"], data["field"]
-            lumen_dir, in_view = data["lumen_dir"], bool(data["in_view"])
-        else:
-            rendering = render_elbow(scene, used, pose, highlights=6, seed=k)
-            image, depth, radiance, field = (rendering.image, rendering.depth, rendering.radiance,
-                                             rendering.field_mask)
-            lumen_dir, in_view = np.array(rendering.lumen_dir), rendering.lumen_xy is not None
-            if path is not None:
-                np.savez_compressed(path, image=image, depth=depth, radiance=radiance, field=field,
-                                    lumen_dir=lumen_dir, in_view=in_view)
+        image, depth, radiance, field, lumen_dir, in_view = render_cached(scene, used, pose, k, cache)
         stretch = "normal" if in_view else "out of view"
         if k in shadowed and in_view:
             stretch = "shadowed"
@@ -204,6 +228,24 @@ def summarize(name: str, points: np.ndarray, frames: list[VideoFrame], intrinsic
                                                                               "confidence")}
         shares = "  ".join(f"{key} {value:4.2f}" for key, value in rates.items())
         print(f"    {stretch:14s} n={len(chosen):4d} {shares}")
+    flips = {key: sum(getattr(a, key) != getattr(b, key) for a, b in itertools.pairwise(commands)) for key in
+             ("valid", "advance")}
+    lost = {key: max(reaction_frames(commands, frames, stretches, key), default=0) for key, stretches in
+            (("valid", ("over-exposed", "lens covered")), ("advance", ("out of view",)))}
+    print(f"    flips: valid {flips['valid']}, advance {flips['advance']}; frames still valid into a loss "
+          f"{lost['valid']}, still advancing out of view {lost['advance']}")
+
+
+def reaction_frames(commands: list, frames: list[VideoFrame], stretches: tuple[str, ...], key: str) -> list[int]:
+    """For each run of frames in ``stretches``, how many of its first frames still have ``key`` true."""
+    counts = []
+    for k, frame in enumerate(frames):
+        if frame.stretch in stretches and (k == 0 or frames[k - 1].stretch != frame.stretch):
+            n = 0
+            while k + n < len(frames) and frames[k + n].stretch == frame.stretch and getattr(commands[k + n], key):
+                n += 1
+            counts.append(n)
+    return counts
 
 
 def with_field(result: DepthResult, field_mask: np.ndarray) -> DepthResult:
@@ -262,6 +304,21 @@ def main(argv: list[str] | None = None) -> int:
     summarize("trivial darkest 10%", trivial, frames, intrinsics, size, None)
     trivial_true = np.array([trivial_cue(f.image, f.field_mask) for f in frames])
     summarize("  (renderer's field)", trivial_true, frames, intrinsics, size, None)
+    print("aligned tip looking down the elbow toward the bend (40 frames, lumen in view on all): confidence "
+          "median / min, frames below min_confidence, flips of valid and advance")
+    aligned = aligned_video(width, height, args.cache)
+    for name, (model, true_field) in sources.items():
+        if true_field:
+            continue
+        estimator = None if model is None else DepthEstimator(SFSConfig(model=model, camera=camera))
+        navigator = Navigator(NavConfig(), camera=camera)
+        commands = [navigator.update(truth_depth(f) if estimator is None else estimator(f.image), frame=k,
+                                     timestamp_ns=round(k * 1e9 / FPS)) for k, f in enumerate(aligned)]
+        confidence = np.array([c.confidence for c in commands])
+        flips = [sum(getattr(a, key) != getattr(b, key) for a, b in itertools.pairwise(commands))
+                 for key in ("valid", "advance")]
+        print(f"    {name:18s} confidence {np.median(confidence):.2f} / {confidence.min():.2f}, below "
+              f"{int(np.sum(confidence < NavConfig().min_confidence)):2d}, flips valid {flips[0]}, advance {flips[1]}")
     ms = np.array(nav_ms)
     truth_jitter = second_difference_deg([f.lumen_dir for f in frames])
     print(f"true lumen direction jitter: median {np.median(truth_jitter):.2f}, "

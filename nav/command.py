@@ -40,13 +40,17 @@ class NavCommand:
     advance : bool
         True when moving forward is judged safe: this frame's measurement was accepted,
         the smoothed lumen is within ``NavConfig.advance_radius`` of the centre (ahead, not
-        off to a wall) and the confidence is at least ``NavConfig.advance_confidence``.
+        off to a wall) and the confidence is at least ``NavConfig.advance_confidence`` (with the
+        hysteresis of ``NavConfig.confidence_margin``: reached + margin to start; it stops below
+        ``advance_confidence`` itself, which forward motion never undercuts).
     confidence : float
         Evidence behind this frame's measurement, 0..1: support x distinctness of the
         deep region x agreement of the top and side views.
     valid : bool
         False when the frame gave nothing to steer by (blank, saturated, occluded, or too
-        little evidence: confidence below ``NavConfig.min_confidence``).
+        little evidence: confidence below ``NavConfig.min_confidence``, with the hysteresis of
+        ``NavConfig.confidence_margin``: a frame becomes valid at ``min_confidence + margin`` and
+        stays valid down to ``min_confidence - margin``).
     innovation_nis : float
         Normalized innovation squared of the measurement (Mahalanobis distance squared);
         NaN when no measurement was offered to the filter or it (re)started on it.

@@ -64,12 +64,27 @@ class NavConfig:
         When no measurement has been accepted for longer than this (a gap between frames or a
         long coast), the filter forgets its state.
     min_confidence : float
-        Measurements below this confidence are not used (predict only).
+        Measurements below this confidence are not used (``valid`` false, the filter predicts
+        only), with the hysteresis of ``confidence_margin``.
     advance_radius : float
         Forward motion is allowed only while the smoothed steering point lies within this
         normalized radius of the image centre (the lumen is ahead).
     advance_confidence : float
-        ... and the frame's confidence is at least this.
+        ... and the frame's confidence is at least this, with the hysteresis of
+        ``confidence_margin``.
+    confidence_margin : float
+        Dead band of ``min_confidence`` and ``advance_confidence`` (:mod:`nav.hysteresis`):
+        ``valid`` (``advance``'s confidence condition) switches on once the confidence reaches
+        the threshold + margin and off once it falls below the threshold - margin (for
+        ``advance``, below ``advance_confidence`` itself: forward motion never runs on less); a frame
+        without a measurement (blank, saturated, nothing usable) switches both off on that
+        frame.  0 is a plain threshold.  0.1 measured on the rendered elbow (benchmarks/bench_nav.py,
+        150 frames): ``valid`` flips over the video (near-light / paper / inverse-sqrt) 12 / 12 / 14
+        with a plain threshold, 6 / 8 / 9 with 0.05, 4 / 4 / 5 with 0.1, where the two loss
+        stretches alone account for 4; ``valid`` and ``advance`` still drop on the first frame of
+        every over-exposed and lens-covered stretch, ``advance`` on the first frame out of view;
+        near-light in-view p90 error 13.0 -> 12.4 deg, jitter p90 1.0 -> 0.6 deg.  The price:
+        acquiring the lumen needs confidence 0.3, and advancing starts at 0.5 and goes on down to 0.3.
     """
 
     deep_fraction: float = 0.05
@@ -87,6 +102,7 @@ class NavConfig:
     min_confidence: float = 0.2
     advance_radius: float = 0.5
     advance_confidence: float = 0.4
+    confidence_margin: float = 0.1
 
     def __post_init__(self) -> None:
         checks = [
@@ -107,7 +123,15 @@ class NavConfig:
             (self.advance_radius > 0.0, "advance_radius must be > 0", self.advance_radius),
             (0.0 <= self.advance_confidence <= 1.0, "advance_confidence must be in [0, 1]",
              self.advance_confidence),
+            (0.0 <= self.confidence_margin < 0.5, "confidence_margin must be in [0, 0.5)", self.confidence_margin),
         ]
         for ok, message, value in checks:
             if not ok:
                 raise NavConfigError(f"{message}, got {value!r}")
+        for name, threshold, consequence in (("min_confidence", self.min_confidence, "no frame is ever valid"),
+                                             ("advance_confidence", self.advance_confidence, "the tip never advances")):
+            if threshold + self.confidence_margin > 1.0:
+                raise NavConfigError(
+                    f"{name} + confidence_margin must be <= 1, else {consequence}; got {name}={threshold!r}, "
+                    f"confidence_margin={self.confidence_margin!r}: lower either"
+                )

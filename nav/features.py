@@ -54,7 +54,8 @@ _GRID_WIDTH = 160
 #: Standard deviation (grid samples) of the Gaussian that smooths the lumen score: about
 #: 1 % of the grid width, well below a lumen's size, enough to merge noise specks.
 _SCORE_SIGMA = 1.5
-#: The lumen centroid is "at the centre" (no direction to agree or disagree with) within this radius.
+#: The lumen centroid is "at the centre" (no direction to agree or disagree with) within this radius;
+#: its direction counts fully from twice this radius (see ``_agreement``).
 _CENTRE_RADIUS = 0.2
 #: Full support score when at least this fraction of the field has a usable depth.
 _FULL_SUPPORT = 0.5
@@ -163,19 +164,31 @@ def _compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     return min(1.0, _COMPACT_ASPECT * ratio)
 
 
+def _claim_strength(norm: float, floor: float) -> float:
+    """0 up to ``floor``, rising linearly to 1 at twice ``floor``: how firmly a direction is claimed."""
+    return min(1.0, max(0.0, norm / floor - 1.0))
+
+
 def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slope: float) -> float:
-    """(1 + cos) / 2 of the angle between the slope vector and the lumen's direction.
+    """``1 - strength * (1 - cos) / 2``, the cosine of the angle between the slope vector and the lumen's direction.
 
     The side view points where depth increases; the lumen is the deepest place.  A centred
     lumen, or a flat profile, makes no directional claim, so there is nothing to disagree with.
+    ``strength`` is the product of the two claims' strengths (:func:`_claim_strength` of the
+    lumen's radius over ``_CENTRE_RADIUS`` and of the slope over ``bend_slope``), so that the
+    agreement is continuous: with a step at the two floors, a lumen at radius 0.21 and a side
+    view barely tilted the other way (both within noise of "centred, flat") scored 0.05, and an
+    aligned tip looking down the rendered elbow dropped below ``min_confidence`` on 4 of 40 frames.
+    Two firm claims give ``(1 + cos) / 2``.
     """
     lx, ly = lumen
     gx, gy = (0.0 if not math.isfinite(s) else s for s in slopes)
     lumen_norm, slope_norm = math.hypot(lx, ly), math.hypot(gx, gy)
-    if lumen_norm < _CENTRE_RADIUS or slope_norm < max(bend_slope, 1e-9):
+    strength = _claim_strength(lumen_norm, _CENTRE_RADIUS) * _claim_strength(slope_norm, max(bend_slope, 1e-9))
+    if strength == 0.0:
         return 1.0
     cosine = (lx * gx + ly * gy) / (lumen_norm * slope_norm)
-    return 0.5 * (1.0 + cosine)
+    return 1.0 - strength * 0.5 * (1.0 - cosine)
 
 
 def _ranks(values: np.ndarray) -> np.ndarray:

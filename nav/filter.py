@@ -11,8 +11,9 @@ per axis), written in place into two arrays the filter keeps: building them with
 Around filterpy's :class:`~filterpy.kalman.KalmanFilter`:
 
 * ``R = sigma^2 I`` whatever the measurement's confidence; confidence only decides whether a
-  measurement is used (``min_confidence``).  The lumen confidence ranks how lumen-like the deep
-  region looks, not how noisy its centroid is: on the rendered elbow (benchmarks/bench_nav.py)
+  measurement is offered at all (the navigator's ``min_confidence`` with its hysteresis), so the
+  filter does not take it.  The lumen confidence ranks how lumen-like the deep region looks, not
+  how noisy its centroid is: on the rendered elbow (benchmarks/bench_nav.py)
   the raw lumen's frame-to-frame step does not correlate with it (Spearman -0.03, near-light
   model), while it swings from 0.2 to 1 between consecutive frames.  ``R = (sigma /
   confidence)^2`` turned those swings into 25-fold swings of ``R``: the filter lagged through
@@ -86,7 +87,7 @@ class SteeringFilter:
     ----------
     config : NavConfig
         ``process_noise``, ``initial_velocity_std``, ``measurement_noise``, ``gate_chi2``,
-        ``max_gated``, ``reset_gap_s`` and ``min_confidence`` are used.
+        ``max_gated`` and ``reset_gap_s`` are used.
     """
 
     def __init__(self, config: NavConfig) -> None:
@@ -111,16 +112,14 @@ class SteeringFilter:
         """State covariance ``P``, shape (4, 4), order ``[x, vx, y, vy]`` (a copy)."""
         return self._kf.P.copy()
 
-    def step(self, measurement: np.ndarray | None, *, confidence: float, timestamp_ns: int) -> FilterStep:
+    def step(self, measurement: np.ndarray | None, *, timestamp_ns: int) -> FilterStep:
         """Advance to ``timestamp_ns`` and fold in ``measurement`` if it is usable.
 
         Parameters
         ----------
         measurement : ndarray, shape (2,), or None
-            Measured lumen position ``(x, y)``; None when the frame gave none.
-        confidence : float
-            Evidence behind the measurement, in [0, 1]; below ``min_confidence`` the
-            measurement is ignored and the filter coasts.
+            Measured lumen position ``(x, y)``; None when the frame gave none (or too little
+            evidence for one): the filter coasts.
         timestamp_ns : int
             The frame's media timestamp; must increase from call to call.
 
@@ -128,7 +127,7 @@ class SteeringFilter:
         -------
         FilterStep
         """
-        z = self._check(measurement, confidence, timestamp_ns)
+        z = self._check(measurement, timestamp_ns)
         cfg = self._config
         reset = False
         if self._initialized and (timestamp_ns - self._last_accepted_ns) * 1e-9 > cfg.reset_gap_s:
@@ -136,15 +135,14 @@ class SteeringFilter:
             reset = True
         dt = None if self._last_ns is None else (timestamp_ns - self._last_ns) * 1e-9
         self._last_ns = timestamp_ns
-        usable = z is not None and confidence >= cfg.min_confidence
 
         if not self._initialized:
-            if usable:
+            if z is not None:
                 self._initialize(z, timestamp_ns)
-            return self._result(nis=math.nan, gated=False, coasting=not usable, reset=reset)
+            return self._result(nis=math.nan, gated=False, coasting=z is None, reset=reset)
 
         self._predict(dt)
-        if not usable:
+        if z is None:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
 
         R = self._measurement_covariance()
@@ -165,7 +163,7 @@ class SteeringFilter:
         self._last_accepted_ns = timestamp_ns
         return self._result(nis=nis, gated=False, coasting=False, reset=reset)
 
-    def _check(self, measurement: np.ndarray | None, confidence: float, timestamp_ns: int) -> np.ndarray | None:
+    def _check(self, measurement: np.ndarray | None, timestamp_ns: int) -> np.ndarray | None:
         if not isinstance(timestamp_ns, int | np.integer):
             raise NavInputError(f"timestamp_ns must be an integer (ns), got {timestamp_ns!r}")
         if self._last_ns is not None and timestamp_ns <= self._last_ns:
@@ -173,8 +171,6 @@ class SteeringFilter:
                 f"timestamp_ns must increase: got {timestamp_ns} after {self._last_ns}; "
                 "pass each frame's media timestamp, in order"
             )
-        if not (0.0 <= confidence <= 1.0):
-            raise NavInputError(f"confidence must be in [0, 1], got {confidence!r}")
         if measurement is None:
             return None
         z = np.asarray(measurement, dtype=np.float64)

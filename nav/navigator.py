@@ -2,8 +2,9 @@
 
 :class:`Navigator` reads the lumen features of each depth map (:mod:`nav.features`),
 smooths the lumen position with the gated, coasting Kalman filter (:mod:`nav.filter`)
-and turns both into a :class:`~nav.command.NavCommand`.  Its only state is the filter;
-time comes from the frame timestamps passed in, never from a clock.
+and turns both into a :class:`~nav.command.NavCommand`.  Its state is the filter and the
+hysteresis of its two confidence thresholds (:mod:`nav.hysteresis`); time comes from the
+frame timestamps passed in, never from a clock.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from nav.config import NavConfig
 from nav.errors import NavConfigError, NavInputError
 from nav.features import lumen_features
 from nav.filter import SteeringFilter
+from nav.hysteresis import Hysteresis
 from sfs.config import CameraConfig
 from sfs.cues import ray_cosine
 from sfs.views import SideView
@@ -53,6 +55,8 @@ class Navigator:
         self.config = config
         self.camera = camera
         self._filter = SteeringFilter(config)
+        self._valid = Hysteresis(config.min_confidence, config.confidence_margin)
+        self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
         # Ray cosines per image size: a stream keeps one size, so this is computed once.
         self._ray_cosines: dict[tuple[int, int], np.ndarray] = {}
 
@@ -86,12 +90,12 @@ class Navigator:
         features = lumen_features(depth.depth, depth.valid_mask, config=cfg, field_mask=depth.field_mask,
                                   brightness=depth.brightness, side=depth.side_view,
                                   ray_cosine=self._ray_cosine(depth.depth.shape))
-        valid = features.valid and features.confidence >= cfg.min_confidence
-        step = self._filter.step(features.lumen if valid else None, confidence=features.confidence,
-                                 timestamp_ns=timestamp_ns)
+        valid = self._valid.update(features.confidence, available=features.valid)
+        confident = self._confident.update(features.confidence, available=valid)
+        step = self._filter.step(features.lumen if valid else None, timestamp_ns=timestamp_ns)
         steer_x, steer_y = (float(v) for v in step.position)
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
-        advance = valid and not step.coasting and ahead and features.confidence >= cfg.advance_confidence
+        advance = valid and not step.coasting and ahead and confident
         return NavCommand(
             frame=int(frame), timestamp_ns=int(timestamp_ns), lumen_x=features.lumen_x, lumen_y=features.lumen_y,
             slope=features.slope, steer_x=steer_x, steer_y=steer_y, advance=advance,

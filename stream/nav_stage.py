@@ -15,8 +15,8 @@ class NavStage:
     Parameters
     ----------
     config : NavConfig
-        Passed to the :class:`~nav.navigator.Navigator`, whose filter is this stage's only
-        state; ``dt`` comes from ``frame.timestamp_ns``.
+        Passed to the :class:`~nav.navigator.Navigator`, whose filter and confidence hysteresis
+        are this stage's only state; ``dt`` comes from ``frame.timestamp_ns``.
     camera : CameraConfig, optional
         The SFS stage's camera (``AppConfig.sfs.camera``), so the navigator ranks by ray
         distance with the same intrinsics; default ``CameraConfig()``, the SFS default.
@@ -46,4 +46,4 @@ class NavStage:
         return frame.with_(nav=command)
 
     def close(self) -> None:
-        """Nothing to release: the stage holds only the filter state."""
+        """Nothing to release: the stage holds only the navigator's state."""

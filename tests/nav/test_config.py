@@ -32,9 +32,19 @@ def test_defaults_are_valid():
         ("min_confidence", 1.2),
         ("advance_radius", 0.0),
         ("advance_confidence", -0.1),
+        ("confidence_margin", -0.01),
+        ("confidence_margin", 0.5),
     ],
 )
 def test_bad_value_is_rejected_and_quoted(field, value):
     with pytest.raises(NavConfigError, match=field) as info:
         NavConfig(**{field: value})
     assert repr(value) in str(info.value)
+
+
+@pytest.mark.parametrize(("field", "threshold"), [("min_confidence", 0.95), ("advance_confidence", 0.95)])
+def test_threshold_plus_margin_above_one_is_rejected_and_quoted(field, threshold):
+    # A band reaching past 1 could never be entered: no frame valid, or no advance ever.
+    with pytest.raises(NavConfigError, match=f"{field} \\+ confidence_margin") as info:
+        NavConfig(**{field: threshold, "confidence_margin": 0.1})
+    assert f"{field}={threshold!r}" in str(info.value) and "confidence_margin=0.1" in str(info.value)

@@ -115,6 +115,21 @@ def test_side_view_disagreeing_with_the_lumen_lowers_confidence():
     assert disagreeing.confidence < 0.25 * agreeing.confidence
 
 
+@pytest.mark.parametrize("radius", [0.19, 0.21, 0.25, 0.3, 0.35, 0.4, 0.5])
+def test_agreement_falls_continuously_as_the_lumen_leaves_the_centre(radius):
+    # The side view of the point-mirrored map points straight away from the lumen (cos = -1).
+    # Within _CENTRE_RADIUS 0.2 the lumen claims no direction (agreement 1); from 0.4 on the
+    # claim is firm and the agreement is (1 + cos) / 2 = 0; in between it falls linearly with
+    # the radius, 1 - (r / 0.2 - 1) within 0.06 (the slopes are firm here, |slope| > 2 bend_slope).
+    # It used to drop from 1 to 0 at 0.2: a near-centred lumen with a side view barely tilted
+    # the other way lost all its confidence.
+    depth = _blob(0.8 * radius, 0.6 * radius, sigma=0.6)
+    features = lumen_features(depth, _all_valid(depth), config=CONFIG, side=side_view(depth[::-1, ::-1].copy()))
+    assert np.hypot(features.lumen_x, features.lumen_y) == pytest.approx(radius, abs=0.01)
+    assert np.hypot(features.slope_x, features.slope) > 2 * CONFIG.bend_slope
+    assert features.agreement == pytest.approx(float(np.clip(2.0 - radius / 0.2, 0.0, 1.0)), abs=0.06)
+
+
 def test_mirrored_depth_mirrors_the_features():
     depth = _blob(0.35, -0.25)
     features = lumen_features(depth, _all_valid(depth), config=CONFIG)

@@ -20,11 +20,11 @@ def _assert_covariance_ok(filt: SteeringFilter) -> None:
     assert np.linalg.eigvalsh(P).min() >= -1e-12, "P must stay positive semi-definite"
 
 
-def _track(filt, times_s, truth, rng, sigma, confidence=1.0):
+def _track(filt, times_s, truth, rng, sigma):
     estimates, steps = [], []
     for t, p in zip(times_s, truth, strict=True):
         z = p + rng.normal(0.0, sigma, 2)
-        step = filt.step(z, confidence=confidence, timestamp_ns=round(t * 1e9))
+        step = filt.step(z, timestamp_ns=round(t * 1e9))
         _assert_covariance_ok(filt)
         estimates.append(step.position)
         steps.append(step)
@@ -92,9 +92,9 @@ def test_longer_dt_predicts_with_more_uncertainty():
     variances = []
     for gap_ns in (FRAME_NS, 6 * FRAME_NS):
         filt = SteeringFilter(NavConfig())
-        filt.step(np.array([0.1, 0.1]), confidence=1.0, timestamp_ns=0)
-        filt.step(np.array([0.1, 0.1]), confidence=1.0, timestamp_ns=FRAME_NS)
-        filt.step(None, confidence=0.0, timestamp_ns=FRAME_NS + gap_ns)
+        filt.step(np.array([0.1, 0.1]), timestamp_ns=0)
+        filt.step(np.array([0.1, 0.1]), timestamp_ns=FRAME_NS)
+        filt.step(None, timestamp_ns=FRAME_NS + gap_ns)
         variances.append(filt.covariance[0, 0])
     assert variances[1] > variances[0]
 
@@ -105,12 +105,12 @@ def test_single_outlier_is_gated_and_does_not_move_the_state():
     rng = np.random.default_rng(2)
     truth = np.array([0.2, -0.1])
     for k in range(60):
-        filt.step(truth + rng.normal(0, 0.02, 2), confidence=1.0, timestamp_ns=k * FRAME_NS)
-    step = filt.step(truth + np.array([0.8, 0.6]), confidence=1.0, timestamp_ns=60 * FRAME_NS)
+        filt.step(truth + rng.normal(0, 0.02, 2), timestamp_ns=k * FRAME_NS)
+    step = filt.step(truth + np.array([0.8, 0.6]), timestamp_ns=60 * FRAME_NS)
     assert step.gated and step.coasting
     assert step.nis > config.gate_chi2
     assert np.linalg.norm(step.position - truth) < 0.02
-    after = filt.step(truth, confidence=1.0, timestamp_ns=61 * FRAME_NS)
+    after = filt.step(truth, timestamp_ns=61 * FRAME_NS)
     assert not after.gated
 
 
@@ -120,9 +120,9 @@ def test_gate_cannot_lock_out_forever():
     config = NavConfig(measurement_noise=0.02, max_gated=4)
     filt = SteeringFilter(config)
     for k in range(60):
-        filt.step(np.array([-0.5, 0.0]), confidence=1.0, timestamp_ns=k * FRAME_NS)
+        filt.step(np.array([-0.5, 0.0]), timestamp_ns=k * FRAME_NS)
     new_position = np.array([0.5, 0.4])
-    steps = [filt.step(new_position, confidence=1.0, timestamp_ns=(60 + k) * FRAME_NS) for k in range(8)]
+    steps = [filt.step(new_position, timestamp_ns=(60 + k) * FRAME_NS) for k in range(8)]
     assert [s.gated for s in steps[: config.max_gated - 1]] == [True] * (config.max_gated - 1)
     reacquired = steps[config.max_gated - 1]
     assert reacquired.reset and not reacquired.gated
@@ -140,11 +140,10 @@ def test_missing_measurements_coast_then_recover():
     rng = np.random.default_rng(3)
     velocity = np.array([0.2, 0.1])
     for k in range(90):
-        filt.step(np.array([-0.3, -0.2]) + k / FPS * velocity + rng.normal(0, 0.02, 2), confidence=1.0,
-                  timestamp_ns=k * FRAME_NS)
+        filt.step(np.array([-0.3, -0.2]) + k / FPS * velocity + rng.normal(0, 0.02, 2), timestamp_ns=k * FRAME_NS)
     variances = []
     for k in range(90, 100):
-        step = filt.step(None, confidence=0.0, timestamp_ns=k * FRAME_NS)
+        step = filt.step(None, timestamp_ns=k * FRAME_NS)
         assert step.coasting and not step.gated and np.isnan(step.nis)
         variances.append(filt.covariance[0, 0])
         _assert_covariance_ok(filt)
@@ -153,37 +152,13 @@ def test_missing_measurements_coast_then_recover():
     assert np.all(np.abs(step.position - truth) < 3 * sigma)
     assert np.linalg.norm(step.position - truth) < 0.1
     assert np.all(np.diff(variances) > 0)
-    recovered = filt.step(truth + velocity / FPS, confidence=1.0, timestamp_ns=100 * FRAME_NS)
+    recovered = filt.step(truth + velocity / FPS, timestamp_ns=100 * FRAME_NS)
     assert not recovered.coasting and not recovered.gated
-
-
-def test_low_confidence_measurement_is_ignored():
-    config = NavConfig(min_confidence=0.3)
-    filt = SteeringFilter(config)
-    filt.step(np.array([0.0, 0.0]), confidence=1.0, timestamp_ns=0)
-    step = filt.step(np.array([0.5, 0.5]), confidence=0.29, timestamp_ns=FRAME_NS)
-    assert step.coasting and np.isnan(step.nis)
-    assert np.allclose(step.position, 0.0)
-
-
-def test_confidence_above_the_floor_does_not_change_the_gain():
-    # R = sigma^2 whatever the confidence (nav.filter): the lumen confidence swings 0.2..1 between
-    # frames without the centroid getting noisier, and a confidence-scaled R made the steering
-    # jump.  The same innovation moves the state by the same amount at confidence 1 and 0.3
-    # (min_confidence 0.2), and by a positive amount below the measurement.
-    moves = []
-    for confidence in (1.0, 0.3):
-        filt = SteeringFilter(NavConfig())
-        filt.step(np.array([0.0, 0.0]), confidence=1.0, timestamp_ns=0)
-        step = filt.step(np.array([0.05, 0.0]), confidence=confidence, timestamp_ns=FRAME_NS)
-        moves.append(step.position[0])
-    assert 0.0 < moves[0] < 0.05
-    assert moves[1] == moves[0]
 
 
 def test_no_state_before_first_measurement():
     filt = SteeringFilter(NavConfig())
-    step = filt.step(None, confidence=0.0, timestamp_ns=0)
+    step = filt.step(None, timestamp_ns=0)
     assert not filt.initialized and np.all(np.isnan(step.position)) and step.coasting
 
 
@@ -191,8 +166,8 @@ def test_long_gap_resets_on_the_next_measurement():
     config = NavConfig(reset_gap_s=0.5)
     filt = SteeringFilter(config)
     for k in range(30):
-        filt.step(np.array([-0.5, -0.5]), confidence=1.0, timestamp_ns=k * FRAME_NS)
-    step = filt.step(np.array([0.6, 0.6]), confidence=1.0, timestamp_ns=29 * FRAME_NS + int(0.6e9))
+        filt.step(np.array([-0.5, -0.5]), timestamp_ns=k * FRAME_NS)
+    step = filt.step(np.array([0.6, 0.6]), timestamp_ns=29 * FRAME_NS + int(0.6e9))
     assert step.reset and not step.gated
     assert np.allclose(step.position, [0.6, 0.6])
 
@@ -200,8 +175,8 @@ def test_long_gap_resets_on_the_next_measurement():
 def test_long_coast_forgets_the_state():
     config = NavConfig(reset_gap_s=0.5)
     filt = SteeringFilter(config)
-    filt.step(np.array([0.2, 0.2]), confidence=1.0, timestamp_ns=0)
-    steps = [filt.step(None, confidence=0.0, timestamp_ns=k * FRAME_NS) for k in range(1, 20)]
+    filt.step(np.array([0.2, 0.2]), timestamp_ns=0)
+    steps = [filt.step(None, timestamp_ns=k * FRAME_NS) for k in range(1, 20)]
     assert not filt.initialized
     assert sum(s.reset for s in steps) == 1
     assert np.all(np.isnan(steps[-1].position))
@@ -209,29 +184,24 @@ def test_long_coast_forgets_the_state():
 
 def test_rejects_non_increasing_timestamp():
     filt = SteeringFilter(NavConfig())
-    filt.step(None, confidence=0.0, timestamp_ns=100)
+    filt.step(None, timestamp_ns=100)
     with pytest.raises(NavTimestampError, match="must increase"):
-        filt.step(None, confidence=0.0, timestamp_ns=100)
+        filt.step(None, timestamp_ns=100)
 
 
 def test_rejects_float_timestamp():
     with pytest.raises(NavInputError, match="integer"):
-        SteeringFilter(NavConfig()).step(None, confidence=0.0, timestamp_ns=1.5)
+        SteeringFilter(NavConfig()).step(None, timestamp_ns=1.5)
 
 
 def test_rejects_measurement_of_wrong_shape():
     with pytest.raises(NavInputError, match="two finite numbers"):
-        SteeringFilter(NavConfig()).step(np.zeros(3), confidence=1.0, timestamp_ns=0)
+        SteeringFilter(NavConfig()).step(np.zeros(3), timestamp_ns=0)
 
 
 def test_rejects_nan_measurement():
     with pytest.raises(NavInputError, match="two finite numbers"):
-        SteeringFilter(NavConfig()).step(np.array([np.nan, 0.0]), confidence=1.0, timestamp_ns=0)
-
-
-def test_rejects_confidence_out_of_range():
-    with pytest.raises(NavInputError, match="confidence"):
-        SteeringFilter(NavConfig()).step(np.zeros(2), confidence=1.5, timestamp_ns=0)
+        SteeringFilter(NavConfig()).step(np.array([np.nan, 0.0]), timestamp_ns=0)
 
 
 def test_prediction_adds_the_exact_white_acceleration_noise():
@@ -239,12 +209,12 @@ def test_prediction_adds_the_exact_white_acceleration_noise():
     # for each dt (the filter writes F and Q in place; no dt may leak into the next step).
     config = NavConfig()
     filt = SteeringFilter(config)
-    filt.step(np.array([0.1, -0.2]), confidence=1.0, timestamp_ns=0)
+    filt.step(np.array([0.1, -0.2]), timestamp_ns=0)
     expected = filt.covariance
     now_ns = 0
     for dt_ns in (FRAME_NS, 3 * FRAME_NS, FRAME_NS // 2):
         now_ns += dt_ns
-        filt.step(None, confidence=0.0, timestamp_ns=now_ns)
+        filt.step(None, timestamp_ns=now_ns)
         dt = dt_ns * 1e-9
         F = np.kron(np.eye(2), np.array([[1.0, dt], [0.0, 1.0]]))
         Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=config.process_noise, block_size=2)

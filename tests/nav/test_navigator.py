@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -113,3 +114,87 @@ def test_rejects_wrong_camera_type():
 def test_rejects_wrong_config_type():
     with pytest.raises(NavConfigError, match="NavConfig"):
         Navigator({"gate_chi2": 10.0})
+
+
+def _with_confidence(confidence: float):
+    """A centred lumen whose confidence is ``confidence``: the field is saturated outside a disc.
+
+    With a compact lumen agreeing with the side view, confidence = min(1, support / 0.5) (see
+    :func:`nav.features.lumen_features`), and the support is the unsaturated share of the field.
+    """
+    result = blob_result(0.0, 0.0)
+    h, w = result.depth.shape
+    y, x = np.mgrid[0:h, 0:w]
+    inside = (x - (w - 1) / 2) ** 2 + (y - (h - 1) / 2) ** 2 <= confidence / 2 * h * w / np.pi
+    return depth_result(result.depth, result.valid_mask, brightness=np.where(inside, 0.5, 1.0))
+
+
+def _run(config: NavConfig, confidences: list[float | None]) -> list[NavCommand]:
+    # None stands for a lens-covered frame.
+    navigator = Navigator(config, camera=NARROW_CAMERA)
+    return [navigator.update(blank_result() if c is None else _with_confidence(c), frame=k, timestamp_ns=k * FRAME_NS)
+            for k, c in enumerate(confidences)]
+
+
+def _flips(values: list[bool]) -> int:
+    return sum(a != b for a, b in itertools.pairwise(values))
+
+
+@pytest.mark.parametrize("confidence", [0.15, 0.3, 0.8])
+def test_partly_saturated_field_sets_the_confidence(confidence):
+    # The lever the hysteresis tests below use: within 0.01 of the intended confidence.
+    command = _run(NavConfig(), [confidence])[0]
+    assert command.confidence == pytest.approx(confidence, abs=0.01)
+
+
+def test_confidence_hovering_at_min_confidence_does_not_chatter():
+    # After a confident start, the confidence alternates 0.15 / 0.25 about min_confidence 0.2:
+    # a plain threshold (margin 0) flips valid on every frame; the default band 0.1..0.3 keeps
+    # the measurement in use throughout.
+    confidences = [0.8] * 5 + [0.15, 0.25] * 10
+    plain = _run(NavConfig(confidence_margin=0.0), confidences)
+    banded = _run(NavConfig(), confidences)
+    assert _flips([c.valid for c in plain]) == 20
+    assert all(c.valid and not c.coasting for c in banded)
+
+
+def test_confidence_hovering_at_advance_confidence_does_not_chatter():
+    # 0.35 / 0.45 about advance_confidence 0.4: advance flips on every frame with margin 0;
+    # with the default band (on at 0.5, off below 0.4, a hard floor) it stops on the first
+    # 0.35 and stays stopped, as 0.45 never reaches 0.5.
+    confidences = [0.8] * 5 + [0.35, 0.45] * 10
+    plain = _run(NavConfig(confidence_margin=0.0), confidences)
+    banded = _run(NavConfig(), confidences)
+    assert _flips([c.advance for c in plain[4:]]) == 20
+    assert all(c.advance for c in banded[1:5]) and not any(c.advance for c in banded[5:])
+
+
+def test_advance_never_runs_below_advance_confidence():
+    # Confidence drifting down from 0.8 to 0.2: advance holds to the last frame at or above
+    # advance_confidence (0.4) and no further, whatever the margin.
+    confidences = [0.8] * 5 + list(np.linspace(0.8, 0.2, 25))
+    for margin in (0.0, 0.1, 0.3):
+        commands = _run(NavConfig(confidence_margin=margin), confidences)
+        assert all(c.confidence >= 0.4 - 0.01 for c in commands if c.advance)
+        assert any(c.advance for c in commands[5:])
+
+
+def test_acquisition_needs_min_confidence_plus_margin():
+    # From the start (or after a loss) a frame is valid from min_confidence + margin = 0.3 on.
+    commands = _run(NavConfig(), [0.25, 0.25, 0.35, 0.25])
+    assert [c.valid for c in commands] == [False, False, True, True]
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.1, 0.3])
+def test_loss_of_the_lumen_stops_on_its_first_frame(margin):
+    # Lens covered: valid and advance drop on the blank frame itself, whatever the margin, and
+    # come back on the next confident one (the filter kept its state).
+    commands = _run(NavConfig(confidence_margin=margin), [0.8] * 5 + [None, 0.9])
+    assert [(c.valid, c.advance) for c in commands[4:]] == [(True, True), (False, False), (True, True)]
+
+
+def test_falling_below_advance_confidence_stops_on_that_frame():
+    # 0.35 < advance_confidence = 0.4: no advance from that frame on, while the measurement
+    # stays in use (0.35 > min_confidence - margin = 0.1).
+    commands = _run(NavConfig(), [0.8] * 5 + [0.35, 0.35])
+    assert [(c.valid, c.advance) for c in commands[4:]] == [(True, True), (True, False), (True, False)]

@@ -20,7 +20,7 @@ from nav.navigator import Navigator
 from sfs.config import SFSConfig
 from sfs.cues import ray_cosine
 from sfs.depth import DepthEstimator
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, elbow_path, render_elbow
 from tests.nav.scenes import truth_result
 
 CAMERA = EndoscopeCamera(width=160, height=120)
@@ -170,3 +170,20 @@ def test_ray_distance_brings_a_lumen_at_the_rim_closer(source):
         errors.append(_angle_deg(_ray(features.lumen_x, features.lumen_y), np.array(rendering.lumen_dir)))
     by_z, by_ray = errors
     assert by_ray < by_z
+
+
+def test_tip_along_the_tube_keeps_its_confidence_toward_the_bend():
+    # The tip aligned with the tube (sway 0.8 mm, swing 4 deg) from 2 to 30 mm, the lumen in
+    # view on all 40 frames, from near the centre to low in the image as the bend nears.  On true depth the confidence
+    # stays at or above 0.3 on every frame (measured min 0.38; it was 0.02 on two frames where
+    # the lumen sat just past the centre radius with the side view barely tilted the other way)
+    # and every frame is valid.
+    scene = ElbowScene(albedo_variation=0.2)
+    camera = dataclasses.replace(CAMERA, light_offset_mm=(2.0, 1.0))
+    navigator = Navigator(NavConfig())
+    poses = elbow_path(scene, 40, start_mm=2.0, end_mm=30.0, sway_mm=0.8, swing_deg=4.0, seed=1)
+    for k, pose in enumerate(poses):
+        rendering = render_elbow(scene, camera, pose, seed=k)
+        assert rendering.lumen_xy is not None
+        command = navigator.update(truth_result(rendering), frame=k, timestamp_ns=k * FRAME_NS)
+        assert command.confidence >= 0.3 and command.valid

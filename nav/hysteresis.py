@@ -1,0 +1,58 @@
+"""A confidence threshold with a dead band, so a decision does not chatter from frame to frame.
+
+The lumen confidence swings from frame to frame (0.2 to 1 between consecutive frames of the
+rendered elbow, benchmarks/bench_nav.py) without the scene changing.  A plain threshold turned
+those swings into ``valid`` and ``advance`` flipping on and off while the confidence hovered
+near it: a robot told to go, stop, go on successive frames.  :class:`Hysteresis` switches on
+only once the confidence reaches ``threshold + margin`` and off only once it falls below
+``threshold - margin``, or, with ``hard_floor``, below ``threshold`` itself: the band then lies
+above the threshold, which is never undercut (the navigator's ``advance``: a robot is never
+told to move forward on less than ``advance_confidence``).  A frame without a measurement
+at all (lens covered, over-exposed, nothing usable) switches it off on that frame, whatever
+the margin.
+"""
+
+from __future__ import annotations
+
+
+class Hysteresis:
+    """On at ``threshold + margin``, off below ``threshold - margin`` (``threshold``); off at the start.
+
+    Parameters
+    ----------
+    threshold : float
+        The decision's nominal threshold (``NavConfig.min_confidence`` or
+        ``advance_confidence``).
+    margin : float
+        Half width of the dead band (``NavConfig.confidence_margin``); 0 is a plain
+        ``value >= threshold``.
+    hard_floor : bool
+        Switch off below ``threshold`` rather than ``threshold - margin``.
+    """
+
+    def __init__(self, threshold: float, margin: float, *, hard_floor: bool = False) -> None:
+        self._enter = threshold + margin
+        self._leave = threshold if hard_floor else threshold - margin
+        self._on = False
+
+    @property
+    def on(self) -> bool:
+        """The decision after the last :meth:`update`."""
+        return self._on
+
+    def update(self, value: float, *, available: bool = True) -> bool:
+        """Fold in this frame's ``value`` and return the decision.
+
+        Parameters
+        ----------
+        value : float
+            This frame's confidence.
+        available : bool
+            False when the frame has no measurement at all: the decision is off at once.
+
+        Returns
+        -------
+        bool
+        """
+        self._on = available and value >= (self._leave if self._on else self._enter)
+        return self._on

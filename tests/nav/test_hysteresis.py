@@ -1,0 +1,51 @@
+"""Hysteresis: a threshold with a dead band, on synthetic confidence sequences."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from nav.hysteresis import Hysteresis
+
+
+def _flips(decisions: list[bool]) -> int:
+    return sum(a != b for a, b in itertools.pairwise(decisions))
+
+
+def test_switches_on_at_threshold_plus_margin_and_off_below_threshold_minus_margin():
+    latch = Hysteresis(0.2, 0.1)
+    assert not latch.on
+    assert [latch.update(v) for v in (0.299, 0.301, 0.11, 0.101, 0.099, 0.299, 0.301)] == [
+        False, True, True, True, False, False, True]
+
+
+def test_a_hard_floor_switches_off_below_the_threshold_itself():
+    latch = Hysteresis(0.4, 0.1, hard_floor=True)
+    assert [latch.update(v) for v in (0.45, 0.5, 0.41, 0.4, 0.399, 0.45, 0.5)] == [
+        False, True, True, True, False, False, True]
+
+
+def test_no_measurement_switches_off_at_once():
+    latch = Hysteresis(0.2, 0.1)
+    latch.update(0.9)
+    assert not latch.update(0.9, available=False)
+
+
+def test_zero_margin_is_the_plain_threshold():
+    values = np.random.default_rng(0).uniform(0.0, 1.0, 200)
+    latch = Hysteresis(0.4, 0.0)
+    assert [latch.update(float(v)) for v in values] == [bool(v >= 0.4) for v in values]
+
+
+def test_noise_about_the_threshold_flips_far_less():
+    # Confidence 0.2 + Gaussian noise of sd 0.05 (seed 1), the spread of a low-evidence stretch:
+    # a plain threshold flips on about half the frames (measured 169 of 300); a band of +-0.1
+    # (two sd) leaves only the excursions beyond two sd (measured 9), under a tenth.
+    values = 0.2 + np.random.default_rng(1).normal(0.0, 0.05, 300)
+    flips = {}
+    for margin in (0.0, 0.1):
+        latch = Hysteresis(0.2, margin)
+        flips[margin] = _flips([latch.update(float(v)) for v in values])
+    assert flips[0.0] > 100
+    assert flips[0.1] < flips[0.0] / 10
