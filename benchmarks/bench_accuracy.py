@@ -2,20 +2,28 @@
 
 Each model gets the same preprocessed frame (:func:`sfs.preprocess.preprocess`) and is scored on
 its raw (unnormalized) output, so the [0, 1] normalization's clipping does not enter the score.
+SFS runs at the working size ``--work-size`` picks for each frame, the way
+:class:`sfs.depth.DepthEstimator` does (default: ``SFSConfig``'s default, ``"auto"``): the grey
+image is reduced with ``INTER_AREA``, the intrinsics scaled, and the raw depth resized back with
+``INTER_LINEAR`` and scored at the input size against the truth.
 
 Data sets (columns):
 
-* ``elbow/*`` -- oral-elbow renders (:mod:`sfs.render`, 320x240, 4 tip poses each along a swaying
+* ``elbow/*`` -- oral-elbow renders (:mod:`sfs.render`, ``--elbow-size``, by default 320x240, a
+  90-degree field of view, 4 tip poses each along a swaying
   path, sensor noise 0.5 grey levels): the default scene, a round and a flat section, a tighter
   bend, under- and over-exposure, an isotropic light and a narrow 35-degree beam, a gamma-2.2
   encoded frame (linearized by the preprocessing), and a textured scene with saliva highlights.
   Truth: the renderer's z-depth.
-* ``simcol`` / ``simcol-g2.2`` -- the 10 SimCol3D frames (dense z-depth), read as linear and as
-  gamma-2.2 encoded.
+* ``simcol`` / ``simcol-g2.2`` / ``simcol-g2.6`` -- the 10 SimCol3D frames (dense z-depth), read as
+  linear, as gamma-2.2 encoded and with gamma 2.6 (the response that scores the near-light model
+  best when chosen on frames 0-4 and scored on 5-9, and the other way round; a fitted value, so
+  this column is not held out).
 * ``mozart`` -- the SFS survey's Mozart (orthographic, light [0, 0, 1]: the paper model's own
   setting); truth is the height turned into distance.
-* ``sinus`` -- the 6 real sinus frames, Spearman rank correlation at the SfM points visible in
-  each frame (structure.ply projected with motion.yaml and the intrinsics), mean over frames.
+* ``sinus`` / ``sinus-lin`` -- the 6 real sinus frames, Spearman rank correlation at the SfM points
+  visible in each frame (structure.ply projected with motion.yaml and the intrinsics), mean over
+  frames; read as gamma-2.2 encoded and as linear.
 
 Rows: every registered model, then variants of the near-light model (``near-light/...``), each
 called on the same preprocessed frames:
@@ -23,6 +31,14 @@ called on the same preprocessed frames:
 * ``near-light/falloff`` -- ``iterations=0``: the falloff cue ``g`` of eq. (3) alone;
 * ``near-light/falloff-beam40`` -- the same with a 40-degree Gaussian beam divided out (a value
   chosen earlier on the sinus frames, so its sinus column is not held out);
+* ``near-light/falloff-smooth.047`` -- the falloff cue on the brightness low-passed with sigma
+  0.047 of the focal length (8 px of the sinus frames at 480 px wide; chosen on sinus frames 0-2
+  scored on 3-5 and the other way round, both halves chose 8 of 0 / 2 / 4 / 8 px; its sinus
+  column is in-sample, the held-out mean was 0.815 at full 480 px);
+* ``near-light/smooth-beam60`` -- the registered ``near-light-smooth`` (:mod:`sfs.albedo`; its
+  sigma was chosen on the elbows alone, the real data are held out) with a 60-degree Gaussian
+  beam divided out (the renderer's own default beam, so its elbow columns but ``isotropic`` and
+  ``beam35`` know it);
 
 The registered ``near-light-exact`` row is :func:`sfs.nearlight_solver.depth_near_light_converged`,
 the robust continued Gauss-Newton of eq. (4) (its ``smoothness`` and ``robust_scale`` were chosen
@@ -30,10 +46,11 @@ on 3-pose renders of these same elbow scenes).
 
 Metrics: Pearson r after the best scale + offset fit (mean over frames), RMSE of that fit as a
 fraction of the truth's range (in brackets), Spearman for ``sinus``; SimCol also as frames 0-4 /
-5-9 (``simcol[0-4|5-9]``, linear read); and the median ms per frame of preprocessing + model on a
-480x640 render.
+5-9 (``simcol[0-4|5-9]``, linear read); and the median wall ms per frame of preprocessing + model
+on a 480x640 render at the same ``--work-size`` (resize and upsample included).
 
-Run: ``python benchmarks/bench_accuracy.py [--poses N] [--skip-data]``.  Takes about a minute.
+Run: ``python benchmarks/bench_accuracy.py [--poses N] [--skip-data] [--work-size auto|full|WxH]
+[--elbow-size WxH]``.  Takes about 4 minutes on 2 loaded cores.
 """
 
 from __future__ import annotations
@@ -52,11 +69,13 @@ import scipy.io
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import data_root, format_table, pearson_affine, rmse_fraction, spearman, time_call
-from sfs.config import CameraConfig, PreprocessConfig, SFSConfig
+from sfs.albedo import ALBEDO_SIGMA, smooth_albedo
+from sfs.config import WORK_SIZES, WORK_WIDTH, CameraConfig, PreprocessConfig, SFSConfig
 from sfs.cues import ray_cosine
 from sfs.depth import MODELS, ModelContext, ModelFunction
+from sfs.errors import SFSConfigError
 from sfs.nearlight import depth_near_light
-from sfs.preprocess import Preprocessed, preprocess
+from sfs.preprocess import Preprocessed, preprocess, to_gray
 from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
 
 
@@ -80,28 +99,53 @@ def _near_light_variant(solver: Callable[..., np.ndarray], **options: object) ->
     return model
 
 
+def _smoothed_variant(sigma: float, **options: object) -> ModelFunction:
+    """``depth_near_light`` with ``options`` on the brightness low-passed by :func:`sfs.albedo.smooth_albedo`."""
+    def model(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
+        smoothed = smooth_albedo(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, sigma=sigma)
+        return depth_near_light(smoothed, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx, cy=context.cy,
+                                min_brightness=max(config.preprocess.dark_threshold, 1e-3), **options)
+    return model
+
+
 #: Near-light variants compared with the registered models (see the module docstring).
 VARIANTS: dict[str, ModelFunction] = {
     "near-light/falloff": _near_light_variant(depth_near_light, iterations=0),
     "near-light/falloff-beam40": _near_light_variant(depth_near_light, iterations=0, beam_sigma_deg=40.0),
+    "near-light/falloff-smooth.047": _smoothed_variant(0.047, iterations=0),
+    "near-light/smooth-beam60": _smoothed_variant(ALBEDO_SIGMA, beam_sigma_deg=60.0),
 }
 
 
-def run_model(model: ModelFunction, sample: Sample) -> tuple[np.ndarray, np.ndarray]:
-    """Raw depth of ``sample`` by ``model`` and the mask of pixels it estimated."""
-    config = SFSConfig(camera=sample.camera, preprocess=sample.preprocess)
-    pre = preprocess(sample.image, config.preprocess, config.camera)
-    height, width = pre.brightness.shape
-    fx, fy, cx, cy = config.camera.pinhole(height, width)
-    context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy))
-    return model(pre, config, context), pre.valid_mask
+WorkSize = tuple[int, int] | str
 
 
-def score(model: ModelFunction, samples: list[Sample]) -> str:
+def run_model(model: ModelFunction, sample: Sample, work_size: WorkSize) -> tuple[np.ndarray, np.ndarray]:
+    """Raw depth of ``sample`` by ``model`` at ``work_size``, at the input size, and the mask of pixels it estimated."""
+    config = SFSConfig(camera=sample.camera, preprocess=sample.preprocess, work_size=work_size)
+    height, width = sample.image.shape[:2]
+    work_width, work_height = config.working_size(height, width)
+    reduced = (work_width, work_height) != (width, height)
+    image = cv2.resize(to_gray(sample.image), (work_width, work_height), interpolation=cv2.INTER_AREA) if reduced \
+        else sample.image
+    pre = preprocess(image, config.preprocess, config.camera)
+    # As DepthEstimator: the intrinsics of the input, scaled to the working grid per axis.
+    fx, _, cx, _ = config.camera.pinhole(work_height, work_width, scale=work_width / width)
+    _, fy, _, cy = config.camera.pinhole(work_height, work_width, scale=work_height / height)
+    context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((work_height, work_width), fx=fx, fy=fy, cx=cx, cy=cy))
+    depth = model(pre, config, context)
+    if not reduced:
+        return depth, pre.valid_mask
+    depth = np.where(pre.valid_mask, depth, np.nan).astype(np.float32)
+    depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_LINEAR)
+    return depth, ~np.isnan(depth)
+
+
+def score(model: ModelFunction, samples: list[Sample], work_size: WorkSize) -> str:
     """Mean Pearson r (and RMSE fraction) over dense samples, or mean Spearman over sparse ones."""
     pearsons, rmses, ranks = [], [], []
     for sample in samples:
-        depth, valid = run_model(model, sample)
+        depth, valid = run_model(model, sample, work_size)
         if sample.truth is not None:
             pearsons.append(pearson_affine(depth, sample.truth, valid))
             rmses.append(rmse_fraction(depth, sample.truth, valid))
@@ -114,10 +158,10 @@ def score(model: ModelFunction, samples: list[Sample]) -> str:
     return f"{np.mean(ranks):.3f}"
 
 
-def elbow_sets(n_poses: int) -> Iterator[tuple[str, list[Sample]]]:
-    """Rendered oral-elbow data sets: (column name, samples)."""
+def elbow_sets(n_poses: int, *, size: tuple[int, int] = (320, 240)) -> Iterator[tuple[str, list[Sample]]]:
+    """Rendered oral-elbow data sets of ``size`` = (width, height) pixels: (column name, samples)."""
     base_scene = ElbowScene()
-    base_camera = EndoscopeCamera(width=320, height=240)
+    base_camera = EndoscopeCamera(width=size[0], height=size[1])
     variants: list[tuple[str, ElbowScene, EndoscopeCamera, dict]] = [
         ("default", base_scene, base_camera, {}),
         ("round", replace(base_scene, semi_axes_mm=(9.0, 9.0)), base_camera, {}),
@@ -145,7 +189,7 @@ def simcol_sets(root: Path) -> Iterator[tuple[str, list[Sample]]]:
     """SimCol3D: 10 frames, depth_cm = png / 255 / 256 * 20, f = 227.6 px, centre 237.5 px (SOURCE.txt)."""
     folder = root / "simcol3d_sample"
     frames = sorted(folder.glob("FrameBuffer_*.png"))
-    for gamma, label in ((1.0, "simcol"), (2.2, "simcol-g2.2")):
+    for gamma, label in ((1.0, "simcol"), (2.2, "simcol-g2.2"), (2.6, "simcol-g2.6")):
         camera = CameraConfig(intrinsics=(227.6, 227.6, 237.5, 237.5), gamma=gamma)
         samples = []
         for frame in frames:
@@ -196,7 +240,7 @@ def _sinus_poses(path: Path) -> list[np.ndarray]:
 
 
 def sinus_set(root: Path, *, work_width: int = 480) -> Iterator[tuple[str, list[Sample]]]:
-    """Real sinus frames, downsampled to ``work_width``, with the SfM points each frame sees."""
+    """Real sinus frames, downsampled to ``work_width``, with the SfM points each sees; read as gamma 2.2 and 1."""
     folder = root / "sinus_sfm_liu"
     lines = (folder / "structure.ply").read_text().splitlines()
     n_points = int(next(line for line in lines if line.startswith("element vertex")).split()[-1])
@@ -233,23 +277,52 @@ def sinus_set(root: Path, *, work_width: int = 480) -> Iterator[tuple[str, list[
         samples.append(Sample(small, camera, points_xy=(xy[inside] + 0.5) * scale - 0.5,
                               points_depth=cam[inside, 2]))
     yield "sinus", samples
+    yield "sinus-lin", [replace(sample, camera=replace(sample.camera, gamma=1.0)) for sample in samples]
 
 
-def timing_ms(model: ModelFunction) -> str:
-    """Median ms of preprocessing + ``model`` on one 480x640 render."""
+def timing_ms(model: ModelFunction, work_size: WorkSize) -> str:
+    """Median ms of preprocessing + ``model`` at ``work_size`` on one 480x640 render."""
     rendering = render_elbow(ElbowScene(), EndoscopeCamera(), elbow_path(ElbowScene(), 1, start_mm=20.0,
                                                                          end_mm=20.0)[0])
     sample = Sample(rendering.image, CameraConfig(intrinsics=rendering.intrinsics))
-    call: Callable[[], object] = lambda: run_model(model, sample)  # noqa: E731
+    call: Callable[[], object] = lambda: run_model(model, sample, work_size)  # noqa: E731
     return f"{time_call(call, repeats=7, warmup=1).median_ms:.1f}"
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``WxH`` as ``(width, height)``."""
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}") from None
+    return width, height
+
+
+def _work_size(text: str) -> WorkSize:
+    """``auto``, ``full`` or ``WxH``, as ``SFSConfig.work_size``."""
+    if text in WORK_SIZES:
+        return text
+    try:
+        return _size(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected auto, full or WIDTHxHEIGHT such as 320x240, got {text!r}") from None
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--poses", type=int, default=4, help="tip poses per rendered scene")
     parser.add_argument("--skip-data", action="store_true", help="only the rendered scenes")
+    default_work_size = SFSConfig().work_size
+    parser.add_argument("--work-size", type=_work_size, default=default_work_size, metavar="auto|full|WxH",
+                        help=f"size SFS runs at, as SFSConfig.work_size (default {default_work_size!r})")
+    parser.add_argument("--elbow-size", type=_size, default=(320, 240), metavar="WxH",
+                        help="size of the rendered elbow frames (default 320x240)")
     args = parser.parse_args()
-    sets = list(elbow_sets(args.poses))
+    try:
+        SFSConfig(work_size=args.work_size)
+    except SFSConfigError as error:
+        parser.error(str(error))
+    sets = list(elbow_sets(args.poses, size=args.elbow_size))
     root = data_root()
     if root is None or args.skip_data:
         print("public data not used (absent or --skip-data): rendered scenes only", file=sys.stderr)
@@ -258,8 +331,11 @@ def main() -> None:
             sets.extend(loader(root))
     models = {**{name: MODELS[name] for name in sorted(MODELS)}, **VARIANTS}
     header = ["model", *(label for label, _ in sets), "ms@480x640"]
-    rows = [[name, *(score(model, samples) for _, samples in sets), timing_ms(model)]
+    rows = [[name, *(score(model, samples, args.work_size) for _, samples in sets), timing_ms(model, args.work_size)]
             for name, model in models.items()]
+    width, height = args.elbow_size
+    auto = f" (inputs wider than {WORK_WIDTH} px run at {WORK_WIDTH} px wide)" if args.work_size == "auto" else ""
+    print(f"work size {args.work_size!r}{auto}; elbows rendered at {width}x{height}")
     print(format_table(header, rows))
 
 

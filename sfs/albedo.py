@@ -11,7 +11,7 @@ not darken the edge of the field) keeps the second and damps the first::
 
 and the depth is :func:`sfs.nearlight.depth_near_light` of ``E_s``.  On a wall with
 constant albedo the low-pass changes ``ln E`` only by its curvature times ``sigma^2 / 2``,
-which is small against the falloff at ``sigma`` of a few pixels.
+which is small against the falloff at a width of ~1 % of the focal length.
 
 The width is a property of the scene, not of the pixel grid: it is given as a fraction of
 the focal length, ``sigma_x = ALBEDO_SIGMA * fx`` and ``sigma_y = ALBEDO_SIGMA * fy`` pixels
@@ -19,19 +19,29 @@ the focal length, ``sigma_x = ALBEDO_SIGMA * fx`` and ``sigma_y = ALBEDO_SIGMA *
 patch of wall whatever size SFS runs at (full 640x480 or the reduced working size of
 ``SFSConfig.work_size``), and on a working size with another aspect ratio than the input.
 
-Measured (``benchmarks/bench_accuracy.py``, row ``near-light/smooth2``; Pearson r after an
-affine fit, sinus: Spearman at the SfM points): ``sigma = 2`` px of the 320-px-wide working
-image was chosen on the rendered elbows alone (mean r 0.9647 at 0, 0.9664 at 2, 0.9642 at
-3 px), the real data held out.  Elbows r 0.958-0.980 against 0.954-0.974 unsmoothed (the
-textured scene 0.959 against 0.954); the real sinus frames 0.695 against 0.673; SimCol3D
-unchanged (0.885 linear read, 0.950 gamma 2.2).  Cost: +0.7 ms CPU per 320x240 frame (3.5
-against 2.7 ms for the near-light model alone).
+Measured (``benchmarks/bench_accuracy.py``; Pearson r after an affine fit, sinus: Spearman
+at the SfM points).  ``ALBEDO_SIGMA`` = 0.0125 is 2 px of the 320x240 elbows (fx 160 px),
+chosen on the rendered elbows alone at full size (mean r 0.9647 at 0, 0.9664 at 2, 0.9642
+at 3 px), the real data held out.  The same setting on 640x480 renders run at full size and
+at a 320x240 working size: every scene within 0.003 (r 0.958-0.981 and 0.959-0.983); on a
+textured 640x480 render 0.9467 and 0.9468, where a fixed 2 px gives 0.936 at full size.
+
+What it gains depends on the working size, because reducing the image is itself a low-pass
+of the albedo.  At ``work_size="full"``: elbows r 0.958-0.980 (mean 0.968) against
+0.954-0.974 (0.965) for the near-light model; the real sinus frames 0.696 against 0.673;
+SimCol3D 0.886 / 0.950 (linear / gamma-2.2 read) against 0.884 / 0.950.  At the default
+``"auto"`` size (240 px wide) the difference is within the scatter: elbows 0.951-0.982
+(mean 0.966) against 0.952-0.981 (0.965), scene by scene -0.002 to +0.007; sinus 0.706
+against 0.703; SimCol3D 0.892 / 0.950 against 0.889 / 0.950.  Cost, CPU per 640x480 frame of
+the whole :class:`sfs.depth.DepthEstimator`: 8.7 against 8.2 ms at ``"auto"``, 27.9 against
+21.8 ms at full size (the low-pass alone 0.34 and 5.2 ms).
 
 The sinus frames gain more from wider smoothing of the falloff cue alone (row
-``near-light/falloff-smooth8``: 0.813; 0.815 with the 8 px chosen on three frames and scored
-on the other three): their SfM points sit on texture (median local contrast ``|E / E_s - 1|``
-0.07-0.08 against 0.05-0.07 at random valid pixels), which the unsmoothed cue reads as depth.
-That width costs the rendered elbows (r 0.933-0.966), so it is not this model's default.
+``near-light/falloff-smooth.047``, 0.047 of the focal length, 8 px at 480 px wide: 0.812 at
+full size; 0.815 with the 8 px chosen on three frames and scored on the other three): their
+SfM points sit on texture (median local contrast ``|E / E_s - 1|`` 0.07-0.08 against
+0.05-0.07 at random valid pixels), which the unsmoothed cue reads as depth.  That width
+costs the rendered elbows (r 0.933-0.966), so it is not this model's setting.
 """
 
 from __future__ import annotations

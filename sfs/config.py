@@ -134,7 +134,9 @@ class SFSConfig:
         rendered oral-elbow scenes and tied with the best cue on SimCol3D (gamma 2.2) and the
         real sinus frames.  ``"paper"`` is the seed paper's method, ``"inverse-sqrt"`` the
         shading-free falloff cue, ``"near-light-exact"`` the converged (slow, offline) solve,
-        ``"near-light-smooth"`` the near-light model on albedo-smoothed brightness (:mod:`sfs.albedo`).
+        ``"near-light-smooth"`` the near-light model on albedo-smoothed brightness (:mod:`sfs.albedo`):
+        better at ``work_size="full"`` (sinus 0.696 against 0.673), within the scatter at the
+        ``"auto"`` working size, which itself averages the texture, for ~6 % more CPU.
     integrator : str
         Gradient-field integrator for the paper model, one of :data:`INTEGRATORS`.
     n_levels : int
