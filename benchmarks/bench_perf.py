@@ -8,27 +8,30 @@ Everything is measured side by side in one run on the same rendered oral-elbow f
     wall time per frame and of the CPU time of the process (all threads), which a loaded
     machine inflates less: decode (the MJPG clip through the project's video source),
     preprocessing, gradients (eq. 2-5), integration (eq. 9, the configured integrator),
-    near-light refinement (when the model is registered), the whole SFS stage,
-    navigation, and the MCAP and Rerun sinks (the work of their writer threads: a batch
-    of frames written through the sink and closed, per frame);
-(b) **reference**: the SFS stage against a literal numpy reading of the paper's method
-    (:func:`paper_literal`, written here as a yardstick, not project code), the two timed
-    alternately on the same frames; the speed ratio is the median of the per-pair ratios;
+    near-light refinement (when the model is registered), these at the input size; the
+    whole SFS stage at the default ``auto`` working size (at most ``WORK_WIDTH`` px wide,
+    resized back) and at full size; navigation, and the MCAP and Rerun sinks (the work of
+    their writer threads: a batch of frames written through the sink and closed, per frame);
+(b) **reference**: the SFS stage (auto and full size) against a literal numpy reading of
+    the paper's method (:func:`paper_literal`, written here as a yardstick, not project
+    code), timed alternately on the same frames; the speed ratio is the median of the
+    per-pair ratios;
 (c) **pipeline**: the real command, ``python -m stream --source CLIP --headless --mcap ...
-    --rrd ... --stats-json ...`` in a child process: ``--pace asap`` (fps) at each size,
-    with full-size SFS and with ``--work-size``, and ``--pace realtime`` (drops, p50/p99
-    capture-to-command latency); each child's peak RSS is its ``VmHWM`` (polled) and its
-    CPU time comes from ``os.wait4``; frames the sinks dropped or lost are read from their
-    close report;
-(d) **accuracy** of ``--work-size``: Pearson r of the depth against the render's truth
-    at full size and at the working size.
+    --rrd ... --stats-json ...`` in a child process: ``--pace asap`` (fps) with the defaults
+    at each size and with ``--work-size full`` at 640x480, and ``--pace realtime`` at 30 fps
+    (drops, p50/p99 capture-to-command latency) at 640x480 and 1280x720; each child's peak
+    RSS is its ``VmHWM`` (polled) and its CPU time comes from ``os.wait4``; frames the sinks
+    dropped or lost are read from their close report;
+(d) **accuracy** of the working size: Pearson r of the depth against the render's truth
+    at full size, at the ``auto`` working size and at an explicit ``--work-size``.
 
 Figures are printed and saved as JSON (``benchmarks/results/perf-<time>.json`` unless
-``--json``); ``--compare OLD.json`` prints an earlier run's figures next to this run's.
+``--json``); ``--compare OLD.json`` prints an earlier run's figures next to this run's (a run
+from before the ``auto`` default is matched to this run's full-size figures).
 
 Run::
 
-    cd /work/main && /work/venv/bin/python benchmarks/bench_perf.py            # everything, ~6 min
+    cd /work/main && /work/venv/bin/python benchmarks/bench_perf.py   # everything, ~2-3 min with the clips cached
     /work/venv/bin/python benchmarks/bench_perf.py --only stages,reference --repeats 15
     /work/venv/bin/python benchmarks/bench_perf.py --compare benchmarks/results/perf-OLD.json
 
@@ -48,7 +51,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -60,7 +64,7 @@ import scipy.ndimage
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import REPO_ROOT, format_table, pearson_affine
-from sfs.config import SFSConfig
+from sfs.config import WORK_WIDTH, SFSConfig
 from sfs.depth import MODELS, DepthEstimator, ModelContext
 from sfs.integrate import INTEGRATORS
 from sfs.paper import surface_gradients
@@ -275,10 +279,12 @@ def bench_stages(size: tuple[int, int], *, repeats: int, sink_frames: int, sink_
     if "near-light" in MODELS:
         results["near-light"] = _time_near_light(size, pres, repeats=repeats)
 
-    stage = SFSStage(sfs_config)
     frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
               for k, image in enumerate(images)]
-    results["sfs stage"] = time_frames(lambda k: stage.process(frames[k % POOL]), repeats=repeats)
+    stage = SFSStage(sfs_config)
+    for label, stage_config in sfs_stage_configs(sfs_config).items():
+        timed = SFSStage(stage_config)
+        results[label] = time_frames(lambda k, timed=timed: timed.process(frames[k % POOL]), repeats=repeats)
     with_depth = [stage.process(frame) for frame in frames]
     nav = NavStage(config.nav)
     # Navigation filters over time: each call gets the next timestamp.
@@ -297,6 +303,20 @@ def bench_stages(size: tuple[int, int], *, repeats: int, sink_frames: int, sink_
     return results
 
 
+def sfs_stage_configs(config: SFSConfig) -> dict[str, SFSConfig]:
+    """The SFS stage as configured (the ``"auto"`` working size by default) and at full size, by label."""
+    return {f"sfs stage ({_work_label(config.work_size)})": config,
+            "sfs stage (full size)": replace(config, work_size="full")}
+
+
+def _work_label(work_size: tuple[int, int] | str) -> str:
+    if work_size == "full":
+        return "full size"
+    if work_size == "auto":
+        return "auto work size"
+    return f"work {work_size[0]}x{work_size[1]}"
+
+
 def _time_near_light(size: tuple[int, int], pres: Sequence[Any], *,
                      repeats: int) -> dict[str, Any]:
     """The near-light model alone, on the preprocessed frames."""
@@ -313,11 +333,14 @@ def _time_near_light(size: tuple[int, int], pres: Sequence[Any], *,
 
 
 def bench_reference(size: tuple[int, int], *, repeats: int) -> dict[str, Any]:
-    """Section (b): the SFS stage (default model, and the paper model) and the literal method, alternately."""
+    """Section (b): the SFS stage (default model, auto and full size; the paper model at full size) and the
+    literal method, alternately."""
     images = frame_images(size, repeats)
     frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
               for k, image in enumerate(images)]
-    stages = {"sfs stage": SFSStage(SFSConfig()), "sfs stage, paper model": SFSStage(SFSConfig(model="paper"))}
+    configs = {**sfs_stage_configs(SFSConfig()),
+               "sfs stage, paper model (full size)": SFSConfig(model="paper", work_size="full")}
+    stages = {name: SFSStage(config) for name, config in configs.items()}
     for stage in stages.values():
         stage.process(frames[0])
     paper_literal(images[0])
@@ -339,12 +362,15 @@ def bench_reference(size: tuple[int, int], *, repeats: int) -> dict[str, Any]:
 
 
 def bench_work_size_accuracy(pairs: Sequence[tuple[tuple[int, int], tuple[int, int]]]) -> dict[str, Any]:
-    """Section (d): what ``--work-size`` costs in accuracy, Pearson r of the depth against the render's truth."""
+    """Section (d): what the working size costs in accuracy, Pearson r of the depth against the render's truth.
+
+    Per input size: full size, ``"auto"`` (the default) and the explicit working size of ``pairs``.
+    """
     results = {}
     for size, work in pairs:
         images, depths = renderings(size)
         scores = {}
-        for label, work_size in (("full", "full"), (f"work {work[0]}x{work[1]}", work)):
+        for label, work_size in (("full", "full"), ("auto", "auto"), (f"work {work[0]}x{work[1]}", work)):
             estimator = DepthEstimator(SFSConfig(work_size=work_size))
             scores[label] = float(np.mean([pearson_affine(estimator(image).depth, truth)
                                            for image, truth in zip(images, depths, strict=True)]))
@@ -364,16 +390,21 @@ def _peak_rss_kib(pid: int) -> int:
     return int(match.group(1)) if match else 0
 
 
-def run_cli(source: Path, *, pace: str, extra: Sequence[str] = ()) -> dict[str, Any]:
-    """Run the command once with both sinks; its stats, peak RSS and what the sinks lost."""
+def run_cli(source: Path, *, pace: str, extra: Sequence[str] = (),
+            env: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Run the command once with both sinks; its stats, peak RSS and what the sinks lost.
+
+    ``env`` adds to (or overrides) this process's environment in the child's, e.g. a
+    thread-pool size such as ``OPENCV_FOR_THREADS_NUM``.
+    """
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
         out = Path(folder)
         command = [sys.executable, "-m", "stream", "--source", str(source), "--pace", pace, "--headless",
                    "--mcap", str(out / "run.mcap"), "--rrd", str(out / "run.rrd"),
                    "--stats-json", str(out / "stats.json"), "--quiet", *extra]
-        env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+        child_env = dict(os.environ, PYTHONPATH=str(REPO_ROOT), **(env or {}))
         with open(out / "stderr.txt", "w+") as stderr:
-            child = subprocess.Popen(command, cwd=REPO_ROOT, env=env, stdin=subprocess.DEVNULL,
+            child = subprocess.Popen(command, cwd=REPO_ROOT, env=child_env, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL, stderr=stderr)
             # The child's own peak (VmHWM), polled: the ru_maxrss of wait4 would also count
             # this (forked) benchmark's memory, which Linux carries across exec.
@@ -402,19 +433,15 @@ def run_cli(source: Path, *, pace: str, extra: Sequence[str] = ()) -> dict[str, 
         }
 
 
-#: The command-line runs of section (c): (input size, pace, extra flags).  Full-size SFS at
-#: each size, then ``--work-size`` (and the lighter paper model) where full size is too slow.
+#: The command-line runs of section (c): (input size, pace, extra flags).  The defaults (the
+#: ``auto`` working size) at each size, and full-size SFS at 640x480 for what it saves.
 RUNS: tuple[tuple[tuple[int, int], str, tuple[str, ...]], ...] = (
     ((320, 240), "asap", ()),
     ((640, 480), "asap", ()),
-    ((640, 480), "asap", ("--work-size", "320x240")),
-    ((640, 480), "asap", ("--model", "paper", "--work-size", "320x240")),
+    ((640, 480), "asap", ("--work-size", "full")),
     ((1280, 720), "asap", ()),
-    ((1280, 720), "asap", ("--work-size", "640x360")),
     ((640, 480), "realtime", ()),
-    ((640, 480), "realtime", ("--work-size", "320x240")),
-    ((1280, 720), "realtime", ("--work-size", "640x360")),
-    ((1280, 720), "realtime", ("--work-size", "320x180")),
+    ((1280, 720), "realtime", ()),
 )
 
 
@@ -423,8 +450,6 @@ def bench_pipeline(*, frames: int, realtime_frames: int) -> dict[str, Any]:
     runs = {}
     for size, pace, extra in RUNS:
         count = frames if pace == "asap" else realtime_frames
-        if pace == "asap" and size[0] >= 1280 and not extra:
-            count = max(count // 3, 30)  # full-size 1280x720 is slow; a third of the frames gives the same medians
         name = " ".join([pace, f"{size[0]}x{size[1]}", *extra])
         runs[name] = run_cli(clip(size, count), pace=pace, extra=extra)
     return runs
@@ -445,8 +470,18 @@ def print_stages(stages: dict[str, dict[str, Any]]) -> None:
         walls = [_cell(stages[s][name]["wall_ms"]) if name in stages[s] else "-" for s in sizes]
         cpus = [_cell(stages[s][name]["cpu_ms"]) if name in stages[s] else "-" for s in sizes]
         rows.append([name, *walls, *cpus])
+    config = SFSConfig()
+    work = ", ".join(f"{s} -> {'x'.join(map(str, config.working_size(*_size(s)[::-1])))}" for s in sizes)
     print("(a) stages: median ±half-IQR; cpu = process CPU time, all threads (sinks: per frame of a batch)")
+    print(f"    preprocessing to near-light run at the input size; the SFS stage's auto work size "
+          f"(at most {WORK_WIDTH} px wide): {work}")
     print(format_table(header, rows))
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``"WxH"`` as ``(W, H)``."""
+    width, height = (int(v) for v in text.split("x"))
+    return width, height
 
 
 def print_reference(reference: dict[str, Any]) -> None:
@@ -462,7 +497,17 @@ def print_accuracy(accuracy: dict[str, dict[str, float]]) -> None:
     print(f"(d) --work-size and accuracy: Pearson r of the default model's ({SFSConfig().model!r}) depth vs the "
           f"render's z-depth (mean of {len(TIP_POSITIONS_MM)} views)")
     for size, scores in accuracy.items():
-        print(f"    {size}: " + "   ".join(f"{label} r = {value:.3f}" for label, value in scores.items()))
+        print(f"    {size}: " + "   ".join(f"{_accuracy_label(label, size)} r = {value:.3f}"
+                                         for label, value in scores.items()))
+
+
+def _accuracy_label(label: str, size: str) -> str:
+    """``auto`` with the working size it picks at ``size`` ("WxH")."""
+    if label != "auto":
+        return label
+    width, height = _size(size)
+    work_width, work_height = SFSConfig().working_size(height, width)
+    return f"auto {work_width}x{work_height}"
 
 
 def print_pipeline(runs: dict[str, Any]) -> None:
@@ -475,8 +520,9 @@ def print_pipeline(runs: dict[str, Any]) -> None:
                      f"{latency['p50']:.1f}", f"{latency['p99']:.1f}", f"{latency['max']:.1f}",
                      f"{run['stages_ms']['sfs']['p50']:.1f}", f"{run['cpu_ms_per_frame']:.1f}",
                      f"{run['peak_rss_mib']:.0f}"])
-    print("(c) pipeline: python -m stream --source CLIP --headless --mcap --rrd (ms; latency: capture to command;"
-          " cpu/frame: the child's CPU time, all threads, start-up included, per frame)")
+    print("(c) pipeline: python -m stream --source CLIP --headless --mcap --rrd, the defaults (auto work size) unless"
+          " flagged (ms; latency: capture to command; cpu/frame: the child's CPU time, all threads, start-up included,"
+          " per frame)")
     print(format_table(header, rows))
 
 
@@ -489,9 +535,26 @@ def _flatten(tree: Any, prefix: str = "") -> dict[str, float]:
     return {prefix: float(tree)} if isinstance(tree, int | float) and not isinstance(tree, bool) else {}
 
 
+def _full_size_names(key: str) -> str:
+    """A figure's name in a run from before the ``auto`` default, when SFS ran at full size unless flagged."""
+    parts = key.split("/")
+    for index, part in enumerate(parts):
+        if part.startswith("sfs stage") and "(" not in part:
+            parts[index] = f"{part} (full size)"
+        elif part.startswith(("asap ", "realtime ")) and "--work-size" not in part:
+            parts[index] = f"{part} --work-size full"
+    return "/".join(parts)
+
+
 def print_comparison(old: dict[str, Any], new: dict[str, Any]) -> None:
-    """Every figure present in both runs: old, new, new / old."""
+    """Every figure present in both runs: old, new, new / old.
+
+    A run from before the ``auto`` default (no ``work_size_default`` in its metadata) ran SFS at
+    full size; its figures are matched to this run's full-size ones.
+    """
     flat_old, flat_new = _flatten(old["figures"]), _flatten(new["figures"])
+    if "work_size_default" not in old["meta"]:
+        flat_old = {_full_size_names(key): value for key, value in flat_old.items()}
     keys = [key for key in flat_new if key in flat_old and not key.endswith(("/n", "/iqr", "frames"))]
     rows = [[key, f"{flat_old[key]:.3g}", f"{flat_new[key]:.3g}",
              f"{flat_new[key] / flat_old[key]:.2f}" if flat_old[key] else "-"] for key in keys]
@@ -504,7 +567,7 @@ def metadata() -> dict[str, Any]:
     return {"time": datetime.now().isoformat(timespec="seconds"), "git": git.stdout.strip(),
             "host": platform.node(), "cpus": os.cpu_count(), "load_avg": os.getloadavg(),
             "python": platform.python_version(), "numpy": np.__version__, "opencv": cv2.__version__,
-            "argv": sys.argv[1:]}
+            "opencv_threads": cv2.getNumThreads(), "work_size_default": SFSConfig().work_size, "argv": sys.argv[1:]}
 
 
 SECTIONS = ("stages", "reference", "accuracy", "pipeline")
@@ -528,7 +591,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sections = set(args.only.split(","))
     if not sections <= set(SECTIONS):
         parser.error(f"--only takes sections of {SECTIONS}, got {args.only!r}")
-    sizes = [tuple(int(v) for v in text.split("x")) for text in args.sizes.split(",")]
+    sizes = [_size(text) for text in args.sizes.split(",")]
     work_sizes = dict(pair.split(":") for pair in args.work_sizes.split(","))
 
     meta = metadata()
@@ -543,8 +606,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_reference(figures["reference"])
     if "accuracy" in sections:
         figures["accuracy"] = bench_work_size_accuracy(
-            [(tuple(int(v) for v in size.split("x")), tuple(int(v) for v in work.split("x")))
-             for size, work in work_sizes.items()])
+            [(_size(size), _size(work)) for size, work in work_sizes.items()])
         print_accuracy(figures["accuracy"])
     if "pipeline" in sections:
         figures["pipeline"] = bench_pipeline(frames=args.frames, realtime_frames=args.realtime_frames)

@@ -38,7 +38,9 @@ it recovers a tilted plane and a sphere rendered with eq. (1) to 0.2 %, where th
 iteration leaves 10 % and 6 %), and measures no better on the benchmark: on the
 rendered elbows -0.026 to +0.008 from this iteration scene by scene (-0.008 on the mean);
 on SimCol3D and the sinus frames a little better than it (0.892 / 0.953 / 0.685 against
-0.884 / 0.950 / 0.673) but below the falloff cue alone; at ~13x the cost.
+0.884 / 0.950 / 0.673) but below the falloff cue alone; at ~30x the CPU time at 640x480
+(~200 ms against ~6 ms a frame) and ~130x at the default working size of such a frame,
+240x180 (~1.6 ms), because its solve is on an 80 px wide grid at any input size.
 
 Measured (``benchmarks/bench_accuracy.py``, Pearson r after an affine fit): rendered oral
 elbows r 0.95-0.97 against 0.91-0.96 for the falloff cue; but on data the
@@ -393,7 +395,8 @@ def model_near_light(pre: Preprocessed, config: SFSConfig, context: ModelContext
 
     Each frame starts from its own falloff cue: seeding from the previous frame of a moving
     tip was measured to lower the accuracy (see the module docstring).  The truncated iteration,
-    not the converged solver: it measures more accurate on the rendered elbows at ~1/13 the cost.
+    not the converged solver: it measures more accurate on the rendered elbows at ~1/30 the cost
+    at 640x480 (~1/130 at the default 240x180 working size).
     """
     return depth_near_light(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy, cx=context.cx,
                             cy=context.cy, min_brightness=max(config.preprocess.dark_threshold, 1e-3))

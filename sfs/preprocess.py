@@ -34,9 +34,12 @@ Decisions, where the paper is silent:
   ``w // 2`` there, odd, at least 3) and interpolated back; the MAD, which varies even
   more slowly, only on windows that tile that grid.  The decision is still taken per
   full-resolution pixel.  A full-resolution 8-bit ``cv2.medianBlur`` of side 15 alone
-  costs ~13 ms per 480x640 frame on this project's 2-core machine; the whole detection
-  here costs ~7 ms of CPU.  (Subsampling by 3 halves that again but flags mucosal
-  texture: 53 instead of 0 pixels on a textured rendered frame.)
+  costs ~21 ms of CPU per 480x640 frame on this project's (shared, loaded) 2-core
+  machine; the whole detection here (saturated spots and the window rule) ~6 ms, ~9 ms
+  with the guarded fill, and all of :func:`preprocess` ~14 ms; at 240x180, the default
+  working size of a 640x480 frame, 1.3, 1.7 and 3.5 ms.  (Subsampling by 3 halves the
+  detection again but flags mucosal texture: 53 instead of 0 pixels on a textured
+  rendered frame.)
 * The rule only catches spots smaller than about half the window: inside a larger
   specular patch the window's median is itself bright.  The window is
   ``PreprocessConfig.highlight_window`` (15 px by default).
