@@ -24,9 +24,6 @@ NOW = datetime(2026, 12, 13, 9, 5, 7)
 NO_DISPLAY: dict[str, str] = {}
 RERUN = Path(rerun_cli.__file__).parent / "rerun"
 
-# The sink writes no footer (flat memory); RrdReader says so once per file.
-pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
-
 
 def frames_logged(path: Path) -> dict[str, set[int]]:
     """``{entity path: frame indices}`` of the temporal data in an .rrd file."""
