@@ -2,7 +2,8 @@
 
 :func:`open_sinks` checks every output path before the first frame, so a typo fails
 in one line instead of after a long run.  Each sink encodes and writes on its own
-background thread (:mod:`stream.sinks.writer`) behind a bounded queue: for a file or a
+background thread (:mod:`stream.sinks.writer`; the Rerun sink's hands the frames to its
+child process, :mod:`stream.sinks.rerun_child`) behind a bounded queue: for a file or a
 replay a full queue makes the pipeline wait, for a live source it drops the frame and
 counts it.  A failing sink reports once through ``log`` and stops while the others go on.
 """
@@ -25,9 +26,10 @@ from stream.stage import Sink
 GRPC_PORT = 9876
 WEB_VIEWER_PORT = 9090
 
-# Rerun reads RUST_LOG when it is first imported (by stream.sinks.rerun_sink, below this
-# package): keep its notice, once per .rrd, that a file without a footer seeks slower off
-# stderr (the sink leaves the footer out on purpose), and nothing else.
+# Rerun reads RUST_LOG when it is first imported (by stream.sinks.rerun_child, in the Rerun
+# sink's child process, which inherits this environment): keep its notice, once per .rrd,
+# that a file without a footer seeks slower off stderr (the sink leaves the footer out on
+# purpose), and nothing else.
 os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
 
 
@@ -150,8 +152,9 @@ def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = Fa
 
     sinks: list[Sink] = []
     try:
-        # Imported here: each pulls a heavy library (rerun alone takes ~0.6 s, the JPEG
-        # cache the protobuf schemas) that a run without sinks never needs.
+        # Imported here: each pulls a heavy library (the JPEG cache the protobuf schemas, the
+        # MCAP sink mcap; the Rerun sink starts its child process, ~1 s to import rerun) that
+        # a run without sinks never needs.
         from stream.sinks.jpeg import JpegCache
 
         jpeg = JpegCache(quality=settings.jpeg_quality)

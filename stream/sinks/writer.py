@@ -142,10 +142,32 @@ class BackgroundWriter:
             return WriterStats(written=self._written, dropped_overflow=self._dropped, errors=self._errors,
                                failure=self._failure)
 
-    def _fail(self, failure: str) -> None:
-        """Record why the output stopped for good; the first reason is the one reported."""
+    def _fail(self, failure: str) -> bool:
+        """Record why the output stopped for good; the first reason is the one reported (returns True for it)."""
         with self._lock:
+            first = self._failure is None
             self._failure = self._failure or failure
+        return first
+
+    def fail(self, failure: str) -> None:
+        """Stop the output for good from outside the thread, e.g. when the process it writes to ended.
+
+        Reported once, as a fatal write error is; frames after it count as errors.
+        """
+        if self._fail(failure):
+            self._log(f"{self.name}: {failure}; this output stops, the other sinks go on")
+
+    def lost_downstream(self, index: int, reason: str) -> None:
+        """Count frame ``index``, which ``handle`` passed on, as lost further down (in another process).
+
+        It moves from written to errors; the first such loss is reported as a transient error is.
+        """
+        with self._lock:
+            self._written -= 1
+            self._errors += 1
+            report, self._reported_transient = not self._reported_transient, True
+        if report:
+            self._log(f"{self.name}: frame {index} could not be logged: {reason} (later failures are only counted)")
 
     def submit(self, frame: Frame) -> None:
         """Queue ``frame`` for the thread; never raises for a full queue.
@@ -239,16 +261,18 @@ class BackgroundWriter:
         try:
             self._handle(frame, arrival_ns)
         except self._fatal as exc:
-            self._fail(f"write failed at frame {frame.index}: {exc}")
+            first = self._fail(f"write failed at frame {frame.index}: {exc}")
             with self._lock:
                 self._errors += 1
+            if not first:
+                return  # the output already stopped for a reason reported through fail()
             self._log(f"{self.name}: write failed at frame {frame.index}: {exc}; this output stops, the other sinks "
                       f"go on; what reached the disk before stays readable; {self._finalize_after_failure()}")
         except self._transient as exc:
             with self._lock:
                 self._errors += 1
-            if not self._reported_transient:
-                self._reported_transient = True
+                report, self._reported_transient = not self._reported_transient, True
+            if report:
                 self._log(f"{self.name}: frame {frame.index} could not be logged: {exc} (later failures are only "
                           f"counted)")
         else:

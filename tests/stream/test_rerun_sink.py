@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import subprocess
+import sys
+import time
 from collections import defaultdict
 from datetime import datetime
 from pathlib import Path
@@ -17,12 +21,14 @@ from rerun.chunk import RrdReader
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
-from stream.sinks.rerun_sink import DEPTH_METER, DEPTH_NEAR, DISPLAY_WIDTH, RerunSink, _slope_line, display_size
+from stream.sinks.rerun_child import DEPTH_METER, DEPTH_NEAR, _slope_line
+from stream.sinks.rerun_sink import DISPLAY_WIDTH, RerunSink, display_size, read_message, write_message
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)
 NO_DISPLAY: dict[str, str] = {}
 RERUN = Path(rerun_cli.__file__).parent / "rerun"
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 # The sink writes no footer (flat memory); RrdReader says so once per file.
 pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
@@ -264,3 +270,105 @@ def test_slope_line_is_the_least_squares_fit_of_the_side_view() -> None:
     np.testing.assert_allclose(line[:, 1], [10, rows - 1])
     np.testing.assert_allclose(line[:, 0], profile[[10, rows - 1]] * rows, rtol=1e-5)
     assert _slope_line(np.full(rows, np.nan), 0.2, width=float(rows)) is None
+
+
+def _ended(pid: int) -> bool:
+    """True once ``pid`` has exited (gone, or a zombie nobody has reaped yet)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def test_the_logging_process_ignores_sigint_and_logs_every_frame(tmp_path: Path) -> None:
+    """A Ctrl-C reaching the child does not cut the .rrd: the pipeline process coordinates the stop."""
+    frames = make_frames(6)
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames[:3])
+    os.kill(sink._process.pid, signal.SIGINT)
+    write_all(sink, frames[3:])
+    sink.close()
+    assert sink.stats().written == len(frames) and sink.stats().failure is None
+    assert sink._process.returncode == 0
+    assert frames_logged(path)["/camera/image"] == set(range(len(frames)))
+
+
+def test_a_crashed_logging_process_is_reported_once_and_close_returns(tmp_path: Path) -> None:
+    frames = make_frames(6)
+    logs: list[str] = []
+    sink = RerunSink(RerunTargets(rrd=str(tmp_path / "run.rrd")), config=AppConfig(), log=logs.append)
+    write_all(sink, frames[:2])
+    sink._process.kill()
+    sink._process.wait()
+    write_all(sink, frames[2:])
+    sink.close()
+    stats = sink.stats()
+    assert stats.failure is not None and "ended unexpectedly" in stats.failure and "-9" in stats.failure
+    # The frames after the crash are lost (the one whose write found the pipe closed, if any, among them).
+    assert stats.written + stats.errors == len(frames) and stats.errors >= len(frames) - 2 - 1
+    assert sum("ended unexpectedly" in line for line in logs) == 1
+
+
+PARENT = """
+import sys, time
+from stream.config import AppConfig
+from stream.sinks import RerunTargets
+from stream.sinks.rerun_sink import RerunSink
+from tests.stream.test_mcap_sink import make_frames
+sink = RerunSink(RerunTargets(rrd=sys.argv[1]), config=AppConfig(), log=lambda line: None)
+frames = make_frames(int(sys.argv[2]))
+for frame in frames:
+    sink.write(frame)
+while sink.stats().written < len(frames):
+    time.sleep(0.05)
+print(sink._process.pid, flush=True)
+time.sleep(60)
+"""
+
+
+def test_after_the_pipeline_process_is_killed_the_child_finalizes_the_rrd_and_exits(tmp_path: Path) -> None:
+    """SIGKILL of the sink's process: the child sees EOF, writes everything it was handed, and ends."""
+    path, count = tmp_path / "killed.rrd", 5
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, str(path), str(count)], cwd=REPO_ROOT,
+                              stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    try:
+        child_pid = int(parent.stdout.readline())
+    finally:
+        parent.kill()
+        parent.wait()
+        parent.stdout.close()
+    deadline = time.monotonic() + 30.0  # generous: the bound here is "ends", not how fast
+    while not _ended(child_pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _ended(child_pid), "the Rerun logging process outlived its parent"
+    assert frames_logged(path)["/camera/image"] == set(range(count))
+
+
+def test_a_message_reads_back_as_written_through_a_pipe() -> None:
+    """Arrays (empty, strided, any dtype) and bytes travel raw, the rest as JSON with NaN; EOF ends the stream."""
+    rng = np.random.default_rng(7)
+    depth = rng.random((6, 8), dtype=np.float32)
+    fields = {"index": 3, "latency_ms": float("nan"), "nav": None, "stage_ms": {"sfs": 8.5}, "jpeg": b"\xff\xd8jpeg",
+              "depth": depth[::2, ::2], "levels": rng.integers(-1, 5, (3, 4)).astype(np.int16),
+              "highlights": np.zeros((0, 2), np.float32)}
+    read_end, write_end = os.pipe()
+    with os.fdopen(write_end, "wb") as out:
+        write_message(out, "frame", fields)
+    with os.fdopen(read_end, "rb") as source:
+        kind, got = read_message(source)
+        assert read_message(source) is None
+    assert kind == "frame" and set(got) == set(fields)
+    assert got["index"] == 3 and np.isnan(got["latency_ms"]) and got["nav"] is None and got["stage_ms"] == {"sfs": 8.5}
+    assert got["jpeg"] == fields["jpeg"]
+    for name in ("depth", "levels", "highlights"):
+        assert got[name].dtype == fields[name].dtype and got[name].shape == fields[name].shape, name
+        np.testing.assert_array_equal(got[name], fields[name])
+
+
+def test_a_message_cut_short_is_the_end_of_the_stream() -> None:
+    read_end, write_end = os.pipe()
+    with os.fdopen(write_end, "wb") as out:
+        out.write(b"\x10\x00\x00\x00\x00\x00\x00\x00{\"kind\"")  # a header promising 16 bytes, then 7
+    with os.fdopen(read_end, "rb") as source:
+        assert read_message(source) is None
