@@ -210,24 +210,41 @@ def time_frames(call: Callable[[int], object], *, repeats: int, warmup: int = 2)
     return {"wall_ms": _stats(wall), "cpu_ms": _stats(cpu)}
 
 
+def _cpu_ns() -> int:
+    """CPU time of this process (all threads) and of its children waited for, in ns."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time_ns() + round((children.ru_utime + children.ru_stime) * 1e9)
+
+
 def time_sink(make: Callable[[Path], Any], frames: Sequence[Frame], *, batches: int) -> dict[str, Any]:
     """Per-frame cost of a sink: ``batches`` times, a fresh sink takes every frame and is closed.
 
     ``write`` blocks while the writer queue is full (a file source), so the time from the
-    first write to the end of ``close`` is the writer thread's work on the whole batch.
+    first write to the end of ``close`` is the writer thread's work on the whole batch.  The
+    CPU time counts child processes too (the Rerun sink logs from one, waited for at
+    close); the fixed cost of opening and closing a sink (the Rerun child's imports, ~1 s,
+    paid once per run) is measured on empty sinks and taken off, so the figure is per frame.
     """
     wall, cpu = [], []
     with tempfile.TemporaryDirectory(prefix="bench-sink-") as folder:
+        fixed_wall, fixed_cpu = [], []
+        for batch in range(3):
+            w0, c0 = time.perf_counter_ns(), _cpu_ns()
+            make(Path(folder) / f"empty{batch}").close()
+            if batch:  # the first one pays the imports
+                fixed_wall.append(time.perf_counter_ns() - w0)
+                fixed_cpu.append(_cpu_ns() - c0)
+        fixed_w, fixed_c = float(np.median(fixed_wall)), float(np.median(fixed_cpu))
         for batch in range(batches + 1):
+            w0, c0 = time.perf_counter_ns(), _cpu_ns()
             sink = make(Path(folder) / f"out{batch}")
-            w0, c0 = time.perf_counter_ns(), time.process_time_ns()
             for frame in frames:
                 sink.write(frame)
             sink.close()
             if batch == 0:
-                continue  # warm-up: imports, first allocations
-            wall.append((time.perf_counter_ns() - w0) / 1e6 / len(frames))
-            cpu.append((time.process_time_ns() - c0) / 1e6 / len(frames))
+                continue  # warm-up: first allocations
+            wall.append((time.perf_counter_ns() - w0 - fixed_w) / 1e6 / len(frames))
+            cpu.append((_cpu_ns() - c0 - fixed_c) / 1e6 / len(frames))
     return {"wall_ms": _stats(wall), "cpu_ms": _stats(cpu)}
 
 

@@ -7,10 +7,11 @@ and the steering command keep changing), then runs::
     python -m stream --source clip.avi --pace asap --headless --mcap soak.mcap --rrd soak.rrd
                      --stats-json soak.json
 
-in a child process and samples the child's resident set size (``VmRSS`` of
-``/proc/<pid>/status``) each time it prints a progress line (every 5 s when stderr is a
+in a child process and samples the resident set size of its process tree (``VmRSS`` of
+``/proc/<pid>/status`` summed over the command and its descendants: the Rerun sink logs
+from a process of its own) each time it prints a progress line (every 5 s when stderr is a
 pipe; the line carries the frame count, so every sample is ``(frames, RSS)``).  The peak is
-the child's ``ru_maxrss``.  Printed:
+the largest sample.  Printed:
 
 * RSS at the first progress line (start), after the warm-up (``--warmup`` of the frames:
   caches, the Rerun and MCAP writers' first buffers), at the peak and at the last line;
@@ -39,7 +40,6 @@ import argparse
 import json
 import os
 import re
-import resource
 import shutil
 import subprocess
 import sys
@@ -99,6 +99,25 @@ def rss_kib(pid: int) -> int | None:
     return None if match is None else int(match.group(1))
 
 
+def tree_rss_kib(pid: int) -> int | None:
+    """Resident set size of process ``pid`` and all its descendants in KiB, None once ``pid`` has gone."""
+    total = rss_kib(pid)
+    if total is None:
+        return None
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except (FileNotFoundError, ProcessLookupError):
+        return total
+    for task in tasks:
+        try:
+            children = (task / "children").read_text().split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        for child in children:
+            total += tree_rss_kib(int(child)) or 0
+    return total
+
+
 def run_soak(clip: Path, out: Path, *, sinks: str) -> tuple[list[Sample], int, int, str]:
     """Run the command on ``clip`` with outputs in ``out``; (samples, exit status, peak KiB, stderr tail)."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -115,14 +134,13 @@ def run_soak(clip: Path, out: Path, *, sinks: str) -> tuple[list[Sample], int, i
     assert child.stderr is not None
     for line in child.stderr:
         match = _PROGRESS.match(line)
-        rss = rss_kib(child.pid)
+        rss = tree_rss_kib(child.pid)
         if match is not None and rss is not None:
             samples.append(Sample(frames=int(match.group(1)), elapsed_s=time.monotonic() - start, rss_kib=rss))
         else:
             other_lines.append(line.rstrip())
     status = child.wait()
-    # ru_maxrss of the children waited for: this process has waited for no other child.
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    peak_kib = max((sample.rss_kib for sample in samples), default=0)
     return samples, status, peak_kib, "\n".join(other_lines[-12:])
 
 
