@@ -55,10 +55,10 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def run_cli(*args: str, timeout: float = HANG_S,
-            preexec_fn: Callable[[], None] | None = None) -> subprocess.CompletedProcess[str]:
-    """Run ``oralstream ARGS`` to the end; stdout and stderr captured as text."""
-    return subprocess.run(command(*args), cwd=REPO, env=child_env(), capture_output=True, text=True,
+def run_cli(*args: str, timeout: float = HANG_S, preexec_fn: Callable[[], None] | None = None,
+            env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """Run ``oralstream ARGS`` to the end (``env`` added to :func:`child_env`); stdout and stderr captured as text."""
+    return subprocess.run(command(*args), cwd=REPO, env=child_env() | (env or {}), capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL, preexec_fn=preexec_fn)
 
 

@@ -97,8 +97,12 @@ def _limit_file_size(limit: int) -> None:
 def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, tmp_path: Path) -> None:
     mcap, rrd, fixed = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "fixed.mcap"
     limit = 1_500_000  # about two MCAP chunks and 20 frames of .rrd at 160x120
+    # One Rerun chunk per logged row, so the .rrd grows frame by frame and the cut leaves whole
+    # frames before it: with the default batcher a burst of frames (the Rerun child reads them
+    # from a pipe) can become chunks larger than what fits under the limit, and then nothing
+    # before the cut is whole, which says nothing about readability.
     result = run_cli("--source", str(clip), "--mcap", str(mcap), "--rrd", str(rrd), "--headless", "--pace", "asap",
-                     preexec_fn=lambda: _limit_file_size(limit))
+                     preexec_fn=lambda: _limit_file_size(limit), env={"RERUN_FLUSH_NUM_ROWS": "1"})
     assert result.returncode == EXIT_SINK_FAILED, result.stderr
     assert "Traceback" not in result.stderr
     failed = summary_line(result.stderr, "FAILED")
