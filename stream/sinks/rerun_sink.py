@@ -273,7 +273,7 @@ def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if image.shape[:2] == (size[1] * step_y, size[0] * step_x):
         # An integer factor (480x360 or 960x540 to 240 wide): every step-th pixel is the
         # one cv2's nearest resize picks; cv2 would spread the work on threads.  Contiguous,
-        # the copy pickles out of band.
+        # so write_message sends its memory as it is.
         return np.ascontiguousarray(image[::step_y, ::step_x])
     return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
 
@@ -282,8 +282,6 @@ def _pixel_centres(mask: np.ndarray) -> np.ndarray:
     """Image coordinates (x, y) of the centres of the True pixels of ``mask``, shape (N, 2) float32."""
     rows, cols = np.divmod(np.flatnonzero(mask), mask.shape[1])
     return np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
-
-
 
 
 def _child_environment() -> dict[str, str]:
