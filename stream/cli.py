@@ -69,6 +69,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--pace", choices=PACES, help="play files at their frame rate, or as fast as possible "
                                                    "(live cameras always run in real time)")
     run.add_argument("--max-frames", type=int, metavar="N", help="stop after N processed frames")
+    run.add_argument("--no-drop", action="store_true", default=None,
+                     help="realtime playback of a file keeps every frame even when processing falls behind "
+                          "(default: like a live camera, the newest frame wins and drops are counted)")
     camera = parser.add_argument_group("live camera format")
     camera.add_argument("--width", type=int, help="requested capture width in pixels")
     camera.add_argument("--height", type=int, help="requested capture height in pixels")
@@ -94,6 +97,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--stats-json", metavar="PATH",
                      help="write frames, drops, fps, latency and each sink's counts here at the end")
     out.add_argument("--quiet", action="store_true", help="no progress line and no summary")
+    out.add_argument("--command-out", action="append", metavar="URL",
+                     help="send each steering command as a JSON datagram to udp://HOST:PORT (repeatable); "
+                          "heartbeats while no frame is processed, a final stop at the end")
 
 
 def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentParser:
@@ -153,10 +159,10 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         sfs["camera"] = camera
     sections = {
         "source": given(width=args.width, height=args.height, fps=args.fps),
-        "pipeline": given(pace=args.pace, max_frames=args.max_frames),
+        "pipeline": given(pace=args.pace, max_frames=args.max_frames, no_drop=args.no_drop),
         "sfs": sfs,
         "sinks": given(mcap=args.mcap, rrd=args.rrd, connect=args.connect, serve=args.serve, bind=args.bind,
-                       headless=args.headless),
+                       headless=args.headless, command_out=args.command_out and tuple(args.command_out)),
     }
     return {name: values for name, values in sections.items() if values}
 

@@ -9,7 +9,7 @@ table per stage::
     [sfs.preprocess]  highlight_window = 15
     [sfs.camera]      hfov_deg = 90  gamma = 2.2
     [nav]       gate_chi2 = 13.8
-    [sinks]     mcap = "run.mcap"  rrd = "run.rrd"
+    [sinks]     mcap = "run.mcap"  rrd = "run.rrd"  command_out = ["udp://127.0.0.1:9870"]
 
 Unknown keys, wrong types and out-of-range values are rejected before the first frame
 with a :class:`stream.errors.ConfigError` naming the key.
@@ -77,13 +77,19 @@ class PipelineConfig:
     max_frames : int or None
         Stop after this many processed frames.
     queue_size : int
-        Frames buffered between the capture thread and the loop (files never drop, so
-        the reader blocks when it is full; live sources keep only the newest).
+        Frames buffered between the capture thread and the loop when no frame may be
+        dropped (the reader blocks when it is full); a source played live keeps only the newest.
+    no_drop : bool
+        With ``pace = "realtime"`` on a file: keep every frame, letting latency grow when
+        processing falls behind.  By default such a file plays like a live camera: frames
+        are released at their media time and, when the loop is still busy, the newest one
+        wins and the others are counted as dropped.  ``"asap"`` never drops either way.
     """
 
     pace: str = "realtime"
     max_frames: int | None = None
     queue_size: int = 4
+    no_drop: bool = False
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:
@@ -114,6 +120,10 @@ class SinkConfig:
         No viewer at all (Rerun logs only to ``rrd`` / ``connect`` if given).
     jpeg_quality : int
         Quality of the camera image stored as JPEG.
+    command_out : tuple of str
+        Where each frame's steering command is sent as it is computed, e.g.
+        ``("udp://127.0.0.1:9870",)`` (:mod:`stream.sinks.command_sink`); checked and
+        resolved before the first frame.
     """
 
     mcap: str | None = None
@@ -123,10 +133,14 @@ class SinkConfig:
     bind: str = "127.0.0.1"
     headless: bool = False
     jpeg_quality: int = 90
+    command_out: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"sinks.jpeg_quality must be in [1, 100], got {self.jpeg_quality!r}")
+        repeated = sorted({url for url in self.command_out if self.command_out.count(url) > 1})
+        if repeated:
+            raise ConfigError(f"sinks.command_out names {repeated[0]!r} twice; give each destination once")
 
 
 @dataclass(frozen=True, slots=True)

@@ -37,10 +37,10 @@ import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
-from typing import Any, Protocol, cast, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
 from stream.config import AppConfig
 from stream.frame import Frame
@@ -49,8 +49,13 @@ from stream.sources import open_source
 from stream.stage import Sink, Source, Stage
 from stream.stats import RunStats
 
+if TYPE_CHECKING:
+    from nav.command import NavCommand
+    from sfs.depth import DepthResult
+
 #: Exit status of a run by why it stopped: 128 + the signal number for signals.
-EXIT_CODES = {"end": 0, "max_frames": 0, "SIGINT": 130, "SIGTERM": 143}
+#: ``"stopped"``: the caller ended it (``Pipeline.stop()``, a ``break``); ``"error"``: an exception did.
+EXIT_CODES = {"end": 0, "max_frames": 0, "stopped": 0, "SIGINT": 130, "SIGTERM": 143, "error": 1}
 #: Exit status of a run that reached its end but lost (part of) an output.
 EXIT_SINK_FAILED = 1
 
@@ -245,14 +250,43 @@ class _Handoff:
             self._changed.notify_all()
 
 
-def _read_frames(source: Source, handoff: _Handoff, stop: _Stop) -> None:
-    """Reader thread: move frames from the source into the handoff until the end or a stop."""
+class _MediaClock:
+    """Releases a file's frames at their media time: frame ``k`` at ``t0 + (timestamp_k - timestamp_0)``.
+
+    ``t0`` is when the first frame was released.  A released frame is restamped
+    (``capture_ns``) with its release, as if a camera had delivered it then.
+    """
+
+    def __init__(self, stop: _Stop) -> None:
+        self._stop = stop
+        self._origin: tuple[int, int] | None = None
+
+    def release(self, frame: Frame) -> Frame | None:
+        """Wait until ``frame`` is due and return it restamped; None when a stop came first."""
+        if self._origin is None:
+            self._origin = (time.monotonic_ns(), frame.timestamp_ns)
+        first_release_ns, first_timestamp_ns = self._origin
+        due_s = (first_release_ns + frame.timestamp_ns - first_timestamp_ns - time.monotonic_ns()) / 1e9
+        if due_s > 0.0 and self._stop.event.wait(due_s):
+            return None
+        return frame.with_(capture_ns=time.monotonic_ns())
+
+
+def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaClock | None) -> None:
+    """Reader thread: move frames from the source into the handoff until the end or a stop.
+
+    With ``clock`` each frame is handed over at its media time (a file played like a camera).
+    """
     try:
         while not stop.event.is_set():
             frame = source.read()
             if frame is None:
                 handoff.put(_END, final=True)
                 return
+            if clock is not None:
+                frame = clock.release(frame)
+                if frame is None:
+                    return
             if not handoff.put(frame):
                 return
     except Exception as exc:  # Not swallowed: the loop re-raises it on the main thread.
@@ -267,46 +301,253 @@ def _stop_reader(thread: threading.Thread, handoff: _Handoff, stop: _Stop, log: 
         log(f"the capture thread did not stop within {_READER_JOIN_S:g} s; closing the source under it")
 
 
-def _loop(source: Source, stages: Sequence[Stage], sinks: Sequence[Sink], handoff: _Handoff, stats: RunStats,
-          stop: _Stop, *, realtime: bool, max_frames: int | None,
-          progress: Callable[[RunStats], None] | None) -> str:
-    """Process frames until the stream ends, ``max_frames`` is reached or a stop is requested."""
-    paced = realtime and not source.live
-    first_release_ns: int | None = None
-    first_timestamp_ns = 0
-    while not stop.event.is_set():
-        item = handoff.get(_POLL_S)
-        if item is None:
-            continue
-        if item is _END:
-            return "end"
-        if isinstance(item, _ReaderFailure):
-            raise item.error
-        frame = cast(Frame, item)
-        if paced:
-            if first_release_ns is None:
-                first_release_ns, first_timestamp_ns = time.monotonic_ns(), frame.timestamp_ns
-            due_s = (first_release_ns + frame.timestamp_ns - first_timestamp_ns - time.monotonic_ns()) / 1e9
-            if due_s > 0.0 and stop.event.wait(due_s):
-                break
-        start_ns = time.monotonic_ns()
-        if not source.live:
-            frame = frame.with_(capture_ns=start_ns)
-        for stage in stages:
-            began_ns = time.perf_counter_ns()
-            frame = stage.process(frame)
-            frame = frame.with_timing(stage.name, time.perf_counter_ns() - began_ns)
-        latency_ns = time.monotonic_ns() - frame.capture_ns
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One processed frame, as :class:`Pipeline` yields it after every sink has been handed it.
+
+    Attributes
+    ----------
+    frame : Frame
+        The frame with every stage's result (``frame.depth``, ``frame.nav``, ``frame.timings_ns``).
+    """
+
+    frame: Frame
+
+    @property
+    def depth(self) -> DepthResult | None:
+        """The SFS stage's result (None without that stage)."""
+        return self.frame.depth
+
+    @property
+    def command(self) -> NavCommand | None:
+        """The navigation stage's steering command (None without that stage)."""
+        return self.frame.nav
+
+
+class _Release:
+    """How frames of this run go from the source to the loop, decided once from the config and the source.
+
+    * a live source: as the camera delivers them, the newest wins;
+    * a file at ``"realtime"``: released at media time by the reader, the newest wins
+      (like a camera), or with ``no_drop`` paced by the loop and every frame kept;
+    * a file at ``"asap"``: as fast as the loop takes them, every frame kept.
+    """
+
+    def __init__(self, config: AppConfig, source: Source) -> None:
+        realtime = config.pipeline.pace == "realtime"
+        file_like_camera = realtime and not source.live and not config.pipeline.no_drop
+        self.keep_newest = source.live or file_like_camera
+        self.clock_in_reader = file_like_camera
+        self.clock_in_loop = realtime and not source.live and config.pipeline.no_drop
+        # A camera's frames, and a file's released like a camera's, carry their delivery time.
+        self.restamp = not self.keep_newest
+
+
+class Pipeline:
+    """The pipeline as an iterator of :class:`Step`: what ``oralstream run`` and the Python API both drive.
+
+    Opening (``open()``, ``with``, or the first ``iter``) opens everything before the first
+    frame, in this order: the command links (their heartbeat then runs while the rest opens),
+    the stages, the source, the other sinks.  Iterating processes one frame per step with the
+    pacing and drop policy of ``config.pipeline``, hands it to every sink, and yields it.
+    ``close()`` (leaving the ``with`` block, a ``break``, an exception, the end) closes the
+    capture, the sinks (files finalized), the source, the stages and, last, the command links,
+    whose final stop is then the run's last datagram.  It is idempotent.
+
+    In the main thread SIGINT and SIGTERM stop the run cleanly from ``open()`` to ``close()``
+    (a second one raises ``KeyboardInterrupt``); in another thread no signal handler is
+    installed, and :meth:`stop` ends the run.
+
+    Parameters
+    ----------
+    config : AppConfig
+        ``pipeline`` sets pacing, drops, ``max_frames`` and the queue; the other sections
+        configure what is opened here.
+    source : Source or str
+        An opened source, or a URI for :func:`stream.sources.open_source`.
+    stages : sequence of Stage or None
+        Defaults to :func:`default_stages`.
+    sinks : sequence of Sink or None
+        Defaults to the command links of ``config.sinks.command_out``
+        (:func:`stream.sinks.command_sink.open_command_links`), then
+        :func:`stream.sinks.open_sinks` (the files and viewers named in ``config.sinks``).
+    log : callable
+        Receives one-line warnings (source stalls, sink trouble).
+    progress : callable or None
+        Called with the running :class:`~stream.stats.RunStats` after every frame.
+    """
+
+    def __init__(self, config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
+                 sinks: Sequence[Sink] | None = None, log: Callable[[str], None] = _LOG.warning,
+                 progress: Callable[[RunStats], None] | None = None) -> None:
+        self.config = config
+        self.stats = RunStats()
+        self._source_arg = source
+        self._stages_arg = stages
+        self._sinks_arg = sinks
+        self._log = log
+        self._progress = progress
+        self._stop = _Stop()
+        self._cleanup = ExitStack()
+        self._state = "new"
+        self._reason: str | None = None
+        self._sinks: list[Sink] = []
+        self._result: RunResult | None = None
+
+    # -- opening and closing ---------------------------------------------------------------------------
+
+    def open(self) -> Pipeline:
+        """Open everything (see the class docstring); a failure closes what was opened and propagates."""
+        if self._state != "new":
+            return self
+        self._state = "open"
+        try:
+            self._open()
+        except BaseException:
+            self._reason = "error"
+            self.close()
+            raise
+        return self
+
+    def _open(self) -> None:
+        config, cleanup, log = self.config, self._cleanup, self._log
+        cleanup.enter_context(_stop_on_signals(self._stop))
+        source = None if isinstance(self._source_arg, str) else self._source_arg
+        if source is not None:
+            cleanup.callback(source.close)
+        links: list[Sink] = []
+        if self._sinks_arg is None:
+            # Imported here: only a run with default sinks needs them.
+            from stream.sinks.command_sink import open_command_links
+
+            # First, and closed last: holds go out while the rest opens, the final stop after it closed.
+            for link in open_command_links(config.sinks.command_out, log=log):
+                cleanup.callback(link.close)
+                links.append(link)
+        # Then stages (pure settings, cheapest to reject), the source, then the other sinks,
+        # so a source that fails to open leaves no empty output file behind.
+        self._stages = default_stages(config) if self._stages_arg is None else list(self._stages_arg)
+        for stage in self._stages:
+            cleanup.callback(stage.close)
+        if source is None:
+            source = open_source(cast(str, self._source_arg), config.source, log=log)
+            cleanup.callback(source.close)
+        self._source = source
+        sinks = self._sinks_arg
+        if sinks is None:
+            from stream.sinks import open_sinks
+
+            # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
+            sinks = open_sinks(config, log=log, live=source.live)
+        # The command links are written first, so no file sink's wait ages a command.
+        self._sinks = [*links, *sinks]
+        # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
+        # even if a later close fails), then the source, the stages and the command links.
         for sink in sinks:
-            sink.write(frame)
-        stats.dropped = handoff.dropped
-        stats.add_frame(start_ns=start_ns, end_ns=time.monotonic_ns(), latency_ns=latency_ns,
-                        timings_ns=frame.timings_ns)
-        if progress is not None:
-            progress(stats)
-        if max_frames is not None and stats.frames >= max_frames:
-            return "max_frames"
-    return stop.reason or "end"
+            cleanup.callback(sink.close)
+        self._policy = _Release(config, source)
+        self._handoff = _Handoff(config.pipeline.queue_size, keep_newest=self._policy.keep_newest)
+        clock = _MediaClock(self._stop) if self._policy.clock_in_reader else None
+        reader = threading.Thread(target=_read_frames, args=(source, self._handoff, self._stop, clock),
+                                  name="oralstream-reader", daemon=True)
+        reader.start()
+        cleanup.callback(_stop_reader, reader, self._handoff, self._stop, log)
+
+    def __enter__(self) -> Pipeline:
+        return self.open()
+
+    def __exit__(self, *exc_info: object) -> None:
+        if exc_info[0] is not None and self._reason is None:
+            self._reason = "error"
+        self.close()
+
+    def stop(self) -> None:
+        """Ask the run to stop after the frame in flight (from any thread); the reason is ``"stopped"``."""
+        self._stop.request("stopped")
+
+    def close(self) -> RunResult:
+        """Close everything (idempotent) and return the :class:`RunResult`."""
+        if self._result is not None:
+            return self._result
+        if self._state == "closing":
+            raise RuntimeError("Pipeline.close() re-entered while closing")
+        self._state = "closing"
+        try:
+            self._cleanup.close()
+        finally:
+            if hasattr(self, "_handoff"):
+                self.stats.dropped = self._handoff.dropped
+            # Read after the sinks closed: a failure in finalizing counts too.
+            for sink in self._sinks:
+                if isinstance(sink, CountingSink):
+                    self.stats.add_sink(sink.name, sink.stats())
+            reason = self._reason or self._stop.reason or "stopped"
+            self._result = RunResult(stats=self.stats.to_json_dict(), stop_reason=reason,
+                                     sink_failures=_sink_failures(self._sinks, frames=self.stats.frames))
+            self._state = "closed"
+        return self._result
+
+    @property
+    def result(self) -> RunResult | None:
+        """How the run ended, once closed; None before."""
+        return self._result
+
+    # -- the loop --------------------------------------------------------------------------------------
+
+    def __iter__(self) -> Iterator[Step]:
+        """Process and yield frames until the end, ``max_frames``, a stop or a signal; then close."""
+        self.open()
+        if self._state != "open":
+            raise RuntimeError("this Pipeline has already run; make a new one")
+        self._state = "running"
+        try:
+            self._reason = yield from self._steps()
+        except GeneratorExit:
+            self._reason = self._reason or "stopped"  # the caller broke out of its loop
+            raise
+        except BaseException:
+            self._reason = "error"
+            raise
+        finally:
+            self.close()
+
+    def _steps(self) -> Generator[Step, None, str]:
+        policy, handoff, stats, stop = self._policy, self._handoff, self.stats, self._stop
+        clock = _MediaClock(stop) if policy.clock_in_loop else None
+        max_frames = self.config.pipeline.max_frames
+        while not stop.event.is_set():
+            item = handoff.get(_POLL_S)
+            if item is None:
+                continue
+            if item is _END:
+                return "end"
+            if isinstance(item, _ReaderFailure):
+                raise item.error
+            frame = cast(Frame, item)
+            if clock is not None:
+                released = clock.release(frame)
+                if released is None:
+                    break
+                frame = released
+            start_ns = time.monotonic_ns()
+            if policy.restamp:
+                frame = frame.with_(capture_ns=start_ns)
+            for stage in self._stages:
+                began_ns = time.perf_counter_ns()
+                frame = stage.process(frame)
+                frame = frame.with_timing(stage.name, time.perf_counter_ns() - began_ns)
+            latency_ns = time.monotonic_ns() - frame.capture_ns
+            for sink in self._sinks:
+                sink.write(frame)
+            stats.dropped = handoff.dropped
+            stats.add_frame(start_ns=start_ns, end_ns=time.monotonic_ns(), latency_ns=latency_ns,
+                            timings_ns=frame.timings_ns)
+            if self._progress is not None:
+                self._progress(stats)
+            yield Step(frame)
+            if max_frames is not None and stats.frames >= max_frames:
+                return "max_frames"
+        return stop.reason or "end"
 
 
 def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
@@ -314,25 +555,15 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
                  progress: Callable[[RunStats], None] | None = None) -> RunResult:
     """Run source -> stages -> sinks until the end of the stream, ``max_frames`` or a signal.
 
-    Everything is opened before the first frame is processed, so a bad source, stage
-    setting or sink output fails before any work.  The pipeline owns what it is given:
-    the source, every stage and every sink are closed when it returns or raises.
+    Drives a :class:`Pipeline` to its end (the Python API's code path too).  Everything is
+    opened before the first frame is processed, so a bad source, stage setting or sink
+    output fails before any work.  The pipeline owns what it is given: the source, every
+    stage and every sink are closed when it returns or raises.
 
     Parameters
     ----------
-    config : AppConfig
-        ``pipeline`` sets pacing, ``max_frames`` and the queue; the other sections
-        configure what is opened here.
-    source : Source or str
-        An opened source, or a URI for :func:`stream.sources.open_source`.
-    stages : sequence of Stage or None
-        Defaults to :func:`default_stages`.
-    sinks : sequence of Sink or None
-        Defaults to :func:`stream.sinks.open_sinks` (the outputs named in ``config.sinks``).
-    log : callable
-        Receives one-line warnings (source stalls, sink trouble).
-    progress : callable or None
-        Called with the running :class:`~stream.stats.RunStats` after every frame.
+    config, source, stages, sinks, log, progress
+        As for :class:`Pipeline`.
 
     Returns
     -------
@@ -347,42 +578,7 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
     KeyboardInterrupt
         On a second SIGINT/SIGTERM (the first one stops cleanly).
     """
-    stop = _Stop()
-    stats = RunStats()
-    with _stop_on_signals(stop), ExitStack() as cleanup:
-        opened_source = None if isinstance(source, str) else source
-        if opened_source is not None:
-            cleanup.callback(opened_source.close)
-        # Opening order: stages (pure settings, cheapest to reject), the source, then the sinks,
-        # so a source that fails to open leaves no empty output file behind.
-        stage_list = default_stages(config) if stages is None else list(stages)
-        for stage in stage_list:
-            cleanup.callback(stage.close)
-        if opened_source is None:
-            opened_source = open_source(source, config.source, log=log)
-            cleanup.callback(opened_source.close)
-        if sinks is None:
-            from stream.sinks import open_sinks  # Imported here: only a default run needs every sink.
-
-            # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
-            sinks = open_sinks(config, log=log, live=opened_source.live)
-        sink_list = list(sinks)
-        # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
-        # even if a later close fails), then the source and the stages.
-        for sink in sink_list:
-            cleanup.callback(sink.close)
-        handoff = _Handoff(config.pipeline.queue_size, keep_newest=opened_source.live)
-        reader = threading.Thread(target=_read_frames, args=(opened_source, handoff, stop),
-                                  name="oralstream-reader", daemon=True)
-        reader.start()
-        cleanup.callback(_stop_reader, reader, handoff, stop, log)
-        reason = _loop(opened_source, stage_list, sink_list, handoff, stats, stop,
-                       realtime=config.pipeline.pace == "realtime", max_frames=config.pipeline.max_frames,
-                       progress=progress)
-        stats.dropped = handoff.dropped
-    # Read after the ExitStack closed the sinks: a failure in finalizing counts too.
-    for sink in sink_list:
-        if isinstance(sink, CountingSink):
-            stats.add_sink(sink.name, sink.stats())
-    return RunResult(stats=stats.to_json_dict(), stop_reason=reason,
-                     sink_failures=_sink_failures(sink_list, frames=stats.frames))
+    pipeline = Pipeline(config, source=source, stages=stages, sinks=sinks, log=log, progress=progress)
+    for _ in pipeline:
+        pass
+    return pipeline.close()
