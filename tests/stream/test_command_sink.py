@@ -1,0 +1,193 @@
+"""The command link on loopback with real sockets: one datagram per frame, holds, bad URLs, absent receivers."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+import typing
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nav.command import NavCommand
+from stream.cli import EXIT_ERROR, main
+from stream.config import AppConfig, PipelineConfig, SinkConfig, load_config
+from stream.errors import ConfigError
+from stream.frame import Frame
+from stream.mcap_schema import TOPIC_NAV
+from stream.pipeline import run_pipeline
+from stream.sinks.command_sink import MAX_DATAGRAM_BYTES, SCHEMA, CommandSink, encode, resolve
+from tests.reliability.helpers import nav_commands, topic_counts
+from tests.stream.command_link import Listener, assert_ends_with_one_final_stop, free_udp_url
+
+EXTRA_KEYS = {"schema", "seq", "sent_unix_ns", "age_ms", "final", "heartbeat"}
+NAV_TYPES = typing.get_type_hints(NavCommand)
+
+
+@pytest.fixture
+def listener() -> typing.Iterator[Listener]:
+    receiver = Listener()
+    yield receiver
+    receiver.close()
+
+
+class RecordingSink:
+    name = "record"
+
+    def __init__(self) -> None:
+        self.frames: list[Frame] = []
+
+    def write(self, frame: Frame) -> None:
+        self.frames.append(frame)
+
+    def close(self) -> None:
+        pass
+
+
+def link_config(*urls: str, pace: str = "asap", **sinks: typing.Any) -> AppConfig:
+    return AppConfig(pipeline=PipelineConfig(pace=pace), sinks=SinkConfig(headless=True, command_out=urls, **sinks))
+
+
+def _matches(sent: typing.Any, value: typing.Any) -> bool:
+    if isinstance(value, float):
+        return sent is None if not math.isfinite(value) else math.isclose(sent, value, rel_tol=1e-6, abs_tol=1e-12)
+    return sent == value
+
+
+def test_one_datagram_per_frame_in_order_with_every_field_typed_and_nan_as_null(listener, make_clip,
+                                                                                monkeypatch) -> None:
+    recorder = RecordingSink()
+    from stream import sinks as sinks_module
+
+    monkeypatch.setattr(sinks_module, "open_sinks", lambda config, log, live: [recorder])
+    result = run_pipeline(link_config(listener.url), source=str(make_clip(frames=12)))
+    datagrams = listener.wait_for_final()
+    assert_ends_with_one_final_stop(datagrams)
+    frames = [d for d in datagrams if not d["heartbeat"] and not d["final"]]
+    assert [d["frame"] for d in frames] == list(range(12)) == [f.index for f in recorder.frames]
+    nulls = 0
+    for datagram, frame in zip(frames, recorder.frames, strict=True):
+        assert set(datagram) == EXTRA_KEYS | {field.name for field in dataclasses.fields(NavCommand)}
+        assert datagram["schema"] == SCHEMA and isinstance(datagram["sent_unix_ns"], int)
+        assert 0.0 <= datagram["age_ms"] < 60_000.0
+        for name, value in frame.nav.to_json_dict().items():
+            assert _matches(datagram[name], getattr(frame.nav, name)), name
+            kind = NAV_TYPES[name]
+            assert datagram[name] is None or isinstance(datagram[name], float if kind is float else kind), name
+            nulls += datagram[name] is None and value is None
+    assert nulls > 0, "the clip should have NaN fields (e.g. innovation_nis at the filter's start)"
+    assert all(size < MAX_DATAGRAM_BYTES for size in listener.sizes)
+    # seq increases over the whole run, wall-clock stamps never go back.
+    sent = [d["sent_unix_ns"] for d in datagrams]
+    assert sent == sorted(sent)
+    assert result.stats["sinks"][f"command {listener.url}"] == {"given": 12, "written": 12, "dropped": 0,
+                                                                "errors": 0, "failure": None}
+
+
+def test_a_frame_without_a_command_is_sent_as_a_hold(listener) -> None:
+    link = CommandSink(listener.url, log=lambda line: None)
+    frame = Frame(index=7, timestamp_ns=123, image=np.zeros((8, 8), np.uint8), source="x",
+                  capture_ns=time.monotonic_ns())
+    link.write(frame)
+    link.close()
+    link.close()  # idempotent: one final stop only
+    datagrams = listener.wait_for_final()
+    hold = next(d for d in datagrams if d["frame"] == 7)
+    assert hold["valid"] is False and hold["advance"] is False and hold["steer_x"] is None
+    assert hold["timestamp_ns"] == 123 and hold["heartbeat"] is False and hold["age_ms"] >= 0.0
+    assert_ends_with_one_final_stop(datagrams)
+
+
+class _WideNav:
+    """A command with the most a datagram must carry: every field, and a 32-point outline of long floats."""
+
+    def to_json_dict(self) -> dict[str, typing.Any]:
+        base = {name: -0.123456789123 if kind is float else (True if kind is bool else -123456789)
+                for name, kind in NAV_TYPES.items()}
+        angles = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
+        outline = [(-0.123456789 + 0.1 * np.cos(a), -0.98765432 + 0.1 * np.sin(a)) for a in angles]
+        return {**base, "reason": "low_confidence", "margin": float("nan"), "runner_up_x": -0.5555555555,
+                "runner_up_y": -0.4444444444, "outline": outline, "at_rim": np.bool_(True)}
+
+
+def test_a_datagram_with_a_32_point_outline_stays_under_1400_bytes_and_valid_json(listener) -> None:
+    link = CommandSink(listener.url, log=lambda line: None)
+    frame = Frame(index=1, timestamp_ns=1, image=np.zeros((8, 8), np.uint8), source="x", capture_ns=1,
+                  nav=typing.cast(NavCommand, _WideNav()))
+    link.write(frame)
+    link.close()
+    datagrams = listener.wait_for_final()
+    sent = next(d for d in datagrams if d["frame"] == -123456789)
+    assert len(sent["outline"]) == 32 and sent["margin"] is None and sent["at_rim"] is True
+    assert max(listener.sizes) < MAX_DATAGRAM_BYTES
+    assert len(encode({"x": [float("inf"), np.float32(np.nan)]})) == len(b'{"x":[null,null]}')
+
+
+@pytest.mark.parametrize(("url", "message"), [
+    ("udp://127.0.0.1", "not udp://HOST:PORT"),
+    ("udp://127.0.0.1:0", "not udp://HOST:PORT"),
+    ("udp://127.0.0.1:65536", "not udp://HOST:PORT"),
+    ("udp://127.0.0.1:port", "not udp://HOST:PORT"),
+    ("udp://:9870", "not udp://HOST:PORT"),
+    ("udp://127.0.0.1:9870/robot", "not udp://HOST:PORT"),
+    ("tcp://127.0.0.1:9870", "has scheme 'tcp'"),
+    ("127.0.0.1:9870", "has no scheme"),
+    ("robot", "has no scheme"),
+    ("udp://no-such-host.invalid:9870", "does not resolve"),
+])
+def test_a_bad_url_is_one_config_error_before_anything_opens(url: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message) as caught:
+        resolve(url)
+    assert repr(url) in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_good_urls_resolve_ipv4_ipv6_and_names() -> None:
+    assert resolve("udp://127.0.0.1:9870").address == ("127.0.0.1", 9870)
+    assert resolve("udp://[::1]:9870").address[:2] == ("::1", 9870)
+    assert resolve("udp://localhost:65535").loopback
+    assert not resolve("udp://192.0.2.7:9870").loopback  # TEST-NET-1: never routed, fine to resolve
+
+
+def test_the_cli_rejects_a_bad_url_with_exit_2_in_one_line_before_reading_the_source(tmp_path, capsys) -> None:
+    # The source does not even exist: the command link is checked first, so its error is the one shown.
+    status = main(["--source", str(tmp_path / "missing.avi"), "--headless", "--command-out", "udp://robot"])
+    err = capsys.readouterr().err
+    assert status == EXIT_ERROR
+    assert err.count("\n") == 1 and err.startswith("oralstream: error: --command-out 'udp://robot'")
+
+
+def test_the_same_destination_twice_is_rejected() -> None:
+    with pytest.raises(ConfigError, match="twice"):
+        load_config(overrides={"sinks": {"command_out": ["udp://127.0.0.1:9870", "udp://127.0.0.1:9870"]}})
+
+
+def test_the_run_says_once_where_it_sends_and_whether_that_leaves_the_machine(listener, make_clip) -> None:
+    logs: list[str] = []
+    run_pipeline(link_config(listener.url, "udp://192.0.2.7:9870"), source=str(make_clip(frames=3)),
+                 log=logs.append)
+    where = [line for line in logs if line.startswith("command link: sending")]
+    assert len(where) == 2
+    assert listener.url in where[0] and "loopback: this machine only" in where[0]
+    assert "192.0.2.7" in where[1] and "NOT loopback" in where[1]
+
+
+def test_an_absent_receiver_changes_neither_the_frame_count_nor_the_files(make_clip, tmp_path: Path) -> None:
+    clip = make_clip(frames=15)
+    without, with_link = tmp_path / "without.mcap", tmp_path / "with.mcap"
+    logs: list[str] = []
+    plain = run_pipeline(link_config(mcap=str(without)), source=str(clip))
+    absent = free_udp_url()
+    linked = run_pipeline(link_config(absent, mcap=str(with_link)), source=str(clip), log=logs.append)
+    assert plain.stats["frames"] == linked.stats["frames"] == 15 and linked.exit_code == 0
+    assert topic_counts(without) == topic_counts(with_link)
+    assert nav_commands(without) == nav_commands(with_link)
+    assert topic_counts(with_link)[TOPIC_NAV] == 15
+    counts = linked.stats["sinks"][f"command {absent}"]
+    # Loopback answers "port unreachable": every other send reports ECONNREFUSED, counted, never raised.
+    assert counts["errors"] >= 1 and counts["failure"] is None
+    refused = [line for line in logs if "send failed" in line]
+    assert len(refused) == 1 and "ECONNREFUSED" in refused[0]
+    assert json.dumps(linked.stats)  # the counts are in --stats-json as they are
