@@ -1,29 +1,34 @@
 """The one pipeline loop: source -> stages -> sinks.
 
 The loop owns pacing, the drop policy, timing and shutdown; sources, stages and sinks
-only read, compute and write.
+only read, compute and write.  :class:`Pipeline` is the loop as an iterator of
+:class:`Step` (the Python API, :mod:`stream.api`); :func:`run_pipeline`, which the CLI
+calls, drives it to the end, so both share one code path.
 
 Capture runs on its own reader thread, which hands frames to the loop:
 
 * a **live** source (``source.live``) keeps only the newest frame: when a frame is
   still waiting as the next one arrives, the waiting one is dropped and counted, so a
   slow frame never stalls the camera nor piles up latency;
-* a file or a replay never drops: the reader blocks while ``pipeline.queue_size``
-  frames are waiting.
-
-Pacing ``"realtime"`` releases frame ``k`` of a file no earlier than
-``t0 + (timestamp_k - timestamp_0)``, ``t0`` being when the first frame was released;
-``"asap"`` releases frames as fast as the stages take them.  A live source is already
-real time and is never paced.
+* a file or a replay at pace ``"realtime"`` plays **like a live camera**: the reader
+  releases frame ``k`` at ``t0 + (timestamp_k - timestamp_0)`` (``t0``: the first
+  release), stamping ``capture_ns`` then, and the newest frame wins when the loop is
+  behind, so latency stays bounded by a few frames' processing on a machine that cannot
+  keep up;
+* with ``pipeline.no_drop`` a realtime file never drops: the loop paces it, and frames
+  wait (the reader blocks while ``pipeline.queue_size`` frames are waiting);
+* pace ``"asap"`` releases a file's frames as fast as the stages take them, never
+  dropping one (regression, recording).
 
 Latency is measured from ``frame.capture_ns`` to the end of the last stage.  A live
-source stamps ``capture_ns`` when the camera delivered the image; for a file or a
-replay the loop restamps it when the frame is released, so latency never counts the
-time a file frame waited for its turn.
+source stamps ``capture_ns`` when the camera delivered the image, a realtime file when
+the frame was released; at ``"asap"`` or with ``no_drop`` the loop restamps it when it
+takes the frame, so latency never counts the time a file frame waited for its turn.
 
 Shutdown: SIGINT or SIGTERM lets the frame in flight finish, then stops (a frame
 waiting on the pacer is dropped); a second signal raises ``KeyboardInterrupt`` at once.
-Either way every sink, stage and the source are closed (sinks first) before returning.
+Either way every sink, stage and the source are closed (sinks first), and the command
+links last (their final stop is the run's last datagram), before returning.
 
 A sink whose output is lost (a full disk, a write error) does not stop the run: the
 other sinks go on, and the result names the failed sink and the frames it lost

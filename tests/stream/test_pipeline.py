@@ -295,3 +295,42 @@ def test_default_stages_share_one_camera_model():
     config = load_config(overrides={"sfs": {"camera": {"hfov_deg": 120.0}}})
     _, nav_stage = default_stages(config)
     assert nav_stage._navigator.camera == config.sfs.camera
+
+
+# Live-style realtime playback of files: a 100 fps file behind a stage that takes 3 frame periods.
+SLOW_STAGE_S = 0.03
+FILE_FRAMES = 60
+
+
+def test_realtime_file_behind_a_slow_stage_drops_like_a_camera_with_latency_bounded_by_frames() -> None:
+    stage, sink = Stage(delay_s=SLOW_STAGE_S), Sink()
+    result = run_pipeline(config(pace="realtime"), source=ListSource(FILE_FRAMES, fps=100.0), stages=[stage],
+                          sinks=[sink])
+    stats = result.stats
+    assert result.stop_reason == "end"
+    # Every frame was either processed or counted as dropped; the newest won, the last one included.
+    assert stats["frames"] + stats["dropped"] == FILE_FRAMES and stats["dropped"] >= FILE_FRAMES // 3
+    assert stage.seen == sorted(stage.seen) and stage.seen[-1] == FILE_FRAMES - 1
+    # Latency: at most a frame waiting for the one in flight, then its own processing, whatever the
+    # position in the file (keeping every frame, the last one would wait ~1.2 s).
+    assert stats["latency_ms"]["max"] < 4 * SLOW_STAGE_S * 1000
+    # The sinks got exactly the frames that were processed, each released at its media time or later.
+    assert [f.index for f in sink.frames] == stage.seen
+    release = [f.capture_ns for f in sink.frames]
+    media = [f.timestamp_ns for f in sink.frames]
+    assert all(r - release[0] >= m - media[0] for r, m in zip(release, media, strict=True))
+
+
+def test_no_drop_keeps_every_frame_of_a_realtime_file_behind_a_slow_stage() -> None:
+    stage = Stage(delay_s=SLOW_STAGE_S)
+    started = time.monotonic()
+    result = run_pipeline(config(pace="realtime", no_drop=True), source=ListSource(FILE_FRAMES, fps=100.0),
+                          stages=[stage], sinks=[Sink()])
+    assert stage.seen == list(range(FILE_FRAMES)) and result.stats["dropped"] == 0
+    assert time.monotonic() - started >= FILE_FRAMES * SLOW_STAGE_S  # it fell behind the media instead
+
+
+def test_realtime_file_that_keeps_up_drops_nothing() -> None:
+    stage = Stage()
+    result = run_pipeline(config(pace="realtime"), source=ListSource(20, fps=20.0), stages=[stage], sinks=[Sink()])
+    assert stage.seen == list(range(20)) and result.stats["dropped"] == 0
