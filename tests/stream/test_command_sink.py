@@ -191,3 +191,20 @@ def test_an_absent_receiver_changes_neither_the_frame_count_nor_the_files(make_c
     refused = [line for line in logs if "send failed" in line]
     assert len(refused) == 1 and "ECONNREFUSED" in refused[0]
     assert json.dumps(linked.stats)  # the counts are in --stats-json as they are
+
+
+def test_command_out_comes_from_the_toml_file_or_repeated_flags(tmp_path: Path) -> None:
+    from stream.cli import build_overrides, build_parser
+
+    settings = tmp_path / "robot.toml"
+    settings.write_text('[sinks]\ncommand_out = ["udp://127.0.0.1:9870", "udp://[::1]:9871"]\n', encoding="utf-8")
+    assert load_config(settings).sinks.command_out == ("udp://127.0.0.1:9870", "udp://[::1]:9871")
+    args = build_parser(["run"]).parse_args(["run", "--source", "x.avi", "--command-out", "udp://127.0.0.1:1",
+                                             "--command-out", "udp://127.0.0.1:2", "--no-drop"])
+    overrides = build_overrides(args)
+    assert overrides["sinks"]["command_out"] == ("udp://127.0.0.1:1", "udp://127.0.0.1:2")
+    assert overrides["pipeline"]["no_drop"] is True
+    config = load_config(settings, overrides=overrides)  # flags win over the file
+    assert config.sinks.command_out == ("udp://127.0.0.1:1", "udp://127.0.0.1:2") and config.pipeline.no_drop
+    plain = build_overrides(build_parser(["run"]).parse_args(["run", "--source", "x.avi"]))
+    assert "command_out" not in plain.get("sinks", {}) and "no_drop" not in plain.get("pipeline", {})
