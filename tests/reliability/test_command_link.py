@@ -255,3 +255,13 @@ def test_a_real_process_stopped_by_signals_sends_its_final_stop(listener, make_c
     assert_ends_with_one_final_stop(datagrams)
     assert len(frame_datagrams(datagrams)) >= 5
     assert "Traceback" not in child.stderr
+
+
+def test_a_bad_output_path_after_the_link_opened_still_ends_with_the_final_stop(listener, tmp_path: Path) -> None:
+    config = AppConfig(sinks=SinkConfig(headless=True, command_out=(listener.url,),
+                                        mcap=str(tmp_path / "missing" / "run.mcap")))
+    with pytest.raises(SinkError, match="does not exist"):
+        run_pipeline(config, source=ListSource(5), stages=[], log=lambda line: None)
+    datagrams = listener.wait_for_final()
+    assert_ends_with_one_final_stop(datagrams)
+    assert frame_datagrams(datagrams) == []
