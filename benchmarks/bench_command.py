@@ -10,7 +10,10 @@ Both measured side by side in one run, on the real command in child processes
     ``--repeats`` runs, heartbeats per run alongside;
 (b) **throughput**: the same clip repeated ``--loops`` times, ``--pace asap`` with both file
     sinks, with and without ``--command-out`` (runs alternated), median of the
-    ``--stats-json`` fps and the ratio with / without.
+    ``--stats-json`` fps and the ratio with / without;
+(c) **cost per frame**, in this process: ``CommandSink.write`` of the clip's real commands
+    (JSON encoding and the non-blocking send), median and IQR of the wall time per call,
+    against the median SFS + nav time per frame of the same clip.
 
 Run::
 
@@ -110,12 +113,56 @@ def percentiles(values: list[float]) -> str:
     return f"p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  (n={len(values)})"
 
 
+def cost_per_frame(receiver: Receiver) -> None:
+    """Section (c): the link's own work per frame against the stages' work per frame."""
+    sys.path.insert(0, str(REPO))
+    from stream.config import AppConfig, PipelineConfig, SinkConfig
+    from stream.pipeline import run_pipeline
+    from stream.sinks.command_sink import CommandSink
+
+    class Keep:
+        name = "keep"
+
+        def __init__(self) -> None:
+            self.frames: list = []
+
+        def write(self, frame: object) -> None:
+            self.frames.append(frame)
+
+        def close(self) -> None:
+            pass
+
+    keep = Keep()
+    config = AppConfig(pipeline=PipelineConfig(pace="asap"), sinks=SinkConfig(headless=True))
+    stats = run_pipeline(config, source=str(CLIP), sinks=[keep]).stats
+    stages_ms = sum(stage["p50"] for stage in stats["stages_ms"].values())
+    link = CommandSink(receiver.url, log=lambda line: None)
+    times = []
+    for _ in range(25):
+        for frame in keep.frames:
+            began = time.perf_counter_ns()
+            link.write(frame)
+            times.append((time.perf_counter_ns() - began) / 1e3)
+    link.close()
+    receiver.take()
+    q1, median, q3 = np.percentile(times, [25, 50, 75])
+    print(f"(c) CommandSink.write per frame: median {median:.1f} us (IQR {q1:.1f}-{q3:.1f} us, n={len(times)}); "
+          f"SFS + nav per frame: median {stages_ms:.2f} ms; link / stages = {median / 1e3 / stages_ms:.4f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--loops", type=int, default=5)
+    parser.add_argument("--only-cost", action="store_true", help="run section (c) only")
     args = parser.parse_args()
     receiver = Receiver()
+    if args.only_cost:
+        try:
+            cost_per_frame(receiver)
+        finally:
+            receiver.close()
+        return
     try:
         print(f"(a) capture-to-receipt latency, {CLIP.name} at --pace realtime (30 fps), {args.repeats} runs each")
         for label, extra in (("link only", ()), ("link + --mcap + --rrd", ("--files",))):
@@ -144,6 +191,7 @@ def main() -> None:
                       f"(runs: {', '.join(f'{v:.1f}' for v in values)})")
             ratio = statistics.median(w / wo for w, wo in zip(fps["with"], fps["without"], strict=True))
             print(f"  with / without (median of the paired ratios): {ratio:.3f}")
+        cost_per_frame(receiver)
     finally:
         receiver.close()
 
