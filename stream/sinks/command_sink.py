@@ -1,8 +1,9 @@
 """The command link: each frame's steering command sent to a robot controller as it is computed.
 
-``--command-out udp://HOST:PORT`` sends one JSON datagram per processed frame.  A
-datagram is :meth:`nav.command.NavCommand.to_json_dict` (every field; NaN as ``null``)
-plus:
+``--command-out udp://HOST:PORT`` sends one JSON datagram per processed frame;
+``--command-out zmq+tcp://HOST:PORT`` publishes the same messages on a ZeroMQ PUB endpoint
+bound here, for any number of subscribers (optional: ``pip install pyzmq``).  A datagram
+is :meth:`nav.command.NavCommand.to_json_dict` (every field; NaN as ``null``) plus:
 
 ==================  ==========================================================================
 ``schema``          :data:`SCHEMA`, so a receiver can refuse a layout it does not know
@@ -60,8 +61,13 @@ HEARTBEAT_S = 0.05
 MAX_DATAGRAM_BYTES = 1400
 #: How long ``close`` waits for the heartbeat thread before sending the final stop itself.
 _JOIN_S = 1.0
-#: Schemes ``--command-out`` understands.
-SCHEMES = ("udp",)
+#: Schemes ``--command-out`` understands: UDP datagrams to one receiver, or a ZeroMQ PUB
+#: endpoint bound here for any number of subscribers (``pip install pyzmq``).
+SCHEMES = ("udp", "zmq+tcp")
+#: Messages a ZeroMQ subscriber may fall behind by before the newest are dropped for it.
+ZMQ_HIGH_WATER_MARK = 100
+#: How long closing the ZeroMQ endpoint waits to deliver what is queued (the final stop).
+ZMQ_LINGER_MS = 500
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +78,8 @@ class Destination:
     ----------
     url : str
         As the user gave it.
+    scheme : str
+        ``"udp"`` or ``"zmq+tcp"``.
     host : str
         The host part (a name or an address).
     address : tuple
@@ -81,6 +89,7 @@ class Destination:
     """
 
     url: str
+    scheme: str
     host: str
     address: tuple[Any, ...]
     family: int
@@ -93,13 +102,18 @@ class Destination:
     def describe(self) -> str:
         """One line: where the datagrams go and whether they leave this machine."""
         ip, port = self.address[0], self.address[1]
-        reach = "loopback: this machine only" if self.loopback else \
-            "NOT loopback: the commands leave this machine, unauthenticated and unencrypted"
-        return f"command link: sending each steering command to {self.url} ({ip} port {port}; {reach})"
+        if self.scheme == "udp":
+            reach = "loopback: this machine only" if self.loopback else \
+                "NOT loopback: the commands leave this machine, unauthenticated and unencrypted"
+            return f"command link: sending each steering command to {self.url} ({ip} port {port}; {reach})"
+        reach = "loopback only: subscribers on this machine" if self.loopback else \
+            "NOT loopback: any machine that reaches it may subscribe, unauthenticated and unencrypted"
+        return f"command link: publishing each steering command on {self.url} (ZeroMQ PUB bound to {ip} port {port}; " \
+               f"{reach})"
 
 
-def parse_udp_url(url: str, *, flag: str = "--command-out") -> tuple[str, int]:
-    """``(host, port)`` of ``udp://HOST:PORT`` (IPv6 as ``udp://[::1]:PORT``).
+def parse_url(url: str, *, flag: str = "--command-out") -> tuple[str, str, int]:
+    """``(scheme, host, port)`` of ``udp://HOST:PORT`` or ``zmq+tcp://HOST:PORT`` (IPv6 as ``[::1]``).
 
     Raises
     ------
@@ -110,16 +124,16 @@ def parse_udp_url(url: str, *, flag: str = "--command-out") -> tuple[str, int]:
     parts = urlsplit(url)
     if parts.scheme not in SCHEMES:
         scheme = f"scheme {parts.scheme!r}" if parts.scheme else "no scheme"
-        raise ConfigError(f"{flag} {url!r} has {scheme}; write udp://HOST:PORT, {example}")
+        raise ConfigError(f"{flag} {url!r} has {scheme}; write udp://HOST:PORT (or zmq+tcp://HOST:PORT), {example}")
     try:
         port = parts.port
     except ValueError:
         port = 0
     if not parts.hostname or not port or parts.path not in ("", "/") or parts.query or parts.fragment \
             or parts.username or parts.password:
-        raise ConfigError(f"{flag} {url!r} is not udp://HOST:PORT with a port in 1..65535; {example} "
+        raise ConfigError(f"{flag} {url!r} is not {parts.scheme}://HOST:PORT with a port in 1..65535; {example} "
                           "(IPv6: udp://[::1]:9870)")
-    return parts.hostname, port
+    return parts.scheme, parts.hostname, port
 
 
 def resolve(url: str, *, flag: str = "--command-out") -> Destination:
@@ -130,7 +144,7 @@ def resolve(url: str, *, flag: str = "--command-out") -> Destination:
     ConfigError
         Malformed, unknown scheme, or a host that does not resolve.
     """
-    host, port = parse_udp_url(url, flag=flag)
+    scheme, host, port = parse_url(url, flag=flag)
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
     except (socket.gaierror, UnicodeError) as error:
@@ -138,7 +152,71 @@ def resolve(url: str, *, flag: str = "--command-out") -> Destination:
         raise ConfigError(f"{flag} {url!r}: host {host!r} does not resolve ({reason}); pass an IP address "
                           "or a resolvable host name") from None
     family, _, _, _, address = infos[0]
-    return Destination(url=url, host=host, address=tuple(address), family=family)
+    return Destination(url=url, scheme=scheme, host=host, address=tuple(address), family=family)
+
+
+class _UdpTransport:
+    """A non-blocking UDP socket connected to the destination."""
+
+    def __init__(self, destination: Destination) -> None:
+        self._socket = socket.socket(destination.family, socket.SOCK_DGRAM)
+        self._socket.setblocking(False)
+        try:
+            # A connected UDP socket hears the receiver's "port unreachable" as ECONNREFUSED
+            # on a later send, which is then counted.
+            self._socket.connect(destination.address)
+        except OSError as error:
+            self._transport.close()
+            raise ConfigError(f"--command-out {destination.url!r}: cannot send to {destination.address[0]} "
+                              f"({error.strerror}); check the address and the network") from None
+
+    def send(self, payload: bytes) -> None:
+        """Send one datagram; raises OSError (``BlockingIOError`` when the buffer is full)."""
+        self._socket.send(payload)
+
+    def close(self) -> None:
+        self._socket.close()
+
+
+class _ZmqTransport:
+    """A ZeroMQ PUB socket bound to the destination: each message goes to every subscriber.
+
+    ZeroMQ queues at most :data:`ZMQ_HIGH_WATER_MARK` messages per subscriber and then drops
+    (PUB never blocks); the send is non-blocking all the same.  Only this class imports ``zmq``.
+    """
+
+    def __init__(self, destination: Destination) -> None:
+        try:
+            import zmq
+        except ImportError:
+            raise ConfigError(f"--command-out {destination.url!r} needs ZeroMQ: pip install pyzmq (or "
+                              "'oralstream[zmq]'), or use udp://HOST:PORT") from None
+        self._zmq = zmq
+        self._context = zmq.Context()
+        self._socket = self._context.socket(zmq.PUB)
+        self._socket.setsockopt(zmq.SNDHWM, ZMQ_HIGH_WATER_MARK)
+        self._socket.setsockopt(zmq.LINGER, ZMQ_LINGER_MS)
+        ip = destination.address[0]
+        if destination.family == socket.AF_INET6:
+            self._socket.setsockopt(zmq.IPV6, 1)
+            ip = f"[{ip}]"
+        try:
+            self._socket.bind(f"tcp://{ip}:{destination.address[1]}")
+        except zmq.ZMQError as error:
+            self.close()
+            raise ConfigError(f"--command-out {destination.url!r}: cannot bind the ZeroMQ endpoint ({error}); "
+                              "pick a free port on an address of this machine") from None
+
+    def send(self, payload: bytes) -> None:
+        """Publish one message without waiting; a ZeroMQ error is raised as OSError."""
+        try:
+            self._socket.send(payload, self._zmq.NOBLOCK)
+        except self._zmq.ZMQError as error:
+            raise OSError(error.errno, str(error)) from None
+
+    def close(self) -> None:
+        self._socket.close()  # waits up to ZMQ_LINGER_MS to deliver the final stop
+        self._context.term()
 
 
 def _hold_template() -> dict[str, Any]:
@@ -159,7 +237,7 @@ class CommandSink:
     Parameters
     ----------
     url : str
-        ``udp://HOST:PORT``.
+        ``udp://HOST:PORT``, or ``zmq+tcp://HOST:PORT`` for a ZeroMQ PUB endpoint bound here.
     log : callable (str) -> None
         Receives where it sends (once) and the first send error.
     heartbeat_s : float
@@ -189,16 +267,8 @@ class CommandSink:
         self._reported_error = False
         self._final_sent = False
         self._closing = threading.Event()
-        self._socket = socket.socket(self.destination.family, socket.SOCK_DGRAM)
-        self._socket.setblocking(False)
-        try:
-            # A connected UDP socket hears the receiver's "port unreachable" as ECONNREFUSED
-            # on a later send, which is then counted.
-            self._socket.connect(self.destination.address)
-        except OSError as error:
-            self._socket.close()
-            raise ConfigError(f"--command-out {url!r}: cannot send to {self.destination.address[0]} "
-                              f"({error.strerror}); check the address and the network") from None
+        transports = {"udp": _UdpTransport, "zmq+tcp": _ZmqTransport}
+        self._transport = transports[self.destination.scheme](self.destination)
         log(self.destination.describe())
         self._thread = threading.Thread(target=self._beat, name=f"oralstream-{self.name}", daemon=True)
         self._thread.start()
@@ -219,7 +289,7 @@ class CommandSink:
             self._last_send = now_ns / 1e9
             self._final_sent = final
             try:
-                self._socket.send(encode(datagram))
+                self._transport.send(encode(datagram))
             except OSError as error:
                 self._errors += 1
                 report, self._reported_error = not self._reported_error, True
@@ -275,7 +345,7 @@ class CommandSink:
         finally:
             # Even when a second Ctrl-C interrupts the join, the final stop goes out.
             self._send(self._hold, capture_ns=None, final=True)
-            self._socket.close()
+            self._transport.close()
 
 
 def encode(datagram: dict[str, Any]) -> bytes:

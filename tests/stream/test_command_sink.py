@@ -208,3 +208,55 @@ def test_command_out_comes_from_the_toml_file_or_repeated_flags(tmp_path: Path) 
     assert config.sinks.command_out == ("udp://127.0.0.1:1", "udp://127.0.0.1:2") and config.pipeline.no_drop
     plain = build_overrides(build_parser(["run"]).parse_args(["run", "--source", "x.avi"]))
     assert "command_out" not in plain.get("sinks", {}) and "no_drop" not in plain.get("pipeline", {})
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_a_zeromq_endpoint_publishes_every_command_and_the_final_stop_to_several_subscribers() -> None:
+    zmq = pytest.importorskip("zmq")
+    url = f"zmq+tcp://127.0.0.1:{_free_tcp_port()}"
+    logs: list[str] = []
+    link = CommandSink(url, log=logs.append)
+    context = zmq.Context()
+    subscribers = []
+    try:
+        for _ in range(2):
+            subscriber = context.socket(zmq.SUB)
+            subscriber.setsockopt(zmq.SUBSCRIBE, b"")
+            subscriber.setsockopt(zmq.RCVTIMEO, 5000)
+            subscriber.connect(url.replace("zmq+", ""))
+            subscribers.append(subscriber)
+        for subscriber in subscribers:
+            # A subscriber hears nothing sent before it joined: wait until a heartbeat arrives.
+            assert json.loads(subscriber.recv())["heartbeat"] is True
+        for index in range(5):
+            link.write(Frame(index=index, timestamp_ns=index, image=np.zeros((8, 8), np.uint8), source="x",
+                             capture_ns=time.monotonic_ns()))
+        link.close()
+        for subscriber in subscribers:
+            received = []
+            while not received or not received[-1]["final"]:
+                received.append(json.loads(subscriber.recv()))
+            seqs = [d["seq"] for d in received]
+            assert seqs == sorted(set(seqs))
+            assert [d["frame"] for d in received if not d["heartbeat"] and not d["final"]] == list(range(5))
+            assert received[-1]["valid"] is False and received[-1]["advance"] is False
+    finally:
+        for subscriber in subscribers:
+            subscriber.close(linger=0)
+        context.term()
+    assert "publishing" in logs[0] and "loopback only" in logs[0]
+
+
+def test_a_zeromq_endpoint_that_cannot_bind_is_one_config_error() -> None:
+    pytest.importorskip("zmq")
+    with pytest.raises(ConfigError, match="cannot bind the ZeroMQ endpoint"):
+        CommandSink("zmq+tcp://192.0.2.7:9870", log=lambda line: None)  # not an address of this machine
+    with pytest.raises(ConfigError, match="not zmq\\+tcp://HOST:PORT"):
+        resolve("zmq+tcp://127.0.0.1")
