@@ -220,12 +220,17 @@ class _ZmqTransport:
 
 
 def _hold_template() -> dict[str, Any]:
-    """Every ``NavCommand`` field as a hold: flags false, everything else ``null``.
+    """Every ``NavCommand`` field as a hold: flags false, sequences (an outline) empty, everything else ``null``.
 
     Built from the dataclass, so fields added to ``NavCommand`` appear in holds too.
     """
+    def hold_value(kind: Any) -> Any:
+        if kind is bool:
+            return False
+        return [] if typing.get_origin(kind) in (tuple, list) else None
+
     hints = typing.get_type_hints(NavCommand)
-    return {field.name: (False if hints[field.name] is bool else None) for field in dataclasses.fields(NavCommand)}
+    return {field.name: hold_value(hints[field.name]) for field in dataclasses.fields(NavCommand)}
 
 
 class CommandSink:
@@ -287,7 +292,6 @@ class CommandSink:
                         "final": final, "heartbeat": heartbeat}
             self._seq += 1
             self._last_send = now_ns / 1e9
-            self._final_sent = final
             try:
                 self._transport.send(encode(datagram))
             except OSError as error:
@@ -296,6 +300,9 @@ class CommandSink:
                 problem = f"{errno.errorcode.get(error.errno or 0, 'error')}: {error.strerror}"
             else:
                 return True
+            finally:
+                # Set once the send was attempted, so an interrupt before it cannot skip the final stop.
+                self._final_sent = final
         if report:
             self._log(f"{self.name}: send failed ({problem}); the run goes on, later failures are only counted")
         return False
