@@ -4,6 +4,7 @@ Run from the repository root::
 
     python scripts/make_recordings.py            # render, write, re-bless goldens
     python scripts/make_recordings.py --out DIR  # somewhere else (e.g. to compare)
+    python scripts/make_recordings.py --truth-only  # rewrite only the .truth.jsonl files
 
 Each clip is rendered by the project's physical renderer (:mod:`sfs.render`: the
 paper's oral elbow seen from a scope tip with a point light) and written as
@@ -12,7 +13,9 @@ paper's oral elbow seen from a scope tip with a point light) and written as
   ``oralstream record`` sink), which is what ``oralstream regress`` replays;
 * ``<clip>.avi``: the same frames as MJPG, for ``oralstream --source <clip>.avi``;
 * ``<clip>.truth.jsonl``: per-frame ground truth from the renderer (tip pose, true
-  lumen position, true depth statistics in mm, blank and highlight flags);
+  lumen position, true depth statistics in mm and the 12x16 block means of the true depth
+  on the golden's grid, blank and highlight flags), which ``oralstream regress`` scores
+  the pipeline against;
 * ``<clip>.golden.jsonl``: the pipeline's figures on the ``.mcap`` with the default
   configuration (:mod:`stream.regress`), i.e. this script re-blesses the goldens.
 
@@ -39,7 +42,7 @@ sys.path.insert(0, str(REPO))
 from sfs.render import ElbowScene, EndoscopeCamera, Rendering, TipPose, elbow_path, render_elbow  # noqa: E402
 from stream.frame import Frame  # noqa: E402
 from stream.record import RawRecordingSink  # noqa: E402
-from stream.regress import bless, regress_config  # noqa: E402
+from stream.regress import bless, depth_grid, regress_config  # noqa: E402
 
 TRUTH_FORMAT = "oralstream-truth/1"
 FPS = 30.0
@@ -129,18 +132,20 @@ def _truth(index: int, pose: TipPose, rendering: Rendering, *, blank: bool) -> d
         "lumen_y": None if lumen is None else _rounded(round(lumen[1], 9)),
         "depth_mm": {key: _rounded(float(value)) for key, value in stats.items()},
         "highlight_fraction": _rounded(float(rendering.highlight_mask.mean())),
+        # On the golden's grid (stream.regress.depth_grid), so regress can correlate the two.
+        "depth_grid_mm": [[_rounded(float(v), 5) for v in row] for row in depth_grid(rendering.depth)],
     }
 
 
-def make_clip(clip: Clip, out: Path) -> None:
-    """Render ``clip`` and write its .mcap, .avi and truth into ``out``."""
+def make_clip(clip: Clip, out: Path, *, truth_only: bool = False) -> None:
+    """Render ``clip`` and write its .mcap, .avi and truth into ``out`` (only the truth with ``truth_only``)."""
     camera = EndoscopeCamera(width=WIDTH, height=HEIGHT, color=clip.color)
     blank_camera = dataclasses.replace(camera, light_power=camera.light_power * BLANK_LIGHT_FRACTION)
     poses = elbow_path(SCENE, clip.frames, start_mm=clip.start_mm, end_mm=clip.end_mm, sway_mm=clip.sway_mm,
                        swing_deg=clip.swing_deg, seed=clip.seed)
-    recording = RawRecordingSink(out / f"{clip.name}.mcap")
-    video = cv2.VideoWriter(str(out / f"{clip.name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (WIDTH, HEIGHT),
-                            clip.color)
+    recording = None if truth_only else RawRecordingSink(out / f"{clip.name}.mcap")
+    video = None if truth_only else cv2.VideoWriter(str(out / f"{clip.name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"),
+                                                    FPS, (WIDTH, HEIGHT), clip.color)
     header = {"format": TRUTH_FORMAT, "clip": clip.name, "fps": FPS, "frames": clip.frames,
               "scene": dataclasses.asdict(SCENE), "camera": dataclasses.asdict(camera),
               "clip_settings": dataclasses.asdict(clip),
@@ -152,14 +157,16 @@ def make_clip(clip: Clip, out: Path) -> None:
             blank = clip.blank[0] <= index < clip.blank[1]
             rendering = render_elbow(SCENE, blank_camera if blank else camera, pose, highlights=clip.highlights,
                                      teeth=clip.teeth, saturate=clip.saturate, seed=clip.seed * 1000 + index)
-            recording.write(Frame(index=index, timestamp_ns=_timestamp_ns(index), image=rendering.image,
-                                  source=clip.name))
-            video.write(rendering.image)
+            if recording is not None and video is not None:
+                recording.write(Frame(index=index, timestamp_ns=_timestamp_ns(index), image=rendering.image,
+                                      source=clip.name))
+                video.write(rendering.image)
             lines.append(json.dumps(_truth(index, pose, rendering, blank=blank)))
             print(f"\r{clip.name}: frame {index + 1}/{clip.frames}", end="", file=sys.stderr, flush=True)
     finally:
-        recording.close()
-        video.release()
+        if recording is not None and video is not None:
+            recording.close()
+            video.release()
     print(file=sys.stderr)
     (out / f"{clip.name}.truth.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
@@ -168,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=REPO / "recordings", help="folder to write (default: recordings/)")
     parser.add_argument("--clips", nargs="*", default=None, help="only these clip names (default: all)")
+    parser.add_argument("--truth-only", action="store_true",
+                        help="rewrite only the .truth.jsonl files (the renderer is seeded: same truth, new fields)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     chosen = [c for c in CLIPS if args.clips is None or c.name in args.clips]
@@ -176,7 +185,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown clip {unknown[0]!r}; known: {', '.join(c.name for c in CLIPS)}")
     config = regress_config()
     for clip in chosen:
-        make_clip(clip, args.out)
+        make_clip(clip, args.out, truth_only=args.truth_only)
+        if args.truth_only:
+            print(f"{clip.name}: wrote .truth.jsonl")
+            continue
         golden = bless(args.out / f"{clip.name}.mcap", config)
         print(f"{clip.name}: wrote .mcap, .avi, .truth.jsonl; blessed {golden.name}")
     total = sum(p.stat().st_size for p in args.out.iterdir() if p.is_file())
