@@ -51,6 +51,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "inspect": ("stream.mcap_tools", "add_inspect_parser", "run_inspect"),
     "recover": ("stream.mcap_tools", "add_recover_parser", "run_recover"),
     "regress": ("stream.regress", "add_parser", "run"),
+    "batch": ("stream.batch", "add_parser", "run"),
 }
 
 

@@ -103,8 +103,20 @@ class Console:
         now = time.monotonic()
         if self._quiet or (stats.frames > 1 and now - self._last_update < self._interval_s):
             return
+        self._show(f"oralstream: {stats.frames} frames  {stats.fps:5.1f} fps  {stats.dropped} dropped", now)
+
+    def status(self, line: str, *, force: bool = False) -> None:
+        """Show a progress ``line`` of another kind (``oralstream batch``), throttled like :meth:`progress`.
+
+        ``force`` shows it now (a first or a final state).
+        """
+        now = time.monotonic()
+        if self._quiet or (not force and now - self._last_update < self._interval_s):
+            return
+        self._show(line, now)
+
+    def _show(self, line: str, now: float) -> None:
         self._last_update = now
-        line = f"oralstream: {stats.frames} frames  {stats.fps:5.1f} fps  {stats.dropped} dropped"
         if self._tty:
             self._stream.write(f"{_CLEAR_LINE}{line}")
             self._line_shown = True
