@@ -140,7 +140,9 @@ def expand_inputs(inputs: Sequence[str]) -> list[Path]:
                 raise ConfigError(f"batch input {text!r} matches no recording or video; pass files, folders or "
                                   f"globs of {', '.join(sorted(suffixes))} files")
         elif Path(text).is_dir():
-            files = sorted(p for p in Path(text).iterdir() if p.is_file() and p.suffix.lower() in suffixes)
+            # Hidden files are left out, as globs leave them out (a killed batch's temporary files are hidden).
+            files = sorted(p for p in Path(text).iterdir()
+                           if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith("."))
             if not files:
                 raise ConfigError(f"batch input folder {text!r} holds no recording or video "
                                   f"({', '.join(sorted(suffixes))}); pass a folder that does")

@@ -1,0 +1,317 @@
+"""``oralstream batch`` (stream/batch.py) on a real Dask LocalCluster of 2 worker processes.
+
+The clips are short renders of the project's physical model (``tests.conftest.endoscope_frame``)
+plus one bundled recording read in place (it has a truth and a golden beside it).  Outputs are
+compared byte for byte, per topic, with what a sequential ``oralstream --source X --mcap Y
+--pace asap`` writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pytest
+from mcap.reader import make_reader
+
+from stream.batch import (
+    COLUMNS,
+    MANIFEST_SUFFIX,
+    SUMMARY_NAME,
+    THREAD_ENV,
+    expand_inputs,
+    output_names,
+    run_batch,
+)
+from stream.cli import main
+from stream.config import load_config
+from stream.errors import ConfigError
+from stream.mcap_tools import inspect_mcap
+from tests.conftest import endoscope_frame
+
+REPO = Path(__file__).resolve().parents[2]
+RECORDING = REPO / "recordings" / "oral_elbow_pass.mcap"
+HAS_DASK = importlib.util.find_spec("distributed") is not None
+needs_dask = pytest.mark.skipif(not HAS_DASK, reason="Dask distributed is not installed: pip install -e '.[cluster]'")
+
+
+def _write_clip(path: Path, frames: int, *, offset: int = 0, size: tuple[int, int] = (160, 120)) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20.0, size)
+    assert writer.isOpened()
+    for index in range(frames):
+        writer.write(endoscope_frame(index + offset, size))
+    writer.release()
+    return path
+
+
+def _topic_digests(path: Path) -> dict[str, str]:
+    digests: dict[str, Any] = {}
+    with path.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            digests.setdefault(channel.topic, hashlib.sha256()).update(message.data)
+    return {topic: digest.hexdigest() for topic, digest in digests.items()}
+
+
+def _published(out: Path) -> list[Path]:
+    return [p for p in out.glob("*.mcap") if not p.name.startswith(".")]
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    with (out / SUMMARY_NAME).open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def clips(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Four short inputs: two clips of the same stem in two folders, a longer one, a bundled recording."""
+    root = tmp_path_factory.mktemp("inputs")
+    return [_write_clip(root / "a" / "clip.avi", 8), _write_clip(root / "b" / "clip.avi", 8, offset=5),
+            _write_clip(root / "c" / "longer.avi", 16), RECORDING]
+
+
+@pytest.fixture(scope="module")
+def scheduler() -> Any:
+    """The address of a LocalCluster of 2 single-threaded worker processes, set up as the batch sets its own."""
+    if not HAS_DASK:
+        pytest.skip("Dask distributed is not installed: pip install -e '.[cluster]'")
+    import dask
+    import distributed
+
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                     silence_logs=40) as cluster:
+        yield cluster.scheduler_address
+
+
+@pytest.fixture(scope="module")
+def first_batch(clips: list[Path], scheduler: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
+    out = tmp_path_factory.mktemp("batch")
+    return out, run_batch([str(p) for p in clips], out=out, config=load_config(), scheduler=scheduler)
+
+
+@needs_dask
+def test_outputs_match_a_sequential_cli_run_topic_by_topic(first_batch: tuple[Path, Any], clips: list[Path],
+                                                            tmp_path: Path) -> None:
+    out, result = first_batch
+    assert result.exit_code == 0
+    assert [row["status"] for row in result.rows] == ["ok"] * 4
+    names = [row["name"] for row in result.rows]
+    assert len(set(names)) == 4, "inputs of the same stem must not share an output"
+    for clip, row in zip(clips, result.rows, strict=True):
+        reference = tmp_path / f"{row['name']}.mcap"
+        assert main(["--source", str(clip), "--mcap", str(reference), "--pace", "asap", "--headless",
+                     "--quiet"]) == 0
+        got, expected = _topic_digests(out / f"{row['name']}.mcap"), _topic_digests(reference)
+        for topic in ("/camera/image", "/sfs/depth", "/nav/command"):
+            assert got[topic] == expected[topic], f"{clip.name}: {topic} differs from the CLI's"
+        with reference.open("rb") as f:
+            commands = sum(1 for _ in make_reader(f).iter_messages(topics=["/nav/command"]))
+        assert row["frames"] == commands > 0
+
+
+@needs_dask
+def test_summary_has_a_row_per_input_with_accuracy_where_truth_exists(first_batch: tuple[Path, Any]) -> None:
+    out, _ = first_batch
+    rows = _rows(out)
+    assert list(rows[0]) == list(COLUMNS)
+    assert [row["status"] for row in rows] == ["ok"] * 4
+    assert [int(row["frames"]) for row in rows] == [8, 8, 16, 40]
+    recorded = rows[3]
+    # The bundled recording has a truth (accuracy) and a golden of this very file (regress over the batch).
+    assert recorded["golden"] == "match"
+    assert 0.0 <= float(recorded["lumen_error_median_deg"]) < 15.0
+    assert float(recorded["depth_r"]) > 0.9 and float(recorded["blind_advance"]) == 0.0
+    for row in rows[:3]:  # no truth, no golden: empty cells, not zeros
+        assert row["lumen_error_median_deg"] == row["depth_r"] == row["golden"] == ""
+        assert 0.0 <= float(row["valid"]) <= 1.0 and float(row["fps"]) > 0.0
+    assert not list(out.glob(".*")), "temporary files were left behind"
+
+
+@needs_dask
+def test_second_call_skips_everything_and_rewrites_nothing(first_batch: tuple[Path, Any], clips: list[Path],
+                                                           scheduler: str) -> None:
+    out, first = first_batch
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.name != SUMMARY_NAME}
+    again = run_batch([str(p) for p in clips], out=out, config=load_config(), scheduler=scheduler)
+    assert [row["status"] for row in again.rows] == ["skipped"] * 4
+    assert again.exit_code == 0
+    assert [row["frames"] for row in again.rows] == [row["frames"] for row in first.rows]
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.name != SUMMARY_NAME} == stamps
+    assert [row["status"] for row in _rows(out)] == ["skipped"] * 4
+
+
+@needs_dask
+def test_a_changed_config_or_input_reruns(clips: list[Path], scheduler: str, tmp_path: Path) -> None:
+    inputs = [str(tmp_path / "clip.avi"), str(clips[2])]
+    shutil.copy(clips[0], inputs[0])
+    out = tmp_path / "out"
+    assert [r["status"] for r in run_batch(inputs, out=out, config=load_config(), scheduler=scheduler).rows] == \
+        ["ok", "ok"]
+    changed = load_config(overrides={"nav": {"measurement_noise": 0.2}})
+    assert [r["status"] for r in run_batch(inputs, out=out, config=changed, scheduler=scheduler).rows] == \
+        ["ok", "ok"]
+    assert [r["status"] for r in run_batch(inputs, out=out, config=changed, scheduler=scheduler).rows] == \
+        ["skipped", "skipped"]
+    _write_clip(Path(inputs[0]), 8, offset=3)  # same name, new content
+    assert [r["status"] for r in run_batch(inputs, out=out, config=changed, scheduler=scheduler).rows] == \
+        ["ok", "skipped"]
+
+
+def _cli_error(source: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    assert main(["--source", str(source), "--mcap", str(tmp_path / "ref.mcap"), "--pace", "asap", "--headless",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("oralstream: error: ")
+    return err[0].removeprefix("oralstream: error: ")
+
+
+@needs_dask
+def test_a_corrupt_input_fails_alone_with_the_clis_reason(clips: list[Path], scheduler: str, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    corrupt = inputs / "corrupt.avi"
+    corrupt.write_bytes(os.urandom(4096))
+    empty = inputs / "empty.mp4"
+    empty.write_bytes(b"")
+    shutil.copy(clips[0], inputs / "good.avi")
+    out = tmp_path / "out"
+    code = main(["batch", str(inputs), "--out", str(out), "--scheduler", scheduler])
+    printed = capsys.readouterr()
+    assert code == 1
+    rows = {Path(row["recording"]).name: row for row in _rows(out)}
+    assert rows["good.avi"]["status"] == "ok"
+    for name in ("corrupt.avi", "empty.mp4"):
+        assert rows[name]["status"] == "failed"
+        assert rows[name]["reason"] == _cli_error(inputs / name, tmp_path, capsys)
+        assert rows[name]["reason"] in printed.out  # the table printed at the end
+        stem = Path(name).stem
+        assert not (out / f"{stem}.mcap").exists() and not (out / f"{stem}{MANIFEST_SUFFIX}").exists()
+    assert not list(out.glob(".*")), "a failed run left temporary files"
+
+
+@needs_dask
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
+def test_a_killed_batch_resumes_without_redoing_finished_recordings(signum: int, scheduler: str,
+                                                                   tmp_path: Path) -> None:
+    inputs = [_write_clip(tmp_path / "in" / "first.avi", 4)]
+    inputs += [_write_clip(tmp_path / "in" / f"long{i}.avi", 240, offset=i) for i in range(3)]
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "stream", "batch", *map(str, inputs), "--out", str(out), "--workers", "2",
+               "--quiet"]
+    process = subprocess.Popen(command, cwd=REPO, start_new_session=True, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120.0
+        while not list(out.glob(f"*{MANIFEST_SUFFIX}")):
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, "no recording finished within 120 s"
+            time.sleep(0.02)
+        if signum == signal.SIGKILL:
+            os.killpg(process.pid, signal.SIGKILL)  # the batch and its workers, as a node failure would
+        else:
+            process.send_signal(signal.SIGTERM)  # the batch alone: it stops its cluster
+        process.wait(timeout=60.0)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    if signum == signal.SIGTERM:
+        assert process.returncode == 143
+    done = {p.name.removesuffix(MANIFEST_SUFFIX) for p in out.glob(f"*{MANIFEST_SUFFIX}")}
+    assert "first" in done and len(done) < 4, f"the kill came too late to test a resume: {done}"
+    # Nothing that looks done is half-written: every published (not hidden) .mcap is a complete file.
+    for published in _published(out):
+        assert inspect_mcap(published).complete, f"{published.name} was published incomplete"
+    stamps = {name: (out / f"{name}{MANIFEST_SUFFIX}").stat().st_mtime_ns for name in done}
+
+    resumed = run_batch([str(p) for p in inputs], out=out, config=load_config(), scheduler=scheduler)
+    status = {row["name"]: row["status"] for row in resumed.rows}
+    assert {name for name, s in status.items() if s == "skipped"} == done
+    assert {name for name, s in status.items() if s == "ok"} == {p.stem for p in inputs} - done
+    assert {name: (out / f"{name}{MANIFEST_SUFFIX}").stat().st_mtime_ns for name in done} == stamps
+    assert not list(out.glob(".*")), "the resume left the killed run's temporary files"
+    assert sorted(p.stem for p in _published(out)) == sorted(p.stem for p in inputs)
+    for published in _published(out):
+        assert inspect_mcap(published).complete
+
+
+def test_stems_that_clash_get_stable_distinct_names(tmp_path: Path) -> None:
+    a, b, c = tmp_path / "a" / "x.avi", tmp_path / "b" / "x.avi", tmp_path / "y.avi"
+    names = output_names([a, b, c])
+    assert names[2] == "y" and names[0] != names[1] and all(n.startswith("x-") for n in names[:2])
+    assert output_names([b, c, a]) == [names[1], "y", names[0]], "a name must not depend on the other inputs' order"
+
+
+def test_inputs_expand_folders_and_globs_once_each(tmp_path: Path) -> None:
+    for name in ("b.avi", "a.mcap", "notes.txt"):
+        (tmp_path / name).write_bytes(b"x")
+    found = expand_inputs([str(tmp_path), str(tmp_path / "*.avi"), str(tmp_path / "a.mcap")])
+    assert found == [tmp_path / "a.mcap", tmp_path / "b.avi"]
+
+
+@pytest.mark.parametrize(("arguments", "message"), [
+    (["{tmp}/missing.avi"], "does not exist"),
+    (["{tmp}/*.mkv"], "matches no recording or video"),
+    (["{tmp}/empty_folder"], "holds no recording or video"),
+    (["{tmp}/in", "--out", "{tmp}/in"], "is inside --out"),
+    (["{tmp}/in/x.avi", "--out", "{tmp}/in/x.avi"], "is not a folder"),
+    (["{tmp}/in", "--workers", "0"], "--workers must be >= 1"),
+])
+def test_bad_arguments_fail_in_one_line_before_any_work(arguments: list[str], message: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "empty_folder").mkdir()
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "x.avi").write_bytes(b"x")
+    argv = [a.format(tmp=tmp_path) for a in arguments]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    assert main(["batch", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "out").exists() and sorted(p.name for p in (tmp_path / "in").iterdir()) == ["x.avi"]
+    assert (tmp_path / "in" / "x.avi").read_bytes() == b"x"
+
+
+def test_workers_and_scheduler_together_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "x.avi").write_bytes(b"x")
+    assert main(["batch", str(tmp_path / "x.avi"), "--out", str(tmp_path / "out"), "--workers", "2",
+                 "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_without_dask_the_batch_says_which_extra_to_install(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "x.avi").write_bytes(b"x")
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(ConfigError, match=r"pip install -e \"\.\[cluster\]\""):
+        run_batch([str(tmp_path / "x.avi")], out=tmp_path / "out", config=load_config())
+    assert not (tmp_path / "out").exists()
+
+
+@needs_dask
+def test_an_unreachable_scheduler_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "x.avi").write_bytes(b"x")
+    assert main(["batch", str(tmp_path / "x.avi"), "--out", str(tmp_path / "out"), "--scheduler",
+                 "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no Dask scheduler answered" in err[0], err
+
+
+@needs_dask
+def test_manifest_is_json_with_the_hashes(first_batch: tuple[Path, Any]) -> None:
+    out, result = first_batch
+    manifest = json.loads((out / f"{result.rows[3]['name']}{MANIFEST_SUFFIX}").read_text())
+    assert manifest["input_sha256"] == hashlib.sha256(RECORDING.read_bytes()).hexdigest()
+    assert manifest["outputs"]["mcap"]["bytes"] == (out / manifest["outputs"]["mcap"]["file"]).stat().st_size
