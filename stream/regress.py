@@ -21,6 +21,12 @@ Decisions:
   ``coasting``) must match exactly.
 * The header records the SFS and navigation configuration the golden was made with,
   so a mismatch report can name the settings that changed since.
+* Goldens accept outputs, not worse accuracy: where a recording has a truth file
+  (``<clip>.truth.jsonl``), the same run is scored against it (:mod:`stream.truth`) and
+  held to the floors of ``<recordings>/accuracy.toml``.  ``regress`` fails on a metric
+  worse than its floor beyond its tolerance, or on a recording with truth but no floor;
+  ``--bless`` refuses to write anything while a metric is below its floor, raises the
+  floors that improved, and lowers one only with ``--accept-lower-accuracy``.
 """
 
 from __future__ import annotations
@@ -40,6 +46,21 @@ from stream.config import AppConfig, load_config
 from stream.errors import ConfigError, StreamError
 from stream.frame import Frame
 from stream.pipeline import run_pipeline
+from stream.truth import (
+    FLOORS_NAME,
+    Accuracy,
+    Floors,
+    Shortfall,
+    bless_floors,
+    describe,
+    floors_path,
+    read_floors,
+    read_truth,
+    score,
+    shortfalls,
+    truth_path,
+    write_floors,
+)
 
 #: Format tag of the header line; bump it when the figures change meaning.
 GOLDEN_FORMAT = "oralstream-golden/1"
@@ -419,10 +440,64 @@ def bless(recording: str | Path, config: AppConfig, *, log: Callable[[str], None
 
 def check(recording: str | Path, config: AppConfig, *, log: Callable[[str], None] = lambda _: None) -> Comparison:
     """Replay ``recording`` and compare it with its golden."""
+    return check_with_figures(recording, config, log=log)[0]
+
+
+def check_with_figures(recording: str | Path, config: AppConfig, *, log: Callable[[str], None] = lambda _: None
+                       ) -> tuple[Comparison, list[dict[str, Any]]]:
+    """:func:`check`, also returning the replay's figures (to score them against the truth)."""
     header, expected = read_golden(golden_path(recording))
     got = run_recording(recording, config, log=log)
     comparison = compare_figures(expected, got, recording=Path(recording).name)
-    return dataclasses.replace(comparison, config_changes=_config_changes(header.get("config", {}), config))
+    return dataclasses.replace(comparison, config_changes=_config_changes(header.get("config", {}), config)), got
+
+
+@dataclass(frozen=True, slots=True)
+class AccuracyCheck:
+    """A replay's accuracy against its truth, judged by its floors.
+
+    Attributes
+    ----------
+    recording : str
+        Name of the recording (its key in ``accuracy.toml``).
+    accuracy : Accuracy
+        What this run measured.
+    floor : dict of str to float
+        The recording's floors (empty: none yet).
+    shortfalls : tuple of Shortfall
+        The metrics worse than their floor beyond the tolerance.
+    """
+
+    recording: str
+    accuracy: Accuracy
+    floor: dict[str, float]
+    shortfalls: tuple[Shortfall, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True when the recording has floors and no metric falls below them."""
+        return bool(self.floor) and not self.shortfalls
+
+    def report(self) -> str:
+        """One indented line: accuracy OK, below its floor, or without a floor."""
+        if not self.floor:
+            return (f"  accuracy: no floor for {self.recording} in {FLOORS_NAME} (measured {describe(self.accuracy)});"
+                    " set it with `oralstream regress --bless`")
+        if self.shortfalls:
+            return "  ACCURACY BELOW FLOOR: " + "; ".join(s.describe() for s in self.shortfalls)
+        return f"  accuracy OK: {describe(self.accuracy)}"
+
+
+def check_accuracy(recording: str | Path, figures: Sequence[dict[str, Any]], floors: Floors) -> AccuracyCheck | None:
+    """Score a replay of ``recording`` against its truth file and floors; None when it has no truth."""
+    truth = truth_path(recording)
+    if not truth.is_file():
+        return None
+    accuracy = score(figures, read_truth(truth))
+    name = Path(recording).name
+    floor = dict(floors.recordings.get(name, {}))
+    return AccuracyCheck(recording=name, accuracy=accuracy, floor=floor,
+                         shortfalls=tuple(shortfalls(accuracy, floor, floors.tolerances)))
 
 
 def find_recordings(directory: str | Path) -> list[Path]:
@@ -453,22 +528,59 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--recordings", default="recordings", help="folder of <clip>.mcap recordings and goldens "
                                                                     "(default: recordings)")
     parser.add_argument("--bless", action="store_true", help="rewrite the goldens from this run (after a "
-                                                             "deliberate change)")
+                                                             "deliberate change); refused while accuracy against "
+                                                             "the truth is below its floor")
+    parser.add_argument("--accept-lower-accuracy", action="store_true",
+                        help="with --bless: also lower the accuracy floors to this run's figures (a deliberate "
+                             "trade, e.g. a new navigation)")
     parser.add_argument("--config", default=None, help="TOML configuration to run with (default: project "
                                                        "defaults)")
     return parser
 
 
+def _bless_all(recordings: Sequence[Path], config: AppConfig, floors: Floors, *, floors_file: Path,
+               accept_lower: bool) -> int:
+    """Bless every recording, or none of them when accuracy fell below a floor (unless ``accept_lower``)."""
+    runs = [(recording, run_recording(recording, config)) for recording in recordings]
+    checks = [(recording, check_accuracy(recording, figures, floors)) for recording, figures in runs]
+    below = [c for _, c in checks if c is not None and c.shortfalls]
+    if below and not accept_lower:
+        for c in below:
+            print(f"{c.recording}: accuracy below its floor: " + "; ".join(s.describe() for s in c.shortfalls))
+        print("regress: nothing blessed; fix the regression, or lower the floors deliberately with "
+              "`oralstream regress --bless --accept-lower-accuracy`")
+        return 1
+    for recording, figures in runs:
+        path = golden_path(recording)
+        write_golden(path, figures, recording=recording.name, config=config)
+        print(f"{recording.name}: blessed {path}")
+    scored = [(recording, c) for recording, c in checks if c is not None]
+    if scored:
+        for recording, c in scored:
+            floors.recordings[recording.name] = bless_floors(c.floor, c.accuracy, accept_lower=accept_lower)
+            lowered = "; lowered: " + ", ".join(s.metric for s in c.shortfalls) if c.shortfalls else ""
+            print(f"{recording.name}: accuracy floors {describe(c.accuracy)}{lowered}")
+        write_floors(floors_file, floors)
+        print(f"regress: accuracy floors in {floors_file}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    """Check (or ``--bless``) every recording; print one report each; exit 1 on any mismatch."""
+    """Check (or ``--bless``) every recording; print one report each; exit 1 on any mismatch or accuracy drop."""
+    if args.accept_lower_accuracy and not args.bless:
+        raise ConfigError("--accept-lower-accuracy lowers the floors when blessing; pass it with --bless")
     config = regress_config(load_config(args.config))
+    recordings = find_recordings(args.recordings)
+    floors_file = floors_path(args.recordings)
+    floors = read_floors(floors_file)
+    if args.bless:
+        return _bless_all(recordings, config, floors, floors_file=floors_file, accept_lower=args.accept_lower_accuracy)
     failed = 0
-    for recording in find_recordings(args.recordings):
-        if args.bless:
-            path = bless(recording, config)
-            print(f"{recording.name}: blessed {path}")
-            continue
-        comparison = check(recording, config)
+    for recording in recordings:
+        comparison, figures = check_with_figures(recording, config)
+        accuracy = check_accuracy(recording, figures, floors)
         print(comparison.report())
-        failed += 0 if comparison.ok else 1
+        if accuracy is not None:
+            print(accuracy.report())
+        failed += 0 if comparison.ok and (accuracy is None or accuracy.ok) else 1
     return 1 if failed else 0

@@ -10,7 +10,9 @@ After a deliberate change of the SFS or navigation output, re-bless with
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -21,6 +23,7 @@ from mcap.reader import make_reader
 from nav.config import NavConfig
 from stream.cli import main
 from stream.config import SourceConfig, load_config
+from stream.frame import Frame
 from stream.mcap_tools import inspect_mcap, recover_mcap
 from stream.pipeline import run_pipeline
 from stream.record import record
@@ -28,6 +31,8 @@ from stream.regress import (
     FIELDS,
     FiguresSink,
     check,
+    check_accuracy,
+    check_with_figures,
     compare_figures,
     golden_path,
     read_golden,
@@ -35,6 +40,7 @@ from stream.regress import (
     run_recording,
 )
 from stream.sources.mcap_source import McapSource
+from stream.truth import floors_path, read_floors, truth_path
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 CLIPS = sorted(p.stem for p in RECORDINGS.glob("*.mcap"))
@@ -59,9 +65,15 @@ def test_recordings_exist() -> None:
 
 
 @pytest.mark.parametrize("clip", CLIPS)
-def test_replay_matches_golden(clip: str) -> None:
-    comparison = check(_mcap(clip), regress_config())
+def test_replay_matches_golden_and_keeps_its_accuracy_floors(clip: str) -> None:
+    comparison, figures = check_with_figures(_mcap(clip), regress_config())
     assert comparison.ok, comparison.report()
+    accuracy = check_accuracy(_mcap(clip), figures, read_floors(floors_path(RECORDINGS)))
+    assert accuracy is not None, f"{clip} has no truth file"
+    assert accuracy.ok, accuracy.report()
+    # Every metric the clip can measure has a floor (a floor removed by hand would hide a drop).
+    measurable = {name for name, value in accuracy.accuracy.as_dict().items() if value == value}
+    assert measurable <= set(accuracy.floor), f"{clip}: no floor for {sorted(measurable - set(accuracy.floor))}"
 
 
 @pytest.mark.parametrize("clip", CLIPS)
@@ -108,6 +120,60 @@ def test_navigation_change_fails_on_navigation_fields_only() -> None:
     assert f"nav.measurement_noise: {NavConfig().measurement_noise} -> 0.2" in report
     # Depth is computed before navigation and must not move.
     assert not {m.field.split("[")[0] for m in comparison.mismatches} & DEPTH_FIELDS
+
+
+class _MirroredSteering:
+    """A stage after navigation that mirrors the steering point through the centre (a sign error): a
+    deliberately worse navigator."""
+
+    name = "mirror"
+
+    def process(self, frame: Frame) -> Frame:
+        nav = frame.nav
+        return frame.with_(nav=dataclasses.replace(nav, steer_x=-nav.steer_x, steer_y=-nav.steer_y))
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+def test_regress_fails_on_worse_navigation_even_after_bless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    for suffix in (".mcap", ".golden.jsonl", ".truth.jsonl"):
+        shutil.copy(RECORDINGS / f"{SAMPLE}{suffix}", tmp_path)
+    floors = tmp_path / "accuracy.toml"
+    shutil.copy(floors_path(RECORDINGS), floors)
+    folder = str(tmp_path)
+    assert main(["regress", "--recordings", folder]) == 0, capsys.readouterr().out  # the current navigator passes
+    assert f"{SAMPLE}.mcap: OK" in capsys.readouterr().out
+
+    import stream.pipeline
+
+    real_stages = stream.pipeline.default_stages
+    monkeypatch.setattr(stream.pipeline, "default_stages", lambda config: [*real_stages(config), _MirroredSteering()])
+    assert main(["regress", "--recordings", folder]) == 1
+    out = capsys.readouterr().out
+    assert "ACCURACY BELOW FLOOR: lumen_error_median_deg" in out and "MISMATCH" in out
+
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert main(["regress", "--bless", "--recordings", folder]) == 1  # blessing accepts outputs, not worse accuracy
+    assert "nothing blessed" in capsys.readouterr().out
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+    assert main(["regress", "--bless", "--accept-lower-accuracy", "--recordings", folder]) == 0
+    assert "lowered: lumen_error_median_deg" in capsys.readouterr().out
+    assert read_floors(floors).recordings[f"{SAMPLE}.mcap"]["lumen_error_median_deg"] > \
+        read_floors(floors_path(RECORDINGS)).recordings[f"{SAMPLE}.mcap"]["lumen_error_median_deg"] + 10.0
+    assert main(["regress", "--recordings", folder]) == 0  # the lowered floor is the new standard
+
+
+def test_accept_lower_accuracy_needs_bless(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["regress", "--accept-lower-accuracy", "--recordings", str(RECORDINGS)]) == 2
+    assert "pass it with --bless" in capsys.readouterr().err
+
+
+def test_every_recording_with_truth_has_floors() -> None:
+    floors = read_floors(floors_path(RECORDINGS))
+    assert {f"{clip}.mcap" for clip in CLIPS if truth_path(_mcap(clip)).is_file()} == set(floors.recordings)
 
 
 def test_saliva_threshold_change_fails_on_depth() -> None:
