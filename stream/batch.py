@@ -33,8 +33,10 @@ Decisions:
 * **Summary.** ``DIR/summary.csv`` (:data:`COLUMNS`), rewritten as each recording
   finishes, and printed at the end.  Where the input has a truth file beside it
   (``<stem>.truth.jsonl``) the accuracy columns are filled (:mod:`stream.truth`);
-  where it has a golden made from that very file (``<stem>.golden.jsonl``,
-  :mod:`stream.regress`) the ``golden`` column says whether the run still matches it.
+  where its folder's ``accuracy.toml`` has floors for it, ``floors`` says whether the run
+  keeps them; where it has a golden made from that very file (``<stem>.golden.jsonl``,
+  :mod:`stream.regress`), ``golden`` says whether the run still matches it: the checks
+  of ``oralstream regress``, over a batch.
 * The code digest is the sha256 of the ``sfs``, ``nav`` and ``stream`` sources, so a new
   model or any code change re-runs everything.  Inputs and ``DIR`` must be on a file
   system every worker sees (on a cluster: a shared one).
@@ -56,7 +58,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,17 +78,23 @@ RECORDING_SUFFIXES = (".mcap",)
 #: Columns of summary.csv, in order.  The accuracy columns are those of :class:`stream.truth.Accuracy`.
 COLUMNS = ("recording", "name", "frames", "status", "reason", "fps", "valid", "mean_confidence",
            "lumen_error_median_deg", "lumen_error_p90_deg", "valid_in_view", "hazard_valid", "blind_advance",
-           "depth_r", "golden", "seconds")
+           "depth_r", "floors", "golden", "seconds")
 #: Environment of each local worker process before it imports numpy or OpenCV: one thread per pool.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: Exit statuses.
 EXIT_FAILED = 1
 EXIT_SIGNAL = {"SIGINT": 130, "SIGTERM": 143}
+#: Seconds to wait for the scheduler named by ``--scheduler`` to answer.
+SCHEDULER_TIMEOUT_S = 10.0
 
 _PACKAGES = ("sfs", "nav", "stream")
 
 
 # --- Output files.  One place, so the project's atomic-output helper can replace it. -------------
+
+def _new_token() -> str:
+    return uuid.uuid4().hex[:8]
+
 
 def _part_path(final: Path, token: str) -> Path:
     """A hidden temporary name beside ``final`` that keeps its suffix (``.x.<token>.part.mcap``)."""
@@ -94,8 +102,9 @@ def _part_path(final: Path, token: str) -> Path:
 
 
 def _stale_parts(final: Path) -> list[Path]:
-    """Temporary files a killed run left for ``final``."""
-    return sorted(final.parent.glob(f".{glob.escape(final.stem)}.*.part{final.suffix}"))
+    """Temporary files a killed run left for ``final``; the token's exact form keeps ``x`` off ``x.v2``'s files."""
+    token = "[0-9a-f]" * 8
+    return sorted(final.parent.glob(f".{glob.escape(final.stem)}.{token}.part{final.suffix}"))
 
 
 def _publish(part: Path, final: Path) -> None:
@@ -107,7 +116,7 @@ def _publish(part: Path, final: Path) -> None:
 
 def _write_file(final: Path, text: str) -> None:
     """Write ``text`` to ``final`` through a temporary file, so a reader sees the old file or the new one."""
-    part = _part_path(final, uuid.uuid4().hex[:8])
+    part = _part_path(final, _new_token())
     part.write_text(text, encoding="utf-8")
     _publish(part, final)
 
@@ -301,7 +310,7 @@ def _skip_row(job: Job, manifest_path: Path, input_sha: str) -> dict[str, Any] |
 
 
 def _golden_column(source: Path, figures: list[dict[str, Any]], config: AppConfig) -> str:
-    from stream.regress import compare_figures, golden_path, read_golden
+    from stream.regress import compare_figures, config_changes, golden_path, read_golden
 
     path = golden_path(source)
     if not path.is_file():
@@ -314,14 +323,8 @@ def _golden_column(source: Path, figures: list[dict[str, Any]], config: AppConfi
         return "match"
     first = comparison.mismatches[0].describe() if comparison.mismatches else \
         f"{comparison.frames_got} frames, golden {comparison.frames_expected}"
-    changed = "; settings changed since the golden" if _golden_config_changed(header, config) else ""
-    return f"MISMATCH: {first}{changed}"
-
-
-def _golden_config_changed(header: dict[str, Any], config: AppConfig) -> bool:
-    from stream.regress import config_fingerprint
-
-    return header.get("config") != json.loads(json.dumps(config_fingerprint(config)))
+    changes = config_changes(header.get("config", {}), config)
+    return f"MISMATCH: {first}" + (f"; settings changed since the golden: {'; '.join(changes)}" if changes else "")
 
 
 def _mean(values: list[float]) -> float:
@@ -329,20 +332,41 @@ def _mean(values: list[float]) -> float:
     return sum(finite) / len(finite) if finite else math.nan
 
 
-def _summary_row(job: Job, collector: _CommandCollector, stats: dict[str, Any]) -> dict[str, Any]:
-    from stream.truth import read_truth, score, truth_path
+def _summary_row(job: Job, collector: _CommandCollector, stats: dict[str, Any], warn: Callable[[str], None]
+                 ) -> dict[str, Any]:
+    """The row of a finished run.  A truth, floors or golden file that does not fit the run is warned about
+    and its columns left empty: the outputs are good."""
+    from stream.regress import GoldenError
+    from stream.truth import TruthError
 
     frames = collector.frames
     row: dict[str, Any] = {"frames": stats["frames"], "fps": stats["fps"],
                            "valid": _mean([float(f["valid"]) for f in frames if f["valid"] is not None]),
                            "mean_confidence": _mean([f["confidence"] if f["confidence"] is not None else math.nan
                                                      for f in frames])}
-    source = Path(job.source)
+    if collector.figures:
+        try:
+            row.update(_truth_and_golden(Path(job.source), frames, job.config))
+        except (TruthError, GoldenError) as error:
+            warn(f"not scored against its truth or golden: {error}")
+    return row
+
+
+def _truth_and_golden(source: Path, figures: list[dict[str, Any]], config: AppConfig) -> dict[str, Any]:
+    """The accuracy, floors and golden columns of a run of ``source`` (``oralstream regress``'s checks)."""
+    from stream.truth import floors_path, read_floors, read_truth, score, shortfalls, truth_path
+
+    columns: dict[str, Any] = {}
     truth = truth_path(source)
     if truth.is_file():
-        row.update(score(frames, read_truth(truth)).as_dict())
-    row["golden"] = _golden_column(source, frames, job.config) if collector.figures else ""
-    return row
+        accuracy = score(figures, read_truth(truth))
+        columns.update(accuracy.as_dict())
+        floors = read_floors(floors_path(source.parent))
+        if source.name in floors.recordings:
+            below = shortfalls(accuracy, floors.recordings[source.name], floors.tolerances)
+            columns["floors"] = "BELOW: " + "; ".join(s.describe() for s in below) if below else "kept"
+    columns["golden"] = _golden_column(source, figures, config)
+    return columns
 
 
 def _needs_figures(source: Path) -> bool:
@@ -383,7 +407,7 @@ def run_job(job: Job) -> Outcome:
     for final in finals.values():
         for stale in _stale_parts(final):
             stale.unlink(missing_ok=True)
-    token = uuid.uuid4().hex[:8]
+    token = _new_token()
     parts = {kind: _part_path(final, token) for kind, final in finals.items()}
     config = dataclasses.replace(
         job.config, pipeline=dataclasses.replace(job.config.pipeline, pace="asap"),
@@ -404,7 +428,7 @@ def run_job(job: Job) -> Outcome:
         if result.sink_failures:
             failure = result.sink_failures[0]
             raise _OutputLost(f"{failure.sink} output failed: {failure.reason}")
-        row = {**base, **_summary_row(job, collector, result.stats), "status": "ok", "reason": ""}
+        row = {**base, **_summary_row(job, collector, result.stats, warnings.append), "status": "ok", "reason": ""}
     except (StreamError, SFSError, NavError, _OutputLost) as error:
         for part in parts.values():
             part.unlink(missing_ok=True)
@@ -453,26 +477,30 @@ def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def summary_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The summary as an aligned text table (the ``reason`` and ``golden`` cells last, as they are long)."""
-    columns = [c for c in COLUMNS if c not in ("recording", "reason", "golden")]
+    """The summary as an aligned text table (the ``reason``, ``floors`` and ``golden`` cells last: they are long)."""
+    long = ("reason", "floors", "golden")
+    columns = [c for c in COLUMNS if c not in ("recording", *long)]
     cells = [[_format(row.get(c)) for c in columns] for row in rows]
-    widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(columns)]
+    widths = [max([len(c), *(len(r[i]) for r in cells)]) for i, c in enumerate(columns)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)).rstrip()]
     for row, cell in zip(rows, cells, strict=True):
         line = "  ".join(v.ljust(w) for v, w in zip(cell, widths, strict=True)).rstrip()
-        extra = "; ".join(f"{key}: {row[key]}" for key in ("reason", "golden") if row.get(key))
+        extra = "; ".join(f"{key}: {row[key]}" for key in long if row.get(key))
         lines.append(f"{line}  {extra}".rstrip())
     return "\n".join(lines)
 
 
 @contextmanager
 def _stop_on_signals(stop: threading.Event, reason: list[str]) -> Iterator[None]:
-    """SIGINT / SIGTERM stop the batch: no new recordings, the running ones are cancelled."""
+    """SIGINT / SIGTERM stop the batch: no new recordings, the running ones are cancelled; a second one
+    interrupts at once (the CLI exits 130 without waiting for the cluster to stop its workers)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, _frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
         reason.append(signal.Signals(signum).name)
         stop.set()
 
@@ -503,7 +531,7 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
     distributed = _import_dask()
     if scheduler is not None:
         try:
-            client = distributed.Client(scheduler, timeout="10s")
+            client = distributed.Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
         except (OSError, TimeoutError) as error:
             raise ConfigError(f"--scheduler {scheduler!r}: no Dask scheduler answered ({error}); start one "
                               "(dask scheduler) or pass its tcp://HOST:8786 address") from None
@@ -514,7 +542,7 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
 
     # Each worker process gets one thread for tasks and single-threaded numerical pools, set
     # before it imports numpy (the nanny's environment), so N workers keep to N cores.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV, "distributed.worker.daemon": False}), \
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV}), \
             distributed.LocalCluster(n_workers=workers or _default_workers(), threads_per_worker=1, processes=True,
                                      dashboard_address=None, silence_logs=40) as cluster, \
             distributed.Client(cluster) as client:

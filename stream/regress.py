@@ -353,7 +353,8 @@ def _flatten(prefix: str, value: Any) -> dict[str, Any]:
     return {prefix: list(value) if isinstance(value, tuple) else value}
 
 
-def _config_changes(golden_config: dict[str, Any], config: AppConfig) -> tuple[str, ...]:
+def config_changes(golden_config: dict[str, Any], config: AppConfig) -> tuple[str, ...]:
+    """The settings of ``config`` that differ from a golden header's ``config`` (``sfs.x: a -> b``)."""
     old = _flatten("", golden_config)
     new = _flatten("", json.loads(json.dumps(config_fingerprint(config))))
     return tuple(f"{key}: {old.get(key)!r} -> {new.get(key)!r}" for key in sorted(old.keys() | new.keys())
@@ -449,7 +450,7 @@ def check_with_figures(recording: str | Path, config: AppConfig, *, log: Callabl
     header, expected = read_golden(golden_path(recording))
     got = run_recording(recording, config, log=log)
     comparison = compare_figures(expected, got, recording=Path(recording).name)
-    return dataclasses.replace(comparison, config_changes=_config_changes(header.get("config", {}), config)), got
+    return dataclasses.replace(comparison, config_changes=config_changes(header.get("config", {}), config)), got
 
 
 @dataclass(frozen=True, slots=True)

@@ -130,11 +130,11 @@ def test_summary_has_a_row_per_input_with_accuracy_where_truth_exists(first_batc
     assert [int(row["frames"]) for row in rows] == [8, 8, 16, 40]
     recorded = rows[3]
     # The bundled recording has a truth (accuracy) and a golden of this very file (regress over the batch).
-    assert recorded["golden"] == "match"
+    assert recorded["golden"] == "match" and recorded["floors"] == "kept"
     assert 0.0 <= float(recorded["lumen_error_median_deg"]) < 15.0
     assert float(recorded["depth_r"]) > 0.9 and float(recorded["blind_advance"]) == 0.0
     for row in rows[:3]:  # no truth, no golden: empty cells, not zeros
-        assert row["lumen_error_median_deg"] == row["depth_r"] == row["golden"] == ""
+        assert row["lumen_error_median_deg"] == row["depth_r"] == row["golden"] == row["floors"] == ""
         assert 0.0 <= float(row["valid"]) <= 1.0 and float(row["fps"]) > 0.0
     assert not list(out.glob(".*")), "temporary files were left behind"
 
@@ -167,6 +167,20 @@ def test_a_changed_config_or_input_reruns(clips: list[Path], scheduler: str, tmp
     _write_clip(Path(inputs[0]), 8, offset=3)  # same name, new content
     assert [r["status"] for r in run_batch(inputs, out=out, config=changed, scheduler=scheduler).rows] == \
         ["ok", "skipped"]
+
+
+@needs_dask
+def test_rrd_is_published_with_the_mcap(clips: list[Path], scheduler: str, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = run_batch([str(clips[0])], out=out, config=load_config(), rrd=True, scheduler=scheduler)
+    assert [row["status"] for row in result.rows] == ["ok"]
+    name = result.rows[0]["name"]
+    manifest = json.loads((out / f"{name}{MANIFEST_SUFFIX}").read_text())
+    assert set(manifest["outputs"]) == {"mcap", "rrd"}
+    assert (out / f"{name}.rrd").stat().st_size == manifest["outputs"]["rrd"]["bytes"] > 0
+    assert not list(out.glob(".*"))
+    # Without --rrd the configuration differs, so it runs again.
+    assert run_batch([str(clips[0])], out=out, config=load_config(), scheduler=scheduler).rows[0]["status"] == "ok"
 
 
 def _cli_error(source: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
@@ -207,7 +221,7 @@ def test_a_corrupt_input_fails_alone_with_the_clis_reason(clips: list[Path], sch
 def test_a_killed_batch_resumes_without_redoing_finished_recordings(signum: int, scheduler: str,
                                                                    tmp_path: Path) -> None:
     inputs = [_write_clip(tmp_path / "in" / "first.avi", 4)]
-    inputs += [_write_clip(tmp_path / "in" / f"long{i}.avi", 240, offset=i) for i in range(3)]
+    inputs += [_write_clip(tmp_path / "in" / f"long{i}.avi", 120, offset=i) for i in range(3)]
     out = tmp_path / "out"
     command = [sys.executable, "-m", "stream", "batch", *map(str, inputs), "--out", str(out), "--workers", "2",
                "--quiet"]
@@ -301,8 +315,10 @@ def test_without_dask_the_batch_says_which_extra_to_install(tmp_path: Path, monk
 
 
 @needs_dask
-def test_an_unreachable_scheduler_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_unreachable_scheduler_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "x.avi").write_bytes(b"x")
+    monkeypatch.setattr("stream.batch.SCHEDULER_TIMEOUT_S", 1.0)
     assert main(["batch", str(tmp_path / "x.avi"), "--out", str(tmp_path / "out"), "--scheduler",
                  "tcp://127.0.0.1:9"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -315,3 +331,29 @@ def test_manifest_is_json_with_the_hashes(first_batch: tuple[Path, Any]) -> None
     manifest = json.loads((out / f"{result.rows[3]['name']}{MANIFEST_SUFFIX}").read_text())
     assert manifest["input_sha256"] == hashlib.sha256(RECORDING.read_bytes()).hexdigest()
     assert manifest["outputs"]["mcap"]["bytes"] == (out / manifest["outputs"]["mcap"]["file"]).stat().st_size
+
+
+def test_stale_temporary_files_are_found_for_their_own_name_only(tmp_path: Path) -> None:
+    from stream.batch import _part_path, _stale_parts
+
+    mine = _part_path(tmp_path / "clip.mcap", "0123abcd")
+    other = _part_path(tmp_path / "clip.a1.mcap", "0123abcd")  # the stem 'clip.a1' starts like 'clip.'
+    for path in (mine, other):
+        path.write_bytes(b"")
+    assert _stale_parts(tmp_path / "clip.mcap") == [mine]
+    assert _stale_parts(tmp_path / "clip.a1.mcap") == [other]
+
+
+def test_golden_column_names_the_divergence_and_the_settings_changed() -> None:
+    from stream.batch import _golden_column
+    from stream.regress import golden_path, read_golden
+
+    _, figures = read_golden(golden_path(RECORDING))
+    assert _golden_column(RECORDING, figures, load_config()) == "match"
+    figures[3] = {**figures[3], "steer_x": figures[3]["steer_x"] + 0.1}
+    changed = load_config(overrides={"nav": {"measurement_noise": 0.2}})
+    column = _golden_column(RECORDING, figures, changed)
+    assert column.startswith("MISMATCH: frame 3, steer_x: expected")
+    assert column.endswith("settings changed since the golden: nav.measurement_noise: 0.07 -> 0.2")
+    # A golden of another file of the clip (the .mcap's, beside the .avi) is not compared.
+    assert _golden_column(RECORDING.with_suffix(".avi"), figures, load_config()) == ""
