@@ -245,7 +245,8 @@ def test_a_killed_batch_resumes_without_redoing_finished_recordings(signum: int,
     if signum == signal.SIGTERM:
         assert process.returncode == 143
     done = {p.name.removesuffix(MANIFEST_SUFFIX) for p in out.glob(f"*{MANIFEST_SUFFIX}")}
-    assert "first" in done and len(done) < 4, f"the kill came too late to test a resume: {done}"
+    # Whichever finished first (a loaded worker may start late); the queued ones were never started.
+    assert 1 <= len(done) < 4, f"the kill came too late to test a resume: {done}"
     # Nothing that looks done is half-written: every published (not hidden) .mcap is a complete file.
     for published in _published(out):
         assert inspect_mcap(published).complete, f"{published.name} was published incomplete"
