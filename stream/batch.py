@@ -541,12 +541,34 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
     import dask
 
     # Each worker process gets one thread for tasks and single-threaded numerical pools, set
-    # before it imports numpy (the nanny's environment), so N workers keep to N cores.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV}), \
-            distributed.LocalCluster(n_workers=workers or _default_workers(), threads_per_worker=1, processes=True,
-                                     dashboard_address=None, silence_logs=40) as cluster, \
-            distributed.Client(cluster) as client:
-        yield client
+    # before it imports numpy (the nanny's environment), so N workers keep to N cores.  The
+    # scheduler, the workers and the (bare) dashboard listen on loopback only: a Dask scheduler
+    # runs whatever it is sent, so it is never exposed to the network here.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV}):
+        with _workers_ignore_sigint():
+            cluster = distributed.LocalCluster(n_workers=workers or _default_workers(), threads_per_worker=1,
+                                               processes=True, dashboard_address="127.0.0.1:0", silence_logs=40)
+        with cluster, distributed.Client(cluster) as client:
+            yield client
+
+
+@contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Start worker processes with SIGINT ignored, then restore this process's handler.
+
+    Ctrl-C reaches every process of the terminal's group: the batch stops its cluster itself,
+    and workers that took the signal would die mid-write with tracebacks.  An ignored signal
+    stays ignored across exec, and Python keeps it so (it installs its KeyboardInterrupt
+    handler only over the default).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @dataclass(frozen=True, slots=True)

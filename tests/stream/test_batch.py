@@ -39,6 +39,7 @@ from stream.config import load_config
 from stream.errors import ConfigError
 from stream.mcap_tools import inspect_mcap
 from tests.conftest import endoscope_frame
+from tests.reliability.helpers import listening_sockets
 
 REPO = Path(__file__).resolve().parents[2]
 RECORDING = REPO / "recordings" / "oral_elbow_pass.mcap"
@@ -83,16 +84,13 @@ def clips(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def scheduler() -> Any:
-    """The address of a LocalCluster of 2 single-threaded worker processes, set up as the batch sets its own."""
+    """The address of the batch's own LocalCluster of 2 worker processes, shared by the tests (``--scheduler``)."""
     if not HAS_DASK:
         pytest.skip("Dask distributed is not installed: pip install -e '.[cluster]'")
-    import dask
-    import distributed
+    from stream.batch import _client
 
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": THREAD_ENV}), \
-            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                     silence_logs=40) as cluster:
-        yield cluster.scheduler_address
+    with _client(workers=2, scheduler=None) as client:
+        yield client.scheduler.address
 
 
 @pytest.fixture(scope="module")
@@ -217,11 +215,16 @@ def test_a_corrupt_input_fails_alone_with_the_clis_reason(clips: list[Path], sch
 
 
 @needs_dask
-@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
-def test_a_killed_batch_resumes_without_redoing_finished_recordings(signum: int, scheduler: str,
+@pytest.mark.parametrize("kill", [
+    "SIGKILL to the group",
+    # ~20 s each on a loaded box: the signal paths of the batch, under -m slow.
+    pytest.param("SIGTERM to the batch", marks=pytest.mark.slow),
+    pytest.param("SIGINT to the group", marks=pytest.mark.slow),
+])
+def test_a_killed_batch_resumes_without_redoing_finished_recordings(kill: str, scheduler: str,
                                                                    tmp_path: Path) -> None:
     inputs = [_write_clip(tmp_path / "in" / "first.avi", 4)]
-    inputs += [_write_clip(tmp_path / "in" / f"long{i}.avi", 120, offset=i) for i in range(3)]
+    inputs += [_write_clip(tmp_path / "in" / f"long{i}.avi", 60, offset=i) for i in range(3)]
     out = tmp_path / "out"
     command = [sys.executable, "-m", "stream", "batch", *map(str, inputs), "--out", str(out), "--workers", "2",
                "--quiet"]
@@ -233,17 +236,20 @@ def test_a_killed_batch_resumes_without_redoing_finished_recordings(signum: int,
             assert process.poll() is None, process.communicate()
             assert time.monotonic() < deadline, "no recording finished within 120 s"
             time.sleep(0.02)
-        if signum == signal.SIGKILL:
+        if kill == "SIGKILL to the group":
             os.killpg(process.pid, signal.SIGKILL)  # the batch and its workers, as a node failure would
+        elif kill == "SIGTERM to the batch":
+            process.send_signal(signal.SIGTERM)  # the batch alone (a service manager): it stops its cluster
         else:
-            process.send_signal(signal.SIGTERM)  # the batch alone: it stops its cluster
-        process.wait(timeout=60.0)
+            os.killpg(process.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the workers too
+        _, stderr = process.communicate(timeout=60.0)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
-    if signum == signal.SIGTERM:
-        assert process.returncode == 143
+    if kill != "SIGKILL to the group":
+        assert process.returncode == (143 if kill.startswith("SIGTERM") else 130)
+        assert b"Traceback" not in stderr, stderr.decode()[-2000:]
     done = {p.name.removesuffix(MANIFEST_SUFFIX) for p in out.glob(f"*{MANIFEST_SUFFIX}")}
     # Whichever finished first (a loaded worker may start late); the queued ones were never started.
     assert 1 <= len(done) < 4, f"the kill came too late to test a resume: {done}"
@@ -358,3 +364,29 @@ def test_golden_column_names_the_divergence_and_the_settings_changed() -> None:
     assert column.endswith("settings changed since the golden: nav.measurement_noise: 0.07 -> 0.2")
     # A golden of another file of the clip (the .mcap's, beside the .avi) is not compared.
     assert _golden_column(RECORDING.with_suffix(".avi"), figures, load_config()) == ""
+
+
+@needs_dask
+def test_local_workers_are_single_threaded_after_a_task_and_listen_on_loopback(scheduler: str,
+                                                                              tmp_path: Path) -> None:
+    import distributed
+
+    from stream.batch import Job, code_digest, config_hash, run_job
+
+    (tmp_path / "bad.avi").write_bytes(b"not a video")
+    config = load_config()
+    job = Job(source=str(tmp_path / "bad.avi"), name="bad", out=str(tmp_path), config=config, rrd=False,
+              config_hash=config_hash(config, rrd=False), code=code_digest())
+    with distributed.Client(scheduler) as client:
+        # One task per worker, so that each has run one.
+        outcomes = client.gather([client.submit(run_job, job, pure=False, workers=[address])
+                                  for address in client.scheduler_info()["workers"]])
+        assert [o.row["status"] for o in outcomes] == ["failed"] * 2
+        assert "cannot be opened as a video" in outcomes[0].row["reason"]
+        assert list(client.run(cv2.getNumThreads).values()) == [1, 1]
+        for name, value in THREAD_ENV.items():
+            assert list(client.run(os.getenv, name).values()) == [value, value]
+        assert [w["nthreads"] for w in client.scheduler_info()["workers"].values()] == [1, 1]
+        # A Dask scheduler runs what it is sent: the local cluster must listen on loopback only.
+        listening = listening_sockets(os.getpid())
+        assert listening and all(address.startswith("127.0.0.1:") for address in listening), listening
