@@ -294,8 +294,8 @@ class Shortfall:
     def describe(self) -> str:
         """One phrase: the metric, what it got, its floor and tolerance."""
         unit = METRICS[self.metric].unit
-        return (f"{self.metric} {self.got:.4g}{unit} against the floor {self.floor:.4g}{unit} "
-                f"(tolerance {self.tolerance:.4g})")
+        got = f"{self.got:.4g}{unit}" if math.isfinite(self.got) else "not measurable (no frame to score)"
+        return f"{self.metric} {got} against the floor {self.floor:.4g}{unit} (tolerance {self.tolerance:.4g})"
 
 
 def shortfalls(accuracy: Accuracy, floor: Mapping[str, float], tolerances: Mapping[str, float]) -> list[Shortfall]:
