@@ -18,12 +18,13 @@ names the failed one and the frames it lost.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import os
 import sys
 from collections.abc import Collection, Sequence
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import cv2
 
@@ -33,6 +34,10 @@ from sfs.errors import SFSError
 from stream.config import PACES, load_config
 from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
+
+if TYPE_CHECKING:
+    from stream.outputs import OutputSet
+    from stream.stats import RunStats
 
 PROG = "oralstream"
 #: Exit status for any error of the project or of the command line (argparse's convention).
@@ -169,34 +174,56 @@ def _loss(lost: int, given: int) -> str:
     return f"all {given} frames were handed to it; its last ones may be missing"
 
 
+def _progress(stats: RunStats, console: Console, reserved: OutputSet) -> None:
+    # An error after the first frame keeps the outputs (as X.part) rather than removing frames already written.
+    reserved.keep_on_error = True
+    console.progress(stats)
+
+
 def _run(args: argparse.Namespace) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
+    from stream.outputs import check_outputs, reserved_outputs
     from stream.pipeline import run_pipeline
     from stream.sinks import check_output_path
 
     config = load_config(args.config, overrides=build_overrides(args))
-    stats_path = None
-    if args.stats_json is not None:
-        stats_path = check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
-    console = Console(sys.stderr, quiet=args.quiet)
-    try:
-        result = run_pipeline(config, source=args.source, log=console.warn, progress=console.progress)
-    finally:
-        console.end_line()  # so an error message starts on its own line
     sinks = config.sinks
-    # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
-    labels = {"mcap": sinks.mcap, "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
-    failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
-              for failure in result.sink_failures}
-    failed_sinks = {failure.sink for failure in result.sink_failures}
-    outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd)) if path and sink not in failed_sinks]
-    if stats_path is not None:
+    planned = check_outputs(inputs={"--source": args.source, "--config": args.config},
+                            outputs={"--mcap": sinks.mcap, "--rrd": sinks.rrd, "--stats-json": args.stats_json},
+                            examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
+    if args.stats_json is not None:
+        check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
+    console = Console(sys.stderr, quiet=args.quiet)
+    with reserved_outputs(planned) as reserved:
+        # The sinks write to the temporary names; each is renamed to its own when the run ends.
+        parts = {key: str(reserved.part(flag)) for key, flag in (("mcap", "--mcap"), ("rrd", "--rrd"))
+                 if flag in planned}
+        run_config = dataclasses.replace(config, sinks=dataclasses.replace(sinks, **parts))
         try:
-            stats_path.write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
-        except OSError as error:
-            raise SinkError(f"--stats-json {str(stats_path)!r} cannot be written ({error.strerror}); "
-                            "pass a writable path") from error
-        outputs.append(str(stats_path))
+            result = run_pipeline(run_config, source=args.source, log=console.warn,
+                                  progress=lambda stats: _progress(stats, console, reserved))
+        finally:
+            console.end_line()  # so an error message starts on its own line
+        # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
+        labels = {"mcap": sinks.mcap,
+                  "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
+        failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
+                  for failure in result.sink_failures}
+        failed_sinks = {failure.sink for failure in result.sink_failures}
+        outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd))
+                   if path and sink not in failed_sinks]
+        stats_error = None
+        if args.stats_json is not None:
+            try:
+                reserved.part("--stats-json").write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
+                outputs.append(args.stats_json)
+            except OSError as error:
+                # Raised once the other outputs are in place: a lost report must not cost the recordings.
+                reserved.discard("--stats-json")
+                stats_error = SinkError(f"--stats-json {args.stats_json!r} cannot be written ({error.strerror}); "
+                                        "pass a writable path")
+    if stats_error is not None:
+        raise stats_error
     console.summary(result.stats, stop_reason=result.stop_reason, source=args.source, outputs=outputs,
                     failed=failed)
     return result.exit_code

@@ -26,6 +26,7 @@ from sfs.config import INTEGRATORS, MODELS, CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.errors import SFSError
 from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundError, StreamError
+from stream.outputs import check_outputs, reserved_outputs
 
 PROG = "oralstream depth"
 #: Exit code for a usage or input/output problem (argparse's convention).
@@ -96,15 +97,6 @@ def read_image(path: str) -> np.ndarray:
     return image
 
 
-def _check_output(path: str, flag: str) -> Path:
-    file = Path(path)
-    if file.is_dir():
-        raise SinkError(f"{path}: {flag} is a directory; give a file name such as {file / 'depth.npy'}")
-    if not file.parent.is_dir():
-        raise SinkError(f"{path}: folder {file.parent} does not exist; create it first")
-    return file
-
-
 def _config(args: argparse.Namespace) -> SFSConfig:
     try:
         camera = CameraConfig(hfov_deg=90.0 if args.hfov is None else args.hfov, intrinsics=args.intrinsics,
@@ -115,27 +107,31 @@ def _config(args: argparse.Namespace) -> SFSConfig:
 
 
 def _depth(args: argparse.Namespace) -> None:
-    out = _check_output(args.out, "--out")
-    figure = None if args.figure is None else _check_output(args.figure, "--figure")
+    planned = check_outputs(inputs={"IMAGE": args.image}, outputs={"--out": args.out, "--figure": args.figure},
+                            examples={"--out": "depth.npy", "--figure": "figure.png"})
     config = _config(args)
     image = read_image(args.image)
     try:
         result = DepthEstimator(config)(image)
     except SFSError as error:
         raise SourceError(f"{args.image}: {error}") from error
-    try:
-        with out.open("wb") as stream:
-            np.save(stream, result.depth.astype(np.float32, copy=False))
-    except OSError as error:
-        raise SinkError(f"{args.out}: cannot be written ({error.strerror}); choose a writable path") from error
-    if figure is not None:
-        # matplotlib is imported only for --figure: it costs ~0.5 s to load.
-        from stream.figure import write_depth_figure
-
+    # Written under temporary names and renamed at the end: a failure leaves any previous file as it was.
+    with reserved_outputs(planned) as reserved:
         try:
-            write_depth_figure(figure, image, result, title=Path(args.image).name)
+            with reserved.part("--out").open("wb") as stream:
+                np.save(stream, result.depth.astype(np.float32, copy=False))
         except OSError as error:
-            raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") from error
+            raise SinkError(f"{args.out}: cannot be written ({error.strerror}); choose a writable path") from error
+        if args.figure is not None:
+            # matplotlib is imported only for --figure: it costs ~0.5 s to load.
+            from stream.figure import write_depth_figure
+
+            try:
+                write_depth_figure(reserved.part("--figure"), image, result, title=Path(args.image).name,
+                                   file_format=Path(args.figure).suffix.lstrip(".") or "png")
+            except OSError as error:
+                raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") \
+                    from error
 
 
 def run(args: argparse.Namespace) -> int:

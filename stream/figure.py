@@ -28,7 +28,7 @@ _COLORMAP = "jet"
 
 
 def write_depth_figure(path: str | Path, image: np.ndarray, result: DepthResult, *, title: str | None = None,
-                       dpi: int = 110) -> None:
+                       dpi: int = 110, file_format: str | None = None) -> None:
     """Write the combined figure of one depth result as a PNG.
 
     Parameters
@@ -43,6 +43,8 @@ def write_depth_figure(path: str | Path, image: np.ndarray, result: DepthResult,
         Figure title (e.g. the image's file name).
     dpi : int
         Resolution of the written file.
+    file_format : str or None
+        Image format (``"png"``); None takes it from the extension of ``path``.
     """
     depth = result.depth
     height_map = 1.0 - depth
@@ -106,4 +108,4 @@ def write_depth_figure(path: str | Path, image: np.ndarray, result: DepthResult,
     axes["d"].set_xlabel("x (pixels)")
     axes["d"].set_ylabel("y (pixels)")
 
-    figure.savefig(Path(path), dpi=dpi)
+    figure.savefig(Path(path), dpi=dpi, format=file_format)

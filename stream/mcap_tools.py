@@ -28,7 +28,8 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import Writer
 from zstandard import ZstdError
 
-from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundError, StreamError
+from stream.errors import SinkError, SourceError, SourceNotFoundError, StreamError
+from stream.outputs import check_outputs, reserved_outputs
 
 #: Bytes of the MCAP magic that opens and closes every file.
 _MAGIC_SIZE = 8
@@ -320,49 +321,47 @@ def recover_mcap(path: str | Path, out: str | Path) -> RecoveryResult:
     SourceNotFoundError, RecordingIsDirectoryError, SourceError, NotMcapError
         As for :func:`inspect_mcap`.
     ConfigError
-        ``out`` is the input file or a directory.
+        ``out`` is the input file (by path, symlink or hard link), a directory or a pipe.
     SinkError
         ``out`` cannot be written.
     """
     info = inspect_mcap(path)
     p = Path(path)
-    o = Path(out)
-    if o.exists() and o.resolve() == p.resolve():
-        raise ConfigError(f"--out {str(o)!r} is the damaged file itself; write the recovered copy elsewhere")
-    if o.is_dir():
-        raise ConfigError(f"--out {str(o)!r} is a directory; pass a file name such as fixed.mcap")
-    try:
-        out_file = o.open("wb")
-    except OSError as exc:
-        raise SinkError(f"cannot write {str(o)!r} ({exc.strerror}); check the folder exists and is writable") \
-            from None
+    planned = check_outputs(inputs={"RECORDING": p}, outputs={"--out": out}, examples={"--out": "fixed.mcap"})
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     messages = metadata = attachments = 0
     _, file = _open_recording(p)
-    with file, out_file:
-        writer = Writer(out_file)
-        writer.start(profile=info.profile, library=info.library)
-        scan = _RecordScan(p, file)
-        for record in scan.records():
-            if isinstance(record, Schema) and record.id not in schema_ids:
-                schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-            elif isinstance(record, Channel) and record.id not in channel_ids:
-                channel_ids[record.id] = writer.register_channel(
-                    topic=record.topic, message_encoding=record.message_encoding,
-                    schema_id=schema_ids.get(record.schema_id, 0), metadata=dict(record.metadata))
-            elif isinstance(record, Message):
-                writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, data=record.data,
-                                   publish_time=record.publish_time, sequence=record.sequence)
-                messages += 1
-            elif isinstance(record, Metadata):
-                writer.add_metadata(record.name, dict(record.metadata))
-                metadata += 1
-            elif isinstance(record, Attachment):
-                writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type,
-                                      record.data)
-                attachments += 1
-        writer.finish()
+    # Written under a temporary name and renamed when finalized: a failure keeps a previous --out as it was.
+    with file, reserved_outputs(planned) as reserved:
+        try:
+            out_file = reserved.part("--out").open("wb")
+        except OSError as exc:
+            raise SinkError(f"cannot write {str(out)!r} ({exc.strerror}); check the folder exists and is writable") \
+                from None
+        with out_file:
+            writer = Writer(out_file)
+            writer.start(profile=info.profile, library=info.library)
+            scan = _RecordScan(p, file)
+            for record in scan.records():
+                if isinstance(record, Schema) and record.id not in schema_ids:
+                    schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel) and record.id not in channel_ids:
+                    channel_ids[record.id] = writer.register_channel(
+                        topic=record.topic, message_encoding=record.message_encoding,
+                        schema_id=schema_ids.get(record.schema_id, 0), metadata=dict(record.metadata))
+                elif isinstance(record, Message):
+                    writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, data=record.data,
+                                       publish_time=record.publish_time, sequence=record.sequence)
+                    messages += 1
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                    metadata += 1
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type,
+                                          record.data)
+                    attachments += 1
+            writer.finish()
     return RecoveryResult(messages=messages, metadata=metadata, attachments=attachments, source=info)
 
 

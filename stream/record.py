@@ -25,9 +25,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from stream.config import AppConfig, load_config
-from stream.errors import ConfigError, SinkError
+from stream.errors import SinkError
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_IMAGE, encode_image
+from stream.outputs import check_outputs, reserved_outputs
 from stream.pipeline import RunResult, run_pipeline
 from stream.sinks.mcap_sink import FrameWriter
 from stream.sources import open_source
@@ -105,18 +106,20 @@ def record(source: str, out: str | Path, config: AppConfig, *,
     RunResult
         ``stats["frames"]`` frames were written; ``stop_reason`` tells why it stopped.
     """
-    out_path = Path(out)
-    if out_path.exists() and Path(source).exists() and out_path.resolve() == Path(source).resolve():
-        raise ConfigError(f"--out {str(out_path)!r} is the source itself; write the recording to another file")
+    planned = check_outputs(inputs={"--source": source}, outputs={"--out": out}, examples={"--out": "rec.mcap"})
     run_config = dataclasses.replace(config, pipeline=dataclasses.replace(config.pipeline, pace="asap"))
-    # The source first: a source that fails to open leaves no empty recording behind.
-    opened = open_source(source, run_config.source, log=log)
-    try:
-        sink = RawRecordingSink(out_path)
-    except SinkError:
-        opened.close()
-        raise
-    return run_pipeline(run_config, source=opened, stages=[], sinks=[sink], log=log)
+    # Recorded under a temporary name, renamed when finalized: a failed start keeps a previous file as it was.
+    with reserved_outputs(planned) as reserved:
+        opened = open_source(source, run_config.source, log=log)
+        try:
+            sink = RawRecordingSink(reserved.part("--out"))
+        except SinkError:
+            opened.close()
+            raise
+        try:
+            return run_pipeline(run_config, source=opened, stages=[], sinks=[sink], log=log)
+        finally:
+            reserved.keep_on_error = sink.frames > 0  # frames on disk are worth `oralstream recover`
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:

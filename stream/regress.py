@@ -39,6 +39,7 @@ import numpy as np
 from stream.config import AppConfig, load_config
 from stream.errors import ConfigError, StreamError
 from stream.frame import Frame
+from stream.outputs import check_outputs, reserved_outputs
 from stream.pipeline import run_pipeline
 
 #: Format tag of the header line; bump it when the figures change meaning.
@@ -197,7 +198,9 @@ def write_golden(path: str | Path, figures: Sequence[dict[str, Any]], *, recordi
               "config": config_fingerprint(config)}
     lines = [json.dumps(header, sort_keys=True)]
     lines += [json.dumps(f, allow_nan=False) for f in figures]
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    # Through the output guard: a failed write keeps the previous golden whole.
+    with reserved_outputs(check_outputs(inputs={}, outputs={"golden": path})) as reserved:
+        reserved.part("golden").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def read_golden(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:

@@ -19,7 +19,7 @@ from stream.cli import EXIT_ERROR, main
 from stream.config import AppConfig, PipelineConfig, SinkConfig
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
-from stream.mcap_tools import inspect_mcap, recover_mcap
+from stream.mcap_tools import recover_mcap
 from stream.pipeline import EXIT_SINK_FAILED, run_pipeline
 from stream.sinks import RerunTargets
 from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
@@ -70,12 +70,15 @@ def test_rrd_on_a_full_disk_fails_before_the_first_frame_in_one_line(
         clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
     # Rerun writes the .rrd header when the sink opens, so a full disk shows before any work.
     mcap = tmp_path / "run.mcap"
+    mcap.write_bytes(b"the previous recording")
     assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_ERROR
     err = capfd.readouterr().err
     errors = "".join(line + "\n" for line in err.splitlines() if not line.startswith("oralstream: warning: "))
     assert_one_error_line(errors, "Rerun output", "No space left on device")
-    info = inspect_mcap(mcap)  # the MCAP sink opened first: closed and finalized, with no frame
-    assert info.complete and info.message_count == 0
+    # The MCAP sink opened first and wrote under a temporary name, removed with the failed start:
+    # the previous file is as it was, and nothing else is left.
+    assert mcap.read_bytes() == b"the previous recording"
+    assert not list(tmp_path.glob("*.part"))
 
 
 def test_stats_json_on_a_full_disk_is_one_error_line_after_the_outputs_are_complete(

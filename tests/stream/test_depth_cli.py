@@ -100,7 +100,7 @@ def test_image_is_a_directory(tmp_path, capsys):
 def test_out_is_a_directory(image_file, tmp_path, capsys):
     assert main([str(image_file), "--out", str(tmp_path)]) == 2
     line = _error_line(capsys)
-    assert "--out is a directory" in line and "depth.npy" in line
+    assert "is a directory" in line and "depth.npy" in line
 
 
 def test_out_folder_missing(image_file, tmp_path, capsys):

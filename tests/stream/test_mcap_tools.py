@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from stream.cli import main
-from stream.errors import ConfigError, SourceNotFoundError
+from stream.errors import ConfigError, SinkError, SourceNotFoundError
 from stream.mcap_tools import (
     NotMcapError,
     RecordingIsDirectoryError,
@@ -278,12 +278,12 @@ def test_file_shorter_than_magic_is_not_mcap(recording: Path, tmp_path: Path) ->
 
 def test_recover_refuses_to_overwrite_its_input(recording: Path, tmp_path: Path) -> None:
     cut = _cut(recording, tmp_path / "cut.mcap", 500)
-    with pytest.raises(ConfigError, match="damaged file itself"):
+    with pytest.raises(ConfigError, match="is the same file as RECORDING"):
         recover_mcap(cut, cut)
 
 
 def test_recover_out_directory(recording: Path, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="is a directory"):
+    with pytest.raises(SinkError, match="is a directory"):
         recover_mcap(recording, tmp_path)
 
 

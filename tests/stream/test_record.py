@@ -161,7 +161,7 @@ def test_out_is_the_source(tmp_path: Path) -> None:
     clip = _clip(tmp_path / "clip.avi", frames=2)
     out = tmp_path / "rec.mcap"
     record(str(clip), out, load_config())
-    with pytest.raises(ConfigError, match="is the source itself"):
+    with pytest.raises(ConfigError, match="is the same file as --source"):
         record(str(out), out, load_config())
 
 

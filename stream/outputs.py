@@ -1,0 +1,346 @@
+"""Output safety: no output is ever an input or another output, and no output is ever left half-replaced.
+
+Every command that writes files (``run``, ``record``, ``depth``, ``recover``,
+``regress --bless``) goes through this module:
+
+1. :func:`check_outputs` compares every output with every input and every other output
+   as the *same file*, before anything is opened: by device and inode for files that
+   exist (so a symlink or a hard link is caught too), by resolved real path for files
+   that do not exist yet.  A clash, an empty path, a name over the file system's limit
+   or an output that is a directory, pipe or socket is a :class:`~stream.errors.ConfigError`
+   (one line, exit 2).
+2. :class:`OutputSet` writes each file under a temporary name in the same folder,
+   ``X.part``, and renames it to ``X`` only once it is complete (after ``fsync``).  A run
+   that fails to start removes its ``X.part`` and leaves the previous ``X`` untouched; a
+   run that is killed leaves ``X.part`` (``oralstream recover`` rescues an ``.mcap``).
+3. ``X.part`` is held with an advisory lock (``fcntl.flock``) for the whole run, so a
+   second run on the same output fails at once, naming the pid that holds it.
+
+An existing ``X`` is replaced without ``--force``: it is replaced only by a complete new
+file, at the very end, so the old one is never lost to a run that fails; and outputs are
+results that a rerun (a script, ``regress --bless``) is expected to refresh.  A leftover
+``X.part`` from a killed run is *not* replaced: it may be the only copy of that run's
+frames, so the new run stops and says how to rescue or delete it.
+
+Character devices (``/dev/null``, ``/dev/full``) are written directly: there is no file
+to protect and no folder to rename in.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import stat
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from stream.errors import ConfigError, SinkError
+
+#: Suffix of the temporary name an output is written under until it is complete.
+PART_SUFFIX = ".part"
+#: Longest file name (one path component) and path, in bytes, when the folder cannot be asked.
+NAME_MAX = 255
+PATH_MAX = 4096
+
+
+def check_path(path: str | os.PathLike[str], *, flag: str) -> Path:
+    """``path`` as a Path, or a one-line error when it is empty or too long for the file system.
+
+    Raises
+    ------
+    ConfigError
+        ``path`` is empty, a name in it is over ``NAME_MAX`` bytes or the whole is over
+        ``PATH_MAX`` bytes.
+    """
+    text = os.fspath(path)
+    if not text:
+        raise ConfigError(f"{flag} is empty; pass a file path")
+    raw = os.fsencode(text)
+    if len(raw) >= PATH_MAX:
+        raise ConfigError(f"{flag} is {len(raw)} bytes long, over the {PATH_MAX - 1}-byte path limit; pass a "
+                          f"shorter path")
+    longest = max(raw.split(b"/"), key=len)
+    if len(longest) > NAME_MAX:
+        raise ConfigError(f"{flag}: the name {os.fsdecode(longest[:24])!r}... is {len(longest)} bytes, over the "
+                          f"{NAME_MAX}-byte limit of a file name; pass a shorter name")
+    return Path(text)
+
+
+def _identity(path: Path, *, flag: str) -> tuple[object, ...] | None:
+    """What makes ``path`` the same file as another: (device, inode) if it exists, else its real path."""
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        return ("path", os.path.realpath(path))
+    except NotADirectoryError:
+        raise ConfigError(f"{flag} {str(path)!r}: a folder in the path is a file; pass a path in a folder") from None
+    except OSError as error:
+        if error.errno == errno.ENAMETOOLONG:
+            raise ConfigError(f"{flag} {str(path)!r} is too long for the file system; pass a shorter path") from None
+        raise ConfigError(f"{flag} {str(path)!r} cannot be examined ({error.strerror}); check the path and its "
+                          f"permissions") from None
+    return ("inode", info.st_dev, info.st_ino)
+
+
+def _kind(path: Path) -> int | None:
+    try:
+        return os.stat(path).st_mode
+    except OSError:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedOutput:
+    """One checked output.
+
+    Attributes
+    ----------
+    flag : str
+        The option that named it, quoted in messages.
+    path : Path
+        The path as given.
+    final : Path
+        Where the finished file goes: ``path`` with symlinks resolved, so a symlinked
+        output keeps its link and the file it points to is replaced.
+    direct : bool
+        A character device, written directly (no temporary name, no lock).
+    """
+
+    flag: str
+    path: Path
+    final: Path
+    direct: bool
+
+    @property
+    def part(self) -> Path:
+        """The temporary name it is written under (``final`` itself when ``direct``)."""
+        return self.final if self.direct else self.final.with_name(self.final.name + PART_SUFFIX)
+
+
+def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
+                  outputs: Mapping[str, str | os.PathLike[str] | None],
+                  examples: Mapping[str, str] | None = None) -> dict[str, PlannedOutput]:
+    """Check that no output is an input or another output, before anything is opened.
+
+    Parameters
+    ----------
+    inputs : mapping of flag -> path or None
+        Files read by the command (``{"--source": ..., "--config": ...}``); None, a URL or
+        a device name that does not exist on disk is skipped.
+    outputs : mapping of flag -> path or None
+        Files the command writes; None entries are skipped.
+    examples : mapping of flag -> file name, optional
+        A file name suggested when an output is a directory (``{"--mcap": "run.mcap"}``).
+
+    Returns
+    -------
+    dict of flag -> PlannedOutput
+        The outputs given, in order.
+
+    Raises
+    ------
+    ConfigError
+        Two of them are the same file (by path, symlink or hard link), an output is a
+        pipe or socket, or a path is empty or too long.
+    SinkError
+        An output is a directory or its folder does not exist.
+    """
+    seen: dict[tuple[object, ...], str] = {}
+    for flag, path in inputs.items():
+        if path is None or not os.fspath(path):
+            continue
+        given = Path(os.fspath(path))
+        try:
+            info = os.stat(given)
+        except (OSError, ValueError):
+            continue  # not a file on disk (a camera, a URL) or missing: the source reports it
+        seen.setdefault(("inode", info.st_dev, info.st_ino), f"{flag} {str(given)!r}")
+    planned: dict[str, PlannedOutput] = {}
+    for flag, path in outputs.items():
+        if path is None:
+            continue
+        given = check_path(path, flag=flag)
+        mode = _kind(given)
+        if mode is not None and stat.S_ISDIR(mode):
+            example = (examples or {}).get(flag, "out" + given.suffix)
+            raise SinkError(f"{flag} {str(given)!r} is a directory; pass a file path such as "
+                            f"{str(given / example)!r}")
+        if mode is None and not given.parent.is_dir():
+            raise SinkError(f"{flag} {str(given)!r}: folder {str(given.parent)!r} does not exist; create it or pass "
+                            f"a path in an existing, writable folder")
+        if mode is not None and not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
+            raise ConfigError(f"{flag} {str(given)!r} is not a regular file (a pipe or socket); outputs are files: "
+                              f"pass a file path")
+        direct = mode is not None and stat.S_ISCHR(mode)
+        output = PlannedOutput(flag=flag, path=given, final=Path(os.path.realpath(given)), direct=direct)
+        if not direct:
+            check_path(output.part, flag=flag)
+            for key in (_identity(given, flag=flag), _identity(output.part, flag=flag)):
+                if key in seen:
+                    raise ConfigError(f"{flag} {str(given)!r} is the same file as {seen[key]}; pass a different "
+                                      f"output path")
+                seen[key] = f"{flag} {str(given)!r}"
+        planned[flag] = output
+    return planned
+
+
+def _lock_holder(fd: int) -> str:
+    """The pid holding a flock on ``fd``'s file, from /proc/locks (Linux), or a generic phrase."""
+    info = os.fstat(fd)
+    wanted = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
+    try:
+        with open("/proc/locks", encoding="ascii") as locks:
+            for line in locks:
+                fields = line.split()
+                if len(fields) > 5 and fields[1] == "FLOCK" and fields[5] == wanted:
+                    return f"pid {fields[4]}"
+    except OSError:
+        pass
+    return "another process"
+
+
+@dataclass(slots=True)
+class _Held:
+    output: PlannedOutput
+    fd: int | None = None
+    state: str = "open"
+
+
+@dataclass(slots=True)
+class OutputSet:
+    """The reserved outputs of one command: locked ``X.part`` files to be committed or discarded.
+
+    Use :func:`reserved_outputs`; write each output to :meth:`part` and call
+    :meth:`commit` once it is complete.
+    """
+
+    held: dict[str, _Held] = field(default_factory=dict)
+    #: Set once the outputs hold frames: an error after that keeps them as ``X.part`` to rescue.
+    keep_on_error: bool = False
+
+    def part(self, flag: str) -> Path:
+        """Where the output of ``flag`` is written until it is committed."""
+        return self.held[flag].output.part
+
+    def commit(self, flag: str) -> None:
+        """Make the output of ``flag`` durable (fsync) and rename it to its final name."""
+        held = self.held[flag]
+        output = held.output
+        if held.state != "open" or output.direct:
+            held.state = "done"
+            return
+        try:
+            with open(output.part, "rb") as written:
+                os.fsync(written.fileno())
+            os.replace(output.part, output.final)
+            folder = os.open(output.final.parent, os.O_RDONLY | os.O_DIRECTORY)
+            try:
+                os.fsync(folder)
+            finally:
+                os.close(folder)
+        except OSError as error:
+            raise SinkError(f"{flag} {str(output.path)!r}: the finished file cannot be put in place "
+                            f"({error.strerror}); it is left as {str(output.part)!r}") from None
+        finally:
+            self._release(held, "done")
+
+    def keep_part(self, flag: str) -> None:
+        """Leave the output of ``flag`` under its temporary name (it may be incomplete)."""
+        self._release(self.held[flag], "kept")
+
+    def discard(self, flag: str) -> None:
+        """Remove the output of ``flag`` (nothing valid was written); its previous file stays as it was."""
+        held = self.held[flag]
+        if held.state == "open" and not held.output.direct and held.fd is not None:
+            try:
+                if os.stat(held.output.part).st_ino == os.fstat(held.fd).st_ino:
+                    os.unlink(held.output.part)
+            except OSError:
+                pass  # already gone: nothing to remove
+        self._release(held, "discarded")
+
+    def pending(self) -> list[str]:
+        """Flags whose output is neither committed, kept nor discarded."""
+        return [flag for flag, held in self.held.items() if held.state == "open"]
+
+    @staticmethod
+    def _release(held: _Held, state: str) -> None:
+        if held.fd is not None:
+            os.close(held.fd)
+            held.fd = None
+        if held.state == "open":
+            held.state = state
+
+
+def _reserve(output: PlannedOutput) -> int:
+    """Create (or take over an empty) ``output.part`` and lock it; return the locked descriptor."""
+    for _ in range(3):
+        try:
+            fd = os.open(output.part, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+            created = True
+        except FileExistsError:
+            fd = os.open(output.part, os.O_WRONLY | os.O_CLOEXEC)
+            created = False
+        except OSError as error:
+            raise SinkError(f"{output.flag} {str(output.path)!r} cannot be created ({error.strerror}); pass a path "
+                            f"in a writable folder") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _lock_holder(fd)
+            os.close(fd)
+            raise SinkError(f"{output.flag} {str(output.path)!r} is being written by another run ({holder}); wait "
+                            f"for it to end or pass another path") from None
+        try:
+            same = os.stat(output.part).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:  # the previous holder removed it between our open and our lock: try again
+            os.close(fd)
+            continue
+        if not created and os.fstat(fd).st_size > 0:
+            os.close(fd)
+            raise SinkError(f"{output.flag} {str(output.path)!r}: {str(output.part)!r} is left from an interrupted "
+                            f"run and may hold its only copy; rescue it (oralstream recover FILE.part --out FILE "
+                            f"for an .mcap) or delete it, then run again")
+        return fd
+    raise SinkError(f"{output.flag} {str(output.path)!r}: another run keeps replacing {str(output.part)!r}; wait "
+                    f"for it to end or pass another path")
+
+
+@contextmanager
+def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet]:
+    """Reserve and lock every output; on leaving, discard what was not committed.
+
+    Leaving with an exception discards every output still open (a failed start leaves
+    the previous files untouched), unless :attr:`OutputSet.keep_on_error` says they hold
+    frames or it is a ``KeyboardInterrupt`` (a second Ctrl-C, which may have cut a file
+    short): those stay under their ``.part`` name, the previous files untouched.  Leaving
+    normally commits what is still open.
+    """
+    outputs = OutputSet()
+    try:
+        for flag, output in planned.items():
+            outputs.held[flag] = _Held(output=output, fd=None if output.direct else _reserve(output))
+    except BaseException:
+        for flag in outputs.pending():
+            outputs.discard(flag)
+        raise
+    try:
+        yield outputs
+    except KeyboardInterrupt:
+        for flag in outputs.pending():
+            outputs.keep_part(flag)
+        raise
+    except BaseException:
+        for flag in outputs.pending():
+            if outputs.keep_on_error:
+                outputs.keep_part(flag)
+            else:
+                outputs.discard(flag)
+        raise
+    for flag in outputs.pending():
+        outputs.commit(flag)
