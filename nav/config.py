@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 from nav.errors import NavConfigError
@@ -105,6 +107,11 @@ class NavConfig:
     confidence_margin: float = 0.1
 
     def __post_init__(self) -> None:
+        # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
+        for setting in dataclasses.fields(self):
+            value = getattr(self, setting.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise NavConfigError(f"{setting.name} must be a finite number, got {value!r}")
         checks = [
             (0.0 < self.deep_fraction < 1.0, "deep_fraction must be in (0, 1)", self.deep_fraction),
             (self.depth_offset >= 0.0, "depth_offset must be >= 0", self.depth_offset),

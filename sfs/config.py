@@ -27,6 +27,18 @@ WORK_SIZES = ("auto", "full")
 WORK_WIDTH = 240
 #: Smallest working side accepted or produced.
 MIN_WORK_SIDE = 16
+#: Largest explicit working size, in pixels (a 4K frame): SFS costs grow with it, and
+#: 20000x20000 already takes minutes a frame.
+MAX_WORK_PIXELS = 3840 * 2160
+#: Largest ``highlight_window``: the median filter's cost grows with the window's area
+#: (100001 ran for over 13 minutes a frame); 101 px is far wider than any saliva highlight.
+MAX_HIGHLIGHT_WINDOW = 101
+#: Bounds of the field of view, in degrees: below 1 degree the focal length overflows
+#: the depth computations into warnings.
+MIN_HFOV_DEG = 1.0
+MAX_HFOV_DEG = 179.0
+#: Largest focal length or principal-point coordinate accepted in ``intrinsics``, in pixels.
+MAX_INTRINSIC = 1e6
 
 
 def _require(condition: bool, message: str) -> None:
@@ -73,10 +85,12 @@ class PreprocessConfig:
                  f"field_stop_threshold must be in [0, 1), got {self.field_stop_threshold!r}")
         _require(0.0 <= self.dark_threshold < 1.0,
                  f"dark_threshold must be in [0, 1), got {self.dark_threshold!r}")
-        _require(isinstance(self.highlight_window, int) and self.highlight_window >= 3
+        _require(isinstance(self.highlight_window, int) and 3 <= self.highlight_window <= MAX_HIGHLIGHT_WINDOW
                  and self.highlight_window % 2 == 1,
-                 f"highlight_window must be an odd integer >= 3, got {self.highlight_window!r}")
-        _require(self.highlight_k > 0.0, f"highlight_k must be > 0, got {self.highlight_k!r}")
+                 f"highlight_window must be an odd integer in [3, {MAX_HIGHLIGHT_WINDOW}], got "
+                 f"{self.highlight_window!r}")
+        _require(0.0 < self.highlight_k < math.inf, f"highlight_k must be a finite number > 0, got "
+                                                     f"{self.highlight_k!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,12 +114,14 @@ class CameraConfig:
     gamma: float = 1.0
 
     def __post_init__(self) -> None:
-        _require(0.0 < self.hfov_deg < 179.0, f"hfov_deg must be in (0, 179), got {self.hfov_deg!r}")
+        _require(MIN_HFOV_DEG <= self.hfov_deg < MAX_HFOV_DEG,
+                 f"hfov_deg must be in [{MIN_HFOV_DEG:g}, {MAX_HFOV_DEG:g}), got {self.hfov_deg!r}")
         if self.intrinsics is not None:
-            _require(len(self.intrinsics) == 4 and all(math.isfinite(v) for v in self.intrinsics),
-                     f"intrinsics must be four finite numbers FX,FY,CX,CY, got {self.intrinsics!r}")
-            _require(self.intrinsics[0] > 0 and self.intrinsics[1] > 0,
-                     f"intrinsics fx and fy must be > 0, got {self.intrinsics!r}")
+            _require(len(self.intrinsics) == 4 and all(abs(v) <= MAX_INTRINSIC for v in self.intrinsics),
+                     f"intrinsics must be four finite numbers FX,FY,CX,CY within +-{MAX_INTRINSIC:g} pixels, "
+                     f"got {self.intrinsics!r}")
+            _require(self.intrinsics[0] >= 0.1 and self.intrinsics[1] >= 0.1,
+                     f"intrinsics fx and fy must be >= 0.1 pixels, got {self.intrinsics!r}")
         _require(0.1 <= self.gamma <= 5.0, f"gamma must be in [0.1, 5], got {self.gamma!r}")
 
     def pinhole(self, height: int, width: int, *, scale: float = 1.0) -> tuple[float, float, float, float]:
@@ -177,6 +193,9 @@ class SFSConfig:
                      and all(isinstance(v, int) and v >= MIN_WORK_SIDE for v in self.work_size),
                      f"work_size must be 'auto', 'full' or two integers WIDTH,HEIGHT >= {MIN_WORK_SIDE}, "
                      f"got {self.work_size!r}")
+            _require(self.work_size[0] * self.work_size[1] <= MAX_WORK_PIXELS,
+                     f"work_size {self.work_size[0]}x{self.work_size[1]} is over the cap of {MAX_WORK_PIXELS} "
+                     f"pixels (3840x2160); pass a smaller size, or 'auto'")
 
     def working_size(self, height: int, width: int) -> tuple[int, int]:
         """``(width, height)`` SFS runs at for an input of ``height`` x ``width`` pixels.

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import importlib.metadata
 import json
 import os
 import sys
@@ -34,6 +35,7 @@ from sfs.errors import SFSError
 from stream.config import PACES, load_config
 from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
+from stream.sources.images import MAX_IMAGE_PIXELS
 
 if TYPE_CHECKING:
     from stream.outputs import OutputSet
@@ -46,6 +48,10 @@ EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
 #: Exit status when stdout's reader closed the pipe (128 + SIGPIPE, as a shell reports it).
 EXIT_BROKEN_PIPE = 141
+
+#: Flags whose value may start with a minus sign (a number), see _join_negative_values.
+_NUMBER_FLAGS = frozenset({"--work-size", "--intrinsics", "--hfov", "--gamma", "--fps", "--width", "--height",
+                           "--max-frames"})
 
 #: Subcommands besides ``run``: name -> (module, its function that registers the subparser,
 #: its function that runs the parsed arguments and returns the exit status).  A new
@@ -79,8 +85,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     camera.add_argument("--height", type=int, help="requested capture height in pixels")
     camera.add_argument("--fps", type=float, help="requested capture rate (also the rate of an image folder)")
     sfs = parser.add_argument_group("shape from shading")
-    sfs.add_argument("--model", help=f"shading model: {', '.join(MODELS)}")
-    sfs.add_argument("--integrator", help=f"gradient integrator of the paper model: {', '.join(INTEGRATORS)}")
+    sfs.add_argument("--model", choices=MODELS, help="shading model (default: near-light)")
+    sfs.add_argument("--integrator", choices=INTEGRATORS, help="gradient integrator of the paper model")
     lens = sfs.add_mutually_exclusive_group()
     lens.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view in degrees")
     lens.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pinhole intrinsics in input pixels")
@@ -110,6 +116,7 @@ def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentPa
     parser = _Parser(prog=PROG, description="Endoscope video to relative depth (shape from shading) and a "
                                             "steering command. 'oralstream --source SRC' is short for "
                                             "'oralstream run --source SRC'.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     wanted = ("run", *SUBCOMMANDS) if commands is None else commands
     if "run" in wanted:
@@ -122,6 +129,32 @@ def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentPa
             module = importlib.import_module(module_name)
             getattr(module, add_function)(subparsers).set_defaults(handler=getattr(module, run_function))
     return parser
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("oralstream")
+    except importlib.metadata.PackageNotFoundError:
+        return "(not installed)"
+
+
+def _join_negative_values(arguments: list[str]) -> list[str]:
+    """Write ``--flag -320x240`` as ``--flag=-320x240``, so argparse reads a value, not an unknown option.
+
+    Only for the flags that take numbers; the value then fails validation with its own message.
+    """
+    joined: list[str] = []
+    position = 0
+    while position < len(arguments):
+        argument = arguments[position]
+        following = arguments[position + 1] if position + 1 < len(arguments) else ""
+        if argument in _NUMBER_FLAGS and following[:1] == "-" and following[1:2].isdigit():
+            joined.append(f"{argument}={following}")
+            position += 2
+            continue
+        joined.append(argument)
+        position += 1
+    return joined
 
 
 def _numbers(text: str, *, flag: str, separator: str, count: int, kind: type, example: str) -> list[Any]:
@@ -149,8 +182,8 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         camera["intrinsics"] = _numbers(args.intrinsics, flag="--intrinsics", separator=",", count=4, kind=float,
                                         example="300,300,160,120")
     sfs = given(model=args.model, integrator=args.integrator)
-    if args.work_size in WORK_SIZES:
-        sfs["work_size"] = args.work_size
+    if args.work_size is not None and args.work_size.lower() in WORK_SIZES:
+        sfs["work_size"] = args.work_size.lower()
     elif args.work_size is not None:
         sfs["work_size"] = _numbers(args.work_size, flag="--work-size", separator="x", count=2, kind=int,
                                      example="320x240 (or auto, full)")
@@ -232,6 +265,8 @@ def _run(args: argparse.Namespace) -> int:
 def _quiet_native_logs() -> None:
     """Keep OpenCV's and FFmpeg's own stderr chatter out of the one-line errors (unless asked for)."""
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET; read when the first file is opened
+    # OpenCV's own decode limit, for image formats whose header stream.sources.images does not parse.
+    os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(MAX_IMAGE_PIXELS))
     if "OPENCV_LOG_LEVEL" not in os.environ:
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
@@ -241,9 +276,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     A second Ctrl-C (``KeyboardInterrupt``) does not return: the process exits with 130 at once.
     """
-    arguments = list(sys.argv[1:] if argv is None else argv)
+    arguments = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     names = {"run", *SUBCOMMANDS}
-    if not arguments or (arguments[0] not in names and arguments[0] not in ("-h", "--help")):
+    if not arguments:
+        # A bare `oralstream` is someone finding out what it does: the help, on stdout, exit 2
+        # (argparse's status for a missing argument; scripts never run it bare).
+        build_parser().print_help()
+        return EXIT_ERROR
+    if arguments[0] not in names and arguments[0] not in ("-h", "--help", "--version"):
         arguments.insert(0, "run")
     _quiet_native_logs()
     try:

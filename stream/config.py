@@ -18,18 +18,33 @@ with a :class:`stream.errors.ConfigError` naming the key.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
+import re
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from nav.config import NavConfig
 from sfs.config import SFSConfig
 from stream.errors import ConfigError
+from stream.paths import check_path
 
 PACES = ("realtime", "asap")
+#: Largest capture width or height a camera is asked for (8K is 7680).
+MAX_CAPTURE_SIDE = 16384
+#: Longest stall timeout or reopen back-off, in seconds.
+MAX_WAIT_S = 3600.0
+#: Most frames buffered between the reader and the loop.
+MAX_QUEUE_SIZE = 1024
+#: Deepest nesting of arrays and tables in a config file; ours is 3 deep.  Python's
+#: TOML parser recurses once per level, so 100,000 levels would be a RecursionError.
+MAX_TOML_DEPTH = 32
+# An address written as four dotted numbers, which must then be a valid IPv4 address.
+_DOTTED = re.compile(r"[\d.]+")
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,14 +70,16 @@ class SourceConfig:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value <= 0):
-                raise ConfigError(f"source.{name} must be a positive integer, got {value!r}")
+            if value is not None and (not isinstance(value, int) or not 0 < value <= MAX_CAPTURE_SIDE):
+                raise ConfigError(f"source.{name} must be an integer in [1, {MAX_CAPTURE_SIDE}], got {value!r}")
         if self.fps is not None and not (0.0 < self.fps <= 1000.0):
             raise ConfigError(f"source.fps must be in (0, 1000], got {self.fps!r}")
-        if not self.stall_timeout_s > 0.0:
-            raise ConfigError(f"source.stall_timeout_s must be > 0, got {self.stall_timeout_s!r}")
-        if not self.reopen_backoff_s > 0.0:
-            raise ConfigError(f"source.reopen_backoff_s must be > 0, got {self.reopen_backoff_s!r}")
+        if not 0.0 < self.stall_timeout_s <= MAX_WAIT_S:
+            raise ConfigError(f"source.stall_timeout_s must be in (0, {MAX_WAIT_S:g}] seconds, got "
+                              f"{self.stall_timeout_s!r}")
+        if not 0.0 < self.reopen_backoff_s <= MAX_WAIT_S:
+            raise ConfigError(f"source.reopen_backoff_s must be in (0, {MAX_WAIT_S:g}] seconds, got "
+                              f"{self.reopen_backoff_s!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,8 +107,9 @@ class PipelineConfig:
             raise ConfigError(f"pipeline.pace must be one of {', '.join(PACES)}; got {self.pace!r}")
         if self.max_frames is not None and (not isinstance(self.max_frames, int) or self.max_frames <= 0):
             raise ConfigError(f"pipeline.max_frames must be a positive integer, got {self.max_frames!r}")
-        if not isinstance(self.queue_size, int) or self.queue_size < 1:
-            raise ConfigError(f"pipeline.queue_size must be an integer >= 1, got {self.queue_size!r}")
+        if not isinstance(self.queue_size, int) or not 1 <= self.queue_size <= MAX_QUEUE_SIZE:
+            raise ConfigError(f"pipeline.queue_size must be an integer in [1, {MAX_QUEUE_SIZE}], got "
+                              f"{self.queue_size!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +145,27 @@ class SinkConfig:
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"sinks.jpeg_quality must be in [1, 100], got {self.jpeg_quality!r}")
+        if self.connect is not None:
+            _check_url(self.connect)
+        if _DOTTED.fullmatch(self.bind):
+            try:
+                ipaddress.ip_address(self.bind)
+            except ValueError:
+                raise ConfigError(f"--bind {self.bind!r} is not an IP address; pass one such as 127.0.0.1 (this "
+                                  f"machine only) or 0.0.0.0 (every network)") from None
+
+
+def _check_url(url: str) -> None:
+    """Fail in one line on a ``--connect`` URL that has no host or a port outside 1..65535."""
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as error:
+        raise ConfigError(f"--connect {url!r} is not a valid URL ({error}); pass one such as "
+                          f"rerun+http://127.0.0.1:9876/proxy") from None
+    if not parts.scheme or not parts.hostname or (port is not None and not 1 <= port <= 65535):
+        raise ConfigError(f"--connect {url!r} needs a scheme, a host and a port in 1..65535; pass one such as "
+                          f"rerun+http://127.0.0.1:9876/proxy")
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,9 +261,10 @@ def load_config(path: str | Path | None = None, overrides: dict[str, dict[str, A
     """
     data: dict[str, Any] = {}
     if path is not None:
-        p = Path(path)
+        p = check_path(path, flag="--config")
         try:
-            text = p.read_text(encoding="utf-8")
+            # utf-8-sig: a byte-order mark, as some Windows editors write, is not a TOML statement.
+            text = p.read_text(encoding="utf-8-sig")
         except FileNotFoundError:
             raise ConfigError(f"config file {str(p)!r} does not exist; pass an existing .toml file") from None
         except IsADirectoryError:
@@ -232,13 +272,47 @@ def load_config(path: str | Path | None = None, overrides: dict[str, dict[str, A
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"config file {str(p)!r} cannot be read ({exc}); pass a readable UTF-8 .toml file") \
                 from None
+        depth = _nesting_depth(text)
+        if depth > MAX_TOML_DEPTH:
+            raise ConfigError(f"config file {str(p)!r} nests arrays or tables {depth} deep, over the limit of "
+                              f"{MAX_TOML_DEPTH}; pass a settings file like the one in the README")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        except RecursionError:  # nesting the count above missed (it skips strings roughly)
+            raise ConfigError(f"config file {str(p)!r} nests too deep to read; pass a settings file like the one "
+                              f"in the README") from None
     if overrides:
         data = _merge(data, overrides)
     return build_dataclass(AppConfig, data)
+
+
+def _nesting_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in ``text`` outside strings and comments (an upper bound).
+
+    Brackets inside strings are skipped roughly (quotes toggle a string state), so the
+    count can only err high for odd strings; any real settings file is far below the limit.
+    """
+    depth = deepest = 0
+    quote: str | None = None
+    comment = False
+    for character in text:
+        if comment:
+            comment = character != "\n"
+        elif quote is not None:
+            if character == quote or character == "\n":
+                quote = None
+        elif character in "\"'":
+            quote = character
+        elif character == "#":
+            comment = True
+        elif character in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif character in "]}":
+            depth = max(0, depth - 1)
+    return deepest
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

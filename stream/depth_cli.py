@@ -19,7 +19,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from sfs.config import INTEGRATORS, MODELS, CameraConfig, SFSConfig
@@ -27,6 +26,8 @@ from sfs.depth import DepthEstimator
 from sfs.errors import SFSError
 from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
+from stream.paths import check_path
+from stream.sources.images import ImageDecodeError, read_image_file
 
 PROG = "oralstream depth"
 #: Exit code for a usage or input/output problem (argparse's convention).
@@ -81,20 +82,15 @@ def read_image(path: str) -> np.ndarray:
     SourceError
         When it is a directory or not a decodable image.
     """
-    file = Path(path)
+    file = check_path(path, flag="IMAGE")
     if not file.exists():
         raise SourceNotFoundError(f"{path}: no such file; check the path")
     if file.is_dir():
         raise SourceError(f"{path}: is a directory; pass one image file")
     try:
-        data = np.fromfile(file, dtype=np.uint8)
-    except OSError as error:
-        raise SourceError(f"{path}: cannot be read ({error.strerror}); check its permissions") from error
-    # imdecode, unlike imread, neither warns on stderr nor trips over non-ASCII paths.
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise SourceError(f"{path}: not a readable image; pass a png, jpg, bmp or tif file")
-    return image
+        return read_image_file(file)
+    except ImageDecodeError as error:
+        raise SourceError(f"{path}: {error}") from None
 
 
 def _config(args: argparse.Namespace) -> SFSConfig:

@@ -30,6 +30,7 @@ from zstandard import ZstdError
 
 from stream.errors import SinkError, SourceError, SourceNotFoundError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
+from stream.paths import check_path
 
 #: Bytes of the MCAP magic that opens and closes every file.
 _MAGIC_SIZE = 8
@@ -187,7 +188,7 @@ class _RecordScan:
 
 def _open_recording(path: str | Path) -> tuple[Path, BinaryIO]:
     """Open ``path`` for reading with one-line errors for the usual mistakes."""
-    p = Path(path)
+    p = check_path(path, flag="RECORDING")
     if p.is_dir():
         raise RecordingIsDirectoryError(f"{str(p)!r} is a directory; pass an .mcap file")
     try:

@@ -38,35 +38,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stream.errors import ConfigError, SinkError
+from stream.paths import check_path
 
 #: Suffix of the temporary name an output is written under until it is complete.
 PART_SUFFIX = ".part"
-#: Longest file name (one path component) and path, in bytes, when the folder cannot be asked.
-NAME_MAX = 255
-PATH_MAX = 4096
-
-
-def check_path(path: str | os.PathLike[str], *, flag: str) -> Path:
-    """``path`` as a Path, or a one-line error when it is empty or too long for the file system.
-
-    Raises
-    ------
-    ConfigError
-        ``path`` is empty, a name in it is over ``NAME_MAX`` bytes or the whole is over
-        ``PATH_MAX`` bytes.
-    """
-    text = os.fspath(path)
-    if not text:
-        raise ConfigError(f"{flag} is empty; pass a file path")
-    raw = os.fsencode(text)
-    if len(raw) >= PATH_MAX:
-        raise ConfigError(f"{flag} is {len(raw)} bytes long, over the {PATH_MAX - 1}-byte path limit; pass a "
-                          f"shorter path")
-    longest = max(raw.split(b"/"), key=len)
-    if len(longest) > NAME_MAX:
-        raise ConfigError(f"{flag}: the name {os.fsdecode(longest[:24])!r}... is {len(longest)} bytes, over the "
-                          f"{NAME_MAX}-byte limit of a file name; pass a shorter name")
-    return Path(text)
 
 
 def _identity(path: Path, *, flag: str) -> tuple[object, ...] | None:
@@ -285,8 +260,8 @@ def _reserve(output: PlannedOutput) -> int:
             fd = os.open(output.part, os.O_WRONLY | os.O_CLOEXEC)
             created = False
         except OSError as error:
-            raise SinkError(f"{output.flag} {str(output.path)!r} cannot be created ({error.strerror}); pass a path "
-                            f"in a writable folder") from None
+            raise SinkError(f"{output.flag} {str(output.path)!r}: folder {str(output.final.parent)!r} is not writable "
+                            f"({error.strerror}); pass a path in a writable folder") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
+from stream.paths import utf8_path
 from stream.sources.images import DEFAULT_IMAGE_FPS, IMAGE_SUFFIXES, ImageSequenceSource, list_images
 from stream.sources.v4l2 import V4L2Source
 from stream.sources.video import VideoFileSource
@@ -78,7 +79,15 @@ def open_source(uri: str, config: SourceConfig, *,
             raise SourceNotFoundError(f"camera {uri!r} does not exist ({device_path} is missing); list cameras "
                                       "with 'ls /dev/video*' or 'v4l2-ctl --list-devices'")
         return V4L2Source(int(match.group(1)), uri=uri, config=config, log=log)
+    # Checked before the first stat: a name too long for the file system, or bytes that are not
+    # UTF-8, would otherwise crash the stat (a traceback) or OpenCV (a segfault).
+    uri = utf8_path(uri, flag="--source")
     path = Path(uri)
+    if uri == "-" or uri.startswith(("/dev/stdin", "/dev/fd/", "/proc/self/fd/")) or path.is_fifo() \
+            or path.is_socket():
+        raise SourceError(f"source {uri!r} is stdin or a pipe, which is not supported (OpenCV needs a file it can "
+                          "seek): pass a video "
+                          "file, an image, a folder of images, a .mcap recording, or a camera such as v4l2:0")
     if uri.startswith("/dev/"):
         if not path.exists():
             raise SourceNotFoundError(f"camera {uri!r} does not exist; list cameras with 'ls /dev/video*' or "
