@@ -23,8 +23,12 @@ import importlib
 import importlib.metadata
 import json
 import os
+import signal
 import sys
-from collections.abc import Collection, Sequence
+import threading
+from collections.abc import Collection, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import cv2
@@ -42,6 +46,8 @@ if TYPE_CHECKING:
     from stream.stats import RunStats
 
 PROG = "oralstream"
+#: The last bytes of a finished MCAP file (its closing magic).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: Exit status for any error of the project or of the command line (argparse's convention).
 EXIT_ERROR = 2
 #: Exit status when a second Ctrl-C interrupts the clean stop.
@@ -213,7 +219,57 @@ def _progress(stats: RunStats, console: Console, reserved: OutputSet) -> None:
     console.progress(stats)
 
 
+class _StoppedBeforeStart(StreamError):
+    """A stop signal arrived while the run was being set up: nothing was written."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(f"stopped by {name} before the first frame; no output was written")
+        self.status = 128 + signal.Signals[name].value
+
+
+@contextmanager
+def _deferred_stop_signals() -> Iterator[list[str]]:
+    """Record SIGTERM, SIGHUP and SIGQUIT instead of dying, around the pipeline's own handlers.
+
+    Before the pipeline installs its handlers, a signal would kill the run between its
+    outputs' reservation and their use; after it restores them, between the last frame and
+    the rename.  Recorded instead, the setup stops at its next step and the end is finished.
+    """
+    from stream.pipeline import STOP_SIGNALS
+
+    pending: list[str] = []
+    signums = [signum for signum in STOP_SIGNALS if signum != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
+
+    def record(signum: int, _frame: object) -> None:
+        pending.append(signal.Signals(signum).name)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield pending
+        return
+    previous = {signum: signal.signal(signum, record) for signum in signums}
+    try:
+        yield pending
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def _mcap_is_finalized(path: Path) -> bool:
+    """True when ``path`` ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with path.open("rb") as file:
+            file.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            return file.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
 def _run(args: argparse.Namespace) -> int:
+    with _deferred_stop_signals() as pending:
+        return _run_outputs(args, pending)
+
+
+def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
     from stream.outputs import check_outputs, reserved_outputs
     from stream.pipeline import run_pipeline
@@ -228,6 +284,10 @@ def _run(args: argparse.Namespace) -> int:
         check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
     console = Console(sys.stderr, quiet=args.quiet)
     with reserved_outputs(planned) as reserved:
+        # A second Ctrl-C leaves the outputs as X.part, except an MCAP its sink had already finished.
+        reserved.complete_when_interrupted["--mcap"] = _mcap_is_finalized
+        if pending:
+            raise _StoppedBeforeStart(pending[0])
         # The sinks write to the temporary names; each is renamed to its own when the run ends.
         parts = {key: str(reserved.part(flag)) for key, flag in (("mcap", "--mcap"), ("rrd", "--rrd"))
                  if flag in planned}
@@ -291,6 +351,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = args.handler(args)
         sys.stdout.flush()  # a closed stdout pipe surfaces here, inside this try, not at exit
         return status
+    except _StoppedBeforeStart as stopped:
+        print(f"{PROG}: {stopped}", file=sys.stderr)
+        return stopped.status
     except (StreamError, SFSError, NavError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_ERROR

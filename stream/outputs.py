@@ -32,7 +32,7 @@ import errno
 import fcntl
 import os
 import stat
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -195,6 +195,8 @@ class OutputSet:
     held: dict[str, _Held] = field(default_factory=dict)
     #: Set once the outputs hold frames: an error after that keeps them as ``X.part`` to rescue.
     keep_on_error: bool = False
+    #: flag -> test that its ``X.part`` is complete: committed even on ``KeyboardInterrupt``.
+    complete_when_interrupted: dict[str, Callable[[Path], bool]] = field(default_factory=dict)
 
     def part(self, flag: str) -> Path:
         """Where the output of ``flag`` is written until it is committed."""
@@ -292,9 +294,10 @@ def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet
 
     Leaving with an exception discards every output still open (a failed start leaves
     the previous files untouched), unless :attr:`OutputSet.keep_on_error` says they hold
-    frames or it is a ``KeyboardInterrupt`` (a second Ctrl-C, which may have cut a file
-    short): those stay under their ``.part`` name, the previous files untouched.  Leaving
-    normally commits what is still open.
+    frames: those stay under their ``.part`` name to rescue.  On ``KeyboardInterrupt`` (a
+    second Ctrl-C, which may cut a file short) an output stays as ``.part`` unless
+    :attr:`OutputSet.complete_when_interrupted` finds it complete.  Leaving normally
+    commits what is still open.
     """
     outputs = OutputSet()
     try:
@@ -308,7 +311,11 @@ def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet
         yield outputs
     except KeyboardInterrupt:
         for flag in outputs.pending():
-            outputs.keep_part(flag)
+            complete = outputs.complete_when_interrupted.get(flag)
+            if complete is not None and complete(outputs.part(flag)):
+                outputs.commit(flag)
+            else:
+                outputs.keep_part(flag)
         raise
     except BaseException:
         for flag in outputs.pending():

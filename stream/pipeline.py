@@ -21,8 +21,9 @@ source stamps ``capture_ns`` when the camera delivered the image; for a file or 
 replay the loop restamps it when the frame is released, so latency never counts the
 time a file frame waited for its turn.
 
-Shutdown: SIGINT or SIGTERM lets the frame in flight finish, then stops (a frame
-waiting on the pacer is dropped); a second signal raises ``KeyboardInterrupt`` at once.
+Shutdown: SIGINT, SIGTERM, SIGHUP or SIGQUIT lets the frame in flight finish, then stops
+(a frame waiting on the pacer is dropped); a second SIGINT raises ``KeyboardInterrupt`` at
+once (see :func:`_stop_on_signals`).
 Either way every sink, stage and the source are closed (sinks first) before returning.
 
 A sink whose output is lost (a full disk, a write error) does not stop the run: the
@@ -50,7 +51,7 @@ from stream.stage import Sink, Source, Stage
 from stream.stats import RunStats
 
 #: Exit status of a run by why it stopped: 128 + the signal number for signals.
-EXIT_CODES = {"end": 0, "max_frames": 0, "SIGINT": 130, "SIGTERM": 143}
+EXIT_CODES = {"end": 0, "max_frames": 0, "SIGHUP": 129, "SIGINT": 130, "SIGQUIT": 131, "SIGTERM": 143}
 #: Exit status of a run that reached its end but lost (part of) an output.
 EXIT_SINK_FAILED = 1
 
@@ -161,19 +162,31 @@ class _Stop:
         self.event.set()
 
 
+#: The signals that stop a run cleanly: Ctrl-C, ``kill``, a closed terminal or SSH session, Ctrl-\\.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
 @contextmanager
 def _stop_on_signals(stop: _Stop) -> Iterator[None]:
-    """Turn SIGINT/SIGTERM into a stop request; a second one interrupts at once."""
+    """Turn each of :data:`STOP_SIGNALS` into a stop request.
+
+    A second SIGINT (Ctrl-C twice) interrupts at once with ``KeyboardInterrupt``; a repeated
+    SIGTERM, SIGHUP or SIGQUIT does not: the stop is already under way, and a service manager
+    or a closing terminal that sends it again must not cut the outputs short (SIGKILL is for
+    that).  The run then ends with the first signal's status, summary and stats.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield  # Python delivers signals to the main thread only; nothing to install.
         return
 
     def handler(signum: int, _frame: object) -> None:
         if stop.event.is_set():
-            raise KeyboardInterrupt
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return
         stop.request(signal.Signals(signum).name)
 
-    previous = {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
+    previous = {signum: signal.signal(signum, handler) for signum in STOP_SIGNALS}
     try:
         yield
     finally:

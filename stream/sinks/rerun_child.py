@@ -336,7 +336,7 @@ def _reply(replies: IO[bytes], kind: str, **fields: Any) -> None:
 
 def main() -> int:
     """Entry point of the child: keep stdout for the replies, ignore the stop signals, serve stdin."""
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(signum, signal.SIG_IGN)
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())

@@ -7,7 +7,9 @@ frame period (``1 / fps``), so timestamps always increase and a file with no usa
 times at all gets exactly ``index / fps``.  ``fps`` comes from ``CAP_PROP_FPS``; when
 the container gives none, ``SourceConfig.fps`` or 30 is used, with a warning.
 
-A truncated file delivers the frames before the cut and then ends normally.
+A truncated file delivers the frames before the cut and then ends normally, with a
+warning naming the frame it stopped at and the count its container lists.  A video over
+``MAX_IMAGE_PIXELS`` a frame is refused before its first frame is decoded.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import cv2
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
-from stream.sources.images import DEFAULT_IMAGE_FPS
+from stream.sources.images import DEFAULT_IMAGE_FPS, MAX_IMAGE_PIXELS
 
 
 class VideoFileSource:
@@ -61,6 +63,16 @@ class VideoFileSource:
             raise SourceError(f"video file {uri!r} cannot be opened as a video (not a video, corrupt, or a codec "
                               "this OpenCV build lacks); check it with ffprobe, or convert it with "
                               "'ffmpeg -i IN -c:v mjpeg OUT.avi'")
+        width, height = (int(self._capture.get(prop)) for prop in (cv2.CAP_PROP_FRAME_WIDTH,
+                                                                    cv2.CAP_PROP_FRAME_HEIGHT))
+        if width * height > MAX_IMAGE_PIXELS:
+            self._capture.release()
+            raise SourceError(f"video file {uri!r} has {width} x {height} pixels a frame, over the limit of "
+                              f"{MAX_IMAGE_PIXELS / 1e6:g} MP; scale it down, e.g. 'ffmpeg -i IN -vf scale=1280:-2 "
+                              "OUT.mp4'")
+        self._log = log
+        # The container's frame count, to tell a file whose frames stop decoding from one that ended.
+        self._frame_count = int(max(0.0, self._capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0))
         container_fps = self._capture.get(cv2.CAP_PROP_FPS)
         if math.isfinite(container_fps) and 0.0 < container_fps <= 1000.0:
             self.fps = float(container_fps)
@@ -90,6 +102,10 @@ class VideoFileSource:
     def _next(self) -> Frame | None:
         ok, image = self._capture.read()
         if not ok or image is None or image.size == 0:
+            if self._index and self._frame_count - self._index > 1:
+                # One frame of slack: containers round their count.
+                self._log(f"video file {self.uri!r} stopped decoding at frame {self._index} of the "
+                          f"{self._frame_count} its container lists (truncated or corrupt from there)")
             return None
         timestamp_ns = self._timestamp_ns()
         frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,

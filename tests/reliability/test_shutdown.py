@@ -70,9 +70,12 @@ def test_sigkill_leaves_everything_but_the_open_chunk_recoverable(clip: Path, tm
     processed = child.frames  # a progress line is at most 0.25 s old: a lower bound
     child.kill()
 
-    assert main(["inspect", str(mcap)]) == 1
+    # The run wrote under the temporary name, renamed only at a clean end (stream.outputs).
+    part = mcap.with_name(mcap.name + ".part")
+    assert not mcap.exists()
+    assert main(["inspect", str(part)]) == 1
     assert "INCOMPLETE" in capsys.readouterr().out
-    assert main(["recover", str(mcap), "--out", str(fixed)]) == 0
+    assert main(["recover", str(part), "--out", str(fixed)]) == 0
     assert inspect_mcap(fixed).complete
     counts = topic_counts(fixed)
     kept = counts[TOPIC_IMAGE]
