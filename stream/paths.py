@@ -46,7 +46,8 @@ def utf8_path(path: str | os.PathLike[str], *, flag: str) -> str:
     """``path`` as text OpenCV can take: its bytes decoded as UTF-8 (OpenCV encodes paths as UTF-8).
 
     A non-ASCII name typed under a non-UTF-8 locale (``LC_ALL=C``) arrives as undecodable
-    bytes; decoding the bytes as UTF-8 gives back the name that is on disk.
+    bytes; decoding the bytes as UTF-8 gives the text that OpenCV encodes back to the name
+    on disk.  Python's own file calls keep using ``path`` as given.
 
     Raises
     ------

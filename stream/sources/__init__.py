@@ -81,7 +81,7 @@ def open_source(uri: str, config: SourceConfig, *,
         return V4L2Source(int(match.group(1)), uri=uri, config=config, log=log)
     # Checked before the first stat: a name too long for the file system, or bytes that are not
     # UTF-8, would otherwise crash the stat (a traceback) or OpenCV (a segfault).
-    uri = utf8_path(uri, flag="--source")
+    utf8_path(uri, flag="--source")
     path = Path(uri)
     if uri == "-" or uri.startswith(("/dev/stdin", "/dev/fd/", "/proc/self/fd/")) or path.is_fifo() \
             or path.is_socket():

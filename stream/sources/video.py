@@ -24,6 +24,7 @@ import cv2
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
+from stream.paths import utf8_path
 from stream.sources.images import DEFAULT_IMAGE_FPS, MAX_IMAGE_PIXELS
 
 
@@ -58,7 +59,8 @@ class VideoFileSource:
         self.uri = uri
         if path.stat().st_size == 0:
             raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
-        self._capture = cv2.VideoCapture(str(path))
+        # OpenCV takes the name as UTF-8; under a non-UTF-8 locale str(path) holds undecoded bytes.
+        self._capture = cv2.VideoCapture(utf8_path(path, flag="--source"))
         if not self._capture.isOpened():
             raise SourceError(f"video file {uri!r} cannot be opened as a video (not a video, corrupt, or a codec "
                               "this OpenCV build lacks); check it with ffprobe, or convert it with "
