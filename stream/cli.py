@@ -25,9 +25,11 @@ import json
 import os
 import signal
 import sys
+import tempfile
 import threading
 from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
+from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -36,7 +38,7 @@ import cv2
 from nav.errors import NavError
 from sfs.config import INTEGRATORS, MODELS, WORK_SIZES, WORK_WIDTH
 from sfs.errors import SFSError
-from stream.config import PACES, load_config
+from stream.config import PACES, SinkConfig, load_config
 from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.sources.images import MAX_IMAGE_PIXELS
@@ -228,12 +230,14 @@ class _StoppedBeforeStart(StreamError):
 
 
 @contextmanager
-def _deferred_stop_signals() -> Iterator[list[str]]:
+def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
     """Record SIGTERM, SIGHUP and SIGQUIT instead of dying, around the pipeline's own handlers.
 
     Before the pipeline installs its handlers, a signal would kill the run between its
     outputs' reservation and their use; after it restores them, between the last frame and
     the rename.  Recorded instead, the setup stops at its next step and the end is finished.
+    With ``until_exit`` (the process's own run) they stay recorded to the exit, so a repeated
+    signal that arrives after a quick finish does not turn the status into a kill.
     """
     from stream.pipeline import STOP_SIGNALS
 
@@ -250,8 +254,9 @@ def _deferred_stop_signals() -> Iterator[list[str]]:
     try:
         yield pending
     finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
+        if not until_exit:
+            for signum, old in previous.items():
+                signal.signal(signum, old)
 
 
 def _mcap_is_finalized(path: Path) -> bool:
@@ -264,8 +269,23 @@ def _mcap_is_finalized(path: Path) -> bool:
         return False
 
 
+def _check_default_rrd_folder(sinks: SinkConfig) -> None:
+    """Fail in one line when the .rrd chosen for want of a display would land in an unwritable folder."""
+    from stream.sinks import choose_targets
+
+    targets = choose_targets(sinks, environ=os.environ, now=datetime.now(), cwd=Path.cwd())
+    if targets is None or not targets.rrd_is_default:
+        return
+    try:
+        tempfile.TemporaryFile(dir=Path.cwd()).close()
+    except OSError as error:
+        raise SinkError(f"no display was found, so the Rerun data would be saved in the current folder "
+                        f"{str(Path.cwd())!r}, which is not writable ({error.strerror}); pass --rrd PATH in a "
+                        f"writable folder, or --headless") from None
+
+
 def _run(args: argparse.Namespace) -> int:
-    with _deferred_stop_signals() as pending:
+    with _deferred_stop_signals(until_exit=getattr(args, "process_entry", False)) as pending:
         return _run_outputs(args, pending)
 
 
@@ -282,6 +302,7 @@ def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
                             examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
     if args.stats_json is not None:
         check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
+    _check_default_rrd_folder(sinks)
     console = Console(sys.stderr, quiet=args.quiet)
     with reserved_outputs(planned) as reserved:
         # A second Ctrl-C leaves the outputs as X.part, except an MCAP its sink had already finished.
@@ -348,6 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_native_logs()
     try:
         args = build_parser([arguments[0]] if arguments[0] in names else None).parse_args(arguments)
+        args.process_entry = argv is None  # this process's own command, not a call from Python
         status = args.handler(args)
         sys.stdout.flush()  # a closed stdout pipe surfaces here, inside this try, not at exit
         return status

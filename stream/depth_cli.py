@@ -102,7 +102,14 @@ def _config(args: argparse.Namespace) -> SFSConfig:
         raise ConfigError(f"{args.image}: {error}; fix --hfov, --intrinsics or --gamma") from error
 
 
+#: File formats matplotlib writes for --figure (by extension).
+FIGURE_FORMATS = ("eps", "jpeg", "jpg", "pdf", "png", "ps", "svg", "tif", "tiff", "webp")
+
+
 def _depth(args: argparse.Namespace) -> None:
+    if args.figure is not None and Path(args.figure).suffix.lstrip(".").lower() not in FIGURE_FORMATS:
+        raise ConfigError(f"--figure {args.figure!r}: the extension says no format matplotlib writes; end it in "
+                          f"one of {', '.join('.' + name for name in FIGURE_FORMATS)} (.png recommended)")
     planned = check_outputs(inputs={"IMAGE": args.image}, outputs={"--out": args.out, "--figure": args.figure},
                             examples={"--out": "depth.npy", "--figure": "figure.png"})
     config = _config(args)
@@ -124,7 +131,7 @@ def _depth(args: argparse.Namespace) -> None:
 
             try:
                 write_depth_figure(reserved.part("--figure"), image, result, title=Path(args.image).name,
-                                   file_format=Path(args.figure).suffix.lstrip(".") or "png")
+                                   file_format=Path(args.figure).suffix.lstrip(".").lower())
             except OSError as error:
                 raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") \
                     from error

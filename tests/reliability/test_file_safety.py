@@ -190,7 +190,7 @@ def _depth_figure_is_image(f: Path) -> tuple[list[str], list[str]]:
 
 def _depth_out_is_figure(f: Path) -> tuple[list[str], list[str]]:
     image = _image(f)
-    return ["depth", str(image), "--out", str(f / "d"), "--figure", str(f / "d")], ["--figure", "same file"]
+    return ["depth", str(image), "--out", str(f / "d.png"), "--figure", str(f / "d.png")], ["--figure", "same file"]
 
 
 # D4: recover onto a hard link of its input.
@@ -318,6 +318,11 @@ def _recover_into_a_pipe_in_process(f: Path) -> tuple[list[str], list[str]]:
     return ["recover", str(_recording(f)), "--out", str(f / "out.pipe")], ["not a regular file"]
 
 
+def _figure_unknown_format(f: Path) -> tuple[list[str], list[str]]:
+    image = _image(f)
+    return ["depth", str(image), "--out", str(f / "d.npy"), "--figure", str(f / "fig.xyz")], ["--figure", ".png"]
+
+
 CASES: dict[str, Case] = {
     "D1 --mcap is the source": _mcap_is_source,
     "D1 --rrd is the source": _rrd_is_source,
@@ -368,6 +373,7 @@ CASES: dict[str, Case] = {
     "--work-size -320x240": _negative_work_size,
     "--hfov 1e-300": _hfov_tiny,
     "D18 recover --out a pipe": _recover_into_a_pipe_in_process,
+    "depth --figure fig.xyz": _figure_unknown_format,
 }
 #: Also run as a real process: the segfault, the traceback and the pipe cases in particular.
 IN_A_PROCESS = ("D6 --source not UTF-8", "D1 --mcap is the source", "D7 header claims 100000x100000 (run)",
@@ -402,6 +408,17 @@ def test_refused_in_a_real_process(case: str, folder: Path) -> None:
     result = run_cli(*args, *RUN, env={"LC_ALL": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"})
     assert result.returncode == EXIT_ERROR, result.stderr
     assert_one_error_line(_same_prefix(result.stderr), *quoted)
+    assert snapshot(folder) == before
+
+
+def test_cwd_proc_without_a_display_names_the_folder_and_the_fix(folder: Path) -> None:
+    # D19: the .rrd chosen for want of a display, in an unwritable cwd, used to say "free disk space".
+    before = snapshot(folder)
+    result = subprocess.run(command("--source", _clip(folder), "--mcap", str(_previous(folder)), "--pace", "asap"),
+                            cwd="/proc", env=child_env(), capture_output=True, text=True, timeout=60)
+    assert result.returncode == EXIT_ERROR
+    assert_one_error_line(result.stderr, "'/proc', which is not writable", "--rrd PATH", "--headless")
+    before["out.mcap"] = hashlib.sha256(_previous(folder).read_bytes()).hexdigest()
     assert snapshot(folder) == before
 
 
