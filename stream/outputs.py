@@ -288,6 +288,13 @@ def _reserve(output: PlannedOutput) -> int:
                     f"for it to end or pass another path")
 
 
+def _is_empty(path: Path) -> bool:
+    try:
+        return os.stat(path).st_size == 0
+    except OSError:
+        return False
+
+
 @contextmanager
 def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet]:
     """Reserve and lock every output; on leaving, discard what was not committed.
@@ -312,7 +319,9 @@ def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet
     except KeyboardInterrupt:
         for flag in outputs.pending():
             complete = outputs.complete_when_interrupted.get(flag)
-            if complete is not None and complete(outputs.part(flag)):
+            if _is_empty(outputs.part(flag)):
+                outputs.discard(flag)  # interrupted before anything was written: nothing to keep
+            elif complete is not None and complete(outputs.part(flag)):
                 outputs.commit(flag)
             else:
                 outputs.keep_part(flag)
