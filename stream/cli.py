@@ -236,8 +236,9 @@ def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
     Before the pipeline installs its handlers, a signal would kill the run between its
     outputs' reservation and their use; after it restores them, between the last frame and
     the rename.  Recorded instead, the setup stops at its next step and the end is finished.
-    With ``until_exit`` (the process's own run) they stay recorded to the exit, so a repeated
-    signal that arrives after a quick finish does not turn the status into a kill.
+    With ``until_exit`` (the process's own run) they are ignored from the end of the run to
+    the exit, so a repeated signal that arrives after a quick finish does not turn the status
+    into a kill (SIGKILL and Ctrl-C still end a stuck exit).
     """
     from stream.pipeline import STOP_SIGNALS
 
@@ -254,9 +255,10 @@ def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
     try:
         yield pending
     finally:
-        if not until_exit:
-            for signum, old in previous.items():
-                signal.signal(signum, old)
+        for signum, old in previous.items():
+            # Ignored, not recorded, to the exit: Python's finalization resets handlers it installed
+            # to the default, which would let a late signal kill the finished process.
+            signal.signal(signum, signal.SIG_IGN if until_exit else old)
 
 
 def _mcap_is_finalized(path: Path) -> bool:
