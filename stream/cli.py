@@ -215,6 +215,12 @@ def _loss(lost: int, given: int) -> str:
     return f"all {given} frames were handed to it; its last ones may be missing"
 
 
+def _with_user_paths(line: str, renames: dict[str, str]) -> str:
+    for part, path in renames.items():
+        line = line.replace(part, path)
+    return line
+
+
 def _progress(stats: RunStats, console: Console, reserved: OutputSet) -> None:
     # An error after the first frame keeps the outputs (as X.part) rather than removing frames already written.
     reserved.keep_on_error = True
@@ -316,7 +322,10 @@ def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
                  if flag in planned}
         run_config = dataclasses.replace(config, sinks=dataclasses.replace(sinks, **parts))
         try:
-            result = run_pipeline(run_config, source=args.source, log=console.warn,
+            # The sinks' messages name the user's paths, where the files end up, not the temporary names.
+            renames = {part: str(planned[f"--{key}"].path) for key, part in parts.items()}
+            result = run_pipeline(run_config, source=args.source, log=lambda line: console.warn(
+                                      _with_user_paths(line, renames)),
                                   progress=lambda stats: _progress(stats, console, reserved))
         finally:
             console.end_line()  # so an error message starts on its own line

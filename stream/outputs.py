@@ -121,7 +121,7 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
         Two of them are the same file (by path, symlink or hard link), an output is a
         pipe or socket, or a path is empty or too long.
     SinkError
-        An output is a directory or its folder does not exist.
+        An output is a directory, a read-only file, or its folder does not exist.
     """
     seen: dict[tuple[object, ...], str] = {}
     for flag, path in inputs.items():
@@ -149,6 +149,9 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
         if mode is not None and not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
             raise ConfigError(f"{flag} {str(given)!r} is not a regular file (a pipe or socket); outputs are files: "
                               f"pass a file path")
+        if mode is not None and stat.S_ISREG(mode) and not os.access(given, os.W_OK):
+            # The rename would replace it (the folder is writable): respect the user's protection.
+            raise SinkError(f"{flag} {str(given)!r} exists and is read-only; remove it or pass another path")
         direct = mode is not None and stat.S_ISCHR(mode)
         output = PlannedOutput(flag=flag, path=given, final=Path(os.path.realpath(given)), direct=direct)
         if not direct:
