@@ -28,6 +28,7 @@ to protect and no folder to rename in.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import fcntl
 import os
@@ -42,6 +43,8 @@ from stream.paths import check_path
 
 #: Suffix of the temporary name an output is written under until it is complete.
 PART_SUFFIX = ".part"
+#: The temporary suffix when ``X.part`` is an input of the same command (rescuing a killed run's file).
+ALTERNATE_PART_SUFFIX = ".new.part"
 
 
 def _identity(path: Path, *, flag: str) -> tuple[object, ...] | None:
@@ -82,17 +85,21 @@ class PlannedOutput:
         output keeps its link and the file it points to is replaced.
     direct : bool
         A character device, written directly (no temporary name, no lock).
+    part_suffix : str
+        :data:`PART_SUFFIX`, or :data:`ALTERNATE_PART_SUFFIX` when ``X.part`` is itself an
+        input (``oralstream recover X.part --out X``).
     """
 
     flag: str
     path: Path
     final: Path
     direct: bool
+    part_suffix: str = PART_SUFFIX
 
     @property
     def part(self) -> Path:
         """The temporary name it is written under (``final`` itself when ``direct``)."""
-        return self.final if self.direct else self.final.with_name(self.final.name + PART_SUFFIX)
+        return self.final if self.direct else self.final.with_name(self.final.name + self.part_suffix)
 
 
 def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
@@ -133,6 +140,7 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
         except (OSError, ValueError):
             continue  # not a file on disk (a camera, a URL) or missing: the source reports it
         seen.setdefault(("inode", info.st_dev, info.st_ino), f"{flag} {str(given)!r}")
+    inputs_seen = set(seen)
     planned: dict[str, PlannedOutput] = {}
     for flag, path in outputs.items():
         if path is None:
@@ -154,6 +162,8 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
             raise SinkError(f"{flag} {str(given)!r} exists and is read-only; remove it or pass another path")
         direct = mode is not None and stat.S_ISCHR(mode)
         output = PlannedOutput(flag=flag, path=given, final=Path(os.path.realpath(given)), direct=direct)
+        if not direct and _identity(output.part, flag=flag) in inputs_seen:
+            output = dataclasses.replace(output, part_suffix=ALTERNATE_PART_SUFFIX)
         if not direct:
             check_path(output.part, flag=flag)
             for key in (_identity(given, flag=flag), _identity(output.part, flag=flag)):

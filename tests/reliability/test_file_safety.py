@@ -150,10 +150,6 @@ def _stats_is_config(f: Path) -> tuple[list[str], list[str]]:
     return ["--source", _clip(f), "--config", str(config), "--stats-json", str(config)], ["same file as --config"]
 
 
-def _source_is_an_output_part(f: Path) -> tuple[list[str], list[str]]:
-    rec = _recording(f)
-    part = rec.rename(f / "run.mcap.part")
-    return ["--source", str(part), "--mcap", str(f / "run.mcap")], ["same file as --source"]
 
 
 # D2: two outputs on one file.
@@ -331,7 +327,6 @@ CASES: dict[str, Case] = {
     "D1 --mcap is a hard link of the source": _mcap_hard_link_of_source,
     "D1 replay rec.mcap with --mcap rec.mcap": _replay_onto_itself,
     "D1 --stats-json is the --config file": _stats_is_config,
-    "D1 --source is the X.part of --mcap X": _source_is_an_output_part,
     "D2 --mcap X --rrd X": _mcap_and_rrd_one_new_file,
     "D2 --mcap X --stats-json X": _mcap_and_stats_one_file,
     "D2 --rrd is a hard link of --mcap": _rrd_hard_link_of_mcap,
@@ -503,6 +498,13 @@ def test_a_symlinked_output_keeps_its_link_and_replaces_its_target(folder: Path)
     assert (folder / "link.mcap").is_symlink() and inspect_mcap(target).complete
 
 
+def test_replaying_x_part_into_x_leaves_the_part_untouched(folder: Path) -> None:
+    part = _recording(folder).rename(folder / "run.mcap.part")
+    before = part.read_bytes()
+    assert main(["--source", str(part), "--mcap", str(folder / "run.mcap"), *RUN]) == 0
+    assert part.read_bytes() == before and topic_counts(folder / "run.mcap")[TOPIC_IMAGE] == 4
+
+
 def test_null_device_outputs_are_written_directly(folder: Path) -> None:
     assert main(["--source", _clip(folder), "--mcap", os.devnull, "--stats-json", os.devnull, *RUN]) == 0
 
@@ -619,6 +621,10 @@ def test_a_killed_run_keeps_the_previous_file_and_its_part_blocks_a_rerun(long_c
     assert main(["--source", str(long_clip), "--mcap", str(out), *RUN]) == EXIT_ERROR
     assert_one_error_line(capfd.readouterr().err, "interrupted run", "recover")
     assert out.read_bytes() == before
+    # The rescue the message suggests, onto the name the run was for.
+    kept = inspect_mcap(part).message_count
+    assert main(["recover", str(part), "--out", str(out)]) == 0
+    assert inspect_mcap(out).complete and 0 < inspect_mcap(out).message_count <= kept
 
 
 def test_image_decode_never_sees_more_than_the_cap(tmp_path: Path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from stream.errors import ConfigError, SinkError
-from stream.outputs import PART_SUFFIX, check_outputs, reserved_outputs
+from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX, check_outputs, reserved_outputs
 
 
 def _file(path: Path, data: bytes = b"data") -> Path:
@@ -131,3 +131,12 @@ def test_a_symlinked_output_keeps_its_link(tmp_path: Path) -> None:
     with reserved_outputs(check_outputs(inputs={}, outputs={"--mcap": tmp_path / "link.mcap"})) as reserved:
         reserved.part("--mcap").write_bytes(b"new")
     assert (tmp_path / "link.mcap").is_symlink() and target.read_bytes() == b"new"
+
+
+def test_recovering_x_part_into_x_uses_another_temporary_name(tmp_path: Path) -> None:
+    part = _file(tmp_path / ("out.mcap" + PART_SUFFIX), b"frames of a killed run")
+    planned = check_outputs(inputs={"RECORDING": part}, outputs={"--out": tmp_path / "out.mcap"})
+    assert planned["--out"].part == tmp_path / ("out.mcap" + ALTERNATE_PART_SUFFIX)
+    with reserved_outputs(planned) as reserved:
+        reserved.part("--out").write_bytes(b"recovered")
+    assert (tmp_path / "out.mcap").read_bytes() == b"recovered" and part.read_bytes() == b"frames of a killed run"
