@@ -104,6 +104,8 @@ def open_source(uri: str, config: SourceConfig, *,
                               "pass a folder of frames, or a video file")
         return ImageSequenceSource(images, uri=uri, fps=image_fps, log=log)
     suffix = path.suffix.lower()
+    if suffix == ".part":  # an output's temporary name (stream.outputs): the kind is the name before it
+        suffix = Path(path.stem).suffix.lower()
     if suffix == ".mcap":
         # Imported here: only a replay needs the mcap reader.
         from stream.sources.mcap_source import McapSource
