@@ -162,7 +162,7 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
             raise SinkError(f"{flag} {str(given)!r} exists and is read-only; remove it or pass another path")
         direct = mode is not None and stat.S_ISCHR(mode)
         output = PlannedOutput(flag=flag, path=given, final=Path(os.path.realpath(given)), direct=direct)
-        if not direct and _identity(output.part, flag=flag) in inputs_seen:
+        if not direct and _identity(check_path(output.part, flag=flag), flag=flag) in inputs_seen:
             output = dataclasses.replace(output, part_suffix=ALTERNATE_PART_SUFFIX)
         if not direct:
             check_path(output.part, flag=flag)
