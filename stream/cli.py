@@ -18,29 +18,48 @@ names the failed one and the frames it lost.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
+import importlib.metadata
 import json
 import os
+import signal
 import sys
-from collections.abc import Collection, Sequence
-from typing import Any, NoReturn
+import tempfile
+import threading
+from collections.abc import Collection, Iterator, Sequence
+from contextlib import contextmanager
+from datetime import datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import cv2
 
 from nav.errors import NavError
 from sfs.config import INTEGRATORS, MODELS, WORK_SIZES, WORK_WIDTH
 from sfs.errors import SFSError
-from stream.config import PACES, load_config
+from stream.config import PACES, SinkConfig, load_config
 from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
+from stream.sources.images import MAX_IMAGE_PIXELS
+
+if TYPE_CHECKING:
+    from stream.outputs import OutputSet
+    from stream.stats import RunStats
 
 PROG = "oralstream"
+#: The last bytes of a finished MCAP file (its closing magic).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: Exit status for any error of the project or of the command line (argparse's convention).
 EXIT_ERROR = 2
 #: Exit status when a second Ctrl-C interrupts the clean stop.
 EXIT_INTERRUPTED = 130
 #: Exit status when stdout's reader closed the pipe (128 + SIGPIPE, as a shell reports it).
 EXIT_BROKEN_PIPE = 141
+
+#: Flags whose value may start with a minus sign (a number), see _join_negative_values.
+_NUMBER_FLAGS = frozenset({"--work-size", "--intrinsics", "--hfov", "--gamma", "--fps", "--width", "--height",
+                           "--max-frames"})
 
 #: Subcommands besides ``run``: name -> (module, its function that registers the subparser,
 #: its function that runs the parsed arguments and returns the exit status).  A new
@@ -78,8 +97,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     camera.add_argument("--height", type=int, help="requested capture height in pixels")
     camera.add_argument("--fps", type=float, help="requested capture rate (also the rate of an image folder)")
     sfs = parser.add_argument_group("shape from shading")
-    sfs.add_argument("--model", help=f"shading model: {', '.join(MODELS)}")
-    sfs.add_argument("--integrator", help=f"gradient integrator of the paper model: {', '.join(INTEGRATORS)}")
+    sfs.add_argument("--model", choices=MODELS, help="shading model (default: near-light)")
+    sfs.add_argument("--integrator", choices=INTEGRATORS, help="gradient integrator of the paper model")
     lens = sfs.add_mutually_exclusive_group()
     lens.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view in degrees")
     lens.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pinhole intrinsics in input pixels")
@@ -112,6 +131,7 @@ def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentPa
     parser = _Parser(prog=PROG, description="Endoscope video to relative depth (shape from shading) and a "
                                             "steering command. 'oralstream --source SRC' is short for "
                                             "'oralstream run --source SRC'.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     wanted = ("run", *SUBCOMMANDS) if commands is None else commands
     if "run" in wanted:
@@ -124,6 +144,32 @@ def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentPa
             module = importlib.import_module(module_name)
             getattr(module, add_function)(subparsers).set_defaults(handler=getattr(module, run_function))
     return parser
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("oralstream")
+    except importlib.metadata.PackageNotFoundError:
+        return "(not installed)"
+
+
+def _join_negative_values(arguments: list[str]) -> list[str]:
+    """Write ``--flag -320x240`` as ``--flag=-320x240``, so argparse reads a value, not an unknown option.
+
+    Only for the flags that take numbers; the value then fails validation with its own message.
+    """
+    joined: list[str] = []
+    position = 0
+    while position < len(arguments):
+        argument = arguments[position]
+        following = arguments[position + 1] if position + 1 < len(arguments) else ""
+        if argument in _NUMBER_FLAGS and following[:1] == "-" and following[1:2].isdigit():
+            joined.append(f"{argument}={following}")
+            position += 2
+            continue
+        joined.append(argument)
+        position += 1
+    return joined
 
 
 def _numbers(text: str, *, flag: str, separator: str, count: int, kind: type, example: str) -> list[Any]:
@@ -151,8 +197,8 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         camera["intrinsics"] = _numbers(args.intrinsics, flag="--intrinsics", separator=",", count=4, kind=float,
                                         example="300,300,160,120")
     sfs = given(model=args.model, integrator=args.integrator)
-    if args.work_size in WORK_SIZES:
-        sfs["work_size"] = args.work_size
+    if args.work_size is not None and args.work_size.lower() in WORK_SIZES:
+        sfs["work_size"] = args.work_size.lower()
     elif args.work_size is not None:
         sfs["work_size"] = _numbers(args.work_size, flag="--work-size", separator="x", count=2, kind=int,
                                      example="320x240 (or auto, full)")
@@ -176,34 +222,140 @@ def _loss(lost: int, given: int) -> str:
     return f"all {given} frames were handed to it; its last ones may be missing"
 
 
+def _with_user_paths(line: str, renames: dict[str, str]) -> str:
+    for part, path in renames.items():
+        line = line.replace(part, path)
+    return line
+
+
+def _progress(stats: RunStats, console: Console, reserved: OutputSet) -> None:
+    # An error after the first frame keeps the outputs (as X.part) rather than removing frames already written.
+    reserved.keep_on_error = True
+    console.progress(stats)
+
+
+class _StoppedBeforeStart(StreamError):
+    """A stop signal arrived while the run was being set up: nothing was written."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(f"stopped by {name} before the first frame; no output was written")
+        self.status = 128 + signal.Signals[name].value
+
+
+@contextmanager
+def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
+    """Record SIGTERM, SIGHUP and SIGQUIT instead of dying, around the pipeline's own handlers.
+
+    Before the pipeline installs its handlers, a signal would kill the run between its
+    outputs' reservation and their use; after it restores them, between the last frame and
+    the rename.  Recorded instead, the setup stops at its next step and the end is finished.
+    With ``until_exit`` (the process's own run) they are ignored from the end of the run to
+    the exit, so a repeated signal that arrives after a quick finish does not turn the status
+    into a kill (SIGKILL and Ctrl-C still end a stuck exit).
+    """
+    from stream.pipeline import STOP_SIGNALS
+
+    pending: list[str] = []
+    signums = [signum for signum in STOP_SIGNALS if signum != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
+
+    def record(signum: int, _frame: object) -> None:
+        pending.append(signal.Signals(signum).name)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield pending
+        return
+    previous = {signum: signal.signal(signum, record) for signum in signums}
+    try:
+        yield pending
+    finally:
+        for signum, old in previous.items():
+            # Ignored, not recorded, to the exit: Python's finalization resets handlers it installed
+            # to the default, which would let a late signal kill the finished process.
+            signal.signal(signum, signal.SIG_IGN if until_exit else old)
+
+
+def _mcap_is_finalized(path: Path) -> bool:
+    """True when ``path`` ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with path.open("rb") as file:
+            file.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            return file.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def _check_default_rrd_folder(sinks: SinkConfig) -> None:
+    """Fail in one line when the .rrd chosen for want of a display would land in an unwritable folder."""
+    from stream.sinks import choose_targets
+
+    targets = choose_targets(sinks, environ=os.environ, now=datetime.now(), cwd=Path.cwd())
+    if targets is None or not targets.rrd_is_default:
+        return
+    try:
+        tempfile.TemporaryFile(dir=Path.cwd()).close()
+    except OSError as error:
+        raise SinkError(f"no display was found, so the Rerun data would be saved in the current folder "
+                        f"{str(Path.cwd())!r}, which is not writable ({error.strerror}); pass --rrd PATH in a "
+                        f"writable folder, or --headless") from None
+
+
 def _run(args: argparse.Namespace) -> int:
+    with _deferred_stop_signals(until_exit=getattr(args, "process_entry", False)) as pending:
+        return _run_outputs(args, pending)
+
+
+def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
+    from stream.outputs import check_outputs, reserved_outputs
     from stream.pipeline import run_pipeline
     from stream.sinks import check_output_path
 
     config = load_config(args.config, overrides=build_overrides(args))
-    stats_path = None
-    if args.stats_json is not None:
-        stats_path = check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
-    console = Console(sys.stderr, quiet=args.quiet)
-    try:
-        result = run_pipeline(config, source=args.source, log=console.warn, progress=console.progress)
-    finally:
-        console.end_line()  # so an error message starts on its own line
     sinks = config.sinks
-    # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
-    labels = {"mcap": sinks.mcap, "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
-    failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
-              for failure in result.sink_failures}
-    failed_sinks = {failure.sink for failure in result.sink_failures}
-    outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd)) if path and sink not in failed_sinks]
-    if stats_path is not None:
+    planned = check_outputs(inputs={"--source": args.source, "--config": args.config},
+                            outputs={"--mcap": sinks.mcap, "--rrd": sinks.rrd, "--stats-json": args.stats_json},
+                            examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
+    if args.stats_json is not None:
+        check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
+    _check_default_rrd_folder(sinks)
+    console = Console(sys.stderr, quiet=args.quiet)
+    with reserved_outputs(planned) as reserved:
+        # A second Ctrl-C leaves the outputs as X.part, except an MCAP its sink had already finished.
+        reserved.complete_when_interrupted["--mcap"] = _mcap_is_finalized
+        if pending:
+            raise _StoppedBeforeStart(pending[0])
+        # The sinks write to the temporary names; each is renamed to its own when the run ends.
+        parts = {key: str(reserved.part(flag)) for key, flag in (("mcap", "--mcap"), ("rrd", "--rrd"))
+                 if flag in planned}
+        run_config = dataclasses.replace(config, sinks=dataclasses.replace(sinks, **parts))
         try:
-            stats_path.write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
-        except OSError as error:
-            raise SinkError(f"--stats-json {str(stats_path)!r} cannot be written ({error.strerror}); "
-                            "pass a writable path") from error
-        outputs.append(str(stats_path))
+            # The sinks' messages name the user's paths, where the files end up, not the temporary names.
+            renames = {part: str(planned[f"--{key}"].path) for key, part in parts.items()}
+            result = run_pipeline(run_config, source=args.source, log=lambda line: console.warn(
+                                      _with_user_paths(line, renames)),
+                                  progress=lambda stats: _progress(stats, console, reserved))
+        finally:
+            console.end_line()  # so an error message starts on its own line
+        # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
+        labels = {"mcap": sinks.mcap,
+                  "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
+        failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
+                  for failure in result.sink_failures}
+        failed_sinks = {failure.sink for failure in result.sink_failures}
+        outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd))
+                   if path and sink not in failed_sinks]
+        stats_error = None
+        if args.stats_json is not None:
+            try:
+                reserved.part("--stats-json").write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
+                outputs.append(args.stats_json)
+            except OSError as error:
+                # Raised once the other outputs are in place: a lost report must not cost the recordings.
+                reserved.discard("--stats-json")
+                stats_error = SinkError(f"--stats-json {args.stats_json!r} cannot be written ({error.strerror}); "
+                                        "pass a writable path")
+    if stats_error is not None:
+        raise stats_error
     console.summary(result.stats, stop_reason=result.stop_reason, source=args.source, outputs=outputs,
                     failed=failed)
     return result.exit_code
@@ -212,6 +364,8 @@ def _run(args: argparse.Namespace) -> int:
 def _quiet_native_logs() -> None:
     """Keep OpenCV's and FFmpeg's own stderr chatter out of the one-line errors (unless asked for)."""
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET; read when the first file is opened
+    # OpenCV's own decode limit, for image formats whose header stream.sources.images does not parse.
+    os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(MAX_IMAGE_PIXELS))
     if "OPENCV_LOG_LEVEL" not in os.environ:
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
@@ -221,16 +375,25 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     A second Ctrl-C (``KeyboardInterrupt``) does not return: the process exits with 130 at once.
     """
-    arguments = list(sys.argv[1:] if argv is None else argv)
+    arguments = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     names = {"run", *SUBCOMMANDS}
-    if not arguments or (arguments[0] not in names and arguments[0] not in ("-h", "--help")):
+    if not arguments:
+        # A bare `oralstream` is someone finding out what it does: the help, on stdout, exit 2
+        # (argparse's status for a missing argument; scripts never run it bare).
+        build_parser().print_help()
+        return EXIT_ERROR
+    if arguments[0] not in names and arguments[0] not in ("-h", "--help", "--version"):
         arguments.insert(0, "run")
     _quiet_native_logs()
     try:
         args = build_parser([arguments[0]] if arguments[0] in names else None).parse_args(arguments)
+        args.process_entry = argv is None  # this process's own command, not a call from Python
         status = args.handler(args)
         sys.stdout.flush()  # a closed stdout pipe surfaces here, inside this try, not at exit
         return status
+    except _StoppedBeforeStart as stopped:
+        print(f"{PROG}: {stopped}", file=sys.stderr)
+        return stopped.status
     except (StreamError, SFSError, NavError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_ERROR

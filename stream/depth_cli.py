@@ -19,13 +19,15 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from sfs.config import INTEGRATORS, MODELS, CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.errors import SFSError
 from stream.errors import ConfigError, SinkError, SourceError, SourceNotFoundError, StreamError
+from stream.outputs import check_outputs, reserved_outputs
+from stream.paths import check_path
+from stream.sources.images import ImageDecodeError, read_image_file
 
 PROG = "oralstream depth"
 #: Exit code for a usage or input/output problem (argparse's convention).
@@ -80,29 +82,15 @@ def read_image(path: str) -> np.ndarray:
     SourceError
         When it is a directory or not a decodable image.
     """
-    file = Path(path)
+    file = check_path(path, flag="IMAGE")
     if not file.exists():
         raise SourceNotFoundError(f"{path}: no such file; check the path")
     if file.is_dir():
         raise SourceError(f"{path}: is a directory; pass one image file")
     try:
-        data = np.fromfile(file, dtype=np.uint8)
-    except OSError as error:
-        raise SourceError(f"{path}: cannot be read ({error.strerror}); check its permissions") from error
-    # imdecode, unlike imread, neither warns on stderr nor trips over non-ASCII paths.
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise SourceError(f"{path}: not a readable image; pass a png, jpg, bmp or tif file")
-    return image
-
-
-def _check_output(path: str, flag: str) -> Path:
-    file = Path(path)
-    if file.is_dir():
-        raise SinkError(f"{path}: {flag} is a directory; give a file name such as {file / 'depth.npy'}")
-    if not file.parent.is_dir():
-        raise SinkError(f"{path}: folder {file.parent} does not exist; create it first")
-    return file
+        return read_image_file(file)
+    except ImageDecodeError as error:
+        raise SourceError(f"{path}: {error}") from None
 
 
 def _config(args: argparse.Namespace) -> SFSConfig:
@@ -114,28 +102,39 @@ def _config(args: argparse.Namespace) -> SFSConfig:
         raise ConfigError(f"{args.image}: {error}; fix --hfov, --intrinsics or --gamma") from error
 
 
+#: File formats matplotlib writes for --figure (by extension).
+FIGURE_FORMATS = ("eps", "jpeg", "jpg", "pdf", "png", "ps", "svg", "tif", "tiff", "webp")
+
+
 def _depth(args: argparse.Namespace) -> None:
-    out = _check_output(args.out, "--out")
-    figure = None if args.figure is None else _check_output(args.figure, "--figure")
+    if args.figure is not None and Path(args.figure).suffix.lstrip(".").lower() not in FIGURE_FORMATS:
+        raise ConfigError(f"--figure {args.figure!r}: the extension says no format matplotlib writes; end it in "
+                          f"one of {', '.join('.' + name for name in FIGURE_FORMATS)} (.png recommended)")
+    planned = check_outputs(inputs={"IMAGE": args.image}, outputs={"--out": args.out, "--figure": args.figure},
+                            examples={"--out": "depth.npy", "--figure": "figure.png"})
     config = _config(args)
     image = read_image(args.image)
     try:
         result = DepthEstimator(config)(image)
     except SFSError as error:
         raise SourceError(f"{args.image}: {error}") from error
-    try:
-        with out.open("wb") as stream:
-            np.save(stream, result.depth.astype(np.float32, copy=False))
-    except OSError as error:
-        raise SinkError(f"{args.out}: cannot be written ({error.strerror}); choose a writable path") from error
-    if figure is not None:
-        # matplotlib is imported only for --figure: it costs ~0.5 s to load.
-        from stream.figure import write_depth_figure
-
+    # Written under temporary names and renamed at the end: a failure leaves any previous file as it was.
+    with reserved_outputs(planned) as reserved:
         try:
-            write_depth_figure(figure, image, result, title=Path(args.image).name)
+            with reserved.part("--out").open("wb") as stream:
+                np.save(stream, result.depth.astype(np.float32, copy=False))
         except OSError as error:
-            raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") from error
+            raise SinkError(f"{args.out}: cannot be written ({error.strerror}); choose a writable path") from error
+        if args.figure is not None:
+            # matplotlib is imported only for --figure: it costs ~0.5 s to load.
+            from stream.figure import write_depth_figure
+
+            try:
+                write_depth_figure(reserved.part("--figure"), image, result, title=Path(args.image).name,
+                                   file_format=Path(args.figure).suffix.lstrip(".").lower())
+            except OSError as error:
+                raise SinkError(f"{args.figure}: cannot be written ({error.strerror}); choose a writable path") \
+                    from error
 
 
 def run(args: argparse.Namespace) -> int:
