@@ -1,5 +1,15 @@
 """Performance suite (issue 7): per stage, the whole pipeline, the paper's literal method, memory.
 
+(r) **ratios that travel between machines** (issue 14), at 640x480: the pipeline (asap, both
+    sinks) over the I/O floor of the same clip (decode every frame and JPEG-encode it at
+    quality 90, one thread); the SFS stage (preprocessing included) against the straightforward
+    float64 numpy reading of the paper's equations (:mod:`benchmarks.paper_straightforward`,
+    which states what it contains), alternating frame by frame; the time from launch to the
+    first navigation command (both sinks) over a bare ``python -c "import numpy, cv2"``; MCAP
+    bytes per frame over the camera JPEG's; realtime at 60 % (and 150 %) of the median asap rate:
+    p50/p99 latency against the frame period.  Numerator and denominator are measured in
+    alternating rounds; each ratio is the median of the per-round ratios.
+
 Everything is measured side by side in one run on the same rendered oral-elbow frames
 (:func:`sfs.render.render_elbow`, rendered once per size and cached with the MJPG clips in
 ``$TMPDIR/oralstream-bench-perf``):
@@ -32,6 +42,7 @@ from before the ``auto`` default is matched to this run's full-size figures).
 Run::
 
     cd /work/main && /work/venv/bin/python benchmarks/bench_perf.py   # everything, ~2-3 min with the clips cached
+    /work/venv/bin/python benchmarks/bench_perf.py --only ratios      # the issue-14 ratios alone, ~2 min
     /work/venv/bin/python benchmarks/bench_perf.py --only stages,reference --repeats 15
     /work/venv/bin/python benchmarks/bench_perf.py --compare benchmarks/results/perf-OLD.json
 
@@ -64,6 +75,7 @@ import scipy.ndimage
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import REPO_ROOT, format_table, pearson_affine
+from benchmarks.paper_straightforward import paper_straightforward
 from sfs.config import WORK_WIDTH, SFSConfig
 from sfs.depth import MODELS, DepthEstimator, ModelContext
 from sfs.integrate import INTEGRATORS
@@ -127,15 +139,16 @@ def frame_images(size: tuple[int, int], count: int) -> list[np.ndarray]:
     return [np.roll(stack[k % len(stack)], (k // len(stack)) * step, axis=1) for k in range(count)]
 
 
-def clip(size: tuple[int, int], frames: int) -> Path:
-    """An MJPG ``.avi`` of ``frames`` frames at :data:`FPS` (cached)."""
+def clip(size: tuple[int, int], frames: int, *, fps: float = FPS) -> Path:
+    """An MJPG ``.avi`` of ``frames`` frames at ``fps`` (cached)."""
     width, height = size
-    path = CACHE / f"clip_{width}x{height}_h{HIGHLIGHTS}_{frames}.avi"
+    rate = "" if fps == FPS else f"_{fps:g}fps"
+    path = CACHE / f"clip_{width}x{height}_h{HIGHLIGHTS}_{frames}{rate}.avi"
     if path.exists():
         return path
     stack = views(size)
     partial = path.with_suffix(".partial.avi")
-    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"MJPG"), FPS, size)
+    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
     if not writer.isOpened():
         raise SystemExit(f"bench_perf: OpenCV cannot write MJPG to {partial}")
     sweep = width  # frames per view: one full sideways sweep, then the next view
@@ -447,7 +460,19 @@ def run_cli(source: Path, *, pace: str, extra: Sequence[str] = (),
             # All threads, start-up included: the cost a loaded machine inflates least.
             "cpu_ms_per_frame": (usage.ru_utime + usage.ru_stime) * 1e3 / max(stats["frames"], 1),
             "mcap_mib": (out / "run.mcap").stat().st_size / 2**20, "rrd_mib": (out / "run.rrd").stat().st_size / 2**20,
+            "mcap_bytes": (out / "run.mcap").stat().st_size, "topic_bytes": mcap_topic_bytes(out / "run.mcap"),
         }
+
+
+def mcap_topic_bytes(path: Path) -> dict[str, int]:
+    """Bytes of message payload per topic of an MCAP file (before chunk compression)."""
+    from mcap.reader import make_reader  # only the pipeline sections read an MCAP
+
+    totals: dict[str, int] = {}
+    with open(path, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages():
+            totals[channel.topic] = totals.get(channel.topic, 0) + len(message.data)
+    return totals
 
 
 #: The command-line runs of section (c): (input size, pace, extra flags).  The defaults (the
@@ -470,6 +495,187 @@ def bench_pipeline(*, frames: int, realtime_frames: int) -> dict[str, Any]:
         name = " ".join([pace, f"{size[0]}x{size[1]}", *extra])
         runs[name] = run_cli(clip(size, count), pace=pace, extra=extra)
     return runs
+
+
+# ----------------------------------------------------------------------------- ratios that travel (issue 14)
+
+#: Input size of the ratio section.
+RATIO_SIZE = (640, 480)
+#: Launches the command as ``python -m stream`` would, and prints the monotonic time (ns, the
+#: clock is system-wide) at which the first frame leaves the navigation stage.
+_FIRST_FRAME_PROBE = """
+import sys, time
+import stream.frame
+_with = stream.frame.Frame.with_
+def _first(self, **changes):
+    if "nav" in changes and not getattr(_first, "seen", False):
+        _first.seen = True
+        print("FIRST", time.monotonic_ns(), flush=True)
+    return _with(self, **changes)
+stream.frame.Frame.with_ = _first
+from stream.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def io_floor_fps(source: Path) -> float:
+    """The I/O floor of a clip: frames per second to decode every frame and JPEG-encode it at quality 90, one thread."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        began = time.perf_counter_ns()
+        capture = cv2.VideoCapture(str(source), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+        count = 0
+        while True:
+            ok, image = capture.read()
+            if not ok:
+                break
+            cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            count += 1
+        capture.release()
+        elapsed_s = (time.perf_counter_ns() - began) / 1e9
+    finally:
+        cv2.setNumThreads(threads)
+    return count / elapsed_s
+
+
+def _child_env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+
+
+def bare_import_s() -> float:
+    """Wall seconds of ``python -c "import numpy, cv2"``."""
+    began = time.monotonic_ns()
+    subprocess.run([sys.executable, "-c", "import numpy, cv2"], check=True, env=_child_env())
+    return (time.monotonic_ns() - began) / 1e9
+
+
+def first_frame_s(source: Path) -> float:
+    """Wall seconds from launching the command (both sinks, asap) to its first navigation command."""
+    with tempfile.TemporaryDirectory(prefix="bench-first-") as folder:
+        command = [sys.executable, "-c", _FIRST_FRAME_PROBE, "--source", str(source), "--pace", "asap",
+                   "--headless", "--mcap", f"{folder}/run.mcap", "--rrd", f"{folder}/run.rrd", "--quiet",
+                   "--max-frames", "3"]
+        began = time.monotonic_ns()
+        done = subprocess.run(command, cwd=REPO_ROOT, env=_child_env(), capture_output=True, text=True)
+    first = re.search(r"^FIRST (\d+)$", done.stdout, re.MULTILINE)
+    if done.returncode != 0 or first is None:
+        raise SystemExit(f"bench_perf: the first-frame probe exited {done.returncode}:\n{done.stderr}")
+    return (int(first.group(1)) - began) / 1e9
+
+
+def bench_straightforward(size: tuple[int, int], *, repeats: int) -> dict[str, Any]:
+    """The default SFS stage (preprocessing included) against :func:`paper_straightforward`, alternately."""
+    images = frame_images(size, repeats)
+    frames = [Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="bench")
+              for k, image in enumerate(images)]
+    stage = SFSStage(SFSConfig())
+    stage.process(frames[0])
+    paper_straightforward(images[0])
+    stage_ms, baseline_ms = [], []
+    for frame, image in zip(frames, images, strict=True):
+        began = time.perf_counter_ns()
+        stage.process(frame)
+        stage_ms.append((time.perf_counter_ns() - began) / 1e6)
+        began = time.perf_counter_ns()
+        paper_straightforward(image)
+        baseline_ms.append((time.perf_counter_ns() - began) / 1e6)
+    return {"stage_ms": _stats(stage_ms), "straightforward_ms": _stats(baseline_ms),
+            "ratio": _stats([b / a for a, b in zip(stage_ms, baseline_ms, strict=True)])}
+
+
+def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: float) -> dict[str, Any]:
+    """The ratios of issue 14, each numerator and denominator measured alternately in one run.
+
+    ``rounds`` times in turn: the I/O floor of the clip, the pipeline on it (asap, both sinks),
+    a bare ``import numpy, cv2`` and the first-frame probe; then the SFS stage against the
+    straightforward reading frame by frame; then realtime runs of a clip whose frame rate is
+    60 % and 150 % of the median asap rate.  Ratios of the per-round pairs, medians.
+    """
+    source = clip(RATIO_SIZE, frames)
+    floors, runs, imports, firsts = [], [], [], []
+    for _ in range(rounds):
+        floors.append(io_floor_fps(source))
+        runs.append(run_cli(source, pace="asap"))
+        imports.append(bare_import_s())
+        firsts.append(first_frame_s(source))
+    asap_fps = [run["fps"] for run in runs]
+    camera_per_frame = [run["topic_bytes"].get("/camera/image", 0) / run["frames"] for run in runs]
+    mcap_per_frame = [run["mcap_bytes"] / run["frames"] for run in runs]
+    results: dict[str, Any] = {
+        "size": f"{RATIO_SIZE[0]}x{RATIO_SIZE[1]}", "frames": frames,
+        "io_floor_fps": _stats(floors), "pipeline_fps": _stats(asap_fps),
+        "pipeline_over_floor": _stats([a / b for a, b in zip(asap_fps, floors, strict=True)]),
+        "bare_import_s": _stats(imports), "first_frame_s": _stats(firsts),
+        "first_frame_over_import": _stats([a / b for a, b in zip(firsts, imports, strict=True)]),
+        "mcap_bytes_per_frame": _stats(mcap_per_frame), "camera_jpeg_bytes_per_frame": _stats(camera_per_frame),
+        "mcap_over_jpeg": _stats([a / b for a, b in zip(mcap_per_frame, camera_per_frame, strict=True)]),
+        "topic_bytes_per_frame": {topic: size / runs[-1]["frames"] for topic, size in runs[-1]["topic_bytes"].items()},
+        "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
+        "realtime": {},
+    }
+    asap = float(np.median(asap_fps))
+    for share in (0.6, 1.5):
+        fps = max(1, round(share * asap))
+        run = run_cli(clip(RATIO_SIZE, max(round(realtime_s * fps), 10), fps=fps), pace="realtime")
+        period_ms = 1e3 / fps
+        latency = run["latency_ms"]
+        results["realtime"][f"{share:.0%} of asap"] = {
+            "fps_clip": fps, "period_ms": period_ms, "frames": run["frames"], "dropped": run["dropped"],
+            "fps": run["fps"], "latency_ms": latency, "p99_over_period": latency["p99"] / period_ms,
+            "p99_over_p50": latency["p99"] / latency["p50"]}
+    return results
+
+
+#: Issue 14's goals: (figure, comparison, bound).
+RATIO_GOALS = {"pipeline_over_floor": (">=", 0.25), "sfs": (">=", 10.0), "first_frame_over_import": ("<=", 3.0),
+               "mcap_over_jpeg": ("<=", 3.0)}
+
+
+def _verdict(value: float, goal: tuple[str, float]) -> str:
+    comparison, bound = goal
+    met = value >= bound if comparison == ">=" else value <= bound
+    return f"{comparison} {bound:g}: {'met' if met else 'NOT met'}"
+
+
+def print_ratios(ratios: dict[str, Any]) -> None:
+    def cell(entry: dict[str, float], unit: str = "", digits: int = 2) -> str:
+        return f"{entry['median']:.{digits}f}{unit} (IQR {entry['iqr']:.{digits}f})"
+
+    sfs = ratios["sfs"]
+    rows = [
+        ["pipeline (both sinks, asap) / I/O floor (decode + JPEG q90, 1 thread)",
+         f"{cell(ratios['pipeline_fps'], ' fps', 1)} / {cell(ratios['io_floor_fps'], ' fps', 1)}",
+         cell(ratios["pipeline_over_floor"]), _verdict(ratios["pipeline_over_floor"]["median"],
+                                                       RATIO_GOALS["pipeline_over_floor"])],
+        ["straightforward paper reading / SFS stage (preprocessing included)",
+         f"{cell(sfs['straightforward_ms'], ' ms', 1)} / {cell(sfs['stage_ms'], ' ms', 1)}",
+         cell(sfs["ratio"], "x", 1), _verdict(sfs["ratio"]["median"], RATIO_GOALS["sfs"])],
+        ["first frame (both sinks) / bare `python -c \"import numpy, cv2\"`",
+         f"{cell(ratios['first_frame_s'], ' s')} / {cell(ratios['bare_import_s'], ' s')}",
+         cell(ratios["first_frame_over_import"]), _verdict(ratios["first_frame_over_import"]["median"],
+                                                           RATIO_GOALS["first_frame_over_import"])],
+        ["MCAP bytes / camera JPEG bytes, per frame",
+         f"{ratios['mcap_bytes_per_frame']['median'] / 1024:.1f} KiB / "
+         f"{ratios['camera_jpeg_bytes_per_frame']['median'] / 1024:.1f} KiB",
+         cell(ratios["mcap_over_jpeg"]), _verdict(ratios["mcap_over_jpeg"]["median"], RATIO_GOALS["mcap_over_jpeg"])],
+    ]
+    n = ratios["pipeline_fps"]["n"]
+    print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip, {n} alternating rounds "
+          f"(SFS: n={sfs['ratio']['n']} alternating frames); medians")
+    print(format_table(["ratio", "numerator / denominator", "ratio", "goal"], rows))
+    print("    MCAP payload per frame by topic (before lz4): " + ", ".join(
+        f"{topic} {size / 1024:.1f} KiB" for topic, size in ratios["topic_bytes_per_frame"].items()))
+    rows = []
+    for name, run in ratios["realtime"].items():
+        latency = run["latency_ms"]
+        rows.append([name, f"{run['fps_clip']} fps ({run['period_ms']:.1f} ms)", run["frames"], run["dropped"],
+                     f"{latency['p50']:.1f}", f"{latency['p99']:.1f}", f"{latency['max']:.1f}",
+                     f"{run['p99_over_period']:.2f}", f"{run['p99_over_p50']:.2f}"])
+    print("    realtime (both sinks): a clip at a share of the median asap rate; goal at 60 %: p99 <= period "
+          "and <= 2.5 p50")
+    print(format_table(["clip rate", "fps (period)", "frames", "dropped", "lat p50", "lat p99", "lat max",
+                        "p99/period", "p99/p50"], rows))
 
 
 # ----------------------------------------------------------------------------- report
@@ -587,7 +793,7 @@ def metadata() -> dict[str, Any]:
             "opencv_threads": cv2.getNumThreads(), "work_size_default": SFSConfig().work_size, "argv": sys.argv[1:]}
 
 
-SECTIONS = ("stages", "reference", "accuracy", "pipeline")
+SECTIONS = ("ratios", "stages", "reference", "accuracy", "pipeline")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -602,6 +808,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--realtime-frames", type=int, default=300, help="frames of the realtime runs (30 fps)")
     parser.add_argument("--work-sizes", default="640x480:320x240,1280x720:640x360",
                         help="input:work size pairs of the accuracy section")
+    parser.add_argument("--ratio-rounds", type=int, default=3, help="alternating rounds of the ratio section")
+    parser.add_argument("--ratio-frames", type=int, default=300, help="frames of the ratio section's asap clip")
+    parser.add_argument("--realtime-seconds", type=float, default=10.0,
+                        help="media seconds of the ratio section's realtime runs")
     parser.add_argument("--json", type=Path, help="where to save the figures (default benchmarks/results/)")
     parser.add_argument("--compare", type=Path, help="an earlier run's JSON to print side by side")
     args = parser.parse_args(argv)
@@ -614,6 +824,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     meta = metadata()
     print(f"bench_perf {meta['time']}  git {meta['git']}  {meta['cpus']} cpus  load {meta['load_avg']}")
     figures: dict[str, Any] = {}
+    if "ratios" in sections:
+        figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames,
+                                         sfs_repeats=args.reference_repeats * 2, realtime_s=args.realtime_seconds)
+        print_ratios(figures["ratios"])
     if "stages" in sections:
         figures["stages"] = {f"{w}x{h}": bench_stages((w, h), repeats=args.repeats, sink_frames=args.sink_frames,
                                                       sink_batches=args.sink_batches) for w, h in sizes}
