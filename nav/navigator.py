@@ -20,8 +20,7 @@ from nav.errors import NavConfigError, NavInputError
 from nav.features import lumen_features
 from nav.filter import SteeringFilter
 from nav.hysteresis import Hysteresis
-from sfs.config import CameraConfig
-from sfs.cues import ray_cosine
+from sfs.camera import CameraConfig, ray_cosine
 from sfs.views import SideView
 
 

@@ -56,7 +56,7 @@ from sfs.nearlight import depth_near_light
 
 if TYPE_CHECKING:
     from sfs.config import SFSConfig
-    from sfs.depth import ModelContext
+    from sfs.model import ModelContext
     from sfs.preprocess import Preprocessed
 
 #: Standard deviation of the albedo low-pass as a fraction of the focal length (see the module

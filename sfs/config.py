@@ -7,9 +7,9 @@ bad value quoted in the message.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
+from sfs.camera import CameraConfig
 from sfs.errors import SFSConfigError
 
 #: Names accepted by ``SFSConfig.model``.
@@ -48,9 +48,13 @@ class PreprocessConfig:
     dark_threshold : float
         Brightness (0..1) under which a pixel inside the field is "processed as blank"
         (the paper, Sec. IV-B): no light reached it, so shading says nothing there.
-    highlight_window : int
-        Odd side, in pixels, of the window whose median and median absolute deviation
-        define a saliva highlight outlier.
+    highlight_window_f : float
+        Side of the window whose median and median absolute deviation define a saliva
+        highlight outlier, as a fraction of the horizontal focal length of the image
+        preprocessed (so it spans the same view angle at every working size).  0.125 is
+        15 px at the default working size of a 90-degree view (240 px wide, fx = 120 px),
+        the paper-sized window the defaults were measured with; the pixel side is odd and
+        at least 15 (:func:`sfs.preprocess.highlight_window_px`).
     highlight_k : float
         A pixel brighter than ``median + highlight_k * 1.4826 * MAD`` of its window (three
         scaled MADs, the MATLAB ``isoutlier`` convention) is an outlier
@@ -64,7 +68,7 @@ class PreprocessConfig:
     field_stop: bool = True
     field_stop_threshold: float = 0.04
     dark_threshold: float = 0.02
-    highlight_window: int = 15
+    highlight_window_f: float = 0.125
     highlight_k: float = 3.0
     saturated_spots: bool = True
 
@@ -73,53 +77,10 @@ class PreprocessConfig:
                  f"field_stop_threshold must be in [0, 1), got {self.field_stop_threshold!r}")
         _require(0.0 <= self.dark_threshold < 1.0,
                  f"dark_threshold must be in [0, 1), got {self.dark_threshold!r}")
-        _require(isinstance(self.highlight_window, int) and self.highlight_window >= 3
-                 and self.highlight_window % 2 == 1,
-                 f"highlight_window must be an odd integer >= 3, got {self.highlight_window!r}")
+        _require(isinstance(self.highlight_window_f, int | float) and 0.0 < self.highlight_window_f <= 1.0,
+                 f"highlight_window_f must be a fraction of the focal length in (0, 1], got "
+                 f"{self.highlight_window_f!r}")
         _require(self.highlight_k > 0.0, f"highlight_k must be > 0, got {self.highlight_k!r}")
-
-
-@dataclass(frozen=True, slots=True)
-class CameraConfig:
-    """Camera geometry and response.
-
-    Attributes
-    ----------
-    hfov_deg : float
-        Horizontal field of view in degrees, used when ``intrinsics`` is not given.
-        Endoscopes are wide-angle; 90 degrees is a typical value.
-    intrinsics : tuple of 4 floats or None
-        ``(fx, fy, cx, cy)`` in pixels of the full-resolution input image.
-    gamma : float
-        Camera response: linear radiance is ``(I / 255) ** gamma``.  1.0 means a linear
-        sensor; sRGB-encoded video is close to 2.2.
-    """
-
-    hfov_deg: float = 90.0
-    intrinsics: tuple[float, float, float, float] | None = None
-    gamma: float = 1.0
-
-    def __post_init__(self) -> None:
-        _require(0.0 < self.hfov_deg < 179.0, f"hfov_deg must be in (0, 179), got {self.hfov_deg!r}")
-        if self.intrinsics is not None:
-            _require(len(self.intrinsics) == 4 and all(math.isfinite(v) for v in self.intrinsics),
-                     f"intrinsics must be four finite numbers FX,FY,CX,CY, got {self.intrinsics!r}")
-            _require(self.intrinsics[0] > 0 and self.intrinsics[1] > 0,
-                     f"intrinsics fx and fy must be > 0, got {self.intrinsics!r}")
-        _require(0.1 <= self.gamma <= 5.0, f"gamma must be in [0.1, 5], got {self.gamma!r}")
-
-    def pinhole(self, height: int, width: int, *, scale: float = 1.0) -> tuple[float, float, float, float]:
-        """Return ``(fx, fy, cx, cy)`` for an image of ``height`` x ``width`` pixels.
-
-        ``scale`` maps full-resolution intrinsics to a resized working image
-        (``scale = working_width / input_width``).
-        """
-        if self.intrinsics is not None:
-            fx, fy, cx, cy = self.intrinsics
-            # Pixel centres: a resize by s maps coordinate c to (c + 0.5) * s - 0.5.
-            return (fx * scale, fy * scale, (cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5)
-        f = (width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
-        return (f, f, (width - 1) / 2.0, (height - 1) / 2.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,28 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from sfs.camera import ray_cosine
+
+__all__ = ["depth_inverse_sqrt", "ray_cosine"]
+
 #: Brightness floor, so a black pixel gives a large finite distance, not infinity.
 _MIN_BRIGHTNESS = np.float32(1e-6)
-
-
-def ray_cosine(shape: tuple[int, int], *, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
-    """Cosine of the angle between each pixel's ray and the optical axis.
-
-    Parameters
-    ----------
-    shape : (H, W)
-        Image size.
-    fx, fy, cx, cy : float
-        Pinhole intrinsics in pixels of this image.
-
-    Returns
-    -------
-    cos_alpha : ndarray, shape (H, W), float32
-    """
-    height, width = shape
-    x = (np.arange(width, dtype=np.float64) - cx) / fx
-    y = (np.arange(height, dtype=np.float64) - cy) / fy
-    return (1.0 / np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)).astype(np.float32)
 
 
 def depth_inverse_sqrt(brightness: np.ndarray, cos_alpha: np.ndarray) -> np.ndarray:

@@ -1,9 +1,12 @@
 """Per-frame relative depth: preprocessing, a shading model, normalization, views.
 
-:class:`DepthEstimator` holds only its configuration and caches (pixel-ray grids per
-image size; the integrators cache their own frequency grids), so one instance serves a
-whole stream.  It runs at the working size ``SFSConfig.working_size`` picks (by default
-at most :data:`sfs.config.WORK_WIDTH` px wide) and returns everything at the input size.
+:class:`DepthEstimator` holds only its configuration (pixel-ray grids are cached per size
+and pinhole by :func:`sfs.camera.ray_cosine`; the integrators cache their own frequency
+grids), so one instance serves a whole stream.  It runs at the working size
+``SFSConfig.working_size`` picks (by default at most :data:`sfs.config.WORK_WIDTH` px wide)
+with that size's own pinhole, and its :class:`DepthResult` carries the results at the
+working size; the input-size arrays existing consumers read (``depth``, ``brightness``,
+the masks and views) are resized from them on first access.
 
 Models are looked up in :data:`MODELS`, a dict from ``SFSConfig.model`` name to a
 function ``(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> depth``
@@ -25,21 +28,23 @@ normalizes to 0 (nearest).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 
 from sfs.albedo import model_near_light_smooth
+from sfs.camera import ray_cosine
 from sfs.config import SFSConfig
-from sfs.cues import depth_inverse_sqrt, ray_cosine
+from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
+from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.nearlight_solver import depth_near_light_converged
-from sfs.paper import depth_paper
 from sfs.preprocess import Preprocessed, preprocess, to_gray
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
+
+__all__ = ["MODELS", "DepthEstimator", "DepthResult", "ModelContext", "ModelFunction", "estimate_depth",
+           "normalize_depth"]
 
 #: Percentiles of the valid raw depth mapped to 0 and 1.
 NORMALIZE_PERCENTILES = (1.0, 99.0)
@@ -48,9 +53,25 @@ NORMALIZE_PERCENTILES = (1.0, 99.0)
 _NORMALIZE_STRIDE = 2
 
 
-@dataclass(frozen=True, slots=True)
+Pinhole = tuple[float, float, float, float]
+
+
 class DepthResult:
     """Relative depth of one frame and what it was computed from.
+
+    The estimator's results are held at the working size (``work_*``, with their own pinhole
+    ``work_intrinsics``); the input-size attributes every consumer read before the working
+    size was carried (``depth``, ``brightness``, ``field_mask``, ``valid_mask``,
+    ``highlight_mask``, ``side_view``, ``top_view``) are computed from them on first access
+    and kept: depth and brightness by linear resize (NaN spreads by one working pixel at the
+    edge of the estimate, and ``valid_mask`` follows the resized depth), the masks by nearest
+    pixel, the side view by :func:`sfs.views.resize_side_view`, the top view from the resized
+    depth.  When the working size is the input size they are the ``work_*`` arrays themselves.
+
+    Built by keyword at one size, ``DepthResult(depth=..., brightness=..., field_mask=...,
+    valid_mask=..., highlight_mask=..., side_view=..., top_view=..., model=...)`` (tests,
+    ground-truth depth), the working size is that size; :meth:`at_working_size` is what the
+    estimator builds.  Read-only: attributes cannot be reassigned.
 
     Attributes
     ----------
@@ -68,45 +89,137 @@ class DepthResult:
         The contour map's levels.
     model : str
         The ``SFSConfig.model`` that produced it.
+    work_depth, work_brightness : ndarray, shape (h, w), float32
+        The same at the working size, as the model computed them.
+    work_field_mask, work_valid_mask, work_highlight_mask : ndarray, shape (h, w), bool
+        The same at the working size; ``work_valid_mask`` is ``~isnan(work_depth)``.
+    work_side_view, work_top_view : SideView, TopView
+        The views of ``work_depth``.
+    input_shape, work_shape : (H, W), (h, w)
+        The two sizes.
+    intrinsics, work_intrinsics : tuple (fx, fy, cx, cy) or None
+        Pinholes of the input and of the working image (each axis scaled by its own
+        factor, :meth:`sfs.camera.CameraConfig.working_pinhole`); None when unknown (a
+        result built by keyword).
     """
 
-    depth: np.ndarray
-    brightness: np.ndarray
-    field_mask: np.ndarray
-    valid_mask: np.ndarray
-    highlight_mask: np.ndarray
-    side_view: SideView
-    top_view: TopView
-    model: str
+    __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_depth",
+                 "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_side_view")
 
+    def __init__(self, *, depth: np.ndarray, brightness: np.ndarray, field_mask: np.ndarray,
+                 valid_mask: np.ndarray, highlight_mask: np.ndarray, side_view: SideView, top_view: TopView,
+                 model: str) -> None:
+        self._set(work_depth=depth, work_brightness=brightness, work_field_mask=field_mask,
+                  work_highlight_mask=highlight_mask, work_side_view=side_view, model=model,
+                  n_levels=top_view.n_levels, input_shape=tuple(depth.shape[:2]), intrinsics=None,
+                  work_intrinsics=None, _cache={"work_valid_mask": valid_mask, "work_top_view": top_view})
 
-@dataclass(frozen=True, slots=True)
-class ModelContext:
-    """What a model gets besides the preprocessed frame, all at the working size.
+    @classmethod
+    def at_working_size(cls, *, work_depth: np.ndarray, work_brightness: np.ndarray, work_field_mask: np.ndarray,
+                        work_highlight_mask: np.ndarray, work_side_view: SideView, n_levels: int, model: str,
+                        input_shape: tuple[int, int], intrinsics: Pinhole | None = None,
+                        work_intrinsics: Pinhole | None = None) -> DepthResult:
+        """The estimator's result: everything at the working size, the input size resized on demand."""
+        result = cls.__new__(cls)
+        result._set(work_depth=work_depth, work_brightness=work_brightness, work_field_mask=work_field_mask,
+                    work_highlight_mask=work_highlight_mask, work_side_view=work_side_view, model=model,
+                    n_levels=n_levels, input_shape=tuple(input_shape), intrinsics=intrinsics,
+                    work_intrinsics=work_intrinsics, _cache={})
+        return result
 
-    Attributes
-    ----------
-    fx, fy, cx, cy : float
-        Pinhole intrinsics in working-size pixels.
-    ray_cosine : ndarray, shape (h, w), float32
-        Cosine of each pixel ray's angle to the optical axis (cached per size).
+    def _set(self, **values: Any) -> None:
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
 
-    There is no previous-frame prior: seeding the near-light iteration from the last
-    frame was measured to lower its accuracy on a moving tip (see :mod:`sfs.nearlight`),
-    so every model starts from the current image alone.
-    """
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"DepthResult is read-only; cannot set {name!r}")
 
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    ray_cosine: np.ndarray
+    def __repr__(self) -> str:
+        return f"DepthResult(model={self.model!r}, input_shape={self.input_shape}, work_shape={self.work_shape})"
 
+    @property
+    def work_shape(self) -> tuple[int, int]:
+        return tuple(self.work_depth.shape[:2])
 
-ModelFunction = Callable[[Preprocessed, SFSConfig, ModelContext], np.ndarray]
+    @property
+    def resized(self) -> bool:
+        """True when the working size differs from the input size."""
+        return self.work_shape != self.input_shape
+
+    def _cached(self, name: str, compute: Any) -> Any:
+        # Two threads (navigation, a sink) may both compute a missing entry; they store equal values.
+        cache = self._cache
+        if name not in cache:
+            cache[name] = compute()
+        return cache[name]
+
+    def _input_size(self) -> tuple[int, int]:
+        return self.input_shape[1], self.input_shape[0]
+
+    @property
+    def work_valid_mask(self) -> np.ndarray:
+        return self._cached("work_valid_mask", lambda: ~np.isnan(self.work_depth))
+
+    @property
+    def work_top_view(self) -> TopView:
+        return self._cached("work_top_view", lambda: top_view(self.work_depth, n_levels=self.n_levels))
+
+    @property
+    def depth(self) -> np.ndarray:
+        if not self.resized:
+            return self.work_depth
+        return self._cached("depth", lambda: cv2.resize(self.work_depth, self._input_size(),
+                                                        interpolation=cv2.INTER_LINEAR))
+
+    @property
+    def brightness(self) -> np.ndarray:
+        if not self.resized:
+            return self.work_brightness
+        return self._cached("brightness", lambda: cv2.resize(self.work_brightness, self._input_size(),
+                                                             interpolation=cv2.INTER_LINEAR))
+
+    def _masks(self) -> tuple[np.ndarray, np.ndarray]:
+        def compute() -> tuple[np.ndarray, np.ndarray]:
+            # Both masks in one nearest-neighbour resize: bit 0 the field, bit 1 the highlights.
+            packed = self.work_field_mask.view(np.uint8) | (self.work_highlight_mask.view(np.uint8) << 1)
+            masks = cv2.resize(packed, self._input_size(), interpolation=cv2.INTER_NEAREST)
+            return (masks & 1).view(bool), (masks >> 1).view(bool)
+
+        return self._cached("masks", compute)
+
+    @property
+    def field_mask(self) -> np.ndarray:
+        return self._masks()[0] if self.resized else self.work_field_mask
+
+    @property
+    def highlight_mask(self) -> np.ndarray:
+        return self._masks()[1] if self.resized else self.work_highlight_mask
+
+    @property
+    def valid_mask(self) -> np.ndarray:
+        if not self.resized:
+            return self.work_valid_mask
+        return self._cached("valid_mask", lambda: ~np.isnan(self.depth))
+
+    @property
+    def side_view(self) -> SideView:
+        if not self.resized:
+            return self.work_side_view
+        height, width = self.input_shape
+        return self._cached("side_view", lambda: resize_side_view(self.work_side_view, height=height, width=width))
+
+    @property
+    def top_view(self) -> TopView:
+        if not self.resized:
+            return self.work_top_view
+        return self._cached("top_view", lambda: top_view(self.depth, n_levels=self.n_levels))
 
 
 def _model_paper(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
+    # Imported on use: the paper model's integrators import scipy.fft, which the default
+    # model does not need at start-up.
+    from sfs.paper import depth_paper
+
     return depth_paper(pre.brightness, pre.valid_mask, max_slant_deg=config.max_slant_deg,
                        integrator=config.integrator)
 
@@ -116,8 +229,11 @@ def _model_inverse_sqrt(pre: Preprocessed, config: SFSConfig, context: ModelCont
 
 
 def _model_near_light_exact(pre: Preprocessed, config: SFSConfig, context: ModelContext) -> np.ndarray:
-    # The converged solve of the near-light irradiance equation: ~200-500 ms a frame, so
-    # for single images (`oralstream depth`) and offline study, not for video.
+    # The converged solve of the near-light irradiance equation: for single images
+    # (`oralstream depth`) and offline study, not for video (cost: README, Accuracy).  Imported
+    # on use: it needs scipy.sparse, which no other model does.
+    from sfs.nearlight_solver import depth_near_light_converged
+
     return depth_near_light_converged(pre.brightness, pre.valid_mask, fx=context.fx, fy=context.fy,
                                       cx=context.cx, cy=context.cy,
                                       min_brightness=max(config.preprocess.dark_threshold, 1e-3))
@@ -190,20 +306,6 @@ class DepthEstimator:
                                  f"use one of {', '.join(sorted(MODELS))}")
         self.config = config
         self._model = MODELS[config.model]
-        self._ray_cosines: dict[tuple[tuple[int, int], tuple[float, float, float, float]], np.ndarray] = {}
-
-    def _pinhole(self, input_shape: tuple[int, int], work_shape: tuple[int, int]) -> tuple[float, float, float, float]:
-        (in_h, in_w), (work_h, work_w) = input_shape, work_shape
-        fx, _, cx, _ = self.config.camera.pinhole(work_h, work_w, scale=work_w / in_w)
-        _, fy, _, cy = self.config.camera.pinhole(work_h, work_w, scale=work_h / in_h)
-        return fx, fy, cx, cy
-
-    def _ray_cosine(self, shape: tuple[int, int], pinhole: tuple[float, float, float, float]) -> np.ndarray:
-        key = (shape, pinhole)
-        if key not in self._ray_cosines:
-            fx, fy, cx, cy = pinhole
-            self._ray_cosines[key] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
-        return self._ray_cosines[key]
 
     def __call__(self, image: np.ndarray) -> DepthResult:
         """Estimate the depth of one frame.
@@ -217,7 +319,7 @@ class DepthEstimator:
         Returns
         -------
         DepthResult
-            At the input size.
+            At the working size, the input-size attributes on demand.
 
         Raises
         ------
@@ -225,39 +327,22 @@ class DepthEstimator:
             For an unusable image.
         """
         config = self.config
-        # Only the input's size is needed to pick the working size; to_gray / preprocess check
-        # the image itself (converting it here too would repeat the float image's checks).
-        shape = image.shape[:2] if isinstance(image, np.ndarray) and image.ndim in (2, 3) else None
-        work_size = None if shape is None else config.working_size(*shape)
-        if work_size is None or work_size == (shape[1], shape[0]):
-            pre = preprocess(image, config.preprocess, config.camera)
-            input_shape = pre.gray.shape
-        else:
-            gray = to_gray(image)
-            input_shape = gray.shape
-            pre = preprocess(cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA), config.preprocess,
-                             config.camera)
-        work_shape = pre.gray.shape
-        pinhole = self._pinhole(input_shape, work_shape)
-        context = ModelContext(*pinhole, ray_cosine=self._ray_cosine(work_shape, pinhole))
+        gray = to_gray(image)
+        input_shape = gray.shape
+        work_size = config.working_size(*input_shape)
+        if work_size != (input_shape[1], input_shape[0]):
+            gray = cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA)
+        work_shape = gray.shape
+        pinhole = config.camera.working_pinhole(input_shape, work_shape)
+        fx, fy, cx, cy = pinhole
+        pre = preprocess(gray, config.preprocess, config.camera, fx=fx)
+        context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine(work_shape, fx=fx, fy=fy, cx=cx, cy=cy))
         depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
-        brightness, field, highlights = pre.brightness, pre.field_mask, pre.highlight_mask
-        side = side_view(depth)
-        if work_shape != input_shape:
-            size = (input_shape[1], input_shape[0])
-            side = resize_side_view(side, height=input_shape[0], width=input_shape[1])
-            # Linear resize spreads NaN by one working pixel at the edge of the estimate;
-            # valid_mask follows the resized depth so the two always agree.
-            depth = cv2.resize(depth, size, interpolation=cv2.INTER_LINEAR)
-            brightness = cv2.resize(brightness, size, interpolation=cv2.INTER_LINEAR)
-            # Both masks in one nearest-neighbour resize: bit 0 the field, bit 1 the highlights.
-            masks = cv2.resize(field.view(np.uint8) | (highlights.view(np.uint8) << 1), size,
-                               interpolation=cv2.INTER_NEAREST)
-            field, highlights = (masks & 1).view(bool), (masks >> 1).view(bool)
-        valid = ~np.isnan(depth)
-        return DepthResult(depth=depth, brightness=brightness, field_mask=field, valid_mask=valid,
-                           highlight_mask=highlights, side_view=side,
-                           top_view=top_view(depth, n_levels=config.n_levels), model=config.model)
+        return DepthResult.at_working_size(
+            work_depth=depth, work_brightness=pre.brightness, work_field_mask=pre.field_mask,
+            work_highlight_mask=pre.highlight_mask, work_side_view=side_view(depth), n_levels=config.n_levels,
+            model=config.model, input_shape=input_shape, intrinsics=config.camera.pinhole(*input_shape),
+            work_intrinsics=pinhole)
 
 
 def estimate_depth(image: np.ndarray, config: SFSConfig | None = None) -> DepthResult:

@@ -66,7 +66,7 @@ from sfs.errors import ImageFormatError, SFSConfigError
 
 if TYPE_CHECKING:
     from sfs.config import SFSConfig
-    from sfs.depth import ModelContext
+    from sfs.model import ModelContext
     from sfs.preprocess import Preprocessed
 
 #: Brightness floor of the falloff cue: the preprocessing's default blanking threshold.

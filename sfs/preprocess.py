@@ -41,8 +41,11 @@ Decisions, where the paper is silent:
   detection again but flags mucosal texture: 53 instead of 0 pixels on a textured
   rendered frame.)
 * The rule only catches spots smaller than about half the window: inside a larger
-  specular patch the window's median is itself bright.  The window is
-  ``PreprocessConfig.highlight_window`` (15 px by default).
+  specular patch the window's median is itself bright.  The window's side is
+  ``PreprocessConfig.highlight_window_f`` of the focal length (0.125 by default: 15 px at
+  the default working size of a 90-degree view, 240 px wide), so it covers the same view
+  angle at every working size, and at least 15 px, which small images need for its
+  statistics (:func:`highlight_window_px`).
 * Departure: saturated specular spots (:func:`saturated_spot_mask`) are outliers too,
   whatever their size, and are left out of the window statistics.  A mirror reflection
   of the light saturates and stands far above the diffuse wall around it; a broad
@@ -86,6 +89,8 @@ _SPOT_MAX_AREA = 0.02
 _FILL_GUARD = 2
 #: Scale that makes the MAD a consistent estimate of a Gaussian's standard deviation.
 MAD_SCALE = 1.4826
+#: Smallest side, in pixels, of the highlight window (the paper-sized window of the defaults).
+MIN_HIGHLIGHT_WINDOW = 15
 #: Smallest image side the SFS core accepts (window statistics and gradients need room).
 MIN_SIDE = 8
 #: A border row or column belongs to a rectangular crop of the sensor when this fraction
@@ -204,6 +209,12 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     gray = image.astype(np.float32)  # always a copy, scaled in place
     gray *= np.float32(scale)
     return gray
+
+
+def _is_gray(image: object) -> bool:
+    """True for what :func:`to_gray` returns (its checks already passed): skip converting it again."""
+    return (isinstance(image, np.ndarray) and image.dtype == np.float32 and image.ndim == 2
+            and min(image.shape) >= MIN_SIDE)
 
 
 def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
@@ -620,7 +631,18 @@ def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray
     return spots
 
 
-def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig) -> Preprocessed:
+def highlight_window_px(config: PreprocessConfig, fx: float) -> int:
+    """Side in pixels of the highlight window: ``config.highlight_window_f`` of the focal length, odd.
+
+    At least :data:`MIN_HIGHLIGHT_WINDOW` px: below that the window's median and MAD rest on
+    too few pixels (measured, at 160x120 an 11-px window lowered the near-light depth's r
+    from 0.96 to 0.95 on a rendered elbow, ``tests/sfs/test_nearlight.py``).
+    """
+    return max(MIN_HIGHLIGHT_WINDOW, 2 * int(config.highlight_window_f * fx / 2.0) + 1)
+
+
+def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig, *,
+               fx: float | None = None) -> Preprocessed:
     """Run the paper's preprocessing (Sec. IV) on one frame.
 
     Parameters
@@ -631,12 +653,18 @@ def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig
         Field stop, blanking and highlight parameters.
     camera : CameraConfig
         Its ``gamma`` linearizes the brightness.
+    fx : float or None
+        Horizontal focal length in pixels of ``image``, which sizes the highlight window
+        (a resized working image has its own, :meth:`sfs.camera.CameraConfig.working_pinhole`);
+        None: ``camera``'s for an image of this size.
 
     Returns
     -------
     Preprocessed
     """
-    gray = to_gray(image)
+    gray = image if _is_gray(image) else to_gray(image)
+    if fx is None:
+        fx = camera.pinhole(*gray.shape)[0]
     if config.field_stop:
         field = field_stop_mask(gray, threshold=config.field_stop_threshold)
     else:
@@ -645,7 +673,8 @@ def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig
     gray8 = np.round(gray * 255.0).astype(np.uint8)
     # Saturated spots are left out of the window statistics, so their rims stand out there.
     spots = saturated_spot_mask(gray8, valid) if config.saturated_spots else np.zeros(gray.shape, bool)
-    highlights = highlight_mask(gray8, valid & ~spots, window=config.highlight_window, k=config.highlight_k) | spots
+    highlights = highlight_mask(gray8, valid & ~spots, window=highlight_window_px(config, fx),
+                                k=config.highlight_k) | spots
     # The replacement is the nearest valid non-outlier (a blank or field-stop pixel is
     # not a measurement of the mucosa) at least _FILL_GUARD px from any outlier.
     guard_side = 2 * _FILL_GUARD + 1

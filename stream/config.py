@@ -6,7 +6,7 @@ table per stage::
     [source]    width = 640  height = 480  fps = 30
     [pipeline]  pace = "asap"  max_frames = 100
     [sfs]       model = "near-light"  integrator = "dct"  work_size = "auto"  (or "full", [320, 240])
-    [sfs.preprocess]  highlight_window = 15
+    [sfs.preprocess]  highlight_window_f = 0.125
     [sfs.camera]      hfov_deg = 90  gamma = 2.2
     [nav]       gate_chi2 = 13.8
     [sinks]     mcap = "run.mcap"  rrd = "run.rrd"

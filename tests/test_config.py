@@ -48,7 +48,7 @@ def test_work_size_from_toml(tmp_path, text: str, expected) -> None:
         ("[sfs.camera]\ngamma = 40\n", "gamma"),
         ("[sfs.camera]\ngamma = 'high'\n", "sfs.camera.gamma must be a number"),
         ("[pipeline]\nmax_frames = -3\n", "max_frames"),
-        ("[sfs.preprocess]\nhighlight_window = 4\n", "highlight_window"),
+        ("[sfs.preprocess]\nhighlight_window_f = 4\n", "highlight_window_f"),
         ("[nav]\ngate_chi2 = 0\n", "gate_chi2"),
         ("[sfs]\nwork_size = [320]\n", "work_size"),
         ("[sfs]\nwork_size = 'half'\n", "work_size must be 'auto' or 'full'"),

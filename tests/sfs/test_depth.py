@@ -170,3 +170,57 @@ def test_auto_work_size_of_a_wide_frame_follows_the_full_size_depth():
 def test_rejects_a_bad_work_size(work_size):
     with pytest.raises(SFSConfigError, match="work_size"):
         SFSConfig(work_size=work_size)
+
+
+# --- the working size's own pinhole (issue 14) ---------------------------------------------
+
+def test_a_non_proportional_working_size_has_its_own_pinhole():
+    # 640x480 at 90 degrees has fx = fy = 320; squeezed to 320x320, x halves and y shrinks by 2/3.
+    fx, fy, cx, cy = CameraConfig().working_pinhole((480, 640), (320, 320))
+    assert (fx, fy) == pytest.approx((160.0, 320.0 * 320 / 480))
+    assert (cx, cy) == pytest.approx((159.5, 159.5))
+    # Proportional resizes agree with the field of view evaluated at the working size.
+    assert CameraConfig().working_pinhole((480, 640), (180, 240)) == pytest.approx(CameraConfig().pinhole(180, 240))
+
+
+def test_a_non_proportional_working_size_measures_like_a_proportional_one():
+    camera = EndoscopeCamera(width=640, height=480)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=12.0), highlights=6, seed=2)
+    scores = {}
+    for work_size in ((320, 240), (320, 320), (240, 320)):
+        result = DepthEstimator(SFSConfig(work_size=work_size))(rendering.image)
+        _check_contract(result, (480, 640), result.model)
+        assert result.work_depth.shape == (work_size[1], work_size[0])
+        scores[work_size] = fitted_pearson(result.depth, rendering.depth,
+                                           result.valid_mask & np.isfinite(rendering.depth))
+    # Measured: r 0.976 (320x240), 0.972 (320x320), 0.973 (240x320).  (With the old fy of a
+    # squeezed image, 160 instead of 213.3, 0.973 at 320x320: the near-light correction is
+    # mild, so the wrong rays hardly showed in r; the ray cosines and Rerun's pinhole did.)
+    assert min(scores.values()) > 0.95
+    assert max(scores.values()) - min(scores.values()) < 0.01
+
+
+def test_the_result_carries_the_working_size_and_resizes_on_demand():
+    camera = EndoscopeCamera(width=640, height=480)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=12.0), seed=3)
+    result = DepthEstimator(SFSConfig())(rendering.image)
+    assert result.input_shape == (480, 640) and result.work_shape == (180, WORK_WIDTH)
+    assert result.work_intrinsics == pytest.approx(CameraConfig().pinhole(180, WORK_WIDTH))
+    assert result.intrinsics == pytest.approx(CameraConfig().pinhole(480, 640))
+    # The input-size depth is the linear resize of the working one, computed once.
+    expected = cv2.resize(result.work_depth, (640, 480), interpolation=cv2.INTER_LINEAR)
+    np.testing.assert_array_equal(result.depth, expected)
+    assert result.depth is result.depth
+    assert np.array_equal(result.work_valid_mask, ~np.isnan(result.work_depth))
+    assert result.work_top_view.levels.shape == (180, WORK_WIDTH)
+    with pytest.raises(AttributeError, match="read-only"):
+        result.model = "paper"  # type: ignore[misc]
+
+
+def test_a_result_built_at_one_size_is_its_own_working_size(elbow):
+    built = DepthEstimator(_config("near-light"))(elbow.image)
+    again = DepthResult(depth=built.depth, brightness=built.brightness, field_mask=built.field_mask,
+                        valid_mask=built.valid_mask, highlight_mask=built.highlight_mask, side_view=built.side_view,
+                        top_view=built.top_view, model=built.model)
+    assert again.work_depth is again.depth and again.input_shape == again.work_shape == elbow.image.shape[:2]
+    assert again.top_view is built.top_view and again.intrinsics is None

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from sfs.config import CameraConfig, PreprocessConfig
-from sfs.errors import ImageFormatError
+from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.preprocess import (
     _kasa_circle,
     field_stop_mask,
     highlight_mask,
+    highlight_window_px,
     preprocess,
     saturated_spot_mask,
     to_gray,
@@ -379,3 +380,17 @@ def test_collinear_points_have_no_circle():
     x = np.arange(30.0)
     assert _kasa_circle(x, 2.0 * x + 5.0) is None
 
+
+
+# --- the highlight window follows the focal length (issue 14) -------------------------------
+
+@pytest.mark.parametrize(("fx", "expected"), [(120.0, 15), (320.0, 41), (160.0, 21), (80.0, 15), (1e4, 1251)])
+def test_the_highlight_window_is_a_fraction_of_the_focal_length(fx, expected):
+    # 0.125 of fx, odd: 15 px at the default working size (240 px wide, 90 degrees), never below 15.
+    assert highlight_window_px(PreprocessConfig(), fx) == expected
+
+
+@pytest.mark.parametrize("fraction", [0.0, -0.1, 1.5, "wide"])
+def test_rejects_a_bad_highlight_window(fraction):
+    with pytest.raises(SFSConfigError, match="highlight_window_f"):
+        PreprocessConfig(highlight_window_f=fraction)

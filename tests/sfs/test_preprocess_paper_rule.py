@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sfs.config import CameraConfig, PreprocessConfig
-from sfs.preprocess import highlight_mask, preprocess, saturated_spot_mask
+from sfs.preprocess import highlight_mask, highlight_window_px, preprocess, saturated_spot_mask
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 
 
@@ -19,7 +19,8 @@ def test_paper_rule_alone_when_the_saturation_step_is_off() -> None:
     config = PreprocessConfig(saturated_spots=False)
     pre = preprocess(image, config, CameraConfig())
     gray8 = np.round(image.astype(np.float32)).astype(np.uint8)
-    expected = highlight_mask(gray8, pre.valid_mask, window=config.highlight_window, k=config.highlight_k)
+    window = highlight_window_px(config, CameraConfig().pinhole(*image.shape[:2])[0])
+    expected = highlight_mask(gray8, pre.valid_mask, window=window, k=config.highlight_k)
     assert np.array_equal(pre.highlight_mask, expected)
 
 

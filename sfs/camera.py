@@ -1,0 +1,118 @@
+"""The camera: pinhole geometry and response, shared by the SFS core (``sfs/``) and navigation (``nav/``).
+
+:class:`CameraConfig` (field of view or intrinsics, and gamma), the intrinsics of a resized
+image (:meth:`CameraConfig.working_pinhole`, :func:`scale_pinhole`) and the cosine of each
+pixel ray to the optical axis (:func:`ray_cosine`, cached once for both cores).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sfs.errors import SFSConfigError
+
+
+def _require_camera(condition: bool, message: str) -> None:
+    if not condition:
+        raise SFSConfigError(message)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """Camera geometry and response.
+
+    Attributes
+    ----------
+    hfov_deg : float
+        Horizontal field of view in degrees, used when ``intrinsics`` is not given.
+        Endoscopes are wide-angle; 90 degrees is a typical value.
+    intrinsics : tuple of 4 floats or None
+        ``(fx, fy, cx, cy)`` in pixels of the full-resolution input image.
+    gamma : float
+        Camera response: linear radiance is ``(I / 255) ** gamma``.  1.0 means a linear
+        sensor; sRGB-encoded video is close to 2.2.
+    """
+
+    hfov_deg: float = 90.0
+    intrinsics: tuple[float, float, float, float] | None = None
+    gamma: float = 1.0
+
+    def __post_init__(self) -> None:
+        _require_camera(0.0 < self.hfov_deg < 179.0, f"hfov_deg must be in (0, 179), got {self.hfov_deg!r}")
+        if self.intrinsics is not None:
+            _require_camera(len(self.intrinsics) == 4 and all(math.isfinite(v) for v in self.intrinsics),
+                     f"intrinsics must be four finite numbers FX,FY,CX,CY, got {self.intrinsics!r}")
+            _require_camera(self.intrinsics[0] > 0 and self.intrinsics[1] > 0,
+                     f"intrinsics fx and fy must be > 0, got {self.intrinsics!r}")
+        _require_camera(0.1 <= self.gamma <= 5.0, f"gamma must be in [0.1, 5], got {self.gamma!r}")
+
+    def pinhole(self, height: int, width: int, *, scale: float = 1.0) -> tuple[float, float, float, float]:
+        """Return ``(fx, fy, cx, cy)`` for an image of ``height`` x ``width`` pixels.
+
+        ``scale`` maps full-resolution intrinsics to an image resized by the same factor on
+        both axes (``scale = working_width / input_width``); a field of view needs none.  For
+        a resize that changes the aspect ratio use :meth:`working_pinhole`.
+        """
+        if self.intrinsics is not None:
+            return scale_pinhole(self.intrinsics, scale, scale)
+        f = (width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+        return (f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+
+    def working_pinhole(self, input_shape: tuple[int, int],
+                        work_shape: tuple[int, int]) -> tuple[float, float, float, float]:
+        """``(fx, fy, cx, cy)`` of the input image resized to ``work_shape``, each axis by its own factor.
+
+        Parameters
+        ----------
+        input_shape, work_shape : (H, W)
+            Sizes of the input and of the resized (working) image.
+
+        The field of view belongs to the input: a 640x480 input at 90 degrees has fx = fy
+        = 320, so resized to 320x320 it has fx = 160 and fy = 213.3 (a square pixel of the
+        working image is not square on the sensor).
+        """
+        (in_h, in_w), (work_h, work_w) = input_shape, work_shape
+        return scale_pinhole(self.pinhole(in_h, in_w), work_w / in_w, work_h / in_h)
+
+
+def scale_pinhole(pinhole: tuple[float, float, float, float], scale_x: float,
+                  scale_y: float) -> tuple[float, float, float, float]:
+    """Intrinsics ``(fx, fy, cx, cy)`` after resizing the image by ``scale_x`` across and ``scale_y`` down.
+
+    Pixel centres: a resize by ``s`` maps coordinate ``c`` to ``(c + 0.5) * s - 0.5``.
+    """
+    fx, fy, cx, cy = pinhole
+    return (fx * scale_x, fy * scale_y, (cx + 0.5) * scale_x - 0.5, (cy + 0.5) * scale_y - 0.5)
+
+
+def ray_cosine(shape: tuple[int, int], *, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """Cosine of the angle between each pixel's ray and the optical axis.
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Image size.
+    fx, fy, cx, cy : float
+        Pinhole intrinsics in pixels of this image.
+
+    Returns
+    -------
+    cos_alpha : ndarray, shape (H, W), float32
+        Read-only: one array per size and pinhole is shared by every caller (the SFS
+        models and navigation's ray distance), computed once.
+    """
+    return _ray_cosine(tuple(int(v) for v in shape), float(fx), float(fy), float(cx), float(cy))
+
+
+@lru_cache(maxsize=16)
+def _ray_cosine(shape: tuple[int, int], fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    height, width = shape
+    x = (np.arange(width, dtype=np.float64) - cx) / fx
+    y = (np.arange(height, dtype=np.float64) - cy) / fy
+    cos_alpha = (1.0 / np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)).astype(np.float32)
+    cos_alpha.flags.writeable = False
+    return cos_alpha
