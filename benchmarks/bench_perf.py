@@ -160,6 +160,42 @@ def clip(size: tuple[int, int], frames: int, *, fps: float = FPS) -> Path:
     return path
 
 
+#: Distinct rendered frames of the ratio section's clip: a chunk of the MCAP (one second at
+#: :data:`FPS`) holds no frame twice, so its compression sees what a real video gives it.
+DISTINCT = 30
+
+
+def distinct_clip(size: tuple[int, int], frames: int, *, fps: float = FPS) -> Path:
+    """An MJPG clip of ``frames`` frames cycling through :data:`DISTINCT` renders along the tube (cached).
+
+    Each render has its own tip position and noise seed, unlike :func:`clip`'s shifted copies of
+    three views, whose near-duplicate rows a general-purpose compressor would find.
+    """
+    width, height = size
+    rate = "" if fps == FPS else f"_{fps:g}fps"
+    path = CACHE / f"distinct_{width}x{height}_h{HIGHLIGHTS}_{DISTINCT}_{frames}{rate}.avi"
+    if path.exists():
+        return path
+    renders = CACHE / f"distinct_{width}x{height}_h{HIGHLIGHTS}_{DISTINCT}.npz"
+    if not renders.exists():
+        CACHE.mkdir(parents=True, exist_ok=True)
+        camera = EndoscopeCamera(width=width, height=height)
+        images = [render_elbow(ElbowScene(), camera, TipPose(s_mm=6.0 + 12.0 * k / DISTINCT), highlights=HIGHLIGHTS,
+                               seed=100 + k).image for k in range(DISTINCT)]
+        np.savez(renders, images=np.stack(images))
+    with np.load(renders) as cached:
+        images = cached["images"]
+    partial = path.with_suffix(".partial.avi")
+    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
+    if not writer.isOpened():
+        raise SystemExit(f"bench_perf: OpenCV cannot write MJPG to {partial}")
+    for index in range(frames):
+        writer.write(images[index % len(images)])
+    writer.release()
+    partial.rename(path)
+    return path
+
+
 # ----------------------------------------------------------------------------- the paper, literally
 
 def paper_literal(image: np.ndarray) -> np.ndarray:
@@ -592,7 +628,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     straightforward reading frame by frame; then realtime runs of a clip whose frame rate is
     60 % and 150 % of the median asap rate.  Ratios of the per-round pairs, medians.
     """
-    source = clip(RATIO_SIZE, frames)
+    source = distinct_clip(RATIO_SIZE, frames)
     floors, runs, imports, firsts = [], [], [], []
     for _ in range(rounds):
         floors.append(io_floor_fps(source))
@@ -617,7 +653,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     asap = float(np.median(asap_fps))
     for share in (0.6, 1.5):
         fps = max(1, round(share * asap))
-        run = run_cli(clip(RATIO_SIZE, max(round(realtime_s * fps), 10), fps=fps), pace="realtime")
+        run = run_cli(distinct_clip(RATIO_SIZE, max(round(realtime_s * fps), 10), fps=fps), pace="realtime")
         period_ms = 1e3 / fps
         latency = run["latency_ms"]
         results["realtime"][f"{share:.0%} of asap"] = {
@@ -661,7 +697,8 @@ def print_ratios(ratios: dict[str, Any]) -> None:
          cell(ratios["mcap_over_jpeg"]), _verdict(ratios["mcap_over_jpeg"]["median"], RATIO_GOALS["mcap_over_jpeg"])],
     ]
     n = ratios["pipeline_fps"]["n"]
-    print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip, {n} alternating rounds "
+    print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip of {DISTINCT} distinct renders, "
+          f"{n} alternating rounds "
           f"(SFS: n={sfs['ratio']['n']} alternating frames); medians")
     print(format_table(["ratio", "numerator / denominator", "ratio", "goal"], rows))
     print("    MCAP payload per frame by topic (before lz4): " + ", ".join(

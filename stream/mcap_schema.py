@@ -10,8 +10,15 @@ topic                     schema (encoding)             content
 ========================  ============================  ==================================
 ``/camera/image``         foxglove.CompressedImage      the input frame, JPEG (or PNG for a
                           (protobuf)                    lossless recording)
-``/sfs/depth``            foxglove.RawImage (protobuf)  normalized depth, ``32FC1``, NaN
-                                                        where invalid
+``/sfs/depth``            foxglove.RawImage (protobuf)  normalized depth at SFS's working
+                                                        size, ``16UC1``: 0 where there is
+                                                        no estimate, else 1 + depth x
+                                                        :data:`DEPTH_LEVELS`
+``/camera/calibration``   foxglove.CameraCalibration    the camera's pinhole at the input
+                          (protobuf)                    size (Foxglove projects
+                                                        ``/camera/image`` with it)
+``/sfs/depth/calibration`` foxglove.CameraCalibration   the same camera at the depth's
+                          (protobuf)                    size (its own fx, fy, cx, cy)
 ``/nav/command``          oralstream.NavCommand (json)  :class:`nav.command.NavCommand`;
                                                         only frames that have one
 ``/pipeline/latency``     oralstream.PipelineLatency    per-stage wall time and the
@@ -29,6 +36,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.timestamp_pb2 import Timestamp
@@ -40,6 +48,8 @@ TOPIC_IMAGE = "/camera/image"
 TOPIC_DEPTH = "/sfs/depth"
 TOPIC_NAV = "/nav/command"
 TOPIC_LATENCY = "/pipeline/latency"
+TOPIC_CAMERA_CALIBRATION = "/camera/calibration"
+TOPIC_DEPTH_CALIBRATION = "/sfs/depth/calibration"
 
 #: ``frame_id`` of the camera's optical frame in every image message.
 CAMERA_FRAME_ID = "camera"
@@ -47,10 +57,15 @@ NAV_SCHEMA_NAME = "oralstream.NavCommand"
 LATENCY_SCHEMA_NAME = "oralstream.PipelineLatency"
 #: CompressedImage formats this module writes and reads back.
 IMAGE_FORMATS = ("jpeg", "png")
-#: Foxglove's encoding of a single-channel float32 image.
-DEPTH_ENCODING = "32FC1"
-#: Key of ``RawImage.data`` on the wire: field number 6, wire type 2 (length-delimited).
-_RAW_IMAGE_DATA_TAG = bytes([RawImage.DESCRIPTOR.fields_by_name["data"].number << 3 | 2])
+#: Foxglove's encoding of a single-channel 16-bit image (little-endian), which ``/sfs/depth`` uses.
+DEPTH_ENCODING = "16UC1"
+#: Older recordings' depth: float32, NaN without estimate, at the input size; still read.
+DEPTH_ENCODING_FLOAT = "32FC1"
+#: A stored depth pixel ``v`` is ``(v - 1) / DEPTH_LEVELS`` of the normalized range, 0 none.
+#: 12 bits: a step of 2.4e-4, 1/400 of a contour level of the default 10 and ~1/250 of the
+#: default model's RMSE against truth on the rendered elbows (README, Accuracy), for a
+#: fifth fewer bytes than 16 bits (benchmarks/bench_perf.py, section r).
+DEPTH_LEVELS = 4095
 
 _JSON_TYPES: dict[type, dict[str, Any]] = {
     bool: {"type": "boolean"},
@@ -168,58 +183,63 @@ def decode_image(message: CompressedImage) -> np.ndarray:
     return image
 
 
-def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> tuple[bytes, memoryview]:
-    """Serialize a normalized depth map as a ``foxglove.RawImage`` (``32FC1``, little-endian), in two pieces.
-
-    Written one after the other, ``head`` and ``pixels`` are the protobuf message; the
-    pixels are never copied on the way to the file (building a ``RawImage`` and calling
-    ``SerializeToString`` copies them twice: 1.6 ms per 1280x720 frame).  The ``data``
-    field comes last, after ``frame_id`` (field 7): protobuf parsers accept fields in any
-    order, and it lets ``head`` be serialized by the protobuf library itself.
+def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
+    """A normalized depth map as a ``foxglove.RawImage``, ``16UC1`` (see :data:`DEPTH_LEVELS`).
 
     Parameters
     ----------
     depth : ndarray, shape (H, W) float
-        Relative depth in [0, 1], NaN where invalid (NaN is kept: it marks no estimate).
+        Relative depth in [0, 1], NaN where there is no estimate (stored as 0).
+    timestamp_ns : int
+        The frame's media time.
 
     Returns
     -------
-    head : bytes
-        Every field but ``data``, then ``data``'s tag and length.
-    pixels : memoryview
-        The bytes of ``depth`` as little-endian float32, row by row (a view of ``depth``
-        itself when it is one already).
+    RawImage
+        ``step = 2 * W``; :func:`decode_depth` reads it back to within half a level.
     """
     if depth.ndim != 2:
         raise McapCodecError(f"depth must be a 2-D (H, W) array, got shape {depth.shape}")
     height, width = depth.shape
-    pixels = memoryview(np.ascontiguousarray(depth, dtype="<f4")).cast("B")
-    fields = RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
-                      encoding=DEPTH_ENCODING, step=4 * width).SerializeToString()
-    return fields + _RAW_IMAGE_DATA_TAG + _varint(len(pixels)), pixels
-
-
-def _varint(value: int) -> bytes:
-    """Protobuf's base-128 varint of a non-negative integer."""
-    out = bytearray()
-    while value > 0x7F:
-        out.append(value & 0x7F | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
+    levels = np.ascontiguousarray(depth, dtype=np.float32) * np.float32(DEPTH_LEVELS)
+    # NaN becomes -1 before the shift, so no estimate lands on 0; the clip guards the range.
+    cv2.patchNaNs(levels, -1.0)
+    np.clip(levels, -1.0, DEPTH_LEVELS, out=levels)
+    pixels = (np.rint(levels) + 1.0).astype("<u2")
+    return RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
+                    encoding=DEPTH_ENCODING, step=2 * width, data=pixels.tobytes())
 
 
 def decode_depth(message: RawImage) -> np.ndarray:
-    """Unpack a ``32FC1`` ``foxglove.RawImage``.
+    """Unpack ``/sfs/depth``: a ``16UC1`` ``foxglove.RawImage``, or an older recording's ``32FC1``.
 
     Returns
     -------
     ndarray, shape (H, W) float32
+        Normalized depth, NaN where there is no estimate, at the stored size.
     """
-    if message.encoding != DEPTH_ENCODING:
-        raise McapCodecError(f"depth RawImage encoding must be {DEPTH_ENCODING!r}, got {message.encoding!r}")
-    rows = np.frombuffer(message.data, dtype="<f4").reshape(message.height, message.step // 4)
-    return rows[:, : message.width].astype(np.float32)
+    if message.encoding == DEPTH_ENCODING:
+        rows = np.frombuffer(message.data, dtype="<u2").reshape(message.height, message.step // 2)
+        values = rows[:, : message.width].astype(np.float32)
+        depth = (values - np.float32(1.0)) * np.float32(1.0 / DEPTH_LEVELS)
+        depth[values == 0] = np.nan
+        return depth
+    if message.encoding == DEPTH_ENCODING_FLOAT:
+        rows = np.frombuffer(message.data, dtype="<f4").reshape(message.height, message.step // 4)
+        return rows[:, : message.width].astype(np.float32)
+    raise McapCodecError(f"depth RawImage encoding must be {DEPTH_ENCODING!r} (or {DEPTH_ENCODING_FLOAT!r} of "
+                         f"older recordings), got {message.encoding!r}")
+
+
+def calibration_message(pinhole: tuple[float, float, float, float], *, width: int, height: int,
+                        timestamp_ns: int) -> CameraCalibration:
+    """A ``foxglove.CameraCalibration`` of an undistorted pinhole ``(fx, fy, cx, cy)`` (pixels of width x height)."""
+    fx, fy, cx, cy = (float(v) for v in pinhole)
+    return CameraCalibration(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width,
+                             height=height, distortion_model="plumb_bob", D=[0.0] * 5,
+                             K=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+                             R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                             P=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
 
 
 def encode_json(payload: Mapping[str, Any]) -> bytes:

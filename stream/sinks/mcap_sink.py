@@ -4,17 +4,19 @@ The file opens as is in Foxglove: the images use Foxglove's well-known protobuf
 schemas, the command and latency are JSON with a JSON schema (topics and encodings:
 :mod:`stream.mcap_schema`).
 
-Crash safety comes from chunking by media time: a chunk's records are compressed (lz4)
-as they arrive, and the chunk is written and flushed to the OS once a frame is
+Crash safety comes from chunking by media time: a chunk's records are compressed as they
+arrive, and the chunk is written and flushed to the OS once a frame is
 :data:`CHUNK_SPAN_NS` later than its first, so a process that dies loses at most the
 open chunk, about one second; everything before it reads back with a front-to-back
-(non-seeking) reader.  A fixed byte ``chunk_size`` would not bound that loss: a chunk
-of 640x480 frames at 30 fps holds ~1.3 MB of raw depth per frame, and a byte bound
-tuned for one size is minutes of data at another.
+(non-seeking) reader.  A fixed byte ``chunk_size`` would not bound that loss: a byte
+bound tuned for one image size is minutes of data at another.
 
-Chunks are lz4, not the library's default zstd: on 640x480 frames (JPEG image, float32
-depth, latency) lz4 costs the writer thread 1.9 ms of CPU per frame besides the JPEG, zstd
-7.2 ms, for files 14 % larger (742 kB against 650 kB per frame).  Readers accept both.
+Chunks are zstd (the library's default).  With ``/sfs/depth`` stored at the working size as
+12-bit ``16UC1`` (:mod:`stream.mcap_schema`), zstd finds what lz4 cannot in those bits: on 30
+distinct rendered 640x480 frames 58.1 KiB a frame (2.65x the camera JPEG) against lz4's 71.5
+(3.26x), for 1.5 ms of writer CPU per frame against 0.5 (the JPEG, shared with the Rerun sink,
+not counted).  When depth was float32 at the input size lz4 had won (1.9 against 7.2 ms).
+Readers accept both.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any, BinaryIO, Protocol
 
 import lz4.frame
 import zstandard
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message as ProtobufMessage
@@ -54,11 +57,14 @@ from stream.frame import Frame
 from stream.mcap_schema import (
     LATENCY_SCHEMA_NAME,
     NAV_SCHEMA_NAME,
+    TOPIC_CAMERA_CALIBRATION,
     TOPIC_DEPTH,
+    TOPIC_DEPTH_CALIBRATION,
     TOPIC_IMAGE,
     TOPIC_LATENCY,
     TOPIC_NAV,
     McapCodecError,
+    calibration_message,
     encode_depth,
     encode_json,
     image_message,
@@ -89,7 +95,8 @@ Payload = ProtobufMessage | Mapping[str, Any] | Sequence[bytes | memoryview]
 
 def _topic_schema(topic: str) -> tuple[Schema, str]:
     """The schema record (id 0, set on registration) and message encoding of one of oralstream's topics."""
-    protobuf = {TOPIC_IMAGE: CompressedImage, TOPIC_DEPTH: RawImage}.get(topic)
+    protobuf = {TOPIC_IMAGE: CompressedImage, TOPIC_DEPTH: RawImage, TOPIC_CAMERA_CALIBRATION: CameraCalibration,
+                TOPIC_DEPTH_CALIBRATION: CameraCalibration}.get(topic)
     if protobuf is not None:
         return Schema(id=0, name=protobuf.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
                       data=build_file_descriptor_set(protobuf).SerializeToString()), MessageEncoding.Protobuf
@@ -97,7 +104,8 @@ def _topic_schema(topic: str) -> tuple[Schema, str]:
                                                                                    latency_json_schema)}
     if topic not in json_schemas:
         raise ValueError(f"topic {topic!r} is not one of oralstream's ({TOPIC_IMAGE}, {TOPIC_DEPTH}, {TOPIC_NAV}, "
-                         f"{TOPIC_LATENCY}); see stream.mcap_schema")
+                         f"{TOPIC_LATENCY}, {TOPIC_CAMERA_CALIBRATION}, {TOPIC_DEPTH_CALIBRATION}); "
+                         "see stream.mcap_schema")
     name, schema = json_schemas[topic]
     return Schema(id=0, name=name, encoding=SchemaEncoding.JSONSchema,
                   data=json.dumps(schema()).encode("utf-8")), MessageEncoding.JSON
@@ -189,11 +197,11 @@ class FrameWriter:
     chunk_span_ns : int
         Close the open chunk before a frame this much later than the chunk's first.
     compression : CompressionType
-        Of the chunks; zstd makes files of earlier oralstream versions.
+        Of the chunks (see the module docstring).
     """
 
     def __init__(self, output: BinaryIO, *, chunk_span_ns: int = CHUNK_SPAN_NS,
-                 compression: CompressionType = CompressionType.LZ4) -> None:
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
         if chunk_span_ns <= 0:
             raise ValueError(f"chunk_span_ns must be > 0, got {chunk_span_ns!r}")
         # A raw stream gets a buffer so small records do not each become a system call.
@@ -334,8 +342,16 @@ def frame_messages(frame: Frame, *, arrival_ns: int, jpeg: JpegCache) -> dict[st
     messages: dict[str, Payload] = {
         TOPIC_IMAGE: image_message(jpeg.jpeg(frame), timestamp_ns=frame.timestamp_ns),
     }
-    if frame.depth is not None:
-        messages[TOPIC_DEPTH] = encode_depth(frame.depth.depth, timestamp_ns=frame.timestamp_ns)
+    depth = frame.depth
+    if depth is not None:
+        # Stored at SFS's working size: no upsampled copy (34x the JPEG's bytes at 640x480 as float32).
+        messages[TOPIC_DEPTH] = encode_depth(depth.work_depth, timestamp_ns=frame.timestamp_ns)
+        # The two pinholes with every frame, so a reader that seeks anywhere has them (~0.2 KiB each).
+        for topic, pinhole, (height, width) in ((TOPIC_CAMERA_CALIBRATION, depth.intrinsics, depth.input_shape),
+                                                (TOPIC_DEPTH_CALIBRATION, depth.work_intrinsics, depth.work_shape)):
+            if pinhole is not None:
+                messages[topic] = calibration_message(pinhole, width=width, height=height,
+                                                      timestamp_ns=frame.timestamp_ns)
     if frame.nav is not None:
         messages[TOPIC_NAV] = nav_payload(frame.nav)
     messages[TOPIC_LATENCY] = latency_payload(frame=frame.index, timestamp_ns=frame.timestamp_ns,

@@ -20,7 +20,14 @@ import pytest
 from mcap.writer import Writer
 
 from stream.cli import EXIT_ERROR, main
-from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
+from stream.mcap_schema import (
+    TOPIC_CAMERA_CALIBRATION,
+    TOPIC_DEPTH,
+    TOPIC_DEPTH_CALIBRATION,
+    TOPIC_IMAGE,
+    TOPIC_LATENCY,
+    TOPIC_NAV,
+)
 from tests.conftest import endoscope_frame
 from tests.reliability.helpers import (
     FFMPEG_LOG,
@@ -31,7 +38,7 @@ from tests.reliability.helpers import (
     topic_counts,
 )
 
-TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY)
+TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY, TOPIC_CAMERA_CALIBRATION, TOPIC_DEPTH_CALIBRATION)
 RUN = ("--headless", "--pace", "asap", "--quiet")
 
 # Each case builds its input in the folder given and returns (arguments, texts the error line must quote).

@@ -31,15 +31,20 @@ from stream.config import AppConfig, SinkConfig
 from stream.errors import SinkError
 from stream.frame import Frame
 from stream.mcap_schema import (
+    DEPTH_LEVELS,
+    TOPIC_CAMERA_CALIBRATION,
     TOPIC_DEPTH,
+    TOPIC_DEPTH_CALIBRATION,
     TOPIC_IMAGE,
     TOPIC_LATENCY,
     TOPIC_NAV,
+    McapCodecError,
     decode_depth,
     decode_image,
     encode_depth,
     encode_json,
 )
+from stream.sfs_stage import SFSStage
 from stream.sinks import check_output_path, open_sinks
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.mcap_sink import CHUNK_SPAN_NS, FrameWriter, McapSink, _topic_schema, frame_messages
@@ -168,14 +173,41 @@ def test_one_message_per_frame_per_topic_at_the_frame_time(recorded) -> None:
         assert [m.publish_time for m in messages] == expected, topic
 
 
-def test_depth_reads_back_bit_exact_with_nan_where_invalid(recorded) -> None:
+def test_depth_reads_back_within_half_a_level_with_nan_where_invalid(recorded) -> None:
     frames, by_topic, _ = recorded
     for frame, (_, _, raw) in zip(frames, by_topic[TOPIC_DEPTH], strict=True):
-        assert raw.encoding == "32FC1" and raw.step == 4 * WIDTH and raw.frame_id == "camera"
+        assert raw.encoding == "16UC1" and raw.step == 2 * WIDTH and raw.frame_id == "camera"
         depth = decode_depth(raw)
-        assert depth.shape == frame.depth.depth.shape
-        assert np.array_equal(np.isnan(depth), np.isnan(frame.depth.depth))
-        assert np.array_equal(depth, frame.depth.depth, equal_nan=True)
+        assert depth.shape == frame.depth.work_depth.shape
+        assert np.array_equal(np.isnan(depth), np.isnan(frame.depth.work_depth))
+        valid = ~np.isnan(depth)
+        assert np.abs(depth[valid] - frame.depth.work_depth[valid]).max() <= 0.5 / DEPTH_LEVELS + 1e-7
+
+
+def test_depth_is_stored_at_the_working_size_with_both_calibrations(tmp_path: Path) -> None:
+    # A 640x480 frame through the real SFS stage: depth at its 240x180 working size, and the two
+    # pinholes Foxglove needs to project the image and the depth.
+    config = AppConfig()
+    _, image = tube_scene(0, height=480, width=640)
+    frame = SFSStage(config.sfs).process(Frame(index=0, timestamp_ns=0, image=image, source="synthetic"))
+    sink = McapSink(tmp_path / "run.mcap", log=lambda line: None)
+    write_all(sink, [frame])
+    sink.close()
+    by_topic = read_by_topic((tmp_path / "run.mcap").read_bytes())
+    depth = decode_depth(by_topic[TOPIC_DEPTH][0][2])
+    assert depth.shape == frame.depth.work_shape == (180, 240)
+    camera = by_topic[TOPIC_CAMERA_CALIBRATION][0]
+    at_depth = by_topic[TOPIC_DEPTH_CALIBRATION][0]
+    assert camera[0].name == at_depth[0].name == "foxglove.CameraCalibration"
+    assert (camera[2].width, camera[2].height, at_depth[2].width, at_depth[2].height) == (640, 480, 240, 180)
+    for (_, _, calibration), (fx, fy, cx, cy) in ((camera, config.sfs.camera.pinhole(480, 640)),
+                                                 (at_depth, config.sfs.camera.pinhole(180, 240))):
+        assert list(calibration.K) == pytest.approx([fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0])
+        assert calibration.frame_id == "camera"
+    # Lossless to the stored precision: no pixel moves by more than half a level.
+    valid = ~np.isnan(frame.depth.work_depth)
+    assert np.array_equal(~np.isnan(depth), valid)
+    assert np.abs(depth[valid] - frame.depth.work_depth[valid]).max() <= 0.5 / DEPTH_LEVELS + 1e-7
 
 
 def test_jpeg_decodes_to_the_input_size_and_close_to_it(recorded) -> None:
@@ -200,15 +232,15 @@ def test_nav_and_latency_payloads_carry_the_frame_values(recorded) -> None:
         assert payload["latency_ms"] >= 0.0
 
 
-def test_chunks_are_lz4_and_pass_their_crc(tmp_path: Path) -> None:
-    # lz4 costs less writer CPU than zstd (module docstring); every chunk must still decompress to its CRC.
+def test_chunks_are_zstd_and_pass_their_crc(tmp_path: Path) -> None:
+    # zstd: a fifth fewer bytes than lz4 with 16-bit depth (module docstring); every chunk must decompress to its CRC.
     path = tmp_path / "run.mcap"
     sink = McapSink(path, log=lambda line: None)
     write_all(sink, make_frames(45))
     sink.close()
     with open(path, "rb") as file:
         chunks = [record for record in StreamReader(file, emit_chunks=True).records if isinstance(record, Chunk)]
-    assert len(chunks) == 2 and {chunk.compression for chunk in chunks} == {"lz4"}
+    assert len(chunks) == 2 and {chunk.compression for chunk in chunks} == {"zstd"}
     assert all(len(chunk.data) < chunk.uncompressed_size for chunk in chunks)
     # breakup_chunk raises on a CRC mismatch; image, depth and latency on every frame, nav on every other one.
     messages = [r for chunk in chunks for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
@@ -315,16 +347,31 @@ def test_the_footer_crc_covers_the_summary_and_the_footer_fields() -> None:
     assert crc == zlib.crc32(data[summary_start:footer_at + 1 + 8 + 8 + 8])
 
 
-def test_depth_pieces_are_the_raw_image_protobuf_serializes() -> None:
-    # Any float input (here float64, transposed: neither float32 nor C-contiguous) becomes little-endian float32.
+def test_depth_is_16_bit_at_the_stated_scale() -> None:
+    # Any float input (here float64, transposed: neither float32 nor C-contiguous); 0 is no estimate,
+    # depth d is 1 + round(d * DEPTH_LEVELS).
     depth = np.random.default_rng(3).random((WIDTH, HEIGHT)).T
-    depth[5, 7] = np.nan
-    head, pixels = encode_depth(depth, timestamp_ns=1_234_567_891_000)
-    parsed = RawImage.FromString(head + bytes(pixels))
-    canonical = RawImage(frame_id="camera", width=WIDTH, height=HEIGHT, encoding="32FC1", step=4 * WIDTH,
-                         data=depth.astype("<f4").tobytes())
-    canonical.timestamp.seconds, canonical.timestamp.nanos = 1234, 567_891_000
-    assert parsed == canonical
+    depth[5, 7], depth[0, 0], depth[0, 1] = np.nan, 0.0, 1.0
+    message = encode_depth(depth, timestamp_ns=1_234_567_891_000)
+    assert (message.width, message.height, message.step, message.encoding) == (WIDTH, HEIGHT, 2 * WIDTH, "16UC1")
+    assert (message.timestamp.seconds, message.timestamp.nanos) == (1234, 567_891_000)
+    pixels = np.frombuffer(message.data, "<u2").reshape(HEIGHT, WIDTH)
+    assert (pixels[5, 7], pixels[0, 0], pixels[0, 1]) == (0, 1, DEPTH_LEVELS + 1)
+    expected = np.rint(np.nan_to_num(depth, nan=-1.0 / DEPTH_LEVELS) * DEPTH_LEVELS) + 1
+    assert np.array_equal(pixels, expected.astype(np.uint16))
+    assert RawImage.FromString(message.SerializeToString()) == message
+
+
+def test_float_depth_of_older_recordings_still_reads() -> None:
+    depth = np.random.default_rng(4).random((HEIGHT, WIDTH)).astype(np.float32)
+    depth[1, 2] = np.nan
+    old = RawImage(width=WIDTH, height=HEIGHT, encoding="32FC1", step=4 * WIDTH, data=depth.astype("<f4").tobytes())
+    assert np.array_equal(decode_depth(old), depth, equal_nan=True)
+
+
+def test_a_depth_encoding_that_is_not_stored_is_refused() -> None:
+    with pytest.raises(McapCodecError, match="'8UC1'"):
+        decode_depth(RawImage(width=2, height=2, encoding="8UC1", step=2, data=bytes(4)))
 
 
 def test_a_topic_that_is_not_oralstreams_is_refused() -> None:
