@@ -53,6 +53,7 @@ medians and CPU times, and look at ``load_avg`` in the JSON.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import platform
@@ -663,6 +664,95 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     return results
 
 
+def _distinct_frames(size: tuple[int, int], count: int) -> list[Frame]:
+    """``count`` frames of :func:`distinct_clip`'s renders through SFS and navigation, at :data:`FPS`."""
+    distinct_clip(size, 1)  # renders and caches the images
+    width, height = size
+    with np.load(CACHE / f"distinct_{width}x{height}_h{HIGHLIGHTS}_{DISTINCT}.npz") as cached:
+        images = list(cached["images"])
+    config = AppConfig()
+    sfs_stage, nav_stage = SFSStage(config.sfs), NavStage(config.nav)
+    frames = []
+    for index in range(count):
+        frame = Frame(index=index, timestamp_ns=round(index * 1e9 / FPS), image=images[index % len(images)],
+                      source="bench", capture_ns=time.monotonic_ns())
+        frames.append(nav_stage.process(sfs_stage.process(frame)))
+    return frames
+
+
+def bench_writer(*, frames: int, rounds: int) -> dict[str, Any]:
+    """Issue 15: CPU per 640x480 frame of the project's ``FrameWriter`` and of ``mcap.writer.Writer``.
+
+    Both write the same encoded messages (JPEG encoded once beforehand; protobuf and JSON
+    serialization included in both) with zstd chunks closed every second of media time (the
+    library's ``flush()``), into memory, alternately ``rounds`` times; medians of the
+    per-round CPU times per frame.
+    """
+    from mcap.writer import CompressionType, Writer
+
+    from stream.mcap_schema import encode_json
+    from stream.sinks.jpeg import JpegCache
+    from stream.sinks.mcap_sink import CHUNK_SPAN_NS, FrameWriter, _topic_schema, frame_messages
+
+    sample = _distinct_frames(RATIO_SIZE, frames)
+    jpeg = JpegCache(quality=AppConfig().sinks.jpeg_quality)
+    for frame in sample:
+        jpeg.jpeg(frame)
+
+    def ours() -> int:
+        out = io.BytesIO()
+        writer = FrameWriter(out, compression=CompressionType.ZSTD)
+        for frame in sample:
+            writer.write_messages(frame.timestamp_ns, frame_messages(frame, arrival_ns=0, jpeg=jpeg),
+                                  sequence=frame.index)
+        writer.finish()
+        return len(out.getvalue())
+
+    def library() -> int:
+        out = io.BytesIO()
+        writer = Writer(out, chunk_size=2**40, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="oralstream")
+        channels: dict[str, int] = {}
+        chunk_start = sample[0].timestamp_ns
+        for frame in sample:
+            if frame.timestamp_ns - chunk_start >= CHUNK_SPAN_NS:
+                writer.flush()
+                chunk_start = frame.timestamp_ns
+            for topic, message in frame_messages(frame, arrival_ns=0, jpeg=jpeg).items():
+                if topic not in channels:
+                    schema, encoding = _topic_schema(topic)
+                    channels[topic] = writer.register_channel(
+                        topic, encoding, writer.register_schema(schema.name, schema.encoding, schema.data))
+                data = encode_json(message) if isinstance(message, dict) else message.SerializeToString()
+                writer.add_message(channels[topic], log_time=frame.timestamp_ns, publish_time=frame.timestamp_ns,
+                                   data=data, sequence=frame.index)
+        writer.finish()
+        return len(out.getvalue())
+
+    cpu: dict[str, list[float]] = {"FrameWriter": [], "mcap.writer.Writer": []}
+    size: dict[str, int] = {}
+    for _ in range(rounds + 1):
+        for name, write in (("FrameWriter", ours), ("mcap.writer.Writer", library)):
+            began = time.process_time_ns()
+            size[name] = write()
+            cpu[name].append((time.process_time_ns() - began) / 1e6 / len(sample))
+    ratios = [b / a for a, b in zip(cpu["FrameWriter"][1:], cpu["mcap.writer.Writer"][1:], strict=True)]
+    return {"frames": len(sample), "cpu_ms": {name: _stats(values[1:]) for name, values in cpu.items()},
+            "bytes_per_frame": {name: n / len(sample) for name, n in size.items()},
+            "library_over_ours": _stats(ratios)}
+
+
+def print_writer(writer: dict[str, Any]) -> None:
+    ratio = writer["library_over_ours"]["median"]
+    verdict = "within 15 %: use the library" if ratio <= 1.15 else "more than 15 % above: keep FrameWriter"
+    print(f"(w) MCAP writer CPU per 640x480 frame, {writer['frames']} frames (SFS + nav of {DISTINCT} renders), "
+          f"zstd, a chunk per media second, {writer['cpu_ms']['FrameWriter']['n']} alternating rounds; JPEG "
+          "encoded beforehand")
+    for name, entry in writer["cpu_ms"].items():
+        print(f"    {name}: {_cell(entry)} ms, {writer['bytes_per_frame'][name] / 1024:.1f} KiB a frame")
+    print(f"    library / FrameWriter: {ratio:.2f} (IQR {writer['library_over_ours']['iqr']:.2f}): {verdict}")
+
+
 #: Issue 14's goals: (figure, comparison, bound).
 RATIO_GOALS = {"pipeline_over_floor": (">=", 0.25), "sfs": (">=", 10.0), "first_frame_over_import": ("<=", 3.0),
                "mcap_over_jpeg": ("<=", 3.0)}
@@ -830,7 +920,7 @@ def metadata() -> dict[str, Any]:
             "opencv_threads": cv2.getNumThreads(), "work_size_default": SFSConfig().work_size, "argv": sys.argv[1:]}
 
 
-SECTIONS = ("ratios", "stages", "reference", "accuracy", "pipeline")
+SECTIONS = ("ratios", "writer", "stages", "reference", "accuracy", "pipeline")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -847,6 +937,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="input:work size pairs of the accuracy section")
     parser.add_argument("--ratio-rounds", type=int, default=3, help="alternating rounds of the ratio section")
     parser.add_argument("--ratio-frames", type=int, default=300, help="frames of the ratio section's asap clip")
+    parser.add_argument("--writer-frames", type=int, default=90, help="frames of the MCAP writer section")
     parser.add_argument("--realtime-seconds", type=float, default=10.0,
                         help="media seconds of the ratio section's realtime runs")
     parser.add_argument("--json", type=Path, help="where to save the figures (default benchmarks/results/)")
@@ -865,6 +956,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames,
                                          sfs_repeats=args.reference_repeats * 2, realtime_s=args.realtime_seconds)
         print_ratios(figures["ratios"])
+    if "writer" in sections:
+        figures["writer"] = bench_writer(frames=args.writer_frames, rounds=args.ratio_rounds)
+        print_writer(figures["writer"])
     if "stages" in sections:
         figures["stages"] = {f"{w}x{h}": bench_stages((w, h), repeats=args.repeats, sink_frames=args.sink_frames,
                                                       sink_batches=args.sink_batches) for w, h in sizes}
