@@ -21,35 +21,18 @@ Readers accept both.
 
 from __future__ import annotations
 
-import io
 import json
-import struct
-import zlib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, BinaryIO, Protocol
+from typing import Any, BinaryIO
 
-import lz4.frame
-import zstandard
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message as ProtobufMessage
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (
-    Channel,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    MessageIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
+from mcap.records import Schema
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import MCAP0_MAGIC, CompressionType
+from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from stream.errors import SinkError
@@ -80,14 +63,6 @@ from stream.sinks.writer import BackgroundWriter, WriterStats, latency_ms
 CHUNK_SPAN_NS = 1_000_000_000
 #: Uncompressed bytes of a chunk, only a guard against memory growth for very large frames.
 CHUNK_SIZE_LIMIT = 256 * 1024 * 1024
-#: A message record's opcode, length, channel id, sequence, log time and publish time.
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-#: Bytes of a message record's fields before its data (the record length counts those and the data).
-_MESSAGE_HEAD_FIELDS = _MESSAGE_HEAD.size - 9
-#: A chunk record's opcode, length, start and end time, uncompressed size and CRC.
-_CHUNK_HEAD = struct.Struct("<BQQQQI")
-_FOOTER_HEAD = struct.Struct("<BQQQ")
-_COMPRESSION_NAMES = {CompressionType.LZ4: "lz4", CompressionType.ZSTD: "zstd", CompressionType.NONE: ""}
 
 #: A message ready to write: a protobuf message, a JSON object, or its serialized bytes in pieces.
 Payload = ProtobufMessage | Mapping[str, Any] | Sequence[bytes | memoryview]
@@ -111,91 +86,25 @@ def _topic_schema(topic: str) -> tuple[Schema, str]:
                   data=json.dumps(schema()).encode("utf-8")), MessageEncoding.JSON
 
 
-class _Compressor(Protocol):
-    def compress(self, data: bytes | memoryview) -> bytes: ...
-
-    def flush(self) -> bytes: ...
-
-
-class _Uncompressed:
-    """Stands in for a compressor when chunks are stored as they are."""
-
-    def compress(self, data: bytes | memoryview) -> bytes:
-        return bytes(data)
-
-    def flush(self) -> bytes:
-        return b""
-
-
-def _compressor(compression: CompressionType) -> tuple[_Compressor, bytes]:
-    """A streaming compressor for one chunk, and the bytes it starts with."""
-    if compression == CompressionType.LZ4:
-        lz4_stream = lz4.frame.LZ4FrameCompressor()
-        return lz4_stream, lz4_stream.begin()
-    if compression == CompressionType.ZSTD:
-        return zstandard.ZstdCompressor().compressobj(), b""
-    return _Uncompressed(), b""
-
-
-class _OpenChunk:
-    """The chunk being filled: records are compressed and checksummed as they arrive.
-
-    Streaming the records through the compressor, rather than gathering a second of
-    frames (~37 MB at 640x480) and compressing it at the end as ``mcap.writer.Writer``
-    does, saves two copies of every byte and spreads the compression over the frames.
-    """
-
-    def __init__(self, compression: CompressionType, start_ns: int) -> None:
-        self.compression = compression
-        self._compressor, first = _compressor(compression)
-        self.compressed: list[bytes] = [first] if first else []
-        self.start_ns = start_ns
-        self.end_ns = start_ns
-        self.size = 0
-        self.crc = 0
-        #: ``{channel_id: [(log_time, offset of the message record in the uncompressed data)]}``.
-        self.message_index: dict[int, list[tuple[int, int]]] = {}
-
-    def add(self, data: bytes | memoryview) -> None:
-        self.crc = zlib.crc32(data, self.crc)
-        self.size += len(data)
-        compressed = self._compressor.compress(data)
-        if compressed:
-            self.compressed.append(compressed)
-
-    def add_message(self, channel_id: int, log_time: int, sequence: int, pieces: Sequence[bytes | memoryview]) -> None:
-        self.message_index.setdefault(channel_id, []).append((log_time, self.size))
-        self.start_ns, self.end_ns = min(self.start_ns, log_time), max(self.end_ns, log_time)
-        self.add(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_HEAD_FIELDS + sum(len(piece) for piece in pieces),
-                                    channel_id, sequence, log_time, log_time))
-        for piece in pieces:
-            self.add(piece)
-
-    def close(self) -> None:
-        tail = self._compressor.flush()
-        if tail:
-            self.compressed.append(tail)
-
-
 class FrameWriter:
-    """Synchronous writer of oralstream topics into one MCAP stream.
+    """Synchronous writer of oralstream topics into one MCAP stream: ``mcap.writer.Writer``, chunked by media time.
 
-    The file is what ``mcap.writer.Writer`` makes (chunks with message indexes, a summary
-    of schemas, channels, statistics and chunk indexes, summary offsets, CRCs of each
-    chunk and of the summary), written here because that writer gathers each chunk's
-    records in memory and copies them twice more around the compression: streaming them
-    instead, a 640x480 frame costs the sink 3.0 ms of CPU rather than 4.7 (JPEG
-    included), a 1280x720 one 7.9 rather than 14.4.  Schemas and
-    channels are registered on first use, inside the chunk that first needs them, so a
-    file holds only the topics written to it (a raw recording has ``/camera/image``
-    alone) and a front-to-back reader meets each before its messages.
+    The library's writer with its byte-size chunking turned off: the chunk in progress is
+    finished (``Writer.flush()``, which also flushes the stream to the OS) before a frame
+    :data:`CHUNK_SPAN_NS` later than the chunk's first, so a crash loses at most that second.
+    Schemas and channels are registered on first use, inside the chunk that first needs
+    them, so a file holds only the topics written to it (a raw recording has
+    ``/camera/image`` alone) and a front-to-back reader meets each before its messages.
+    (The project's own streaming chunk writer, which this replaced, cost 2.15 ms of CPU per
+    640x480 frame against the library's 1.84 once depth was stored at the working size:
+    ``benchmarks/bench_perf.py --only writer``.)
 
     Parameters
     ----------
     output : binary file object
-        Open for writing; needs ``write``, ``tell`` and ``flush``.  Not closed here.
+        Open for writing; needs ``write`` and ``flush``.  Not closed here.
     chunk_span_ns : int
-        Close the open chunk before a frame this much later than the chunk's first.
+        Finish the open chunk before a frame this much later than the chunk's first.
     compression : CompressionType
         Of the chunks (see the module docstring).
     """
@@ -204,137 +113,52 @@ class FrameWriter:
                  compression: CompressionType = CompressionType.ZSTD) -> None:
         if chunk_span_ns <= 0:
             raise ValueError(f"chunk_span_ns must be > 0, got {chunk_span_ns!r}")
-        # A raw stream gets a buffer so small records do not each become a system call.
-        self._stream = io.BufferedWriter(output) if isinstance(output, io.RawIOBase) else output
         self._chunk_span_ns = chunk_span_ns
-        self._compression = compression
-        self._chunk: _OpenChunk | None = None
-        self._schemas: list[Schema] = []
-        self._channels: dict[str, Channel] = {}
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
-                                      metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
-                                      channel_message_counts={})
-        self._stream.write(MCAP0_MAGIC)
-        self._write_records([Header(profile="", library="oralstream")])
+        # Chunks close on media time only; the size bound is a guard against memory growth.
+        self._writer = Writer(output, chunk_size=CHUNK_SIZE_LIMIT, compression=compression)
+        self._writer.start(profile="", library="oralstream")
+        self._channels: dict[str, int] = {}
+        self._chunk_start_ns: int | None = None
 
-    def _write_records(self, records: Sequence[Any]) -> int:
-        """Write ``records`` (of :mod:`mcap.records`) outside any chunk; returns their length in bytes."""
-        builder = RecordBuilder()
-        for record in records:
-            record.write(builder)
-        data = builder.end()
-        self._stream.write(data)
-        return len(data)
-
-    def _channel_id(self, topic: str, chunk: _OpenChunk) -> int:
-        channel = self._channels.get(topic)
-        if channel is None:
+    def _channel_id(self, topic: str) -> int:
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
             schema, message_encoding = _topic_schema(topic)
-            schema.id = len(self._schemas) + 1
-            channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
-                              schema_id=schema.id, metadata={})
-            builder = RecordBuilder()
-            schema.write(builder)
-            channel.write(builder)
-            chunk.add(builder.end())
-            self._schemas.append(schema)
-            self._channels[topic] = channel
-        return channel.id
+            schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
+            channel_id = self._channels[topic] = self._writer.register_channel(topic, message_encoding, schema_id)
+        return channel_id
 
     def write_messages(self, timestamp_ns: int, messages: Mapping[str, Payload], *, sequence: int = 0) -> None:
         """Write one frame's messages, ``{topic: message}``, at ``timestamp_ns``; they land in one chunk.
 
         A message is a protobuf message, a JSON object (dict), or the serialized message
-        in pieces (e.g. :func:`stream.mcap_schema.encode_depth`'s).
+        in pieces.
         """
         if not messages:
             return
-        chunk = self._chunk
-        if chunk is not None and (timestamp_ns - chunk.start_ns >= self._chunk_span_ns
-                                  or chunk.size >= CHUNK_SIZE_LIMIT):
-            self._close_chunk()
-            chunk = None
-        if chunk is None:
-            chunk = self._chunk = _OpenChunk(self._compression, timestamp_ns)
-        for topic, message in messages.items():
-            if isinstance(message, Mapping):
-                pieces: Sequence[bytes | memoryview] = (encode_json(message),)
-            elif isinstance(message, ProtobufMessage):
-                pieces = (message.SerializeToString(),)
-            else:
-                pieces = message
-            channel_id = self._channel_id(topic, chunk)
-            chunk.add_message(channel_id, timestamp_ns, sequence, pieces)
-            self._count_message(channel_id, timestamp_ns)
-
-    def _count_message(self, channel_id: int, log_time: int) -> None:
-        statistics = self._statistics
-        if statistics.message_count == 0:
-            statistics.message_start_time = statistics.message_end_time = log_time
-        statistics.message_start_time = min(statistics.message_start_time, log_time)
-        statistics.message_end_time = max(statistics.message_end_time, log_time)
-        statistics.message_count += 1
-        counts = statistics.channel_message_counts
-        counts[channel_id] = counts.get(channel_id, 0) + 1
-
-    def _close_chunk(self) -> None:
-        """Write the open chunk and its message indexes, and flush them to the OS."""
-        chunk, self._chunk = self._chunk, None
-        if chunk is None:
-            return
-        chunk.close()
-        name = _COMPRESSION_NAMES[chunk.compression].encode()
-        compressed_size = sum(len(part) for part in chunk.compressed)
-        head = (_CHUNK_HEAD.pack(Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + len(name) + 8 + compressed_size, chunk.start_ns,
-                                 chunk.end_ns, chunk.size, chunk.crc)
-                + struct.pack("<I", len(name)) + name + struct.pack("<Q", compressed_size))
-        chunk_start = self._stream.tell()
-        self._stream.write(head)
-        for part in chunk.compressed:
-            self._stream.write(part)
-        index_start = chunk_start + len(head) + compressed_size
-        offsets, builder = {}, RecordBuilder()
-        for channel_id, records in chunk.message_index.items():
-            offsets[channel_id] = index_start + builder.count
-            MessageIndex(channel_id=channel_id, records=records).write(builder)
-        index = builder.end()
-        self._stream.write(index)
-        self._stream.flush()
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=chunk.start_ns, message_end_time=chunk.end_ns, chunk_start_offset=chunk_start,
-            chunk_length=len(head) + compressed_size, message_index_offsets=offsets,
-            message_index_length=len(index), compression=name.decode(), compressed_size=compressed_size,
-            uncompressed_size=chunk.size))
-        self._statistics.chunk_count += 1
+        # Serialize (and refuse an unknown topic) before writing anything of the frame.
+        encoded = [(self._channel_id(topic), _serialized(message)) for topic, message in messages.items()]
+        if self._chunk_start_ns is not None and timestamp_ns - self._chunk_start_ns >= self._chunk_span_ns:
+            self._writer.flush()
+            self._chunk_start_ns = None
+        if self._chunk_start_ns is None:
+            self._chunk_start_ns = timestamp_ns
+        for channel_id, data in encoded:
+            self._writer.add_message(channel_id, log_time=timestamp_ns, publish_time=timestamp_ns, data=data,
+                                     sequence=sequence)
 
     def finish(self) -> None:
-        """Close the open chunk and write the summary (schemas, channels, statistics, indexes) and footer."""
-        self._close_chunk()
-        self._write_records([DataEnd(data_section_crc=0)])
-        summary_start = self._stream.tell()
-        self._statistics.schema_count = len(self._schemas)
-        self._statistics.channel_count = len(self._channels)
-        builder, groups = RecordBuilder(), []
-        for opcode, records in ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, list(self._channels.values())),
-                                (Opcode.STATISTICS, [self._statistics]), (Opcode.CHUNK_INDEX, self._chunk_indexes)):
-            group_start = builder.count
-            for record in records:
-                record.write(builder)
-            groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
-                                        group_length=builder.count - group_start))
-        summary_offset_start = summary_start + builder.count
-        for group in groups:
-            group.write(builder)
-        summary = builder.end()
-        # The footer's CRC covers the summary and the footer's own fields before it (MCAP spec).
-        summary_crc = zlib.crc32(_FOOTER_HEAD.pack(Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start),
-                                 zlib.crc32(summary))
-        self._stream.write(summary)
-        self._write_records([Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                    summary_crc=summary_crc)])
-        self._stream.write(MCAP0_MAGIC)
-        self._stream.flush()
+        """Finish the open chunk and write the summary (schemas, channels, statistics, indexes) and footer."""
+        self._writer.finish()
+
+
+def _serialized(message: Payload) -> bytes:
+    """The bytes of one message as they go into the file."""
+    if isinstance(message, Mapping):
+        return encode_json(message)
+    if isinstance(message, ProtobufMessage):
+        return message.SerializeToString()
+    return b"".join(bytes(piece) for piece in message)
 
 
 def frame_messages(frame: Frame, *, arrival_ns: int, jpeg: JpegCache) -> dict[str, Payload]:

@@ -19,13 +19,20 @@ from pathlib import Path
 import pytest
 
 from stream.cli import main
-from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
+from stream.mcap_schema import (
+    TOPIC_CAMERA_CALIBRATION,
+    TOPIC_DEPTH,
+    TOPIC_DEPTH_CALIBRATION,
+    TOPIC_IMAGE,
+    TOPIC_LATENCY,
+    TOPIC_NAV,
+)
 from stream.mcap_tools import inspect_mcap
 from stream.sinks.mcap_sink import CHUNK_SPAN_NS
 from tests.reliability.helpers import Child, rrd_frames, topic_counts
 
 FPS = 20.0
-TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY)
+TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY, TOPIC_CAMERA_CALIBRATION, TOPIC_DEPTH_CALIBRATION)
 #: Rerun entities logged for every frame, whatever the depth and the command hold.
 EVERY_FRAME_ENTITIES = ("/camera/image", "/camera/depth", "/sfs/brightness", "/metrics/latency_ms",
                         "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav")

@@ -18,7 +18,14 @@ import pytest
 from stream.cli import EXIT_ERROR, main
 from stream.config import AppConfig, PipelineConfig, SinkConfig
 from stream.frame import Frame
-from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
+from stream.mcap_schema import (
+    TOPIC_CAMERA_CALIBRATION,
+    TOPIC_DEPTH,
+    TOPIC_DEPTH_CALIBRATION,
+    TOPIC_IMAGE,
+    TOPIC_LATENCY,
+    TOPIC_NAV,
+)
 from stream.mcap_tools import inspect_mcap, recover_mcap
 from stream.pipeline import EXIT_SINK_FAILED, run_pipeline
 from stream.sinks import RerunTargets
@@ -29,7 +36,7 @@ from tests.reliability.helpers import assert_one_error_line, rrd_frames, rrd_row
 
 FPS = 20.0
 FRAMES = 60
-TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY)
+TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY, TOPIC_CAMERA_CALIBRATION, TOPIC_DEPTH_CALIBRATION)
 FRAMES_PER_CHUNK = round(CHUNK_SPAN_NS * FPS / 1e9)
 RUN = ("--headless", "--pace", "asap", "--quiet")
 
@@ -96,7 +103,7 @@ def _limit_file_size(limit: int) -> None:
 
 def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, tmp_path: Path) -> None:
     mcap, rrd, fixed = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "fixed.mcap"
-    limit = 1_500_000  # about two MCAP chunks and 20 frames of .rrd at 160x120
+    limit = 700_000  # one and a half MCAP chunks (~430 kB each) and ~18 frames of .rrd at 160x120
     # One Rerun chunk per logged row, so the .rrd grows frame by frame and the cut leaves whole
     # frames before it: with the default batcher a burst of frames (the Rerun child reads them
     # from a pipe) can become chunks larger than what fits under the limit, and then nothing
@@ -170,7 +177,7 @@ class ClipSource:
 
 def test_a_failing_mcap_file_object_stops_that_sink_only(tmp_path: Path) -> None:
     mcap_path, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
-    failing = FailingFile(mcap_path, limit=1_200_000)  # the first chunk fits, the second does not
+    failing = FailingFile(mcap_path, limit=600_000)  # the first chunk (~430 kB) fits, the second does not
     logs: list[str] = []
     config = AppConfig(pipeline=PipelineConfig(pace="asap"), sinks=SinkConfig(headless=True))
     # The writer queues are as deep as the clip: this test is about failures, not overflow.
