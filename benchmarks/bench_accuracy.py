@@ -128,10 +128,10 @@ def run_model(model: ModelFunction, sample: Sample, work_size: WorkSize) -> tupl
     reduced = (work_width, work_height) != (width, height)
     image = cv2.resize(to_gray(sample.image), (work_width, work_height), interpolation=cv2.INTER_AREA) if reduced \
         else sample.image
-    pre = preprocess(image, config.preprocess, config.camera)
-    # As DepthEstimator: the intrinsics of the input, scaled to the working grid per axis.
-    fx, _, cx, _ = config.camera.pinhole(work_height, work_width, scale=work_width / width)
-    _, fy, _, cy = config.camera.pinhole(work_height, work_width, scale=work_height / height)
+    # As DepthEstimator: the intrinsics of the input, scaled to the working grid per axis; the
+    # working fx sizes the highlight window.
+    fx, fy, cx, cy = config.camera.working_pinhole((height, width), (work_height, work_width))
+    pre = preprocess(image, config.preprocess, config.camera, fx=fx)
     context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine((work_height, work_width), fx=fx, fy=fy, cx=cx, cy=cy))
     depth = model(pre, config, context)
     if not reduced:

@@ -32,9 +32,8 @@ of the albedo.  At ``work_size="full"``: elbows r 0.958-0.980 (mean 0.968) again
 SimCol3D 0.886 / 0.950 (linear / gamma-2.2 read) against 0.884 / 0.950.  At the default
 ``"auto"`` size (240 px wide) the difference is within the scatter: elbows 0.951-0.982
 (mean 0.966) against 0.952-0.981 (0.965), scene by scene -0.002 to +0.007; sinus 0.706
-against 0.703; SimCol3D 0.892 / 0.950 against 0.889 / 0.950.  Cost, CPU per 640x480 frame of
-the whole :class:`sfs.depth.DepthEstimator`: 8.7 against 8.2 ms at ``"auto"``, 27.9 against
-21.8 ms at full size (the low-pass alone 0.34 and 5.2 ms).
+against 0.703; SimCol3D 0.892 / 0.950 against 0.889 / 0.950.  Its cost over the near-light
+model: README, Accuracy, and ``benchmarks/results/costs.md``.
 
 The sinus frames gain more from wider smoothing of the falloff cue alone (row
 ``near-light/falloff-smooth.047``, 0.047 of the focal length, 8 px at 480 px wide: 0.812 at

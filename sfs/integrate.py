@@ -29,7 +29,7 @@ Default (``SFSConfig.integrator = "dct"``), by the numbers of benchmarks/bench_s
   (DFT); on the 10 SimCol frames (no field stop, walls near at every border, which the
   DFT's periodicity happens to encode) 0.808 vs 0.855; on Mozart 0.24 vs 0.76 (the
   silhouette's clamped slopes leak through the DCT's free border);
-* the DCT is also the cheaper: 4.7 ms against 6.2 ms of CPU per 480x640 float32 solve.
+* the DCT is also the cheaper of the two (``benchmarks/bench_sfs.py``; ``benchmarks/results/costs.md``).
 
 Endoscope frames with a field stop are the project's case, hence the DCT.
 """

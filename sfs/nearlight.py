@@ -38,9 +38,9 @@ it recovers a tilted plane and a sphere rendered with eq. (1) to 0.2 %, where th
 iteration leaves 10 % and 6 %), and measures no better on the benchmark: on the
 rendered elbows -0.026 to +0.008 from this iteration scene by scene (-0.008 on the mean);
 on SimCol3D and the sinus frames a little better than it (0.892 / 0.953 / 0.685 against
-0.884 / 0.950 / 0.673) but below the falloff cue alone; at ~30x the CPU time at 640x480
-(~200 ms against ~6 ms a frame) and ~130x at the default working size of such a frame,
-240x180 (~1.6 ms), because its solve is on an 80 px wide grid at any input size.
+0.884 / 0.950 / 0.673) but below the falloff cue alone; at many times the CPU time (README,
+Accuracy, column ms; its solve is on an 80 px wide grid at any input size, so the ratio is
+largest at the default working size).
 
 Measured (``benchmarks/bench_accuracy.py``, Pearson r after an affine fit): rendered oral
 elbows r 0.95-0.97 against 0.91-0.96 for the falloff cue; but on data the

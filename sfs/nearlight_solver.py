@@ -43,10 +43,9 @@ iteration scene by scene (-0.008 on the mean; worst on the flat section and the
 over-exposed frames); SimCol3D 0.892 (0.953 read as gamma 2.2) and sinus Spearman 0.685,
 a little above the truncated iteration (0.884 / 0.950 / 0.673) and below the falloff cue
 alone (0.909 / 0.955 / 0.716): those scenes are not the Lambertian, isotropic point light
-at the lens of eq. (1).  It costs ~200 ms per 480x640 frame against ~15 ms for the
-truncated iteration (median of 15 interleaved runs, load ~7 on the 2-core machine; the
-sparse direct solves on the 80-wide grid dominate; conjugate gradients were faster but
-stalled, see :func:`_solve_log_depth`).  Hence it is not the registered model; it is
+at the lens of eq. (1).  It costs many times the truncated iteration (README, Accuracy,
+column ms; the sparse direct solves on the 80-wide grid dominate; conjugate gradients were
+faster but stalled, see :func:`_solve_log_depth`).  Hence it is not the default model; it is
 the reference for what eq. (3) itself gives.
 """
 

@@ -33,13 +33,9 @@ Decisions, where the paper is silent:
 * The window statistics are evaluated on a 2x subsampled grid (window ``w`` becomes
   ``w // 2`` there, odd, at least 3) and interpolated back; the MAD, which varies even
   more slowly, only on windows that tile that grid.  The decision is still taken per
-  full-resolution pixel.  A full-resolution 8-bit ``cv2.medianBlur`` of side 15 alone
-  costs ~21 ms of CPU per 480x640 frame on this project's (shared, loaded) 2-core
-  machine; the whole detection here (saturated spots and the window rule) ~6 ms, ~9 ms
-  with the guarded fill, and all of :func:`preprocess` ~14 ms; at 240x180, the default
-  working size of a 640x480 frame, 1.3, 1.7 and 3.5 ms.  (Subsampling by 3 halves the
-  detection again but flags mucosal texture: 53 instead of 0 pixels on a textured
-  rendered frame.)
+  full-resolution pixel, at a fraction of a full-resolution ``cv2.medianBlur``'s cost
+  (``benchmarks/results/costs.md``).  (Subsampling by 3 halves the detection again but
+  flags mucosal texture: 53 instead of 0 pixels on a textured rendered frame.)
 * The rule only catches spots smaller than about half the window: inside a larger
   specular patch the window's median is itself bright.  The window's side is
   ``PreprocessConfig.highlight_window_f`` of the focal length (0.125 by default: 15 px at
@@ -501,8 +497,8 @@ def _window_mad(image: np.ndarray, median: np.ndarray, window: int) -> np.ndarra
     median.  (The cheaper ``medianBlur(|I - medianBlur(I)|)`` takes each ``I_j`` about its
     own window's median: on a smooth brightness ramp that is ~0 and flags the top of
     every ramp as a highlight.)  The MAD varies slowly, so windows are centred every
-    ``window`` pixels (they tile the image) and the caller interpolates: 1.6 ms on a
-    240x320 grid, against 5.2 ms for windows every ``window // 2 + 1`` pixels.
+    ``window`` pixels (they tile the image) and the caller interpolates, about a third of the
+    cost of windows every ``window // 2 + 1`` pixels (``benchmarks/results/costs.md``).
 
     Returns
     -------

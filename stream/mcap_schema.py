@@ -64,7 +64,7 @@ DEPTH_ENCODING_FLOAT = "32FC1"
 #: A stored depth pixel ``v`` is ``(v - 1) / DEPTH_LEVELS`` of the normalized range, 0 none.
 #: 12 bits: a step of 2.4e-4, 1/400 of a contour level of the default 10 and ~1/250 of the
 #: default model's RMSE against truth on the rendered elbows (README, Accuracy), for a
-#: fifth fewer bytes than 16 bits (benchmarks/bench_perf.py, section r).
+#: seventh fewer bytes than 16 bits with zstd chunks (README, MCAP topics).
 DEPTH_LEVELS = 4095
 
 _JSON_TYPES: dict[type, dict[str, Any]] = {

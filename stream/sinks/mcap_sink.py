@@ -11,12 +11,10 @@ open chunk, about one second; everything before it reads back with a front-to-ba
 (non-seeking) reader.  A fixed byte ``chunk_size`` would not bound that loss: a byte
 bound tuned for one image size is minutes of data at another.
 
-Chunks are zstd (the library's default).  With ``/sfs/depth`` stored at the working size as
-12-bit ``16UC1`` (:mod:`stream.mcap_schema`), zstd finds what lz4 cannot in those bits: on 30
-distinct rendered 640x480 frames 58.1 KiB a frame (2.65x the camera JPEG) against lz4's 71.5
-(3.26x), for 1.5 ms of writer CPU per frame against 0.5 (the JPEG, shared with the Rerun sink,
-not counted).  When depth was float32 at the input size lz4 had won (1.9 against 7.2 ms).
-Readers accept both.
+Chunks are zstd (the library's default): with ``/sfs/depth`` stored at the working size as
+12-bit ``16UC1`` (:mod:`stream.mcap_schema`), zstd finds what lz4 cannot in those bits, a
+fifth fewer bytes for about a millisecond more writer CPU per 640x480 frame (README, MCAP
+topics).  Readers accept both.
 """
 
 from __future__ import annotations
@@ -95,9 +93,8 @@ class FrameWriter:
     Schemas and channels are registered on first use, inside the chunk that first needs
     them, so a file holds only the topics written to it (a raw recording has
     ``/camera/image`` alone) and a front-to-back reader meets each before its messages.
-    (The project's own streaming chunk writer, which this replaced, cost 2.15 ms of CPU per
-    640x480 frame against the library's 1.84 once depth was stored at the working size:
-    ``benchmarks/bench_perf.py --only writer``.)
+    (It replaced the project's own streaming chunk writer once depth was stored at the
+    working size, when the library measured cheaper: ``benchmarks/bench_perf.py --only writer``.)
 
     Parameters
     ----------
