@@ -627,14 +627,19 @@ def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray
     return spots
 
 
-def highlight_window_px(config: PreprocessConfig, fx: float) -> int:
+def highlight_window_px(config: PreprocessConfig, fx: float, shape: tuple[int, int] | None = None) -> int:
     """Side in pixels of the highlight window: ``config.highlight_window_f`` of the focal length, odd.
 
     At least :data:`MIN_HIGHLIGHT_WINDOW` px: below that the window's median and MAD rest on
     too few pixels (measured, at 160x120 an 11-px window lowered the near-light depth's r
-    from 0.96 to 0.95 on a rendered elbow, ``tests/sfs/test_nearlight.py``).
+    from 0.96 to 0.95 on a rendered elbow, ``tests/sfs/test_nearlight.py``).  At most the
+    image's smaller side (``shape``, odd), which a nearly orthographic camera (a huge fx)
+    would otherwise exceed many times over.
     """
-    return max(MIN_HIGHLIGHT_WINDOW, 2 * int(config.highlight_window_f * fx / 2.0) + 1)
+    window = max(MIN_HIGHLIGHT_WINDOW, 2 * int(min(config.highlight_window_f * fx, 1e6) / 2.0) + 1)
+    if shape is not None:
+        window = min(window, max(MIN_HIGHLIGHT_WINDOW, (min(shape) - 1) | 1))
+    return window
 
 
 def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig, *,
@@ -669,7 +674,7 @@ def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig
     gray8 = np.round(gray * 255.0).astype(np.uint8)
     # Saturated spots are left out of the window statistics, so their rims stand out there.
     spots = saturated_spot_mask(gray8, valid) if config.saturated_spots else np.zeros(gray.shape, bool)
-    highlights = highlight_mask(gray8, valid & ~spots, window=highlight_window_px(config, fx),
+    highlights = highlight_mask(gray8, valid & ~spots, window=highlight_window_px(config, fx, gray.shape),
                                 k=config.highlight_k) | spots
     # The replacement is the nearest valid non-outlier (a blank or field-stop pixel is
     # not a measurement of the mucosa) at least _FILL_GUARD px from any outlier.

@@ -390,6 +390,12 @@ def test_the_highlight_window_is_a_fraction_of_the_focal_length(fx, expected):
     assert highlight_window_px(PreprocessConfig(), fx) == expected
 
 
+@pytest.mark.parametrize(("shape", "expected"), [((240, 320), 239), ((121, 160), 121), ((20, 20), 19), ((8, 8), 15)])
+def test_the_highlight_window_of_an_orthographic_camera_is_at_most_the_image(shape, expected):
+    # fx 1e6 (a stand-in orthographic camera) would ask for a 125,000-px window.
+    assert highlight_window_px(PreprocessConfig(), 1e6, shape) == expected
+
+
 @pytest.mark.parametrize("fraction", [0.0, -0.1, 1.5, "wide"])
 def test_rejects_a_bad_highlight_window(fraction):
     with pytest.raises(SFSConfigError, match="highlight_window_f"):
