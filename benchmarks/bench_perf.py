@@ -791,7 +791,7 @@ def print_ratios(ratios: dict[str, Any]) -> None:
           f"{n} alternating rounds "
           f"(SFS: n={sfs['ratio']['n']} alternating frames); medians")
     print(format_table(["ratio", "numerator / denominator", "ratio", "goal"], rows))
-    print("    MCAP payload per frame by topic (before lz4): " + ", ".join(
+    print("    MCAP payload per frame by topic (before chunk compression): " + ", ".join(
         f"{topic} {size / 1024:.1f} KiB" for topic, size in ratios["topic_bytes_per_frame"].items()))
     rows = []
     for name, run in ratios["realtime"].items():
