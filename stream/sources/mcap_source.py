@@ -4,6 +4,9 @@ Frames come in log-time order with ``timestamp_ns`` = the recorded log time, so 
 feeds the pipeline the same images at the same media times as the original run.  JPEG
 and lossless PNG images (``CompressedImage.format``) are both decoded.
 
+:func:`recorded_depths` reads a run's ``/sfs/depth`` back at the size it was stored (SFS's
+working size), for comparing a replay with what the recording holds.
+
 Only finished files are replayed: they carry the index this reader seeks with.  A file
 whose writer died is rejected before the first frame with the command that rescues it
 (``oralstream recover``).
@@ -16,6 +19,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.reader import DecodedMessageTuple, make_reader
 from mcap.stream_reader import CRCValidationError
@@ -24,7 +28,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
-from stream.mcap_schema import TOPIC_IMAGE, McapCodecError, decode_image
+from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, McapCodecError, decode_depth, decode_image
 from stream.mcap_tools import CHUNK_DECOMPRESSION_ERRORS
 
 
@@ -121,3 +125,36 @@ class McapSource:
     def close(self) -> None:
         """Close the file; idempotent."""
         self._file.close()
+
+
+def recorded_depths(uri: str) -> Iterator[tuple[int, np.ndarray]]:
+    """``(log_time_ns, depth)`` of every ``/sfs/depth`` message of a finished recording, in log-time order.
+
+    Parameters
+    ----------
+    uri : str
+        Path of a ``.mcap`` written by ``--mcap``.
+
+    Yields
+    ------
+    log_time_ns : int
+    depth : ndarray, shape (h, w), float32
+        Normalized depth at the stored size, NaN where there is no estimate
+        (:func:`stream.mcap_schema.decode_depth`: older recordings' ``32FC1`` too).
+
+    Raises
+    ------
+    SourceError
+        The file is not a complete MCAP recording, or a depth message cannot be read.
+    """
+    source = McapSource(uri, SourceConfig())
+    try:
+        for record in source._reader.iter_decoded_messages(topics=[TOPIC_DEPTH], log_time_order=True):
+            try:
+                depth = decode_depth(record.decoded_message)
+            except McapCodecError as exc:
+                raise SourceError(f"{uri!r}: a {TOPIC_DEPTH} message cannot be read ({exc}); replay it with a "
+                                  "matching oralstream version") from exc
+            yield record.message.log_time, depth
+    finally:
+        source.close()

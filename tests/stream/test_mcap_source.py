@@ -7,19 +7,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from stream.config import SourceConfig
+from stream.config import AppConfig, SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
-from stream.mcap_schema import TOPIC_IMAGE, TOPIC_LATENCY, encode_image
+from stream.mcap_schema import DEPTH_LEVELS, TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, encode_image
+from stream.sfs_stage import SFSStage
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.mcap_sink import FrameWriter, McapSink, frame_messages
-from stream.sources.mcap_source import McapSource
+from stream.sources.mcap_source import McapSource, recorded_depths
 from stream.stage import Source
-from tests.stream.test_mcap_sink import FPS, make_frames, write_all
+from tests.stream.test_mcap_sink import FPS, make_frames, tube_scene, write_all
 from tests.stream.test_mcap_tools import chunk_data_offsets
 
 
@@ -163,3 +165,37 @@ def test_a_damaged_chunk_is_a_one_line_error_after_the_intact_frames(tmp_path: P
     with pytest.raises(SourceError, match=r"^[^\n]*image \d+ of /camera/image cannot be read.*damaged.*recover"):
         source.read()
     source.close()
+
+
+# --- the recorded depth, at the size it was stored ------------------------------------------
+
+def test_recorded_depths_are_the_stored_working_size_depths(tmp_path: Path) -> None:
+    # 640x480 frames through the real SFS stage: /sfs/depth holds the 240x180 working depth.
+    config = AppConfig()
+    stage = SFSStage(config.sfs)
+    images = [tube_scene(k, height=480, width=640)[1] for k in range(3)]
+    frames = [stage.process(Frame(index=k, timestamp_ns=round(k * 1e9 / FPS), image=image, source="synthetic"))
+              for k, image in enumerate(images)]
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    stored = list(recorded_depths(str(path)))
+    assert [time_ns for time_ns, _ in stored] == [frame.timestamp_ns for frame in frames]
+    for frame, (_, depth) in zip(frames, stored, strict=True):
+        assert depth.shape == frame.depth.work_shape == (180, 240)
+        valid = ~np.isnan(frame.depth.work_depth)
+        assert np.array_equal(~np.isnan(depth), valid)
+        assert np.abs(depth[valid] - frame.depth.work_depth[valid]).max() <= 0.5 / DEPTH_LEVELS + 1e-7
+
+
+def test_a_recorded_depth_in_an_unknown_encoding_is_one_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "odd.mcap"
+    image = make_frames(1)[0].image
+    with open(path, "wb") as file:
+        writer = FrameWriter(file)
+        writer.write_messages(0, {TOPIC_IMAGE: encode_image(image, timestamp_ns=0),
+                                  TOPIC_DEPTH: RawImage(width=2, height=2, encoding="8UC1", step=2, data=bytes(4))})
+        writer.finish()
+    with pytest.raises(SourceError, match=r"/sfs/depth message cannot be read .*'8UC1'"):
+        list(recorded_depths(str(path)))
