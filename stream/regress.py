@@ -156,9 +156,9 @@ def depth_grid(depth: np.ndarray, shape: tuple[int, int] = GRID_SHAPE) -> np.nda
 def frame_figures(frame: Frame) -> dict[str, Any]:
     """The golden figures of one processed frame (JSON-ready, floats rounded).
 
-    Depth figures come from ``frame.depth.depth`` (normalized, NaN invalid) and the
-    navigation figures from ``frame.nav``; a stage that did not run leaves its
-    figures null.
+    Depth figures come from ``frame.depth.work_depth`` (normalized, NaN invalid), the depth
+    at the size ``/sfs/depth`` stores it (SFS's working size), and the navigation figures
+    from ``frame.nav``; a stage that did not run leaves its figures null.
     """
     figures: dict[str, Any] = {"index": frame.index, "timestamp_ns": frame.timestamp_ns}
     depth_names = ["depth_nan_fraction", "depth_mean", "depth_std", *(f"depth_p{p:02d}" for p in PERCENTILES)]
@@ -166,7 +166,8 @@ def frame_figures(frame: Frame) -> dict[str, Any]:
         figures.update(dict.fromkeys(depth_names))
         grid = None
     else:
-        depth = np.asarray(frame.depth.depth)
+        # A DepthResult-alike without a working size (a test's stand-in) is its own stored size.
+        depth = np.asarray(getattr(frame.depth, "work_depth", frame.depth.depth))
         finite = depth[np.isfinite(depth)].astype(np.float64)
         if finite.size:
             stats = [1.0 - finite.size / depth.size, finite.mean(), finite.std(),
