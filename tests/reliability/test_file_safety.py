@@ -356,11 +356,15 @@ CASES: dict[str, Case] = {
     "D10 nested arrays": _config_case("x = " + "[" * 100_000 + "]" * 100_000 + "\n", "nests", "deep"),
     "D10 nested inline tables": _config_case("x = " + "{a = " * 100_000 + "1" + "}" * 100_000 + "\n", "nests"),
     "D10 nested TOML in regress": _regress_nested,
-    "D11 huge highlight_window": _config_case("[sfs.preprocess]\nhighlight_window = 9223372036854775807\n",
-                                              "highlight_window", "[3, 101]"),
+    # The window is a fraction of the focal length now (highlight_window_f, at most 1): a pixel count is
+    # an unknown key, and a huge fraction is out of range.
+    "D11 huge highlight_window_f": _config_case("[sfs.preprocess]\nhighlight_window_f = 9223372036854775807\n",
+                                                "highlight_window_f", "(0, 1]"),
     "D11 huge work_size": _config_case("[sfs]\nwork_size = [9223372036854775807, 240]\n", "work_size", "cap"),
-    "D12 highlight_window = 100001": _config_case("[sfs.preprocess]\nhighlight_window = 100001\n",
-                                                  "highlight_window"),
+    "D12 highlight_window = 100001 (the old pixel key)": _config_case(
+        "[sfs.preprocess]\nhighlight_window = 100001\n", "highlight_window"),
+    "D12 highlight_window_f = inf": _config_case("[sfs.preprocess]\nhighlight_window_f = inf\n",
+                                                 "highlight_window_f"),
     "D13 process_noise = inf": _config_case("[nav]\nprocess_noise = inf\n", "process_noise", "finite"),
     "D13 measurement_noise = inf": _config_case("[nav]\nmeasurement_noise = inf\n", "measurement_noise", "finite"),
     "D13 gate_chi2 = -inf": _config_case("[nav]\ngate_chi2 = -inf\n", "gate_chi2"),
