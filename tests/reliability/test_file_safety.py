@@ -599,16 +599,22 @@ def test_two_sigterms_during_start_up_leave_valid_files(long_clip: Path, tmp_pat
     assert not part.exists() and not (tmp_path / "out.mcap.part").exists()
 
 
-def test_sigint_during_the_imports_is_one_line(tmp_path: Path, long_clip: Path) -> None:
+@pytest.mark.parametrize("delay_s", [0.15, 0.4])
+def test_sigint_during_the_imports_is_one_line(tmp_path: Path, long_clip: Path, delay_s: float) -> None:
     # D17: a Ctrl-C in the first second (OpenCV and NumPy loading) used to print a traceback.
+    # Where the signal lands depends on the machine's speed: during the imports it is the one
+    # line "interrupted"; once the run has started it is the clean stop's summary.  Both exit 130
+    # without a traceback.  (Before ~50 ms a signal lands in CPython's own start-up, "init_import_site",
+    # which no program can handle.)
     process = subprocess.Popen(command("--source", str(long_clip), "--headless"), cwd=REPO, env=child_env(),
                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True)
-    time.sleep(0.3)
+    time.sleep(delay_s)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=30)
     assert process.returncode == 130, err
-    assert "Traceback" not in err and "interrupted" in err
+    assert "Traceback" not in err
+    assert err.strip() == "oralstream: interrupted" or "(SIGINT)" in err, err
 
 
 def test_a_killed_run_keeps_the_previous_file_and_its_part_blocks_a_rerun(long_clip: Path, tmp_path: Path,
