@@ -22,16 +22,25 @@ Entity paths::
 
     camera/image           Pinhole at the input size (static) and the input frame as JPEG
     camera/image/highlight saliva highlight pixels (points over the image)
-    camera/image/steer     steering arrow from the image centre
+    camera/image/steer     steering arrow from the image centre (only on frames with a steering point)
     camera/depth           Pinhole at the display size (static) and the DepthImage: a 3-D surface
     sfs/brightness         preprocessed grayscale that SFS shaded from (display size)
     sfs/top_view           contour levels of the 3-D contour map (segmentation, display size)
     sfs/top_view/lumen     measured lumen centroid
-    side_view/{profile,lower,upper}   per-row depth profile and its envelope
-    side_view/slope                   navigation's fitted descending slope of that profile
-    metrics/{fps,latency_ms,stage_ms/<stage>}
+    side_view/lines        per-row depth profile, its envelope and navigation's fitted slope (one class each)
+    side_view/axes         the side view's axes, ticks and their labels (static)
+    metrics/{fps,latency_ms,stage_ms}   stage_ms: one series per pipeline stage
     nav/{lumen,steer}                 x and y of the measured lumen and the smoothed steering point
     nav/{confidence,slope}
+
+Everything per frame is gathered into a batch (:class:`ColumnBatch`) and sent with
+``rr.send_columns``, one chunk per entity per batch, every :data:`FLUSH_S` of wall time when
+a viewer is a target (:data:`FILE_FLUSH_S` when the only target is a file) or every
+:data:`FLUSH_MAX_FRAMES` frames: per frame only Python lists grow, and Rerun converts each
+batch's arrays at once.  Each row carries its whole archetype (an image its format, an
+arrow its origin and class), so an entity exists only where its required component does:
+a run where navigation is never valid has no arrow, and no "component does not exist"
+error in the viewer.
 """
 
 from __future__ import annotations
@@ -39,6 +48,8 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
+from collections.abc import Callable, Sequence
 from typing import IO, Any
 
 import cv2
@@ -47,6 +58,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from stream.errors import StreamError
+from stream.palette import NO_ESTIMATE_RGB
 from stream.sinks import GRPC_PORT, grpc_url
 from stream.sinks.rerun_sink import ChildTargets, StaticLayout, read_message, write_message
 
@@ -64,6 +76,17 @@ DEPTH_METER = 10_000.0
 HIGHLIGHT_CLASS = 1
 ADVANCE_CLASS = 1
 HOLD_CLASS = 2
+#: Classes of ``side_view/lines``: ``(class id, label, colour)``.
+SIDE_CLASSES = ((1, "median depth per row", (80, 160, 255)), (2, "min depth per row", (60, 110, 170)),
+                (3, "max depth per row", (60, 110, 170)), (4, "fitted slope (navigation)", (255, 80, 80)))
+PROFILE_CLASS, LOWER_CLASS, UPPER_CLASS, SLOPE_CLASS = (entry[0] for entry in SIDE_CLASSES)
+#: Seconds of wall time a batch gathers frames before it is sent, with a viewer to keep live.
+FLUSH_S = 0.1
+#: The same with a file as the only target: longer batches, fewer chunks (each chunk is an
+#: entry of the footer's index, which the file sink holds in memory until the file closes).
+FILE_FLUSH_S = 1.0
+#: A batch is sent at this many frames regardless (bounds what it holds: ~20 MB at 640x480).
+FLUSH_MAX_FRAMES = 120
 #: Seconds past the flush timeout the end may take (Rerun's disconnect waits about 5 s for
 #: a gone viewer) before SIGALRM ends the child regardless: what the flush delivered is on
 #: disk by then, and a child whose pipeline process was killed outlives it by at most the
@@ -86,7 +109,7 @@ def _blueprint() -> rrb.Blueprint:
                 rrb.Spatial3DView(origin="/", contents=["camera/depth"], name="depth 3-D"),
                 rrb.Horizontal(
                     rrb.Spatial2DView(origin="sfs/top_view", name="top view"),
-                    rrb.Spatial2DView(origin="side_view", name="side view (depth per row)"),
+                    rrb.Spatial2DView(origin="side_view", name="side view: depth (x) per image row (y)"),
                 ),
             ),
             rrb.Vertical(
@@ -144,6 +167,72 @@ def _slope_line(profile: np.ndarray, slope: float, *, width: float) -> np.ndarra
     return np.column_stack((depth * width, ends)).astype(np.float32)
 
 
+def side_axes(rows: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
+    """The side view's axes for ``rows`` image rows: ``(line strips, label positions, labels)``.
+
+    x is depth 0..1 drawn over ``rows`` pixels (as :func:`_profile_strips` draws it), y the
+    image row (0 at the top, as in the image); a tick every 0.25 of depth and of the rows.
+    """
+    size = float(rows)
+    tick = size / 40.0
+    strips = [np.array([[0.0, size], [size, size]], np.float32), np.array([[0.0, 0.0], [0.0, size]], np.float32)]
+    positions: list[tuple[float, float]] = []
+    labels: list[str] = []
+    for fraction in (0.0, 0.25, 0.5, 0.75, 1.0):
+        at = fraction * size
+        strips += [np.array([[at, size], [at, size + tick]], np.float32),
+                   np.array([[0.0, at], [-tick, at]], np.float32)]
+        positions += [(at, size + 2.5 * tick), (-2.5 * tick, at)]
+        labels += [f"{fraction:g}", f"{round(fraction * (rows - 1))}"]
+    positions += [(size / 2.0, size + 5.0 * tick), (-6.0 * tick, size / 2.0)]
+    labels += ["depth (0 near, 1 deep)", "image row"]
+    return strips, np.array(positions, np.float32), labels
+
+
+def _time_columns(rows: Sequence[tuple[int, int, Any]]) -> list[rr.TimeColumn]:
+    indices = np.fromiter((row[0] for row in rows), np.int64, len(rows))
+    times_ns = np.fromiter((row[1] for row in rows), np.int64, len(rows))
+    return [rr.TimeColumn("frame", sequence=indices),
+            rr.TimeColumn("media_time", duration=times_ns.astype("timedelta64[ns]"))]
+
+
+def _repeat(value: Any, count: int) -> list[Any]:
+    return [value] * count
+
+
+class ColumnBatch:
+    """Rows waiting for the next ``send_columns``: per entity, ``(frame, media time ns, value)``.
+
+    Parameters
+    ----------
+    builders : mapping of str to callable (list of values) -> list of component columns
+        How each entity's values become columns.
+    """
+
+    def __init__(self, builders: dict[str, Callable[[list[Any]], Any]]) -> None:
+        self._builders = builders
+        self._rows: dict[str, list[tuple[int, int, Any]]] = {}
+        #: Frames in the batch, and ``time.monotonic()`` at its first (None while empty).
+        self.frames = 0
+        self.started: float | None = None
+
+    def add(self, index: int, timestamp_ns: int, rows: list[tuple[str, Any]]) -> None:
+        """Add one frame's ``(entity, value)`` rows."""
+        if self.started is None:
+            self.started = time.monotonic()
+        for entity, value in rows:
+            self._rows.setdefault(entity, []).append((index, timestamp_ns, value))
+        self.frames += 1
+
+    def send(self, rec: rr.RecordingStream) -> None:
+        """Send every entity's rows as one chunk each, then start empty."""
+        rows, self._rows = self._rows, {}
+        self.frames, self.started = 0, None
+        for entity, entity_rows in rows.items():
+            columns = self._builders[entity]([row[2] for row in entity_rows])
+            rr.send_columns(entity, indexes=_time_columns(entity_rows), columns=columns, recording=rec)
+
+
 class RerunLogger:
     """The recording and everything logged to it.
 
@@ -164,18 +253,19 @@ class RerunLogger:
         self._targets = targets
         self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=targets.recording_id)
         self._layout: StaticLayout | None = None
+        #: The pipeline stages in the order of ``metrics/stage_ms``'s series (first seen first).
+        self._stages: list[str] = []
+        self._batch = ColumnBatch(self._builders())
+        self._flush_s = FLUSH_S if targets.grpc_urls or targets.spawn else FILE_FLUSH_S
         # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
         # sink counts (and reports once), instead of a RerunWarning per frame on stderr.
         rr.set_strict_mode(True)
         sinks: list[rr.sinks.LogSinkLike] = []
         if targets.rrd:
-            # Without the footer (an index of every chunk, for random access) the file sink's
-            # memory stays flat: the footer's index is held in memory until the file is closed,
-            # ~7 KiB per chunk, about one chunk per frame (4-7 MiB more per 1000 frames, 0.4-0.7
-            # GiB an hour at 30 fps; measured in docs/faults.md's soak).  The file is a valid
-            # .rrd that the viewer, `rerun rrd print` and rerun.chunk.RrdReader.stream() read
-            # front to back; `rerun rrd optimize` adds a footer offline.
-            sinks.append(rr.FileSink(targets.rrd, write_footer=False))
+            # With its footer (the index of every chunk, for random access), which the file
+            # sink holds in memory until the close: batching keeps it to one chunk per entity
+            # per batch.
+            sinks.append(rr.FileSink(targets.rrd))
         sinks.extend(rr.GrpcSink(url) for url in targets.grpc_urls)
         if targets.spawn:
             try:
@@ -186,8 +276,74 @@ class RerunLogger:
         self._rec.set_sinks(*sinks)
         self._rec.send_blueprint(_blueprint())
 
+    def _builders(self) -> dict[str, Callable[[list[Any]], Any]]:
+        """How each entity's batched values become component columns."""
+
+        def scalars(values: list[Any]) -> Any:
+            return rr.Scalars.columns(scalars=np.asarray(values, np.float64))
+
+        def jpeg(values: list[bytes]) -> Any:
+            return rr.EncodedImage.columns(blob=values, media_type=_repeat("image/jpeg", len(values)))
+
+        def stage_ms(values: list[dict[str, float]]) -> Any:
+            # A stage first seen in a later frame is NaN (no point) in the earlier rows.
+            table = np.full((len(values), len(self._stages)), np.nan)
+            for row, durations in enumerate(values):
+                for stage, duration_ms in durations.items():
+                    table[row, self._stages.index(stage)] = duration_ms
+            return rr.Scalars.columns(scalars=table)
+
+        return {"camera/image": jpeg, "sfs/brightness": jpeg, "camera/depth": self._depth_columns,
+                "sfs/top_view": self._levels_columns, "camera/image/highlight": self._highlight_columns,
+                "side_view/lines": self._side_columns, "camera/image/steer": self._steer_columns,
+                "sfs/top_view/lumen": self._lumen_columns, "nav/lumen": scalars, "nav/steer": scalars,
+                "nav/confidence": scalars, "nav/slope": scalars, "metrics/fps": scalars,
+                "metrics/latency_ms": scalars, "metrics/stage_ms": stage_ms}
+
+    def _display_format(self, datatype: str) -> rr.components.ImageFormat:
+        assert self._layout is not None
+        width, height = self._layout.display
+        return rr.components.ImageFormat(width=width, height=height, channel_datatype=datatype)
+
+    def _depth_columns(self, values: list[np.ndarray]) -> Any:
+        count = len(values)
+        return rr.DepthImage.columns(buffer=np.stack(values).reshape(count, -1).view(np.uint8),
+                                     format=_repeat(self._display_format("U16"), count),
+                                     meter=np.full(count, DEPTH_METER, np.float32), colormap=_repeat("turbo", count))
+
+    def _levels_columns(self, values: list[np.ndarray]) -> Any:
+        count = len(values)
+        return rr.SegmentationImage.columns(buffer=np.stack(values).reshape(count, -1),
+                                            format=_repeat(self._display_format("U8"), count))
+
+    def _highlight_columns(self, values: list[np.ndarray]) -> list[Any]:
+        count = len(values)
+        positions = rr.Points2D.columns(positions=np.concatenate(values))
+        return [*positions.partition([len(points) for points in values]),
+                *rr.Points2D.columns(radii=np.full(count, 0.5, np.float32),
+                                     class_ids=np.full(count, HIGHLIGHT_CLASS, np.uint16))]
+
+    def _side_columns(self, values: list[tuple[list[np.ndarray], list[int]]]) -> Any:
+        strips = [strip for frame_strips, _ in values for strip in frame_strips]
+        classes = np.fromiter((cls for _, frame_classes in values for cls in frame_classes), np.uint16)
+        return rr.LineStrips2D.columns(strips=strips, class_ids=classes).partition(
+            [len(frame_strips) for frame_strips, _ in values])
+
+    def _steer_columns(self, values: list[tuple[float, float, int]]) -> Any:
+        assert self._layout is not None
+        table = np.asarray(values, np.float32)
+        count = len(values)
+        centre = np.float32([self._layout.width / 2.0, self._layout.height / 2.0])
+        return rr.Arrows2D.columns(vectors=table[:, :2], origins=np.tile(centre, (count, 1)),
+                                   radii=np.full(count, 2.0, np.float32), class_ids=table[:, 2].astype(np.uint16))
+
+    def _lumen_columns(self, values: list[tuple[float, float]]) -> Any:
+        count = len(values)
+        return rr.Points2D.columns(positions=np.asarray(values, np.float32), radii=np.full(count, 4.0, np.float32),
+                                   colors=_repeat((255, 255, 255), count), labels=_repeat("lumen", count))
+
     def log_static(self, layout: StaticLayout) -> None:
-        """Log what does not change from frame to frame, once; per frame only positions and classes follow."""
+        """Log what does not change from frame to frame, once, each archetype whole."""
         self._layout = layout
         rec = self._rec
         display_width, display_height = layout.display
@@ -199,102 +355,121 @@ class RerunLogger:
                     static=True)
         rec.log("camera/image/highlight", rr.AnnotationContext([(HIGHLIGHT_CLASS, "saliva highlight", (255, 0, 255))]),
                 static=True)
-        rec.log("camera/image/highlight", rr.Points2D.from_fields(radii=0.5, class_ids=HIGHLIGHT_CLASS), static=True)
         rec.log("camera/image/steer", rr.AnnotationContext([(ADVANCE_CLASS, "advance", (0, 220, 0)),
                                                             (HOLD_CLASS, "hold", (255, 160, 0))]), static=True)
-        # Normalized coordinates span -1..1 over the half width/height around the centre.
-        rec.log("camera/image/steer", rr.Arrows2D.from_fields(origins=[(layout.width / 2.0, layout.height / 2.0)],
-                                                              radii=2.0), static=True)
-        levels = [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._targets.n_levels))]
+        # Class 0 is level -1: no estimate, in the one colour every output gives it.
+        levels = [(0, "no estimate", NO_ESTIMATE_RGB)]
+        levels += [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._targets.n_levels))]
         rec.log("sfs/top_view", rr.AnnotationContext(levels), static=True)
-        rec.log("sfs/top_view/lumen", rr.Points2D.from_fields(radii=4.0, colors=[(255, 255, 255)], labels=["lumen"]),
-                static=True)
-        rec.log("side_view/slope", rr.LineStrips2D.from_fields(colors=[(255, 80, 80)], labels=["slope"]), static=True)
+        rec.log("side_view/lines", rr.AnnotationContext(list(SIDE_CLASSES)), static=True)
+        strips, positions, labels = side_axes(layout.height)
+        rec.log("side_view/axes", rr.LineStrips2D(strips, colors=(160, 160, 160), radii=0.5), static=True)
+        rec.log("side_view/axes/labels", rr.Points2D(positions, labels=labels, radii=0.1, colors=(200, 200, 200),
+                                                     show_labels=True), static=True)
         rec.log("nav/lumen", rr.SeriesLines(names=["lumen x (measured)", "lumen y (measured)"],
                                             colors=[(200, 120, 0), (240, 190, 90)]), static=True)
         rec.log("nav/steer", rr.SeriesLines(names=["steer x (smoothed)", "steer y (smoothed)"],
                                             colors=[(0, 160, 255), (120, 210, 255)]), static=True)
 
     def log_frame(self, payload: dict[str, Any]) -> None:
-        """Log one frame; raises ValueError/TypeError (strict mode) or cv2.error for data Rerun cannot take."""
+        """Add one frame to the batch, and send the batch when it is due.
+
+        Raises ValueError (a payload that does not fit the static layout) or cv2.error
+        before the frame joins the batch, so a bad frame loses only itself.
+        """
         layout = self._layout
         if layout is None:
             raise ValueError(f"frame {payload['index']} came before the static layout")
-        rec = self._rec
-        rec.set_time("frame", sequence=payload["index"])
-        rec.set_time("media_time", duration=np.timedelta64(payload["timestamp_ns"], "ns"))
-        rec.log("camera/image", rr.EncodedImage(contents=payload["jpeg"], media_type="image/jpeg"))
+        rows: list[tuple[str, Any]] = [("camera/image", payload["jpeg"])]
         if "depth" in payload:
-            self._log_depth(payload)
+            rows += self._depth_rows(payload, layout)
         if payload["nav"] is not None:
-            self._log_nav(payload, layout)
-        self._log_metrics(payload)
+            rows += self._nav_rows(payload, layout)
+        rows += self._metrics_rows(payload)
+        batch = self._batch
+        batch.add(payload["index"], payload["timestamp_ns"], rows)
+        if batch.frames >= FLUSH_MAX_FRAMES or time.monotonic() - (batch.started or 0.0) >= self._flush_s:
+            batch.send(self._rec)
 
-    def _log_depth(self, payload: dict[str, Any]) -> None:
-        rec = self._rec
+    def _depth_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
+        display_width, display_height = layout.display
+        for name in ("depth", "brightness", "levels"):
+            if payload[name].shape != (display_height, display_width):
+                raise ValueError(f"frame {payload['index']}: {name} is {payload[name].shape}, not the display size "
+                                 f"{(display_height, display_width)}")
         # Display data goes in the smallest form that shows it without visible loss: uint16
-        # depth, highlight pixels as points, JPEG brightness and uint8 levels, rather than
-        # float32 depth and full-frame uint8 / uint16 images, cut the sink's CPU per 640x480
-        # frame from ~15 to ~11 ms (encoding and writing the .rrd), measured side by side; the
-        # display size, styling logged once and x/y series in pairs took it to ~7 ms.
-        rec.log("camera/depth", rr.DepthImage(_depth_u16(payload["depth"]), meter=DEPTH_METER, colormap="turbo"))
-        rec.log("camera/image/highlight", rr.Points2D.from_fields(positions=payload["highlights"]))
+        # depth, highlight pixels as points, JPEG brightness and uint8 levels.
         brightness = cv2.convertScaleAbs(payload["brightness"], alpha=255.0)
         ok, jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._targets.jpeg_quality])
         if not ok:
             raise ValueError(f"OpenCV could not encode the brightness of frame {payload['index']} as JPEG")
-        rec.log("sfs/brightness", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
-        # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
-        rec.log("sfs/top_view", rr.SegmentationImage((payload["levels"] + 1).astype(np.uint8)))
-        height = float(len(payload["profile_y"]))
-        for name in ("profile", "lower", "upper"):
-            rec.log(f"side_view/{name}", rr.LineStrips2D(_profile_strips(payload[f"{name}_y"], width=height)))
-
-    def _log_nav(self, payload: dict[str, Any], layout: StaticLayout) -> None:
+        rows = float(len(payload["profile_y"]))
+        strips: list[np.ndarray] = []
+        classes: list[int] = []
+        for name, class_id in (("profile", PROFILE_CLASS), ("lower", LOWER_CLASS), ("upper", UPPER_CLASS)):
+            name_strips = _profile_strips(payload[f"{name}_y"], width=rows)
+            strips += name_strips
+            classes += [class_id] * len(name_strips)
         nav = payload["nav"]
-        rec = self._rec
-        # x and y of a point are measured (or smoothed) together: one entity, two series.
-        lumen_known = np.isfinite(nav["lumen_x"]) and np.isfinite(nav["lumen_y"])
-        steer_known = np.isfinite(nav["steer_x"]) and np.isfinite(nav["steer_y"])
-        if lumen_known:
-            rec.log("nav/lumen", rr.Scalars([nav["lumen_x"], nav["lumen_y"]]))
-        if steer_known:
-            rec.log("nav/steer", rr.Scalars([nav["steer_x"], nav["steer_y"]]))
-        for name in ("confidence", "slope"):
-            if np.isfinite(nav[name]):
-                rec.log(f"nav/{name}", rr.Scalars(nav[name]))
-        if steer_known:
-            vector = (nav["steer_x"] * layout.width / 2.0, nav["steer_y"] * layout.height / 2.0)
-            rec.log("camera/image/steer", rr.Arrows2D.from_fields(vectors=[vector], class_ids=ADVANCE_CLASS
-                                                                  if nav["advance"] else HOLD_CLASS))
-        if np.isfinite(nav["slope"]) and "profile_y" in payload:
-            line = _slope_line(payload["profile_y"], nav["slope"], width=float(layout.height))
+        if nav is not None and np.isfinite(nav["slope"]):
+            line = _slope_line(payload["profile_y"], nav["slope"], width=rows)
             if line is not None:
-                rec.log("side_view/slope", rr.LineStrips2D.from_fields(strips=[line]))
-        if lumen_known:
-            # On the top view, which is at the display size.
-            display_width, display_height = layout.display
-            lumen = (display_width / 2.0 * (1.0 + nav["lumen_x"]), display_height / 2.0 * (1.0 + nav["lumen_y"]))
-            rec.log("sfs/top_view/lumen", rr.Points2D.from_fields(positions=[lumen]))
+                strips.append(line)
+                classes.append(SLOPE_CLASS)
+        # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
+        return [("camera/depth", _depth_u16(payload["depth"])),
+                ("camera/image/highlight", np.asarray(payload["highlights"], np.float32).reshape(-1, 2)),
+                ("sfs/brightness", jpeg.tobytes()), ("sfs/top_view", (payload["levels"] + 1).astype(np.uint8)),
+                ("side_view/lines", (strips, classes))]
 
-    def _log_metrics(self, payload: dict[str, Any]) -> None:
-        rec = self._rec
-        if payload["fps"] is not None:
-            rec.log("metrics/fps", rr.Scalars(payload["fps"]))
-        if payload["latency_ms"] is not None:
-            rec.log("metrics/latency_ms", rr.Scalars(payload["latency_ms"]))
-        for stage, duration_ms in payload["stage_ms"].items():
-            rec.log(f"metrics/stage_ms/{stage}", rr.Scalars(duration_ms))
+    def _nav_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
+        """The navigation command's series and overlays (the arrow, the lumen marker): new command fields go here."""
+        nav = payload["nav"]
+        rows: list[tuple[str, Any]] = []
+        # x and y of a point are measured (or smoothed) together: one entity, two series.
+        if np.isfinite(nav["lumen_x"]) and np.isfinite(nav["lumen_y"]):
+            display_width, display_height = layout.display
+            rows += [("nav/lumen", (nav["lumen_x"], nav["lumen_y"])),
+                     # On the top view, which is at the display size.
+                     ("sfs/top_view/lumen", (display_width / 2.0 * (1.0 + nav["lumen_x"]),
+                                             display_height / 2.0 * (1.0 + nav["lumen_y"])))]
+        if np.isfinite(nav["steer_x"]) and np.isfinite(nav["steer_y"]):
+            # Normalized coordinates span -1..1 over the half width/height around the centre.
+            rows += [("nav/steer", (nav["steer_x"], nav["steer_y"])),
+                     ("camera/image/steer", (nav["steer_x"] * layout.width / 2.0,
+                                             nav["steer_y"] * layout.height / 2.0,
+                                             ADVANCE_CLASS if nav["advance"] else HOLD_CLASS))]
+        rows += [(f"nav/{name}", nav[name]) for name in ("confidence", "slope") if np.isfinite(nav[name])]
+        return rows
+
+    def _metrics_rows(self, payload: dict[str, Any]) -> list[tuple[str, Any]]:
+        rows: list[tuple[str, Any]] = [(f"metrics/{name}", payload[name]) for name in ("fps", "latency_ms")
+                                       if payload[name] is not None]
+        stage_ms = payload["stage_ms"]
+        if stage_ms:
+            new = [stage for stage in stage_ms if stage not in self._stages]
+            if new:
+                self._stages += new
+                self._rec.log("metrics/stage_ms", rr.SeriesLines(names=[f"{stage} (ms)" for stage in self._stages]),
+                              static=True)
+            rows.append(("metrics/stage_ms", stage_ms))
+        return rows
 
     def finish(self) -> str | None:
-        """Flush to every target and disconnect; why not everything was delivered, or None."""
+        """Send the last batch, flush to every target and disconnect; why not everything was delivered, or None."""
+        try:
+            self._batch.send(self._rec)
+        except (ValueError, TypeError) as exc:
+            unsent = f"the last batch could not be logged: {exc}"
+        else:
+            unsent = None
         try:
             self._rec.flush(timeout_sec=self._targets.flush_timeout_s)
         except RuntimeError as exc:
             return str(exc)
         finally:
             self._rec.disconnect()
-        return None
+        return unsent
 
 
 def serve(requests: IO[bytes], replies: IO[bytes]) -> int:

@@ -21,7 +21,15 @@ from rerun.chunk import RrdReader
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
-from stream.sinks.rerun_child import DEPTH_METER, DEPTH_NEAR, _slope_line
+from stream.sinks.rerun_child import (
+    DEPTH_METER,
+    DEPTH_NEAR,
+    LOWER_CLASS,
+    PROFILE_CLASS,
+    SLOPE_CLASS,
+    UPPER_CLASS,
+    _slope_line,
+)
 from stream.sinks.rerun_sink import DISPLAY_WIDTH, RerunSink, display_size, read_message, write_message
 from tests.stream.test_mcap_sink import make_frames, write_all
 
@@ -72,23 +80,53 @@ def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
     logged = frames_logged(path)
     every = set(range(len(frames)))
     for entity in ("/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/brightness", "/sfs/top_view",
-                   "/side_view/profile", "/side_view/lower", "/side_view/upper", "/metrics/latency_ms",
-                   "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav"):
+                   "/side_view/lines", "/metrics/latency_ms", "/metrics/stage_ms"):
         assert logged[entity] == every, entity
     with_nav = {f.index for f in frames if f.nav is not None}
-    for entity in ("/nav/steer", "/nav/confidence", "/nav/slope", "/camera/image/steer", "/side_view/slope"):
+    for entity in ("/nav/steer", "/nav/confidence", "/nav/slope", "/camera/image/steer"):
         assert logged[entity] == with_nav, entity
     # Frame 0's lumen_y is NaN: neither the lumen series (x and y together) nor its marker gets a point.
     assert logged["/nav/lumen"] == with_nav - {0}
     assert logged["/sfs/top_view/lumen"] == with_nav - {0}
     assert logged["/metrics/fps"] == every - {0}
-    assert {"/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/top_view"} <= static_entities(path)
+    assert {"/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/top_view", "/side_view/axes",
+            "/side_view/axes/labels"} <= static_entities(path)
+    # The side view: profile, min and max on every frame, the slope line on frames with a command.
+    classes = side_classes(path)
+    assert all({PROFILE_CLASS, LOWER_CLASS, UPPER_CLASS} <= classes[index] for index in every)
+    assert {index for index in every if SLOPE_CLASS in classes[index]} == with_nav
     assert len(RrdReader(path).blueprints()) == 1
     assert any(str(path) in line for line in logs)
-    # Rerun's own check that the file loads (a footer, the chunk index, is left out on purpose).
-    verify = subprocess.run([str(RERUN), "rrd", "verify", "--check-footers", "false", str(path)],
-                            capture_output=True, text=True, timeout=60)
+    # Rerun's own check that the file loads, footer (the index of every chunk) included.
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
+
+
+def side_classes(path: Path) -> dict[int, set[int]]:
+    """``{frame: class ids of its side_view/lines strips}``."""
+    classes: dict[int, set[int]] = defaultdict(set)
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/side_view/lines" and not chunk.is_static:
+            for frame, ids in zip(batch.column("frame").to_pylist(), batch.column("LineStrips2D:class_ids")
+                                  .to_pylist(), strict=True):
+                classes[frame].update(ids)
+    return classes
+
+
+def test_chunks_are_one_per_entity_per_batch_not_per_frame(tmp_path: Path) -> None:
+    """A batch of frames is one chunk per entity: fewer chunks than frames x entities by the batch length."""
+    frames = make_frames(40)
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames, wait=False)
+    sink.close()
+    temporal = [chunk for chunk in RrdReader(path).stream() if not chunk.is_static and chunk.entity_path != "/"
+                and "frame" in chunk.timeline_names]
+    entities = {chunk.entity_path for chunk in temporal}
+    rows = sum(chunk.num_rows for chunk in temporal)
+    # 40 frames handed over at once reach the child within FILE_FLUSH_S: one batch, one chunk per entity.
+    assert len(temporal) <= 2 * len(entities) and rows >= len(frames) * 8, (len(temporal), len(entities), rows)
 
 
 def test_frames_without_depth_or_nav_log_only_the_image_and_timing(tmp_path: Path) -> None:
