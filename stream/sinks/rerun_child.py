@@ -60,18 +60,11 @@ import rerun.blueprint as rrb
 from stream.errors import StreamError
 from stream.palette import NO_ESTIMATE_RGB
 from stream.sinks import GRPC_PORT, grpc_url
-from stream.sinks.rerun_sink import ChildTargets, StaticLayout, read_message, write_message
+from stream.sinks.rerun_sink import DEPTH_METER, DEPTH_NEAR, ChildTargets, StaticLayout, read_message, write_message
 
 APPLICATION_ID = "oralstream"
 #: The spawned viewer drops the oldest data beyond this; a long run must not eat the machine.
 VIEWER_MEMORY_LIMIT = "25%"
-#: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
-#: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
-#: and Rerun reserves 0 for "no depth", which is where NaN goes.
-DEPTH_NEAR = 0.25
-#: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
-#: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
-DEPTH_METER = 10_000.0
 #: Annotation classes: the highlight points, and the steering arrow's two states.
 HIGHLIGHT_CLASS = 1
 ADVANCE_CLASS = 1
@@ -120,12 +113,6 @@ def _blueprint() -> rrb.Blueprint:
         ),
         collapse_panels=True,
     )
-
-
-def _depth_u16(depth: np.ndarray) -> np.ndarray:
-    """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
-    shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
-    return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
 
 
 def _level_colors(n_levels: int) -> list[tuple[int, int, int]]:
@@ -374,7 +361,7 @@ class RerunLogger:
     def log_frame(self, payload: dict[str, Any]) -> None:
         """Add one frame to the batch, and send the batch when it is due.
 
-        Raises ValueError (a payload that does not fit the static layout) or cv2.error
+        Raises ValueError (a payload that does not fit the static layout)
         before the frame joins the batch, so a bad frame loses only itself.
         """
         layout = self._layout
@@ -393,16 +380,10 @@ class RerunLogger:
 
     def _depth_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
         display_width, display_height = layout.display
-        for name in ("depth", "brightness", "levels"):
+        for name in ("depth", "classes"):
             if payload[name].shape != (display_height, display_width):
                 raise ValueError(f"frame {payload['index']}: {name} is {payload[name].shape}, not the display size "
                                  f"{(display_height, display_width)}")
-        # Display data goes in the smallest form that shows it without visible loss: uint16
-        # depth, highlight pixels as points, JPEG brightness and uint8 levels.
-        brightness = cv2.convertScaleAbs(payload["brightness"], alpha=255.0)
-        ok, jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._targets.jpeg_quality])
-        if not ok:
-            raise ValueError(f"OpenCV could not encode the brightness of frame {payload['index']} as JPEG")
         rows = float(len(payload["profile_y"]))
         strips: list[np.ndarray] = []
         classes: list[int] = []
@@ -416,10 +397,9 @@ class RerunLogger:
             if line is not None:
                 strips.append(line)
                 classes.append(SLOPE_CLASS)
-        # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
-        return [("camera/depth", _depth_u16(payload["depth"])),
+        return [("camera/depth", payload["depth"]),
                 ("camera/image/highlight", np.asarray(payload["highlights"], np.float32).reshape(-1, 2)),
-                ("sfs/brightness", jpeg.tobytes()), ("sfs/top_view", (payload["levels"] + 1).astype(np.uint8)),
+                ("sfs/brightness", payload["brightness"]), ("sfs/top_view", payload["classes"]),
                 ("side_view/lines", (strips, classes))]
 
     def _nav_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:

@@ -82,6 +82,13 @@ PIPE_BYTES = 1 << 20
 #: Widest display of the SFS outputs: SFS's default working width, so at the default
 #: settings the display holds every pixel SFS computed (and no more).
 DISPLAY_WIDTH = WORK_WIDTH
+#: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
+#: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
+#: and Rerun reserves 0 for "no depth", which is where NaN goes.
+DEPTH_NEAR = 0.25
+#: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
+#: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
+DEPTH_METER = 10_000.0
 _HEADER = struct.Struct("<II")
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope")
@@ -104,8 +111,6 @@ class ChildTargets:
         Start the desktop viewer and stream to it.
     flush_timeout_s : float
         How long the final flush waits.
-    jpeg_quality : int
-        Quality of the brightness image's JPEG.
     n_levels : int
         Contour levels of the top view (one annotation colour each).
     """
@@ -115,7 +120,6 @@ class ChildTargets:
     grpc_urls: tuple[str, ...]
     spawn: bool
     flush_timeout_s: float
-    jpeg_quality: int
     n_levels: int
 
 
@@ -267,15 +271,25 @@ def display_size(height: int, width: int) -> tuple[int, int]:
     return DISPLAY_WIDTH, max(1, round(height * DISPLAY_WIDTH / width))
 
 
-def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``image`` at ``size = (width, height)`` by nearest pixel (NaN and labels stay as they are), contiguous."""
-    step_y, step_x = image.shape[0] // size[1], image.shape[1] // size[0]
-    if image.shape[:2] == (size[1] * step_y, size[0] * step_x):
-        # An integer factor (480x360 or 960x540 to 240 wide): every step-th pixel is the
-        # one cv2's nearest resize picks; cv2 would spread the work on threads.  Contiguous,
-        # so write_message sends its memory as it is.
-        return np.ascontiguousarray(image[::step_y, ::step_x])
-    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
+def nearest_rows_cols(shape: tuple[int, int], size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Source rows and columns of each pixel of an image of ``shape = (H, W)`` shown at ``size = (w, h)``.
+
+    The nearest pixel as OpenCV's ``INTER_NEAREST`` picks it, ``floor(i * H / h)``, in integers;
+    gathering with these (no blending) keeps NaN (no depth) and the levels exact.
+    """
+    (height, width), (shown_width, shown_height) = shape, size
+    return np.arange(shown_height) * height // shown_height, np.arange(shown_width) * width // shown_width
+
+
+def _gather(image: np.ndarray, rows_cols: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``image`` at the pixels :func:`nearest_rows_cols` picked: two ``take`` calls, a third of a fancy index's time."""
+    return image.take(rows_cols[0], axis=0).take(rows_cols[1], axis=1)
+
+
+def depth_u16(depth: np.ndarray) -> np.ndarray:
+    """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
+    shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
+    return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
 
 
 def _pixel_centres(mask: np.ndarray) -> np.ndarray:
@@ -325,6 +339,8 @@ class RerunSink:
         #: The layout of the static data; None until the first frame.
         self._layout: StaticLayout | None = None
         self._prev_arrival_ns: int | None = None
+        #: The depth shape and its display rows and columns (:meth:`_display_index`).
+        self._index_of: tuple[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = ((), (np.empty(0), np.empty(0)))
         self._closed = False
         #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
         self._viewer_lost: str | None = None
@@ -377,7 +393,7 @@ class RerunSink:
         return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd, grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
                             flush_timeout_s=CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S,
-                            jpeg_quality=self._jpeg.quality, n_levels=self._config.sfs.n_levels)
+                            n_levels=self._config.sfs.n_levels)
 
     def _start_child(self, child_targets: ChildTargets) -> None:
         """Start the child, hand it the targets and wait until it has opened them all."""
@@ -504,10 +520,12 @@ class RerunSink:
         ``index``, ``timestamp_ns``; ``jpeg`` (the input frame as a JPEG file); ``fps`` (frames
         handed to the sink per second since the previous one) and ``latency_ms`` (None when
         unknown); ``stage_ms`` (each stage's time); ``nav`` (the command's fields, or None);
-        with depth, at the display size ``(h, w)``: ``depth`` and ``brightness`` (float32,
-        NaN = no depth), ``levels`` (-1 = no estimate), ``highlights`` (N, 2) float32 pixel
-        centres at the input size, and the side view's ``profile_y``, ``lower_y``, ``upper_y``
-        (H,) float32.
+        with depth, at the display size ``(h, w)`` and in the form Rerun logs: ``depth`` (uint16,
+        :func:`depth_u16`, 0 = no depth), ``brightness`` (a JPEG file), ``classes`` (uint8, contour
+        level + 1, 0 = no estimate), ``highlights`` (N, 2) float32 pixel centres at the input size,
+        and the side view's ``profile_y``, ``lower_y``, ``upper_y`` (H,) float32.  Converted here,
+        in numpy and OpenCV (which let go of the interpreter lock), so the pipe carries half the
+        bytes and the child only logs.
         """
         # Processing rate: frames handed to the sink per second of wall time (the media
         # rate is fixed by the file and says nothing about keeping up).
@@ -526,12 +544,23 @@ class RerunSink:
         result = frame.depth
         if result is not None:
             side = result.side_view
-            # Nearest-pixel resizing keeps NaN (no depth) and the levels exact.
-            payload |= {"depth": _resized(result.depth, display), "brightness": _resized(result.brightness, display),
-                        "levels": _resized(result.top_view.levels, display),
+            index = self._display_index(result.depth.shape, display)
+            brightness = cv2.convertScaleAbs(_gather(result.brightness, index), alpha=255.0)
+            ok, brightness_jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
+            if not ok:
+                raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
+            # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
+            payload |= {"depth": depth_u16(_gather(result.depth, index)), "brightness": brightness_jpeg.tobytes(),
+                        "classes": (_gather(result.top_view.levels, index) + 1).astype(np.uint8),
                         "highlights": _pixel_centres(result.highlight_mask), "profile_y": np.asarray(side.profile_y),
                         "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
         return payload
+
+    def _display_index(self, shape: tuple[int, int], display: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`nearest_rows_cols` of ``shape`` at ``display``, computed once per shape."""
+        if self._index_of[0] != shape:
+            self._index_of = (shape, nearest_rows_cols(shape, display))
+        return self._index_of[1]
 
     def _read_replies(self) -> None:
         """Count the frames the child could not log; report a child that ended without its final report."""

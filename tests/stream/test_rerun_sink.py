@@ -22,15 +22,21 @@ from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
 from stream.sinks.rerun_child import (
-    DEPTH_METER,
-    DEPTH_NEAR,
     LOWER_CLASS,
     PROFILE_CLASS,
     SLOPE_CLASS,
     UPPER_CLASS,
     _slope_line,
 )
-from stream.sinks.rerun_sink import DISPLAY_WIDTH, RerunSink, display_size, read_message, write_message
+from stream.sinks.rerun_sink import (
+    DEPTH_METER,
+    DEPTH_NEAR,
+    DISPLAY_WIDTH,
+    RerunSink,
+    display_size,
+    read_message,
+    write_message,
+)
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)
