@@ -33,14 +33,21 @@ RERUN = Path(sys.executable).parent / "rerun"
 WORKER = """
 import json, os, sys, time
 root, frames, height, width, rrd = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+shared = sys.argv[6] == "shared"
 sys.path.insert(0, root)
 from stream.config import AppConfig
 from stream.sinks import RerunTargets
+from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_sink import RerunSink
 from tests.stream.test_mcap_sink import make_frames
 batch = make_frames(frames, height=height, width=width)
+jpeg = JpegCache(quality=AppConfig().sinks.jpeg_quality, capacity=len(batch))
+if shared:
+    # As in a run with both sinks: the MCAP sink's thread has encoded the camera JPEG already.
+    for frame in batch:
+        jpeg.jpeg(frame)
 before, wall = os.times(), time.monotonic()
-sink = RerunSink(RerunTargets(rrd=rrd), config=AppConfig(), log=lambda line: None)
+sink = RerunSink(RerunTargets(rrd=rrd), config=AppConfig(), log=lambda line: None, jpeg=jpeg)
 for frame in batch:
     sink.write(frame)
 sink.close()
@@ -51,11 +58,12 @@ print(json.dumps({"cpu_s": cpu, "wall_s": time.monotonic() - wall, "written": si
 """
 
 
-def measure(root: Path, frames: int, size: tuple[int, int], rrd: Path) -> dict:
-    """One worker process on the tree at ``root``; its figures."""
+def measure(root: Path, frames: int, size: tuple[int, int], rrd: Path, *, shared: bool) -> dict:
+    """One worker process on the tree at ``root``; its figures (``shared``: the camera JPEG is encoded already)."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     done = subprocess.run([sys.executable, "-c", WORKER, str(root), str(frames), str(size[1]), str(size[0]),
-                           str(rrd)], cwd=root, env=env, capture_output=True, text=True, timeout=600, check=False)
+                           str(rrd), "shared" if shared else "own"], cwd=root, env=env, capture_output=True,
+                          text=True, timeout=600, check=False)
     if done.returncode != 0:
         raise SystemExit(f"bench_rerun: the worker on {root} failed:\n{done.stderr}")
     figures = json.loads(done.stdout.splitlines()[-1])
@@ -97,27 +105,33 @@ def main() -> int:
                                  capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
         variants = {f"baseline {args.baseline}": base, "this tree": REPO}
-        per_frame: dict[str, list[float]] = {name: [] for name in variants}
+        modes = {"own JPEG": False, "JPEG shared (both sinks)": True}
+        per_frame: dict[tuple[str, str], list[float]] = {(v, m): [] for v in variants for m in modes}
         chunks: dict[str, list[float]] = {name: [] for name in variants}
         checks: dict[str, str] = {}
-        for round_index in range(args.rounds):
-            for name, root in variants.items():
-                long_rrd, short_rrd = folder / f"{round_index}-{len(per_frame[name])}-long.rrd", folder / "short.rrd"
-                long = measure(root, args.frames, size, long_rrd)
-                short = measure(root, args.short, size, short_rrd)
-                per_frame[name].append((long["cpu_s"] - short["cpu_s"]) / (args.frames - args.short) * 1e3)
-                chunks[name].append(chunks_in(long_rrd) / args.frames)
-                checks[name] = verify(long_rrd)
-                long_rrd.unlink()
+        for _round in range(args.rounds):
+            for mode, shared in modes.items():
+                for name, root in variants.items():
+                    long_rrd, short_rrd = folder / "long.rrd", folder / "short.rrd"
+                    long = measure(root, args.frames, size, long_rrd, shared=shared)
+                    short = measure(root, args.short, size, short_rrd, shared=shared)
+                    per_frame[name, mode].append((long["cpu_s"] - short["cpu_s"]) / (args.frames - args.short) * 1e3)
+                    if not shared:
+                        chunks[name].append(chunks_in(long_rrd) / args.frames)
+                        checks[name] = verify(long_rrd)
+                    long_rrd.unlink()
         print(f"bench_rerun: {size[0]}x{size[1]}, {args.frames} - {args.short} frames, {args.rounds} rounds "
               f"alternated; CPU = sink process + logging child, per frame, net of start-up")
-        medians = {name: float(np.median(values)) for name, values in per_frame.items()}
         for name in variants:
-            values = per_frame[name]
-            print(f"  {name:<22} CPU {medians[name]:6.2f} ms/frame (range {min(values):.2f}-{max(values):.2f}); "
-                  f"chunks {np.median(chunks[name]):.3f} per frame; rrd verify: {checks[name]}")
-        old, new = medians.values()
-        print(f"  ratio this tree / baseline: {new / old:.2f}")
+            print(f"  {name}: chunks {np.median(chunks[name]):.3f} per frame; rrd verify: {checks[name]}")
+        for mode in modes:
+            medians = []
+            for name in variants:
+                values = per_frame[name, mode]
+                medians.append(float(np.median(values)))
+                print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
+                      f"(range {min(values):.2f}-{max(values):.2f})")
+            print(f"  {mode:<25} ratio this tree / baseline: {medians[1] / medians[0]:.2f}")
         return 0
     finally:
         shutil.rmtree(folder, ignore_errors=True)

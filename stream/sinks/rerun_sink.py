@@ -271,19 +271,13 @@ def display_size(height: int, width: int) -> tuple[int, int]:
     return DISPLAY_WIDTH, max(1, round(height * DISPLAY_WIDTH / width))
 
 
-def nearest_rows_cols(shape: tuple[int, int], size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Source rows and columns of each pixel of an image of ``shape = (H, W)`` shown at ``size = (w, h)``.
+def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` at ``size = (width, height)`` by nearest pixel (source ``floor(i * H / h)``, no blending).
 
-    The nearest pixel as OpenCV's ``INTER_NEAREST`` picks it, ``floor(i * H / h)``, in integers;
-    gathering with these (no blending) keeps NaN (no depth) and the levels exact.
+    NaN (no depth) and the levels stay exact.  OpenCV's nearest resize costs a third of two
+    ``numpy.take`` calls, and a tenth of a fancy index, per 640x480 float32 frame.
     """
-    (height, width), (shown_width, shown_height) = shape, size
-    return np.arange(shown_height) * height // shown_height, np.arange(shown_width) * width // shown_width
-
-
-def _gather(image: np.ndarray, rows_cols: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``image`` at the pixels :func:`nearest_rows_cols` picked: two ``take`` calls, a third of a fancy index's time."""
-    return image.take(rows_cols[0], axis=0).take(rows_cols[1], axis=1)
+    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
 
 
 def depth_u16(depth: np.ndarray) -> np.ndarray:
@@ -339,8 +333,6 @@ class RerunSink:
         #: The layout of the static data; None until the first frame.
         self._layout: StaticLayout | None = None
         self._prev_arrival_ns: int | None = None
-        #: The depth shape and its display rows and columns (:meth:`_display_index`).
-        self._index_of: tuple[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = ((), (np.empty(0), np.empty(0)))
         self._closed = False
         #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
         self._viewer_lost: str | None = None
@@ -544,23 +536,16 @@ class RerunSink:
         result = frame.depth
         if result is not None:
             side = result.side_view
-            index = self._display_index(result.depth.shape, display)
-            brightness = cv2.convertScaleAbs(_gather(result.brightness, index), alpha=255.0)
+            brightness = cv2.convertScaleAbs(_resized(result.brightness, display), alpha=255.0)
             ok, brightness_jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
             if not ok:
                 raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
             # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
-            payload |= {"depth": depth_u16(_gather(result.depth, index)), "brightness": brightness_jpeg.tobytes(),
-                        "classes": (_gather(result.top_view.levels, index) + 1).astype(np.uint8),
+            payload |= {"depth": depth_u16(_resized(result.depth, display)), "brightness": brightness_jpeg.tobytes(),
+                        "classes": (_resized(result.top_view.levels, display) + 1).astype(np.uint8),
                         "highlights": _pixel_centres(result.highlight_mask), "profile_y": np.asarray(side.profile_y),
                         "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
         return payload
-
-    def _display_index(self, shape: tuple[int, int], display: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`nearest_rows_cols` of ``shape`` at ``display``, computed once per shape."""
-        if self._index_of[0] != shape:
-            self._index_of = (shape, nearest_rows_cols(shape, display))
-        return self._index_of[1]
 
     def _read_replies(self) -> None:
         """Count the frames the child could not log; report a child that ended without its final report."""
