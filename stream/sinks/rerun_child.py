@@ -171,7 +171,7 @@ def side_axes(rows: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
                    np.array([[0.0, at], [-tick, at]], np.float32)]
         positions += [(at, size + 2.5 * tick), (-2.5 * tick, at)]
         labels += [f"{fraction:g}", f"{round(fraction * (rows - 1))}"]
-    positions += [(size / 2.0, size + 5.0 * tick), (-6.0 * tick, size / 2.0)]
+    positions += [(size / 2.0, size + 5.0 * tick), (-9.0 * tick, size / 2.0 + 0.125 * size)]
     labels += ["depth (0 near, 1 deep)", "image row"]
     return strips, np.array(positions, np.float32), labels
 
