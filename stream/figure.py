@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from sfs.depth import DepthResult
 from sfs.preprocess import to_gray
+from stream.palette import NO_ESTIMATE_RGB, rgb_unit
 
 #: The 3-D surface is drawn on at most this many samples along the longer side.
 SURFACE_SAMPLES = 60
@@ -97,10 +98,11 @@ def write_depth_figure(path: str | Path, image: np.ndarray, result: DepthResult,
     bounds = np.arange(n_levels + 1) - 0.5
     top = axes["d"].imshow(n_levels - 1 - levels, cmap=colormaps[_COLORMAP].resampled(n_levels),
                            norm=BoundaryNorm(bounds, n_levels), interpolation="nearest")
-    axes["d"].set_facecolor("black")
+    # Masked (no estimate) pixels show the background: the colour every output gives them.
+    axes["d"].set_facecolor(rgb_unit(NO_ESTIMATE_RGB))
     colorbar = figure.colorbar(top, ax=axes["d"], ticks=[0, n_levels - 1], shrink=0.85)
     colorbar.ax.set_yticklabels(["deep", "near"])
-    axes["d"].set_title(f"(d) top view: {n_levels} contour levels (black: no estimate)")
+    axes["d"].set_title(f"(d) top view: {n_levels} contour levels (grey: no estimate)")
     axes["d"].contour(result.top_view.levels, levels=np.arange(n_levels - 1) + 0.5, colors="black",
                       linewidths=0.5)
     axes["d"].set_xlabel("x (pixels)")

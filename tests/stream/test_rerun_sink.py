@@ -13,6 +13,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import pytest
 import rerun_cli
@@ -20,6 +21,8 @@ from rerun.chunk import RrdReader
 
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
+from stream.figure import write_depth_figure
+from stream.palette import NO_ESTIMATE_RGB
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
 from stream.sinks.rerun_child import (
     LOWER_CLASS,
@@ -413,3 +416,23 @@ def test_a_message_cut_short_is_the_end_of_the_stream() -> None:
         out.write(b"\x10\x00\x00\x00\x00\x00\x00\x00{\"kind\"")  # a header promising 16 bytes, then 7
     with os.fdopen(read_end, "rb") as source:
         assert read_message(source) is None
+
+
+def test_no_estimate_is_one_colour_in_the_top_view_and_in_the_figure(tmp_path: Path) -> None:
+    """The top view's class 0 (level -1) and the figure's masked top-view pixels are both NO_ESTIMATE_RGB."""
+    frames = make_frames(1)
+    result = frames[0].depth
+    assert (result.top_view.levels < 0).any()  # the scene has pixels without an estimate
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    classes = {entry["class_id"]: entry["class_description"]["info"]
+               for entry in first_row(path, "/sfs/top_view", "AnnotationContext:context", static=True)}
+    red, green, blue = NO_ESTIMATE_RGB
+    assert classes[0]["color"] == (red << 24) | (green << 16) | (blue << 8) | 0xFF  # Rerun's RGBA u32
+    figure = tmp_path / "figure.png"
+    write_depth_figure(figure, frames[0].image, result, dpi=40)
+    pixels = cv2.imread(str(figure))[..., ::-1].reshape(-1, 3)
+    assert (pixels == NO_ESTIMATE_RGB).all(axis=1).sum() >= 0.2 * (result.top_view.levels < 0).sum() * (40 / 110) ** 2
+
