@@ -180,7 +180,8 @@ def _run(args: argparse.Namespace) -> int:
         stats_path = check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
     console = Console(sys.stderr, quiet=args.quiet)
     try:
-        result = run_pipeline(config, source=args.source, log=console.warn, progress=console.progress)
+        result = run_pipeline(config, source=args.source, log=console.warn, progress=console.progress,
+                              info=console.info)
     finally:
         console.end_line()  # so an error message starts on its own line
     sinks = config.sinks

@@ -98,6 +98,16 @@ class Console:
         self._stream.write(f"oralstream: warning: {message}\n")
         self._stream.flush()
 
+    def info(self, message: str) -> None:
+        """Print one notice line, e.g. where the data goes (above the progress line); nothing when quiet."""
+        if self._quiet:
+            return
+        if self._line_shown:
+            self._stream.write(_CLEAR_LINE)
+            self._line_shown = False
+        self._stream.write(f"oralstream: {message}\n")
+        self._stream.flush()
+
     def progress(self, stats: RunStats) -> None:
         """Show frames, rate and drops, at most every ``interval`` seconds (and for the first frame)."""
         now = time.monotonic()

@@ -311,7 +311,8 @@ def _loop(source: Source, stages: Sequence[Stage], sinks: Sequence[Sink], handof
 
 def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
                  sinks: Sequence[Sink] | None = None, log: Callable[[str], None] = _LOG.warning,
-                 progress: Callable[[RunStats], None] | None = None) -> RunResult:
+                 progress: Callable[[RunStats], None] | None = None,
+                 info: Callable[[str], None] = _LOG.info) -> RunResult:
     """Run source -> stages -> sinks until the end of the stream, ``max_frames`` or a signal.
 
     Everything is opened before the first frame is processed, so a bad source, stage
@@ -331,6 +332,8 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
         Defaults to :func:`stream.sinks.open_sinks` (the outputs named in ``config.sinks``).
     log : callable
         Receives one-line warnings (source stalls, sink trouble).
+    info : callable
+        Receives one-line notices that are no problem (where the Rerun data goes).
     progress : callable or None
         Called with the running :class:`~stream.stats.RunStats` after every frame.
 
@@ -365,7 +368,7 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
             from stream.sinks import open_sinks  # Imported here: only a default run needs every sink.
 
             # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
-            sinks = open_sinks(config, log=log, live=opened_source.live)
+            sinks = open_sinks(config, log=log, live=opened_source.live, info=info)
         sink_list = list(sinks)
         # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
         # even if a later close fails), then the source and the stages.

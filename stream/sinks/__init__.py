@@ -10,95 +10,26 @@ counts it.  A failing sink reports once through ``log`` and stops while the othe
 
 from __future__ import annotations
 
-import ipaddress
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
-from urllib.parse import quote
 
-from stream.config import AppConfig, SinkConfig
-from stream.errors import ConfigError, SinkError
+from stream.config import AppConfig
+from stream.errors import SinkError
+from stream.sinks.rerun_targets import (
+    GRPC_PORT,
+    WEB_VIEWER_PORT,
+    RerunTargets,
+    choose_targets,
+    grpc_url,
+    is_loopback,
+    web_viewer_url,
+)
 from stream.stage import Sink
 
-#: Rerun's default ports for the gRPC log server and the web viewer.
-GRPC_PORT = 9876
-WEB_VIEWER_PORT = 9090
-
-# Rerun reads RUST_LOG when it is first imported (by stream.sinks.rerun_child, in the Rerun
-# sink's child process, which inherits this environment): keep its notice, once per .rrd,
-# that a file without a footer seeks slower off stderr (the sink leaves the footer out on
-# purpose), and nothing else.
-os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
-
-
-@dataclass(frozen=True, slots=True)
-class RerunTargets:
-    """Where the Rerun data goes; any combination of the first four.
-
-    Attributes
-    ----------
-    rrd : str or None
-        Save to this .rrd file.
-    connect : str or None
-        Stream to a running viewer at this URL.
-    serve_bind : str or None
-        Host a web viewer and its gRPC server on this address.
-    spawn : bool
-        Start the desktop viewer.
-    rrd_is_default : bool
-        ``rrd`` was chosen because no display exists and nothing else was asked for.
-    """
-
-    rrd: str | None = None
-    connect: str | None = None
-    serve_bind: str | None = None
-    spawn: bool = False
-    rrd_is_default: bool = False
-
-
-def choose_targets(sinks: SinkConfig, *, environ: Mapping[str, str], now: datetime,
-                   cwd: Path) -> RerunTargets | None:
-    """Decide where Rerun data goes; None means no Rerun sink at all.
-
-    ``--rrd``, ``--connect`` and ``--serve`` are honoured together.  With none of them a
-    desktop viewer is spawned when a display exists (``$DISPLAY`` or
-    ``$WAYLAND_DISPLAY``); without a display, spawning would block ~11 s and then drop
-    everything, so the data is saved to ``oralstream-YYYYmmdd-HHMMSS.rrd`` in ``cwd``.
-    ``--headless`` spawns and serves nothing.
-    """
-    if sinks.headless and sinks.serve:
-        raise ConfigError("--serve starts a web viewer and --headless asks for no viewer; drop one of them")
-    if sinks.rrd or sinks.connect or sinks.serve:
-        return RerunTargets(rrd=sinks.rrd, connect=sinks.connect, serve_bind=sinks.bind if sinks.serve else None)
-    if sinks.headless:
-        return None
-    if environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"):
-        return RerunTargets(spawn=True)
-    return RerunTargets(rrd=str(cwd / f"oralstream-{now:%Y%m%d-%H%M%S}.rrd"), rrd_is_default=True)
-
-
-def is_loopback(address: str) -> bool:
-    """True when ``address`` (an IP or ``localhost``) is reachable from this machine only."""
-    if address == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(address).is_loopback
-    except ValueError:
-        return False
-
-
-def grpc_url(bind: str) -> str:
-    """URL of the Rerun gRPC log server bound to ``bind``."""
-    host = f"[{bind}]" if ":" in bind else bind
-    return f"rerun+http://{host}:{GRPC_PORT}/proxy"
-
-
-def web_viewer_url(bind: str) -> str:
-    """URL a browser opens to see the served viewer bound to ``bind``."""
-    host = f"[{bind}]" if ":" in bind else bind
-    return f"http://{host}:{WEB_VIEWER_PORT}/?url={quote(grpc_url(bind), safe='')}"
+__all__ = ["GRPC_PORT", "WEB_VIEWER_PORT", "RerunTargets", "check_output_path", "choose_targets", "grpc_url",
+           "is_loopback", "open_sinks", "web_viewer_url"]
 
 
 def check_output_path(path: str | Path, *, flag: str, suffix: str) -> Path:
@@ -135,12 +66,14 @@ def check_output_path(path: str | Path, *, flag: str, suffix: str) -> Path:
     return target
 
 
-def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = False) -> list[Sink]:
+def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = False,
+               info: Callable[[str], None] | None = None) -> list[Sink]:
     """Build the sinks ``config.sinks`` asks for, after checking all their paths.
 
     ``live`` is the source's: sinks of a live source drop (and count) frames their queue
     has no room for; otherwise ``write`` waits, and no frame is lost.  Returns ``[]``
-    when nothing is asked for and ``--headless`` rules out a viewer.  Sinks built before
+    when nothing is asked for and ``--headless`` rules out a viewer.  ``info`` receives the
+    notices that are no problem (where the Rerun data goes; ``log`` when None).  Sinks built before
     a failing one are closed before the error propagates.
     """
     settings = config.sinks
@@ -166,7 +99,8 @@ def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = Fa
         if targets is not None:
             from stream.sinks.rerun_sink import RerunSink
 
-            sinks.append(RerunSink(targets, config=config, log=log, drop_when_full=live, jpeg=jpeg))
+            sinks.append(RerunSink(targets, config=config, log=log, drop_when_full=live, jpeg=jpeg,
+                                   info=log if info is None else info))
     except SinkError:
         for sink in sinks:
             sink.close()

@@ -59,8 +59,8 @@ import rerun.blueprint as rrb
 
 from stream.errors import StreamError
 from stream.palette import NO_ESTIMATE_RGB
-from stream.sinks import GRPC_PORT, grpc_url
 from stream.sinks.rerun_sink import DEPTH_METER, DEPTH_NEAR, ChildTargets, StaticLayout, read_message, write_message
+from stream.sinks.rerun_targets import GRPC_PORT, grpc_url
 
 APPLICATION_ID = "oralstream"
 #: The spawned viewer drops the oldest data beyond this; a long run must not eat the machine.

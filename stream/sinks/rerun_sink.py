@@ -53,8 +53,8 @@ from sfs.config import WORK_WIDTH
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
-from stream.sinks import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.jpeg import JpegCache
+from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
 
 #: Log data a served viewer buffers for late-connecting browsers.
@@ -310,7 +310,7 @@ class RerunSink:
     config : AppConfig
         The camera model (pinhole intrinsics) and the number of contour levels.
     log : callable (str) -> None
-        Receives where the data goes, one line per problem, and the final counts.
+        Receives one line per problem, and the final counts.
     queue_size : int
         Frames that may wait for the writer thread.
     drop_when_full : bool
@@ -319,15 +319,20 @@ class RerunSink:
     jpeg : JpegCache or None
         The camera image's JPEG, shared with the other sinks; None makes the sink its own
         at ``config.sinks.jpeg_quality``.
+    info : callable (str) -> None or None
+        Receives where the data goes (no problem: the CLI prints it as a notice, not with
+        ``--quiet``); None sends it to ``log``.
     """
 
     name = "rerun"
 
     def __init__(self, targets: RerunTargets, *, config: AppConfig, log: Callable[[str], None],
-                 queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None) -> None:
+                 queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None,
+                 info: Callable[[str], None] | None = None) -> None:
         self._config = config
         self._jpeg = jpeg if jpeg is not None else JpegCache(quality=config.sinks.jpeg_quality)
         self._log = log
+        self._info = log if info is None else info
         self._server: _WebViewerServer | None = None
         self._process: subprocess.Popen[bytes] | None = None
         #: The layout of the static data; None until the first frame.
@@ -365,12 +370,12 @@ class RerunSink:
         grpc_urls: list[str] = []
         if targets.rrd:
             reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
-            self._log(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
+            self._info(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
         if targets.connect:
             problem = viewer_unreachable(targets.connect)
             if problem is None:
                 grpc_urls.append(targets.connect)
-                self._log(f"rerun: streaming to the viewer at {targets.connect}")
+                self._info(f"rerun: streaming to the viewer at {targets.connect}")
             else:
                 self._viewer_lost = f"no viewer answered ({problem})"
                 self._log(f"rerun: no Rerun viewer at {targets.connect} ({problem}); not streaming to it (start the "
@@ -380,7 +385,7 @@ class RerunSink:
             grpc_urls.append(self._server.grpc_url)
             reach = "loopback only: this machine" if is_loopback(targets.serve_bind) \
                 else f"reachable by anyone who can reach {targets.serve_bind}"
-            self._log(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
+            self._info(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
                       f"this run ends")
         return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd, grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
@@ -424,7 +429,7 @@ class RerunSink:
             raise SinkError(f"cannot start the Rerun output: {fields['reason']}; free disk space or pass another "
                             f"--rrd or --connect")
         if child_targets.spawn:
-            self._log(f"rerun: spawned the viewer (memory limit {fields['viewer_memory_limit']})")
+            self._info(f"rerun: spawned the viewer (memory limit {fields['viewer_memory_limit']})")
 
     def _stop_failed_child(self) -> None:
         process = self._process

@@ -97,12 +97,10 @@ def _limit_file_size(limit: int) -> None:
 def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, tmp_path: Path) -> None:
     mcap, rrd, fixed = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "fixed.mcap"
     limit = 1_500_000  # about two MCAP chunks and 20 frames of .rrd at 160x120
-    # One Rerun chunk per logged row, so the .rrd grows frame by frame and the cut leaves whole
-    # frames before it: with the default batcher a burst of frames (the Rerun child reads them
-    # from a pipe) can become chunks larger than what fits under the limit, and then nothing
-    # before the cut is whole, which says nothing about readability.
+    # The Rerun child sends each entity's batch of frames as one chunk, camera images first and
+    # stage timings last, so the cut leaves the first entities of a batch whole and not the last.
     result = run_cli("--source", str(clip), "--mcap", str(mcap), "--rrd", str(rrd), "--headless", "--pace", "asap",
-                     preexec_fn=lambda: _limit_file_size(limit), env={"RERUN_FLUSH_NUM_ROWS": "1"})
+                     preexec_fn=lambda: _limit_file_size(limit))
     assert result.returncode == EXIT_SINK_FAILED, result.stderr
     assert "Traceback" not in result.stderr
     failed = summary_line(result.stderr, "FAILED")
@@ -120,8 +118,8 @@ def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, t
     counts = topic_counts(fixed)
     assert FRAMES_PER_CHUNK <= counts[TOPIC_IMAGE] < FRAMES
     assert all(counts[topic] == counts[TOPIC_IMAGE] for topic in TOPICS)
-    # Rerun's own reader loads the .rrd up to the cut.
-    assert 0 < rrd_rows(rrd, "/camera/image") < FRAMES
+    # Rerun's own reader loads the .rrd up to the cut, which lost the tail.
+    assert rrd_rows(rrd, "/camera/image") > 0 and rrd_rows(rrd, "/metrics/stage_ms") < FRAMES
 
 
 class FailingFile:

@@ -436,3 +436,17 @@ def test_no_estimate_is_one_colour_in_the_top_view_and_in_the_figure(tmp_path: P
     pixels = cv2.imread(str(figure))[..., ::-1].reshape(-1, 3)
     assert (pixels == NO_ESTIMATE_RGB).all(axis=1).sum() >= 0.2 * (result.top_view.levels < 0).sum() * (40 / 110) ** 2
 
+
+
+@pytest.mark.parametrize("quiet", [False, True], ids=["default", "quiet"])
+def test_where_the_rrd_goes_is_a_notice_not_a_warning_and_quiet_silences_it(quiet: bool, tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    command = [sys.executable, "-m", "stream", "--source", str(REPO_ROOT / "recordings" / "oral_elbow_pass.mcap"),
+               "--pace", "asap", "--max-frames", "2", "--rrd", str(rrd)] + (["--quiet"] if quiet else [])
+    done = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    assert done.returncode == 0, done.stderr
+    assert "warning" not in done.stderr
+    notices = [line for line in done.stderr.splitlines() if f"rerun: saving to {rrd}" in line]
+    assert notices == ([] if quiet else [f"oralstream: rerun: saving to {rrd}; open it with `rerun {rrd}`"])
+    assert frames_logged(rrd)["/camera/image"] == {0, 1}
