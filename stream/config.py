@@ -18,6 +18,7 @@ with a :class:`stream.errors.ConfigError` naming the key.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -114,6 +115,10 @@ class SinkConfig:
         No viewer at all (Rerun logs only to ``rrd`` / ``connect`` if given).
     jpeg_quality : int
         Quality of the camera image stored as JPEG.
+    rrd_segment_minutes : float
+        Minutes of media each .rrd file holds before the next one starts (``run.001.rrd``, ...;
+        one recording, one timeline); 0 keeps one file.  Each file's footer index is held in
+        memory until the file closes, so segments keep a long run's memory flat.
     """
 
     mcap: str | None = None
@@ -123,10 +128,14 @@ class SinkConfig:
     bind: str = "127.0.0.1"
     headless: bool = False
     jpeg_quality: int = 90
+    rrd_segment_minutes: float = 10.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"sinks.jpeg_quality must be in [1, 100], got {self.jpeg_quality!r}")
+        if not (math.isfinite(self.rrd_segment_minutes) and self.rrd_segment_minutes >= 0):
+            raise ConfigError(f"sinks.rrd_segment_minutes must be >= 0 (0: one .rrd file), got "
+                              f"{self.rrd_segment_minutes!r}")
 
 
 @dataclass(frozen=True, slots=True)

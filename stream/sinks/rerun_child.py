@@ -59,7 +59,15 @@ import rerun.blueprint as rrb
 
 from stream.errors import StreamError
 from stream.palette import NO_ESTIMATE_RGB
-from stream.sinks.rerun_sink import DEPTH_METER, DEPTH_NEAR, ChildTargets, StaticLayout, read_message, write_message
+from stream.sinks.rerun_sink import (
+    DEPTH_METER,
+    DEPTH_NEAR,
+    ChildTargets,
+    StaticLayout,
+    read_message,
+    rrd_segment_path,
+    write_message,
+)
 from stream.sinks.rerun_targets import GRPC_PORT, grpc_url
 
 APPLICATION_ID = "oralstream"
@@ -247,21 +255,37 @@ class RerunLogger:
         # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
         # sink counts (and reports once), instead of a RerunWarning per frame on stderr.
         rr.set_strict_mode(True)
-        sinks: list[rr.sinks.LogSinkLike] = []
-        if targets.rrd:
-            # With its footer (the index of every chunk, for random access), which the file
-            # sink holds in memory until the close: batching keeps it to one chunk per entity
-            # per batch.
-            sinks.append(rr.FileSink(targets.rrd))
-        sinks.extend(rr.GrpcSink(url) for url in targets.grpc_urls)
+        #: The .rrd segment being written (:func:`stream.sinks.rerun_sink.rrd_segment_path`) and the
+        #: media time (ns) at which the next one starts; None: one file (or none).
+        self._segment = 0
+        self._next_segment_ns: int | None = None
+        self._viewer_sinks: list[rr.sinks.LogSinkLike] = [rr.GrpcSink(url) for url in targets.grpc_urls]
         if targets.spawn:
             try:
                 rr.spawn(connect=False, port=GRPC_PORT, memory_limit=VIEWER_MEMORY_LIMIT, recording=self._rec)
             except RuntimeError as exc:
                 raise ViewerStartError(str(exc)) from exc
-            sinks.append(rr.GrpcSink(grpc_url("127.0.0.1")))
+            self._viewer_sinks.append(rr.GrpcSink(grpc_url("127.0.0.1")))
+        self._set_sinks()
+
+    def _set_sinks(self) -> None:
+        """Log to the current .rrd segment and every viewer, starting with the blueprint."""
+        sinks = list(self._viewer_sinks)
+        if self._targets.rrd:
+            # With its footer (the index of every chunk, for random access), which the file
+            # sink holds in memory until the file closes: batches keep it to one chunk per
+            # entity per batch, and segments bound it.
+            sinks.insert(0, rr.FileSink(rrd_segment_path(self._targets.rrd, self._segment)))
         self._rec.set_sinks(*sinks)
         self._rec.send_blueprint(_blueprint())
+
+    def _start_next_segment(self) -> None:
+        """Close this .rrd (its footer is written) and go on in the next, with the static data again."""
+        self._batch.send(self._rec)
+        self._segment += 1
+        self._set_sinks()
+        assert self._layout is not None
+        self.log_static(self._layout)
 
     def _builders(self) -> dict[str, Callable[[list[Any]], Any]]:
         """How each entity's batched values become component columns."""
@@ -330,9 +354,11 @@ class RerunLogger:
                                    colors=_repeat((255, 255, 255), count), labels=_repeat("lumen", count))
 
     def log_static(self, layout: StaticLayout) -> None:
-        """Log what does not change from frame to frame, once, each archetype whole."""
+        """Log what does not change from frame to frame, once per .rrd segment, each archetype whole."""
         self._layout = layout
         rec = self._rec
+        if self._stages:
+            self._log_stage_names()
         display_width, display_height = layout.display
         for entity, (h, w), (fx, fy, cx, cy) in (("camera/image", (layout.height, layout.width), layout.image_pinhole),
                                                  ("camera/depth", (display_height, display_width),
@@ -367,6 +393,14 @@ class RerunLogger:
         layout = self._layout
         if layout is None:
             raise ValueError(f"frame {payload['index']} came before the static layout")
+        timestamp_ns = payload["timestamp_ns"]
+        segment_ns = self._targets.rrd_segment_ns
+        if self._targets.rrd and segment_ns:
+            if self._next_segment_ns is None:
+                self._next_segment_ns = timestamp_ns + segment_ns
+            elif timestamp_ns >= self._next_segment_ns:
+                self._start_next_segment()
+                self._next_segment_ns += segment_ns * (1 + (timestamp_ns - self._next_segment_ns) // segment_ns)
         rows: list[tuple[str, Any]] = [("camera/image", payload["jpeg"])]
         if "depth" in payload:
             rows += self._depth_rows(payload, layout)
@@ -374,7 +408,7 @@ class RerunLogger:
             rows += self._nav_rows(payload, layout)
         rows += self._metrics_rows(payload)
         batch = self._batch
-        batch.add(payload["index"], payload["timestamp_ns"], rows)
+        batch.add(payload["index"], timestamp_ns, rows)
         if batch.frames >= FLUSH_MAX_FRAMES or time.monotonic() - (batch.started or 0.0) >= self._flush_s:
             batch.send(self._rec)
 
@@ -430,10 +464,13 @@ class RerunLogger:
             new = [stage for stage in stage_ms if stage not in self._stages]
             if new:
                 self._stages += new
-                self._rec.log("metrics/stage_ms", rr.SeriesLines(names=[f"{stage} (ms)" for stage in self._stages]),
-                              static=True)
+                self._log_stage_names()
             rows.append(("metrics/stage_ms", stage_ms))
         return rows
+
+    def _log_stage_names(self) -> None:
+        self._rec.log("metrics/stage_ms", rr.SeriesLines(names=[f"{stage} (ms)" for stage in self._stages]),
+                      static=True)
 
     def finish(self) -> str | None:
         """Send the last batch, flush to every target and disconnect; why not everything was delivered, or None."""

@@ -104,7 +104,9 @@ class ChildTargets:
     recording_id : str
         The recording's id in the viewer.
     rrd : str or None
-        Save to this .rrd file.
+        Save to this .rrd file (the first segment: :func:`rrd_segment_path`).
+    rrd_segment_ns : int
+        Media time each .rrd segment holds (ns); 0: one file.
     grpc_urls : tuple of str
         Stream to the viewers (or served viewer) at these URLs.
     spawn : bool
@@ -117,6 +119,7 @@ class ChildTargets:
 
     recording_id: str
     rrd: str | None
+    rrd_segment_ns: int
     grpc_urls: tuple[str, ...]
     spawn: bool
     flush_timeout_s: float
@@ -142,6 +145,18 @@ class StaticLayout:
     display: tuple[int, int]
     image_pinhole: tuple[float, float, float, float]
     depth_pinhole: tuple[float, float, float, float]
+
+
+def rrd_segment_path(rrd: str, segment: int) -> str:
+    """Path of .rrd segment ``segment`` of a recording saved to ``rrd``: ``run.rrd``, ``run.001.rrd``, ...
+
+    The one place that names the .rrd files.  All segments hold the same recording (one id),
+    so ``rerun run.rrd run.001.rrd`` shows one timeline.
+    """
+    if segment == 0:
+        return rrd
+    path = Path(rrd)
+    return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
 
 
 def write_message(stream_out: IO[bytes], kind: str, fields: Mapping[str, Any]) -> None:
@@ -368,9 +383,12 @@ class RerunSink:
     def _open_targets(self, targets: RerunTargets) -> ChildTargets:
         """Probe the viewer, start the web viewer server and say where the data goes; the child opens the rest."""
         grpc_urls: list[str] = []
+        segment_min = self._config.sinks.rrd_segment_minutes
         if targets.rrd:
             reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
-            self._info(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
+            more = (f", a new file every {segment_min:g} min of media ({rrd_segment_path(targets.rrd, 1)}, ...)"
+                    if segment_min else "")
+            self._info(f"rerun: saving to {targets.rrd}{reason}{more}; open it with `rerun {targets.rrd}`")
         if targets.connect:
             problem = viewer_unreachable(targets.connect)
             if problem is None:
@@ -387,7 +405,8 @@ class RerunSink:
                 else f"reachable by anyone who can reach {targets.serve_bind}"
             self._info(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
                       f"this run ends")
-        return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd, grpc_urls=tuple(grpc_urls),
+        return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd,
+                            rrd_segment_ns=round(segment_min * 60e9), grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
                             flush_timeout_s=CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S,
                             n_levels=self._config.sfs.n_levels)

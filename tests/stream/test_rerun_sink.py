@@ -38,6 +38,7 @@ from stream.sinks.rerun_sink import (
     RerunSink,
     display_size,
     read_message,
+    rrd_segment_path,
     write_message,
 )
 from tests.stream.test_mcap_sink import make_frames, write_all
@@ -450,3 +451,35 @@ def test_where_the_rrd_goes_is_a_notice_not_a_warning_and_quiet_silences_it(quie
     notices = [line for line in done.stderr.splitlines() if f"rerun: saving to {rrd}" in line]
     assert notices == ([] if quiet else [f"oralstream: rerun: saving to {rrd}; open it with `rerun {rrd}`"])
     assert frames_logged(rrd)["/camera/image"] == {0, 1}
+
+
+def test_a_long_recording_is_segmented_into_rrd_files_of_one_recording(tmp_path: Path) -> None:
+    """Half a second of media per file at 30 fps: frames 0-14, 15-29 and 30-39, each file whole and complete."""
+    frames = make_frames(40)
+    path = tmp_path / "run.rrd"
+    logs: list[str] = []
+    config = AppConfig(sinks=SinkConfig(rrd_segment_minutes=0.5 / 60))
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=config, log=logs.append)
+    write_all(sink, frames)
+    sink.close()
+    assert sink.stats().written == len(frames) and sink.stats().failure is None
+    segments = [path, tmp_path / "run.001.rrd", tmp_path / "run.002.rrd"]
+    assert sorted(tmp_path.glob("*.rrd")) == sorted(segments)
+    assert [rrd_segment_path(str(path), k) for k in range(3)] == [str(segment) for segment in segments]
+    recordings = set()
+    for segment, shown in zip(segments, (range(0, 15), range(15, 30), range(30, 40)), strict=True):
+        assert frames_logged(segment)["/camera/image"] == set(shown), segment
+        assert {"/camera/image", "/camera/depth", "/sfs/top_view", "/side_view/axes"} <= static_entities(segment)
+        assert len(RrdReader(segment).blueprints()) == 1
+        recordings |= {entry.recording_id for entry in RrdReader(segment).recordings()}
+        verify = subprocess.run([str(RERUN), "rrd", "verify", str(segment)], capture_output=True, text=True,
+                                timeout=60)
+        assert verify.returncode == 0, verify.stderr
+    assert len(recordings) == 1  # one recording: `rerun run.rrd run.001.rrd run.002.rrd` shows one timeline
+    assert any(f"{tmp_path / 'run.001.rrd'}, ...)" in line for line in logs)
+
+
+@pytest.mark.parametrize("minutes", [-1.0, float("nan"), float("inf")])
+def test_a_segment_length_that_is_not_a_duration_is_refused(minutes: float) -> None:
+    with pytest.raises(ConfigError, match=r"sinks\.rrd_segment_minutes"):
+        SinkConfig(rrd_segment_minutes=minutes)
