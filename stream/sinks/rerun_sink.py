@@ -356,12 +356,16 @@ class RerunSink:
         self._closed = False
         #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
         self._viewer_lost: str | None = None
+        #: Set once the child's first reply (its targets opened, or not) arrived, or it ended without one.
+        self._child_started = threading.Event()
         #: Set once the child's final report arrived or the child ended without one.
         self._child_ended = threading.Event()
         #: The child's finalize failure (a flush that did not deliver everything); None when whole.
         self._finish_failure: str | None = None
         #: True once ``close`` gave up on the child and killed it: its end is no crash.
         self._killed = False
+        #: True when the child could not open its targets: nothing it was handed was logged.
+        self._open_failed = False
         try:
             child_targets = self._open_targets(targets)
             #: False when the only target was an unreachable viewer: then nothing is logged.
@@ -378,7 +382,8 @@ class RerunSink:
                                         close_timeout_s=CONNECT_CLOSE_TIMEOUT_S if targets.connect
                                         else CLOSE_TIMEOUT_S)
         if self._process is not None:
-            threading.Thread(target=self._read_replies, name="oralstream-rerun-replies", daemon=True).start()
+            threading.Thread(target=self._read_replies, args=(child_targets,), name="oralstream-rerun-replies",
+                             daemon=True).start()
 
     def _open_targets(self, targets: RerunTargets) -> ChildTargets:
         """Probe the viewer, start the web viewer server and say where the data goes; the child opens the rest."""
@@ -412,58 +417,54 @@ class RerunSink:
                             n_levels=self._config.sfs.n_levels)
 
     def _start_child(self, child_targets: ChildTargets) -> None:
-        """Start the child, hand it the targets and wait until it has opened them all."""
+        """Start the child and hand it the targets; it opens them while this process goes on.
+
+        The child needs about a second to import Rerun: meanwhile the source opens and the
+        first frames are computed, and their payloads wait in the pipe and the writer queue
+        (a file's frames are never dropped).  Whether the targets opened is the child's first
+        reply (:meth:`_read_replies`).
+        """
         # Its own process group: a Ctrl-C at the terminal signals this process only, which
-        # closes the pipe when the run has stopped (the child ignores SIGINT regardless).
-        process = subprocess.Popen([sys.executable, "-m", _CHILD_MODULE], stdin=subprocess.PIPE,
-                                   stdout=subprocess.PIPE, env=_child_environment(), process_group=0)
+        # closes the pipe when the run has stopped.  SIGINT and SIGTERM are ignored from the
+        # exec on (a disposition exec keeps, which Python honours): while the child imports,
+        # before it could ignore them itself, a stray signal must not end it either.
+        process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$1"', sys.executable,
+                                    _CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                   env=_child_environment(), process_group=0)
         self._process = process
-        assert process.stdin is not None and process.stdout is not None
+        assert process.stdin is not None
         try:
             fcntl.fcntl(process.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         except OSError:
             pass  # a lower pipe-max-size: the writer thread then waits on the child more often
-        answered = False
-        reply = None
         try:
             write_message(process.stdin, "open", asdict(child_targets))
-            answered = bool(select.select([process.stdout], [], [], OPEN_TIMEOUT_S)[0])
-            reply = read_message(process.stdout) if answered else None
         except BrokenPipeError:
-            answered = True  # it ended before reading: the status says how
-        if reply is None or reply[0] != "ready":
-            self._stop_failed_child()
-        if not answered:
-            raise SinkError(f"the Rerun logging process did not open its outputs within {OPEN_TIMEOUT_S:g} s; "
-                            f"pass --rrd PATH or --headless")
+            pass  # it ended at once: the reply reader says how
+
+    def _opened(self, child_targets: ChildTargets) -> str | None:
+        """Wait for the child's first reply; why its targets did not open, or None once they did."""
+        process = self._process
+        assert process is not None and process.stdout is not None
+        if not select.select([process.stdout], [], [], OPEN_TIMEOUT_S)[0]:
+            self._killed = True
+            process.kill()
+            return (f"the Rerun logging process did not open its outputs within {OPEN_TIMEOUT_S:g} s; pass "
+                    f"--rrd PATH or --headless")
+        reply = read_message(process.stdout)
         if reply is None:
-            raise SinkError(f"the Rerun logging process ended at start (exit status {process.returncode}; its "
-                            f"traceback, if any, is on stderr); check that rerun-sdk is installed")
+            return (f"the Rerun logging process ended unexpectedly at start (exit status {process.wait()}; its "
+                    f"traceback, if any, is on stderr); check that rerun-sdk is installed")
         kind, fields = reply
         if kind == "failed" and fields["what"] == "viewer":
-            raise SinkError(f"cannot start the Rerun viewer: {fields['reason']}; pass --rrd PATH, --connect URL or "
-                            f"--headless")
+            return f"cannot start the Rerun viewer: {fields['reason']}; pass --rrd PATH, --connect URL or --headless"
         if kind == "failed":
             # Rerun's native side failed, e.g. writing the .rrd header to a full disk.
-            raise SinkError(f"cannot start the Rerun output: {fields['reason']}; free disk space or pass another "
-                            f"--rrd or --connect")
+            return (f"cannot start the Rerun output: {fields['reason']}; free disk space or pass another --rrd or "
+                    f"--connect")
         if child_targets.spawn:
             self._info(f"rerun: spawned the viewer (memory limit {fields['viewer_memory_limit']})")
-
-    def _stop_failed_child(self) -> None:
-        process = self._process
-        assert process is not None
-        try:
-            process.wait(timeout=1.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        for pipe in (process.stdin, process.stdout):
-            if pipe is not None:
-                try:
-                    pipe.close()
-                except BrokenPipeError:
-                    continue
+        return None
 
     def write(self, frame: Frame) -> None:
         """Queue ``frame`` (the writer thread hands it to the child); waits only for a full queue."""
@@ -478,6 +479,9 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
+        if self._process is not None:
+            # The close timeout is for delivering frames, not for the child's start (its imports).
+            self._child_started.wait(OPEN_TIMEOUT_S)
         self._writer.close()
         process = self._process
         if process is not None:
@@ -496,13 +500,13 @@ class RerunSink:
         """Frames logged, dropped for a full queue, and lost to errors so far.
 
         An unreachable ``--connect`` viewer is a failure; when it was the only target, every
-        frame given counts as lost.
+        frame given counts as lost, as every frame does when the child could not open its targets.
         """
         stats = self._writer.stats()
+        if self._open_failed or (self._viewer_lost is not None and not self._has_target):
+            stats = replace(stats, written=0, errors=stats.errors + stats.written)
         if self._viewer_lost is None:
             return stats
-        if not self._has_target:
-            stats = replace(stats, written=0, errors=stats.errors + stats.written)
         return replace(stats, failure=stats.failure or self._viewer_lost)
 
     def _layout_of(self, height: int, width: int) -> StaticLayout:
@@ -571,10 +575,18 @@ class RerunSink:
                         "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
         return payload
 
-    def _read_replies(self) -> None:
-        """Count the frames the child could not log; report a child that ended without its final report."""
+    def _read_replies(self, child_targets: ChildTargets) -> None:
+        """Report targets that did not open; count the frames the child could not log; report a child that crashed."""
         process = self._process
         assert process is not None and process.stdout is not None
+        problem = self._opened(child_targets)
+        self._child_started.set()
+        if problem is not None:
+            self._open_failed = True
+            self._writer.fail(problem)
+            process.stdout.close()
+            self._child_ended.set()
+            return
         while (reply := read_message(process.stdout)) is not None:
             kind, fields = reply
             if kind == "lost":

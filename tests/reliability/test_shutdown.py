@@ -28,7 +28,7 @@ FPS = 20.0
 TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY)
 #: Rerun entities logged for every frame, whatever the depth and the command hold.
 EVERY_FRAME_ENTITIES = ("/camera/image", "/camera/depth", "/sfs/brightness", "/metrics/latency_ms",
-                        "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav")
+                        "/metrics/stage_ms")
 #: The issue's bound on a clean stop after SIGINT or SIGTERM.
 CLEAN_STOP_S = 5.0
 #: How long a forced exit (second SIGINT) may take.

@@ -19,7 +19,7 @@ from stream.cli import EXIT_ERROR, main
 from stream.config import AppConfig, PipelineConfig, SinkConfig
 from stream.frame import Frame
 from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, TOPIC_NAV
-from stream.mcap_tools import inspect_mcap, recover_mcap
+from stream.mcap_tools import recover_mcap
 from stream.pipeline import EXIT_SINK_FAILED, run_pipeline
 from stream.sinks import RerunTargets
 from stream.sinks.mcap_sink import CHUNK_SPAN_NS, McapSink
@@ -66,16 +66,17 @@ def test_mcap_on_a_full_disk_is_reported_once_exits_1_and_the_rrd_gets_every_fra
     assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
 
 
-def test_rrd_on_a_full_disk_fails_before_the_first_frame_in_one_line(
+def test_rrd_on_a_full_disk_is_one_failure_line_and_the_other_sinks_go_on(
         clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
-    # Rerun writes the .rrd header when the sink opens, so a full disk shows before any work.
+    # The Rerun child opens the .rrd while the first frames are computed (a quick start), so a
+    # full disk shows as that sink's failure, reported once; the MCAP gets every frame.
     mcap = tmp_path / "run.mcap"
-    assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_ERROR
+    assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_SINK_FAILED
     err = capfd.readouterr().err
-    errors = "".join(line + "\n" for line in err.splitlines() if not line.startswith("oralstream: warning: "))
-    assert_one_error_line(errors, "Rerun output", "No space left on device")
-    info = inspect_mcap(mcap)  # the MCAP sink opened first: closed and finalized, with no frame
-    assert info.complete and info.message_count == 0
+    failures = [line for line in warnings_in(err) if "Rerun output" in line]
+    assert len(failures) == 1 and "No space left on device" in failures[0]
+    assert "Traceback" not in err
+    assert topic_counts(mcap) == dict.fromkeys(TOPICS, FRAMES)
 
 
 def test_stats_json_on_a_full_disk_is_one_error_line_after_the_outputs_are_complete(

@@ -449,7 +449,8 @@ def test_where_the_rrd_goes_is_a_notice_not_a_warning_and_quiet_silences_it(quie
     assert done.returncode == 0, done.stderr
     assert "warning" not in done.stderr
     notices = [line for line in done.stderr.splitlines() if f"rerun: saving to {rrd}" in line]
-    assert notices == ([] if quiet else [f"oralstream: rerun: saving to {rrd}; open it with `rerun {rrd}`"])
+    more = f", a new file every 10 min of media ({tmp_path / 'run.001.rrd'}, ...)"
+    assert notices == ([] if quiet else [f"oralstream: rerun: saving to {rrd}{more}; open it with `rerun {rrd}`"])
     assert frames_logged(rrd)["/camera/image"] == {0, 1}
 
 
