@@ -22,7 +22,9 @@ the largest sample.  Printed:
   of one depth map per frame at 160x120 would be 75 KiB a frame).  A slope, not the growth,
   so that a short run is judged by the same rate as the full soak;
 * what reached the outputs: frames per MCAP topic (read back front to back with
-  :func:`stream.mcap_tools.inspect_mcap`), the .rrd size, drops reported by the sinks.
+  :func:`stream.mcap_tools.inspect_mcap`), the .rrd segments (``soak.rrd``, ``soak.001.rrd``, ...: one
+  per ``sinks.rrd_segment_minutes`` of media) and their size, and ``rerun rrd verify`` (footers
+  checked) of each segment, drops reported by the sinks.
 
 Run from the repository root (the default is the full soak, ~30 min of media time)::
 
@@ -204,7 +206,11 @@ def summarize(samples: list[Sample], *, status: int, peak_kib: int, folder: Path
     topic_counts = {t.topic: t.message_count for t in info.topics} if info else {}
     complete = bool(info and info.complete) or "mcap" not in sinks
     processed = stats.get("frames", 0)
-    ok = status == 0 and processed == frames and complete and slope <= bound
+    segments = sorted(folder.glob("soak*.rrd"))
+    unverified = [segment.name for segment in segments if subprocess.run(
+        [str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(segment)], capture_output=True,
+        check=False).returncode != 0]
+    ok = status == 0 and processed == frames and complete and slope <= bound and not unverified
     mib = 1024.0
     lines = [
         f"soak: exit status {status}; {processed} frames processed, {stats.get('dropped', 'n/a')} dropped by the "
@@ -215,13 +221,15 @@ def summarize(samples: list[Sample], *, status: int, peak_kib: int, folder: Path
         if start and base and end else f"soak: only {len(samples)} memory samples",
         f"soak: after warm-up: growth {growth_mib:+.1f} MiB, slope {slope:+.1f} KiB per 1000 frames "
         f"(bound: slope <= {bound:.0f} KiB per 1000 frames)",
-        f"soak: mcap {'complete' if complete else 'INCOMPLETE'}, messages per topic {topic_counts}; rrd "
-        f"{(folder / 'soak.rrd').stat().st_size / 2**20:.0f} MiB" if (folder / "soak.rrd").exists()
-        else "soak: no rrd written",
+        f"soak: mcap {'complete' if complete else 'INCOMPLETE'}, messages per topic {topic_counts}",
+        f"soak: rrd {len(segments)} segments, {sum(s.stat().st_size for s in segments) / 2**20:.0f} MiB, "
+        f"`rerun rrd verify`: {'all pass' if not unverified else 'FAIL ' + ', '.join(unverified)}"
+        if segments else "soak: no rrd written",
         f"soak: {'PASS' if ok else 'FAIL'}",
     ]
     return {"ok": ok, "status": status, "frames": processed, "peak_kib": peak_kib, "growth_mib": growth_mib,
             "slope_kib_per_kframe": slope, "mcap_complete": complete, "topic_counts": topic_counts,
+            "rrd_segments": len(segments), "rrd_unverified": unverified,
             "stats": stats, "lines": lines}
 
 

@@ -48,8 +48,8 @@ def test_pipeline_and_mcap_memory_stays_flat(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_memory_with_both_sinks_stays_flat(tmp_path: Path) -> None:
-    # With the .rrd's footer, Rerun held its chunk index in memory until the close: 4-7 MiB
-    # more per 1000 frames (docs/faults.md, "before"); the sink now writes none.
+    # The .rrd's footer index is held in memory until the file closes: one chunk per entity per
+    # batch of frames keeps it small, and every .rrd segment (10 min of media) releases it.
     figures = soak("both", tmp_path, warmup=0.25)
-    assert figures["mcap_complete"]
+    assert figures["mcap_complete"] and figures["rrd_segments"] >= 1 and figures["rrd_unverified"] == []
     assert figures["growth_mib"] <= BOUND_MIB, figures["lines"]
