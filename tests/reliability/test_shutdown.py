@@ -14,6 +14,7 @@ import re
 import signal
 import socket
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -60,6 +61,10 @@ def test_a_signal_stops_within_5_s_with_every_file_finalized(signum: int, clip: 
     logged = rrd_frames(rrd)
     for entity in EVERY_FRAME_ENTITIES:
         assert logged[entity] == set(range(frames)), entity
+    # Rerun's own check, footer (the index of every chunk) included.
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
 
 
 def test_sigkill_leaves_everything_but_the_open_chunk_recoverable(clip: Path, tmp_path: Path,
