@@ -81,8 +81,10 @@ HOLD_CLASS = 2
 SIDE_CLASSES = ((1, "median depth per row", (80, 160, 255)), (2, "min depth per row", (60, 110, 170)),
                 (3, "max depth per row", (60, 110, 170)), (4, "fitted slope (navigation)", (255, 80, 80)))
 PROFILE_CLASS, LOWER_CLASS, UPPER_CLASS, SLOPE_CLASS = (entry[0] for entry in SIDE_CLASSES)
-#: Seconds of wall time a batch gathers frames before it is sent, with a viewer to keep live.
-FLUSH_S = 0.1
+#: Seconds of wall time a batch gathers frames before it is sent, with a viewer to keep live:
+#: the latency Rerun's own batcher has by default (``ChunkBatcherConfig.DEFAULT``).  A batch
+#: is sent when a frame arrives after this (or at the end): a stalled source holds the last one.
+FLUSH_S = 0.2
 #: The same with a file as the only target: longer batches, fewer chunks (each chunk is an
 #: entry of the footer's index, which the file sink holds in memory until the file closes).
 FILE_FLUSH_S = 1.0
@@ -220,12 +222,21 @@ class ColumnBatch:
         self.frames += 1
 
     def send(self, rec: rr.RecordingStream) -> None:
-        """Send every entity's rows as one chunk each, then start empty."""
+        """Send every entity's rows as one chunk each, then start empty.
+
+        Raises ValueError naming the first entity Rerun refused, after sending all the others.
+        """
         rows, self._rows = self._rows, {}
         self.frames, self.started = 0, None
+        refused: list[str] = []
         for entity, entity_rows in rows.items():
-            columns = self._builders[entity]([row[2] for row in entity_rows])
-            rr.send_columns(entity, indexes=_time_columns(entity_rows), columns=columns, recording=rec)
+            try:
+                columns = self._builders[entity]([row[2] for row in entity_rows])
+                rr.send_columns(entity, indexes=_time_columns(entity_rows), columns=columns, recording=rec)
+            except (ValueError, TypeError) as exc:
+                refused.append(f"{entity} (frames {entity_rows[0][0]}-{entity_rows[-1][0]}): {exc}")
+        if refused:
+            raise ValueError(f"Rerun refused {'; '.join(refused)}")
 
 
 class RerunLogger:
