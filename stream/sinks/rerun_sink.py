@@ -12,10 +12,12 @@ The logging runs in a child process, :mod:`stream.sinks.rerun_child`, which owns
 work held the interpreter lock the SFS stage waits for (with both sinks SFS took 15.4 ms
 wall for ~9 ms of CPU).  The sink's writer thread only reduces a frame to its payload
 (:meth:`RerunSink._payload`: the camera JPEG from the shared cache, the SFS outputs at the
-display size, floats) and writes it to the child's stdin (:func:`write_message`: JSON and
-raw array buffers).  A plain subprocess, not :mod:`multiprocessing`: its stdin reaching EOF is the one
-stop signal, whether the sink closes or this process dies (even by SIGKILL), nothing of
-this process's ``__main__`` is imported again, and the child's process group is its own,
+display size in the form Rerun logs, floats) and writes it to the child's stdin
+(:func:`write_message`: JSON and raw array buffers).  The child is started when the sink
+opens and not waited for: frames queue in the pipe while it imports Rerun.  A plain
+subprocess, not :mod:`multiprocessing`: its stdin reaching EOF is the one stop signal,
+whether the sink closes or this process dies (even by SIGKILL), nothing of this process's
+``__main__`` is imported again, and the child's process group is its own,
 so a Ctrl-C at the terminal reaches only this process, which coordinates the stop.
 
 The SFS outputs (depth, brightness, top view) are shown at a display size at most
@@ -72,8 +74,8 @@ CONNECT_CLOSE_TIMEOUT_S = 2.0
 #: Rerun's own connect blocks 5 s for a viewer that is not there, and then buffers
 #: everything for it; a viewer that does not answer this probe is not streamed to.
 CONNECT_PROBE_TIMEOUT_S = 1.0
-#: Seconds opening the sink waits for the child to import Rerun and open every target
-#: (~1 s; starting the desktop viewer takes a few).
+#: Seconds the child has to import Rerun and open every target (~1 s; starting the desktop
+#: viewer takes a few) before the sink gives up on it.
 OPEN_TIMEOUT_S = 30.0
 #: Bytes the pipe to the child holds (Linux's default maximum for a pipe): about two frames'
 #: payloads at 640x480, so the writer thread runs ahead of the child by about a frame
