@@ -333,7 +333,8 @@ def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
             renames = {part: str(planned[f"--{key}"].path) for key, part in parts.items()}
             result = run_pipeline(run_config, source=args.source, log=lambda line: console.warn(
                                       _with_user_paths(line, renames)),
-                                  progress=lambda stats: _progress(stats, console, reserved))
+                                  progress=lambda stats: _progress(stats, console, reserved),
+                                  info=lambda line: console.info(_with_user_paths(line, renames)))
         finally:
             console.end_line()  # so an error message starts on its own line
         # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.

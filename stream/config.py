@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import math
 import re
 import tomllib
 import types
@@ -142,6 +143,10 @@ class SinkConfig:
         Where each frame's steering command is sent as it is computed, e.g.
         ``("udp://127.0.0.1:9870",)`` (:mod:`stream.sinks.command_sink`); checked and
         resolved before the first frame.
+    rrd_segment_minutes : float
+        Minutes of media each .rrd file holds before the next one starts (``run.001.rrd``, ...;
+        one recording, one timeline); 0 keeps one file.  Each file's footer index is held in
+        memory until the file closes, so segments keep a long run's memory flat.
     """
 
     mcap: str | None = None
@@ -152,6 +157,7 @@ class SinkConfig:
     headless: bool = False
     jpeg_quality: int = 90
     command_out: tuple[str, ...] = ()
+    rrd_segment_minutes: float = 10.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
@@ -159,6 +165,9 @@ class SinkConfig:
         repeated = sorted({url for url in self.command_out if self.command_out.count(url) > 1})
         if repeated:
             raise ConfigError(f"sinks.command_out names {repeated[0]!r} twice; give each destination once")
+        if not (math.isfinite(self.rrd_segment_minutes) and self.rrd_segment_minutes >= 0):
+            raise ConfigError(f"sinks.rrd_segment_minutes must be >= 0 (0: one .rrd file), got "
+                              f"{self.rrd_segment_minutes!r}")
         if self.connect is not None:
             _check_url(self.connect)
         if _DOTTED.fullmatch(self.bind):

@@ -394,12 +394,16 @@ class Pipeline:
         Receives one-line warnings (source stalls, sink trouble).
     progress : callable or None
         Called with the running :class:`~stream.stats.RunStats` after every frame.
+    info : callable
+        Receives one-line notices that are no problem (where the Rerun data goes).
     """
 
     def __init__(self, config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
                  sinks: Sequence[Sink] | None = None, log: Callable[[str], None] = _LOG.warning,
-                 progress: Callable[[RunStats], None] | None = None) -> None:
+                 progress: Callable[[RunStats], None] | None = None,
+                 info: Callable[[str], None] = _LOG.info) -> None:
         self.config = config
+        self._info = info
         self.stats = RunStats()
         self._source_arg = source
         self._stages_arg = stages
@@ -457,7 +461,7 @@ class Pipeline:
             from stream.sinks import open_sinks
 
             # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
-            sinks = open_sinks(config, log=log, live=source.live)
+            sinks = open_sinks(config, log=log, live=source.live, info=self._info)
         # The command links are written first, so no file sink's wait ages a command.
         self._sinks = [*links, *sinks]
         # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
@@ -571,7 +575,8 @@ class Pipeline:
 
 def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
                  sinks: Sequence[Sink] | None = None, log: Callable[[str], None] = _LOG.warning,
-                 progress: Callable[[RunStats], None] | None = None) -> RunResult:
+                 progress: Callable[[RunStats], None] | None = None,
+                 info: Callable[[str], None] = _LOG.info) -> RunResult:
     """Run source -> stages -> sinks until the end of the stream, ``max_frames`` or a signal.
 
     Drives a :class:`Pipeline` to its end (the Python API's code path too).  Everything is
@@ -581,7 +586,7 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
 
     Parameters
     ----------
-    config, source, stages, sinks, log, progress
+    config, source, stages, sinks, log, progress, info
         As for :class:`Pipeline`.
 
     Returns
@@ -597,7 +602,7 @@ def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[St
     KeyboardInterrupt
         On a second SIGINT (the first stop signal stops cleanly).
     """
-    pipeline = Pipeline(config, source=source, stages=stages, sinks=sinks, log=log, progress=progress)
+    pipeline = Pipeline(config, source=source, stages=stages, sinks=sinks, log=log, progress=progress, info=info)
     for _ in pipeline:
         pass
     return pipeline.close()

@@ -12,10 +12,12 @@ The logging runs in a child process, :mod:`stream.sinks.rerun_child`, which owns
 work held the interpreter lock the SFS stage waits for (with both sinks SFS took 15.4 ms
 wall for ~9 ms of CPU).  The sink's writer thread only reduces a frame to its payload
 (:meth:`RerunSink._payload`: the camera JPEG from the shared cache, the SFS outputs at the
-display size, floats) and writes it to the child's stdin (:func:`write_message`: JSON and
-raw array buffers).  A plain subprocess, not :mod:`multiprocessing`: its stdin reaching EOF is the one
-stop signal, whether the sink closes or this process dies (even by SIGKILL), nothing of
-this process's ``__main__`` is imported again, and the child's process group is its own,
+display size in the form Rerun logs, floats) and writes it to the child's stdin
+(:func:`write_message`: JSON and raw array buffers).  The child is started when the sink
+opens and not waited for: frames queue in the pipe while it imports Rerun.  A plain
+subprocess, not :mod:`multiprocessing`: its stdin reaching EOF is the one stop signal,
+whether the sink closes or this process dies (even by SIGKILL), nothing of this process's
+``__main__`` is imported again, and the child's process group is its own,
 so a Ctrl-C at the terminal reaches only this process, which coordinates the stop.
 
 The SFS outputs (depth, brightness, top view) are shown at a display size at most
@@ -53,8 +55,9 @@ from sfs.config import WORK_WIDTH
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
-from stream.sinks import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
+from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX
 from stream.sinks.jpeg import JpegCache
+from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
 
 #: Log data a served viewer buffers for late-connecting browsers.
@@ -72,8 +75,8 @@ CONNECT_CLOSE_TIMEOUT_S = 2.0
 #: Rerun's own connect blocks 5 s for a viewer that is not there, and then buffers
 #: everything for it; a viewer that does not answer this probe is not streamed to.
 CONNECT_PROBE_TIMEOUT_S = 1.0
-#: Seconds opening the sink waits for the child to import Rerun and open every target
-#: (~1 s; starting the desktop viewer takes a few).
+#: Seconds the child has to import Rerun and open every target (~1 s; starting the desktop
+#: viewer takes a few) before the sink gives up on it.
 OPEN_TIMEOUT_S = 30.0
 #: Bytes the pipe to the child holds (Linux's default maximum for a pipe): about two frames'
 #: payloads at 640x480, so the writer thread runs ahead of the child by about a frame
@@ -82,6 +85,13 @@ PIPE_BYTES = 1 << 20
 #: Widest display of the SFS outputs: SFS's default working width, so at the default
 #: settings the display holds every pixel SFS computed (and no more).
 DISPLAY_WIDTH = WORK_WIDTH
+#: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
+#: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
+#: and Rerun reserves 0 for "no depth", which is where NaN goes.
+DEPTH_NEAR = 0.25
+#: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
+#: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
+DEPTH_METER = 10_000.0
 _HEADER = struct.Struct("<II")
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope")
@@ -97,25 +107,25 @@ class ChildTargets:
     recording_id : str
         The recording's id in the viewer.
     rrd : str or None
-        Save to this .rrd file.
+        Save to this .rrd file (the first segment: :func:`rrd_segment_path`).
+    rrd_segment_ns : int
+        Media time each .rrd segment holds (ns); 0: one file.
     grpc_urls : tuple of str
         Stream to the viewers (or served viewer) at these URLs.
     spawn : bool
         Start the desktop viewer and stream to it.
     flush_timeout_s : float
         How long the final flush waits.
-    jpeg_quality : int
-        Quality of the brightness image's JPEG.
     n_levels : int
         Contour levels of the top view (one annotation colour each).
     """
 
     recording_id: str
     rrd: str | None
+    rrd_segment_ns: int
     grpc_urls: tuple[str, ...]
     spawn: bool
     flush_timeout_s: float
-    jpeg_quality: int
     n_levels: int
 
 
@@ -138,6 +148,34 @@ class StaticLayout:
     display: tuple[int, int]
     image_pinhole: tuple[float, float, float, float]
     depth_pinhole: tuple[float, float, float, float]
+
+
+def rrd_segment_path(rrd: str, segment: int) -> str:
+    """Name of .rrd segment ``segment`` of a recording saved to ``rrd``: ``run.rrd``, ``run.001.rrd``, ...
+
+    The one place that names the .rrd files.  All segments hold the same recording (one id),
+    so ``rerun run.rrd run.001.rrd`` shows one timeline.  When ``rrd`` is the output guard's
+    temporary name (``run.rrd.part``, :mod:`stream.outputs`), the later segments are named
+    after the user's ``run.rrd``, not after the temporary name.
+    """
+    if segment == 0:
+        return rrd
+    for suffix in (ALTERNATE_PART_SUFFIX, PART_SUFFIX):
+        if rrd.endswith(suffix):
+            rrd = rrd[: -len(suffix)]
+            break
+    path = Path(rrd)
+    return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
+
+
+def rrd_segment_write_path(rrd: str, segment: int) -> str:
+    """Where segment ``segment`` is written while the run goes on.
+
+    Segment 0 is ``rrd`` itself (the output guard publishes it at the end of the run); each
+    later one is written as ``<its name>.part`` and renamed to its name when the recording
+    is closed, so a killed run leaves only ``.part`` files, never a cut file under a final name.
+    """
+    return rrd if segment == 0 else rrd_segment_path(rrd, segment) + PART_SUFFIX
 
 
 def write_message(stream_out: IO[bytes], kind: str, fields: Mapping[str, Any]) -> None:
@@ -268,14 +306,18 @@ def display_size(height: int, width: int) -> tuple[int, int]:
 
 
 def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``image`` at ``size = (width, height)`` by nearest pixel (NaN and labels stay as they are), contiguous."""
-    step_y, step_x = image.shape[0] // size[1], image.shape[1] // size[0]
-    if image.shape[:2] == (size[1] * step_y, size[0] * step_x):
-        # An integer factor (480x360 or 960x540 to 240 wide): every step-th pixel is the
-        # one cv2's nearest resize picks; cv2 would spread the work on threads.  Contiguous,
-        # so write_message sends its memory as it is.
-        return np.ascontiguousarray(image[::step_y, ::step_x])
+    """``image`` at ``size = (width, height)`` by nearest pixel (source ``floor(i * H / h)``, no blending).
+
+    NaN (no depth) and the levels stay exact.  OpenCV's nearest resize costs a third of two
+    ``numpy.take`` calls, and a tenth of a fancy index, per 640x480 float32 frame.
+    """
     return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
+
+
+def depth_u16(depth: np.ndarray) -> np.ndarray:
+    """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
+    shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
+    return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
 
 
 def _pixel_centres(mask: np.ndarray) -> np.ndarray:
@@ -302,7 +344,7 @@ class RerunSink:
     config : AppConfig
         The camera model (pinhole intrinsics) and the number of contour levels.
     log : callable (str) -> None
-        Receives where the data goes, one line per problem, and the final counts.
+        Receives one line per problem, and the final counts.
     queue_size : int
         Frames that may wait for the writer thread.
     drop_when_full : bool
@@ -311,15 +353,20 @@ class RerunSink:
     jpeg : JpegCache or None
         The camera image's JPEG, shared with the other sinks; None makes the sink its own
         at ``config.sinks.jpeg_quality``.
+    info : callable (str) -> None or None
+        Receives where the data goes (no problem: the CLI prints it as a notice, not with
+        ``--quiet``); None sends it to ``log``.
     """
 
     name = "rerun"
 
     def __init__(self, targets: RerunTargets, *, config: AppConfig, log: Callable[[str], None],
-                 queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None) -> None:
+                 queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None,
+                 info: Callable[[str], None] | None = None) -> None:
         self._config = config
         self._jpeg = jpeg if jpeg is not None else JpegCache(quality=config.sinks.jpeg_quality)
         self._log = log
+        self._info = log if info is None else info
         self._server: _WebViewerServer | None = None
         self._process: subprocess.Popen[bytes] | None = None
         #: The layout of the static data; None until the first frame.
@@ -328,12 +375,16 @@ class RerunSink:
         self._closed = False
         #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
         self._viewer_lost: str | None = None
+        #: Set once the child's first reply (its targets opened, or not) arrived, or it ended without one.
+        self._child_started = threading.Event()
         #: Set once the child's final report arrived or the child ended without one.
         self._child_ended = threading.Event()
         #: The child's finalize failure (a flush that did not deliver everything); None when whole.
         self._finish_failure: str | None = None
         #: True once ``close`` gave up on the child and killed it: its end is no crash.
         self._killed = False
+        #: True when the child could not open its targets: nothing it was handed was logged.
+        self._open_failed = False
         try:
             child_targets = self._open_targets(targets)
             #: False when the only target was an unreachable viewer: then nothing is logged.
@@ -350,19 +401,23 @@ class RerunSink:
                                         close_timeout_s=CONNECT_CLOSE_TIMEOUT_S if targets.connect
                                         else CLOSE_TIMEOUT_S)
         if self._process is not None:
-            threading.Thread(target=self._read_replies, name="oralstream-rerun-replies", daemon=True).start()
+            threading.Thread(target=self._read_replies, args=(child_targets,), name="oralstream-rerun-replies",
+                             daemon=True).start()
 
     def _open_targets(self, targets: RerunTargets) -> ChildTargets:
         """Probe the viewer, start the web viewer server and say where the data goes; the child opens the rest."""
         grpc_urls: list[str] = []
+        segment_min = self._config.sinks.rrd_segment_minutes
         if targets.rrd:
             reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
-            self._log(f"rerun: saving to {targets.rrd}{reason}; open it with `rerun {targets.rrd}`")
+            more = (f", a new file every {segment_min:g} min of media ({rrd_segment_path(targets.rrd, 1)}, ...)"
+                    if segment_min else "")
+            self._info(f"rerun: saving to {targets.rrd}{reason}{more}; open it with `rerun {targets.rrd}`")
         if targets.connect:
             problem = viewer_unreachable(targets.connect)
             if problem is None:
                 grpc_urls.append(targets.connect)
-                self._log(f"rerun: streaming to the viewer at {targets.connect}")
+                self._info(f"rerun: streaming to the viewer at {targets.connect}")
             else:
                 self._viewer_lost = f"no viewer answered ({problem})"
                 self._log(f"rerun: no Rerun viewer at {targets.connect} ({problem}); not streaming to it (start the "
@@ -372,66 +427,63 @@ class RerunSink:
             grpc_urls.append(self._server.grpc_url)
             reach = "loopback only: this machine" if is_loopback(targets.serve_bind) \
                 else f"reachable by anyone who can reach {targets.serve_bind}"
-            self._log(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
+            self._info(f"rerun: web viewer at {web_viewer_url(targets.serve_bind)} ({reach}); it stops when "
                       f"this run ends")
-        return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd, grpc_urls=tuple(grpc_urls),
+        return ChildTargets(recording_id=str(uuid.uuid4()), rrd=targets.rrd,
+                            rrd_segment_ns=round(segment_min * 60e9), grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
                             flush_timeout_s=CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S,
-                            jpeg_quality=self._jpeg.quality, n_levels=self._config.sfs.n_levels)
+                            n_levels=self._config.sfs.n_levels)
 
     def _start_child(self, child_targets: ChildTargets) -> None:
-        """Start the child, hand it the targets and wait until it has opened them all."""
+        """Start the child and hand it the targets; it opens them while this process goes on.
+
+        The child needs about a second to import Rerun: meanwhile the source opens and the
+        first frames are computed, and their payloads wait in the pipe and the writer queue
+        (a file's frames are never dropped).  Whether the targets opened is the child's first
+        reply (:meth:`_read_replies`).
+        """
         # Its own process group: a Ctrl-C at the terminal signals this process only, which
-        # closes the pipe when the run has stopped (the child ignores SIGINT regardless).
-        process = subprocess.Popen([sys.executable, "-m", _CHILD_MODULE], stdin=subprocess.PIPE,
-                                   stdout=subprocess.PIPE, env=_child_environment(), process_group=0)
+        # closes the pipe when the run has stopped.  SIGINT and SIGTERM are ignored from the
+        # exec on (a disposition exec keeps, which Python honours): while the child imports,
+        # before it could ignore them itself, a stray signal must not end it either.
+        process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$1"', sys.executable,
+                                    _CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                   env=_child_environment(), process_group=0)
         self._process = process
-        assert process.stdin is not None and process.stdout is not None
+        assert process.stdin is not None
         try:
             fcntl.fcntl(process.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         except OSError:
             pass  # a lower pipe-max-size: the writer thread then waits on the child more often
-        answered = False
-        reply = None
         try:
             write_message(process.stdin, "open", asdict(child_targets))
-            answered = bool(select.select([process.stdout], [], [], OPEN_TIMEOUT_S)[0])
-            reply = read_message(process.stdout) if answered else None
         except BrokenPipeError:
-            answered = True  # it ended before reading: the status says how
-        if reply is None or reply[0] != "ready":
-            self._stop_failed_child()
-        if not answered:
-            raise SinkError(f"the Rerun logging process did not open its outputs within {OPEN_TIMEOUT_S:g} s; "
-                            f"pass --rrd PATH or --headless")
+            pass  # it ended at once: the reply reader says how
+
+    def _opened(self, child_targets: ChildTargets) -> str | None:
+        """Wait for the child's first reply; why its targets did not open, or None once they did."""
+        process = self._process
+        assert process is not None and process.stdout is not None
+        if not select.select([process.stdout], [], [], OPEN_TIMEOUT_S)[0]:
+            self._killed = True
+            process.kill()
+            return (f"the Rerun logging process did not open its outputs within {OPEN_TIMEOUT_S:g} s; pass "
+                    f"--rrd PATH or --headless")
+        reply = read_message(process.stdout)
         if reply is None:
-            raise SinkError(f"the Rerun logging process ended at start (exit status {process.returncode}; its "
-                            f"traceback, if any, is on stderr); check that rerun-sdk is installed")
+            return (f"the Rerun logging process ended unexpectedly at start (exit status {process.wait()}; its "
+                    f"traceback, if any, is on stderr); check that rerun-sdk is installed")
         kind, fields = reply
         if kind == "failed" and fields["what"] == "viewer":
-            raise SinkError(f"cannot start the Rerun viewer: {fields['reason']}; pass --rrd PATH, --connect URL or "
-                            f"--headless")
+            return f"cannot start the Rerun viewer: {fields['reason']}; pass --rrd PATH, --connect URL or --headless"
         if kind == "failed":
             # Rerun's native side failed, e.g. writing the .rrd header to a full disk.
-            raise SinkError(f"cannot start the Rerun output: {fields['reason']}; free disk space or pass another "
-                            f"--rrd or --connect")
+            return (f"cannot start the Rerun output: {fields['reason']}; free disk space or pass another --rrd or "
+                    f"--connect")
         if child_targets.spawn:
-            self._log(f"rerun: spawned the viewer (memory limit {fields['viewer_memory_limit']})")
-
-    def _stop_failed_child(self) -> None:
-        process = self._process
-        assert process is not None
-        try:
-            process.wait(timeout=1.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        for pipe in (process.stdin, process.stdout):
-            if pipe is not None:
-                try:
-                    pipe.close()
-                except BrokenPipeError:
-                    continue
+            self._info(f"rerun: spawned the viewer (memory limit {fields['viewer_memory_limit']})")
+        return None
 
     def write(self, frame: Frame) -> None:
         """Queue ``frame`` (the writer thread hands it to the child); waits only for a full queue."""
@@ -446,6 +498,9 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
+        if self._process is not None:
+            # The close timeout is for delivering frames, not for the child's start (its imports).
+            self._child_started.wait(OPEN_TIMEOUT_S)
         self._writer.close()
         process = self._process
         if process is not None:
@@ -464,13 +519,13 @@ class RerunSink:
         """Frames logged, dropped for a full queue, and lost to errors so far.
 
         An unreachable ``--connect`` viewer is a failure; when it was the only target, every
-        frame given counts as lost.
+        frame given counts as lost, as every frame does when the child could not open its targets.
         """
         stats = self._writer.stats()
+        if self._open_failed or (self._viewer_lost is not None and not self._has_target):
+            stats = replace(stats, written=0, errors=stats.errors + stats.written)
         if self._viewer_lost is None:
             return stats
-        if not self._has_target:
-            stats = replace(stats, written=0, errors=stats.errors + stats.written)
         return replace(stats, failure=stats.failure or self._viewer_lost)
 
     def _layout_of(self, height: int, width: int) -> StaticLayout:
@@ -504,10 +559,12 @@ class RerunSink:
         ``index``, ``timestamp_ns``; ``jpeg`` (the input frame as a JPEG file); ``fps`` (frames
         handed to the sink per second since the previous one) and ``latency_ms`` (None when
         unknown); ``stage_ms`` (each stage's time); ``nav`` (the command's fields, or None);
-        with depth, at the display size ``(h, w)``: ``depth`` and ``brightness`` (float32,
-        NaN = no depth), ``levels`` (-1 = no estimate), ``highlights`` (N, 2) float32 pixel
-        centres at the input size, and the side view's ``profile_y``, ``lower_y``, ``upper_y``
-        (H,) float32.
+        with depth, at the display size ``(h, w)`` and in the form Rerun logs: ``depth`` (uint16,
+        :func:`depth_u16`, 0 = no depth), ``brightness`` (a JPEG file), ``classes`` (uint8, contour
+        level + 1, 0 = no estimate), ``highlights`` (N, 2) float32 pixel centres at the input size,
+        and the side view's ``profile_y``, ``lower_y``, ``upper_y`` (H,) float32.  Converted here,
+        in numpy and OpenCV (which let go of the interpreter lock), so the pipe carries half the
+        bytes and the child only logs.
         """
         # Processing rate: frames handed to the sink per second of wall time (the media
         # rate is fixed by the file and says nothing about keeping up).
@@ -526,17 +583,29 @@ class RerunSink:
         result = frame.depth
         if result is not None:
             side = result.side_view
-            # Nearest-pixel resizing keeps NaN (no depth) and the levels exact.
-            payload |= {"depth": _resized(result.depth, display), "brightness": _resized(result.brightness, display),
-                        "levels": _resized(result.top_view.levels, display),
+            brightness = cv2.convertScaleAbs(_resized(result.brightness, display), alpha=255.0)
+            ok, brightness_jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
+            if not ok:
+                raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
+            # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
+            payload |= {"depth": depth_u16(_resized(result.depth, display)), "brightness": brightness_jpeg.tobytes(),
+                        "classes": (_resized(result.top_view.levels, display) + 1).astype(np.uint8),
                         "highlights": _pixel_centres(result.highlight_mask), "profile_y": np.asarray(side.profile_y),
                         "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
         return payload
 
-    def _read_replies(self) -> None:
-        """Count the frames the child could not log; report a child that ended without its final report."""
+    def _read_replies(self, child_targets: ChildTargets) -> None:
+        """Report targets that did not open; count the frames the child could not log; report a child that crashed."""
         process = self._process
         assert process is not None and process.stdout is not None
+        problem = self._opened(child_targets)
+        self._child_started.set()
+        if problem is not None:
+            self._open_failed = True
+            self._writer.fail(problem)
+            process.stdout.close()
+            self._child_ended.set()
+            return
         while (reply := read_message(process.stdout)) is not None:
             kind, fields = reply
             if kind == "lost":

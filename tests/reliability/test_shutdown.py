@@ -14,6 +14,7 @@ import re
 import signal
 import socket
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -35,7 +36,7 @@ FPS = 20.0
 TOPICS = (TOPIC_IMAGE, TOPIC_DEPTH, TOPIC_NAV, TOPIC_LATENCY, TOPIC_CAMERA_CALIBRATION, TOPIC_DEPTH_CALIBRATION)
 #: Rerun entities logged for every frame, whatever the depth and the command hold.
 EVERY_FRAME_ENTITIES = ("/camera/image", "/camera/depth", "/sfs/brightness", "/metrics/latency_ms",
-                        "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav")
+                        "/metrics/stage_ms")
 #: The issue's bound on a clean stop after SIGINT or SIGTERM.
 CLEAN_STOP_S = 5.0
 #: How long a forced exit (second SIGINT) may take.
@@ -67,6 +68,10 @@ def test_a_signal_stops_within_5_s_with_every_file_finalized(signum: int, clip: 
     logged = rrd_frames(rrd)
     for entity in EVERY_FRAME_ENTITIES:
         assert logged[entity] == set(range(frames)), entity
+    # Rerun's own check, footer (the index of every chunk) included.
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
 
 
 def test_sigkill_leaves_everything_but_the_open_chunk_recoverable(clip: Path, tmp_path: Path,

@@ -73,19 +73,17 @@ def test_mcap_on_a_full_disk_is_reported_once_exits_1_and_the_rrd_gets_every_fra
     assert rrd_frames(rrd)["/camera/image"] == set(range(FRAMES))
 
 
-def test_rrd_on_a_full_disk_fails_before_the_first_frame_in_one_line(
+def test_rrd_on_a_full_disk_is_one_failure_line_and_the_other_sinks_go_on(
         clip: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
-    # Rerun writes the .rrd header when the sink opens, so a full disk shows before any work.
+    # The Rerun child opens the .rrd while the first frames are computed (a quick start), so a
+    # full disk shows as that sink's failure, reported once; the MCAP gets every frame.
     mcap = tmp_path / "run.mcap"
-    mcap.write_bytes(b"the previous recording")
-    assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_ERROR
+    assert main(["--source", str(clip), "--mcap", str(mcap), "--rrd", "/dev/full", *RUN]) == EXIT_SINK_FAILED
     err = capfd.readouterr().err
-    errors = "".join(line + "\n" for line in err.splitlines() if not line.startswith("oralstream: warning: "))
-    assert_one_error_line(errors, "Rerun output", "No space left on device")
-    # The MCAP sink opened first and wrote under a temporary name, removed with the failed start:
-    # the previous file is as it was, and nothing else is left.
-    assert mcap.read_bytes() == b"the previous recording"
-    assert not list(tmp_path.glob("*.part"))
+    failures = [line for line in warnings_in(err) if "Rerun output" in line]
+    assert len(failures) == 1 and "No space left on device" in failures[0]
+    assert "Traceback" not in err
+    assert topic_counts(mcap) == dict.fromkeys(TOPICS, FRAMES)
 
 
 def test_stats_json_on_a_full_disk_is_one_error_line_after_the_outputs_are_complete(
@@ -106,13 +104,11 @@ def _limit_file_size(limit: int) -> None:
 
 def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, tmp_path: Path) -> None:
     mcap, rrd, fixed = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "fixed.mcap"
-    limit = 700_000  # one and a half MCAP chunks (~430 kB each) and ~18 frames of .rrd at 160x120
-    # One Rerun chunk per logged row, so the .rrd grows frame by frame and the cut leaves whole
-    # frames before it: with the default batcher a burst of frames (the Rerun child reads them
-    # from a pipe) can become chunks larger than what fits under the limit, and then nothing
-    # before the cut is whole, which says nothing about readability.
+    limit = 700_000  # about one and a half MCAP chunks and some 18 frames of .rrd at 160x120
+    # The Rerun child sends each entity's batch of frames as one chunk, camera images first and
+    # stage timings last, so the cut leaves the first entities of a batch whole and not the last.
     result = run_cli("--source", str(clip), "--mcap", str(mcap), "--rrd", str(rrd), "--headless", "--pace", "asap",
-                     preexec_fn=lambda: _limit_file_size(limit), env={"RERUN_FLUSH_NUM_ROWS": "1"})
+                     preexec_fn=lambda: _limit_file_size(limit))
     assert result.returncode == EXIT_SINK_FAILED, result.stderr
     assert "Traceback" not in result.stderr
     failed = summary_line(result.stderr, "FAILED")
@@ -130,8 +126,8 @@ def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, t
     counts = topic_counts(fixed)
     assert FRAMES_PER_CHUNK <= counts[TOPIC_IMAGE] < FRAMES
     assert all(counts[topic] == counts[TOPIC_IMAGE] for topic in TOPICS)
-    # Rerun's own reader loads the .rrd up to the cut.
-    assert 0 < rrd_rows(rrd, "/camera/image") < FRAMES
+    # Rerun's own reader loads the .rrd up to the cut, which lost the tail.
+    assert rrd_rows(rrd, "/camera/image") > 0 and rrd_rows(rrd, "/metrics/stage_ms") < FRAMES
 
 
 class FailingFile:

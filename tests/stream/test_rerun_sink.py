@@ -13,6 +13,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import pytest
 import rerun_cli
@@ -20,9 +21,26 @@ from rerun.chunk import RrdReader
 
 from stream.config import AppConfig, SinkConfig
 from stream.errors import ConfigError, SinkError
+from stream.figure import write_depth_figure
+from stream.palette import NO_ESTIMATE_RGB
 from stream.sinks import RerunTargets, choose_targets, is_loopback, open_sinks, web_viewer_url
-from stream.sinks.rerun_child import DEPTH_METER, DEPTH_NEAR, _slope_line
-from stream.sinks.rerun_sink import DISPLAY_WIDTH, RerunSink, display_size, read_message, write_message
+from stream.sinks.rerun_child import (
+    LOWER_CLASS,
+    PROFILE_CLASS,
+    SLOPE_CLASS,
+    UPPER_CLASS,
+    _slope_line,
+)
+from stream.sinks.rerun_sink import (
+    DEPTH_METER,
+    DEPTH_NEAR,
+    DISPLAY_WIDTH,
+    RerunSink,
+    display_size,
+    read_message,
+    rrd_segment_path,
+    write_message,
+)
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)
@@ -72,23 +90,53 @@ def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
     logged = frames_logged(path)
     every = set(range(len(frames)))
     for entity in ("/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/brightness", "/sfs/top_view",
-                   "/side_view/profile", "/side_view/lower", "/side_view/upper", "/metrics/latency_ms",
-                   "/metrics/stage_ms/sfs", "/metrics/stage_ms/nav"):
+                   "/side_view/lines", "/metrics/latency_ms", "/metrics/stage_ms"):
         assert logged[entity] == every, entity
     with_nav = {f.index for f in frames if f.nav is not None}
-    for entity in ("/nav/steer", "/nav/confidence", "/nav/slope", "/camera/image/steer", "/side_view/slope"):
+    for entity in ("/nav/steer", "/nav/confidence", "/nav/slope", "/camera/image/steer"):
         assert logged[entity] == with_nav, entity
     # Frame 0's lumen_y is NaN: neither the lumen series (x and y together) nor its marker gets a point.
     assert logged["/nav/lumen"] == with_nav - {0}
     assert logged["/sfs/top_view/lumen"] == with_nav - {0}
     assert logged["/metrics/fps"] == every - {0}
-    assert {"/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/top_view"} <= static_entities(path)
+    assert {"/camera/image", "/camera/depth", "/camera/image/highlight", "/sfs/top_view", "/side_view/axes",
+            "/side_view/axes/labels"} <= static_entities(path)
+    # The side view: profile, min and max on every frame, the slope line on frames with a command.
+    classes = side_classes(path)
+    assert all({PROFILE_CLASS, LOWER_CLASS, UPPER_CLASS} <= classes[index] for index in every)
+    assert {index for index in every if SLOPE_CLASS in classes[index]} == with_nav
     assert len(RrdReader(path).blueprints()) == 1
     assert any(str(path) in line for line in logs)
-    # Rerun's own check that the file loads (a footer, the chunk index, is left out on purpose).
-    verify = subprocess.run([str(RERUN), "rrd", "verify", "--check-footers", "false", str(path)],
-                            capture_output=True, text=True, timeout=60)
+    # Rerun's own check that the file loads, footer (the index of every chunk) included.
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
+
+
+def side_classes(path: Path) -> dict[int, set[int]]:
+    """``{frame: class ids of its side_view/lines strips}``."""
+    classes: dict[int, set[int]] = defaultdict(set)
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/side_view/lines" and not chunk.is_static:
+            for frame, ids in zip(batch.column("frame").to_pylist(), batch.column("LineStrips2D:class_ids")
+                                  .to_pylist(), strict=True):
+                classes[frame].update(ids)
+    return classes
+
+
+def test_chunks_are_one_per_entity_per_batch_not_per_frame(tmp_path: Path) -> None:
+    """A batch of frames is one chunk per entity: fewer chunks than frames x entities by the batch length."""
+    frames = make_frames(40)
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames, wait=False)
+    sink.close()
+    temporal = [chunk for chunk in RrdReader(path).stream() if not chunk.is_static and chunk.entity_path != "/"
+                and "frame" in chunk.timeline_names]
+    entities = {chunk.entity_path for chunk in temporal}
+    rows = sum(chunk.num_rows for chunk in temporal)
+    # 40 frames handed over at once reach the child within FILE_FLUSH_S: one batch, one chunk per entity.
+    assert len(temporal) <= 2 * len(entities) and rows >= len(frames) * 8, (len(temporal), len(entities), rows)
 
 
 def test_frames_without_depth_or_nav_log_only_the_image_and_timing(tmp_path: Path) -> None:
@@ -369,3 +417,103 @@ def test_a_message_cut_short_is_the_end_of_the_stream() -> None:
         out.write(b"\x10\x00\x00\x00\x00\x00\x00\x00{\"kind\"")  # a header promising 16 bytes, then 7
     with os.fdopen(read_end, "rb") as source:
         assert read_message(source) is None
+
+
+def test_no_estimate_is_one_colour_in_the_top_view_and_in_the_figure(tmp_path: Path) -> None:
+    """The top view's class 0 (level -1) and the figure's masked top-view pixels are both NO_ESTIMATE_RGB."""
+    frames = make_frames(1)
+    result = frames[0].depth
+    assert (result.top_view.levels < 0).any()  # the scene has pixels without an estimate
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    classes = {entry["class_id"]: entry["class_description"]["info"]
+               for entry in first_row(path, "/sfs/top_view", "AnnotationContext:context", static=True)}
+    red, green, blue = NO_ESTIMATE_RGB
+    assert classes[0]["color"] == (red << 24) | (green << 16) | (blue << 8) | 0xFF  # Rerun's RGBA u32
+    figure = tmp_path / "figure.png"
+    write_depth_figure(figure, frames[0].image, result, dpi=40)
+    pixels = cv2.imread(str(figure))[..., ::-1].reshape(-1, 3)
+    assert (pixels == NO_ESTIMATE_RGB).all(axis=1).sum() >= 0.2 * (result.top_view.levels < 0).sum() * (40 / 110) ** 2
+
+
+
+@pytest.mark.parametrize("quiet", [False, True], ids=["default", "quiet"])
+def test_where_the_rrd_goes_is_a_notice_not_a_warning_and_quiet_silences_it(quiet: bool, tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    command = [sys.executable, "-m", "stream", "--source", str(REPO_ROOT / "recordings" / "oral_elbow_pass.mcap"),
+               "--pace", "asap", "--max-frames", "2", "--rrd", str(rrd)] + (["--quiet"] if quiet else [])
+    done = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    assert done.returncode == 0, done.stderr
+    assert "warning" not in done.stderr
+    notices = [line for line in done.stderr.splitlines() if f"rerun: saving to {rrd}" in line]
+    more = f", a new file every 10 min of media ({tmp_path / 'run.001.rrd'}, ...)"
+    assert notices == ([] if quiet else [f"oralstream: rerun: saving to {rrd}{more}; open it with `rerun {rrd}`"])
+    assert frames_logged(rrd)["/camera/image"] == {0, 1}
+
+
+def test_a_long_recording_is_segmented_into_rrd_files_of_one_recording(tmp_path: Path) -> None:
+    """Half a second of media per file at 30 fps: frames 0-14, 15-29 and 30-39, each file whole and complete."""
+    frames = make_frames(40)
+    path = tmp_path / "run.rrd"
+    logs: list[str] = []
+    config = AppConfig(sinks=SinkConfig(rrd_segment_minutes=0.5 / 60))
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=config, log=logs.append)
+    write_all(sink, frames)
+    sink.close()
+    assert sink.stats().written == len(frames) and sink.stats().failure is None
+    segments = [path, tmp_path / "run.001.rrd", tmp_path / "run.002.rrd"]
+    assert sorted(tmp_path.glob("*.rrd")) == sorted(segments)
+    assert [rrd_segment_path(str(path), k) for k in range(3)] == [str(segment) for segment in segments]
+    recordings = set()
+    for segment, shown in zip(segments, (range(0, 15), range(15, 30), range(30, 40)), strict=True):
+        assert frames_logged(segment)["/camera/image"] == set(shown), segment
+        assert {"/camera/image", "/camera/depth", "/sfs/top_view", "/side_view/axes"} <= static_entities(segment)
+        assert len(RrdReader(segment).blueprints()) == 1
+        recordings |= {entry.recording_id for entry in RrdReader(segment).recordings()}
+        verify = subprocess.run([str(RERUN), "rrd", "verify", str(segment)], capture_output=True, text=True,
+                                timeout=60)
+        assert verify.returncode == 0, verify.stderr
+    assert len(recordings) == 1  # one recording: `rerun run.rrd run.001.rrd run.002.rrd` shows one timeline
+    assert any(f"{tmp_path / 'run.001.rrd'}, ...)" in line for line in logs)
+
+
+def test_segments_of_a_run_under_the_output_guard_are_named_after_the_users_file(tmp_path: Path) -> None:
+    """The CLI hands the sink the guard's ``run.rrd.part``: the later segments are ``run.001.rrd``, ..., written
+    as ``run.001.rrd.part`` while open and renamed when the recording closes, so no ``.part`` is left behind."""
+    frames = make_frames(40)
+    part = tmp_path / "run.rrd.part"
+    config = AppConfig(sinks=SinkConfig(rrd_segment_minutes=0.5 / 60))
+    assert rrd_segment_path(str(part), 1) == str(tmp_path / "run.001.rrd")
+    sink = RerunSink(RerunTargets(rrd=str(part)), config=config, log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    assert sink.stats().failure is None
+    # Segment 0 stays the guard's to publish; the later ones are already in place.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.001.rrd", "run.002.rrd", "run.rrd.part"]
+    assert frames_logged(tmp_path / "run.002.rrd")["/camera/image"] == set(range(30, 40))
+
+
+def test_a_run_with_segments_publishes_every_file_under_its_name(tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    config_file = tmp_path / "segments.toml"
+    config_file.write_text("[sinks]\nrrd_segment_minutes = 0.01\n", encoding="utf-8")  # 0.6 s of media a file
+    done = subprocess.run([sys.executable, "-m", "stream", "--source",
+                           str(REPO_ROOT / "recordings" / "oral_elbow_pass.mcap"), "--pace", "asap", "--rrd",
+                           str(rrd), "--config", str(config_file), "--quiet"], cwd=REPO_ROOT, capture_output=True,
+                          text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    assert done.returncode == 0, done.stderr
+    names = sorted(p.name for p in tmp_path.iterdir() if p.suffix in (".rrd", ".part"))
+    assert names[0] == "run.001.rrd" and names[-1] == "run.rrd" and not any(n.endswith(".part") for n in names)
+    shown = set()
+    for name in names:
+        shown |= frames_logged(tmp_path / name)["/camera/image"]
+    assert shown == set(range(40))  # the 2 s clip, every frame in exactly one of the files
+
+
+@pytest.mark.parametrize("minutes", [-1.0, float("nan"), float("inf")])
+def test_a_segment_length_that_is_not_a_duration_is_refused(minutes: float) -> None:
+    with pytest.raises(ConfigError, match=r"sinks\.rrd_segment_minutes"):
+        SinkConfig(rrd_segment_minutes=minutes)
