@@ -54,6 +54,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.common import data_root
+from benchmarks.nav_eval import HIT_DILATION, OFF_CENTRE, load_vocalfolds, peer_detector, real_scores, trivial_cue
 from nav.config import NavConfig
 from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
@@ -94,15 +96,16 @@ def tip_path(scene: ElbowScene, n_frames: int) -> list[TipPose]:
                     yaw_deg=float(yaw[k]), pitch_deg=float(pitch[k])) for k in range(n_frames)]
 
 
-def render_cached(scene: ElbowScene, camera: EndoscopeCamera, pose: TipPose, k: int, cache: Path | None) -> tuple:
-    """Frame ``k`` (6 wet spots, seed ``k``): image, depth, radiance, field, lumen_dir, in_view; cached."""
-    key = zlib.crc32(repr((scene, camera, pose, k)).encode())
+def render_cached(scene: ElbowScene, camera: EndoscopeCamera, pose: TipPose, k: int, cache: Path | None, *,
+                  highlights: int = 6) -> tuple:
+    """Frame ``k`` (``highlights`` wet spots, seed ``k``): image, depth, radiance, field, lumen_dir, in_view; cached."""
+    key = zlib.crc32(repr((scene, camera, pose, k, highlights)).encode())
     path = None if cache is None else cache / f"nav_{key:08x}.npz"
     if path is not None and path.exists():
         data = np.load(path)
         return (data["image"], data["depth"], data["radiance"], data["field"], data["lumen_dir"],
                 bool(data["in_view"]))
-    rendering = render_elbow(scene, camera, pose, highlights=6, seed=k)
+    rendering = render_elbow(scene, camera, pose, highlights=highlights, seed=k)
     lumen_dir, in_view = np.array(rendering.lumen_dir), rendering.lumen_xy is not None
     if path is not None:
         np.savez_compressed(path, image=rendering.image, depth=rendering.depth, radiance=rendering.radiance,
@@ -158,17 +161,6 @@ def truth_depth(frame: VideoFrame) -> DepthResult:
     return DepthResult(depth=depth, brightness=np.clip(frame.radiance, 0.0, 1.0).astype(np.float32),
                        field_mask=field, valid_mask=valid, highlight_mask=np.zeros(valid.shape, bool),
                        side_view=side_view(depth), top_view=top_view(depth, n_levels=10), model="truth")
-
-
-def trivial_cue(image: np.ndarray, field_mask: np.ndarray) -> tuple[float, float]:
-    """Centroid of the darkest tenth of the field (normalized coordinates), unsmoothed."""
-    gray = to_gray(image)
-    h, w = gray.shape
-    if not field_mask.any():
-        return math.nan, math.nan
-    threshold = np.quantile(gray[field_mask], 0.1)
-    rows, cols = np.nonzero(field_mask & (gray <= threshold))
-    return float(((cols - (w - 1) / 2) / (w / 2)).mean()), float(((rows - (h - 1) / 2) / (h / 2)).mean())
 
 
 def ray(x: float, y: float, intrinsics: tuple, size: tuple[int, int]) -> np.ndarray:
@@ -257,15 +249,9 @@ def with_field(result: DepthResult, field_mask: np.ndarray) -> DepthResult:
                        top_view=result.top_view, model=result.model)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=150)
-    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of the rendered video")
-    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered frames (outside the repo)")
-    args = parser.parse_args(argv)
+def legacy_clip(args: argparse.Namespace) -> None:
+    """The benchmark's original clip and rows (kept, to compare with earlier runs)."""
     width, height = (int(v) for v in args.size.lower().split("x"))
-    if args.cache is not None:
-        args.cache.mkdir(parents=True, exist_ok=True)
 
     start = time.perf_counter()
     frames, intrinsics = render_video(args.frames, width, height, args.cache)
@@ -326,6 +312,258 @@ def main(argv: list[str] | None = None) -> int:
     quartiles = np.percentile(ms, [25, 75])
     print(f"Navigator.update: median {np.median(ms):.2f} ms, IQR {quartiles[0]:.2f}..{quartiles[1]:.2f} ms per "
           f"{width}x{height} frame ({ms.size} calls)")
+
+
+
+# --- Two disjoint families of rendered scenes: one to tune on, one to report on -------------------
+
+
+@dataclass(frozen=True)
+class Family:
+    """One family of rendered scenes: every parameter the issue names differs between families."""
+
+    name: str
+    scene: ElbowScene
+    light_offset_mm: tuple[float, float]
+    beam_sigma_deg: float
+    light_power: float
+    hfov_deg: float
+    highlights: int
+    seed: int
+
+
+FAMILIES = (
+    Family("tuning", ElbowScene(semi_axes_mm=(11.0, 8.0), bend_radius_mm=30.0, bend_angle_deg=90.0,
+                                bend_direction_deg=90.0, albedo=0.75, albedo_variation=0.35, albedo_seed=3),
+           light_offset_mm=(2.0, 1.0), beam_sigma_deg=60.0, light_power=300.0, hfov_deg=90.0, highlights=6, seed=1),
+    Family("reporting", ElbowScene(semi_axes_mm=(9.0, 10.5), bend_radius_mm=24.0, bend_angle_deg=115.0,
+                                   bend_direction_deg=40.0, albedo=0.6, albedo_variation=0.55, albedo_seed=17),
+           light_offset_mm=(-3.5, 2.5), beam_sigma_deg=42.0, light_power=190.0, hfov_deg=100.0, highlights=14,
+           seed=7),
+)
+#: Stretches of a family clip, as fractions of its length: lens covered by lit tissue, over-exposed (gain x6).
+COVERED_SPAN = (0.30, 0.37)
+OVER_SPAN = (0.62, 0.68)
+
+
+def family_poses(family: Family, n_frames: int) -> list[TipPose]:
+    """Advance through the tube with slow sway and fast swings (the yaw flips 50 deg in 3 frames)."""
+    scene = family.scene
+    rng = np.random.default_rng(family.seed)
+    t = np.linspace(0.0, 1.0, n_frames)
+    s = 2.0 + t * (scene.length_mm - scene.exit_mm - 2.0)
+    a, b = scene.semi_axes_mm
+    phase = rng.uniform(0, 2 * np.pi, 3)
+    offset_x = 0.3 * a * np.sin(2 * np.pi * 1.1 * t + phase[0])
+    offset_y = 0.3 * b * np.sin(2 * np.pi * 0.8 * t + phase[1])
+    # Fast swings: a square wave of +-25 deg in yaw, its edges spread over 3 frames, plus a slow pitch.
+    square = np.sign(np.sin(2 * np.pi * 2.5 * t + phase[2]))
+    yaw = 25.0 * np.convolve(np.pad(square, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    pitch = 20.0 * np.sin(2 * np.pi * 0.7 * t) + 5.0
+    return [TipPose(s_mm=float(s[k]), offset_mm=(float(offset_x[k]), float(offset_y[k])), yaw_deg=float(yaw[k]),
+                    pitch_deg=float(pitch[k])) for k in range(n_frames)]
+
+
+def covered_image(field: np.ndarray, tint_like: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A lens pressed on lit tissue: a near-uniform mid-grey field (the beam's gentle falloff, noise)."""
+    h, w = field.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (w / 2) ** 2
+    level = rng.uniform(90.0, 150.0) * (1.0 - 0.08 * r2)
+    lit = tint_like[field].reshape(-1, 3).mean(axis=0)
+    tint = lit / max(lit.mean(), 1.0)
+    image = level[..., None] * tint[None, None, :] + rng.normal(0.0, 1.0, (h, w, 3))
+    image[~field] = 0
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+def family_clip(family: Family, n_frames: int, width: int, height: int, cache: Path | None) -> list[VideoFrame]:
+    camera = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg,
+                             light_offset_mm=family.light_offset_mm, beam_sigma_deg=family.beam_sigma_deg,
+                             light_power=family.light_power, noise_sigma=1.0)
+    bright = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg,
+                             light_offset_mm=family.light_offset_mm, beam_sigma_deg=family.beam_sigma_deg,
+                             light_power=family.light_power * 6.0, noise_sigma=1.0)
+    covered = range(int(COVERED_SPAN[0] * n_frames), int(COVERED_SPAN[1] * n_frames))
+    over = range(int(OVER_SPAN[0] * n_frames), int(OVER_SPAN[1] * n_frames))
+    rng = np.random.default_rng(family.seed)
+    frames = []
+    for k, pose in enumerate(family_poses(family, n_frames)):
+        used = bright if k in over else camera
+        image, depth, radiance, field, lumen_dir, in_view = render_cached(family.scene, used, pose, k, cache,
+                                                                          highlights=family.highlights)
+        stretch = "normal" if in_view else "out of view"
+        if k in over:
+            stretch = "over-exposed"
+        if k in covered:
+            image = covered_image(field, image, rng)
+            stretch = "lens covered"
+        frames.append(VideoFrame(image=image, depth=depth, radiance=radiance, field_mask=field,
+                                 lumen_dir=lumen_dir, in_view=in_view, stretch=stretch))
+    return frames
+
+
+def direction_components(rays: list[np.ndarray | None]) -> np.ndarray:
+    """Per frame the ray's angles (deg) about the camera's y and x axes: atan(x/z), atan(y/z); NaN without a ray."""
+    return np.array([[math.nan, math.nan] if r is None else
+                     [math.degrees(math.atan2(r[0], r[2])), math.degrees(math.atan2(r[1], r[2]))] for r in rays])
+
+
+def lag_frames(truth: np.ndarray, command: np.ndarray, max_lag: int = 10) -> int:
+    """Delay (frames) of the command behind the truth maximizing their cross-correlation, both axes summed.
+
+    Frames where either is missing are left out; each series is mean-removed over the frames used.
+    """
+    best, best_value = 0, -math.inf
+    n = truth.shape[0]
+    for lag in range(-max_lag, max_lag + 1):
+        t = truth[max(0, -lag):n - max(0, lag)]
+        c = command[max(0, lag):n - max(0, -lag)]
+        both = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(c), axis=1)
+        if both.sum() < 10:
+            continue
+        t, c = t[both] - t[both].mean(axis=0), c[both] - c[both].mean(axis=0)
+        value = float((t * c).sum() / math.sqrt((t * t).sum() * (c * c).sum()))
+        if value > best_value:
+            best, best_value = lag, value
+    return best
+
+
+def steering_metrics(points: np.ndarray, frames: list[VideoFrame], intrinsics: tuple,
+                     size: tuple[int, int]) -> dict[str, float]:
+    """The issue's rendered metrics: angle median / p90 (lumen in view), excess jitter, lag."""
+    rays = [None if not np.all(np.isfinite(p)) else ray(p[0], p[1], intrinsics, size) for p in points]
+    in_view = [f.stretch == "normal" for f in frames]
+    errors = np.array([angle_deg(r, f.lumen_dir) for r, f, v in zip(rays, frames, in_view, strict=True)
+                       if v and r is not None])
+    excess = [max(0.0, angle_deg(r1, r0) - angle_deg(f1.lumen_dir, f0.lumen_dir))
+              for r0, r1, f0, f1, v0, v1 in zip(rays, rays[1:], frames, frames[1:], in_view, in_view[1:],
+                                                strict=False)
+              if v0 and v1 and r0 is not None and r1 is not None]
+    truth = direction_components([np.asarray(f.lumen_dir) if v else None for f, v in zip(frames, in_view,
+                                                                                         strict=True)])
+    return {"median": float(np.median(errors)) if errors.size else math.nan,
+            "p90": float(np.percentile(errors, 90)) if errors.size else math.nan,
+            "jitter": float(np.mean(excess)) if excess else math.nan,
+            "lag": float(lag_frames(truth, direction_components(rays))),
+            "no ray": float(sum(r is None for r, v in zip(rays, in_view, strict=True) if v))}
+
+
+def gate_metrics(commands: list, frames: list[VideoFrame]) -> str:
+    """Covered / over-exposed stretches: share not valid, any advance, frames until valid after each."""
+    parts = []
+    for stretch in ("lens covered", "over-exposed"):
+        index = [k for k, f in enumerate(frames) if f.stretch == stretch]
+        if not index:
+            continue
+        invalid = np.mean([not commands[k].valid for k in index])
+        advanced = sum(commands[k].advance for k in index)
+        after = index[-1] + 1
+        back = next((n for n in range(0, len(frames) - after) if commands[after + n].valid), -1)
+        reasons = sorted({commands[k].reason for k in index})
+        parts.append(f"{stretch}: n={len(index)} not valid {invalid:.2f}, advance {advanced}, valid again after "
+                     f"{back if back >= 0 else 'never'} frames, reasons {'/'.join(reasons)}")
+    return "; ".join(parts)
+
+
+def run_family(family: Family, frames: list[VideoFrame], width: int, height: int, configs: dict) -> None:
+    camera = CameraConfig(hfov_deg=family.hfov_deg)
+    intrinsics = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg).intrinsics
+    size = (width, height)
+    estimator = DepthEstimator(SFSConfig(camera=camera))
+    results = [estimator(f.image) for f in frames]
+    print(f"family {family.name!r}: {len(frames)} frames {width}x{height}; stretches "
+          + ", ".join(f"{s} {sum(f.stretch == s for f in frames)}" for s in STRETCHES if any(
+              f.stretch == s for f in frames)))
+    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag':>4s} {'no ray':>6s}   (deg, deg, "
+          "deg/frame excess, frames; lumen in view)")
+
+    def row(name: str, points: np.ndarray) -> None:
+        m = steering_metrics(points, frames, intrinsics, size)
+        print(f"  {name:30s} {m['median']:7.1f} {m['p90']:7.1f} {m['jitter']:7.2f} {m['lag']:4.0f} {m['no ray']:6.0f}")
+
+    for name, config in configs.items():
+        navigator = Navigator(config, camera=camera)
+        commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS)) for k, r in enumerate(results)]
+        row(f"oralstream steer [{name}]", np.array([[c.steer_x, c.steer_y] for c in commands]))
+        row("  raw lumen point", np.array([[c.lumen_x, c.lumen_y] for c in commands]))
+        print(f"    {gate_metrics(commands, frames)}")
+    row("trivial darkest 10% (raw)", np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results,
+                                                                                                 strict=True)]))
+    row("peer Zabulis detector (raw)", np.array([peer_detector(f.image, r.field_mask) for f, r in zip(
+        frames, results, strict=True)]))
+
+
+# --- The real laryngoscopy frames ------------------------------------------------------------------
+
+
+def real_frames_section(root: Path, configs: dict) -> None:
+    frames = load_vocalfolds(root)
+    # sRGB laryngoscope video: read with the camera response of sRGB (README, --gamma 2.2).
+    estimator = DepthEstimator(SFSConfig(camera=CameraConfig(gamma=2.2)))
+    results = [estimator(f.image) for f in frames]
+    methods: dict[str, list[tuple[float, float]]] = {}
+    reasons: dict[str, list[str]] = {}
+    for name, config in configs.items():
+        points, why = [], []
+        for r in results:
+            # Each frame alone (the frames are not consecutive): a fresh navigator, no prior.
+            command = Navigator(config).update(r, frame=0, timestamp_ns=0)
+            points.append((command.lumen_x, command.lumen_y))
+            why.append(command.reason)
+        methods[f"oralstream raw lumen [{name}]"] = points
+        reasons[f"oralstream raw lumen [{name}]"] = why
+    methods["trivial darkest 10%"] = [trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]
+    methods["peer Zabulis detector"] = [peer_detector(f.image, r.field_mask) for f, r in zip(frames, results,
+                                                                                             strict=True)]
+    print(f"real laryngoscopy, {root.name}: {len(frames)} frames; hit = raw lumen point inside the airway label "
+          f"(glottis | tube) dilated by {HIT_DILATION:.0%} of the width; angle = median ray angle to the label "
+          f"centroid over frames with |p| >= {OFF_CENTRE} (90-deg hfov pinhole)")
+    for split, (tune, report) in (("A", ((1, 2), (3, 4))), ("B", ((3, 4), (1, 2)))):
+        print(f"  split {split}: tuning sequences {tune}, reporting sequences {report}")
+        print(f"    {'method':34s} {'tuning hit':>10s} {'angle':>6s}   {'REPORTING hit':>13s} {'angle':>6s} "
+              f"{'(n, n off-centre)':>18s}")
+        for name, points in methods.items():
+            cells = []
+            for seqs in (tune, report):
+                index = [k for k, f in enumerate(frames) if f.sequence in seqs]
+                hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
+                cells.append((hit_rate, angle, len(index), n_off))
+            (th, ta, _, _), (rh, ra, rn, ro) = cells
+            print(f"    {name:34s} {th:10.2f} {ta:6.1f}   {rh:13.2f} {ra:6.1f} {f'({rn}, {ro})':>18s}")
+    for name, why in reasons.items():
+        print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=150, help="frames of each rendered clip")
+    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of the rendered video")
+    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered frames (outside the repo)")
+    parser.add_argument("--quick", action="store_true", help="60-frame clips, no legacy clip")
+    parser.add_argument("--process-noise", type=float, nargs="*", default=[],
+                        help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.frames = min(args.frames, 60)
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    configs = {"default": NavConfig()}
+    configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
+    start = time.perf_counter()
+    for family in FAMILIES:
+        frames = family_clip(family, args.frames, width, height, args.cache)
+        run_family(family, frames, width, height, configs)
+    root = data_root()
+    if root is not None and (root / "vocalfolds_p1").is_dir():
+        real_frames_section(root / "vocalfolds_p1", configs)
+    else:
+        print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
+    if not args.quick:
+        print("legacy clip (the benchmark's original video and rows):")
+        legacy_clip(args)
+    print(f"whole run {time.perf_counter() - start:.0f} s")
     return 0
 
 

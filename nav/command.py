@@ -13,6 +13,9 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+#: The values of :attr:`NavCommand.reason`.
+REASONS = ("ok", "dark", "overexposed", "covered", "blur", "no_region", "low_confidence", "gated")
+
 
 @dataclass(frozen=True, slots=True)
 class NavCommand:
@@ -64,6 +67,25 @@ class NavCommand:
     support : float
         Fraction of the field of view with a usable (valid, unsaturated) depth, 0..1 (NaN in a command
         built by hand without it).
+    reason : str
+        Why the frame is (not) valid, one of :data:`REASONS`: ``"ok"`` (a measurement was accepted);
+        a frame-quality gate failed before any measurement (:mod:`nav.quality`): ``"dark"``,
+        ``"overexposed"``, ``"covered"``, ``"blur"``; ``"no_region"`` (too little usable field or no
+        candidate region); ``"low_confidence"`` (below ``min_confidence`` with its hysteresis);
+        ``"gated"`` (the filter's chi-square gate rejected the measurement: ``valid`` stays true, the
+        measurement was usable, ``gated`` is true).  Every other reason but ``"ok"`` comes with
+        ``valid`` false; all of them with coasting and no advance.
+    margin : float
+        The chosen lumen region's score margin over the runner-up, ``1 - runner_up / best``, 0..1
+        (1 without a rival, :mod:`nav.regions`); NaN when no region was chosen.
+    runner_up_x, runner_up_y : float
+        The runner-up region's lumen point (normalized image coordinates); NaN when there is none.
+    outline : tuple of (x, y)
+        The chosen region's outline in normalized image coordinates, at most 32 points; empty
+        when no region was chosen.
+    at_rim : bool
+        The chosen region runs out of the field: ``lumen_x, lumen_y`` is where it meets the rim,
+        not its centroid.
     """
 
     frame: int
@@ -81,6 +103,12 @@ class NavCommand:
     coasting: bool
     bend: int = 0
     support: float = math.nan
+    reason: str = "ok"
+    margin: float = math.nan
+    runner_up_x: float = math.nan
+    runner_up_y: float = math.nan
+    outline: tuple[tuple[float, float], ...] = ()
+    at_rim: bool = False
 
     def to_json_dict(self) -> dict[str, Any]:
         """Plain dict for JSON: NaN becomes ``None`` (JSON has no NaN)."""
@@ -88,4 +116,5 @@ class NavCommand:
         for key, value in out.items():
             if isinstance(value, float) and not math.isfinite(value):
                 out[key] = None
+        out["outline"] = [list(point) for point in self.outline]
         return out

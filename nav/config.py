@@ -93,7 +93,7 @@ class NavConfig:
     min_support: float = 0.05
     saturation_level: float = 0.98
     bend_slope: float = 0.05
-    process_noise: float = 0.3
+    process_noise: float = 30.0
     initial_velocity_std: float = 0.5
     measurement_noise: float = 0.07
     gate_chi2: float = 13.8
@@ -103,6 +103,10 @@ class NavConfig:
     advance_radius: float = 0.5
     advance_confidence: float = 0.4
     confidence_margin: float = 0.1
+    covered_contrast: float = 0.12
+    overexposed_fraction: float = 0.5
+    dark_fraction: float = 0.9
+    blur_sharpness: float = 0.7
 
     def __post_init__(self) -> None:
         checks = [
@@ -124,6 +128,11 @@ class NavConfig:
             (0.0 <= self.advance_confidence <= 1.0, "advance_confidence must be in [0, 1]",
              self.advance_confidence),
             (0.0 <= self.confidence_margin < 0.5, "confidence_margin must be in [0, 0.5)", self.confidence_margin),
+            (0.0 <= self.covered_contrast < 1.0, "covered_contrast must be in [0, 1)", self.covered_contrast),
+            (0.0 < self.overexposed_fraction <= 1.0, "overexposed_fraction must be in (0, 1]",
+             self.overexposed_fraction),
+            (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
+            (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
         ]
         for ok, message, value in checks:
             if not ok:

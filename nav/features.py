@@ -46,6 +46,7 @@ import numpy as np
 
 from nav.config import NavConfig
 from nav.errors import NavInputError
+from nav.regions import find_regions
 from sfs.views import SideView, side_view
 
 #: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
@@ -59,8 +60,6 @@ _SCORE_SIGMA = 1.5
 _CENTRE_RADIUS = 0.2
 #: Full support score when at least this fraction of the field has a usable depth.
 _FULL_SUPPORT = 0.5
-#: A deep region elongated up to this aspect ratio (as an ellipse) still counts as fully compact.
-_COMPACT_ASPECT = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,6 +89,17 @@ class LumenFeatures:
         ``support score * distinctness * agreement``, 0..1; 0 when not valid.
     valid : bool
         False when the frame has nothing to steer by (blank, saturated, occluded field).
+    area : float
+        The chosen region's share of the field (:mod:`nav.regions`); NaN when not valid.
+    margin : float
+        The chosen region's score margin over the runner-up, ``1 - runner_up / best``, 0..1
+        (1 without a rival); NaN when not valid.
+    runner_up_x, runner_up_y : float
+        The runner-up region's lumen point; NaN when there is none.
+    outline : tuple of (x, y)
+        The chosen region's outline (normalized coordinates, at most 32 points); empty when none.
+    at_rim : bool
+        The chosen region runs out of the field: the lumen point is where it meets the rim.
     """
 
     lumen_x: float
@@ -102,6 +112,12 @@ class LumenFeatures:
     agreement: float
     confidence: float
     valid: bool
+    area: float = math.nan
+    margin: float = math.nan
+    runner_up_x: float = math.nan
+    runner_up_y: float = math.nan
+    outline: tuple[tuple[float, float], ...] = ()
+    at_rim: bool = False
 
     @property
     def lumen(self) -> np.ndarray | None:
@@ -143,25 +159,6 @@ def _profile_slope(profile: np.ndarray) -> float:
     c, p = coord[finite], profile[finite].astype(np.float64)
     c_centred = c - c.mean()
     return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
-
-
-def _compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
-    """1 for a disc (up to aspect ``_COMPACT_ASPECT``), falling as the region stretches into a band.
-
-    For a uniform ellipse of area A and major-axis variance l, ``A / (4 pi l)`` is its minor
-    over major axis ratio; a band along a wall scores near 0.
-    """
-    n = xs.size
-    if n < 3:
-        return 0.0
-    dx, dy = xs - xs.mean(), ys - ys.mean()
-    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
-    # Largest eigenvalue of the 2x2 covariance [[var_x, cov_xy], [cov_xy, var_y]].
-    largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
-    if largest_variance <= 0.0:
-        return 0.0
-    ratio = n * cell_area / (4.0 * math.pi * largest_variance)
-    return min(1.0, _COMPACT_ASPECT * ratio)
 
 
 def _claim_strength(norm: float, floor: float) -> float:
@@ -269,6 +266,7 @@ def lumen_features(
     brightness: np.ndarray | None = None,
     side: SideView | None = None,
     ray_cosine: np.ndarray | None = None,
+    prior: tuple[float, float] | None = None,
 ) -> LumenFeatures:
     """Read the lumen position, the side-view bend and their evidence from one depth map.
 
@@ -294,6 +292,9 @@ def lumen_features(
         Cosine of each pixel's ray to the optical axis (:func:`sfs.cues.ray_cosine`), to rank
         by ray distance rather than z-depth; without it the two are taken as equal (a
         narrow field of view).
+    prior : tuple of 2 floats, optional
+        The lumen position tracked so far (the filter's prediction), favouring the region that
+        continues it (:mod:`nav.regions`).
 
     Returns
     -------
@@ -325,30 +326,21 @@ def lumen_features(
     score = _lumen_score(d, usable, blank, field, config=config,
                          cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
     candidates = usable | blank
-    n_deep = max(1, math.ceil(config.deep_fraction * np.count_nonzero(candidates)))
-    ranked = score[candidates]
-    threshold = np.partition(ranked, ranked.size - n_deep)[ranked.size - n_deep]
-    deep = candidates & (score >= threshold)
-
-    # Flat indices of the deep samples: np.nonzero of a 2-D mask costs ten times as much.
-    deep_index = np.flatnonzero(deep)
-    rows, cols = np.divmod(deep_index, deep.shape[1])
-    # Grid index -> full-resolution pixel -> normalized coordinate about the image centre.
-    lumen_x = float(((cols * stride - (w - 1) / 2.0) / (w / 2.0)).mean())
-    lumen_y = float(((rows * stride - (h - 1) / 2.0) / (h / 2.0)).mean())
-
-    # Areas by counting the deep samples' labels: OpenCV's connectedComponentsWithStats takes
-    # five times as long as the labelling alone.
-    n_labels, labels = cv2.connectedComponents(deep.astype(np.uint8), connectivity=8)
-    deep_labels = labels.ravel()[deep_index]
-    areas = np.bincount(deep_labels, minlength=n_labels)[1:]
-    largest = deep_labels == 1 + int(np.argmax(areas))
-    rows, cols = rows[largest], cols[largest]
-    dominance = float(areas.max()) / float(areas.sum())
-    # Compactness in pixels, where a round lumen is round (normalized coordinates are not isotropic).
-    distinctness = dominance * _compactness(cols * float(stride), rows * float(stride), float(stride**2))
+    choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
+                          deep_fraction=config.deep_fraction)
+    best = choice.best
+    if best is None:
+        return _invalid(slope, slope_x, bend, support)
+    lumen_x, lumen_y = best.x, best.y
+    # A clear winner is one compact region, compact down to its deepest core (a band along a wall
+    # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
+    distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin
     agreement = _agreement((lumen_x, lumen_y), (slope_x, slope), config.bend_slope)
     confidence = min(1.0, support / _FULL_SUPPORT) * distinctness * agreement
+    runner_up = choice.runner_up
     return LumenFeatures(lumen_x=lumen_x, lumen_y=lumen_y, slope=slope, slope_x=slope_x, bend=bend,
                          support=support, distinctness=distinctness, agreement=agreement,
-                         confidence=confidence, valid=True)
+                         confidence=confidence, valid=True, area=best.area, margin=choice.margin,
+                         runner_up_x=math.nan if runner_up is None else runner_up.x,
+                         runner_up_y=math.nan if runner_up is None else runner_up.y,
+                         outline=best.outline, at_rim=best.at_rim)

@@ -112,6 +112,17 @@ class SteeringFilter:
         """State covariance ``P``, shape (4, 4), order ``[x, vx, y, vy]`` (a copy)."""
         return self._kf.P.copy()
 
+    def predicted_position(self, timestamp_ns: int) -> tuple[float, float] | None:
+        """Where the state extrapolates to at ``timestamp_ns`` (constant velocity), without changing it.
+
+        None while the filter holds no state, or when the time is not after the last step.
+        """
+        if not self._initialized or self._last_ns is None or timestamp_ns <= self._last_ns:
+            return None
+        dt = (timestamp_ns - self._last_ns) * 1e-9
+        x = self._kf.x[:, 0]
+        return float(x[0] + dt * x[1]), float(x[2] + dt * x[3])
+
     def step(self, measurement: np.ndarray | None, *, timestamp_ns: int) -> FilterStep:
         """Advance to ``timestamp_ns`` and fold in ``measurement`` if it is usable.
 

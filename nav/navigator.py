@@ -20,6 +20,7 @@ from nav.errors import NavConfigError, NavInputError
 from nav.features import lumen_features
 from nav.filter import SteeringFilter
 from nav.hysteresis import Hysteresis
+from nav.quality import frame_quality
 from sfs.config import CameraConfig
 from sfs.cues import ray_cosine
 from sfs.views import SideView
@@ -87,18 +88,34 @@ class Navigator:
         if not isinstance(frame, int | np.integer):
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
+        quality = frame_quality(depth.brightness, depth.field_mask, depth.valid_mask, config=cfg)
+        prior = self._filter.predicted_position(timestamp_ns)
         features = lumen_features(depth.depth, depth.valid_mask, config=cfg, field_mask=depth.field_mask,
                                   brightness=depth.brightness, side=depth.side_view,
-                                  ray_cosine=self._ray_cosine(depth.depth.shape))
-        valid = self._valid.update(features.confidence, available=features.valid)
+                                  ray_cosine=self._ray_cosine(depth.depth.shape), prior=prior)
+        # A gated frame offers no measurement at all: its lumen point would be noise.
+        available = quality.ok and features.valid
+        valid = self._valid.update(features.confidence, available=available)
         confident = self._confident.update(features.confidence, available=valid)
         step = self._filter.step(features.lumen if valid else None, timestamp_ns=timestamp_ns)
         steer_x, steer_y = (float(v) for v in step.position)
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         advance = valid and not step.coasting and ahead and confident
+        if not quality.ok:
+            reason = quality.reason
+        elif not features.valid:
+            reason = "no_region"
+        elif step.gated:
+            reason = "gated"
+        elif not valid:
+            reason = "low_confidence"
+        else:
+            reason = "ok"
         return NavCommand(
             frame=int(frame), timestamp_ns=int(timestamp_ns), lumen_x=features.lumen_x, lumen_y=features.lumen_y,
             slope=features.slope, steer_x=steer_x, steer_y=steer_y, advance=advance,
             confidence=features.confidence, valid=valid, innovation_nis=step.nis, gated=step.gated,
-            coasting=step.coasting, bend=features.bend, support=features.support,
+            coasting=step.coasting, bend=features.bend, support=features.support, reason=reason,
+            margin=features.margin, runner_up_x=features.runner_up_x, runner_up_y=features.runner_up_y,
+            outline=features.outline, at_rim=features.at_rim,
         )

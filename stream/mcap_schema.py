@@ -33,7 +33,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from nav.command import NavCommand
+from nav.command import REASONS, NavCommand
 from stream.errors import StreamError
 
 TOPIC_IMAGE = "/camera/image"
@@ -58,6 +58,10 @@ _JSON_TYPES: dict[type, dict[str, Any]] = {
     # NavCommand.to_json_dict writes NaN as null: JSON has no NaN.
     float: {"type": ["number", "null"]},
     str: {"type": "string"},
+    # NavCommand.outline: the chosen lumen region's outline, (x, y) points in normalized image coordinates.
+    tuple[tuple[float, float], ...]: {"type": "array", "maxItems": 32,
+                                      "items": {"type": "array", "items": {"type": "number"},
+                                                "minItems": 2, "maxItems": 2}},
 }
 
 
@@ -79,6 +83,7 @@ def nav_json_schema() -> dict[str, Any]:
             raise TypeError(f"NavCommand.{field.name} has type {annotation!r}, which has no JSON schema mapping; "
                             f"add it to stream.mcap_schema._JSON_TYPES")
         properties[field.name] = dict(_JSON_TYPES[annotation])
+    properties["reason"]["enum"] = list(REASONS)
     return {
         "title": NAV_SCHEMA_NAME,
         "type": "object",

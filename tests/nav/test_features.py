@@ -8,7 +8,8 @@ from scipy.stats import rankdata
 
 from nav.config import NavConfig
 from nav.errors import NavInputError
-from nav.features import _compactness, _ranks, lumen_features
+from nav.features import _ranks, lumen_features
+from nav.regions import compactness as _compactness
 from sfs.views import side_view
 
 H, W = 120, 160
@@ -134,9 +135,11 @@ def test_mirrored_depth_mirrors_the_features():
     depth = _blob(0.35, -0.25)
     features = lumen_features(depth, _all_valid(depth), config=CONFIG)
     mirrored = lumen_features(depth[:, ::-1].copy(), _all_valid(depth), config=CONFIG)
-    assert mirrored.lumen_x == pytest.approx(-features.lumen_x, abs=1e-9)
-    assert mirrored.lumen_y == pytest.approx(features.lumen_y, abs=1e-9)
-    assert mirrored.confidence == pytest.approx(features.confidence, abs=1e-9)
+    # Within a quarter pixel (0.003 of the half width): ties at a level's threshold can put one
+    # boundary pixel on either side.
+    assert mirrored.lumen_x == pytest.approx(-features.lumen_x, abs=0.003)
+    assert mirrored.lumen_y == pytest.approx(features.lumen_y, abs=0.003)
+    assert mirrored.confidence == pytest.approx(features.confidence, abs=0.01)
 
 
 def test_large_frame_uses_the_same_geometry():
@@ -203,31 +206,36 @@ def test_rejects_brightness_of_wrong_shape():
 def test_dark_deep_region_wins_over_a_lit_one():
     # Two equally deep blobs; the left one is lit (a wall at grazing incidence reads deep in
     # shading-based depth but is bright), the right one is dark.  The lumen is dark and
-    # deep: the centroid lies within 0.05 of the dark blob, and with darkness_weight 0 the
-    # depth alone cannot tell them apart (the centroid falls between them).
+    # deep: the lumen point lies within 0.05 of the dark blob.  With darkness_weight 0 the depth
+    # alone cannot tell them apart: the regions tie (margin < 0.05, so no confidence), and the
+    # point is on one of them, never between them as a percentile centroid would be.
     depth = np.maximum(_blob(-0.5, 0.0, sigma=0.15), _blob(0.5, 0.0, sigma=0.15))
     x, _ = _grid()
     brightness = np.where(x < 0.0, 0.8, 0.1).astype(np.float32)
     features = lumen_features(depth, _all_valid(depth), config=CONFIG, brightness=brightness)
     assert abs(features.lumen_x - 0.5) < 0.05 and abs(features.lumen_y) < 0.05
+    assert features.margin > 0.5
     depth_only = lumen_features(depth, _all_valid(depth), config=NavConfig(darkness_weight=0.0),
                                 brightness=brightness)
-    assert abs(depth_only.lumen_x) < 0.1
+    assert abs(abs(depth_only.lumen_x) - 0.5) < 0.05 and depth_only.margin < 0.05
+    assert depth_only.confidence < CONFIG.min_confidence
 
 
 def test_uniform_brightness_leaves_the_depth_ranking_alone():
-    # Ranks: a constant brightness ties everywhere and adds the same score to every pixel.
+    # Ranks: a constant brightness ties everywhere and adds the same score to every pixel (the
+    # same regions; their scores' powers shift, so within a quarter pixel).
     depth = _blob(0.3, -0.2)
     without = lumen_features(depth, _all_valid(depth), config=CONFIG)
     uniform = lumen_features(depth, _all_valid(depth), config=CONFIG, brightness=np.full((H, W), 0.4, np.float32))
-    assert uniform.lumen_x == pytest.approx(without.lumen_x, abs=1e-9)
-    assert uniform.lumen_y == pytest.approx(without.lumen_y, abs=1e-9)
+    assert uniform.lumen_x == pytest.approx(without.lumen_x, abs=0.003)
+    assert uniform.lumen_y == pytest.approx(without.lumen_y, abs=0.003)
 
 
 def test_ray_distance_leans_toward_the_periphery():
     # A flat wall facing the camera has one z-depth everywhere; its ray distance
     # z / cos(alpha) grows toward the corners.  With the ray cosines of a 90 deg field the
-    # deepest pixels are the four corners (centroid at the centre, no compact region); with
+    # deepest pixels are the four corners (four equal regions: one of them is chosen, with no
+    # margin over the others, so no confidence); with
     # all cosines 1 ranking by ray distance is ranking by z-depth.
     x, y = _grid()
     fx = (W / 2) / np.tan(np.radians(45.0))
@@ -238,8 +246,8 @@ def test_ray_distance_leans_toward_the_periphery():
     assert by_ones.lumen_x == by_z.lumen_x and by_ones.lumen_y == by_z.lumen_y
     wall = np.full((H, W), 0.5, np.float32)
     corners = lumen_features(wall, _all_valid(wall), config=CONFIG, ray_cosine=cos_alpha)
-    assert abs(corners.lumen_x) < 0.05 and abs(corners.lumen_y) < 0.05
-    assert corners.distinctness < 0.5
+    assert abs(corners.lumen_x) > 0.6 and abs(corners.lumen_y) > 0.6
+    assert corners.margin < 0.05 and corners.distinctness < 0.05
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

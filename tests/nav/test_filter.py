@@ -220,3 +220,39 @@ def test_prediction_adds_the_exact_white_acceleration_noise():
         Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=config.process_noise, block_size=2)
         expected = F @ expected @ F.T + Q
         np.testing.assert_allclose(filt.covariance, expected, rtol=1e-12, atol=0.0)
+
+
+def _nis_offset(config: NavConfig, nis: float) -> float:
+    """x offset of a measurement one frame after initialization at the origin whose NIS is ``nis``.
+
+    After the first predict over dt, the x variance is sigma^2 + dt^2 v0^2 + q dt^3 / 3 (constant
+    velocity, exact white acceleration); the innovation variance adds sigma^2.
+    """
+    dt = FRAME_NS * 1e-9
+    sigma2 = config.measurement_noise**2
+    s_xx = sigma2 + dt**2 * config.initial_velocity_std**2 + config.process_noise * dt**3 / 3.0 + sigma2
+    return float(np.sqrt(nis * s_xx))
+
+
+@pytest.mark.parametrize(("nis", "gated"), [(13.0, False), (14.5, True)])
+def test_gate_boundary_at_the_default_chi2(nis, gated):
+    # The default gate 13.8 (chi-square, 2 dof, 99.9 %): NIS 13 passes, 14.5 is rejected.  A gate
+    # three times as wide (41.4) would accept 14.5, so this test pins the gate's value.
+    config = NavConfig()
+    assert config.gate_chi2 == 13.8
+    filt = SteeringFilter(config)
+    filt.step(np.array([0.0, 0.0]), timestamp_ns=0)
+    step = filt.step(np.array([_nis_offset(config, nis), 0.0]), timestamp_ns=FRAME_NS)
+    assert step.nis == pytest.approx(nis, rel=1e-9)
+    assert step.gated is gated
+    assert step.coasting is gated
+
+
+def test_predicted_position_extrapolates_without_changing_the_state():
+    filt = SteeringFilter(NavConfig())
+    assert filt.predicted_position(0) is None
+    filt.step(np.array([0.1, -0.2]), timestamp_ns=0)
+    before = filt.covariance
+    assert filt.predicted_position(FRAME_NS) == pytest.approx((0.1, -0.2))
+    assert filt.predicted_position(0) is None
+    assert np.array_equal(filt.covariance, before)

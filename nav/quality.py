@@ -1,0 +1,184 @@
+"""Frame-quality gates, checked before any lumen measurement.
+
+A frame that cannot show the lumen must not produce one: a lens covered by lit tissue is a
+near-uniform grey field whose darkest tenth is noise, and an over-exposed frame has no
+shading left.  Each gate reads the SFS stage's output (linear brightness, field and validity
+masks) on a grid at most :data:`GRID_WIDTH` samples wide, so that its statistics mean the same
+at any input and working size, and compares one statistic with one threshold of
+:class:`~nav.config.NavConfig`:
+
+``covered``
+    Contrast below ``covered_contrast``: ``(p90 - p10) / (p90 + p10)`` of the brightness
+    low-passed over the field (sigma 4 % of the grid width).  Inside a tube lit from the tip the
+    light falls off with the square of the distance, so the walls near the tip are several times
+    brighter than the far end and the contrast is 0.4-0.9; a lens pressed on lit tissue sees the
+    same distance everywhere (contrast below 0.1).  The low-pass drops the sensor noise and the
+    fine texture, which carry no depth structure.
+``overexposed``
+    The fraction of the field at or above ``saturation_level`` exceeds ``overexposed_fraction``.
+``dark``
+    The fraction of the field without an estimate (blank: darker than the SFS dark threshold)
+    exceeds ``dark_fraction``: nothing lit is left to read a direction from.
+``blur``
+    Motion blur: the sharpness along the blurriest of four directions over the sharpest (the
+    blur effect of Crete et al. 2007 per direction, on the grid, away from the rim) below
+    ``blur_sharpness``.  Motion smears detail along one direction and keeps it across; the ratio
+    does not depend on how much texture the scene has, which an absolute sharpness does (the
+    rendered mucosa is far smoother than real mucosa).  Frames with no fine detail in any
+    direction (smooth shading) are not judged.
+
+The gates are pure functions of the frame (no state): the navigator's hysteresis and filter
+decide what follows from a gated frame (``valid`` false, the filter coasts, no advance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from nav.config import NavConfig
+
+#: The gates' statistics are computed on a grid at most this many samples wide (INTER_AREA).
+GRID_WIDTH = 160
+#: Low-pass of the contrast statistic, in grid samples (4 % of the grid width).
+_CONTRAST_SIGMA = 6.4
+#: Field samples within this many grid samples of the rim are left out of the sharpness
+#: statistic: the field stop's step is the sharpest edge of every frame, blurred or not.
+_RIM_MARGIN = 3
+
+#: Width (grid samples) of the box blur of the sharpness statistic (Crete et al. 2007 use 9 px).
+_REBLUR = 9
+#: Below this largest directional sharpness a frame has no fine detail to judge blur by.
+_MIN_DETAIL = 0.55
+
+#: Reason codes of a gated frame, in the order the gates are checked.
+GATES = ("dark", "overexposed", "covered", "blur")
+
+
+@dataclass(frozen=True, slots=True)
+class FrameQuality:
+    """The gates' statistics of one frame and the first gate it failed.
+
+    Attributes
+    ----------
+    contrast : float
+        ``(p90 - p10) / (p90 + p10)`` of the low-passed field brightness, 0..1 (NaN without field).
+    saturated : float
+        Fraction of the field at or above ``saturation_level``.
+    blank : float
+        Fraction of the field without a depth estimate.
+    sharpness : float
+        Sharpness along the blurriest direction over the sharpest, 0..1 (NaN when the frame has
+        no fine detail to judge).
+    reason : str
+        ``"ok"`` or the first failed gate of :data:`GATES`.
+    """
+
+    contrast: float
+    saturated: float
+    blank: float
+    sharpness: float
+    reason: str
+
+    @property
+    def ok(self) -> bool:
+        """True when the frame passed every gate."""
+        return self.reason == "ok"
+
+
+def _grid(array: np.ndarray, width: int) -> np.ndarray:
+    h, w = array.shape
+    if w <= width:
+        return array.astype(np.float32, copy=False)
+    size = (width, max(2, round(h * width / w)))
+    return cv2.resize(array.astype(np.float32, copy=False), size, interpolation=cv2.INTER_AREA)
+
+
+#: The four directions of the sharpness statistic: (row, column) steps.
+_DIRECTIONS = ((0, 1), (1, 0), (1, 1), (1, -1))
+
+
+def _line_kernel(direction: tuple[int, int]) -> np.ndarray:
+    kernel = np.zeros((_REBLUR, _REBLUR), np.float32)
+    centre = _REBLUR // 2
+    for k in range(-centre, centre + 1):
+        kernel[centre + k * direction[0], centre + k * direction[1]] = 1.0
+    return kernel / kernel.sum()
+
+
+def _directional_sharpness(light: np.ndarray, core: np.ndarray) -> list[float]:
+    """Per direction of :data:`_DIRECTIONS`, 1 minus the blur effect of Crete et al. (2007).
+
+    Re-blurring a sharp image along a direction lowers its neighbour differences along it a lot,
+    re-blurring an image already blurred along it hardly: ``s_V / s_F`` with ``s_F`` the sum of
+    the absolute neighbour differences and ``s_V`` the sum of their decrease under a
+    ``_REBLUR``-sample line blur.
+    """
+    h, w = light.shape
+    values = []
+    for dr, dc in _DIRECTIONS:
+        reblurred = cv2.filter2D(light, -1, _line_kernel((dr, dc)), borderType=cv2.BORDER_REFLECT)
+        c0, c1 = max(0, -dc), w - max(0, dc)
+        here = (slice(0, h - dr), slice(c0, c1))
+        there = (slice(dr, h), slice(c0 + dc, c1 + dc))
+        inner = core[here] & core[there]
+        d_f = np.abs(light[there] - light[here])[inner]
+        d_b = np.abs(reblurred[there] - reblurred[here])[inner]
+        s_f = float(d_f.sum())
+        values.append(float(np.maximum(d_f - d_b, 0.0).sum()) / s_f if s_f > 0.0 else 0.0)
+    return values
+
+
+def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np.ndarray, *,
+                  config: NavConfig) -> FrameQuality:
+    """Measure one frame against the quality gates (see the module docstring).
+
+    Parameters
+    ----------
+    brightness : ndarray, shape (H, W), float
+        Linear brightness 0..1 (``DepthResult.brightness``).
+    field_mask, valid_mask : ndarray, shape (H, W), bool
+        The endoscope's field of view; the pixels with a depth estimate.
+    config : NavConfig
+        ``saturation_level``, ``covered_contrast``, ``overexposed_fraction``, ``dark_fraction``
+        and ``blur_sharpness`` are used.
+
+    Returns
+    -------
+    FrameQuality
+    """
+    n_field = int(np.count_nonzero(field_mask))
+    if n_field == 0:
+        return FrameQuality(contrast=math.nan, saturated=0.0, blank=1.0, sharpness=math.nan, reason="dark")
+    in_field = brightness[field_mask]
+    saturated = float(np.count_nonzero(in_field >= config.saturation_level)) / n_field
+    blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
+
+    field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
+    light = _grid(np.where(field_mask, brightness, 0.0), GRID_WIDTH)
+    inside = field > 0.99
+    # Normalized convolution: the field stop's black does not darken the samples next to it.
+    weight = cv2.GaussianBlur(field, (0, 0), _CONTRAST_SIGMA)
+    smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA) / np.maximum(weight, np.float32(1e-3))
+    low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
+    contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
+
+    core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
+    directional = _directional_sharpness(light, core)
+    # A frame without fine detail in any direction (smooth shading) says nothing about blur.
+    sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan
+
+    if blank > config.dark_fraction:
+        reason = "dark"
+    elif saturated > config.overexposed_fraction:
+        reason = "overexposed"
+    elif contrast < config.covered_contrast:
+        reason = "covered"
+    elif math.isfinite(sharpness) and sharpness < config.blur_sharpness:
+        reason = "blur"
+    else:
+        reason = "ok"
+    return FrameQuality(contrast=contrast, saturated=saturated, blank=blank, sharpness=sharpness, reason=reason)

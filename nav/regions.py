@@ -1,0 +1,234 @@
+"""Candidate lumen regions from the lumen score map, and the choice among them.
+
+A percentile centroid falls between two dark regions, or on a dark band at the edge (a
+laryngoscope blade's shadow), a dark instrument, or half of an opening that runs out of the
+frame.  Here the lumen is a *region*: the score map (:mod:`nav.features`: the ranks of ray
+distance and darkness, 0..1) is thresholded at a few levels, each level's connected components
+are candidates, and each candidate is scored by
+
+* its mean lumen score ``s`` (deep and dark), raised to :data:`SCORE_POWER`;
+* its compactness ``c`` (:func:`compactness`: 1 for a disc up to aspect 2, so also for a half
+  disc, an opening the rim cuts through its middle; near 0 for a band);
+* its area share ``a`` of the field, raised to :data:`AREA_POWER` (larger openings are surer);
+* its rim contact: the share ``r`` of the region's outline on the field's rim.  A band along the
+  rim (contact and elongation together) is the classic shadow false positive, so the score is
+  multiplied by ``1 - RIM_PENALTY * r * (1 - c)``;
+* its continuity with the lumen tracked so far (the filter's prediction ``prior``): the score is
+  multiplied by ``1 + CONTINUITY_GAIN * exp(-d^2 / (2 CONTINUITY_RADIUS^2))``, d the distance of
+  the region's centroid from the prior (normalized image units).
+
+The chosen region is the best; the runner-up is the best candidate that does not overlap it
+(the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
+``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
+:data:`AT_RIM_CONTACT` points out of the field: its lumen point is the mean of its rim samples
+(where the opening leaves the view), not its centroid, which lies inward of the true lumen.
+
+These weights were chosen on the tuning split only (rendered tuning family and vocalfolds
+sequences 1-2; benchmarks/bench_nav.py prints both splits).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+#: Score levels, in multiples of ``NavConfig.deep_fraction``: the candidates are the components of
+#: these top fractions of the field's score.
+LEVELS = (1.0, 2.0, 4.0)
+#: Candidates smaller than this share of the field are noise.
+MIN_AREA = 0.004
+SCORE_POWER = 4.0
+AREA_POWER = 0.5
+RIM_PENALTY = 0.8
+CONTINUITY_GAIN = 0.5
+CONTINUITY_RADIUS = 0.3
+#: A region with at least this share of its outline on the rim leaves the view.
+AT_RIM_CONTACT = 0.5
+#: Outlines are simplified to at most this many points.
+MAX_OUTLINE = 32
+#: A region elongated up to this aspect ratio (as an ellipse) still counts as fully compact.
+COMPACT_ASPECT = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class Region:
+    """One candidate region, in normalized image coordinates.
+
+    Attributes
+    ----------
+    x, y : float
+        Lumen point: the centroid, or the mean of the rim samples when ``at_rim``.
+    centroid_x, centroid_y : float
+        Centroid of the region, weighted by the score above its level's threshold.
+    area : float
+        Share of the field, 0..1.
+    mean_score, compactness, rim_contact : float
+        The terms of its score (see the module docstring), each 0..1.
+    score : float
+        The combined score.
+    at_rim : bool
+        Rim contact at least :data:`AT_RIM_CONTACT`.
+    outline : tuple of (x, y)
+        The outer outline, at most :data:`MAX_OUTLINE` points.
+    mask : ndarray, shape (h, w), bool
+        The region on the grid it was found on.
+    """
+
+    x: float
+    y: float
+    centroid_x: float
+    centroid_y: float
+    area: float
+    mean_score: float
+    compactness: float
+    rim_contact: float
+    score: float
+    at_rim: bool
+    outline: tuple[tuple[float, float], ...]
+    mask: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class RegionChoice:
+    """The chosen region, its runner-up, the margin between them, and the compactness of its core.
+
+    The core is the part of the chosen region in the top level (``deep_fraction``): a band along
+    a wall stays a thin band there even when a lower level widens it into a compact patch.
+    """
+
+    best: Region | None
+    runner_up: Region | None
+    margin: float
+    core_compactness: float = 0.0
+
+
+def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
+    """1 for a disc (up to aspect :data:`COMPACT_ASPECT`), falling as the region stretches into a band.
+
+    For a uniform ellipse of area A and major-axis variance l, ``A / (4 pi l)`` is its minor
+    over major axis ratio; a band along a wall scores near 0.
+    """
+    n = xs.size
+    if n < 3:
+        return 0.0
+    dx, dy = xs - xs.mean(), ys - ys.mean()
+    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
+    largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
+    if largest_variance <= 0.0:
+        return 0.0
+    ratio = n * cell_area / (4.0 * math.pi * largest_variance)
+    return min(1.0, COMPACT_ASPECT * ratio)
+
+
+def _normalized(cols: np.ndarray, rows: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple:
+    h, w = shape
+    return (cols * stride - (w - 1) / 2.0) / (w / 2.0), (rows * stride - (h - 1) / 2.0) / (h / 2.0)
+
+
+def _outline(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[tuple[float, float], ...]:
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return ()
+    contour = max(contours, key=cv2.contourArea)
+    epsilon = 0.5
+    while len(contour) > MAX_OUTLINE:
+        contour = cv2.approxPolyDP(contour, epsilon, closed=True)
+        epsilon *= 1.5
+    points = contour.reshape(-1, 2).astype(np.float64)
+    xs, ys = _normalized(points[:, 0], points[:, 1], stride, shape)
+    return tuple((float(x), float(y)) for x, y in zip(xs, ys, strict=True))
+
+
+def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
+                 shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float) -> RegionChoice:
+    """Candidate regions of the score map and the choice among them (see the module docstring).
+
+    Parameters
+    ----------
+    score : ndarray, shape (h, w), float
+        Lumen score 0..1 on the feature grid.
+    candidates : ndarray, shape (h, w), bool
+        Grid samples that may belong to the lumen (usable or blank, inside the field).
+    field : ndarray, shape (h, w), bool
+        The field of view on the grid.
+    stride : int
+        Grid stride in full-resolution pixels.
+    shape : tuple of 2 ints
+        Full-resolution image shape (H, W).
+    prior : tuple of 2 floats or None
+        The tracked lumen position (normalized), or None.
+    deep_fraction : float
+        The smallest level (``NavConfig.deep_fraction``); the others are its :data:`LEVELS` multiples.
+
+    Returns
+    -------
+    RegionChoice
+    """
+    n_field = int(np.count_nonzero(field))
+    ranked = score[candidates]
+    if n_field == 0 or ranked.size == 0:
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    # The rim: field samples next to the outside of the field, or on the grid's border.
+    padded = np.pad(field, 1, constant_values=False)
+    outside = ~padded
+    near_outside = cv2.dilate(outside.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
+    rim = field & near_outside
+    regions: list[Region] = []
+    core = None
+    for level in LEVELS:
+        n_top = max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size))
+        threshold = np.partition(ranked, ranked.size - n_top)[ranked.size - n_top]
+        top = (candidates & (score >= threshold)).astype(np.uint8)
+        core = top.astype(bool) if core is None else core
+        n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+        for label in range(1, n_labels):
+            if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
+                continue
+            regions.append(_region(labels == label, score, rim, stride=stride, shape=shape, n_field=n_field,
+                                   prior=prior, threshold=float(threshold)))
+    if not regions:
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    regions.sort(key=lambda r: r.score, reverse=True)
+    best = regions[0]
+    runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
+    margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
+    core_rows, core_cols = np.divmod(np.flatnonzero(core & best.mask), core.shape[1])
+    core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
+    return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
+
+
+def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, *, stride: int, shape: tuple[int, int],
+            n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
+    index = np.flatnonzero(mask)
+    rows, cols = np.divmod(index, mask.shape[1])
+    xs, ys = _normalized(cols, rows, stride, shape)
+    # Weighted by the score above the level's threshold: the centroid leans to the region's
+    # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
+    weight = score.ravel()[index].astype(np.float64) - threshold + 1e-6
+    centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
+    boundary = mask & ~cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    on_rim = boundary & rim
+    n_boundary = max(1, int(np.count_nonzero(boundary)))
+    rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
+    # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
+    # compact; a band along the rim does not.
+    compact = compactness(cols * float(stride), rows * float(stride), float(stride**2))
+    mean_score = float(score.ravel()[index].mean())
+    area = xs.size / n_field
+    value = mean_score**SCORE_POWER * compact * area**AREA_POWER
+    value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
+    if prior is not None:
+        d2 = (centroid_x - prior[0]) ** 2 + (centroid_y - prior[1]) ** 2
+        value *= 1.0 + CONTINUITY_GAIN * math.exp(-d2 / (2.0 * CONTINUITY_RADIUS**2))
+    at_rim = rim_contact >= AT_RIM_CONTACT
+    x, y = centroid_x, centroid_y
+    if at_rim:
+        rim_rows, rim_cols = np.divmod(np.flatnonzero(on_rim), mask.shape[1])
+        rx, ry = _normalized(rim_cols, rim_rows, stride, shape)
+        x, y = float(rx.mean()), float(ry.mean())
+    return Region(x=x, y=y, centroid_x=centroid_x, centroid_y=centroid_y, area=area, mean_score=mean_score,
+                  compactness=compact, rim_contact=rim_contact, score=value, at_rim=at_rim,
+                  outline=_outline(mask, stride, shape), mask=mask)
