@@ -20,8 +20,9 @@ are candidates, and each candidate is scored by
 The chosen region is the best; the runner-up is the best candidate that does not overlap it
 (the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
 ``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
-:data:`AT_RIM_CONTACT` points out of the field: its lumen point is the mean of its rim samples
-(where the opening leaves the view), not its centroid, which lies inward of the true lumen.
+:data:`AT_RIM_CONTACT` points out of the field: its lumen point is where the ray from the image centre through its
+centroid leaves the field (the steering points at the rim in the region's direction), not the
+centroid, which lies inward of the true lumen.
 
 These weights were chosen on the tuning split only (rendered tuning family and vocalfolds
 sequences 1-2; benchmarks/bench_nav.py prints both splits).
@@ -60,7 +61,8 @@ class Region:
     Attributes
     ----------
     x, y : float
-        Lumen point: the centroid, or the mean of the rim samples when ``at_rim``.
+        Lumen point: the centroid, or when ``at_rim`` the point where the ray from the image centre
+        through the centroid leaves the field.
     centroid_x, centroid_y : float
         Centroid of the region, weighted by the score above its level's threshold.
     area : float
@@ -187,7 +189,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         for label in range(1, n_labels):
             if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
                 continue
-            regions.append(_region(labels == label, score, rim, stride=stride, shape=shape, n_field=n_field,
+            regions.append(_region(labels == label, score, rim, field, stride=stride, shape=shape, n_field=n_field,
                                    prior=prior, threshold=float(threshold)))
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
@@ -200,8 +202,29 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
 
 
-def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, *, stride: int, shape: tuple[int, int],
-            n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
+def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
+    """Where the ray from the image centre through (x, y) leaves the field (normalized coordinates)."""
+    h, w = shape
+    norm = math.hypot(x, y)
+    if norm == 0.0:
+        return x, y
+    # Half a grid sample per step, in full-resolution pixels along the ray.
+    dx, dy = x / norm * (w / 2.0), y / norm * (h / 2.0)
+    length = math.hypot(dx, dy)
+    step = 0.5 * stride / length
+    last = (x, y)
+    t = norm
+    while True:
+        t += step
+        px, py = t * dx / norm + (w - 1) / 2.0, t * dy / norm + (h - 1) / 2.0
+        row, col = round(py / stride), round(px / stride)
+        if not (0 <= row < field.shape[0] and 0 <= col < field.shape[1]) or not field[row, col]:
+            return last
+        last = (t * x / norm, t * y / norm)
+
+
+def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, field: np.ndarray, *, stride: int,
+            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
     index = np.flatnonzero(mask)
     rows, cols = np.divmod(index, mask.shape[1])
     xs, ys = _normalized(cols, rows, stride, shape)
@@ -209,7 +232,11 @@ def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, *, stride: int
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
     weight = score.ravel()[index].astype(np.float64) - threshold + 1e-6
     centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
-    boundary = mask & ~cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    # Outside the grid counts as outside the region (erode's default border would keep the
+    # region's samples on the grid's edge inside, and a frame without a field stop has its rim there).
+    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0)
+    boundary = mask & ~eroded.astype(bool)
     on_rim = boundary & rim
     n_boundary = max(1, int(np.count_nonzero(boundary)))
     rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
@@ -226,9 +253,7 @@ def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, *, stride: int
     at_rim = rim_contact >= AT_RIM_CONTACT
     x, y = centroid_x, centroid_y
     if at_rim:
-        rim_rows, rim_cols = np.divmod(np.flatnonzero(on_rim), mask.shape[1])
-        rx, ry = _normalized(rim_cols, rim_rows, stride, shape)
-        x, y = float(rx.mean()), float(ry.mean())
+        x, y = _rim_point(field, centroid_x, centroid_y, stride=stride, shape=shape)
     return Region(x=x, y=y, centroid_x=centroid_x, centroid_y=centroid_y, area=area, mean_score=mean_score,
                   compactness=compact, rim_contact=rim_contact, score=value, at_rim=at_rim,
                   outline=_outline(mask, stride, shape), mask=mask)

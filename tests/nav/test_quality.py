@@ -1,0 +1,173 @@
+"""Frame-quality gates (nav.quality) on rendered frames with known exposure, cover and blur.
+
+Each gate is tested on both sides of its threshold: a rendered frame of the oral elbow passes,
+the same frame covered, over-exposed, dark or motion-blurred fails with its reason.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from nav.quality import frame_quality
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+
+CONFIG = NavConfig()
+CAMERA = EndoscopeCamera(width=320, height=240, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
+FRAME_NS = 33_333_333
+SCENE = ElbowScene(albedo_variation=0.35, albedo_seed=3)
+POSES = (TipPose(s_mm=5.0), TipPose(s_mm=30.0, yaw_deg=20.0), TipPose(s_mm=50.0, pitch_deg=15.0))
+
+
+@functools.cache
+def _estimator() -> DepthEstimator:
+    return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=CAMERA.hfov_deg)))
+
+
+@functools.cache
+def _frame(pose_index: int, gain: float = 1.0) -> np.ndarray:
+    camera = EndoscopeCamera(width=CAMERA.width, height=CAMERA.height, light_offset_mm=CAMERA.light_offset_mm,
+                             noise_sigma=CAMERA.noise_sigma, light_power=CAMERA.light_power * gain)
+    return render_elbow(SCENE, camera, POSES[pose_index], highlights=6, seed=pose_index).image
+
+
+def _quality(image: np.ndarray, config: NavConfig = CONFIG):
+    result = _estimator()(image)
+    return frame_quality(result.brightness, result.field_mask, result.valid_mask, config=config)
+
+
+def _covered(level: float, seed: int = 0) -> np.ndarray:
+    """A lens pressed on lit tissue: mid-grey, the beam's 8 % falloff to the rim, sensor noise, in the field stop."""
+    rng = np.random.default_rng(seed)
+    field = render_elbow(SCENE, CAMERA, POSES[0]).field_mask
+    h, w = field.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (w / 2) ** 2
+    gray = level * (1.0 - 0.08 * r2) + rng.normal(0.0, 1.0, (h, w))
+    gray[~field] = 0
+    return np.clip(np.rint(gray), 0, 255).astype(np.uint8)
+
+
+def _textured(image: np.ndarray) -> np.ndarray:
+    """The frame with a real mucosa's fine texture (rendered mucosa is far smoother): +-20 % speckle of 1-2 px."""
+    rng = np.random.default_rng(5)
+    speckle = cv2.GaussianBlur(rng.normal(0.0, 1.0, image.shape[:2]).astype(np.float32), (0, 0), 0.8)
+    speckle *= 0.2 / speckle.std()
+    return np.clip(image * (1.0 + speckle[..., None]), 0, 255).astype(np.uint8)
+
+
+def _motion_blur(image: np.ndarray, length: int) -> np.ndarray:
+    kernel = np.zeros((length, length), np.float32)
+    kernel[length // 2, :] = 1.0 / length
+    return cv2.filter2D(image, -1, kernel)
+
+
+@pytest.mark.parametrize("pose_index", range(len(POSES)))
+def test_rendered_frames_pass_every_gate(pose_index):
+    quality = _quality(_frame(pose_index))
+    assert quality.ok, quality
+    # Inside a tube lit from the tip the falloff gives contrast far above the covered threshold.
+    assert quality.contrast > 0.5 > CONFIG.covered_contrast
+
+
+@pytest.mark.parametrize("level", [60.0, 110.0, 160.0])
+def test_lens_covered_by_lit_tissue_is_gated(level):
+    # Contrast (p90 - p10) / (p90 + p10) of the low-passed field: ~0.05 for a uniform mid-grey
+    # field, under covered_contrast 0.12, at any grey level.
+    quality = _quality(_covered(level))
+    assert quality.reason == "covered"
+    assert quality.contrast < CONFIG.covered_contrast
+
+
+def test_covered_threshold_is_the_configured_one():
+    quality = _quality(_covered(110.0))
+    assert _quality(_covered(110.0), NavConfig(covered_contrast=quality.contrast * 0.9)).ok
+    assert _quality(_covered(110.0), NavConfig(covered_contrast=quality.contrast * 1.1)).reason == "covered"
+
+
+@pytest.mark.parametrize("pose_index", range(len(POSES)))
+def test_over_exposed_frames_are_gated(pose_index):
+    # Gain x6: more than overexposed_fraction (0.5) of the field saturates.
+    quality = _quality(_frame(pose_index, gain=6.0))
+    assert quality.reason == "overexposed"
+    assert quality.saturated > CONFIG.overexposed_fraction
+
+
+def test_over_exposure_threshold_is_the_configured_one():
+    saturated = _quality(_frame(0, gain=6.0)).saturated
+    assert _quality(_frame(0, gain=6.0), NavConfig(overexposed_fraction=min(1.0, saturated + 0.02))).ok
+    assert _quality(_frame(0, gain=6.0), NavConfig(overexposed_fraction=saturated - 0.02)).reason == "overexposed"
+
+
+def test_under_exposed_frame_is_gated_as_dark():
+    # Gain 1/50: nearly the whole field falls below the SFS dark threshold (blank).
+    quality = _quality(_frame(1, gain=0.02))
+    assert quality.reason == "dark"
+    assert quality.blank > CONFIG.dark_fraction
+
+
+def test_black_frame_is_dark():
+    quality = _quality(np.zeros((CAMERA.height, CAMERA.width, 3), np.uint8))
+    assert quality.reason == "dark"
+
+
+def _field_blur(image: np.ndarray, length: int) -> np.ndarray:
+    """Motion blur inside the field stop (the stop is in front of the sensor: its black does not smear)."""
+    field = render_elbow(SCENE, CAMERA, POSES[0]).field_mask
+    blurred = _motion_blur(image, length) if length else image.copy()
+    blurred[~field] = 0
+    return blurred
+
+
+@pytest.mark.parametrize("pose_index", range(len(POSES)))
+def test_sharp_textured_frames_pass_the_blur_gate(pose_index):
+    # With a real mucosa's texture a sharp frame scores ~0.9 (blurriest over sharpest direction).
+    quality = _quality(_field_blur(_textured(_frame(pose_index)), 0))
+    assert quality.ok and quality.sharpness > 0.85
+
+
+@pytest.mark.parametrize("length", [15, 31])
+def test_strong_motion_blur_is_gated(length):
+    # A horizontal motion blur of 15 or 31 px (5 or 10 % of the width) drops the ratio to 0.53 /
+    # 0.37, below blur_sharpness 0.7.
+    quality = _quality(_field_blur(_textured(_frame(1)), length))
+    assert quality.reason == "blur" and quality.sharpness < CONFIG.blur_sharpness
+
+
+def test_blur_gate_limit_a_heavily_blurred_frame_without_detail_is_not_judged():
+    # The gate's known limit: a 31 px blur leaves the frame of pose 0 with no fine detail in any
+    # direction (largest directional sharpness < 0.55), like a smooth rendering, and it is not
+    # judged (sharpness NaN) rather than gated.
+    quality = _quality(_field_blur(_textured(_frame(0)), 31))
+    assert math.isnan(quality.sharpness) and quality.reason == "ok"
+
+
+def test_smooth_frame_is_not_judged_for_blur():
+    # Rendered mucosa without fine detail: blurring it says nothing, so the statistic is NaN.
+    quality = _quality(_motion_blur(_frame(0), 31))
+    assert math.isnan(quality.sharpness) and quality.reason != "blur"
+
+
+def test_gated_frame_coasts_and_never_advances_then_recovers():
+    # 10 good frames, 6 covered, 6 over-exposed, then good again: every gated frame is not
+    # valid, coasts and gives no advance with its reason; valid again within 10 frames after.
+    navigator = Navigator(CONFIG, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    good = _estimator()(_frame(0))
+    covered = _estimator()(_covered(110.0))
+    over = _estimator()(_frame(0, gain=6.0))
+    sequence = [good] * 10 + [covered] * 6 + [over] * 6 + [good] * 10
+    commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
+    assert all(c.valid and c.reason == "ok" for c in commands[2:10])
+    gated = commands[10:22]
+    assert [c.reason for c in gated] == ["covered"] * 6 + ["overexposed"] * 6
+    assert not any(c.valid or c.advance for c in gated) and all(c.coasting for c in gated)
+    after = [c.valid for c in commands[22:]]
+    assert True in after and after.index(True) < 10

@@ -1,0 +1,135 @@
+"""Region-based lumen finding (nav.regions via nav.features), rim handling and reason codes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nav.command import REASONS
+from nav.config import NavConfig
+from nav.features import lumen_features
+from nav.navigator import Navigator
+from nav.regions import MAX_OUTLINE
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from tests.nav.scenes import NARROW_CAMERA, blob_depth, blob_result, depth_result, truth_result
+
+CONFIG = NavConfig()
+FRAME_NS = 33_333_333
+H, W = 120, 160
+
+
+def _features(result, **kwargs):
+    return lumen_features(result.depth, result.valid_mask, config=CONFIG, field_mask=result.field_mask,
+                          brightness=result.brightness, side=result.side_view, **kwargs)
+
+
+def _inside(point, outline) -> bool:
+    """Even-odd ray casting of ``point`` against the polygon ``outline``."""
+    x, y = point
+    inside = False
+    for (x0, y0), (x1, y1) in zip(outline, outline[1:] + outline[:1], strict=True):
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+@pytest.mark.parametrize(("x0", "y0"), [(0.0, 0.0), (-0.4, 0.3), (0.45, -0.35)])
+def test_a_single_lumen_is_one_region_with_its_outline(x0, y0):
+    features = _features(blob_result(x0, y0))
+    assert features.lumen_x == pytest.approx(x0, abs=0.03) and features.lumen_y == pytest.approx(y0, abs=0.03)
+    assert features.margin == 1.0 and math.isnan(features.runner_up_x)
+    assert 3 <= len(features.outline) <= MAX_OUTLINE
+    assert _inside((features.lumen_x, features.lumen_y), list(features.outline))
+    assert not features.at_rim
+
+
+def test_two_dark_regions_the_darker_wins_and_the_other_is_the_runner_up():
+    # Two deep blobs; the right one darker.  The percentile centroid would fall between them; the
+    # region finder picks the dark one (within 0.05) and names the other as runner-up.
+    depth = np.maximum(blob_depth(-0.5, 0.0, sigma=0.15), blob_depth(0.5, 0.0, sigma=0.15))
+    _, x = np.mgrid[0:H, 0:W]
+    brightness = np.where(x < W / 2, 0.5, 0.1) * (1.0 - 0.5 * depth)
+    features = _features(depth_result(depth, np.ones((H, W), bool), brightness=brightness))
+    assert features.lumen_x == pytest.approx(0.5, abs=0.05)
+    assert features.runner_up_x == pytest.approx(-0.5, abs=0.05)
+    assert 0.0 < features.margin < 1.0
+
+
+def test_continuity_with_the_tracked_lumen_breaks_a_tie():
+    # Two equal regions: the one near the prior is chosen.
+    depth = np.maximum(blob_depth(-0.5, 0.0, sigma=0.15), blob_depth(0.5, 0.0, sigma=0.15))
+    result = depth_result(depth, np.ones((H, W), bool))
+    for side in (-1.0, 1.0):
+        features = _features(result, prior=(0.5 * side, 0.0))
+        assert features.lumen_x == pytest.approx(0.5 * side, abs=0.05)
+
+
+def test_an_opening_running_out_of_the_frame_steers_at_the_rim():
+    # A deep region centred outside the image's corner: a quarter disc with more than
+    # AT_RIM_CONTACT (0.5) of its outline on the rim.  The lumen point is where the ray through
+    # the region's centroid (at radius 0.94, measured) leaves the image: at its edge (> 0.9), beyond
+    # radius 1.15, still toward the lower right.
+    features = _features(blob_result(1.15, 1.15, sigma=0.3))
+    assert features.at_rim
+    assert max(features.lumen_x, features.lumen_y) > 0.9 and math.hypot(features.lumen_x, features.lumen_y) > 1.15
+    assert min(features.lumen_x, features.lumen_y) > 0.5
+
+
+def test_a_half_disc_at_the_rim_keeps_its_centroid():
+    # A half disc has 2 / (2 + pi) = 0.39 of its outline on the rim, under AT_RIM_CONTACT: on the
+    # tuning split (bench_nav) pointing at the rim from 0.25 on made the rendered p90 worse
+    # (20 against 13 deg), so an opening cut through its middle keeps its centroid.
+    features = _features(blob_result(1.0, 0.0, sigma=0.3))
+    assert not features.at_rim and 0.6 < features.lumen_x < 0.95
+
+
+def test_rendered_lumen_in_view_is_found():
+    # Truth depth of a rendered elbow, the tip 10 mm before the bend: the chosen region's lumen
+    # point is within 11 deg of the true lumen ray (measured 9.3), and the outline contains it.
+    camera = EndoscopeCamera(width=W, height=H)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=25.0, yaw_deg=10.0))
+    features = _features(truth_result(rendering))
+    fx, fy, _, _ = camera.intrinsics
+    ray = np.array([features.lumen_x * W / (2 * fx), features.lumen_y * H / (2 * fy), 1.0])
+    angle = math.degrees(math.acos(float(ray @ np.array(rendering.lumen_dir) / np.linalg.norm(ray))))
+    assert angle < 11.0
+    assert _inside((features.lumen_x, features.lumen_y), list(features.outline))
+
+
+def test_reason_codes():
+    navigator = Navigator(CONFIG, camera=NARROW_CAMERA)
+    good = blob_result(0.0, 0.0)
+    assert navigator.update(good, frame=0, timestamp_ns=0).reason == "ok"
+    # No usable field: 60 % blank (under dark_fraction), 38 % saturated (under overexposed_fraction);
+    # the blur gate is off (the step from blank to saturated is all the frame's detail).
+    navigator = Navigator(NavConfig(blur_sharpness=0.0), camera=NARROW_CAMERA)
+    navigator.update(good, frame=0, timestamp_ns=0)
+    depth = good.depth.copy()
+    valid = np.ones((H, W), bool)
+    valid[:, : int(0.6 * W)] = False
+    brightness = np.where(np.arange(W)[None, :] < int(0.98 * W), 1.0, 0.3) * np.ones((H, 1))
+    brightness[~valid] = 0.0
+    command = navigator.update(depth_result(depth, valid, brightness=brightness), frame=1, timestamp_ns=FRAME_NS)
+    assert command.reason == "no_region" and not command.valid and command.outline == ()
+    # A jump far beyond the gate after a steady track.
+    navigator = Navigator(CONFIG, camera=NARROW_CAMERA)
+    for k in range(10):
+        navigator.update(blob_result(-0.5, -0.5), frame=k, timestamp_ns=k * FRAME_NS)
+    command = navigator.update(blob_result(0.6, 0.6), frame=10, timestamp_ns=10 * FRAME_NS)
+    assert command.reason == "gated" and command.gated and not command.advance
+    # A wall ahead (a ramp): a band, no confident lumen.
+    _, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    wall = Navigator(CONFIG, camera=NARROW_CAMERA).update(depth_result(x / (W - 1), np.ones((H, W), bool)),
+                                                           frame=0, timestamp_ns=0)
+    assert wall.reason == "low_confidence" and not wall.valid
+    assert {command.reason, wall.reason} <= set(REASONS)
+
+
+def test_command_json_carries_the_new_fields():
+    command = Navigator(CONFIG, camera=NARROW_CAMERA).update(blob_result(0.3, 0.2), frame=0, timestamp_ns=0)
+    payload = command.to_json_dict()
+    assert payload["reason"] == "ok" and payload["margin"] == 1.0 and payload["runner_up_x"] is None
+    assert payload["at_rim"] is False
+    assert isinstance(payload["outline"], list) and all(len(p) == 2 for p in payload["outline"])
