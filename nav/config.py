@@ -14,10 +14,10 @@ class NavConfig:
     Attributes
     ----------
     deep_fraction : float
-        The lumen is the ``deep_fraction`` of the field with the highest lumen score (blank
-        pixels score highest; see :mod:`nav.features`).  0.05 measured best on rendered
-        elbows (benchmarks/bench_nav.py): larger fractions pull the centroid toward the image
-        centre, smaller ones follow depth noise.
+        The smallest level of the candidate lumen regions: the components of the top
+        ``deep_fraction`` of the field's lumen score, and of 2 and 4 times it (blank pixels score
+        highest; see :mod:`nav.features`, :mod:`nav.regions`).  0.05 measured best on rendered
+        elbows (benchmarks/bench_nav.py).
     depth_offset : float
         The normalized depth ``d`` is z-depth up to an unknown scale and offset; the lumen
         score takes the ray distance as ``(d + depth_offset) / cos(alpha)``, so this is the
@@ -42,7 +42,12 @@ class NavConfig:
         value, no bend is read.
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
-        units^2 / s^3): the lag-against-jitter knob.  Chosen with ``measurement_noise`` on the
+        units^2 / s^3): the lag-against-jitter knob.  30, chosen on the rendered tuning family's fast
+        swings (benchmarks/bench_nav.py ``--process-noise``; 150 frames, steering median / p90 deg,
+        excess jitter deg/frame, lag frames): 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives 9.0 / 14.4, 1.07, 3;
+        30 gives 8.9 / 10.6, 0.51, 1 (the region finder's raw point alone 9.0 / 10.6, 0.24).  At 0.3 a
+        fast swing is gated as an outlier for up to ``max_gated`` frames.  Earlier, with the top-5 %
+        centroid on the original clip, chosen with ``measurement_noise`` on the
         rendered elbow (benchmarks/bench_nav.py, near-light model, 30 fps, constant R; in-view error
         median / p90, steering second difference median / p90, deg): 2 / 0.05 gives
         7.0 / 13.8, 0.28 / 1.15; 0.3 / 0.07 gives 7.9 / 13.3, 0.21 / 0.77; 0.1 / 0.1 gives
@@ -85,6 +90,18 @@ class NavConfig:
         every over-exposed and lens-covered stretch, ``advance`` on the first frame out of view;
         near-light in-view p90 error 13.0 -> 12.4 deg, jitter p90 1.0 -> 0.6 deg.  The price:
         acquiring the lumen needs confidence 0.3, and advancing starts at 0.5 and goes on down to 0.3.
+    covered_contrast : float
+        Frame-quality gate (:mod:`nav.quality`): a frame whose low-passed field brightness has a
+        contrast ``(p90 - p10) / (p90 + p10)`` below this is a covered lens.  Rendered tube frames:
+        0.68-0.96 (tuning family), a lens on lit tissue 0.03-0.05.
+    overexposed_fraction : float
+        Gate: more than this fraction of the field at or above ``saturation_level`` is over-exposure.
+        Tuning family: ordinary frames near a wall up to 0.48, gain x6 0.60-0.63.
+    dark_fraction : float
+        Gate: more than this fraction of the field blank (no estimate) is a dark frame.
+    blur_sharpness : float
+        Gate: the blurriest direction's sharpness over the sharpest's below this is motion blur
+        (real laryngoscopy frames 0.92-0.95 sharp, 0.55-0.75 with a 21-31 px blur at 512 px).
     """
 
     deep_fraction: float = 0.05

@@ -4,7 +4,7 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
 
 * on the oral section plane, from the **top view** of the 3-D contour map: where the
   section's centre, the dark deep lumen, lies relative to the image centre.  Here: the
-  centroid of the deepest ``deep_fraction`` of the field, in normalized image coordinates
+  chosen lumen region of the score map (:mod:`nav.regions`), in normalized image coordinates
   (x right, y down, -1..1 over half width and half height, 0 at the image centre).
 * perpendicular to it, from the **side (left) view**: "the curve's descending slope"
   (Sec. IV-B) shows which way the oral elbow bends.  Here: the least-squares slope of the
@@ -24,10 +24,9 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
   and its rank by darkness (linear brightness), weighted by ``darkness_weight``: ranks, so
   that neither cue's units or affine normalization matter.
 * The score is smoothed over a few grid samples (depth noise would otherwise scatter
-  the deep region into specks), and the lumen is the plain centroid of the whole deep
-  region.  At the rim of the field the deep region is a crescent broken by noise; the
-  centroid of its largest piece only, weighted toward its deepest values, wandered with
-  the noise (bench_nav, paper model: p90 error in view 15.2 deg against 13.7).
+  the deep region into specks); its connected components at a few levels are the candidate
+  regions (:mod:`nav.regions`), and the lumen is the chosen one, not a percentile centroid,
+  which falls between two dark regions.
 
 Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
 reached them) are the farthest of all, so they score highest; saturated pixels carry
@@ -69,8 +68,8 @@ class LumenFeatures:
     Attributes
     ----------
     lumen_x, lumen_y : float
-        Centroid of the deep region, the ``deep_fraction`` of the field with the highest
-        lumen score (normalized image coordinates); NaN when not valid.
+        The chosen lumen region's point (:mod:`nav.regions`; normalized image coordinates); NaN
+        when not valid.
     slope : float
         Side-view slope d(depth)/d(y) over rows (normalized depth per normalized image
         half height); NaN when fewer than three rows have depth.
@@ -82,7 +81,8 @@ class LumenFeatures:
     support : float
         Fraction of the field with a usable (valid, unsaturated) depth, 0..1.
     distinctness : float
-        How clearly the deep region is one compact region, 0..1 (see :func:`lumen_features`).
+        How clearly the lumen is one compact region well ahead of its rival, 0..1: the geometric
+        mean of the compactness of the chosen region and of its deepest core, times ``margin``.
     agreement : float
         Agreement of the side-view slopes with the lumen's direction, 0..1.
     confidence : float
@@ -299,9 +299,6 @@ def lumen_features(
     Returns
     -------
     LumenFeatures
-        ``distinctness`` is the product of the dominance of the largest connected deep
-        region (its share of all deep pixels) and its compactness (1 for a disc, near 0 for
-        a band along a wall).  The lumen position is the centroid of the whole deep region.
         ``confidence`` is ``min(1, support / 0.5) * distinctness * agreement``.
     """
     _check_inputs(depth, valid_mask, field_mask, brightness, ray_cosine)
