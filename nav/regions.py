@@ -30,6 +30,7 @@ sequences 1-2; benchmarks/bench_nav.py prints both splits).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -74,7 +75,8 @@ class Region:
     at_rim : bool
         Rim contact at least :data:`AT_RIM_CONTACT`.
     outline : tuple of (x, y)
-        The outer outline, at most :data:`MAX_OUTLINE` points.
+        The outer outline, at most :data:`MAX_OUTLINE` points; traced for the chosen region only
+        (empty for the others).
     mask : ndarray, shape (h, w), bool
         The region on the grid it was found on.
     """
@@ -194,7 +196,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions.sort(key=lambda r: r.score, reverse=True)
-    best = regions[0]
+    best = dataclasses.replace(regions[0], outline=_outline(regions[0].mask, stride, shape))
     runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
     core_rows, core_cols = np.divmod(np.flatnonzero(core & best.mask), core.shape[1])
@@ -256,4 +258,4 @@ def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, field: np.ndar
         x, y = _rim_point(field, centroid_x, centroid_y, stride=stride, shape=shape)
     return Region(x=x, y=y, centroid_x=centroid_x, centroid_y=centroid_y, area=area, mean_score=mean_score,
                   compactness=compact, rim_contact=rim_contact, score=value, at_rim=at_rim,
-                  outline=_outline(mask, stride, shape), mask=mask)
+                  outline=(), mask=mask)
