@@ -332,15 +332,68 @@ class Family:
     seed: int
 
 
-FAMILIES = (
-    Family("tuning", ElbowScene(semi_axes_mm=(11.0, 8.0), bend_radius_mm=30.0, bend_angle_deg=90.0,
-                                bend_direction_deg=90.0, albedo=0.75, albedo_variation=0.35, albedo_seed=3),
-           light_offset_mm=(2.0, 1.0), beam_sigma_deg=60.0, light_power=300.0, hfov_deg=90.0, highlights=6, seed=1),
-    Family("reporting", ElbowScene(semi_axes_mm=(9.0, 10.5), bend_radius_mm=24.0, bend_angle_deg=115.0,
-                                   bend_direction_deg=40.0, albedo=0.6, albedo_variation=0.55, albedo_seed=17),
-           light_offset_mm=(-3.5, 2.5), beam_sigma_deg=42.0, light_power=190.0, hfov_deg=100.0, highlights=14,
-           seed=7),
+@dataclass(frozen=True)
+class FamilyRanges:
+    """Parameter ranges of one family of rendered scenes; each clip is one draw from them.
+
+    The ranges of different families are disjoint in every parameter the issue names (light
+    offset from the lens, beam width, gain, albedo texture, wet highlights, field of view, tube
+    shape), so a family tells how the navigation does on scenes it was not tuned on.
+    """
+
+    name: str
+    light_offset_mm: tuple[float, float]
+    beam_sigma_deg: tuple[float, float]
+    light_power: tuple[float, float]
+    albedo: tuple[float, float]
+    albedo_variation: tuple[float, float]
+    highlights: tuple[int, int]
+    hfov_deg: tuple[float, float]
+    semi_axis_x_mm: tuple[float, float]
+    semi_axis_y_mm: tuple[float, float]
+    bend_radius_mm: tuple[float, float]
+    bend_angle_deg: tuple[float, float]
+    bend_direction_deg: tuple[float, float]
+    seeds: tuple[int, ...]
+
+
+RANGES = (
+    FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
+                 albedo=(0.70, 0.80), albedo_variation=(0.30, 0.40), highlights=(4, 8), hfov_deg=(86.0, 94.0),
+                 semi_axis_x_mm=(10.5, 12.0), semi_axis_y_mm=(7.5, 8.5), bend_radius_mm=(28.0, 32.0),
+                 bend_angle_deg=(80.0, 100.0), bend_direction_deg=(70.0, 110.0), seeds=(101, 102, 103)),
+    FamilyRanges("reporting", light_offset_mm=(3.0, 4.5), beam_sigma_deg=(38.0, 46.0), light_power=(170.0, 210.0),
+                 albedo=(0.55, 0.65), albedo_variation=(0.50, 0.60), highlights=(12, 16), hfov_deg=(98.0, 104.0),
+                 semi_axis_x_mm=(8.5, 9.5), semi_axis_y_mm=(10.0, 11.0), bend_radius_mm=(22.0, 26.0),
+                 bend_angle_deg=(105.0, 125.0), bend_direction_deg=(20.0, 60.0), seeds=(201, 202, 203)),
+    # Run once, for the claim, after everything else was fixed (README, "Navigation").
+    FamilyRanges("fresh", light_offset_mm=(0.5, 1.2), beam_sigma_deg=(48.0, 53.0), light_power=(225.0, 260.0),
+                 albedo=(0.82, 0.90), albedo_variation=(0.42, 0.48), highlights=(9, 11), hfov_deg=(78.0, 84.0),
+                 semi_axis_x_mm=(9.6, 10.3), semi_axis_y_mm=(9.0, 9.8), bend_radius_mm=(34.0, 38.0),
+                 bend_angle_deg=(60.0, 75.0), bend_direction_deg=(130.0, 170.0), seeds=(9301, 9302, 9303)),
 )
+
+
+def sample_family(ranges: FamilyRanges, seed: int) -> Family:
+    """One clip's scene, camera and light drawn uniformly from ``ranges`` with ``seed``."""
+    rng = np.random.default_rng(seed)
+
+    def draw(bounds: tuple[float, float]) -> float:
+        return float(round(rng.uniform(*bounds), 3))
+
+    offset, offset_dir = draw(ranges.light_offset_mm), rng.uniform(0.0, 2.0 * np.pi)
+    scene = ElbowScene(semi_axes_mm=(draw(ranges.semi_axis_x_mm), draw(ranges.semi_axis_y_mm)),
+                       bend_radius_mm=draw(ranges.bend_radius_mm), bend_angle_deg=draw(ranges.bend_angle_deg),
+                       bend_direction_deg=draw(ranges.bend_direction_deg), albedo=draw(ranges.albedo),
+                       albedo_variation=draw(ranges.albedo_variation), albedo_seed=seed)
+    return Family(f"{ranges.name}/{seed}", scene,
+                  light_offset_mm=(round(offset * math.cos(offset_dir), 3), round(offset * math.sin(offset_dir), 3)),
+                  beam_sigma_deg=draw(ranges.beam_sigma_deg), light_power=draw(ranges.light_power),
+                  hfov_deg=draw(ranges.hfov_deg), highlights=int(rng.integers(ranges.highlights[0],
+                                                                               ranges.highlights[1] + 1)),
+                  seed=seed)
+
+
 #: Stretches of a family clip, as fractions of its length: lens covered by lit tissue, over-exposed (gain x6).
 COVERED_SPAN = (0.30, 0.37)
 OVER_SPAN = (0.62, 0.68)
@@ -429,69 +482,102 @@ def lag_frames(truth: np.ndarray, command: np.ndarray, max_lag: int = 10) -> int
     return best
 
 
-def steering_metrics(points: np.ndarray, frames: list[VideoFrame], intrinsics: tuple,
-                     size: tuple[int, int]) -> dict[str, float]:
-    """The issue's rendered metrics: angle median / p90 (lumen in view), excess jitter, lag."""
-    rays = [None if not np.all(np.isfinite(p)) else ray(p[0], p[1], intrinsics, size) for p in points]
-    in_view = [f.stretch == "normal" for f in frames]
-    errors = np.array([angle_deg(r, f.lumen_dir) for r, f, v in zip(rays, frames, in_view, strict=True)
-                       if v and r is not None])
-    excess = [max(0.0, angle_deg(r1, r0) - angle_deg(f1.lumen_dir, f0.lumen_dir))
-              for r0, r1, f0, f1, v0, v1 in zip(rays, rays[1:], frames, frames[1:], in_view, in_view[1:],
-                                                strict=False)
-              if v0 and v1 and r0 is not None and r1 is not None]
-    truth = direction_components([np.asarray(f.lumen_dir) if v else None for f, v in zip(frames, in_view,
-                                                                                         strict=True)])
-    return {"median": float(np.median(errors)) if errors.size else math.nan,
-            "p90": float(np.percentile(errors, 90)) if errors.size else math.nan,
-            "jitter": float(np.mean(excess)) if excess else math.nan,
-            "lag": float(lag_frames(truth, direction_components(rays))),
-            "no ray": float(sum(r is None for r, v in zip(rays, in_view, strict=True) if v))}
+@dataclass
+class Pooled:
+    """One method's raw figures pooled over the clips of a family."""
+
+    errors: list[float]
+    excess: list[float]
+    lags: list[int]
+    no_ray: int = 0
+
+    def add(self, points: np.ndarray, frames: list[VideoFrame], intrinsics: tuple, size: tuple[int, int]) -> None:
+        """Add one clip: angles with the lumen in view, excess jitter, the clip's lag."""
+        rays = [None if not np.all(np.isfinite(p)) else ray(p[0], p[1], intrinsics, size) for p in points]
+        in_view = [f.stretch == "normal" for f in frames]
+        self.errors += [angle_deg(r, f.lumen_dir) for r, f, v in zip(rays, frames, in_view, strict=True)
+                        if v and r is not None]
+        self.excess += [max(0.0, angle_deg(r1, r0) - angle_deg(f1.lumen_dir, f0.lumen_dir))
+                        for r0, r1, f0, f1, v0, v1 in zip(rays, rays[1:], frames, frames[1:], in_view, in_view[1:],
+                                                          strict=False)
+                        if v0 and v1 and r0 is not None and r1 is not None]
+        truth = direction_components([np.asarray(f.lumen_dir) if v else None for f, v in zip(frames, in_view,
+                                                                                             strict=True)])
+        self.lags.append(lag_frames(truth, direction_components(rays)))
+        self.no_ray += sum(r is None for r, v in zip(rays, in_view, strict=True) if v)
+
+    def row(self, name: str) -> str:
+        errors = np.array(self.errors)
+        median = float(np.median(errors)) if errors.size else math.nan
+        p90 = float(np.percentile(errors, 90)) if errors.size else math.nan
+        jitter = float(np.mean(self.excess)) if self.excess else math.nan
+        lags = "/".join(str(v) for v in self.lags)
+        return f"  {name:30s} {median:7.1f} {p90:7.1f} {jitter:7.2f} {lags:>8s} {self.no_ray:6d}"
 
 
-def gate_metrics(commands: list, frames: list[VideoFrame]) -> str:
-    """Covered / over-exposed stretches: share not valid, any advance, frames until valid after each."""
-    parts = []
+def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None:
+    """Add one clip's covered / over-exposed figures to ``counts``: frames, not valid, advance, frames to valid."""
     for stretch in ("lens covered", "over-exposed"):
         index = [k for k, f in enumerate(frames) if f.stretch == stretch]
         if not index:
             continue
-        invalid = np.mean([not commands[k].valid for k in index])
-        advanced = sum(commands[k].advance for k in index)
+        c = counts.setdefault(stretch, {"n": 0, "invalid": 0, "advance": 0, "back": [], "reasons": set()})
+        c["n"] += len(index)
+        c["invalid"] += sum(not commands[k].valid for k in index)
+        c["advance"] += sum(commands[k].advance for k in index)
         after = index[-1] + 1
-        back = next((n for n in range(0, len(frames) - after) if commands[after + n].valid), -1)
-        reasons = sorted({commands[k].reason for k in index})
-        parts.append(f"{stretch}: n={len(index)} not valid {invalid:.2f}, advance {advanced}, valid again after "
-                     f"{back if back >= 0 else 'never'} frames, reasons {'/'.join(reasons)}")
-    return "; ".join(parts)
+        c["back"].append(next((n for n in range(0, len(frames) - after) if commands[after + n].valid), -1))
+        c["reasons"] |= {commands[k].reason for k in index}
 
 
-def run_family(family: Family, frames: list[VideoFrame], width: int, height: int, configs: dict) -> None:
-    camera = CameraConfig(hfov_deg=family.hfov_deg)
-    intrinsics = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg).intrinsics
+def gate_line(counts: dict) -> str:
+    return "; ".join(
+        f"{stretch}: n={c['n']} not valid {c['invalid'] / c['n']:.2f}, advance {c['advance']}, valid again after "
+        f"{'/'.join(str(v) if v >= 0 else 'never' for v in c['back'])} frames, reasons {'/'.join(sorted(c['reasons']))}"
+        for stretch, c in counts.items())
+
+
+def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cache: Path | None,
+               configs: dict) -> None:
+    """Every clip of the family through the SFS and the navigator; figures pooled over the clips."""
     size = (width, height)
-    estimator = DepthEstimator(SFSConfig(camera=camera))
-    results = [estimator(f.image) for f in frames]
-    print(f"family {family.name!r}: {len(frames)} frames {width}x{height}; stretches "
-          + ", ".join(f"{s} {sum(f.stretch == s for f in frames)}" for s in STRETCHES if any(
-              f.stretch == s for f in frames)))
-    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag':>4s} {'no ray':>6s}   (deg, deg, "
-          "deg/frame excess, frames; lumen in view)")
-
-    def row(name: str, points: np.ndarray) -> None:
-        m = steering_metrics(points, frames, intrinsics, size)
-        print(f"  {name:30s} {m['median']:7.1f} {m['p90']:7.1f} {m['jitter']:7.2f} {m['lag']:4.0f} {m['no ray']:6.0f}")
-
-    for name, config in configs.items():
-        navigator = Navigator(config, camera=camera)
-        commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS)) for k, r in enumerate(results)]
-        row(f"oralstream steer [{name}]", np.array([[c.steer_x, c.steer_y] for c in commands]))
-        row("  raw lumen point", np.array([[c.lumen_x, c.lumen_y] for c in commands]))
-        print(f"    {gate_metrics(commands, frames)}")
-    row("trivial darkest 10% (raw)", np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results,
-                                                                                                 strict=True)]))
-    row("peer Zabulis detector (raw)", np.array([peer_detector(f.image, r.field_mask) for f, r in zip(
-        frames, results, strict=True)]))
+    pooled = {name: Pooled([], [], []) for name in [*(f"oralstream steer [{n}]" for n in configs),
+                                                     *(f"  raw lumen point [{n}]" for n in configs),
+                                                     "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]}
+    gates: dict[str, dict] = {name: {} for name in configs}
+    stretches: dict[str, int] = {}
+    for seed in ranges.seeds:
+        family = sample_family(ranges, seed)
+        frames = family_clip(family, n_frames, width, height, cache)
+        for f in frames:
+            stretches[f.stretch] = stretches.get(f.stretch, 0) + 1
+        camera = CameraConfig(hfov_deg=family.hfov_deg)
+        intrinsics = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg).intrinsics
+        estimator = DepthEstimator(SFSConfig(camera=camera))
+        results = [estimator(f.image) for f in frames]
+        for name, config in configs.items():
+            navigator = Navigator(config, camera=camera)
+            commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS))
+                        for k, r in enumerate(results)]
+            pooled[f"oralstream steer [{name}]"].add(np.array([[c.steer_x, c.steer_y] for c in commands]), frames,
+                                                     intrinsics, size)
+            pooled[f"  raw lumen point [{name}]"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames,
+                                                      intrinsics, size)
+            gate_metrics(commands, frames, gates[name])
+        pooled["trivial darkest 10% (raw)"].add(
+            np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+            intrinsics, size)
+        pooled["peer Zabulis detector (raw)"].add(
+            np.array([peer_detector(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+            intrinsics, size)
+    print(f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames each "
+          f"{width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
+    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s}   (deg, deg, "
+          "deg/frame excess, frames; lumen in view, pooled over clips)")
+    for name, figures in pooled.items():
+        print(figures.row(name))
+    for name, counts in gates.items():
+        print(f"    gates [{name}]: {gate_line(counts)}")
 
 
 # --- The real laryngoscopy frames ------------------------------------------------------------------
@@ -541,6 +627,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT of the rendered video")
     parser.add_argument("--cache", type=Path, default=None, help="folder for rendered frames (outside the repo)")
     parser.add_argument("--quick", action="store_true", help="60-frame clips, no legacy clip")
+    parser.add_argument("--fresh", action="store_true",
+                        help="also run the 'fresh' family: once, for the final claim (README, Navigation)")
+    parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
     args = parser.parse_args(argv)
@@ -552,11 +641,13 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    for family in FAMILIES:
-        frames = family_clip(family, args.frames, width, height, args.cache)
-        run_family(family, frames, width, height, configs)
+    families = [r for r in RANGES if r.name != "fresh" or args.fresh]
+    for ranges in families:
+        run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()
-    if root is not None and (root / "vocalfolds_p1").is_dir():
+    if args.no_real:
+        pass
+    elif root is not None and (root / "vocalfolds_p1").is_dir():
         real_frames_section(root / "vocalfolds_p1", configs)
     else:
         print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
