@@ -97,6 +97,16 @@ class NavConfig:
     overexposed_fraction : float
         Gate: more than this fraction of the field at or above ``saturation_level`` is over-exposure.
         Tuning family: ordinary frames near a wall up to 0.48, gain x6 0.60-0.63.
+    overexposed_floor : float
+        Gate: the darkest tenth of the field brighter than this (relative to ``saturation_level``)
+        is over-exposure too (:mod:`nav.quality`): the lumen, lit with the inverse-square falloff of
+        its distance, is near black at a sound exposure.  Tuning family (3 clips, 158 frames with the
+        lumen in view) 0.002-0.090 and real laryngoscopy sequences 1-2 0.004-0.088, gain x6
+        0.24-0.44; 0.15 is about their geometric midpoint.
+    advance_settle_frames : int
+        After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
+        that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
+        robot should not move on the first good-looking frame after a cover or a glare).
     dark_fraction : float
         Gate: more than this fraction of the field blank (no estimate) is a dark frame.
     blur_sharpness : float
@@ -122,6 +132,8 @@ class NavConfig:
     confidence_margin: float = 0.1
     covered_contrast: float = 0.12
     overexposed_fraction: float = 0.5
+    overexposed_floor: float = 0.15
+    advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
 
@@ -148,6 +160,9 @@ class NavConfig:
             (0.0 <= self.covered_contrast < 1.0, "covered_contrast must be in [0, 1)", self.covered_contrast),
             (0.0 < self.overexposed_fraction <= 1.0, "overexposed_fraction must be in (0, 1]",
              self.overexposed_fraction),
+            (0.0 < self.overexposed_floor <= 1.0, "overexposed_floor must be in (0, 1]", self.overexposed_floor),
+            (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
+             "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
             (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
         ]

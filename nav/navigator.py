@@ -58,6 +58,8 @@ class Navigator:
         self._filter = SteeringFilter(config)
         self._valid = Hysteresis(config.min_confidence, config.confidence_margin)
         self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
+        # Consecutive frames that passed the quality gates; a fresh navigator has nothing to distrust.
+        self._ok_run = config.advance_settle_frames
         # Ray cosines per image size: a stream keeps one size, so this is computed once.
         self._ray_cosines: dict[tuple[int, int], np.ndarray] = {}
 
@@ -100,7 +102,9 @@ class Navigator:
         step = self._filter.step(features.lumen if valid else None, timestamp_ns=timestamp_ns)
         steer_x, steer_y = (float(v) for v in step.position)
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
-        advance = valid and not step.coasting and ahead and confident
+        self._ok_run = self._ok_run + 1 if quality.ok else 0
+        settled = self._ok_run >= cfg.advance_settle_frames
+        advance = valid and not step.coasting and ahead and confident and settled
         if not quality.ok:
             reason = quality.reason
         elif not features.valid:

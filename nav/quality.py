@@ -15,7 +15,15 @@ at any input and working size, and compares one statistic with one threshold of
     same distance everywhere (contrast below 0.1).  The low-pass drops the sensor noise and the
     fine texture, which carry no depth structure.
 ``overexposed``
-    The fraction of the field at or above ``saturation_level`` exceeds ``overexposed_fraction``.
+    The fraction of the field at or above ``saturation_level`` exceeds ``overexposed_fraction``, or
+    the darkest tenth of the field is lit: its brightness (the 10th percentile of the field on the
+    grid, over ``saturation_level``) exceeds ``overexposed_floor``.  With the light at the tip the
+    lumen, the far end of the field, gets the inverse-square falloff of its distance and reads
+    near black (rendered tuning frames and real laryngoscopy frames 0.002-0.09); raising the gain
+    lifts it in proportion (gain x6: 0.24-0.44) long before half the field saturates (a scene lit
+    dimly to begin with saturates only a third at gain x6, while ordinary frames near a wall
+    saturate up to half).  A lens on lit tissue is as bright (0.38-0.56) but has no contrast: it is
+    named ``covered``, the floor being checked after the contrast.
 ``dark``
     The fraction of the field without an estimate (blank: darker than the SFS dark threshold)
     exceeds ``dark_fraction``: nothing lit is left to read a direction from.
@@ -68,6 +76,9 @@ class FrameQuality:
         ``(p90 - p10) / (p90 + p10)`` of the low-passed field brightness, 0..1 (NaN without field).
     saturated : float
         Fraction of the field at or above ``saturation_level``.
+    floor : float
+        Brightness of the darkest tenth of the field (10th percentile on the grid) over
+        ``saturation_level``, at most 1 (NaN without field).
     blank : float
         Fraction of the field without a depth estimate.
     sharpness : float
@@ -79,6 +90,7 @@ class FrameQuality:
 
     contrast: float
     saturated: float
+    floor: float
     blank: float
     sharpness: float
     reason: str
@@ -143,7 +155,8 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     field_mask, valid_mask : ndarray, shape (H, W), bool
         The endoscope's field of view; the pixels with a depth estimate.
     config : NavConfig
-        ``saturation_level``, ``covered_contrast``, ``overexposed_fraction``, ``dark_fraction``
+        ``saturation_level``, ``covered_contrast``, ``overexposed_fraction``, ``overexposed_floor``,
+        ``dark_fraction``
         and ``blur_sharpness`` are used.
 
     Returns
@@ -152,7 +165,8 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     """
     n_field = int(np.count_nonzero(field_mask))
     if n_field == 0:
-        return FrameQuality(contrast=math.nan, saturated=0.0, blank=1.0, sharpness=math.nan, reason="dark")
+        return FrameQuality(contrast=math.nan, saturated=0.0, floor=math.nan, blank=1.0, sharpness=math.nan,
+                            reason="dark")
     in_field = brightness[field_mask]
     saturated = float(np.count_nonzero(in_field >= config.saturation_level)) / n_field
     blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
@@ -165,6 +179,9 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA) / np.maximum(weight, np.float32(1e-3))
     low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
+    # Not the low-passed brightness: the low-pass would lift a small, far lumen by its bright surround.
+    floor = (min(1.0, float(np.percentile(light[inside], 10)) / config.saturation_level) if inside.any()
+             else math.nan)
 
     core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
     directional = _directional_sharpness(light, core)
@@ -177,8 +194,11 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         reason = "overexposed"
     elif contrast < config.covered_contrast:
         reason = "covered"
+    elif floor > config.overexposed_floor:
+        reason = "overexposed"
     elif math.isfinite(sharpness) and sharpness < config.blur_sharpness:
         reason = "blur"
     else:
         reason = "ok"
-    return FrameQuality(contrast=contrast, saturated=saturated, blank=blank, sharpness=sharpness, reason=reason)
+    return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
+                        reason=reason)

@@ -18,9 +18,11 @@ def depth_result(depth: np.ndarray, valid_mask: np.ndarray, *, field_mask: np.nd
     """Wrap a normalized depth map as the SFS stage would deliver it."""
     field = np.ones(depth.shape, dtype=bool) if field_mask is None else field_mask
     depth = np.where(valid_mask, depth, np.nan).astype(np.float32)
-    # By default the light falls off with depth, as inside a tube lit from the tip (a uniform
-    # brightness is what a covered lens looks like, which the quality gates reject).
-    falloff = np.where(valid_mask, 0.85 - 0.7 * np.nan_to_num(depth), 0.0).astype(np.float32)
+    # By default the light falls off with the square of the distance, as inside a tube lit from the
+    # tip, the distance growing 10x over the depth range (a near wall at 5 mm, the lumen at 50 mm):
+    # the deepest part reads near black (a uniform brightness is a covered lens, a lit deepest part
+    # an over-exposed frame: both gated).
+    falloff = np.where(valid_mask, 0.85 / (1.0 + 9.0 * np.nan_to_num(depth)) ** 2, 0.0).astype(np.float32)
     light = falloff if brightness is None else brightness.astype(np.float32)
     return DepthResult(depth=depth, brightness=light, field_mask=field, valid_mask=valid_mask.copy(),
                        highlight_mask=np.zeros(depth.shape, dtype=bool), side_view=side_view(depth),

@@ -58,8 +58,26 @@ def test_blank_frames_coast_then_recover():
         assert math.isnan(command.lumen_x) and math.isnan(command.innovation_nis)
         assert command.steer_x == pytest.approx(0.2, abs=0.03)
         assert command.support == 0.0
-    command = navigator.update(blob_result(0.2, 0.1), frame=25, timestamp_ns=25 * FRAME_NS)
-    assert command.valid and not command.coasting and not command.gated and command.advance
+    # The next frame with a lumen is valid at once; forward motion waits advance_settle_frames (3)
+    # frames that pass the quality gates, this one included.
+    settle = NavConfig().advance_settle_frames
+    for k in range(25, 25 + settle):
+        command = navigator.update(blob_result(0.2, 0.1), frame=k, timestamp_ns=k * FRAME_NS)
+        assert command.valid and not command.coasting and not command.gated
+        assert command.advance == (k == 24 + settle)
+
+
+@pytest.mark.parametrize("settle", [0, 1, 3, 6])
+def test_advance_after_a_gated_frame_waits_settle_frames(settle):
+    # advance_settle_frames N: after a gated (covered) frame, advance comes back on the N-th
+    # consecutive frame that passes the gates (at once for N <= 1); valid comes back at once.
+    navigator = Navigator(NavConfig(advance_settle_frames=settle), camera=NARROW_CAMERA)
+    before = [navigator.update(blob_result(0.1, 0.0), frame=k, timestamp_ns=k * FRAME_NS) for k in range(10)]
+    assert before[-1].advance
+    assert not navigator.update(blank_result(), frame=10, timestamp_ns=10 * FRAME_NS).advance
+    after = [navigator.update(blob_result(0.1, 0.0), frame=k, timestamp_ns=k * FRAME_NS) for k in range(11, 20)]
+    assert all(c.valid for c in after)
+    assert [c.advance for c in after] == [n + 1 >= settle for n in range(len(after))]
 
 
 def test_wall_ahead_gives_low_confidence_and_no_advance():
@@ -132,10 +150,10 @@ def _with_confidence(confidence: float):
 
 def _run(config: NavConfig, confidences: list[float | None]) -> list[NavCommand]:
     # None stands for a lens-covered frame.  The confidence is set by saturating the field, which
-    # the over-exposure and covered-lens gates (a flat saturated field has no contrast;
-    # tests/nav/test_quality.py) would reject: both are off here.
-    navigator = Navigator(dataclasses.replace(config, overexposed_fraction=1.0, covered_contrast=0.0),
-                          camera=NARROW_CAMERA)
+    # the over-exposure and covered-lens gates (a flat saturated field has no contrast and a lit
+    # darkest tenth; tests/nav/test_quality.py) would reject: both are off here.
+    navigator = Navigator(dataclasses.replace(config, overexposed_fraction=1.0, overexposed_floor=1.0,
+                                              covered_contrast=0.0), camera=NARROW_CAMERA)
     return [navigator.update(blank_result() if c is None else _with_confidence(c), frame=k, timestamp_ns=k * FRAME_NS)
             for k, c in enumerate(confidences)]
 
@@ -192,8 +210,9 @@ def test_acquisition_needs_min_confidence_plus_margin():
 @pytest.mark.parametrize("margin", [0.0, 0.1, 0.3])
 def test_loss_of_the_lumen_stops_on_its_first_frame(margin):
     # Lens covered: valid and advance drop on the blank frame itself, whatever the margin, and
-    # come back on the next confident one (the filter kept its state).
-    commands = _run(NavConfig(confidence_margin=margin), [0.8] * 5 + [None, 0.9])
+    # come back on the next confident one (the filter kept its state) when no settling is asked
+    # (advance_settle_frames 0; its own test above).
+    commands = _run(NavConfig(confidence_margin=margin, advance_settle_frames=0), [0.8] * 5 + [None, 0.9])
     assert [(c.valid, c.advance) for c in commands[4:]] == [(True, True), (False, False), (True, True)]
 
 

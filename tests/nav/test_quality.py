@@ -88,8 +88,9 @@ def test_lens_covered_by_lit_tissue_is_gated(level):
 
 
 def test_covered_threshold_is_the_configured_one():
+    # The lit, uniform field also has a lit darkest tenth: the floor gate is off to see the contrast one alone.
     quality = _quality(_covered(110.0))
-    assert _quality(_covered(110.0), NavConfig(covered_contrast=quality.contrast * 0.9)).ok
+    assert _quality(_covered(110.0), NavConfig(covered_contrast=quality.contrast * 0.9, overexposed_floor=1.0)).ok
     assert _quality(_covered(110.0), NavConfig(covered_contrast=quality.contrast * 1.1)).reason == "covered"
 
 
@@ -103,8 +104,34 @@ def test_over_exposed_frames_are_gated(pose_index):
 
 def test_over_exposure_threshold_is_the_configured_one():
     saturated = _quality(_frame(0, gain=6.0)).saturated
-    assert _quality(_frame(0, gain=6.0), NavConfig(overexposed_fraction=min(1.0, saturated + 0.02))).ok
+    assert _quality(_frame(0, gain=6.0), NavConfig(overexposed_fraction=min(1.0, saturated + 0.02),
+                                                   overexposed_floor=1.0)).ok
     assert _quality(_frame(0, gain=6.0), NavConfig(overexposed_fraction=saturated - 0.02)).reason == "overexposed"
+
+
+@functools.cache
+def _dim_frame(pose_index: int, gain: float) -> np.ndarray:
+    """A dimly lit scene (light power 180, a 45-degree beam) at ``gain``: at x6 it saturates under half the field."""
+    camera = EndoscopeCamera(width=CAMERA.width, height=CAMERA.height, light_offset_mm=CAMERA.light_offset_mm,
+                             noise_sigma=CAMERA.noise_sigma, light_power=180.0 * gain, beam_sigma_deg=45.0)
+    return render_elbow(SCENE, camera, POSES[pose_index], highlights=6, seed=pose_index).image
+
+
+@pytest.mark.parametrize("pose_index", range(len(POSES)))
+def test_over_exposure_of_a_dim_scene_is_gated_by_its_lit_darkest_tenth(pose_index):
+    # Gain x6 on a dim scene: 14-42 % of the field saturates (below overexposed_fraction 0.5),
+    # but the darkest tenth, near black at gain x1 (floor < 0.05), is lifted above
+    # overexposed_floor 0.15.
+    sound, over = _quality(_dim_frame(pose_index, 1.0)), _quality(_dim_frame(pose_index, 6.0))
+    assert sound.ok and sound.floor < 0.05
+    assert over.saturated < CONFIG.overexposed_fraction
+    assert over.floor > CONFIG.overexposed_floor and over.reason == "overexposed"
+
+
+def test_over_exposure_floor_is_the_configured_one():
+    floor = _quality(_dim_frame(0, 6.0)).floor
+    assert _quality(_dim_frame(0, 6.0), NavConfig(overexposed_floor=min(1.0, floor + 0.02))).ok
+    assert _quality(_dim_frame(0, 6.0), NavConfig(overexposed_floor=floor - 0.02)).reason == "overexposed"
 
 
 def test_under_exposed_frame_is_gated_as_dark():
