@@ -23,6 +23,9 @@ Entity paths::
     camera/image           Pinhole at the input size (static) and the input frame as JPEG
     camera/image/highlight saliva highlight pixels (points over the image)
     camera/image/steer     steering arrow from the image centre (only on frames with a steering point)
+    camera/image/lumen_region  the chosen lumen region's outline (green: valid, orange: not)
+    camera/image/runner_up the runner-up region's centre
+    camera/image/status    the command's reason (ok, covered, overexposed, dark, ...) in the corner
     camera/depth           Pinhole at the display size (static) and the DepthImage: a 3-D surface
     sfs/brightness         preprocessed grayscale that SFS shaded from (display size)
     sfs/top_view           contour levels of the 3-D contour map (segmentation, display size)
@@ -31,7 +34,7 @@ Entity paths::
     side_view/axes         the side view's axes, ticks and their labels (static)
     metrics/{fps,latency_ms,stage_ms}   stage_ms: one series per pipeline stage
     nav/{lumen,steer}                 x and y of the measured lumen and the smoothed steering point
-    nav/{confidence,slope}
+    nav/{confidence,slope,margin}
 
 Everything per frame is gathered into a batch (:class:`ColumnBatch`) and sent with
 ``rr.send_columns``, one chunk per entity per batch, every :data:`FLUSH_S` of wall time when
@@ -319,7 +322,9 @@ class RerunLogger:
         return {"camera/image": jpeg, "sfs/brightness": jpeg, "camera/depth": self._depth_columns,
                 "sfs/top_view": self._levels_columns, "camera/image/highlight": self._highlight_columns,
                 "side_view/lines": self._side_columns, "camera/image/steer": self._steer_columns,
-                "sfs/top_view/lumen": self._lumen_columns, "nav/lumen": scalars, "nav/steer": scalars,
+                "sfs/top_view/lumen": self._lumen_columns, "camera/image/lumen_region": self._region_columns,
+                "camera/image/runner_up": self._runner_up_columns, "camera/image/status": self._status_columns,
+                "nav/lumen": scalars, "nav/steer": scalars, "nav/margin": scalars,
                 "nav/confidence": scalars, "nav/slope": scalars, "metrics/fps": scalars,
                 "metrics/latency_ms": scalars, "metrics/stage_ms": stage_ms}
 
@@ -365,6 +370,24 @@ class RerunLogger:
         return rr.Points2D.columns(positions=np.asarray(values, np.float32), radii=np.full(count, 4.0, np.float32),
                                    colors=_repeat((255, 255, 255), count), labels=_repeat("lumen", count))
 
+    def _region_columns(self, values: list[tuple[np.ndarray, int]]) -> Any:
+        strips = [outline for outline, _ in values]
+        classes = np.fromiter((cls for _, cls in values), np.uint16, len(values))
+        return rr.LineStrips2D.columns(strips=strips, class_ids=classes, radii=np.full(len(values), 1.5, np.float32))
+
+    def _runner_up_columns(self, values: list[tuple[float, float]]) -> Any:
+        count = len(values)
+        return rr.Points2D.columns(positions=np.asarray(values, np.float32), radii=np.full(count, 3.0, np.float32),
+                                   colors=_repeat((170, 170, 255), count), labels=_repeat("runner-up", count))
+
+    def _status_columns(self, values: list[str]) -> Any:
+        # The frame's navigation verdict (``ok``, ``covered``, ``overexposed``, ...) written in the
+        # camera view's top-left corner, so a gated frame says why it gives no guidance.
+        count = len(values)
+        return rr.Points2D.columns(positions=np.tile(np.float32([[8.0, 8.0]]), (count, 1)),
+                                   radii=np.full(count, 0.5, np.float32), labels=values,
+                                   colors=_repeat((255, 255, 255), count), show_labels=np.ones(count, bool))
+
     def log_static(self, layout: StaticLayout) -> None:
         """Log what does not change from frame to frame, once per .rrd segment, each archetype whole."""
         self._layout = layout
@@ -382,6 +405,9 @@ class RerunLogger:
                 static=True)
         rec.log("camera/image/steer", rr.AnnotationContext([(ADVANCE_CLASS, "advance", (0, 220, 0)),
                                                             (HOLD_CLASS, "hold", (255, 160, 0))]), static=True)
+        rec.log("camera/image/lumen_region", rr.AnnotationContext([(ADVANCE_CLASS, "lumen region (valid)", (0, 220, 0)),
+                                                                   (HOLD_CLASS, "lumen region (not valid)",
+                                                                    (255, 160, 0))]), static=True)
         # Class 0 is level -1: no estimate, in the one colour every output gives it.
         levels = [(0, "no estimate", NO_ESTIMATE_RGB)]
         levels += [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._targets.n_levels))]
@@ -465,7 +491,17 @@ class RerunLogger:
                      ("camera/image/steer", (nav["steer_x"] * layout.width / 2.0,
                                              nav["steer_y"] * layout.height / 2.0,
                                              ADVANCE_CLASS if nav["advance"] else HOLD_CLASS))]
-        rows += [(f"nav/{name}", nav[name]) for name in ("confidence", "slope") if np.isfinite(nav[name])]
+        rows += [(f"nav/{name}", nav[name]) for name in ("confidence", "slope", "margin") if np.isfinite(nav[name])]
+        # The chosen region's outline and the runner-up, in input pixels (normalized -1..1 over the half size).
+        half = np.float32([layout.width / 2.0, layout.height / 2.0])
+        if len(nav["outline"]) >= 2:
+            outline = (np.asarray(nav["outline"], np.float32) + 1.0) * half
+            rows.append(("camera/image/lumen_region", (np.vstack([outline, outline[:1]]),
+                                                       ADVANCE_CLASS if nav["valid"] else HOLD_CLASS)))
+        if np.isfinite(nav["runner_up_x"]) and np.isfinite(nav["runner_up_y"]):
+            rows.append(("camera/image/runner_up", tuple((np.float32([nav["runner_up_x"], nav["runner_up_y"]]) + 1.0)
+                                                         * half)))
+        rows.append(("camera/image/status", nav["reason"]))
         return rows
 
     def _metrics_rows(self, payload: dict[str, Any]) -> list[tuple[str, Any]]:

@@ -94,7 +94,8 @@ DEPTH_NEAR = 0.25
 DEPTH_METER = 10_000.0
 _HEADER = struct.Struct("<II")
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
-_NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope")
+_NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope", "runner_up_x", "runner_up_y",
+               "margin")
 _CHILD_MODULE = "stream.sinks.rerun_child"
 
 
@@ -579,7 +580,8 @@ class RerunSink:
             "latency_ms": latency_ms(frame, arrival_ns),
             "stage_ms": {stage: duration_ns / 1e6 for stage, duration_ns in frame.timings_ns.items()},
             "nav": None if nav is None else {name: float(getattr(nav, name)) for name in _NAV_FIELDS}
-            | {"advance": bool(nav.advance)}}
+            | {"advance": bool(nav.advance), "valid": bool(nav.valid), "reason": str(nav.reason),
+               "outline": [[float(x), float(y)] for x, y in nav.outline]}}
         result = frame.depth
         if result is not None:
             side = result.side_view

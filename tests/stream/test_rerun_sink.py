@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import socket
@@ -108,6 +109,38 @@ def test_rrd_holds_every_view_once_per_frame(tmp_path: Path) -> None:
     assert len(RrdReader(path).blueprints()) == 1
     assert any(str(path) in line for line in logs)
     # Rerun's own check that the file loads, footer (the index of every chunk) included.
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
+
+
+def test_navigation_overlays_show_the_region_the_runner_up_and_the_reason(tmp_path: Path) -> None:
+    # Frame 0: a valid command with a region and a runner-up; frame 2: gated, no region; 4: no runner-up.
+    frames = make_frames(6, nav_every=2)
+    square = ((-0.1, -0.1), (0.1, -0.1), (0.1, 0.1), (-0.1, 0.1))
+    changes = {0: dict(outline=square, runner_up_x=0.5, runner_up_y=-0.5, margin=0.4, reason="ok"),
+               2: dict(valid=False, reason="covered"), 4: dict(outline=square[:3], reason="low_confidence")}
+    frames = [frame.with_(nav=dataclasses.replace(frame.nav, **changes[frame.index])) if frame.index in changes
+              else frame for frame in frames]
+    path = tmp_path / "run.rrd"
+    sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
+    write_all(sink, frames)
+    sink.close()
+    assert sink.stats().errors == 0
+    logged = frames_logged(path)
+    assert logged["/camera/image/status"] == {0, 2, 4}  # every frame with a command says why
+    assert logged["/camera/image/lumen_region"] == {0, 4}
+    assert logged["/camera/image/runner_up"] == {0}
+    assert logged["/nav/margin"] == {0}
+    labels = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/camera/image/status" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            column = next(name for name in batch.schema.names if name.endswith("Points2D:labels"))
+            frame_column = next(name for name in batch.schema.names if name == "frame")
+            for frame_index, row in zip(batch.column(frame_column).to_pylist(), batch.column(column).to_pylist(),
+                                        strict=True):
+                labels[frame_index] = row[0]
+    assert labels == {0: "ok", 2: "covered", 4: "low_confidence"}
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
 
