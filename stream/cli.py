@@ -18,7 +18,6 @@ names the failed one and the frames it lost.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import importlib.metadata
 import json
@@ -31,7 +30,7 @@ from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import Any, NoReturn
 
 import cv2
 
@@ -43,13 +42,7 @@ from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.sources.images import MAX_IMAGE_PIXELS
 
-if TYPE_CHECKING:
-    from stream.outputs import OutputSet
-    from stream.stats import RunStats
-
 PROG = "oralstream"
-#: The last bytes of a finished MCAP file (its closing magic).
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: Exit status for any error of the project or of the command line (argparse's convention).
 EXIT_ERROR = 2
 #: Exit status when a second Ctrl-C interrupts the clean stop.
@@ -222,18 +215,6 @@ def _loss(lost: int, given: int) -> str:
     return f"all {given} frames were handed to it; its last ones may be missing"
 
 
-def _with_user_paths(line: str, renames: dict[str, str]) -> str:
-    for part, path in renames.items():
-        line = line.replace(part, path)
-    return line
-
-
-def _progress(stats: RunStats, console: Console, reserved: OutputSet) -> None:
-    # An error after the first frame keeps the outputs (as X.part) rather than removing frames already written.
-    reserved.keep_on_error = True
-    console.progress(stats)
-
-
 class _StoppedBeforeStart(StreamError):
     """A stop signal arrived while the run was being set up: nothing was written."""
 
@@ -274,16 +255,6 @@ def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
             signal.signal(signum, signal.SIG_IGN if until_exit else old)
 
 
-def _mcap_is_finalized(path: Path) -> bool:
-    """True when ``path`` ends with MCAP's closing magic (its writer finished it)."""
-    try:
-        with path.open("rb") as file:
-            file.seek(-len(MCAP_MAGIC), os.SEEK_END)
-            return file.read() == MCAP_MAGIC
-    except OSError:
-        return False
-
-
 def _check_default_rrd_folder(sinks: SinkConfig) -> None:
     """Fail in one line when the .rrd chosen for want of a display would land in an unwritable folder."""
     from stream.sinks import choose_targets
@@ -306,56 +277,47 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
-    from stream.outputs import check_outputs, reserved_outputs
-    from stream.pipeline import run_pipeline
-    from stream.sinks import check_output_path
+    from stream.pipeline import Pipeline
 
     config = load_config(args.config, overrides=build_overrides(args))
     sinks = config.sinks
-    planned = check_outputs(inputs={"--source": args.source, "--config": args.config},
-                            outputs={"--mcap": sinks.mcap, "--rrd": sinks.rrd, "--stats-json": args.stats_json},
-                            examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
-    if args.stats_json is not None:
-        check_output_path(args.stats_json, flag="--stats-json", suffix=".json")
-    _check_default_rrd_folder(sinks)
     console = Console(sys.stderr, quiet=args.quiet)
-    with reserved_outputs(planned) as reserved:
-        # A second Ctrl-C leaves the outputs as X.part, except an MCAP its sink had already finished.
-        reserved.complete_when_interrupted["--mcap"] = _mcap_is_finalized
-        if pending:
-            raise _StoppedBeforeStart(pending[0])
-        # The sinks write to the temporary names; each is renamed to its own when the run ends.
-        parts = {key: str(reserved.part(flag)) for key, flag in (("mcap", "--mcap"), ("rrd", "--rrd"))
-                 if flag in planned}
-        run_config = dataclasses.replace(config, sinks=dataclasses.replace(sinks, **parts))
+    # The pipeline guards the outputs (stream.outputs): --mcap and --rrd as its own, the stats as the
+    # CLI's, which it reserves with them and leaves to be written here once the run has ended.
+    pipeline = Pipeline(config, source=args.source, inputs={"--config": args.config},
+                        outputs={"--stats-json": args.stats_json}, log=console.warn, progress=console.progress)
+    # --stats-json as a file (a directory, a missing or read-only folder) is checked by the guard when it opens.
+    _check_default_rrd_folder(sinks)
+    if pending:
+        raise _StoppedBeforeStart(pending[0])
+    try:
+        for _ in pipeline:
+            pass
+    finally:
+        console.end_line()  # so an error message starts on its own line
+    result = pipeline.close()
+    reserved = pipeline.outputs
+    # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
+    labels = {"mcap": sinks.mcap,
+              "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
+    failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
+              for failure in result.sink_failures}
+    failed_sinks = {failure.sink for failure in result.sink_failures}
+    outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd))
+               if path and sink not in failed_sinks]
+    if args.stats_json is not None:
         try:
-            # The sinks' messages name the user's paths, where the files end up, not the temporary names.
-            renames = {part: str(planned[f"--{key}"].path) for key, part in parts.items()}
-            result = run_pipeline(run_config, source=args.source, log=lambda line: console.warn(
-                                      _with_user_paths(line, renames)),
-                                  progress=lambda stats: _progress(stats, console, reserved))
-        finally:
-            console.end_line()  # so an error message starts on its own line
-        # Each sink's outputs as the user named them; a failed sink's are listed as failed, not written.
-        labels = {"mcap": sinks.mcap,
-                  "rerun": " and ".join(target for target in (sinks.rrd, sinks.connect) if target)}
-        failed = {labels.get(failure.sink) or failure.sink: f"{failure.reason}; {_loss(failure.lost, failure.given)}"
-                  for failure in result.sink_failures}
-        failed_sinks = {failure.sink for failure in result.sink_failures}
-        outputs = [path for sink, path in (("mcap", sinks.mcap), ("rerun", sinks.rrd))
-                   if path and sink not in failed_sinks]
-        stats_error = None
-        if args.stats_json is not None:
-            try:
-                reserved.part("--stats-json").write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
-                outputs.append(args.stats_json)
-            except OSError as error:
-                # Raised once the other outputs are in place: a lost report must not cost the recordings.
-                reserved.discard("--stats-json")
-                stats_error = SinkError(f"--stats-json {args.stats_json!r} cannot be written ({error.strerror}); "
-                                        "pass a writable path")
-    if stats_error is not None:
-        raise stats_error
+            reserved.part("--stats-json").write_text(json.dumps(result.stats, indent=2) + "\n", encoding="utf-8")
+        except OSError as error:
+            # Raised once the other outputs are in place: a lost report must not cost the recordings.
+            reserved.discard("--stats-json")
+            raise SinkError(f"--stats-json {args.stats_json!r} cannot be written ({error.strerror}); "
+                            "pass a writable path") from None
+        except BaseException:
+            reserved.settle(RuntimeError("the report was not written"))
+            raise
+        reserved.commit("--stats-json")
+        outputs.append(args.stats_json)
     console.summary(result.stats, stop_reason=result.stop_reason, source=args.source, outputs=outputs,
                     failed=failed)
     return result.exit_code

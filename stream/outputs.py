@@ -1,7 +1,8 @@
 """Output safety: no output is ever an input or another output, and no output is ever left half-replaced.
 
-Every command that writes files (``run``, ``record``, ``depth``, ``recover``,
-``regress --bless``) goes through this module:
+Every command that writes files goes through this module: ``run`` and the Python API
+(:class:`stream.pipeline.Pipeline` guards the files of its default sinks), ``record``,
+``depth``, ``recover``, ``regress --bless`` and ``batch``:
 
 1. :func:`check_outputs` compares every output with every input and every other output
    as the *same file*, before anything is opened: by device and inode for files that
@@ -33,7 +34,7 @@ import errno
 import fcntl
 import os
 import stat
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,18 @@ from stream.paths import check_path
 PART_SUFFIX = ".part"
 #: The temporary suffix when ``X.part`` is an input of the same command (rescuing a killed run's file).
 ALTERNATE_PART_SUFFIX = ".new.part"
+#: The last bytes of a finished MCAP file (its closing magic).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def mcap_is_finalized(path: Path) -> bool:
+    """True when ``path`` ends with MCAP's closing magic (its writer finished it)."""
+    try:
+        with path.open("rb") as file:
+            file.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            return file.read() == MCAP_MAGIC
+    except OSError:
+        return False
 
 
 def _identity(path: Path, *, flag: str) -> tuple[object, ...] | None:
@@ -256,6 +269,38 @@ class OutputSet:
         """Flags whose output is neither committed, kept nor discarded."""
         return [flag for flag, held in self.held.items() if held.state == "open"]
 
+    def user_paths(self, text: str) -> str:
+        """``text`` with every temporary name replaced by the path the user gave (for messages)."""
+        for held in self.held.values():
+            if not held.output.direct:
+                text = text.replace(str(held.output.part), str(held.output.path))
+        return text
+
+    def settle(self, error: BaseException | None, flags: Collection[str] | None = None) -> None:
+        """End every pending output (of ``flags``, default all) by the rule of how the command ended.
+
+        ``error`` None (a normal end): commit.  ``KeyboardInterrupt`` (a second Ctrl-C, which
+        may cut a file short): commit what :attr:`complete_when_interrupted` finds complete,
+        else keep it as ``.part``.  Any other error: keep it as ``.part`` when
+        :attr:`keep_on_error` says the outputs hold frames, else discard it (the previous file
+        stays).  Either error: an output still empty is discarded (nothing to keep).
+        """
+        for flag in self.pending():
+            if flags is not None and flag not in flags:
+                continue
+            if error is None:
+                self.commit(flag)
+                continue
+            complete = self.complete_when_interrupted.get(flag)
+            if _is_empty(self.part(flag)):
+                self.discard(flag)
+            elif isinstance(error, KeyboardInterrupt) and complete is not None and complete(self.part(flag)):
+                self.commit(flag)
+            elif isinstance(error, KeyboardInterrupt) or self.keep_on_error:
+                self.keep_part(flag)
+            else:
+                self.discard(flag)
+
     @staticmethod
     def _release(held: _Held, state: str) -> None:
         if held.fd is not None:
@@ -308,16 +353,17 @@ def _is_empty(path: Path) -> bool:
         return False
 
 
-@contextmanager
-def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet]:
-    """Reserve and lock every output; on leaving, discard what was not committed.
+def reserve_outputs(planned: Mapping[str, PlannedOutput]) -> OutputSet:
+    """Reserve and lock every output of ``planned`` (``X.part``); on a failure release those already taken.
 
-    Leaving with an exception discards every output still open (a failed start leaves
-    the previous files untouched), unless :attr:`OutputSet.keep_on_error` says they hold
-    frames: those stay under their ``.part`` name to rescue.  On ``KeyboardInterrupt`` (a
-    second Ctrl-C, which may cut a file short) an output stays as ``.part`` unless
-    :attr:`OutputSet.complete_when_interrupted` finds it complete.  Leaving normally
-    commits what is still open.
+    The caller ends each with :meth:`OutputSet.settle` (or commit / keep_part / discard);
+    :func:`reserved_outputs` does that on leaving its block.
+
+    Raises
+    ------
+    SinkError
+        A folder is not writable, another run holds an output (naming its pid), or a
+        killed run's ``X.part`` is in the way.
     """
     outputs = OutputSet()
     try:
@@ -327,24 +373,21 @@ def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet
         for flag in outputs.pending():
             outputs.discard(flag)
         raise
+    return outputs
+
+
+@contextmanager
+def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet]:
+    """Reserve and lock every output; on leaving, settle each by how the block ended.
+
+    Leaving normally commits what is still open; leaving with an exception applies
+    :meth:`OutputSet.settle`'s rule: a failed start leaves the previous files untouched,
+    outputs that hold frames stay under their ``.part`` name to rescue.
+    """
+    outputs = reserve_outputs(planned)
     try:
         yield outputs
-    except KeyboardInterrupt:
-        for flag in outputs.pending():
-            complete = outputs.complete_when_interrupted.get(flag)
-            if _is_empty(outputs.part(flag)):
-                outputs.discard(flag)  # interrupted before anything was written: nothing to keep
-            elif complete is not None and complete(outputs.part(flag)):
-                outputs.commit(flag)
-            else:
-                outputs.keep_part(flag)
+    except BaseException as error:
+        outputs.settle(error)
         raise
-    except BaseException:
-        for flag in outputs.pending():
-            if outputs.keep_on_error:
-                outputs.keep_part(flag)
-            else:
-                outputs.discard(flag)
-        raise
-    for flag in outputs.pending():
-        outputs.commit(flag)
+    outputs.settle(None)

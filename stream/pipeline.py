@@ -31,6 +31,15 @@ once (see :func:`_stop_on_signals`).
 Either way every sink, stage and the source are closed (sinks first), and the command
 links last (their final stop is the run's last datagram), before returning.
 
+Outputs: the files of the default sinks (``config.sinks.mcap``, ``config.sinks.rrd``) go
+through :mod:`stream.outputs`, on the CLI and the Python API alike: checked against the
+source and each other before anything is opened, written as ``X.part`` under an advisory
+lock, and renamed to ``X`` when the run ends, also on a ``break`` (or an exception in the
+caller's loop body: the pipeline sees the caller stop, and the files are complete).  An
+error of the run itself removes them before the first frame was written (the previous
+``X`` stays) and keeps them as ``X.part`` after it; a second Ctrl-C keeps a cut file as
+``X.part`` (``oralstream recover`` rescues it).
+
 A sink whose output is lost (a full disk, a write error) does not stop the run: the
 other sinks go on, and the result names the failed sink and the frames it lost
 (:attr:`RunResult.sink_failures`), which makes the exit status :data:`EXIT_SINK_FAILED`.
@@ -38,18 +47,22 @@ other sinks go on, and the result names the failed sink and the frames it lost
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import os
 import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Generator, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
 from stream.config import AppConfig
+from stream.errors import SinkError
 from stream.frame import Frame
+from stream.outputs import OutputSet, check_outputs, mcap_is_finalized, reserve_outputs
 from stream.sinks.writer import WriterStats
 from stream.sources import open_source
 from stream.stage import Sink, Source, Stage
@@ -367,8 +380,9 @@ class Pipeline:
 
     Opening (``open()``, ``with``, or the first ``iter``) opens everything before the first
     frame, in this order: the command links (their heartbeat then runs while the rest opens),
-    the stages, the source, the other sinks.  Iterating processes one frame per step with the
-    pacing and drop policy of ``config.pipeline``, hands it to every sink, and yields it.
+    the stages, the outputs' reservation (:mod:`stream.outputs`), the source, the other sinks.
+    Iterating processes one frame per step with the pacing and drop policy of
+    ``config.pipeline``, hands it to every sink, and yields it.
     ``close()`` (leaving the ``with`` block, a ``break``, an exception, the end) closes the
     capture, the sinks (files finalized), the source, the stages and, last, the command links,
     whose final stop is then the run's last datagram.  It is idempotent.
@@ -391,20 +405,44 @@ class Pipeline:
         (:func:`stream.sinks.command_sink.open_command_links`), then
         :func:`stream.sinks.open_sinks` (the files and viewers named in ``config.sinks``).
     log : callable
-        Receives one-line warnings (source stalls, sink trouble).
+        Receives one-line warnings (source stalls, sink trouble); they name the outputs by
+        the paths given, not by their temporary names.
     progress : callable or None
         Called with the running :class:`~stream.stats.RunStats` after every frame.
+    inputs : mapping of flag -> path, optional
+        Other files the caller reads (``{"--config": path}``); no output may be one of them.
+    outputs : mapping of flag -> path, optional
+        Other files the caller writes once the run has ended (``{"--stats-json": path}``):
+        checked and reserved with the run's own; after a run that ended normally they are
+        left to the caller in :attr:`outputs` (write :meth:`OutputSet.part`, then
+        :meth:`OutputSet.commit` or :meth:`OutputSet.discard`), after an error they are settled
+        with the rest.
+
+    Raises
+    ------
+    ConfigError, SinkError
+        On opening, after the command links (so a receiver still gets the final stop) and
+        the stages, before the source or any file is opened: an output is the source, an input or
+        another output (by path, symlink or hard link), cannot be a file, or is being
+        written by another run (naming its pid).
     """
 
     def __init__(self, config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,
                  sinks: Sequence[Sink] | None = None, log: Callable[[str], None] = _LOG.warning,
-                 progress: Callable[[RunStats], None] | None = None) -> None:
+                 progress: Callable[[RunStats], None] | None = None,
+                 inputs: Mapping[str, str | os.PathLike[str] | None] | None = None,
+                 outputs: Mapping[str, str | os.PathLike[str] | None] | None = None) -> None:
+        self._own_outputs = {} if sinks is not None else {"--mcap": config.sinks.mcap, "--rrd": config.sinks.rrd}
+        self._inputs = {"--source": source if isinstance(source, str) else None, **(inputs or {})}
+        self._other_outputs = dict(outputs or {})
+        self._outputs = OutputSet()
+        self._error: BaseException | None = None
         self.config = config
         self.stats = RunStats()
         self._source_arg = source
         self._stages_arg = stages
         self._sinks_arg = sinks
-        self._log = log
+        self._log = lambda line: log(self._outputs.user_paths(line))
         self._progress = progress
         self._stop = _Stop()
         self._cleanup = ExitStack()
@@ -422,8 +460,8 @@ class Pipeline:
         self._state = "open"
         try:
             self._open()
-        except BaseException:
-            self._reason = "error"
+        except BaseException as error:
+            self._reason, self._error = "error", error
             self.close()
             raise
         return self
@@ -443,11 +481,18 @@ class Pipeline:
             for link in open_command_links(config.sinks.command_out, log=log):
                 cleanup.callback(link.close)
                 links.append(link)
-        # Then stages (pure settings, cheapest to reject), the source, then the other sinks,
-        # so a source that fails to open leaves no empty output file behind.
+        # Then stages (pure settings, cheapest to reject), the outputs, the source, then the other sinks;
+        # a source that fails to open leaves no output file behind (its X.part is removed).
         self._stages = default_stages(config) if self._stages_arg is None else list(self._stages_arg)
         for stage in self._stages:
             cleanup.callback(stage.close)
+        # The outputs, checked and reserved (X.part, locked) before the source or any file is opened, so a
+        # clash or a second run on them stops here; settled in close(), after every sink has finished its file.
+        planned = check_outputs(inputs=self._inputs, outputs={**self._own_outputs, **self._other_outputs},
+                                examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
+        self._outputs = reserve_outputs(planned)
+        # A second Ctrl-C keeps the outputs as X.part, except an MCAP its sink had already finished.
+        self._outputs.complete_when_interrupted["--mcap"] = mcap_is_finalized
         if source is None:
             source = open_source(cast(str, self._source_arg), config.source, log=log)
             cleanup.callback(source.close)
@@ -457,7 +502,10 @@ class Pipeline:
             from stream.sinks import open_sinks
 
             # A live source's sinks drop frames they have no room for; a file's wait (never lose one).
-            sinks = open_sinks(config, log=log, live=source.live)
+            # The sinks write to the temporary names; close() renames each to its own.
+            parts = {flag[2:]: str(self._outputs.part(flag)) for flag in self._own_outputs if flag in planned}
+            sinks = open_sinks(dataclasses.replace(config, sinks=dataclasses.replace(config.sinks, **parts)),
+                               log=log, live=source.live)
         # The command links are written first, so no file sink's wait ages a command.
         self._sinks = [*links, *sinks]
         # Callbacks run last-in first-out: the reader stops first, then the sinks close (files complete
@@ -475,9 +523,9 @@ class Pipeline:
     def __enter__(self) -> Pipeline:
         return self.open()
 
-    def __exit__(self, *exc_info: object) -> None:
-        if exc_info[0] is not None and self._reason is None:
-            self._reason = "error"
+    def __exit__(self, exc_type: type[BaseException] | None, error: BaseException | None, _tb: object) -> None:
+        if error is not None and not isinstance(error, GeneratorExit) and self._reason is None:
+            self._reason, self._error = "error", error
         self.close()
 
     def stop(self) -> None:
@@ -491,8 +539,12 @@ class Pipeline:
         if self._state == "closing":
             raise RuntimeError("Pipeline.close() re-entered while closing")
         self._state = "closing"
+        error = self._error
         try:
             self._cleanup.close()
+        except BaseException as raised:  # a sink's close, or a second Ctrl-C while finishing
+            error = raised
+            raise
         finally:
             if hasattr(self, "_handoff"):
                 self.stats.dropped = self._handoff.dropped
@@ -504,7 +556,30 @@ class Pipeline:
             self._result = RunResult(stats=self.stats.to_json_dict(), stop_reason=reason,
                                      sink_failures=_sink_failures(self._sinks, frames=self.stats.frames))
             self._state = "closed"
+            self._settle_outputs(error)
         return self._result
+
+    def _settle_outputs(self, error: BaseException | None) -> None:
+        """Commit, keep or discard the outputs now that every sink is closed (:meth:`OutputSet.settle`).
+
+        The caller's own outputs stay open after a normal end, for it to write and commit.
+        A rename that fails is raised once every other output is settled.
+        """
+        failure: SinkError | None = None
+        for flag in self._outputs.pending():
+            if error is None and flag in self._other_outputs:
+                continue
+            try:
+                self._outputs.settle(error, (flag,))
+            except SinkError as failed:
+                failure = failure or failed
+        if failure is not None:
+            raise failure
+
+    @property
+    def outputs(self) -> OutputSet:
+        """The reserved outputs (``X.part`` names, and the caller's own to commit after the run)."""
+        return self._outputs
 
     @property
     def result(self) -> RunResult | None:
@@ -524,8 +599,8 @@ class Pipeline:
         except GeneratorExit:
             self._reason = self._reason or "stopped"  # the caller broke out of its loop
             raise
-        except BaseException:
-            self._reason = "error"
+        except BaseException as error:
+            self._reason, self._error = "error", error
             raise
         finally:
             self.close()
@@ -558,6 +633,8 @@ class Pipeline:
             latency_ns = time.monotonic_ns() - frame.capture_ns
             for sink in self._sinks:
                 sink.write(frame)
+            # An error from now on keeps the outputs (as X.part) rather than removing frames already written.
+            self._outputs.keep_on_error = True
             stats.dropped = handoff.dropped
             stats.add_frame(start_ns=start_ns, end_ns=time.monotonic_ns(), latency_ns=latency_ns,
                             timings_ns=frame.timings_ns)

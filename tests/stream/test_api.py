@@ -1,8 +1,10 @@
-"""The Python API (stream.api): steps, closing on break, exception or collection, threads, the README example."""
+"""The Python API (stream.api): steps, closing on break, exception or collection, threads, the README example,
+and the output guard it shares with the CLI (stream.outputs)."""
 
 from __future__ import annotations
 
 import gc
+import hashlib
 import os
 import re
 import signal
@@ -17,8 +19,10 @@ from nav.command import NavCommand
 from sfs.depth import DepthResult
 from stream.api import Pipeline, Step, load_config, run
 from stream.config import AppConfig, PipelineConfig, SinkConfig
+from stream.errors import ConfigError, SinkError
 from stream.mcap_schema import TOPIC_IMAGE, TOPIC_NAV
 from stream.mcap_tools import inspect_mcap
+from stream.outputs import PART_SUFFIX
 from stream.pipeline import run_pipeline
 from tests.reliability.helpers import nav_commands, topic_counts
 from tests.stream.command_link import Listener, assert_ends_with_one_final_stop
@@ -154,3 +158,95 @@ def test_the_readme_example_runs_as_written(tmp_path: Path) -> None:
 
 def test_load_config_is_the_clis_loader() -> None:
     assert load_config(overrides={"pipeline": {"no_drop": True}}).pipeline.no_drop is True
+
+
+# -- the output guard, at the pipeline's depth: the API is as safe as `oralstream run` ----------------------------
+
+PREVIOUS = b"a previous run's output, to be replaced only by a complete file\n"
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def part_of(path: Path) -> Path:
+    return path.with_name(path.name + PART_SUFFIX)
+
+
+@pytest.mark.parametrize("clash", ["the source", "a symlink to the source", "a hard link of the source", "the rrd"])
+def test_an_output_that_is_an_input_or_another_output_is_refused_before_anything_is_opened(
+        clash: str, make_clip, tmp_path: Path) -> None:
+    clip = make_clip(frames=5)
+    before = sha256(clip)
+    mcap = {"the source": clip, "the rrd": tmp_path / "both.out"}.get(clash, tmp_path / "alias.mcap")
+    if clash == "a symlink to the source":
+        mcap.symlink_to(clip)
+    elif clash == "a hard link of the source":
+        os.link(clip, mcap)
+    config = asap(mcap=str(mcap), rrd=str(mcap) if clash == "the rrd" else None)
+    with pytest.raises(ConfigError, match=r"is the same file as (--source|--mcap) '.*'; pass a different output"):
+        next(run(str(clip), config))
+    assert sha256(clip) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [clip.name] + ([mcap.name] if mcap.exists() and mcap != clip else [])), "something was opened"
+
+
+def test_a_break_leaves_the_complete_file_under_its_name_and_the_previous_one_until_then(make_clip,
+                                                                                         tmp_path: Path) -> None:
+    mcap = tmp_path / "run.mcap"
+    mcap.write_bytes(PREVIOUS)
+    for step in run(str(make_clip(frames=30)), asap(mcap=str(mcap))):
+        # While the run writes, the frames go to X.part and the previous X is intact.
+        assert mcap.read_bytes() == PREVIOUS and part_of(mcap).is_file()
+        if step.frame.index == 4:
+            break
+    assert not part_of(mcap).exists()
+    assert inspect_mcap(mcap).complete and topic_counts(mcap)[TOPIC_IMAGE] == 5
+
+
+def test_an_exception_in_the_loop_body_is_the_caller_stopping_the_files_are_complete(tmp_path: Path) -> None:
+    # The pipeline sees the caller leave its loop (as on a break), finishes every file, then the error propagates.
+    mcap = tmp_path / "run.mcap"
+    mcap.write_bytes(PREVIOUS)
+    with pytest.raises(RuntimeError, match="controller failed"):
+        for step in run(ListSource(50), asap(mcap=str(mcap)), stages=[]):
+            if step.frame.index == 2:
+                raise RuntimeError("controller failed")
+    assert not part_of(mcap).exists()
+    assert inspect_mcap(mcap).complete and topic_counts(mcap)[TOPIC_IMAGE] == 3
+
+
+def _fail_at(index: int):
+    def action(frame) -> None:
+        if frame.index == index:
+            raise RuntimeError(f"stage failed at frame {index}")
+    return action
+
+
+@pytest.mark.parametrize(("fail_at", "kept"), [(0, False), (3, True)], ids=["before any frame", "after frames"])
+def test_an_error_of_the_run_keeps_the_part_once_it_holds_frames_and_never_touches_the_previous_file(
+        fail_at: int, kept: bool, tmp_path: Path) -> None:
+    # The CLI's rule (stream.outputs.OutputSet.settle): nothing written -> removed; frames written -> X.part to rescue.
+    mcap = tmp_path / "run.mcap"
+    mcap.write_bytes(PREVIOUS)
+    with pytest.raises(RuntimeError, match="stage failed"):
+        for _ in run(ListSource(50), asap(mcap=str(mcap)), stages=[Stage(action=_fail_at(fail_at))]):
+            pass
+    assert mcap.read_bytes() == PREVIOUS
+    assert part_of(mcap).exists() is kept
+    if kept:
+        assert topic_counts(part_of(mcap))[TOPIC_IMAGE] == fail_at
+
+
+def test_a_second_pipeline_on_the_same_output_is_refused_naming_the_holder(tmp_path: Path) -> None:
+    mcap = tmp_path / "run.mcap"
+    first = Pipeline(asap(mcap=str(mcap)), source=ListSource(20), stages=[]).open()
+    try:
+        second = Pipeline(asap(mcap=str(mcap)), source=ListSource(20), stages=[])
+        with pytest.raises(SinkError, match=rf"is being written by another run \(pid {os.getpid()}\)"):
+            second.open()
+        assert not mcap.exists() and part_of(mcap).is_file()  # the second run removed nothing of the first's
+    finally:
+        for _ in first:
+            pass
+    assert inspect_mcap(mcap).complete and topic_counts(mcap)[TOPIC_IMAGE] == 20
