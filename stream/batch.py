@@ -19,14 +19,20 @@ Decisions:
   resolved path>``, so neither overwrites the other and each keeps its name from run to
   run.  The same file given twice runs once.  An input inside ``--out`` is refused (its
   output could replace it).
-* **Idempotence.** The outputs are written under hidden temporary names in ``DIR``
-  (``.<name>.<token>.part.mcap``) and renamed into place when complete; the manifest
-  ``DIR/<name>.done.json`` (input sha256, configuration hash, code digest, outputs,
-  summary row) is written last, the same way.  A recording whose manifest matches the
-  input's content, the configuration and the code, with its outputs present at their
-  recorded sizes, is ``skipped``; anything else re-runs it, after removing its old
-  manifest and its stale temporary files.  So a killed batch leaves nothing that looks
-  done but is not, and a rerun redoes only what was not finished.
+* **Idempotence.** The outputs go through the project's output guard
+  (:mod:`stream.outputs`, as ``oralstream run``'s): written as ``DIR/<name>.mcap.part``
+  (locked) and renamed into place when complete; the manifest ``DIR/<name>.done.json``
+  (input sha256, configuration hash, code digest, outputs, summary row) is written last,
+  the same way.  A recording whose manifest matches the input's content, the
+  configuration and the code, with its outputs present at their recorded sizes, is
+  ``skipped``; anything else re-runs it, after removing its old manifest; a killed batch's
+  ``.part`` files are taken over (they are regenerated from inputs that are still there).
+  So a killed batch leaves nothing that looks done but is not, and a rerun redoes only
+  what was not finished.
+* **Safety.** Before any work, every output (recordings, manifests, ``summary.csv``) is
+  checked against every input as the same file, by path, symlink or hard link (exit 2),
+  and ``DIR`` itself is locked (``fcntl.flock``) for the whole batch: a second batch on
+  the same ``DIR`` exits 2 naming the first one's pid.
 * **Failures** are isolated: an input that cannot be opened or read gets ``failed`` with
   the one-line reason the CLI would print, and no outputs; the others go on.  The exit
   status is 1 if any input failed, else 0 (130 / 143 after SIGINT / SIGTERM).
@@ -68,6 +74,7 @@ from stream.config import AppConfig, load_config
 from stream.console import Console
 from stream.errors import ConfigError, StreamError
 from stream.frame import Frame
+from stream.outputs import check_outputs, locked_folder, reserved_outputs, write_text_output
 
 #: Format tag of the manifests; bump it when their meaning changes.
 MANIFEST_FORMAT = "oralstream-batch/1"
@@ -90,35 +97,20 @@ SCHEDULER_TIMEOUT_S = 10.0
 _PACKAGES = ("sfs", "nav", "stream")
 
 
-# --- Output files.  One place, so the project's atomic-output helper can replace it. -------------
+# --- Output files: through the project's output guard (stream.outputs) -------------------------
 
-def _new_token() -> str:
-    return uuid.uuid4().hex[:8]
-
-
-def _part_path(final: Path, token: str) -> Path:
-    """A hidden temporary name beside ``final`` that keeps its suffix (``.x.<token>.part.mcap``)."""
-    return final.with_name(f".{final.stem}.{token}.part{final.suffix}")
+def _flag(final: Path) -> str:
+    """How an output is named in messages: ``--out x.mcap``."""
+    return f"--out {final.name}"
 
 
-def _stale_parts(final: Path) -> list[Path]:
-    """Temporary files a killed run left for ``final``; the token's exact form keeps ``x`` off ``x.v2``'s files."""
-    token = "[0-9a-f]" * 8
-    return sorted(final.parent.glob(f".{glob.escape(final.stem)}.{token}.part{final.suffix}"))
-
-
-def _publish(part: Path, final: Path) -> None:
-    """Make a complete temporary file durable and rename it into place (atomic on one file system)."""
-    with part.open("rb") as f:
-        os.fsync(f.fileno())
-    os.replace(part, final)
-
-
-def _write_file(final: Path, text: str) -> None:
-    """Write ``text`` to ``final`` through a temporary file, so a reader sees the old file or the new one."""
-    part = _part_path(final, _new_token())
-    part.write_text(text, encoding="utf-8")
-    _publish(part, final)
+def _check_clashes(out_dir: Path, paths: Sequence[Path], jobs: Sequence[Job]) -> None:
+    """No output of the batch is one of its inputs (by path, symlink or hard link) or another output."""
+    finals = [out_dir / SUMMARY_NAME]
+    for job in jobs:
+        finals += [*_outputs(job).values(), out_dir / f"{job.name}{MANIFEST_SUFFIX}"]
+    check_outputs(inputs={f"batch input {position + 1}": path for position, path in enumerate(paths)},
+                  outputs={_flag(final): final for final in finals})
 
 
 # --- Inputs ---------------------------------------------------------------------------------------
@@ -379,9 +371,10 @@ def _needs_figures(source: Path) -> bool:
 def run_job(job: Job) -> Outcome:
     """Process one recording (the Dask task): skip it if done, else run it and publish its outputs.
 
-    Errors of the input, the configuration or the outputs become a ``failed`` row with the
-    CLI's one-line message; the temporary files are removed.  Anything else propagates (a
-    bug), and the client reports it as a failure of this recording.
+    Errors of the input, the configuration or the outputs (one being written by another run
+    too) become a ``failed`` row with the CLI's one-line message; the temporary files are
+    removed.  Anything else propagates (a bug), and the client reports it as a failure of
+    this recording.
     """
     from nav.errors import NavError
     from sfs.errors import SFSError
@@ -404,47 +397,40 @@ def run_job(job: Job) -> Outcome:
         return Outcome({**done, **base, "reason": ""})
     manifest_path.unlink(missing_ok=True)
     finals = _outputs(job)
-    for final in finals.values():
-        for stale in _stale_parts(final):
-            stale.unlink(missing_ok=True)
-    token = _new_token()
-    parts = {kind: _part_path(final, token) for kind, final in finals.items()}
-    config = dataclasses.replace(
-        job.config, pipeline=dataclasses.replace(job.config.pipeline, pace="asap"),
-        sinks=dataclasses.replace(job.config.sinks, mcap=str(parts["mcap"]),
-                                  rrd=str(parts["rrd"]) if "rrd" in parts else None,
-                                  connect=None, serve=False, headless=True))
     collector = _CommandCollector(figures=_needs_figures(Path(job.source)))
     try:
-        # What `oralstream --source X` does inside run_pipeline (the source factory, then the
-        # sinks of config.sinks), done here so that the summary's collector rides along.
-        with ExitStack() as owned:
-            source = open_source(job.source, config.source, log=warnings.append)
-            owned.callback(source.close)
-            sinks = open_sinks(config, log=warnings.append, live=source.live)
-            for sink in sinks:
-                owned.callback(sink.close)  # closing is idempotent: the pipeline closes them first
-            result = run_pipeline(config, source=source, sinks=[*sinks, collector], log=warnings.append)
-        if result.sink_failures:
-            failure = result.sink_failures[0]
-            raise _OutputLost(f"{failure.sink} output failed: {failure.reason}")
-        row = {**base, **_summary_row(job, collector, result.stats, warnings.append), "status": "ok", "reason": ""}
+        planned = check_outputs(inputs={"batch input": job.source},
+                                outputs={_flag(final): final for final in finals.values()})
+        # Any error leaves the previous outputs as they were and removes the temporary files (nothing is kept).
+        with reserved_outputs(planned, take_over_leftovers=True) as reserved:
+            parts = {kind: reserved.part(_flag(final)) for kind, final in finals.items()}
+            config = dataclasses.replace(
+                job.config, pipeline=dataclasses.replace(job.config.pipeline, pace="asap"),
+                sinks=dataclasses.replace(job.config.sinks, mcap=str(parts["mcap"]),
+                                          rrd=str(parts["rrd"]) if "rrd" in parts else None,
+                                          connect=None, serve=False, headless=True))
+            # What `oralstream --source X` does inside run_pipeline (the source factory, then the
+            # sinks of config.sinks), done here so that the summary's collector rides along.
+            with ExitStack() as owned:
+                source = open_source(job.source, config.source, log=warnings.append)
+                owned.callback(source.close)
+                sinks = open_sinks(config, log=warnings.append, live=source.live)
+                for sink in sinks:
+                    owned.callback(sink.close)  # closing is idempotent: the pipeline closes them first
+                result = run_pipeline(config, source=source, sinks=[*sinks, collector], log=warnings.append)
+            if result.sink_failures:
+                failure = result.sink_failures[0]
+                raise _OutputLost(f"{failure.sink} output failed: {failure.reason}")
+            row = {**base, **_summary_row(job, collector, result.stats, warnings.append), "status": "ok",
+                   "reason": ""}
     except (StreamError, SFSError, NavError, _OutputLost) as error:
-        for part in parts.values():
-            part.unlink(missing_ok=True)
         return Outcome({**base, "frames": 0, "status": "failed", "reason": str(error)}, tuple(warnings))
-    except BaseException:
-        for part in parts.values():
-            part.unlink(missing_ok=True)
-        raise
     row["seconds"] = time.monotonic() - started
-    outputs = {}
-    for kind, final in finals.items():
-        _publish(parts[kind], final)
-        outputs[kind] = {"file": final.name, "bytes": final.stat().st_size}
+    outputs = {kind: {"file": final.name, "bytes": final.stat().st_size} for kind, final in finals.items()}
     manifest = {"format": MANIFEST_FORMAT, "input": str(Path(job.source).resolve()), "input_sha256": input_sha,
                 "config_hash": job.config_hash, "code": job.code, "outputs": outputs, "row": _jsonable(row)}
-    _write_file(manifest_path, json.dumps(manifest, indent=1, allow_nan=False) + "\n")
+    write_text_output(manifest_path, json.dumps(manifest, indent=1, allow_nan=False) + "\n",
+                      flag=_flag(manifest_path), take_over_leftover=True)
     return Outcome(row, tuple(warnings))
 
 
@@ -635,7 +621,10 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
     Raises
     ------
     ConfigError
-        Bad inputs, ``--out``, ``--workers``, a missing Dask or an unreachable scheduler; before any work.
+        Bad inputs, ``--out``, ``--workers``, a missing Dask, an unreachable scheduler, or an
+        output that is an input (by path, symlink or hard link); before any work.
+    SinkError
+        Another batch is writing into ``out`` (naming its pid); before any work.
     """
     if workers is not None and scheduler is not None:
         raise ConfigError("--workers sizes a local cluster and --scheduler uses an existing one; drop one of them")
@@ -646,9 +635,17 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
     _check_out(out_dir, paths)
     _import_dask()
     out_dir.mkdir(parents=True, exist_ok=True)
-    digest, settings = code_digest(), config_hash(config, rrd=rrd)
-    jobs = [Job(source=str(path), name=name, out=str(out_dir), config=config, rrd=rrd, config_hash=settings,
-                code=digest) for path, name in zip(paths, output_names(paths), strict=True)]
+    with locked_folder(out_dir, flag="--out"):
+        digest, settings = code_digest(), config_hash(config, rrd=rrd)
+        jobs = [Job(source=str(path), name=name, out=str(out_dir), config=config, rrd=rrd, config_hash=settings,
+                    code=digest) for path, name in zip(paths, output_names(paths), strict=True)]
+        _check_clashes(out_dir, paths, jobs)
+        return _run_jobs(jobs, out_dir, workers=workers, scheduler=scheduler, console=console)
+
+
+def _run_jobs(jobs: Sequence[Job], out_dir: Path, *, workers: int | None, scheduler: str | None,
+              console: Console | None) -> BatchResult:
+    """Submit every job, collect the rows as they finish (rewriting ``summary.csv``), stop on a signal."""
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     stop, reason = threading.Event(), []
     progress = _Progress(console, len(jobs)) if console is not None else None
@@ -672,7 +669,8 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
                 rows[position] = _row_of(future, jobs[position], console)
                 if progress is not None:
                     progress.add(rows[position])
-                _write_file(out_dir / SUMMARY_NAME, summary_csv([r for r in rows if r is not None]))
+                write_text_output(out_dir / SUMMARY_NAME, summary_csv([r for r in rows if r is not None]),
+                                  flag=_flag(out_dir / SUMMARY_NAME), take_over_leftover=True)
         if stop.is_set():
             client.cancel(list(futures))
     if console is not None:

@@ -310,8 +310,12 @@ class OutputSet:
             held.state = state
 
 
-def _reserve(output: PlannedOutput) -> int:
-    """Create (or take over an empty) ``output.part`` and lock it; return the locked descriptor."""
+def _reserve(output: PlannedOutput, *, take_over_leftover: bool = False) -> int:
+    """Create (or take over an empty) ``output.part`` and lock it; return the locked descriptor.
+
+    With ``take_over_leftover`` a killed run's non-empty ``X.part`` is emptied and taken over
+    (once locked, so never one that a live run is writing).
+    """
     for _ in range(3):
         try:
             fd = os.open(output.part, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
@@ -336,7 +340,9 @@ def _reserve(output: PlannedOutput) -> int:
         if not same:  # the previous holder removed it between our open and our lock: try again
             os.close(fd)
             continue
-        if not created and os.fstat(fd).st_size > 0:
+        if not created and os.fstat(fd).st_size > 0 and take_over_leftover:
+            os.ftruncate(fd, 0)
+        elif not created and os.fstat(fd).st_size > 0:
             os.close(fd)
             raise SinkError(f"{output.flag} {str(output.path)!r}: {str(output.part)!r} is left from an interrupted "
                             f"run and may hold its only copy; rescue it (oralstream recover FILE.part --out FILE "
@@ -353,8 +359,12 @@ def _is_empty(path: Path) -> bool:
         return False
 
 
-def reserve_outputs(planned: Mapping[str, PlannedOutput]) -> OutputSet:
+def reserve_outputs(planned: Mapping[str, PlannedOutput], *, take_over_leftovers: bool = False) -> OutputSet:
     """Reserve and lock every output of ``planned`` (``X.part``); on a failure release those already taken.
+
+    ``take_over_leftovers`` replaces a killed run's ``X.part`` instead of refusing it: for
+    outputs that are regenerated from inputs that are still there (``oralstream batch``),
+    where it is not the only copy of anything.
 
     The caller ends each with :meth:`OutputSet.settle` (or commit / keep_part / discard);
     :func:`reserved_outputs` does that on leaving its block.
@@ -368,7 +378,8 @@ def reserve_outputs(planned: Mapping[str, PlannedOutput]) -> OutputSet:
     outputs = OutputSet()
     try:
         for flag, output in planned.items():
-            outputs.held[flag] = _Held(output=output, fd=None if output.direct else _reserve(output))
+            outputs.held[flag] = _Held(output=output, fd=None if output.direct else
+                                       _reserve(output, take_over_leftover=take_over_leftovers))
     except BaseException:
         for flag in outputs.pending():
             outputs.discard(flag)
@@ -377,17 +388,57 @@ def reserve_outputs(planned: Mapping[str, PlannedOutput]) -> OutputSet:
 
 
 @contextmanager
-def reserved_outputs(planned: Mapping[str, PlannedOutput]) -> Iterator[OutputSet]:
-    """Reserve and lock every output; on leaving, settle each by how the block ended.
+def reserved_outputs(planned: Mapping[str, PlannedOutput], *,
+                     take_over_leftovers: bool = False) -> Iterator[OutputSet]:
+    """Reserve and lock every output (:func:`reserve_outputs`); on leaving, settle each by how the block ended.
 
     Leaving normally commits what is still open; leaving with an exception applies
     :meth:`OutputSet.settle`'s rule: a failed start leaves the previous files untouched,
     outputs that hold frames stay under their ``.part`` name to rescue.
     """
-    outputs = reserve_outputs(planned)
+    outputs = reserve_outputs(planned, take_over_leftovers=take_over_leftovers)
     try:
         yield outputs
     except BaseException as error:
         outputs.settle(error)
         raise
     outputs.settle(None)
+
+
+def write_text_output(path: str | os.PathLike[str], text: str, *, flag: str, take_over_leftover: bool = False) -> None:
+    """Write ``text`` (UTF-8) to ``path`` through ``path.part``, locked, renamed when complete.
+
+    A reader sees the old file or the new one, never a part of either; ``flag`` names the
+    output in messages; ``take_over_leftover`` as for :func:`reserve_outputs`.
+    """
+    planned = check_outputs(inputs={}, outputs={flag: path})
+    with reserved_outputs(planned, take_over_leftovers=take_over_leftover) as reserved:
+        reserved.part(flag).write_text(text, encoding="utf-8")
+
+
+@contextmanager
+def locked_folder(folder: str | os.PathLike[str], *, flag: str) -> Iterator[None]:
+    """Hold an advisory lock (``fcntl.flock``) on ``folder`` itself while the block runs.
+
+    For a command that owns a whole output folder (``oralstream batch --out DIR``): a second
+    one on the same folder stops at once, naming the pid that holds it.
+
+    Raises
+    ------
+    SinkError
+        Another process holds the folder, or it cannot be opened.
+    """
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError as error:
+        raise SinkError(f"{flag} {str(folder)!r} cannot be opened as a folder ({error.strerror}); pass a writable "
+                        f"folder") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SinkError(f"{flag} {str(folder)!r} is being written by another run ({_lock_holder(fd)}); wait "
+                            f"for it to end or pass another folder") from None
+        yield
+    finally:
+        os.close(fd)

@@ -30,14 +30,17 @@ from stream.batch import (
     MANIFEST_SUFFIX,
     SUMMARY_NAME,
     THREAD_ENV,
+    Job,
     expand_inputs,
     output_names,
     run_batch,
+    run_job,
 )
 from stream.cli import main
 from stream.config import load_config
 from stream.errors import ConfigError
 from stream.mcap_tools import inspect_mcap
+from stream.outputs import check_outputs, locked_folder, reserve_outputs
 from tests.conftest import endoscope_frame
 from tests.reliability.helpers import listening_sockets
 
@@ -340,15 +343,60 @@ def test_manifest_is_json_with_the_hashes(first_batch: tuple[Path, Any]) -> None
     assert manifest["outputs"]["mcap"]["bytes"] == (out / manifest["outputs"]["mcap"]["file"]).stat().st_size
 
 
-def test_stale_temporary_files_are_found_for_their_own_name_only(tmp_path: Path) -> None:
-    from stream.batch import _part_path, _stale_parts
+def _job(source: Path, out: Path) -> Job:
+    return Job(source=str(source), name=source.stem, out=str(out), config=load_config(), rrd=False,
+               config_hash="settings", code="code")
 
-    mine = _part_path(tmp_path / "clip.mcap", "0123abcd")
-    other = _part_path(tmp_path / "clip.a1.mcap", "0123abcd")  # the stem 'clip.a1' starts like 'clip.'
-    for path in (mine, other):
-        path.write_bytes(b"")
-    assert _stale_parts(tmp_path / "clip.mcap") == [mine]
-    assert _stale_parts(tmp_path / "clip.a1.mcap") == [other]
+
+def test_a_killed_batchs_part_is_taken_over_and_a_live_runs_part_fails_the_recording_alone(tmp_path: Path) -> None:
+    # run_job in this process (no cluster needed): the worker's side of the output guard.
+    out = tmp_path / "out"
+    out.mkdir()
+    killed, live = _write_clip(tmp_path / "in" / "killed.avi", 4), _write_clip(tmp_path / "in" / "live.avi", 4)
+    (out / "killed.mcap.part").write_bytes(b"frames of a batch that was killed")
+    row = run_job(_job(killed, out)).row
+    assert row["status"] == "ok" and row["frames"] == 4
+    assert inspect_mcap(out / "killed.mcap").complete and not list(out.glob("*.part"))
+    held = reserve_outputs(check_outputs(inputs={}, outputs={"--mcap": out / "live.mcap"}))
+    try:
+        row = run_job(_job(live, out)).row
+    finally:
+        held.discard("--mcap")
+    assert row["status"] == "failed"
+    assert f"'{out / 'live.mcap'}' is being written by another run (pid {os.getpid()})" in row["reason"]
+    assert not (out / "live.mcap").exists() and not (out / f"live{MANIFEST_SUFFIX}").exists()
+
+
+@needs_dask
+def test_a_second_batch_on_the_same_folder_exits_2_naming_the_holder(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    clip, out = _write_clip(tmp_path / "in" / "clip.avi", 4), tmp_path / "out"
+    out.mkdir()
+    before = hashlib.sha256(clip.read_bytes()).hexdigest()
+    with locked_folder(out, flag="--out"):  # what the first batch holds for its whole run
+        assert main(["batch", str(clip), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"is being written by another run (pid {os.getpid()})" in err[0], err
+    assert list(out.iterdir()) == [] and hashlib.sha256(clip.read_bytes()).hexdigest() == before
+
+
+@needs_dask
+@pytest.mark.parametrize("link", ["symlink", "hard link"])
+def test_an_output_that_is_an_input_is_refused_before_any_work(link: str, tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    recording, out = tmp_path / "in" / "rec.mcap", tmp_path / "out"
+    recording.parent.mkdir()
+    recording.write_bytes(b"the only copy of a recording")  # the guard refuses before reading any input
+    out.mkdir()
+    if link == "symlink":
+        (out / "rec.mcap").symlink_to(recording)
+    else:
+        os.link(recording, out / "rec.mcap")
+    assert main(["batch", str(recording), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out rec.mcap" in err[0] and "is the same file as batch input 1" in err[0], err
+    assert recording.read_bytes() == b"the only copy of a recording"
+    assert sorted(p.name for p in out.iterdir()) == ["rec.mcap"]
 
 
 def test_golden_column_names_the_divergence_and_the_settings_changed() -> None:
