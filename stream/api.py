@@ -13,8 +13,13 @@ Each step is a :class:`~stream.pipeline.Step`: ``step.frame`` (with every stage'
 ``step.depth`` (:class:`sfs.depth.DepthResult`) and ``step.command``
 (:class:`nav.command.NavCommand`).  :func:`run` and :class:`Pipeline` are the very code
 path of ``oralstream run``: the same pacing, drop policy, sinks (``command_out`` too) and
-shutdown.  A ``break``, an exception in the loop body or the generator being garbage
-collected closes everything and finalizes the files; :class:`Pipeline` as a context
+shutdown, and the same output guard (:mod:`stream.outputs`): ``config.sinks.mcap`` and
+``rrd`` are checked against the source and each other (a clash raises
+:class:`~stream.errors.ConfigError` before anything is opened), written as ``X.part`` under
+a lock (a second run on them raises :class:`~stream.errors.SinkError` naming its pid) and
+renamed to ``X`` at the end.  A ``break``, an exception in the loop body or the generator
+being garbage collected closes everything and finalizes the files (renamed to ``X``); an
+error of the run itself removes ``X.part`` before the first frame and keeps it after; :class:`Pipeline` as a context
 manager does the same at the end of its block and then holds the
 :class:`~stream.pipeline.RunResult`.  From a thread other than the main one no signal
 handler is installed; call :meth:`Pipeline.stop` to end a run from elsewhere.
