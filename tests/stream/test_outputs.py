@@ -8,7 +8,15 @@ from pathlib import Path
 import pytest
 
 from stream.errors import ConfigError, SinkError
-from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX, check_outputs, reserved_outputs
+from stream.outputs import (
+    ALTERNATE_PART_SUFFIX,
+    PART_SUFFIX,
+    check_outputs,
+    locked_folder,
+    reserve_outputs,
+    reserved_outputs,
+    write_text_output,
+)
 
 
 def _file(path: Path, data: bytes = b"data") -> Path:
@@ -140,3 +148,42 @@ def test_recovering_x_part_into_x_uses_another_temporary_name(tmp_path: Path) ->
     with reserved_outputs(planned) as reserved:
         reserved.part("--out").write_bytes(b"recovered")
     assert (tmp_path / "out.mcap").read_bytes() == b"recovered" and part.read_bytes() == b"frames of a killed run"
+
+
+def test_an_error_after_frames_keeps_only_the_parts_that_hold_something(tmp_path: Path) -> None:
+    # A report written after the run (--stats-json) is still empty when the run fails: nothing to keep.
+    planned = check_outputs(inputs={}, outputs={"--mcap": tmp_path / "out.mcap", "--stats-json": tmp_path / "s.json"})
+    with pytest.raises(RuntimeError), reserved_outputs(planned) as reserved:
+        reserved.part("--mcap").write_bytes(b"frames")
+        reserved.keep_on_error = True
+        raise RuntimeError("frame 30 failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap" + PART_SUFFIX]
+
+
+def test_taking_over_replaces_a_killed_runs_part_but_never_a_live_one(tmp_path: Path) -> None:
+    out = tmp_path / "out.mcap"
+    _file(tmp_path / ("out.mcap" + PART_SUFFIX), b"frames of a killed batch")
+    with reserved_outputs(check_outputs(inputs={}, outputs={"--mcap": out}), take_over_leftovers=True) as reserved:
+        assert reserved.part("--mcap").read_bytes() == b""  # emptied under the lock
+        with pytest.raises(SinkError, match=rf"being written by another run \(pid {os.getpid()}\)"):
+            reserve_outputs(check_outputs(inputs={}, outputs={"--mcap": out}), take_over_leftovers=True)
+        reserved.part("--mcap").write_bytes(b"new")
+    assert out.read_bytes() == b"new" and sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap"]
+
+
+def test_a_text_output_is_replaced_whole(tmp_path: Path) -> None:
+    out = _file(tmp_path / "summary.csv", b"old")
+    write_text_output(out, "new\n", flag="--out summary.csv")
+    assert out.read_text(encoding="utf-8") == "new\n" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.csv"]
+
+
+def test_a_locked_folder_refuses_a_second_holder_naming_the_pid_and_is_free_after(tmp_path: Path) -> None:
+    with locked_folder(tmp_path, flag="--out"):
+        with pytest.raises(SinkError, match=rf"--out '.*' is being written by another run \(pid {os.getpid()}\)"):
+            with locked_folder(tmp_path, flag="--out"):
+                pass
+    with locked_folder(tmp_path, flag="--out"):
+        pass
+    with pytest.raises(SinkError, match="cannot be opened as a folder"):
+        with locked_folder(_file(tmp_path / "file"), flag="--out"):
+            pass
