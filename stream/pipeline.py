@@ -563,7 +563,7 @@ class Pipeline:
         """Commit, keep or discard the outputs now that every sink is closed (:meth:`OutputSet.settle`).
 
         The caller's own outputs stay open after a normal end, for it to write and commit.
-        A rename that fails is raised once every other output is settled.
+        A rename that fails is raised once every other output is settled (the caller's too).
         """
         failure: SinkError | None = None
         for flag in self._outputs.pending():
@@ -574,6 +574,7 @@ class Pipeline:
             except SinkError as failed:
                 failure = failure or failed
         if failure is not None:
+            self._outputs.settle(failure)  # the caller's own too: it will not get to write them
             raise failure
 
     @property
