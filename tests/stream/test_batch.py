@@ -421,14 +421,19 @@ def test_local_workers_are_single_threaded_after_a_task_and_listen_on_loopback(s
 
     from stream.batch import Job, code_digest, config_hash, run_job
 
-    (tmp_path / "bad.avi").write_bytes(b"not a video")
     config = load_config()
-    job = Job(source=str(tmp_path / "bad.avi"), name="bad", out=str(tmp_path), config=config, rrd=False,
-              config_hash=config_hash(config, rrd=False), code=code_digest())
+
+    def job(position: int) -> Job:
+        source = tmp_path / f"bad{position}.avi"
+        source.write_bytes(b"not a video")
+        return Job(source=str(source), name=source.stem, out=str(tmp_path), config=config, rrd=False,
+                   config_hash=config_hash(config, rrd=False), code=code_digest())
+
     with distributed.Client(scheduler) as client:
-        # One task per worker, so that each has run one.
-        outcomes = client.gather([client.submit(run_job, job, pure=False, workers=[address])
-                                  for address in client.scheduler_info()["workers"]])
+        # One task per worker, so that each has run one; each its own recording (two runs of one would
+        # be two writers of one output, which the output guard refuses).
+        outcomes = client.gather([client.submit(run_job, job(position), pure=False, workers=[address])
+                                  for position, address in enumerate(client.scheduler_info()["workers"])])
         assert [o.row["status"] for o in outcomes] == ["failed"] * 2
         assert "cannot be opened as a video" in outcomes[0].row["reason"]
         assert list(client.run(cv2.getNumThreads).values()) == [1, 1]
