@@ -108,7 +108,7 @@ PATHS = [
 def test_every_exit_path_ends_with_one_final_stop_after_every_command(listener, monkeypatch, source, action,
                                                                        others, error, reason, frames) -> None:
     extra = [make() for make in others]
-    monkeypatch.setattr(sinks_module, "open_sinks", lambda config, log, live: extra)
+    monkeypatch.setattr(sinks_module, "open_sinks", lambda config, log, live, info=None: extra)
     config = link_config(listener.url, max_frames=5) if reason == "max_frames" else link_config(listener.url)
     stage = Stage(action=action)
     if error is None:

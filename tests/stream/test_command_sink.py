@@ -54,6 +54,8 @@ def link_config(*urls: str, pace: str = "asap", **sinks: typing.Any) -> AppConfi
 def _matches(sent: typing.Any, value: typing.Any) -> bool:
     if isinstance(value, float):
         return sent is None if not math.isfinite(value) else math.isclose(sent, value, rel_tol=1e-6, abs_tol=1e-12)
+    if isinstance(value, (tuple, list)):  # JSON has lists only (the outline's points are pairs)
+        return isinstance(sent, list) and len(sent) == len(value) and all(map(_matches, sent, value))
     return sent == value
 
 
@@ -62,7 +64,7 @@ def test_one_datagram_per_frame_in_order_with_every_field_typed_and_nan_as_null(
     recorder = RecordingSink()
     from stream import sinks as sinks_module
 
-    monkeypatch.setattr(sinks_module, "open_sinks", lambda config, log, live: [recorder])
+    monkeypatch.setattr(sinks_module, "open_sinks", lambda config, log, live, info=None: [recorder])
     result = run_pipeline(link_config(listener.url), source=str(make_clip(frames=12)))
     datagrams = listener.wait_for_final()
     assert_ends_with_one_final_stop(datagrams)
@@ -76,7 +78,9 @@ def test_one_datagram_per_frame_in_order_with_every_field_typed_and_nan_as_null(
         for name, value in frame.nav.to_json_dict().items():
             assert _matches(datagram[name], getattr(frame.nav, name)), name
             kind = NAV_TYPES[name]
-            assert datagram[name] is None or isinstance(datagram[name], float if kind is float else kind), name
+            # A tuple field (the outline) is a JSON list; the others are their own type.
+            expected = list if typing.get_origin(kind) in (tuple, list) else kind
+            assert datagram[name] is None or isinstance(datagram[name], expected), name
             nulls += datagram[name] is None and value is None
     assert nulls > 0, "the clip should have NaN fields (e.g. innovation_nis at the filter's start)"
     assert all(size < MAX_DATAGRAM_BYTES for size in listener.sizes)
