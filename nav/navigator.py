@@ -26,13 +26,21 @@ from sfs.views import SideView
 
 
 class DepthLike(Protocol):
-    """What the navigator reads of an :class:`sfs.depth.DepthResult`."""
+    """What the navigator reads of an :class:`sfs.depth.DepthResult`: its working-size arrays.
 
-    depth: np.ndarray
-    brightness: np.ndarray
-    field_mask: np.ndarray
-    valid_mask: np.ndarray
-    side_view: SideView
+    The lumen point and the gates' statistics are in normalized image coordinates and field
+    shares, which do not depend on the image size, so the navigator reads the arrays the
+    estimator computed rather than their input-size resizes (built lazily on first access,
+    several times the pixels at a 640x480 input).
+    """
+
+    work_depth: np.ndarray
+    work_brightness: np.ndarray
+    work_field_mask: np.ndarray
+    work_valid_mask: np.ndarray
+    work_side_view: SideView
+    work_intrinsics: tuple[float, float, float, float] | None
+    input_shape: tuple[int, int]
 
 
 class Navigator:
@@ -43,7 +51,8 @@ class Navigator:
     config : NavConfig
     camera : CameraConfig
         The camera the depth was computed for (``SFSConfig.camera``; the same default): its
-        pinhole turns z-depth into ray distance for the lumen score (:mod:`nav.features`).
+        pinhole turns z-depth into ray distance for the lumen score (:mod:`nav.features`) when
+        the result carries no ``work_intrinsics`` (one built by keyword).
     """
 
     def __init__(self, config: NavConfig, *, camera: CameraConfig | None = None) -> None:
@@ -59,14 +68,20 @@ class Navigator:
         self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
         # Consecutive frames that passed the quality gates; a fresh navigator has nothing to distrust.
         self._ok_run = config.advance_settle_frames
-        # Ray cosines per image size: a stream keeps one size, so this is computed once.
-        self._ray_cosines: dict[tuple[int, int], np.ndarray] = {}
+        # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
+        self._ray_cosines: dict[tuple, np.ndarray] = {}
 
-    def _ray_cosine(self, shape: tuple[int, int]) -> np.ndarray:
-        if shape not in self._ray_cosines:
-            fx, fy, cx, cy = self.camera.pinhole(*shape)
-            self._ray_cosines[shape] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
-        return self._ray_cosines[shape]
+    def _ray_cosine(self, depth: DepthLike) -> np.ndarray:
+        shape = tuple(depth.work_depth.shape)
+        # A result built by keyword has no pinhole: its working size is its input size, and the
+        # navigator's camera gives the pinhole of that input resized to the working size.
+        pinhole = (depth.work_intrinsics if depth.work_intrinsics is not None
+                   else self.camera.working_pinhole(tuple(depth.input_shape), shape))
+        key = (shape, tuple(pinhole))
+        if key not in self._ray_cosines:
+            fx, fy, cx, cy = pinhole
+            self._ray_cosines[key] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
+        return self._ray_cosines[key]
 
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
@@ -74,9 +89,10 @@ class Navigator:
         Parameters
         ----------
         depth : DepthResult or alike
-            ``depth`` (H, W) normalized to [0, 1] with NaN where no estimate,
-            ``valid_mask``, ``field_mask`` (bool, (H, W)), ``brightness`` (linear, (H, W))
-            and ``side_view``.
+            Read at the working size (:class:`DepthLike`): ``work_depth`` (h, w) normalized to
+            [0, 1] with NaN where no estimate, ``work_valid_mask``, ``work_field_mask`` (bool,
+            (h, w)), ``work_brightness`` (linear, (h, w)), ``work_side_view`` and the pinhole
+            ``work_intrinsics``.
         frame : int
             Index of the frame (copied into the command).
         timestamp_ns : int
@@ -89,11 +105,11 @@ class Navigator:
         if not isinstance(frame, int | np.integer):
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
-        quality = frame_quality(depth.brightness, depth.field_mask, depth.valid_mask, config=cfg)
+        quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg)
         prior = self._filter.predicted_position(timestamp_ns)
-        features = lumen_features(depth.depth, depth.valid_mask, config=cfg, field_mask=depth.field_mask,
-                                  brightness=depth.brightness, side=depth.side_view,
-                                  ray_cosine=self._ray_cosine(depth.depth.shape), prior=prior)
+        features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
+                                  field_mask=depth.work_field_mask, brightness=depth.work_brightness,
+                                  side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior)
         # A gated frame offers no measurement at all: its lumen point would be noise.
         available = quality.ok and features.valid
         valid = self._valid.update(features.confidence, available=available)

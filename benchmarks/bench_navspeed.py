@@ -1,0 +1,104 @@
+"""Navigator.update per frame: this tree against a git revision's ``nav``, side by side in one process.
+
+The revision's ``nav`` package is unpacked into a temporary folder and imported under its own
+name before this tree's (its modules keep their own references), so both navigators read the
+same :class:`sfs.depth.DepthResult` frames, alternated frame by frame, on the same machine load.
+Each call gets a fresh result object built from the estimator's working-size arrays, so a
+navigator that reads the input-size attributes pays their lazy resize, as it does in a stream.
+The frames are spread over the rendered tuning family's first clip (benchmarks/bench_nav.py),
+resized to the input size.  Medians over frames and rounds, ms per frame.
+
+    nice -n 10 .venv/bin/python benchmarks/bench_navspeed.py --baseline 3d4d257 --cache /tmp/nav3cache
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def import_revision_nav(revision: str, folder: Path) -> tuple:
+    """The revision's ``nav.navigator.Navigator`` and ``nav.config.NavConfig``, imported apart from this tree's."""
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision, "nav"], check=True,
+                             capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    saved = {name: module for name, module in sys.modules.items() if name == "nav" or name.startswith("nav.")}
+    for name in saved:
+        del sys.modules[name]
+    sys.path.insert(0, str(folder))
+    try:
+        from nav.config import NavConfig
+        from nav.navigator import Navigator
+    finally:
+        sys.path.remove(str(folder))
+        for name in [n for n in sys.modules if n == "nav" or n.startswith("nav.")]:
+            del sys.modules[name]
+        sys.modules.update(saved)
+    return Navigator, NavConfig
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", default="3d4d257", help="git revision whose nav to compare with")
+    parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT of the input frames")
+    parser.add_argument("--frames", type=int, default=30, help="frames of the clip")
+    parser.add_argument("--rounds", type=int, default=5, help="passes over the frames")
+    parser.add_argument("--cache", type=Path, default=None, help="bench_nav's render cache")
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    with tempfile.TemporaryDirectory() as tmp:
+        OldNavigator, OldConfig = import_revision_nav(args.baseline, Path(tmp))
+        from benchmarks.bench_nav import RANGES, family_clip, sample_family
+        from nav.config import NavConfig
+        from nav.navigator import Navigator
+        from sfs.config import CameraConfig, SFSConfig
+        from sfs.depth import DepthEstimator, DepthResult
+
+        family = sample_family(RANGES[0], RANGES[0].seeds[0])
+        # Every few frames of the benchmark's 150-frame clip (cached renders), its gated stretches included.
+        frames = family_clip(family, 150, 320, 240, args.cache)[::max(1, 150 // args.frames)][:args.frames]
+        camera = CameraConfig(hfov_deg=family.hfov_deg)
+        estimator = DepthEstimator(SFSConfig(camera=camera))
+        images = [cv2.resize(f.image, (width, height), interpolation=cv2.INTER_LINEAR) for f in frames]
+        results = [estimator(image) for image in images]
+
+        def fresh(r: DepthResult) -> DepthResult:
+            return DepthResult.at_working_size(
+                work_depth=r.work_depth, work_brightness=r.work_brightness, work_field_mask=r.work_field_mask,
+                work_highlight_mask=r.work_highlight_mask, work_side_view=r.work_side_view, n_levels=r.n_levels,
+                model=r.model, input_shape=r.input_shape, intrinsics=r.intrinsics,
+                work_intrinsics=r.work_intrinsics)
+
+        times: dict[str, list[float]] = {"old": [], "new": []}
+        for _ in range(args.rounds):
+            navigators = {"old": OldNavigator(OldConfig(), camera=camera), "new": Navigator(NavConfig(), camera=camera)}
+            for k, r in enumerate(results):
+                for name, navigator in navigators.items():
+                    depth = fresh(r)
+                    start = time.perf_counter_ns()
+                    navigator.update(depth, frame=k, timestamp_ns=k * 33_333_333)
+                    times[name].append((time.perf_counter_ns() - start) / 1e6)
+    old, new = (float(np.median(times[n])) for n in ("old", "new"))
+    print(f"Navigator.update, {width}x{height} input (SFS working size {results[0].work_shape[1]}x"
+          f"{results[0].work_shape[0]}), {args.frames} frames x {args.rounds} rounds, alternated, median ms/frame:")
+    print(f"  {args.baseline:>12s} (old) {old:7.2f}   p90 {np.percentile(times['old'], 90):7.2f}")
+    print(f"  {'this tree':>12s} (new) {new:7.2f}   p90 {np.percentile(times['new'], 90):7.2f}   "
+          f"old/new {old / new:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
