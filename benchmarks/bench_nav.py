@@ -371,6 +371,12 @@ RANGES = (
                  albedo=(0.82, 0.90), albedo_variation=(0.42, 0.48), highlights=(9, 11), hfov_deg=(78.0, 84.0),
                  semi_axis_x_mm=(9.6, 10.3), semi_axis_y_mm=(9.0, 9.8), bend_radius_mm=(34.0, 38.0),
                  bend_angle_deg=(60.0, 75.0), bend_direction_deg=(130.0, 170.0), seeds=(9301, 9302, 9303)),
+    # 'fresh' was looked at once and its gain x6 stretch then shaped the advance rule; 'fresh2' is
+    # the held-out family run once, at the very end (README, "Navigation").
+    FamilyRanges("fresh2", light_offset_mm=(2.6, 2.9), beam_sigma_deg=(66.0, 72.0), light_power=(140.0, 165.0),
+                 albedo=(0.46, 0.53), albedo_variation=(0.20, 0.28), highlights=(17, 20), hfov_deg=(70.0, 76.0),
+                 semi_axis_x_mm=(12.5, 13.5), semi_axis_y_mm=(6.5, 7.2), bend_radius_mm=(39.0, 43.0),
+                 bend_angle_deg=(50.0, 58.0), bend_direction_deg=(200.0, 250.0), seeds=(9401, 9402, 9403)),
 )
 
 

@@ -191,8 +191,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         for label in range(1, n_labels):
             if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
                 continue
-            regions.append(_region(labels == label, score, rim, field, stride=stride, shape=shape, n_field=n_field,
-                                   prior=prior, threshold=float(threshold)))
+            regions.append(_region(labels, label, stats[label], score, rim, field, stride=stride, shape=shape,
+                                   n_field=n_field, prior=prior, threshold=float(threshold)))
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions.sort(key=lambda r: r.score, reverse=True)
@@ -225,27 +225,36 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
         last = (t * x / norm, t * y / norm)
 
 
-def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, field: np.ndarray, *, stride: int,
-            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
-    index = np.flatnonzero(mask)
-    rows, cols = np.divmod(index, mask.shape[1])
+def _region(labels: np.ndarray, label: int, stat: np.ndarray, score: np.ndarray, rim: np.ndarray,
+            field: np.ndarray, *, stride: int, shape: tuple[int, int], n_field: int,
+            prior: tuple[float, float] | None, threshold: float) -> Region:
+    # Everything but the mask is computed inside the component's bounding box: the samples in
+    # the same row-major order as on the whole grid, at a fraction of the cost.
+    left, top = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
+    box = (slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH])))
+    mask = labels == label
+    inside = mask[box]
+    local_rows, local_cols = np.nonzero(inside)
+    rows, cols = local_rows + top, local_cols + left
     xs, ys = _normalized(cols, rows, stride, shape)
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
-    weight = score.ravel()[index].astype(np.float64) - threshold + 1e-6
+    values = score[box][inside]
+    weight = values.astype(np.float64) - threshold + 1e-6
     centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
-    # Outside the grid counts as outside the region (erode's default border would keep the
-    # region's samples on the grid's edge inside, and a frame without a field stop has its rim there).
-    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+    # Outside the box, as outside the grid, counts as outside the region (erode's default border
+    # would keep the region's samples on the grid's edge inside, and a frame without a field stop
+    # has its rim there); the box is tight, so its outside holds none of the region.
+    eroded = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
                        borderValue=0)
-    boundary = mask & ~eroded.astype(bool)
-    on_rim = boundary & rim
+    boundary = inside & ~eroded.astype(bool)
+    on_rim = boundary & rim[box]
     n_boundary = max(1, int(np.count_nonzero(boundary)))
     rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
     compact = compactness(cols * float(stride), rows * float(stride), float(stride**2))
-    mean_score = float(score.ravel()[index].mean())
+    mean_score = float(values.mean())
     area = xs.size / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
