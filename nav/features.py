@@ -37,7 +37,6 @@ made of these three.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -239,25 +238,9 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     score[usable] = rank
     score[blank] = 1.0
     # Normalized convolution over the field, so the field stop's black does not read as near.
-    weight = field_weight(field, _SCORE_SIGMA)
+    weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
     return smoothed / np.maximum(weight, np.float32(1e-3))
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_field_weight(packed: bytes, shape: tuple[int, int], sigma: float) -> np.ndarray:
-    field = np.unpackbits(np.frombuffer(packed, np.uint8), count=shape[0] * shape[1]).reshape(shape)
-    weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), sigma)
-    weight.setflags(write=False)
-    return weight
-
-
-def field_weight(field: np.ndarray, sigma: float) -> np.ndarray:
-    """The Gaussian blur (``sigma`` samples) of a field mask: the weight of a normalized convolution over it.
-
-    A stream keeps its field of view, so the blur is kept for the few masks seen last (read-only).
-    """
-    return _cached_field_weight(np.packbits(field).tobytes(), tuple(field.shape), float(sigma))
 
 
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:

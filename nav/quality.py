@@ -41,7 +41,6 @@ decide what follows from a gated frame (``valid`` false, the filter coasts, no a
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -145,26 +144,6 @@ def _directional_sharpness(light: np.ndarray, core: np.ndarray) -> list[float]:
     return values
 
 
-@functools.lru_cache(maxsize=8)
-def _cached_field_on_grid(packed: bytes, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    field_mask = np.unpackbits(np.frombuffer(packed, np.uint8), count=shape[0] * shape[1]).reshape(shape)
-    field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
-    inside = field > 0.99
-    # Normalized convolution: the field stop's black does not darken the samples next to it.
-    weight = cv2.GaussianBlur(field, (0, 0), _CONTRAST_SIGMA)
-    core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
-    for array in (inside, weight, core):
-        array.setflags(write=False)
-    return inside, weight, core
-
-
-def _field_on_grid(field_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The field on the grid (samples wholly inside), its blur (weight of the contrast's normalized
-    convolution) and its core away from the rim; kept for the few masks seen last (a stream keeps
-    its field of view)."""
-    return _cached_field_on_grid(np.packbits(field_mask).tobytes(), tuple(field_mask.shape))
-
-
 def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np.ndarray, *,
                   config: NavConfig) -> FrameQuality:
     """Measure one frame against the quality gates (see the module docstring).
@@ -192,8 +171,11 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     saturated = float(np.count_nonzero(in_field >= config.saturation_level)) / n_field
     blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
 
-    inside, weight, core = _field_on_grid(field_mask)
+    field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
     light = _grid(np.where(field_mask, brightness, 0.0), GRID_WIDTH)
+    inside = field > 0.99
+    # Normalized convolution: the field stop's black does not darken the samples next to it.
+    weight = cv2.GaussianBlur(field, (0, 0), _CONTRAST_SIGMA)
     smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA) / np.maximum(weight, np.float32(1e-3))
     low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
@@ -201,6 +183,7 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     floor = (min(1.0, float(np.percentile(light[inside], 10)) / config.saturation_level) if inside.any()
              else math.nan)
 
+    core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
     directional = _directional_sharpness(light, core)
     # A frame without fine detail in any direction (smooth shading) says nothing about blur.
     sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan

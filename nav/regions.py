@@ -182,9 +182,11 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     rim = field & near_outside
     regions: list[Region] = []
     core = None
-    for level in LEVELS:
-        n_top = max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size))
-        threshold = np.partition(ranked, ranked.size - n_top)[ranked.size - n_top]
+    # Each level's threshold is the score ranked n_top from the top; one partition places them all.
+    kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
+    placed = np.partition(ranked, kth)
+    for k in kth:
+        threshold = placed[k]
         top = (candidates & (score >= threshold)).astype(np.uint8)
         core = top.astype(bool) if core is None else core
         n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
