@@ -635,6 +635,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="60-frame clips, no legacy clip")
     parser.add_argument("--fresh", action="store_true",
                         help="also run the 'fresh' family: once, for the final claim (README, Navigation)")
+    parser.add_argument("--fresh2", action="store_true",
+                        help="also run the 'fresh2' family: the held-out claim, run once at the very end")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
@@ -647,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name != "fresh" or args.fresh]
+    families = [r for r in RANGES if r.name not in ("fresh", "fresh2") or getattr(args, r.name)]
     for ranges in families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()

@@ -45,7 +45,9 @@ class NavCommand:
         the smoothed lumen is within ``NavConfig.advance_radius`` of the centre (ahead, not
         off to a wall) and the confidence is at least ``NavConfig.advance_confidence`` (with the
         hysteresis of ``NavConfig.confidence_margin``: reached + margin to start; it stops below
-        ``advance_confidence`` itself, which forward motion never undercuts).
+        ``advance_confidence`` itself, which forward motion never undercuts), the last
+        ``NavConfig.advance_settle_frames`` frames passed the quality gates, and at most
+        ``NavConfig.advance_max_saturated`` of the field is saturated.
     confidence : float
         Evidence behind this frame's measurement, 0..1: support x distinctness of the
         deep region x agreement of the top and side views.

@@ -105,6 +105,16 @@ class NavConfig:
         its distance, is near black at a sound exposure.  Tuning family (3 clips, 158 frames with the
         lumen in view) 0.002-0.090 and real laryngoscopy sequences 1-2 0.004-0.088, gain x6
         0.24-0.44; 0.15 is about their geometric midpoint.
+    advance_max_saturated : float
+        ``advance`` also needs at most this fraction of the field at or above ``saturation_level``
+        (the same fraction as the ``overexposed`` gate's, which makes a frame invalid only beyond
+        ``overexposed_fraction``).  A saturated pixel carries no shading, so no depth: where a
+        fifth of the field is unreadable the walls nearest the tip cannot be judged, whether
+        the gain is too high or the tip is close to a wall, and neither is a place to move
+        forward, though the lumen point may still steer.  Chosen on the rendered tuning family
+        only (3 clips, 390 ordinary frames, benchmarks/bench_nav.py): ordinary frames saturate
+        median 0.10, p90 0.32; of the 31 that advanced, 29 saturate below 0.2 (max 0.28), so the
+        ceiling costs 2 of them; real laryngoscopy sequences 1-2 saturate 0.00.
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -135,6 +145,7 @@ class NavConfig:
     covered_contrast: float = 0.12
     overexposed_fraction: float = 0.5
     overexposed_floor: float = 0.15
+    advance_max_saturated: float = 0.2
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -168,6 +179,8 @@ class NavConfig:
             (0.0 < self.overexposed_fraction <= 1.0, "overexposed_fraction must be in (0, 1]",
              self.overexposed_fraction),
             (0.0 < self.overexposed_floor <= 1.0, "overexposed_floor must be in (0, 1]", self.overexposed_floor),
+            (0.0 <= self.advance_max_saturated <= 1.0, "advance_max_saturated must be in [0, 1]",
+             self.advance_max_saturated),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

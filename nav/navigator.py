@@ -119,7 +119,9 @@ class Navigator:
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         self._ok_run = self._ok_run + 1 if quality.ok else 0
         settled = self._ok_run >= cfg.advance_settle_frames
-        advance = valid and not step.coasting and ahead and confident and settled
+        # Walls one cannot see (saturated, no shading) are no place to move forward (NavConfig).
+        readable = quality.saturated <= cfg.advance_max_saturated
+        advance = valid and not step.coasting and ahead and confident and settled and readable
         if not quality.ok:
             reason = quality.reason
         elif not features.valid:

@@ -151,9 +151,11 @@ def _with_confidence(confidence: float):
 def _run(config: NavConfig, confidences: list[float | None]) -> list[NavCommand]:
     # None stands for a lens-covered frame.  The confidence is set by saturating the field, which
     # the over-exposure and covered-lens gates (a flat saturated field has no contrast and a lit
-    # darkest tenth; tests/nav/test_quality.py) would reject: both are off here.
+    # darkest tenth; tests/nav/test_quality.py) would reject and the advance rule's saturated
+    # ceiling would stop: all are off here.
     navigator = Navigator(dataclasses.replace(config, overexposed_fraction=1.0, overexposed_floor=1.0,
-                                              covered_contrast=0.0), camera=NARROW_CAMERA)
+                                              covered_contrast=0.0, advance_max_saturated=1.0),
+                          camera=NARROW_CAMERA)
     return [navigator.update(blank_result() if c is None else _with_confidence(c), frame=k, timestamp_ns=k * FRAME_NS)
             for k, c in enumerate(confidences)]
 

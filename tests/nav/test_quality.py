@@ -198,3 +198,30 @@ def test_gated_frame_coasts_and_never_advances_then_recovers():
     assert not any(c.valid or c.advance for c in gated) and all(c.coasting for c in gated)
     after = [c.valid for c in commands[22:]]
     assert True in after and after.index(True) < 10
+
+
+def test_advance_needs_the_field_readable_up_to_the_configured_saturated_share():
+    # The lumen straight ahead at gain x3: valid and advancing, with a share of the field saturated;
+    # a ceiling below that share stops the advance (the steering goes on), one above keeps it.
+    result = _estimator()(_frame(0, gain=3.0))
+    saturated = _quality(_frame(0, gain=3.0)).saturated
+    assert 0.0 < saturated < CONFIG.advance_max_saturated
+    for ceiling, advancing in ((saturated - 0.02, False), (saturated + 0.02, True)):
+        navigator = Navigator(NavConfig(advance_max_saturated=ceiling), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+        commands = [navigator.update(result, frame=k, timestamp_ns=k * FRAME_NS) for k in range(6)]
+        assert all(c.valid and c.reason == "ok" for c in commands[2:])
+        assert all(c.advance == advancing for c in commands[2:])
+
+
+def test_over_exposure_the_floor_gate_misses_never_advances():
+    # A dim scene at gain x8 with the floor gate switched off: valid (under half the field
+    # saturates), lumen ahead, but more of the field saturated than advance_max_saturated allows.
+    result = _estimator()(_dim_frame(0, 8.0))
+    quality = _quality(_dim_frame(0, 8.0))
+    assert CONFIG.advance_max_saturated < quality.saturated < CONFIG.overexposed_fraction
+    for ceiling, advancing in ((CONFIG.advance_max_saturated, False), (1.0, True)):
+        config = NavConfig(overexposed_floor=1.0, advance_max_saturated=ceiling)
+        navigator = Navigator(config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+        commands = [navigator.update(result, frame=k, timestamp_ns=k * FRAME_NS) for k in range(6)]
+        assert all(c.valid for c in commands[2:])
+        assert any(c.advance for c in commands) == advancing
