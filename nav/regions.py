@@ -17,7 +17,9 @@ are candidates, and each candidate is scored by
   multiplied by ``1 + CONTINUITY_GAIN * exp(-d^2 / (2 CONTINUITY_RADIUS^2))``, d the distance of
   the region's centroid from the prior (normalized image units).
 
-The chosen region is the best; the runner-up is the best candidate that does not overlap it
+The chosen region is the best, and its lumen point the score-weighted centroid of its part in the
+top level (its deepest core: the levels choose the region, the core locates the far end in it);
+the runner-up is the best candidate that does not overlap it
 (the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
 ``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
 :data:`AT_RIM_CONTACT` points out of the field: its lumen point is where the ray from the image centre through its
@@ -198,10 +200,22 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions.sort(key=lambda r: r.score, reverse=True)
-    best = dataclasses.replace(regions[0], outline=_outline(regions[0].mask, stride, shape))
+    best = regions[0]
     runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
-    core_rows, core_cols = np.divmod(np.flatnonzero(core & best.mask), core.shape[1])
+    core_index = np.flatnonzero(core & best.mask)
+    core_rows, core_cols = np.divmod(core_index, core.shape[1])
+    x, y = best.x, best.y
+    if core_index.size:
+        # The levels choose the region; its deepest core locates the lumen in it.  A wide level's
+        # centroid sits in the middle of the whole dark opening, short of its far end (where the
+        # tube bends away), by a quarter of the half height on the rendered elbow recordings.
+        xs, ys = _normalized(core_cols, core_rows, stride, shape)
+        weight = score.ravel()[core_index].astype(np.float64) - float(placed[kth[0]]) + 1e-6
+        x, y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
+        if best.at_rim:
+            x, y = _rim_point(field, x, y, stride=stride, shape=shape)
+    best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
 
