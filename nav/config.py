@@ -105,6 +105,12 @@ class NavConfig:
         its distance, is near black at a sound exposure.  Tuning family (3 clips, 158 frames with the
         lumen in view) 0.002-0.090 and real laryngoscopy sequences 1-2 0.004-0.088, gain x6
         0.24-0.44; 0.15 is about their geometric midpoint.
+    overexposed_release : float
+        Once a frame failed the ``overexposed`` gate, the following frames stay ``overexposed``
+        until the darkest tenth of the field (the gate's floor, over ``saturation_level``) reads at
+        most this: a hysteresis, as for the confidence, so that a gain that eases off slowly is
+        not let through at the first frame just under ``overexposed_floor``.  Tuning family and
+        real laryngoscopy sequences 1-2 read at most 0.090 at a sound exposure; 0.1.
     advance_max_saturated : float
         ``advance`` also needs at most this fraction of the field at or above ``saturation_level``
         (the same fraction as the ``overexposed`` gate's, which makes a frame invalid only beyond
@@ -145,6 +151,7 @@ class NavConfig:
     covered_contrast: float = 0.12
     overexposed_fraction: float = 0.5
     overexposed_floor: float = 0.15
+    overexposed_release: float = 0.1
     advance_max_saturated: float = 0.2
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
@@ -179,6 +186,8 @@ class NavConfig:
             (0.0 < self.overexposed_fraction <= 1.0, "overexposed_fraction must be in (0, 1]",
              self.overexposed_fraction),
             (0.0 < self.overexposed_floor <= 1.0, "overexposed_floor must be in (0, 1]", self.overexposed_floor),
+            (0.0 < self.overexposed_release <= self.overexposed_floor,
+             "overexposed_release must be in (0, overexposed_floor]", self.overexposed_release),
             (0.0 <= self.advance_max_saturated <= 1.0, "advance_max_saturated must be in [0, 1]",
              self.advance_max_saturated),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,

@@ -9,6 +9,7 @@ frame timestamps passed in, never from a clock.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Protocol
 
@@ -68,6 +69,8 @@ class Navigator:
         self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
         # Consecutive frames that passed the quality gates; a fresh navigator has nothing to distrust.
         self._ok_run = config.advance_settle_frames
+        # The last frame was over-exposed (its gate's hysteresis).
+        self._overexposed = False
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -106,6 +109,10 @@ class Navigator:
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
         quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg)
+        # Over-exposure holds until the darkest tenth is dark again (NavConfig.overexposed_release).
+        if quality.ok and self._overexposed and quality.floor > cfg.overexposed_release:
+            quality = dataclasses.replace(quality, reason="overexposed")
+        self._overexposed = quality.reason == "overexposed"
         prior = self._filter.predicted_position(timestamp_ns)
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,

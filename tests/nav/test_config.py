@@ -30,6 +30,8 @@ def test_defaults_are_valid():
         ("max_gated", 2.5),
         ("overexposed_floor", 0.0),
         ("overexposed_floor", 1.5),
+        ("overexposed_release", 0.0),
+        ("overexposed_release", 0.2),
         ("advance_max_saturated", -0.1),
         ("advance_max_saturated", 1.5),
         ("advance_settle_frames", -1),

@@ -225,3 +225,23 @@ def test_over_exposure_the_floor_gate_misses_never_advances():
         commands = [navigator.update(result, frame=k, timestamp_ns=k * FRAME_NS) for k in range(6)]
         assert all(c.valid for c in commands[2:])
         assert any(c.advance for c in commands) == advancing
+
+
+@pytest.mark.parametrize("release, held", [(CONFIG.overexposed_release, True), (CONFIG.overexposed_floor, False)])
+def test_over_exposure_holds_until_the_darkest_tenth_is_dark_again(release, held):
+    # A dim scene: gain x6 fails the floor gate; easing to gain x4 brings the darkest tenth just under
+    # overexposed_floor, still above overexposed_release: the stretch stays over-exposed until the
+    # gain is back (with release = overexposed_floor, no hysteresis, x4 passes).
+    sound, over, easing = (_estimator()(_dim_frame(0, gain)) for gain in (1.0, 6.0, 4.0))
+    floor = _quality(_dim_frame(0, 4.0)).floor
+    assert CONFIG.overexposed_release < floor < CONFIG.overexposed_floor
+    navigator = Navigator(NavConfig(overexposed_release=release), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    sequence = [sound] * 5 + [over] * 3 + [easing] * 4 + [sound] * 6
+    commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
+    assert [c.reason for c in commands[5:8]] == ["overexposed"] * 3
+    eased = commands[8:12]
+    if held:
+        assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in eased)
+    else:
+        assert all(c.reason == "ok" for c in eased)
+    assert all(c.valid for c in commands[12:]) and commands[-1].advance
