@@ -371,6 +371,12 @@ RANGES = (
                  albedo=(0.82, 0.90), albedo_variation=(0.42, 0.48), highlights=(9, 11), hfov_deg=(78.0, 84.0),
                  semi_axis_x_mm=(9.6, 10.3), semi_axis_y_mm=(9.0, 9.8), bend_radius_mm=(34.0, 38.0),
                  bend_angle_deg=(60.0, 75.0), bend_direction_deg=(130.0, 170.0), seeds=(9301, 9302, 9303)),
+    # 'fresh' was looked at once and its gain x6 stretch then shaped the advance rule; 'fresh2' is
+    # the held-out family run once, at the very end (README, "Navigation").
+    FamilyRanges("fresh2", light_offset_mm=(2.6, 2.9), beam_sigma_deg=(66.0, 72.0), light_power=(140.0, 165.0),
+                 albedo=(0.46, 0.53), albedo_variation=(0.20, 0.28), highlights=(17, 20), hfov_deg=(70.0, 76.0),
+                 semi_axis_x_mm=(12.5, 13.5), semi_axis_y_mm=(6.5, 7.2), bend_radius_mm=(39.0, 43.0),
+                 bend_angle_deg=(50.0, 58.0), bend_direction_deg=(200.0, 250.0), seeds=(9401, 9402, 9403)),
 )
 
 
@@ -629,6 +635,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="60-frame clips, no legacy clip")
     parser.add_argument("--fresh", action="store_true",
                         help="also run the 'fresh' family: once, for the final claim (README, Navigation)")
+    parser.add_argument("--fresh2", action="store_true",
+                        help="also run the 'fresh2' family: the held-out claim, run once at the very end")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
@@ -641,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name != "fresh" or args.fresh]
+    families = [r for r in RANGES if r.name not in ("fresh", "fresh2") or getattr(args, r.name)]
     for ranges in families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()

@@ -17,7 +17,9 @@ are candidates, and each candidate is scored by
   multiplied by ``1 + CONTINUITY_GAIN * exp(-d^2 / (2 CONTINUITY_RADIUS^2))``, d the distance of
   the region's centroid from the prior (normalized image units).
 
-The chosen region is the best; the runner-up is the best candidate that does not overlap it
+The chosen region is the best, and its lumen point the score-weighted centroid of its part in the
+top level (its deepest core: the levels choose the region, the core locates the far end in it);
+the runner-up is the best candidate that does not overlap it
 (the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
 ``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
 :data:`AT_RIM_CONTACT` points out of the field: its lumen point is where the ray from the image centre through its
@@ -182,24 +184,38 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     rim = field & near_outside
     regions: list[Region] = []
     core = None
-    for level in LEVELS:
-        n_top = max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size))
-        threshold = np.partition(ranked, ranked.size - n_top)[ranked.size - n_top]
+    # Each level's threshold is the score ranked n_top from the top; one partition places them all.
+    kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
+    placed = np.partition(ranked, kth)
+    for k in kth:
+        threshold = placed[k]
         top = (candidates & (score >= threshold)).astype(np.uint8)
         core = top.astype(bool) if core is None else core
         n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
         for label in range(1, n_labels):
             if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
                 continue
-            regions.append(_region(labels == label, score, rim, field, stride=stride, shape=shape, n_field=n_field,
-                                   prior=prior, threshold=float(threshold)))
+            regions.append(_region(labels, label, stats[label], score, rim, field, stride=stride, shape=shape,
+                                   n_field=n_field, prior=prior, threshold=float(threshold)))
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions.sort(key=lambda r: r.score, reverse=True)
-    best = dataclasses.replace(regions[0], outline=_outline(regions[0].mask, stride, shape))
+    best = regions[0]
     runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
-    core_rows, core_cols = np.divmod(np.flatnonzero(core & best.mask), core.shape[1])
+    core_index = np.flatnonzero(core & best.mask)
+    core_rows, core_cols = np.divmod(core_index, core.shape[1])
+    x, y = best.x, best.y
+    if core_index.size:
+        # The levels choose the region; its deepest core locates the lumen in it.  A wide level's
+        # centroid sits in the middle of the whole dark opening, short of its far end (where the
+        # tube bends away), by a quarter of the half height on the rendered elbow recordings.
+        xs, ys = _normalized(core_cols, core_rows, stride, shape)
+        weight = score.ravel()[core_index].astype(np.float64) - float(placed[kth[0]]) + 1e-6
+        x, y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
+        if best.at_rim:
+            x, y = _rim_point(field, x, y, stride=stride, shape=shape)
+    best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
 
@@ -225,27 +241,36 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
         last = (t * x / norm, t * y / norm)
 
 
-def _region(mask: np.ndarray, score: np.ndarray, rim: np.ndarray, field: np.ndarray, *, stride: int,
-            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
-    index = np.flatnonzero(mask)
-    rows, cols = np.divmod(index, mask.shape[1])
+def _region(labels: np.ndarray, label: int, stat: np.ndarray, score: np.ndarray, rim: np.ndarray,
+            field: np.ndarray, *, stride: int, shape: tuple[int, int], n_field: int,
+            prior: tuple[float, float] | None, threshold: float) -> Region:
+    # Everything but the mask is computed inside the component's bounding box: the samples in
+    # the same row-major order as on the whole grid, at a fraction of the cost.
+    left, top = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
+    box = (slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH])))
+    mask = labels == label
+    inside = mask[box]
+    local_rows, local_cols = np.nonzero(inside)
+    rows, cols = local_rows + top, local_cols + left
     xs, ys = _normalized(cols, rows, stride, shape)
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
-    weight = score.ravel()[index].astype(np.float64) - threshold + 1e-6
+    values = score[box][inside]
+    weight = values.astype(np.float64) - threshold + 1e-6
     centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
-    # Outside the grid counts as outside the region (erode's default border would keep the
-    # region's samples on the grid's edge inside, and a frame without a field stop has its rim there).
-    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+    # Outside the box, as outside the grid, counts as outside the region (erode's default border
+    # would keep the region's samples on the grid's edge inside, and a frame without a field stop
+    # has its rim there); the box is tight, so its outside holds none of the region.
+    eroded = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
                        borderValue=0)
-    boundary = mask & ~eroded.astype(bool)
-    on_rim = boundary & rim
+    boundary = inside & ~eroded.astype(bool)
+    on_rim = boundary & rim[box]
     n_boundary = max(1, int(np.count_nonzero(boundary)))
     rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
     compact = compactness(cols * float(stride), rows * float(stride), float(stride**2))
-    mean_score = float(score.ravel()[index].mean())
+    mean_score = float(values.mean())
     area = xs.size / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)

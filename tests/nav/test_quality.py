@@ -198,3 +198,50 @@ def test_gated_frame_coasts_and_never_advances_then_recovers():
     assert not any(c.valid or c.advance for c in gated) and all(c.coasting for c in gated)
     after = [c.valid for c in commands[22:]]
     assert True in after and after.index(True) < 10
+
+
+def test_advance_needs_the_field_readable_up_to_the_configured_saturated_share():
+    # The lumen straight ahead at gain x3: valid and advancing, with a share of the field saturated;
+    # a ceiling below that share stops the advance (the steering goes on), one above keeps it.
+    result = _estimator()(_frame(0, gain=3.0))
+    saturated = _quality(_frame(0, gain=3.0)).saturated
+    assert 0.0 < saturated < CONFIG.advance_max_saturated
+    for ceiling, advancing in ((saturated - 0.02, False), (saturated + 0.02, True)):
+        navigator = Navigator(NavConfig(advance_max_saturated=ceiling), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+        commands = [navigator.update(result, frame=k, timestamp_ns=k * FRAME_NS) for k in range(6)]
+        assert all(c.valid and c.reason == "ok" for c in commands[2:])
+        assert all(c.advance == advancing for c in commands[2:])
+
+
+def test_over_exposure_the_floor_gate_misses_never_advances():
+    # A dim scene at gain x8 with the floor gate switched off: valid (under half the field
+    # saturates), lumen ahead, but more of the field saturated than advance_max_saturated allows.
+    result = _estimator()(_dim_frame(0, 8.0))
+    quality = _quality(_dim_frame(0, 8.0))
+    assert CONFIG.advance_max_saturated < quality.saturated < CONFIG.overexposed_fraction
+    for ceiling, advancing in ((CONFIG.advance_max_saturated, False), (1.0, True)):
+        config = NavConfig(overexposed_floor=1.0, advance_max_saturated=ceiling)
+        navigator = Navigator(config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+        commands = [navigator.update(result, frame=k, timestamp_ns=k * FRAME_NS) for k in range(6)]
+        assert all(c.valid for c in commands[2:])
+        assert any(c.advance for c in commands) == advancing
+
+
+@pytest.mark.parametrize("release, held", [(CONFIG.overexposed_release, True), (CONFIG.overexposed_floor, False)])
+def test_over_exposure_holds_until_the_darkest_tenth_is_dark_again(release, held):
+    # A dim scene: gain x6 fails the floor gate; easing to gain x4 brings the darkest tenth just under
+    # overexposed_floor, still above overexposed_release: the stretch stays over-exposed until the
+    # gain is back (with release = overexposed_floor, no hysteresis, x4 passes).
+    sound, over, easing = (_estimator()(_dim_frame(0, gain)) for gain in (1.0, 6.0, 4.0))
+    floor = _quality(_dim_frame(0, 4.0)).floor
+    assert CONFIG.overexposed_release < floor < CONFIG.overexposed_floor
+    navigator = Navigator(NavConfig(overexposed_release=release), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    sequence = [sound] * 5 + [over] * 3 + [easing] * 4 + [sound] * 6
+    commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
+    assert [c.reason for c in commands[5:8]] == ["overexposed"] * 3
+    eased = commands[8:12]
+    if held:
+        assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in eased)
+    else:
+        assert all(c.reason == "ok" for c in eased)
+    assert all(c.valid for c in commands[12:]) and commands[-1].advance
