@@ -25,6 +25,7 @@ import rerun_cli
 from mcap.reader import make_reader
 from rerun.chunk import RrdReader
 
+from stream.frame import Frame
 from stream.mcap_schema import TOPIC_NAV
 from stream.mcap_tools import inspect_mcap
 
@@ -253,3 +254,18 @@ def listening_sockets(pid: int) -> set[str]:
             if inode in inodes and (listening is None or state == listening):
                 found.add(_address(local))
     return found
+
+
+class RecordingSink:
+    """A sink that keeps every frame it is handed, in order (the Sink protocol, no output)."""
+
+    name = "record"
+
+    def __init__(self) -> None:
+        self.frames: list[Frame] = []
+
+    def write(self, frame: Frame) -> None:
+        self.frames.append(frame)
+
+    def close(self) -> None:
+        pass

@@ -28,6 +28,7 @@ from stream.pipeline import run_pipeline
 from stream.sinks.mcap_sink import McapSink
 from stream.sources.v4l2 import V4L2Source
 from tests.conftest import endoscope_frame
+from tests.reliability.helpers import RecordingSink
 
 STALL_TIMEOUT_S = 0.3
 BACKOFF_S = 0.05
@@ -129,19 +130,6 @@ class TimedLog:
 
     def count(self, text: str) -> int:
         return sum(text in line for _, line in self.lines)
-
-
-class RecordingSink:
-    name = "record"
-
-    def __init__(self) -> None:
-        self.frames: list[Frame] = []
-
-    def write(self, frame: Frame) -> None:
-        self.frames.append(frame)
-
-    def close(self) -> None:
-        pass
 
 
 def run_camera(camera: FakeCamera, *, max_frames: int, sinks: list | None = None) -> tuple[TimedLog, list, str]:

@@ -20,7 +20,7 @@ from stream.frame import Frame
 from stream.mcap_schema import TOPIC_NAV
 from stream.pipeline import run_pipeline
 from stream.sinks.command_sink import MAX_DATAGRAM_BYTES, SCHEMA, CommandSink, encode, resolve
-from tests.reliability.helpers import nav_commands, topic_counts
+from tests.reliability.helpers import RecordingSink, nav_commands, topic_counts
 from tests.stream.command_link import Listener, assert_ends_with_one_final_stop, free_udp_url
 
 EXTRA_KEYS = {"schema", "seq", "sent_unix_ns", "age_ms", "final", "heartbeat"}
@@ -32,19 +32,6 @@ def listener() -> typing.Iterator[Listener]:
     receiver = Listener()
     yield receiver
     receiver.close()
-
-
-class RecordingSink:
-    name = "record"
-
-    def __init__(self) -> None:
-        self.frames: list[Frame] = []
-
-    def write(self, frame: Frame) -> None:
-        self.frames.append(frame)
-
-    def close(self) -> None:
-        pass
 
 
 def link_config(*urls: str, pace: str = "asap", **sinks: typing.Any) -> AppConfig:
