@@ -315,6 +315,11 @@ def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
 
 
+def _shown(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` at the display ``size = (width, height)``: as it is when it already has that size."""
+    return image if image.shape[1::-1] == size else _resized(image, size)
+
+
 def depth_u16(depth: np.ndarray) -> np.ndarray:
     """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
     shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
@@ -585,13 +590,15 @@ class RerunSink:
         result = frame.depth
         if result is not None:
             side = result.side_view
-            brightness = cv2.convertScaleAbs(_resized(result.brightness, display), alpha=255.0)
+            # From the working-size arrays (at the default working size they are the display size):
+            # the input-size views would be resized up only to be resized down again here.
+            brightness = cv2.convertScaleAbs(_shown(result.work_brightness, display), alpha=255.0)
             ok, brightness_jpeg = cv2.imencode(".jpg", brightness, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg.quality])
             if not ok:
                 raise ValueError(f"OpenCV could not encode the brightness of frame {frame.index} as JPEG")
             # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
-            payload |= {"depth": depth_u16(_resized(result.depth, display)), "brightness": brightness_jpeg.tobytes(),
-                        "classes": (_resized(result.top_view.levels, display) + 1).astype(np.uint8),
+            payload |= {"depth": depth_u16(_shown(result.work_depth, display)), "brightness": brightness_jpeg.tobytes(),
+                        "classes": (_shown(result.work_top_view.levels, display) + 1).astype(np.uint8),
                         "highlights": _pixel_centres(result.highlight_mask), "profile_y": np.asarray(side.profile_y),
                         "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
         return payload
