@@ -188,8 +188,10 @@ def frame_figures(frame: Frame) -> dict[str, Any]:
         figures.update(dict.fromkeys(depth_names))
         grid = None
     else:
-        # A DepthResult-alike without a working size (a test's stand-in) is its own stored size.
-        depth = np.asarray(getattr(frame.depth, "work_depth", frame.depth.depth))
+        # A DepthResult-alike without a working size (a test's stand-in) is its own stored size.  Not
+        # getattr's default: that would be evaluated, resizing every frame to the input size for nothing.
+        work = getattr(frame.depth, "work_depth", None)
+        depth = np.asarray(frame.depth.depth if work is None else work)
         finite = depth[np.isfinite(depth)].astype(np.float64)
         if finite.size:
             stats = [1.0 - finite.size / depth.size, finite.mean(), finite.std(),
