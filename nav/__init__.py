@@ -3,6 +3,5 @@
 Start with :class:`nav.navigator.Navigator`.  Import from the submodules
 (``nav.navigator``, ``nav.filter``, ``nav.features``, ``nav.command``, ``nav.config``,
 ``nav.errors``): this package file imports nothing, so that reading ``nav.errors`` or
-``nav.config`` (as the CLI does before the first frame) does not pay for filterpy, which
-pulls in matplotlib and costs about a second at start-up.
+``nav.config`` (as the CLI does before the first frame) pays only for what it uses.
 """

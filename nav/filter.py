@@ -8,7 +8,15 @@ timestamps (never a clock), with ``Q`` in the exact discretized white-accelerati
 per axis), written in place into two arrays the filter keeps: building them with filterpy's helpers
 (``np.kron``, ``scipy.linalg.block_diag``) took 2.5 times as long as filterpy's predict and update.
 
-Around filterpy's :class:`~filterpy.kalman.KalmanFilter`:
+The predict and update are the textbook linear Kalman equations in numpy (:class:`_LinearKalman`),
+not filterpy's :class:`~filterpy.kalman.KalmanFilter`: importing ``filterpy.kalman`` pulls in
+``scipy.stats``, ``scipy.linalg`` and ``scipy.ndimage`` for its other filters and took 1.0-1.6 s
+here, against 0.15 s for ``import numpy, cv2``: most of the time to the first steering
+command (issue #14; ``benchmarks/bench_perf.py --only ratios``). filterpy stays the reference:
+``tests/nav/test_filter.py`` runs both on the same random sequences and asserts equal states and
+covariances step by step.
+
+Around that filter:
 
 * ``R = sigma^2 I`` whatever the measurement's confidence; confidence only decides whether a
   measurement is offered at all (the navigator's ``min_confidence`` with its hysteresis), so the
@@ -28,10 +36,9 @@ Around filterpy's :class:`~filterpy.kalman.KalmanFilter`:
 * Frames without a usable measurement only predict (coasting).  When nothing has been
   accepted for longer than ``reset_gap_s`` the state is forgotten and the next measurement
   starts afresh.
-* ``KalmanFilter.update`` in filterpy 2.0 uses the Joseph form
-  ``P = (I - KH) P (I - KH)^T + K R K^T`` (``kalman_filter.py``, ``update``), which keeps
-  ``P`` positive semi-definite for any gain; ``P`` is re-symmetrized after each step against
-  round-off.
+* The update uses the Joseph form ``P = (I - KH) P (I - KH)^T + K R K^T``, as filterpy 2.0's
+  ``KalmanFilter.update`` does, which keeps ``P`` positive semi-definite for any gain; ``P``
+  is re-symmetrized after each step against round-off.
 """
 
 from __future__ import annotations
@@ -40,13 +47,42 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from nav.config import NavConfig
 from nav.errors import NavInputError, NavTimestampError
 
 #: Measurement matrix: the filter observes the lumen position (x, y) of the state [x, vx, y, vy].
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+class _LinearKalman:
+    """The linear Kalman filter's state and its two steps, as filterpy's ``KalmanFilter`` has them.
+
+    ``x`` is a column ``(n, 1)`` and ``P`` its covariance; :meth:`predict` and :meth:`update`
+    follow ``filterpy.kalman.KalmanFilter.predict`` (``x = F x``, ``P = F P F^T + Q``) and
+    ``update`` (gain ``K = P H^T S^-1``, Joseph-form covariance) for a measurement ``z`` with
+    covariance ``R``.
+    """
+
+    def __init__(self, dim_x: int, H: np.ndarray) -> None:
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self.H = H
+        self._I = np.eye(dim_x)
+
+    def predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        self.x = F @ self.x
+        self.P = F @ self.P @ F.T + Q
+
+    def update(self, z: np.ndarray, R: np.ndarray) -> None:
+        H, P = self.H, self.P
+        PHT = P @ H.T
+        S = H @ PHT + R
+        # K = P H^T S^-1, solved rather than inverted: S is symmetric, so K^T = S^-1 (P H^T)^T.
+        K = np.linalg.solve(S, PHT.T).T
+        self.x = self.x + K @ (z.reshape(-1, 1) - H @ self.x)
+        I_KH = self._I - K @ H
+        self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,8 +128,7 @@ class SteeringFilter:
 
     def __init__(self, config: NavConfig) -> None:
         self._config = config
-        self._kf = KalmanFilter(dim_x=4, dim_z=2)
-        self._kf.H = _H.copy()
+        self._kf = _LinearKalman(4, _H)
         # Transition and process noise of the last dt, state order [x, vx, y, vy]; see _predict.
         self._F = np.eye(4)
         self._Q = np.zeros((4, 4))

@@ -256,3 +256,44 @@ def test_predicted_position_extrapolates_without_changing_the_state():
     assert filt.predicted_position(FRAME_NS) == pytest.approx((0.1, -0.2))
     assert filt.predicted_position(0) is None
     assert np.array_equal(filt.covariance, before)
+
+
+def test_predict_and_update_match_filterpy_step_by_step():
+    # The numpy predict/update (nav.filter._LinearKalman) against filterpy's KalmanFilter, the
+    # reference it replaced for start-up time: a tracked sequence with coasting stretches, changing
+    # dt and a gated outlier, both fed the same F, Q, z and R; states and covariances agree at
+    # every step to round-off.
+    from filterpy.kalman import KalmanFilter
+
+    config = NavConfig()
+    filt = SteeringFilter(config)
+    reference = KalmanFilter(dim_x=4, dim_z=2)
+    reference.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    rng = np.random.default_rng(11)
+    now_ns, last_ns, compared = 0, None, 0
+    for i in range(200):
+        now_ns += int(rng.choice([FRAME_NS, 2 * FRAME_NS, FRAME_NS // 2]))
+        z = None if 50 <= i < 56 else np.array([0.5 * np.sin(i / 20), 0.3 * np.cos(i / 15)]) + rng.normal(0, 0.02, 2)
+        if i == 120:
+            z = np.array([0.9, -0.9])  # an outlier the gate rejects
+        step = filt.step(z, timestamp_ns=now_ns)
+        if i == 0:
+            reference.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
+            reference.P = filt.covariance
+        else:
+            dt = (now_ns - last_ns) * 1e-9
+            F = np.kron(np.eye(2), np.array([[1.0, dt], [0.0, 1.0]]))
+            Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=config.process_noise, block_size=2)
+            reference.predict(F=F, Q=Q)
+            reference.P = 0.5 * (reference.P + reference.P.T)
+            if z is not None and not step.gated:
+                reference.update(z, R=np.eye(2) * config.measurement_noise**2)
+                reference.P = 0.5 * (reference.P + reference.P.T)
+        last_ns = now_ns
+        assert not step.reset
+        assert step.gated == (i == 120)
+        np.testing.assert_allclose(step.position, reference.x[[0, 2], 0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(step.velocity, reference.x[[1, 3], 0], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(filt.covariance, reference.P, rtol=1e-10, atol=1e-15)
+        compared += 1
+    assert compared == 200
