@@ -90,7 +90,6 @@ COLUMNS = ("recording", "name", "frames", "status", "reason", "fps", "valid", "m
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: Exit statuses.
 EXIT_FAILED = 1
-EXIT_SIGNAL = {"SIGINT": 130, "SIGTERM": 143}
 #: Seconds to wait for the scheduler named by ``--scheduler`` to answer.
 SCHEDULER_TIMEOUT_S = 10.0
 
@@ -478,8 +477,11 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> str:
 
 @contextmanager
 def _stop_on_signals(stop: threading.Event, reason: list[str]) -> Iterator[None]:
-    """SIGINT / SIGTERM stop the batch: no new recordings, the running ones are cancelled; a second one
-    interrupts at once (the CLI exits 130 without waiting for the cluster to stop its workers)."""
+    """SIGINT, SIGTERM or another stop signal (:func:`stream.pipeline.stop_signals`) stops the batch: no
+    new recordings, the running ones are cancelled; a second one interrupts at once (the CLI exits 130
+    without waiting for the cluster to stop its workers)."""
+    from stream.pipeline import stop_signals
+
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -490,7 +492,7 @@ def _stop_on_signals(stop: threading.Event, reason: list[str]) -> Iterator[None]
         reason.append(signal.Signals(signum).name)
         stop.set()
 
-    previous = {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
+    previous = {signum: signal.signal(signum, handler) for signum in stop_signals()}
     try:
         yield
     finally:
@@ -566,9 +568,9 @@ class BatchResult:
 
     @property
     def exit_code(self) -> int:
-        """130 / 143 after a signal, 1 if any recording failed, else 0."""
-        if self.stop_reason in EXIT_SIGNAL:
-            return EXIT_SIGNAL[self.stop_reason]
+        """128 + the signal's number after a signal (130 SIGINT, 143 SIGTERM), 1 if any recording failed, else 0."""
+        if self.stop_reason.startswith("SIG"):
+            return 128 + int(signal.Signals[self.stop_reason])
         return EXIT_FAILED if any(row["status"] == "failed" for row in self.rows) else 0
 
 

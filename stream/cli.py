@@ -225,7 +225,8 @@ class _StoppedBeforeStart(StreamError):
 
 @contextmanager
 def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
-    """Record SIGTERM, SIGHUP and SIGQUIT instead of dying, around the pipeline's own handlers.
+    """Record SIGTERM, SIGHUP, SIGQUIT (and the other stop signals but Ctrl-C) instead of dying,
+    around the pipeline's own handlers.
 
     Before the pipeline installs its handlers, a signal would kill the run between its
     outputs' reservation and their use; after it restores them, between the last frame and
@@ -234,11 +235,12 @@ def _deferred_stop_signals(*, until_exit: bool) -> Iterator[list[str]]:
     the exit, so a repeated signal that arrives after a quick finish does not turn the status
     into a kill (SIGKILL and Ctrl-C still end a stuck exit).
     """
-    from stream.pipeline import STOP_SIGNALS
+    from stream.pipeline import mark_stop_handler, stop_signals
 
     pending: list[str] = []
-    signums = [signum for signum in STOP_SIGNALS if signum != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
+    signums = [signum for signum in stop_signals() if signum != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
 
+    @mark_stop_handler
     def record(signum: int, _frame: object) -> None:
         pending.append(signal.Signals(signum).name)
 

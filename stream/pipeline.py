@@ -74,8 +74,8 @@ if TYPE_CHECKING:
 
 #: Exit status of a run by why it stopped: 128 + the signal number for signals.
 #: ``"stopped"``: the caller ended it (``Pipeline.stop()``, a ``break``); ``"error"``: an exception did.
-EXIT_CODES = {"end": 0, "max_frames": 0, "stopped": 0, "SIGHUP": 129, "SIGINT": 130, "SIGQUIT": 131,
-              "SIGTERM": 143, "error": 1}
+#: (A stop by signal is 128 + its number, :meth:`RunResult.exit_code`.)
+EXIT_CODES = {"end": 0, "max_frames": 0, "stopped": 0, "error": 1}
 #: Exit status of a run that reached its end but lost (part of) an output.
 EXIT_SINK_FAILED = 1
 
@@ -147,6 +147,8 @@ class RunResult:
         A signal keeps its status even when an output failed, as shells and service
         managers read 130 / 143 as "stopped on request"; the failure is in the summary.
         """
+        if self.stop_reason.startswith("SIG"):
+            return 128 + int(signal.Signals[self.stop_reason])
         status = EXIT_CODES[self.stop_reason]
         if status == 0 and self.sink_failures:
             return EXIT_SINK_FAILED
@@ -188,14 +190,41 @@ class _Stop:
 
 #: The signals that stop a run cleanly: Ctrl-C, ``kill``, a closed terminal or SSH session, Ctrl-\\.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+#: Signals whose default action also ends the process (``kill -USR1``, a CPU-time limit's
+#: SIGXCPU, an alarm or timer nobody handles, a UPS's SIGPWR): each would end the run with its
+#: outputs unfinished (``.part`` files) and no final stop sent to the robot.  They stop the run
+#: cleanly like :data:`STOP_SIGNALS`, but only while their disposition is the default: a handler
+#: or ``SIG_IGN`` that the embedding program (or a profiler, or pytest-timeout) installed is left
+#: alone.
+DEFAULT_FATAL_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGUSR1", "SIGUSR2", "SIGALRM", "SIGXCPU", "SIGVTALRM", "SIGPROF",
+                                       "SIGPWR", "SIGIO")
+    if hasattr(signal, name))
+
+
+def stop_signals() -> tuple[int, ...]:
+    """The signals to turn into a clean stop now: :data:`STOP_SIGNALS` and the
+    :data:`DEFAULT_FATAL_SIGNALS` that still have their default (fatal) disposition, or one of
+    oralstream's own stop handlers (:func:`mark_stop_handler`)."""
+    def ours(signum: int) -> bool:
+        handler = signal.getsignal(signum)
+        return handler is signal.SIG_DFL or getattr(handler, "oralstream_stop", False)
+
+    return STOP_SIGNALS + tuple(signum for signum in DEFAULT_FATAL_SIGNALS if ours(signum))
+
+
+def mark_stop_handler(handler: Callable[[int, Any], None]) -> Callable[[int, Any], None]:
+    """Mark ``handler`` as an oralstream stop handler, which :func:`stop_signals` may replace."""
+    handler.oralstream_stop = True  # type: ignore[attr-defined]
+    return handler
 
 
 @contextmanager
 def _stop_on_signals(stop: _Stop) -> Iterator[None]:
-    """Turn each of :data:`STOP_SIGNALS` into a stop request.
+    """Turn each of :func:`stop_signals` into a stop request.
 
     A second SIGINT (Ctrl-C twice) interrupts at once with ``KeyboardInterrupt``; a repeated
-    SIGTERM, SIGHUP or SIGQUIT does not: the stop is already under way, and a service manager
+    SIGTERM, SIGHUP, SIGQUIT or any other stop signal does not: the stop is already under way, and a service manager
     or a closing terminal that sends it again must not cut the outputs short (SIGKILL is for
     that).  The run then ends with the first signal's status, summary and stats.
     """
@@ -203,6 +232,7 @@ def _stop_on_signals(stop: _Stop) -> Iterator[None]:
         yield  # Python delivers signals to the main thread only; nothing to install.
         return
 
+    @mark_stop_handler
     def handler(signum: int, _frame: object) -> None:
         if stop.event.is_set():
             if signum == signal.SIGINT:
@@ -210,7 +240,7 @@ def _stop_on_signals(stop: _Stop) -> Iterator[None]:
             return
         stop.request(signal.Signals(signum).name)
 
-    previous = {signum: signal.signal(signum, handler) for signum in STOP_SIGNALS}
+    previous = {signum: signal.signal(signum, handler) for signum in stop_signals()}
     try:
         yield
     finally:

@@ -49,7 +49,10 @@ def clip(make_clip) -> Path:
     return make_clip(frames=300, size=(160, 120), fps=FPS)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+# SIGUSR1 and SIGXCPU (a CPU-time limit) stand for the signals whose default action would kill the
+# run: stream.pipeline.DEFAULT_FATAL_SIGNALS.
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGXCPU],
+                         ids=["SIGINT", "SIGTERM", "SIGUSR1", "SIGXCPU"])
 def test_a_signal_stops_within_5_s_with_every_file_finalized(signum: int, clip: Path, tmp_path: Path) -> None:
     mcap, rrd, stats_json = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "stats.json"
     child = Child(["--source", str(clip), "--headless", "--mcap", str(mcap), "--rrd", str(rrd),

@@ -227,7 +227,8 @@ def test_max_frames_stops_early_and_closes_everything() -> None:
     assert source.closed and stage.closed and sink.closed
 
 
-@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129),
+                                             (signal.SIGUSR1, 138), (signal.SIGXCPU, 152)])
 def test_a_signal_finishes_the_frame_in_flight_then_stops(signum: int, code: int) -> None:
     def send_at_third(frame: Frame) -> None:
         if frame.index == 2:
@@ -240,6 +241,30 @@ def test_a_signal_finishes_the_frame_in_flight_then_stops(signum: int, code: int
     assert [f.index for f in sink.frames] == [0, 1, 2]  # the frame in flight reached the sinks
     assert source.closed and stage.closed and sink.closed
     assert signal.getsignal(signum) is previous  # handlers restored
+
+
+def test_a_handler_the_embedding_program_installed_is_left_alone() -> None:
+    # SIGUSR1 is only taken over while its disposition is the default (fatal) one: a program
+    # that handles it itself keeps its handler during the run, and the run goes on.
+    seen: list[int] = []
+
+    def own(signum: int, _frame: object) -> None:
+        seen.append(signum)
+
+    def send_at_third(frame: Frame) -> None:
+        if frame.index == 2:
+            os.kill(os.getpid(), signal.SIGUSR1)
+
+    previous = signal.signal(signal.SIGUSR1, own)
+    try:
+        sink = Sink()
+        result = run_pipeline(config(pace="asap", max_frames=5), source=ListSource(100),
+                              stages=[Stage(action=send_at_third)], sinks=[sink])
+        assert signal.getsignal(signal.SIGUSR1) is own
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+    assert seen == [signal.SIGUSR1]
+    assert result.stop_reason == "max_frames" and len(sink.frames) == 5
 
 
 def test_a_second_sigint_interrupts_at_once_and_still_closes_the_sinks() -> None:
