@@ -9,6 +9,12 @@ from dataclasses import dataclass
 from nav.errors import NavConfigError
 
 
+#: Upper bounds of the unbounded settings: ten half image sizes of noise, an hour of gap, ...
+_CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "initial_velocity_std": 1e3,
+             "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
+             "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0}
+
+
 @dataclass(frozen=True, slots=True)
 class NavConfig:
     """Parameters of the lumen features and the steering Kalman filter.
@@ -163,6 +169,12 @@ class NavConfig:
             value = getattr(self, setting.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise NavConfigError(f"{setting.name} must be a finite number, got {value!r}")
+        # Finite but absurd values overflow the filter's squares and products (1e308 ** 2 is inf):
+        # each bound is far beyond any meaningful setting (positions are in half image sizes).
+        for name, ceiling in _CEILINGS.items():
+            value = getattr(self, name)
+            if isinstance(value, int | float) and value > ceiling:
+                raise NavConfigError(f"{name} must be <= {ceiling:g}, got {value!r}")
         checks = [
             (0.0 < self.deep_fraction < 1.0, "deep_fraction must be in (0, 1)", self.deep_fraction),
             (self.depth_offset >= 0.0, "depth_offset must be >= 0", self.depth_offset),
