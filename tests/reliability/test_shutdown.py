@@ -63,14 +63,21 @@ def test_a_signal_stops_within_5_s_with_every_file_finalized(signum: int, clip: 
 
     assert status == 128 + signum
     assert "Traceback" not in child.stderr
-    frames = json.loads(stats_json.read_text())["frames"]
+    stats = json.loads(stats_json.read_text())
+    frames = stats["frames"]
     assert 10 <= frames < 300
     info = inspect_mcap(mcap)
     assert info.complete and info.has_summary
     assert topic_counts(mcap) == dict.fromkeys(TOPICS, frames)
     logged = rrd_frames(rrd)
+    # On a loaded machine a real-time run drops source frames it cannot keep up with (live-style,
+    # counted in "dropped"), so the processed frames' indices may skip; and the Rerun writer may
+    # drop a frame, counted too: every processed frame is logged or counted, none lost unseen.
+    rerun = stats["sinks"]["rerun"]
+    assert rerun["errors"] == 0 and rerun["written"] + rerun["dropped"] == frames
     for entity in EVERY_FRAME_ENTITIES:
-        assert logged[entity] == set(range(frames)), entity
+        assert logged[entity] <= set(range(frames + stats["dropped"])), entity
+        assert len(logged[entity]) == rerun["written"], entity
     # Rerun's own check, footer (the index of every chunk) included.
     verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)],
                             capture_output=True, text=True, timeout=60)
