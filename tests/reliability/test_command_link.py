@@ -265,3 +265,32 @@ def test_a_bad_output_path_after_the_link_opened_still_ends_with_the_final_stop(
     datagrams = listener.wait_for_final()
     assert_ends_with_one_final_stop(datagrams)
     assert frame_datagrams(datagrams) == []
+
+
+def test_the_receiver_holds_on_a_stale_command_and_moves_only_on_a_fresh_valid_one() -> None:
+    # A valid command older than max_age_ms (its capture-to-send age, the sender's own clock)
+    # describes where the lumen was: a hold, counted.  NaN or inf ages are stale too.
+    lines: list[str] = []
+    receiver = Receiver(lines.append, max_age_ms=150.0)
+
+    def command(seq: int, **fields: object) -> bytes:
+        return json.dumps({"schema": "oralstream.command/1", "seq": seq, "final": False, "heartbeat": False,
+                           "valid": True, "advance": True, "frame": seq, "steer_x": 0.1, "steer_y": -0.2,
+                           "confidence": 0.8} | fields).encode()
+
+    moves = []
+    for seq, age in enumerate([20.0, 149.9, 150.1, 900.0, None, 30.0]):
+        receiver.handle(command(seq, age_ms=age), 0.01 * seq)
+        moves.append(receiver.may_move(0.01 * seq))
+    assert moves == [True, True, False, False, True, True]
+    assert receiver.tally.stale == 2
+    assert sum("hold (stale: age" in line for line in lines) == 2
+    # Age keeps growing after receipt: 30 ms old on arrival at 0.05 s, stale from 0.17 s on.
+    assert receiver.may_move(0.169) and not receiver.may_move(0.171)
+    receiver.handle(command(6, valid=False, age_ms=10.0), 0.07)
+    assert not receiver.may_move(0.07)  # an invalid command is a hold whatever its age
+    receiver.tick(1.0)
+    receiver.handle(command(7, age_ms=10.0), 1.0)
+    assert receiver.may_move(1.0)  # the link is back
+    receiver.tick(1.5)
+    assert not receiver.may_move(1.5)  # the watchdog stopped it
