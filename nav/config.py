@@ -44,17 +44,33 @@ class NavConfig:
         value, no bend is read.
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
-        units^2 / s^3): the lag-against-jitter knob.  30, chosen on the rendered tuning family's fast
-        swings (benchmarks/bench_nav.py ``--process-noise``; 150 frames, steering median / p90 deg,
-        excess jitter deg/frame, lag frames): 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives 9.0 / 14.4, 1.07, 3;
-        30 gives 8.9 / 10.6, 0.51, 1 (the region finder's raw point alone 9.0 / 10.6, 0.24).  At 0.3 a
-        fast swing is gated as an outlier for up to ``max_gated`` frames.  Earlier, with the top-5 %
-        centroid on the original clip, chosen with ``measurement_noise`` on the
-        rendered elbow (benchmarks/bench_nav.py, near-light model, 30 fps, constant R; in-view error
-        median / p90, steering second difference median / p90, deg): 2 / 0.05 gives
-        7.0 / 13.8, 0.28 / 1.15; 0.3 / 0.07 gives 7.9 / 13.3, 0.21 / 0.77; 0.1 / 0.1 gives
-        8.4 / 13.9, 0.19 / 0.76 and advances on 8 instead of 14 of the 21 frames with the lumen
-        ahead.  The trivial darkest-region cue jitters 0.35 / 1.24.
+        units^2 / s^3) while the lumen moves as the filter expects: the floor of the
+        innovation-adaptive process noise (:mod:`nav.filter`).  30, chosen on the rendered tuning
+        family (benchmarks/bench_nav.py; 150 frames, steering median / p90 deg, excess jitter
+        deg/frame, lag frames): with a constant noise 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives 9.0 / 14.4,
+        1.07, 3; 30 gives 8.9 / 10.6, 0.51, 1.  With the adaptive noise (``process_noise_max`` 3000,
+        ``coast_velocity_decay_s`` 0.1) a floor of 3 / 10 / 30 / 100 gives 7.2 / 12.7, 0.81 /
+        7.2 / 12.5, 0.81 / 7.1 / 12.3, 0.62 / 6.9 / 12.1, 0.62, against 7.4 / 13.6, 0.95 for a
+        constant 30 (raw lumen point 6.7 / 12.0, 0.57): a lower floor smooths the steady stretches
+        but lags into each swing.
+    process_noise_max : float
+        Ceiling of the adaptive process noise.  A measurement beyond the chi-square gate under the
+        current noise is tested again under this one: within the gate there, it is a swing, followed
+        at once with this noise; beyond it, an outlier, gated.  Equal to ``process_noise``: a
+        constant noise.  3000 on the tuning family (floor 30): 300 gives 7.2 / 13.3, 0.89 (a
+        50-degree swing in 3 frames is still gated on its first frame), 3000 and 30000 7.1 / 12.3,
+        0.62.
+    nis_window : int
+        The process noise is raised when the NIS of the last ``nis_window`` measurements sums above
+        its chi-square 95 % quantile (``2 nis_window`` degrees of freedom), by their mean over its
+        expectation 2 (at least doubled), and halved toward ``process_noise`` after each measurement
+        within it.  3 (1 gives the same figures on the tuning family within 0.01 deg/frame).
+    coast_velocity_decay_s : float
+        While coasting (no usable measurement), the filtered velocity relaxes to zero with this time
+        constant and the position moves by its integral: a coast extrapolated along the last velocity
+        drifted off during stretches the gates reject (the tuning family's blur-gated frames, 6 deg
+        in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000): 0.05 / 0.1 / 0.2 / none give
+        7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
@@ -139,6 +155,9 @@ class NavConfig:
     saturation_level: float = 0.98
     bend_slope: float = 0.05
     process_noise: float = 30.0
+    process_noise_max: float = 3000.0
+    nis_window: int = 3
+    coast_velocity_decay_s: float = 0.1
     initial_velocity_std: float = 0.5
     measurement_noise: float = 0.07
     gate_chi2: float = 13.8
@@ -171,6 +190,11 @@ class NavConfig:
             (0.0 < self.saturation_level <= 1.0, "saturation_level must be in (0, 1]", self.saturation_level),
             (self.bend_slope >= 0.0, "bend_slope must be >= 0", self.bend_slope),
             (self.process_noise > 0.0, "process_noise must be > 0", self.process_noise),
+            (self.process_noise_max >= self.process_noise, "process_noise_max must be >= process_noise",
+             self.process_noise_max),
+            (isinstance(self.nis_window, int) and self.nis_window >= 1, "nis_window must be an integer >= 1",
+             self.nis_window),
+            (self.coast_velocity_decay_s > 0.0, "coast_velocity_decay_s must be > 0", self.coast_velocity_decay_s),
             (self.initial_velocity_std > 0.0, "initial_velocity_std must be > 0", self.initial_velocity_std),
             (self.measurement_noise > 0.0, "measurement_noise must be > 0", self.measurement_noise),
             (self.gate_chi2 > 0.0, "gate_chi2 must be > 0", self.gate_chi2),

@@ -33,7 +33,19 @@ Around that filter:
   consecutive rejections the filter re-initializes on the measurement: the scene really
   moved (the tip swung to another wall), and a gate that rejects forever would steer on a
   stale prediction.
-* Frames without a usable measurement only predict (coasting).  When nothing has been
+* The process noise adapts to the innovations (issue #13's lag on fast swings).  A constant
+  noise is either smooth and late into a swing (gated as an outlier for up to ``max_gated``
+  frames, then a jump) or quick and noisy.  Here ``NavConfig.process_noise`` is the floor, used
+  while the NIS is what the filter expects; a measurement beyond the gate under the current noise
+  is tested again under ``process_noise_max``: within the gate there, it is a swing, followed at
+  once with that noise, otherwise an outlier, gated.  When the NIS of the last ``nis_window``
+  measurements sums above its chi-square 95 % quantile (Wilson-Hilferty), the noise is multiplied
+  by their mean over its expectation, 2 (at least doubled); after each measurement within it, it
+  halves back toward the floor (the adjustable process noise of Bar-Shalom, Li & Kirubarajan 2001, ch. 11,
+  for manoeuvring targets).
+* Frames without a usable measurement only predict (coasting), with the velocity relaxing to
+  zero (time constant ``coast_velocity_decay_s``): a swing rarely goes on unseen, and carrying
+  the last velocity on drifted the command off the lumen.  When nothing has been
   accepted for longer than ``reset_gap_s`` the state is forgotten and the next measurement
   starts afresh.
 * The update uses the Joseph form ``P = (I - KH) P (I - KH)^T + K R K^T``, as filterpy 2.0's
@@ -50,6 +62,18 @@ import numpy as np
 
 from nav.config import NavConfig
 from nav.errors import NavInputError, NavTimestampError
+
+#: One-sided standard-normal quantile of the NIS test that raises the process noise (95 %).
+_ADAPT_QUANTILE_Z = 1.645
+#: Per measurement within expectation, the adapted process noise shrinks by this factor toward its floor.
+_ADAPT_DECAY = 0.5
+
+
+def _chi2_quantile(dof: int, z: float) -> float:
+    """Chi-square quantile with ``dof`` degrees of freedom at standard-normal quantile ``z`` (Wilson-Hilferty)."""
+    c = 2.0 / (9.0 * dof)
+    return dof * (1.0 - c + z * math.sqrt(c)) ** 3
+
 
 #: Measurement matrix: the filter observes the lumen position (x, y) of the state [x, vx, y, vy].
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -122,8 +146,9 @@ class SteeringFilter:
     Parameters
     ----------
     config : NavConfig
-        ``process_noise``, ``initial_velocity_std``, ``measurement_noise``, ``gate_chi2``,
-        ``max_gated`` and ``reset_gap_s`` are used.
+        ``process_noise``, ``process_noise_max``, ``nis_window``, ``coast_velocity_decay_s``,
+        ``initial_velocity_std``, ``measurement_noise``, ``gate_chi2``, ``max_gated`` and
+        ``reset_gap_s`` are used.
     """
 
     def __init__(self, config: NavConfig) -> None:
@@ -136,11 +161,19 @@ class SteeringFilter:
         self._last_ns: int | None = None
         self._last_accepted_ns: int | None = None
         self._n_gated = 0
+        # Innovation-adaptive process noise: the spectral density in use and the last NIS values.
+        self._q = config.process_noise
+        self._recent_nis: list[float] = []
 
     @property
     def initialized(self) -> bool:
         """True while the filter holds a state."""
         return self._initialized
+
+    @property
+    def process_noise(self) -> float:
+        """The process noise spectral density in use (``NavConfig.process_noise`` when steady)."""
+        return self._q
 
     @property
     def covariance(self) -> np.ndarray:
@@ -187,7 +220,7 @@ class SteeringFilter:
                 self._initialize(z, timestamp_ns)
             return self._result(nis=math.nan, gated=False, coasting=z is None, reset=reset)
 
-        self._predict(dt)
+        self._predict(dt, coasting=z is None)
         if z is None:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
 
@@ -195,6 +228,17 @@ class SteeringFilter:
         innovation = z - _H @ self._kf.x[:, 0]
         S = _H @ self._kf.P @ _H.T + R
         nis = float(innovation @ np.linalg.solve(S, innovation))
+        if nis > cfg.gate_chi2 and self._q < cfg.process_noise_max:
+            # Beyond the gate under the steady process noise: is it a swing the largest process
+            # noise would expect?  Then it is followed at once, with that noise, rather than gated.
+            extra = self._Q * ((cfg.process_noise_max - self._q) / self._q)
+            S_swing = S + _H @ extra @ _H.T
+            nis_swing = float(innovation @ np.linalg.solve(S_swing, innovation))
+            if nis_swing <= cfg.gate_chi2:
+                self._kf.P = self._kf.P + extra
+                self._q = cfg.process_noise_max
+                S, nis = S_swing, nis_swing
+        self._adapt(nis)
         if nis > cfg.gate_chi2:
             self._n_gated += 1
             if self._n_gated < cfg.max_gated:
@@ -238,10 +282,34 @@ class SteeringFilter:
         self._initialized = True
         self._n_gated = 0
         self._last_accepted_ns = timestamp_ns
+        self._q = self._config.process_noise
+        self._recent_nis.clear()
 
-    def _predict(self, dt: float) -> None:
-        q = self._config.process_noise
+    def _adapt(self, nis: float) -> None:
+        """Scale the process noise by the recent NIS against its chi-square expectation (module docstring)."""
+        cfg = self._config
+        self._recent_nis.append(nis)
+        del self._recent_nis[:-cfg.nis_window]
+        n = len(self._recent_nis)
+        total = sum(self._recent_nis)
+        if total > _chi2_quantile(2 * n, _ADAPT_QUANTILE_Z):
+            # The innovations are larger than the filter expects: the lumen moves faster than the
+            # process noise allows.  Their mean over its expectation (2, two degrees of freedom)
+            # is how much the predicted covariance is short.
+            self._q = min(cfg.process_noise_max, self._q * max(2.0, total / (2.0 * n)))
+        else:
+            self._q = max(cfg.process_noise, self._q * _ADAPT_DECAY)
+
+    def _predict(self, dt: float, *, coasting: bool = False) -> None:
+        q = self._q
         self._F[0, 1] = self._F[2, 3] = dt
+        self._F[1, 1] = self._F[3, 3] = 1.0
+        if coasting:
+            # Coasting: the velocity relaxes to zero with time constant tau, and the position moves by
+            # its integral, tau (1 - exp(-dt / tau)), not by v dt: a swing rarely goes on unseen.
+            tau = self._config.coast_velocity_decay_s
+            self._F[1, 1] = self._F[3, 3] = math.exp(-dt / tau)
+            self._F[0, 1] = self._F[2, 3] = -tau * math.expm1(-dt / tau)
         # Per axis q [[dt^3/3, dt^2/2], [dt^2/2, dt]]: white acceleration integrated over dt.
         axis_q = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]) * q
         self._Q[0:2, 0:2] = self._Q[2:4, 2:4] = axis_q

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from filterpy.common import Q_continuous_white_noise
@@ -12,6 +14,11 @@ from nav.filter import SteeringFilter
 
 FPS = 30.0
 FRAME_NS = int(1e9 / FPS)
+
+
+def _fixed(config: NavConfig) -> NavConfig:
+    """``config`` with a constant process noise and an undamped coast: the plain constant-velocity filter."""
+    return dataclasses.replace(config, process_noise_max=config.process_noise, coast_velocity_decay_s=1e30)
 
 
 def _assert_covariance_ok(filt: SteeringFilter) -> None:
@@ -116,8 +123,9 @@ def test_single_outlier_is_gated_and_does_not_move_the_state():
 
 def test_gate_cannot_lock_out_forever():
     # The lumen really jumps (the tip swung): after max_gated rejections the filter
-    # re-initializes on the measurement and follows the new position.
-    config = NavConfig(measurement_noise=0.02, max_gated=4)
+    # re-initializes on the measurement and follows the new position (a constant process noise:
+    # the adaptive one lets a persistent jump through sooner, see the swing tests below).
+    config = _fixed(NavConfig(measurement_noise=0.02, max_gated=4))
     filt = SteeringFilter(config)
     for k in range(60):
         filt.step(np.array([-0.5, 0.0]), timestamp_ns=k * FRAME_NS)
@@ -207,7 +215,7 @@ def test_rejects_nan_measurement():
 def test_prediction_adds_the_exact_white_acceleration_noise():
     # P after coasting steps of changing dt equals F P F^T + Q with filterpy's Q_continuous_white_noise
     # for each dt (the filter writes F and Q in place; no dt may leak into the next step).
-    config = NavConfig()
+    config = _fixed(NavConfig())
     filt = SteeringFilter(config)
     filt.step(np.array([0.1, -0.2]), timestamp_ns=0)
     expected = filt.covariance
@@ -237,8 +245,9 @@ def _nis_offset(config: NavConfig, nis: float) -> float:
 @pytest.mark.parametrize(("nis", "gated"), [(13.0, False), (14.5, True)])
 def test_gate_boundary_at_the_default_chi2(nis, gated):
     # The default gate 13.8 (chi-square, 2 dof, 99.9 %): NIS 13 passes, 14.5 is rejected.  A gate
-    # three times as wide (41.4) would accept 14.5, so this test pins the gate's value.
-    config = NavConfig()
+    # three times as wide (41.4) would accept 14.5, so this test pins the gate's value (with a
+    # constant process noise: the adaptive one first asks whether the largest would expect it).
+    config = _fixed(NavConfig())
     assert config.gate_chi2 == 13.8
     filt = SteeringFilter(config)
     filt.step(np.array([0.0, 0.0]), timestamp_ns=0)
@@ -262,10 +271,10 @@ def test_predict_and_update_match_filterpy_step_by_step():
     # The numpy predict/update (nav.filter._LinearKalman) against filterpy's KalmanFilter, the
     # reference it replaced for start-up time: a tracked sequence with coasting stretches, changing
     # dt and a gated outlier, both fed the same F, Q, z and R; states and covariances agree at
-    # every step to round-off.
+    # every step to round-off (a constant process noise and an undamped coast, the F and Q built here).
     from filterpy.kalman import KalmanFilter
 
-    config = NavConfig()
+    config = _fixed(NavConfig())
     filt = SteeringFilter(config)
     reference = KalmanFilter(dim_x=4, dim_z=2)
     reference.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -297,3 +306,73 @@ def test_predict_and_update_match_filterpy_step_by_step():
         np.testing.assert_allclose(filt.covariance, reference.P, rtol=1e-10, atol=1e-15)
         compared += 1
     assert compared == 200
+
+
+def _swing(config: NavConfig) -> tuple[SteeringFilter, np.ndarray, list]:
+    """60 steady frames at x -0.3, a swing to +0.3 in 3 frames (the rendered families' fast swing), 20 held."""
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(7)
+    truth = np.concatenate([np.full(60, -0.3), [-0.1, 0.1, 0.3], np.full(20, 0.3)])
+    steps = [filt.step(np.array([x, 0.0]) + rng.normal(0.0, 0.01, 2), timestamp_ns=k * FRAME_NS)
+             for k, x in enumerate(truth)]
+    return filt, truth, steps
+
+
+def test_fast_swing_is_followed_not_gated():
+    # A swing of 0.6 in 3 frames is far beyond the steady process noise (NIS > the gate), but
+    # within what process_noise_max expects: the adaptive filter follows it at once (no frame
+    # gated; 0.05 of the truth by the swing's last frame), while the constant-noise filter gates
+    # it and is still off by more than 0.2 on that frame.
+    config = NavConfig(measurement_noise=0.02)
+    _, truth, steps = _swing(config)
+    assert not any(s.gated for s in steps)
+    assert abs(steps[62].position[0] - truth[62]) < 0.05
+    _, _, fixed_steps = _swing(_fixed(config))
+    assert any(s.gated for s in fixed_steps[60:63])
+    assert abs(fixed_steps[62].position[0] - truth[62]) > 0.2
+
+
+def test_process_noise_returns_to_its_floor_when_steady():
+    # Raised by the swing's innovations, the process noise halves per consistent measurement back to
+    # NavConfig.process_noise within 10 frames of the swing's end; steady tracking never raises it
+    # past 8 times the floor.
+    config = NavConfig(measurement_noise=0.02)
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(8)
+    levels = []
+    for k in range(60):
+        filt.step(np.array([-0.3, 0.0]) + rng.normal(0.0, 0.02, 2), timestamp_ns=k * FRAME_NS)
+        levels.append(filt.process_noise)
+    assert max(levels[10:]) <= 8 * config.process_noise
+    filt, _, _ = _swing(config)
+    assert filt.process_noise == config.process_noise
+    filt = SteeringFilter(config)
+    for k, x in enumerate([-0.3] * 30 + [-0.1, 0.1, 0.3]):
+        filt.step(np.array([x, 0.0]), timestamp_ns=k * FRAME_NS)
+    assert filt.process_noise > config.process_noise
+    for k in range(33, 43):
+        filt.step(np.array([0.3, 0.0]), timestamp_ns=k * FRAME_NS)
+    assert filt.process_noise == config.process_noise
+
+
+def test_coasting_relaxes_the_velocity():
+    # A target moving at 0.6 units/s, then 30 frames (1 s) without measurement: the coast's velocity
+    # decays as exp(-t / coast_velocity_decay_s) and the position travels at most v tau, where the
+    # undamped filter carries on along v t.
+    config = NavConfig(measurement_noise=0.01, reset_gap_s=2.0)
+    velocity = 0.6
+    results = {}
+    for name, cfg in (("damped", config), ("undamped", _fixed(config))):
+        filt = SteeringFilter(cfg)
+        for k in range(60):
+            filt.step(np.array([-0.5 + velocity * k / FPS, 0.0]), timestamp_ns=k * FRAME_NS)
+        start = filt.step(None, timestamp_ns=60 * FRAME_NS)
+        for k in range(61, 90):
+            end = filt.step(None, timestamp_ns=k * FRAME_NS)
+        results[name] = (start, end)
+    start, end = results["damped"]
+    tau = config.coast_velocity_decay_s
+    assert end.velocity[0] == pytest.approx(start.velocity[0] * np.exp(-29 / FPS / tau), rel=1e-6)
+    assert end.position[0] - start.position[0] <= velocity * tau * 1.05
+    start, end = results["undamped"]
+    assert end.position[0] - start.position[0] == pytest.approx(velocity * 29 / FPS, rel=0.05)
