@@ -527,19 +527,26 @@ def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None
         index = [k for k, f in enumerate(frames) if f.stretch == stretch]
         if not index:
             continue
-        c = counts.setdefault(stretch, {"n": 0, "invalid": 0, "advance": 0, "back": [], "reasons": set()})
+        c = counts.setdefault(stretch, {"n": 0, "invalid": 0, "advance": 0, "back": [], "back_in_view": [],
+                                        "reasons": set()})
         c["n"] += len(index)
         c["invalid"] += sum(not commands[k].valid for k in index)
         c["advance"] += sum(commands[k].advance for k in index)
         after = index[-1] + 1
-        c["back"].append(next((n for n in range(0, len(frames) - after) if commands[after + n].valid), -1))
+        back = next((n for n in range(0, len(frames) - after) if commands[after + n].valid), -1)
+        c["back"].append(back)
+        # Of those frames, the ones with the lumen in view: a command is not expected to be valid
+        # while the lumen is out of the field.
+        c["back_in_view"].append(-1 if back < 0 else sum(frames[after + n].stretch == "normal" for n in range(back)))
         c["reasons"] |= {commands[k].reason for k in index}
 
 
 def gate_line(counts: dict) -> str:
     return "; ".join(
         f"{stretch}: n={c['n']} not valid {c['invalid'] / c['n']:.2f}, advance {c['advance']}, valid again after "
-        f"{'/'.join(str(v) if v >= 0 else 'never' for v in c['back'])} frames, reasons {'/'.join(sorted(c['reasons']))}"
+        f"{'/'.join(str(v) if v >= 0 else 'never' for v in c['back'])} frames "
+        f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}), "
+        f"reasons {'/'.join(sorted(c['reasons']))}"
         for stretch, c in counts.items())
 
 

@@ -146,6 +146,13 @@ class NavConfig:
     blur_sharpness : float
         Gate: the blurriest direction's sharpness over the sharpest's below this is motion blur
         (real laryngoscopy frames 0.92-0.95 sharp, 0.55-0.75 with a 21-31 px blur at 512 px).
+    blur_agreement : float
+        ... and at least this share of the field's tiles with fine detail blurriest along the same
+        direction as the whole frame (:mod:`nav.quality`): a motion smear is one direction over the
+        frame, oriented texture is not.  0.8, between the rendered tuning family's frames that read
+        below ``blur_sharpness`` without any blur (0.17-0.71) and motion-blurred frames: the
+        tests' 15 and 31 px blurs of textured renderings 1.0, real laryngoscopy sequences 1-2
+        blurred by 21-31 px at 512 px (horizontal, vertical, diagonal) 0.89-1.0.
     """
 
     deep_fraction: float = 0.05
@@ -175,6 +182,7 @@ class NavConfig:
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
+    blur_agreement: float = 0.8
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -218,6 +226,7 @@ class NavConfig:
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
             (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
+            (0.0 <= self.blur_agreement <= 1.0, "blur_agreement must be in [0, 1]", self.blur_agreement),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -33,7 +33,13 @@ at any input and working size, and compares one statistic with one threshold of
     ``blur_sharpness``.  Motion smears detail along one direction and keeps it across; the ratio
     does not depend on how much texture the scene has, which an absolute sharpness does (the
     rendered mucosa is far smoother than real mucosa).  Frames with no fine detail in any
-    direction (smooth shading) are not judged.
+    direction (smooth shading) are not judged.  And the smear must be one direction over the
+    frame: at least ``blur_agreement`` of the 3 x 3 tiles of the field (those with fine detail)
+    must be blurriest along the frame's blurriest direction.  Oriented texture or shading scores a
+    low ratio too, but its orientation changes across the frame: on the rendered tuning family
+    (never blurred) 26 of 393 frames had a ratio of 0.45-0.65, their tiles agreeing 0.17-0.71;
+    motion blur agrees 0.89-1.0 (the tests' 15 and 31 px blurs, real laryngoscopy sequences 1-2
+    blurred by 21-31 px).
 
 The gates are pure functions of the frame (no state): the navigator's hysteresis and filter
 decide what follows from a gated frame (``valid`` false, the filter coasts, no advance).
@@ -41,6 +47,7 @@ decide what follows from a gated frame (``valid`` false, the filter coasts, no a
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -61,6 +68,11 @@ _RIM_MARGIN = 3
 _REBLUR = 9
 #: Below this largest directional sharpness a frame has no fine detail to judge blur by.
 _MIN_DETAIL = 0.55
+
+#: The blur gate's direction test divides the field's core into this many tiles per side.
+_BLUR_TILES = 3
+#: A tile with fewer grid samples than this is not judged.
+_MIN_TILE_SAMPLES = 50
 
 #: Reason codes of a gated frame, in the order the gates are checked.
 GATES = ("dark", "overexposed", "covered", "blur")
@@ -86,6 +98,9 @@ class FrameQuality:
         no fine detail to judge).
     reason : str
         ``"ok"`` or the first failed gate of :data:`GATES`.
+    blur_agreement : float
+        Share of the frame's tiles with fine detail that are blurriest along the frame's blurriest
+        direction (NaN unless the sharpness is below ``blur_sharpness``, or with fewer than 3 such tiles).
     """
 
     contrast: float
@@ -94,6 +109,7 @@ class FrameQuality:
     blank: float
     sharpness: float
     reason: str
+    blur_agreement: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -121,27 +137,70 @@ def _line_kernel(direction: tuple[int, int]) -> np.ndarray:
     return kernel / kernel.sum()
 
 
-def _directional_sharpness(light: np.ndarray, core: np.ndarray) -> list[float]:
-    """Per direction of :data:`_DIRECTIONS`, 1 minus the blur effect of Crete et al. (2007).
+def _sharpness_maps(light: np.ndarray, core: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per direction of :data:`_DIRECTIONS`, the terms of the blur effect of Crete et al. (2007).
 
     Re-blurring a sharp image along a direction lowers its neighbour differences along it a lot,
-    re-blurring an image already blurred along it hardly: ``s_V / s_F`` with ``s_F`` the sum of
-    the absolute neighbour differences and ``s_V`` the sum of their decrease under a
-    ``_REBLUR``-sample line blur.
+    re-blurring an image already blurred along it hardly.  For each direction: the absolute
+    neighbour differences ``d_F`` and their decrease under a ``_REBLUR``-sample line blur
+    ``max(d_F - d_B, 0)``, on the grid (a sample and its neighbour both in ``core``; zero elsewhere),
+    and the mask of the samples counted.  ``s_V / s_F``, their sums' ratio over a region, is the
+    sharpness along that direction.
     """
     h, w = light.shape
-    values = []
+    maps = []
     for dr, dc in _DIRECTIONS:
         reblurred = cv2.filter2D(light, -1, _line_kernel((dr, dc)), borderType=cv2.BORDER_REFLECT)
         c0, c1 = max(0, -dc), w - max(0, dc)
         here = (slice(0, h - dr), slice(c0, c1))
         there = (slice(dr, h), slice(c0 + dc, c1 + dc))
-        inner = core[here] & core[there]
-        d_f = np.abs(light[there] - light[here])[inner]
-        d_b = np.abs(reblurred[there] - reblurred[here])[inner]
-        s_f = float(d_f.sum())
-        values.append(float(np.maximum(d_f - d_b, 0.0).sum()) / s_f if s_f > 0.0 else 0.0)
+        inner = np.zeros((h, w), bool)
+        inner[here] = core[here] & core[there]
+        d_f = np.zeros((h, w), np.float32)
+        d_f[here] = np.abs(light[there] - light[here])
+        d_b = np.zeros((h, w), np.float32)
+        d_b[here] = np.abs(reblurred[there] - reblurred[here])
+        d_f[~inner] = 0.0
+        maps.append((d_f, np.maximum(d_f - d_b, 0.0) * inner, inner))
+    return maps
+
+
+def _directional_sharpness(maps: list, region: np.ndarray | None = None) -> list[float]:
+    """Per direction, ``s_V / s_F`` over ``region`` (the whole core when None); 0 without differences."""
+    values = []
+    for d_f, gain, _ in maps:
+        s_f = float(d_f.sum() if region is None else d_f[region].sum())
+        s_v = float(gain.sum() if region is None else gain[region].sum())
+        values.append(s_v / s_f if s_f > 0.0 else 0.0)
     return values
+
+
+def _blur_agreement(maps: list, core: np.ndarray, blurriest: int) -> float:
+    """Share of the :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core (those with fine detail)
+    whose blurriest direction is the frame's ``blurriest``; NaN when fewer than 3 tiles have detail.
+
+    A moving scope smears the whole frame along one direction, so every tile is blurriest along
+    it; texture or shading that is merely oriented (vessel-like lines, the tube's wall contours)
+    changes its orientation across the frame.
+    """
+    rows, cols = np.nonzero(core)
+    if rows.size == 0:
+        return math.nan
+    row_edges = np.linspace(rows.min(), rows.max() + 1, _BLUR_TILES + 1).astype(int)
+    col_edges = np.linspace(cols.min(), cols.max() + 1, _BLUR_TILES + 1).astype(int)
+    agree, judged = 0, 0
+    for i, j in itertools.product(range(_BLUR_TILES), repeat=2):
+        tile = np.zeros(core.shape, bool)
+        tile[row_edges[i]:row_edges[i + 1], col_edges[j]:col_edges[j + 1]] = True
+        tile &= core
+        if np.count_nonzero(tile) < _MIN_TILE_SAMPLES:
+            continue
+        values = _directional_sharpness(maps, tile)
+        if max(values) < _MIN_DETAIL:
+            continue
+        judged += 1
+        agree += int(np.argmin(values)) == blurriest
+    return agree / judged if judged >= 3 else math.nan
 
 
 def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np.ndarray, *,
@@ -184,9 +243,13 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
              else math.nan)
 
     core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
-    directional = _directional_sharpness(light, core)
+    maps = _sharpness_maps(light, core)
+    directional = _directional_sharpness(maps)
     # A frame without fine detail in any direction (smooth shading) says nothing about blur.
     sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan
+    agreement = math.nan
+    if math.isfinite(sharpness) and sharpness < config.blur_sharpness:
+        agreement = _blur_agreement(maps, core, int(np.argmin(directional)))
 
     if blank > config.dark_fraction:
         reason = "dark"
@@ -196,9 +259,9 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         reason = "covered"
     elif floor > config.overexposed_floor:
         reason = "overexposed"
-    elif math.isfinite(sharpness) and sharpness < config.blur_sharpness:
+    elif math.isfinite(sharpness) and sharpness < config.blur_sharpness and not agreement < config.blur_agreement:
         reason = "blur"
     else:
         reason = "ok"
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
-                        reason=reason)
+                        reason=reason, blur_agreement=agreement)

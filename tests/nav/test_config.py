@@ -27,6 +27,7 @@ def test_defaults_are_valid():
         ("nis_window", 0),
         ("nis_window", 1.5),
         ("coast_velocity_decay_s", 0.0),
+        ("blur_agreement", 1.5),
         ("initial_velocity_std", -1.0),
         ("measurement_noise", 0.0),
         ("gate_chi2", 0.0),

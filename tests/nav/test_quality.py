@@ -167,6 +167,7 @@ def test_strong_motion_blur_is_gated(length):
     # 0.37, below blur_sharpness 0.7.
     quality = _quality(_field_blur(_textured(_frame(1)), length))
     assert quality.reason == "blur" and quality.sharpness < CONFIG.blur_sharpness
+    assert quality.blur_agreement == 1.0
 
 
 def test_blur_gate_limit_a_heavily_blurred_frame_without_detail_is_not_judged():
@@ -245,3 +246,29 @@ def test_over_exposure_holds_until_the_darkest_tenth_is_dark_again(release, held
     else:
         assert all(c.reason == "ok" for c in eased)
     assert all(c.valid for c in commands[12:]) and commands[-1].advance
+
+
+def _oriented_frame() -> tuple[np.ndarray, DepthEstimator]:
+    """A rendered frame (the bench's tuning clip 102, frame 122) whose shading and vessel texture are
+    oriented: never blurred, yet its blurriest direction's sharpness is about half its sharpest's."""
+    scene = ElbowScene(semi_axes_mm=(11.736, 7.797), bend_radius_mm=30.74, bend_angle_deg=89.278,
+                       bend_direction_deg=105.654, albedo=0.756, albedo_variation=0.399, albedo_seed=102)
+    camera = EndoscopeCamera(width=320, height=240, hfov_deg=88.764, light_offset_mm=(-1.424, -0.853),
+                             beam_sigma_deg=57.425, light_power=276.558, noise_sigma=1.0)
+    pose = TipPose(s_mm=68.239, offset_mm=(1.310, 2.335), yaw_deg=-25.0, pitch_deg=-3.873)
+    image = render_elbow(scene, camera, pose, highlights=8, seed=122).image
+    return image, DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg)))
+
+
+def test_oriented_texture_is_not_motion_blur():
+    # The frame's ratio is below blur_sharpness, but its tiles are blurriest along different
+    # directions (agreement below blur_agreement): not gated.  Smeared by a 15 px motion blur,
+    # every tile is blurriest along the smear: gated.
+    image, estimator = _oriented_frame()
+    result = estimator(image)
+    quality = frame_quality(result.brightness, result.field_mask, result.valid_mask, config=CONFIG)
+    assert quality.sharpness < CONFIG.blur_sharpness
+    assert quality.blur_agreement < CONFIG.blur_agreement and quality.reason == "ok"
+    blurred = estimator(_field_blur(_textured(image), 15))
+    quality = frame_quality(blurred.brightness, blurred.field_mask, blurred.valid_mask, config=CONFIG)
+    assert quality.reason == "blur" and quality.blur_agreement >= CONFIG.blur_agreement
