@@ -42,6 +42,7 @@ dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import math
 import sys
@@ -61,7 +62,7 @@ from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult, normalize_depth
 from sfs.preprocess import to_gray
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, elbow_path, render_elbow
+from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, ToolBar, elbow_path, occlude, render_elbow
 from sfs.views import side_view, top_view
 
 FPS = 30.0
@@ -80,6 +81,7 @@ class VideoFrame:
     lumen_dir: np.ndarray
     in_view: bool
     stretch: str
+    occluded: np.ndarray | None = None
 
 
 def tip_path(scene: ElbowScene, n_frames: int) -> list[TipPose]:
@@ -330,6 +332,7 @@ class Family:
     hfov_deg: float
     highlights: int
     seed: int
+    occluders: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -355,6 +358,9 @@ class FamilyRanges:
     bend_angle_deg: tuple[float, float]
     bend_direction_deg: tuple[float, float]
     seeds: tuple[int, ...]
+    #: Blade rim shadow and instrument ranges (sfs.render.occlude), or None for a clean view:
+    #: (span deg, depth, darkness) of the shadow and (length, width, darkness, highlight) of one tool.
+    occluders: tuple | None = None
 
 
 RANGES = (
@@ -377,6 +383,24 @@ RANGES = (
                  albedo=(0.46, 0.53), albedo_variation=(0.20, 0.28), highlights=(17, 20), hfov_deg=(70.0, 76.0),
                  semi_axis_x_mm=(12.5, 13.5), semi_axis_y_mm=(6.5, 7.2), bend_radius_mm=(39.0, 43.0),
                  bend_angle_deg=(50.0, 58.0), bend_direction_deg=(200.0, 250.0), seeds=(9401, 9402, 9403)),
+    # The tuning clips with a blade's rim shadow and a dark instrument laid on (sfs.render.occlude):
+    # the failure modes of real frames, to tune against.
+    FamilyRanges("tuning-occluded", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0),
+                 light_power=(270.0, 330.0), albedo=(0.70, 0.80), albedo_variation=(0.30, 0.40), highlights=(4, 8),
+                 hfov_deg=(86.0, 94.0), semi_axis_x_mm=(10.5, 12.0), semi_axis_y_mm=(7.5, 8.5),
+                 bend_radius_mm=(28.0, 32.0), bend_angle_deg=(80.0, 100.0), bend_direction_deg=(70.0, 110.0),
+                 seeds=(101, 102, 103),
+                 occluders=(((60.0, 120.0), (0.12, 0.25), (0.05, 0.2)),
+                            ((0.4, 0.8), (0.08, 0.16), (0.1, 0.25), (60.0, 150.0)))),
+    # Defined by the adaptive-noise work before its final run and run once, at the very end: the
+    # held-out claim after fresh2 was reported.  Disjoint from every family above in each range,
+    # occluders included.
+    FamilyRanges("fresh3", light_offset_mm=(1.25, 1.45), beam_sigma_deg=(73.0, 80.0), light_power=(340.0, 380.0),
+                 albedo=(0.38, 0.45), albedo_variation=(0.62, 0.70), highlights=(1, 3), hfov_deg=(105.0, 110.0),
+                 semi_axis_x_mm=(13.6, 14.5), semi_axis_y_mm=(11.2, 12.0), bend_radius_mm=(44.0, 48.0),
+                 bend_angle_deg=(40.0, 48.0), bend_direction_deg=(260.0, 340.0), seeds=(9501, 9502, 9503),
+                 occluders=(((125.0, 160.0), (0.26, 0.32), (0.21, 0.3)),
+                            ((0.82, 1.0), (0.17, 0.22), (0.26, 0.35), (151.0, 200.0)))),
 )
 
 
@@ -392,12 +416,23 @@ def sample_family(ranges: FamilyRanges, seed: int) -> Family:
                        bend_radius_mm=draw(ranges.bend_radius_mm), bend_angle_deg=draw(ranges.bend_angle_deg),
                        bend_direction_deg=draw(ranges.bend_direction_deg), albedo=draw(ranges.albedo),
                        albedo_variation=draw(ranges.albedo_variation), albedo_seed=seed)
-    return Family(f"{ranges.name}/{seed}", scene,
-                  light_offset_mm=(round(offset * math.cos(offset_dir), 3), round(offset * math.sin(offset_dir), 3)),
-                  beam_sigma_deg=draw(ranges.beam_sigma_deg), light_power=draw(ranges.light_power),
-                  hfov_deg=draw(ranges.hfov_deg), highlights=int(rng.integers(ranges.highlights[0],
-                                                                               ranges.highlights[1] + 1)),
-                  seed=seed)
+    family = Family(f"{ranges.name}/{seed}", scene,
+                    light_offset_mm=(round(offset * math.cos(offset_dir), 3), round(offset * math.sin(offset_dir), 3)),
+                    beam_sigma_deg=draw(ranges.beam_sigma_deg), light_power=draw(ranges.light_power),
+                    hfov_deg=draw(ranges.hfov_deg), highlights=int(rng.integers(ranges.highlights[0],
+                                                                                 ranges.highlights[1] + 1)),
+                    seed=seed)
+    if ranges.occluders is None:
+        return family
+    # Drawn after everything else, so a family's clips are its clean clips with occluders laid on.
+    (span, depth, shadow_dark), (length, width, tool_dark, highlight) = ranges.occluders
+    shadow_angle = draw((0.0, 360.0))
+    # The instrument enters at least 90 degrees away from the shadow's middle.
+    tool_angle = shadow_angle + draw((90.0, 270.0))
+    occluders = (RimShadow(angle_deg=shadow_angle, span_deg=draw(span), depth=draw(depth), darkness=draw(shadow_dark)),
+                 ToolBar(angle_deg=tool_angle % 360.0, length=draw(length), width=draw(width), darkness=draw(tool_dark),
+                         highlight=draw(highlight)))
+    return dataclasses.replace(family, occluders=occluders)
 
 
 #: Stretches of a family clip, as fractions of its length: lens covered by lit tissue, over-exposed (gain x6).
@@ -454,11 +489,14 @@ def family_clip(family: Family, n_frames: int, width: int, height: int, cache: P
         stretch = "normal" if in_view else "out of view"
         if k in over:
             stretch = "over-exposed"
+        occluded = None
+        if family.occluders:
+            image, occluded = occlude(image, field, family.occluders)
         if k in covered:
             image = covered_image(field, image, rng)
             stretch = "lens covered"
         frames.append(VideoFrame(image=image, depth=depth, radiance=radiance, field_mask=field,
-                                 lumen_dir=lumen_dir, in_view=in_view, stretch=stretch))
+                                 lumen_dir=lumen_dir, in_view=in_view, stretch=stretch, occluded=occluded))
     return frames
 
 
@@ -488,6 +526,15 @@ def lag_frames(truth: np.ndarray, command: np.ndarray, max_lag: int = 10) -> int
     return best
 
 
+def on_mask(point: np.ndarray, mask: np.ndarray) -> bool:
+    """The normalized image point lies on a pixel of ``mask`` (False without a point)."""
+    if not np.all(np.isfinite(point)):
+        return False
+    h, w = mask.shape
+    col, row = round(point[0] * w / 2 + (w - 1) / 2), round(point[1] * h / 2 + (h - 1) / 2)
+    return 0 <= row < h and 0 <= col < w and bool(mask[row, col])
+
+
 @dataclass
 class Pooled:
     """One method's raw figures pooled over the clips of a family."""
@@ -496,6 +543,8 @@ class Pooled:
     excess: list[float]
     lags: list[int]
     no_ray: int = 0
+    on_occluder: int = 0
+    occluded_clips: int = 0
 
     def add(self, points: np.ndarray, frames: list[VideoFrame], intrinsics: tuple, size: tuple[int, int]) -> None:
         """Add one clip: angles with the lumen in view, excess jitter, the clip's lag."""
@@ -511,6 +560,10 @@ class Pooled:
                                                                                              strict=True)])
         self.lags.append(lag_frames(truth, direction_components(rays)))
         self.no_ray += sum(r is None for r, v in zip(rays, in_view, strict=True) if v)
+        if frames and frames[0].occluded is not None:
+            self.occluded_clips += 1
+            self.on_occluder += sum(on_mask(p, f.occluded) for p, f, v in zip(points, frames, in_view, strict=True)
+                                    if v)
 
     def row(self, name: str) -> str:
         errors = np.array(self.errors)
@@ -518,7 +571,8 @@ class Pooled:
         p90 = float(np.percentile(errors, 90)) if errors.size else math.nan
         jitter = float(np.mean(self.excess)) if self.excess else math.nan
         lags = "/".join(str(v) for v in self.lags)
-        return f"  {name:30s} {median:7.1f} {p90:7.1f} {jitter:7.2f} {lags:>8s} {self.no_ray:6d}"
+        occluder = f"{self.on_occluder:8d}" if self.occluded_clips else f"{'-':>8s}"
+        return f"  {name:30s} {median:7.1f} {p90:7.1f} {jitter:7.2f} {lags:>8s} {self.no_ray:6d} {occluder}"
 
 
 def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None:
@@ -585,8 +639,8 @@ def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cac
             intrinsics, size)
     print(f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames each "
           f"{width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
-    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s}   (deg, deg, "
-          "deg/frame excess, frames; lumen in view, pooled over clips)")
+    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
+          f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
     for name, figures in pooled.items():
         print(figures.row(name))
     for name, counts in gates.items():
@@ -644,6 +698,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh' family: once, for the final claim (README, Navigation)")
     parser.add_argument("--fresh2", action="store_true",
                         help="also run the 'fresh2' family: the held-out claim, run once at the very end")
+    parser.add_argument("--fresh3", action="store_true",
+                        help="also run the 'fresh3' family (occluders too): the held-out claim after fresh2, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
@@ -656,7 +712,7 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name not in ("fresh", "fresh2") or getattr(args, r.name)]
+    families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3") or getattr(args, r.name)]
     for ranges in families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()

@@ -827,3 +827,134 @@ def render_orthographic(kind: str = "sphere", size: tuple[int, int] = (256, 256)
     image = np.where(mask, albedo * np.maximum(cos_incidence, 0.0), 0.0)
     return OrthoScene(image=image.astype(np.float32), height=height.astype(np.float32), p=p.astype(np.float32),
                       q=q.astype(np.float32), mask=mask)
+
+
+@dataclass(frozen=True, slots=True)
+class RimShadow:
+    """A dark band along the field's rim: the shadow of a laryngoscope blade at the frame's edge.
+
+    Attributes
+    ----------
+    angle_deg : float
+        Image angle of the band's middle (0 right, 90 down: image x and y).
+    span_deg : float
+        Its length along the rim, in degrees of the field's circle (0, 360].
+    depth : float
+        Its radial extent inward from the rim, as a share of the field radius (0, 1).
+    darkness : float
+        The image is multiplied by this inside the band (0 black, 1 no shadow).
+    """
+
+    angle_deg: float
+    span_deg: float = 90.0
+    depth: float = 0.2
+    darkness: float = 0.1
+
+    def __post_init__(self) -> None:
+        _require(0.0 < self.span_deg <= 360.0, f"RimShadow.span_deg must be in (0, 360], got {self.span_deg!r}")
+        _require(0.0 < self.depth < 1.0, f"RimShadow.depth must be in (0, 1), got {self.depth!r}")
+        _require(0.0 <= self.darkness <= 1.0, f"RimShadow.darkness must be in [0, 1], got {self.darkness!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ToolBar:
+    """A dark straight instrument entering the view from the rim, a specular line along its axis.
+
+    Attributes
+    ----------
+    angle_deg : float
+        Image angle of the rim point it enters from (0 right, 90 down).
+    length : float
+        How far it reaches toward the field's centre, as a share of the field radius (0, 2].
+    width : float
+        Its width, as a share of the field radius (0, 1).
+    darkness : float
+        The image is multiplied by this on the bar (0 black, 1 invisible).
+    highlight : float
+        8-bit level added along its axis (a metal or plastic shaft's specular line), 0 for none.
+    """
+
+    angle_deg: float
+    length: float = 0.6
+    width: float = 0.12
+    darkness: float = 0.15
+    highlight: float = 120.0
+
+    def __post_init__(self) -> None:
+        _require(0.0 < self.length <= 2.0, f"ToolBar.length must be in (0, 2], got {self.length!r}")
+        _require(0.0 < self.width < 1.0, f"ToolBar.width must be in (0, 1), got {self.width!r}")
+        _require(0.0 <= self.darkness <= 1.0, f"ToolBar.darkness must be in [0, 1], got {self.darkness!r}")
+        _require(0.0 <= self.highlight <= 255.0, f"ToolBar.highlight must be in [0, 255], got {self.highlight!r}")
+
+
+def occlude(image: np.ndarray, field_mask: np.ndarray,
+            occluders: tuple[RimShadow | ToolBar, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Lay dark occluders over a rendered 8-bit image: a blade's rim shadow, instruments.
+
+    The failure modes of real laryngoscopy frames that a tube rendering lacks (issue #13): a dark
+    band at the frame's edge and dark instruments, both darker than the walls around them and,
+    for a shading-based depth, as deep as the lumen.  The occluders are drawn in image space over
+    the field (they are in front of the tube: no depth truth changes; the lumen truth stays the
+    tube's), with edges softened over a pixel.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) or (H, W), uint8
+        The rendering's image.
+    field_mask : ndarray, shape (H, W), bool
+        Its field stop; the field's centre and radius are the mask's centroid and ``sqrt(area / pi)``.
+    occluders : tuple of RimShadow and ToolBar
+
+    Returns
+    -------
+    image : ndarray, uint8, the shape of ``image``
+        The occluded image (black outside the field, as before).
+    mask : ndarray, shape (H, W), bool
+        Pixels covered by an occluder (at least half).
+    """
+    _require(isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim in (2, 3),
+             f"image must be an 8-bit (H, W) or (H, W, 3) array, got {getattr(image, 'dtype', type(image))}")
+    _require(isinstance(field_mask, np.ndarray) and field_mask.shape == image.shape[:2],
+             f"field_mask must have the image's shape {image.shape[:2]}")
+    h, w = field_mask.shape
+    rows, cols = np.nonzero(field_mask)
+    if rows.size == 0 or not occluders:
+        return image.copy(), np.zeros((h, w), bool)
+    cy, cx = float(rows.mean()), float(cols.mean())
+    radius = math.sqrt(rows.size / math.pi)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    dx, dy = xx - cx, yy - cy
+    r = np.hypot(dx, dy) / radius
+    angle = np.degrees(np.arctan2(dy, dx))
+    gain = np.ones((h, w), np.float32)
+    shine = np.zeros((h, w), np.float32)
+    covered = np.zeros((h, w), np.float32)
+    for occluder in occluders:
+        if isinstance(occluder, RimShadow):
+            off = np.abs((angle - occluder.angle_deg + 180.0) % 360.0 - 180.0)
+            # Soft edges over about a pixel, inward and at the band's two ends.
+            inward = np.clip((r - (1.0 - occluder.depth)) * radius + 0.5, 0.0, 1.0)
+            along = np.clip((occluder.span_deg / 2.0 - off) * math.radians(1.0) * radius + 0.5, 0.0, 1.0)
+            share = inward * along
+        elif isinstance(occluder, ToolBar):
+            ux, uy = math.cos(math.radians(occluder.angle_deg)), math.sin(math.radians(occluder.angle_deg))
+            # Distance along the bar from its rim end inward, and across it, in field radii.
+            along_bar = 1.0 - (dx * ux + dy * uy) / radius
+            across = np.abs(-dx * uy + dy * ux) / radius
+            half = occluder.width / 2.0
+            share = (np.clip((half - across) * radius + 0.5, 0.0, 1.0)
+                     * np.clip((occluder.length - along_bar) * radius + 0.5, 0.0, 1.0))
+            # The specular line: a narrow Gaussian ridge along the axis, on the bar only.
+            shine = np.maximum(shine, occluder.highlight * share * np.exp(-0.5 * (across / (0.15 * half)) ** 2))
+        else:
+            raise SFSConfigError(f"occluders must be RimShadow or ToolBar, got {type(occluder).__name__}")
+        darkness = occluder.darkness
+        gain *= 1.0 - share * (1.0 - darkness)
+        covered = np.maximum(covered, share)
+    out = image.astype(np.float32)
+    if out.ndim == 3:
+        out = out * gain[..., None] + shine[..., None]
+    else:
+        out = out * gain + shine
+    out[~field_mask] = 0.0
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8), (covered >= 0.5) & field_mask

@@ -12,8 +12,11 @@ from sfs.errors import SFSConfigError
 from sfs.render import (
     ElbowScene,
     EndoscopeCamera,
+    RimShadow,
     TipPose,
+    ToolBar,
     elbow_path,
+    occlude,
     render_elbow,
     render_orthographic,
 )
@@ -407,3 +410,46 @@ def test_bad_path_is_rejected(kwargs):
 def test_bad_orthographic_request_is_rejected(args, kwargs):
     with pytest.raises(SFSConfigError):
         render_orthographic(*args, **kwargs)
+
+
+def test_occluders_darken_their_pixels_only():
+    # A blade's rim shadow and an instrument laid over a rendering (issue #13's real-frame failure
+    # modes): inside each, the image is multiplied by its darkness (the tool's axis gets its
+    # specular line on top); elsewhere in the field it is unchanged; outside the field stays black.
+    camera = EndoscopeCamera(width=160, height=120)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=5.0))
+    image, field = rendering.image, rendering.field_mask
+    shadow = RimShadow(angle_deg=90.0, span_deg=90.0, depth=0.2, darkness=0.1)
+    tool = ToolBar(angle_deg=0.0, length=0.5, width=0.1, darkness=0.2, highlight=0.0)
+    out, covered = occlude(image, field, (shadow, tool))
+    rows, cols = np.nonzero(field)
+    cy, cx, radius = rows.mean(), cols.mean(), np.sqrt(rows.size / np.pi)
+    # Well inside the shadow (straight below the centre, 0.1 radius in from the rim) and the tool
+    # (right of the centre, 0.25 radius in), and a pixel far from both (above the centre).
+    below = (round(cy + 0.9 * radius), round(cx))
+    right = (round(cy), round(cx + 0.75 * radius))
+    above = (round(cy - 0.5 * radius), round(cx))
+    assert covered[below] and covered[right] and not covered[above]
+    assert np.allclose(out[below], np.rint(image[below] * 0.1), atol=1)
+    assert np.allclose(out[right], np.rint(image[right] * 0.2), atol=1)
+    assert np.array_equal(out[above], image[above])
+    assert not out[~field].any()
+    assert 0.02 < covered.sum() / field.sum() < 0.2
+
+
+@pytest.mark.parametrize(("kind", "setting", "match"), [
+    (RimShadow, {"depth": 1.5}, "depth"),
+    (RimShadow, {"span_deg": 0.0}, "span_deg"),
+    (RimShadow, {"darkness": -0.1}, "darkness"),
+    (ToolBar, {"width": 0.0}, "width"),
+    (ToolBar, {"length": 3.0}, "length"),
+    (ToolBar, {"highlight": 300.0}, "highlight"),
+])
+def test_bad_occluder_is_rejected(kind, setting, match):
+    with pytest.raises(SFSConfigError, match=match):
+        kind(angle_deg=0.0, **setting)
+
+
+def test_occlude_rejects_a_float_image():
+    with pytest.raises(SFSConfigError, match="8-bit"):
+        occlude(np.zeros((10, 10), np.float32), np.ones((10, 10), bool), (RimShadow(angle_deg=0.0),))
