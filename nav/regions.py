@@ -17,8 +17,9 @@ are candidates, and each candidate is scored by
   multiplied by ``1 + CONTINUITY_GAIN * exp(-d^2 / (2 CONTINUITY_RADIUS^2))``, d the distance of
   the region's centroid from the prior (normalized image units).
 
-The chosen region is the best, and its lumen point the score-weighted centroid of its part in the
-top level (its deepest core: the levels choose the region, the core locates the far end in it);
+The chosen region is the best, and its lumen point the mean of the score-weighted centroids of
+its parts in the top two levels (its cores: the levels choose the region, the cores locate the
+far end in it, :data:`CORE_LEVELS`);
 the runner-up is the best candidate that does not overlap it
 (the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
 ``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
@@ -49,6 +50,14 @@ AREA_POWER = 0.5
 RIM_PENALTY = 0.8
 CONTINUITY_GAIN = 0.5
 CONTINUITY_RADIUS = 0.3
+#: The lumen point is the mean of the score-weighted centroids of the chosen region's parts in the
+#: top this-many levels (its cores).  The top level's alone (1) leans past the true lumen to the far
+#: wall, more eccentric than the lumen on the rendered tuning family (a 33-degree swing read as 51), so
+#: its swings overshoot.  2, chosen on the tuning split (bench_nav tuning family, raw point median / p90
+#: deg and excess jitter deg/frame, then vocalfolds sequences 1-2 hit rate / median angle deg):
+#: 1 gives 6.7 / 12.0, 0.57 and 1.00 / 7.9; 2 gives 6.9 / 11.3, 0.48 and 1.00 / 6.6 (steering 7.0 / 12.3,
+#: 0.64 -> 7.0 / 11.7, 0.56); the second level's centroid alone 7.7 / 11.5, 0.41 and 1.00 / 7.7.
+CORE_LEVELS = 2
 #: A region with at least this share of its outline on the rim leaves the view.
 AT_RIM_CONTACT = 0.5
 #: Outlines are simplified to at most this many points.
@@ -183,14 +192,16 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     near_outside = cv2.dilate(outside.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
     rim = field & near_outside
     regions: list[Region] = []
-    core = None
+    # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
+    cores: list[tuple[np.ndarray, float]] = []
     # Each level's threshold is the score ranked n_top from the top; one partition places them all.
     kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
     placed = np.partition(ranked, kth)
     for k in kth:
         threshold = placed[k]
         top = (candidates & (score >= threshold)).astype(np.uint8)
-        core = top.astype(bool) if core is None else core
+        if len(cores) < CORE_LEVELS:
+            cores.append((top.astype(bool), float(threshold)))
         n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
         for label in range(1, n_labels):
             if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
@@ -203,19 +214,25 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     best = regions[0]
     runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
-    core_index = np.flatnonzero(core & best.mask)
-    core_rows, core_cols = np.divmod(core_index, core.shape[1])
+    # The levels choose the region; its cores locate the lumen in it.  A wide level's centroid
+    # sits in the middle of the whole dark opening, short of its far end (where the tube bends
+    # away), by a quarter of the half height on the rendered elbow recordings; the top level's
+    # alone sits beyond it, on the far wall (see CORE_LEVELS).
+    points = []
+    for core, threshold in cores:
+        core_index = np.flatnonzero(core & best.mask)
+        if core_index.size:
+            rows, cols = np.divmod(core_index, core.shape[1])
+            xs, ys = _normalized(cols, rows, stride, shape)
+            weight = score.ravel()[core_index].astype(np.float64) - threshold + 1e-6
+            points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
     x, y = best.x, best.y
-    if core_index.size:
-        # The levels choose the region; its deepest core locates the lumen in it.  A wide level's
-        # centroid sits in the middle of the whole dark opening, short of its far end (where the
-        # tube bends away), by a quarter of the half height on the rendered elbow recordings.
-        xs, ys = _normalized(core_cols, core_rows, stride, shape)
-        weight = score.ravel()[core_index].astype(np.float64) - float(placed[kth[0]]) + 1e-6
-        x, y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
+    if points:
+        x, y = float(np.mean([p[0] for p in points])), float(np.mean([p[1] for p in points]))
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
     best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
+    core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
 
