@@ -27,6 +27,9 @@ the runner-up is the best candidate that does not overlap it
 centroid leaves the field (the steering points at the rim in the region's direction), not the
 centroid, which lies inward of the true lumen.
 
+Before the levels, the top level's components that hug the rim (a thin band along it, the shadow of
+a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.
+
 These weights were chosen on the tuning split only (rendered tuning family and vocalfolds
 sequences 1-2; benchmarks/bench_nav.py prints both splits).
 """
@@ -58,6 +61,21 @@ CONTINUITY_RADIUS = 0.3
 #: 1 gives 6.7 / 12.0, 0.57 and 1.00 / 7.9; 2 gives 6.9 / 11.3, 0.48 and 1.00 / 6.6 (steering 7.0 / 12.3,
 #: 0.64 -> 7.0 / 11.7, 0.56); the second level's centroid alone 7.7 / 11.5, 0.41 and 1.00 / 7.7.
 CORE_LEVELS = 2
+#: A component of the top level touching the rim on at least BAND_RIM of its outline whose mean
+#: distance to the rim is below BAND_HUG of its equivalent radius ``sqrt(area / pi)`` hugs the rim: a
+#: band (a blade's shadow), removed from the candidates.  A half disc cut by the rim scores
+#: ``(4 / (3 pi)) sqrt(2) = 0.6``, a band of length L over thickness t ``0.5 sqrt(pi t / L)`` (0.44 at
+#: L = 4 t); the rendered tuning family's rim-touching components score 0.59 and up (5th percentile),
+#: the shadow-merged ones of bench_nav's tuning-occluded family 0.28-0.36 (lower quartile).  It must
+#: also be elongated, compactness below BAND_COMPACT (aspect above about 2.7): a quarter disc in a
+#: corner of a frame without a field stop hugs its two edges as closely and is an opening running out
+#: of the frame.  On the tuning split (bench_nav): tuning-occluded raw point on an occluder 183 -> 72 of
+#: 393 in-view frames, p90 25.5 -> 20.9 deg; the tuning family and vocalfolds 1-2 unchanged (BAND_HUG
+#: 0.5: 55 of 393, steering median 7.7 -> 8.0).  The price: an opening of which less than about 0.4
+#: of its diameter is in view, stretched along the rim, reads as a band.
+BAND_HUG = 0.45
+BAND_RIM = 0.2
+BAND_COMPACT = 0.75
 #: A region with at least this share of its outline on the rim leaves the view.
 AT_RIM_CONTACT = 0.5
 #: Outlines are simplified to at most this many points.
@@ -183,14 +201,18 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     RegionChoice
     """
     n_field = int(np.count_nonzero(field))
-    ranked = score[candidates]
-    if n_field == 0 or ranked.size == 0:
+    if n_field == 0 or not np.any(candidates):
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     # The rim: field samples next to the outside of the field, or on the grid's border.
     padded = np.pad(field, 1, constant_values=False)
     outside = ~padded
     near_outside = cv2.dilate(outside.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
     rim = field & near_outside
+    # A dark band hugging the rim is a blade's shadow, not an opening: its samples are no candidates.
+    candidates = candidates & ~_rim_bands(score, candidates, field, rim, deep_fraction=deep_fraction)
+    ranked = score[candidates]
+    if ranked.size == 0:
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions: list[Region] = []
     # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
     cores: list[tuple[np.ndarray, float]] = []
@@ -235,6 +257,32 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
+
+
+def _rim_bands(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, rim: np.ndarray, *,
+               deep_fraction: float) -> np.ndarray:
+    """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow."""
+    ranked = score[candidates]
+    k = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
+    threshold = np.partition(ranked, k)[k]
+    top = (candidates & (score >= threshold)).astype(np.uint8)
+    rim_distance = cv2.distanceTransform(np.pad(field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    bands = np.zeros(field.shape, bool)
+    for label in range(1, n_labels):
+        mask = labels == label
+        n = int(stats[label, cv2.CC_STAT_AREA])
+        eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=0).astype(bool)
+        boundary = mask & ~eroded
+        contact = np.count_nonzero(boundary & rim) / max(1, np.count_nonzero(boundary))
+        hug = float(rim_distance[mask].mean()) / math.sqrt(n / math.pi)
+        if contact >= BAND_RIM and hug < BAND_HUG:
+            rows, cols = np.nonzero(mask)
+            # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
+            if compactness(cols.astype(np.float64), rows.astype(np.float64), 1.0) < BAND_COMPACT:
+                bands |= mask
+    return bands
 
 
 def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tuple[int, int]) -> tuple[float, float]:

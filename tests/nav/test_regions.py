@@ -12,7 +12,9 @@ from nav.config import NavConfig
 from nav.features import lumen_features
 from nav.navigator import Navigator
 from nav.regions import MAX_OUTLINE
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator
+from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
 from tests.nav.scenes import NARROW_CAMERA, blob_depth, blob_result, depth_result, truth_result
 
 CONFIG = NavConfig()
@@ -133,3 +135,42 @@ def test_command_json_carries_the_new_fields():
     assert payload["reason"] == "ok" and payload["margin"] == 1.0 and payload["runner_up_x"] is None
     assert payload["at_rim"] is False
     assert isinstance(payload["outline"], list) and all(len(p) == 2 for p in payload["outline"])
+
+
+
+def _shadowed_frame(pose: TipPose, seed: int) -> tuple:
+    """The bench's tuning clip 102 with a blade's rim shadow laid on (bench_nav 'tuning-occluded')."""
+    scene = ElbowScene(semi_axes_mm=(11.736, 7.797), bend_radius_mm=30.74, bend_angle_deg=89.278,
+                       bend_direction_deg=105.654, albedo=0.756, albedo_variation=0.399, albedo_seed=102)
+    camera = EndoscopeCamera(width=320, height=240, hfov_deg=88.764, light_offset_mm=(-1.424, -0.853),
+                             beam_sigma_deg=57.425, light_power=276.558, noise_sigma=1.0)
+    rendering = render_elbow(scene, camera, pose, highlights=8, seed=seed)
+    image, shadow = occlude(rendering.image, rendering.field_mask,
+                            (RimShadow(angle_deg=194.275, span_deg=119.662, depth=0.24, darkness=0.074),))
+    estimator = DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg)))
+    return estimator(image), shadow, rendering, camera
+
+
+def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
+    # A dark band along the left rim, darker than the lumen and merged with the dark wall next to
+    # it at the wider levels: without the band rule (BAND_HUG) the lumen point lies on the shadow,
+    # 17.0 deg off the true lumen ray (measured); with it, off the shadow and 15.9 off (the clean
+    # frame: 11.3).
+    import nav.regions
+
+    pose = TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133)
+    result, shadow, rendering, camera = _shadowed_frame(pose, 20)
+    fx, fy, _, _ = camera.intrinsics
+
+    def on_shadow_and_angle(features):
+        h, w = shadow.shape
+        row, col = round(features.lumen_y * h / 2 + (h - 1) / 2), round(features.lumen_x * w / 2 + (w - 1) / 2)
+        ray = np.array([features.lumen_x * w / (2 * fx), features.lumen_y * h / (2 * fy), 1.0])
+        angle = math.degrees(math.acos(float(ray @ np.array(rendering.lumen_dir) / np.linalg.norm(ray))))
+        return bool(shadow[row, col]), angle
+
+    on_shadow, angle = on_shadow_and_angle(_features(result))
+    assert not on_shadow and angle < 16.5
+    monkeypatch.setattr(nav.regions, "BAND_HUG", 0.0)
+    on_shadow, angle_without = on_shadow_and_angle(_features(result))
+    assert on_shadow and angle_without > angle
