@@ -34,6 +34,17 @@ same frames:
   in view throughout (the confidence should not fall below ``min_confidence`` on any of them):
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
+Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
+fresh2 and fresh3 on request), each pooled over its clips: median / p90 angle, excess jitter (the
+frame-to-frame change of the command beyond the true direction's change, degrees per frame, over
+consecutive in-view frames; every method scored the same way, the trivial cue and the peer raw per
+frame), lag (the cross-correlation delay of the command behind the true direction, frames per
+clip), frames without a ray and, on families with occluders (a blade's rim shadow and an instrument,
+``sfs.render.occlude``), in-view frames whose point lies on an occluder; the gates' figures on the
+covered and gain x6 stretches (not valid, advance, frames to valid again and how many of those had
+the lumen in view).  Then the real laryngoscopy frames, split by sequence both ways (hit rate,
+median angle, frames whose point lies on a labelled tool or the blade).
+
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
 ``.npz`` per frame outside the repository for reruns.
@@ -674,16 +685,20 @@ def real_frames_section(root: Path, configs: dict) -> None:
           f"centroid over frames with |p| >= {OFF_CENTRE} (90-deg hfov pinhole)")
     for split, (tune, report) in (("A", ((1, 2), (3, 4))), ("B", ((3, 4), (1, 2)))):
         print(f"  split {split}: tuning sequences {tune}, reporting sequences {report}")
-        print(f"    {'method':34s} {'tuning hit':>10s} {'angle':>6s}   {'REPORTING hit':>13s} {'angle':>6s} "
-              f"{'(n, n off-centre)':>18s}")
+        print(f"    {'method':34s} {'tuning hit':>10s} {'angle':>6s} {'on tool':>7s}   {'REPORTING hit':>13s} "
+              f"{'angle':>6s} {'on tool':>7s} {'(n, n off-centre, n with a tool)':>32s}")
         for name, points in methods.items():
             cells = []
             for seqs in (tune, report):
                 index = [k for k, f in enumerate(frames) if f.sequence in seqs]
                 hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
-                cells.append((hit_rate, angle, len(index), n_off))
-            (th, ta, _, _), (rh, ra, rn, ro) = cells
-            print(f"    {name:34s} {th:10.2f} {ta:6.1f}   {rh:13.2f} {ra:6.1f} {f'({rn}, {ro})':>18s}")
+                # The point on a labelled tool or the laryngoscope blade (class 5).
+                on_tool = sum(on_mask(np.array(points[k]), frames[k].tool) for k in index)
+                n_tool = sum(bool(frames[k].tool.any()) for k in index)
+                cells.append((hit_rate, angle, on_tool, len(index), n_off, n_tool))
+            (th, ta, tt, _, _, _), (rh, ra, rt, rn, ro, rtn) = cells
+            print(f"    {name:34s} {th:10.2f} {ta:6.1f} {tt:7d}   {rh:13.2f} {ra:6.1f} {rt:7d} "
+                  f"{f'({rn}, {ro}, {rtn})':>32s}")
     for name, why in reasons.items():
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
 

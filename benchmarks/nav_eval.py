@@ -86,6 +86,8 @@ class LabelledFrame:
     airway: np.ndarray
     hit_zone: np.ndarray
     centre: tuple[float, float]
+    #: The label's surgical tools, the laryngoscope blade included (class 5).
+    tool: np.ndarray | None = None
 
 
 def load_vocalfolds(root: Path) -> list[LabelledFrame]:
@@ -101,7 +103,8 @@ def load_vocalfolds(root: Path) -> list[LabelledFrame]:
             zone = cv2.dilate(airway.astype(np.uint8), disc).astype(bool)
             sequence = int(row["file"].split("/")[1].removeprefix("seq"))
             frames.append(LabelledFrame(sequence=sequence, name=row["file"], image=image, airway=airway,
-                                        hit_zone=zone, centre=(float(row["airway_nx"]), float(row["airway_ny"]))))
+                                        hit_zone=zone, centre=(float(row["airway_nx"]), float(row["airway_ny"])),
+                                        tool=label == 5))
     return frames
 
 
