@@ -45,32 +45,33 @@ class NavConfig:
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
         units^2 / s^3) while the lumen moves as the filter expects: the floor of the
-        innovation-adaptive process noise (:mod:`nav.filter`).  30, chosen on the rendered tuning
-        family (benchmarks/bench_nav.py; 150 frames, steering median / p90 deg, excess jitter
-        deg/frame, lag frames): with a constant noise 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives 9.0 / 14.4,
-        1.07, 3; 30 gives 8.9 / 10.6, 0.51, 1.  With the adaptive noise (``process_noise_max`` 3000,
-        ``coast_velocity_decay_s`` 0.1) a floor of 3 / 10 / 30 / 100 gives 7.2 / 12.7, 0.81 /
-        7.2 / 12.5, 0.81 / 7.1 / 12.3, 0.62 / 6.9 / 12.1, 0.62, against 7.4 / 13.6, 0.95 for a
-        constant 30 (raw lumen point 6.7 / 12.0, 0.57): a lower floor smooths the steady stretches
-        but lags into each swing.
+        innovation-adaptive process noise (:mod:`nav.filter`).  100, chosen on the rendered tuning
+        families (benchmarks/bench_nav.py; 150 frames a clip, steering median / p90 deg, excess
+        jitter deg/frame, lag frames).  With a constant noise 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives
+        9.0 / 14.4, 1.07, 3; 30 gives 8.9 / 10.6, 0.51, 1 (an earlier lumen point).  With the adaptive
+        noise (``process_noise_max`` 3000, ``coast_velocity_decay_s`` 0.1) and the current lumen point,
+        a floor of 10 / 30 / 100 gives 7.1 / 11.6, 0.75 / 7.0 / 11.7, 0.57 / 7.0 / 11.4, 0.54 on the
+        tuning family and 7.9 / 46.8, 0.90 / 7.7 / 46.7, 0.90 / 7.7 / 46.1, 0.76 on tuning-occluded,
+        against 7.3 / 13.1, 0.87 and 8.0 / 50.3, 1.19 for a constant 30 (tuning raw lumen point
+        6.9 / 11.3, 0.48): a lower floor smooths the steady stretches but lags into each swing.
     process_noise_max : float
         Ceiling of the adaptive process noise.  A measurement beyond the chi-square gate under the
         current noise is tested again under this one: within the gate there, it is a swing, followed
         at once with this noise; beyond it, an outlier, gated.  Equal to ``process_noise``: a
-        constant noise.  3000 on the tuning family (floor 30): 300 gives 7.2 / 13.3, 0.89 (a
-        50-degree swing in 3 frames is still gated on its first frame), 3000 and 30000 7.1 / 12.3,
-        0.62.
+        constant noise.  3000 on the tuning family (floor 30, the earlier lumen point): 300 gives
+        7.2 / 13.3, 0.89 (a 50-degree swing in 3 frames is still gated on its first frame), 3000 and
+        30000 7.1 / 12.3, 0.62.
     nis_window : int
         The process noise is raised when the NIS of the last ``nis_window`` measurements sums above
         its chi-square 95 % quantile (``2 nis_window`` degrees of freedom), by their mean over its
         expectation 2 (at least doubled), and halved toward ``process_noise`` after each measurement
-        within it.  3 (1 gives the same figures on the tuning family within 0.01 deg/frame).
+        within it.  3 (1 gives the same figures on the tuning family within 0.02 deg/frame).
     coast_velocity_decay_s : float
         While coasting (no usable measurement), the filtered velocity relaxes to zero with this time
         constant and the position moves by its integral: a coast extrapolated along the last velocity
         drifted off during stretches the gates reject (the tuning family's blur-gated frames, 6 deg
-        in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000): 0.05 / 0.1 / 0.2 / none give
-        7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
+        in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000, the earlier lumen point): 0.05 /
+        0.1 / 0.2 / none give 7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
@@ -161,7 +162,7 @@ class NavConfig:
     min_support: float = 0.05
     saturation_level: float = 0.98
     bend_slope: float = 0.05
-    process_noise: float = 30.0
+    process_noise: float = 100.0
     process_noise_max: float = 3000.0
     nis_window: int = 3
     coast_velocity_decay_s: float = 0.1

@@ -107,7 +107,7 @@ def test_longer_dt_predicts_with_more_uncertainty():
 
 
 def test_single_outlier_is_gated_and_does_not_move_the_state():
-    config = NavConfig(measurement_noise=0.02)
+    config = NavConfig(measurement_noise=0.02, process_noise=30.0)
     filt = SteeringFilter(config)
     rng = np.random.default_rng(2)
     truth = np.array([0.2, -0.1])
@@ -125,7 +125,7 @@ def test_gate_cannot_lock_out_forever():
     # The lumen really jumps (the tip swung): after max_gated rejections the filter
     # re-initializes on the measurement and follows the new position (a constant process noise:
     # the adaptive one lets a persistent jump through sooner, see the swing tests below).
-    config = _fixed(NavConfig(measurement_noise=0.02, max_gated=4))
+    config = _fixed(NavConfig(measurement_noise=0.02, process_noise=30.0, max_gated=4))
     filt = SteeringFilter(config)
     for k in range(60):
         filt.step(np.array([-0.5, 0.0]), timestamp_ns=k * FRAME_NS)
@@ -322,8 +322,8 @@ def test_fast_swing_is_followed_not_gated():
     # A swing of 0.6 in 3 frames is far beyond the steady process noise (NIS > the gate), but
     # within what process_noise_max expects: the adaptive filter follows it at once (no frame
     # gated; 0.05 of the truth by the swing's last frame), while the constant-noise filter gates
-    # it and is still off by more than 0.2 on that frame.
-    config = NavConfig(measurement_noise=0.02)
+    # it and is still off by more than 0.2 on that frame (a floor of 30).
+    config = NavConfig(measurement_noise=0.02, process_noise=30.0)
     _, truth, steps = _swing(config)
     assert not any(s.gated for s in steps)
     assert abs(steps[62].position[0] - truth[62]) < 0.05
@@ -335,8 +335,8 @@ def test_fast_swing_is_followed_not_gated():
 def test_process_noise_returns_to_its_floor_when_steady():
     # Raised by the swing's innovations, the process noise halves per consistent measurement back to
     # NavConfig.process_noise within 10 frames of the swing's end; steady tracking never raises it
-    # past 8 times the floor.
-    config = NavConfig(measurement_noise=0.02)
+    # past 8 times the floor (a floor of 30).
+    config = NavConfig(measurement_noise=0.02, process_noise=30.0)
     filt = SteeringFilter(config)
     rng = np.random.default_rng(8)
     levels = []
