@@ -266,10 +266,15 @@ def _rim_bands(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, rim
     k = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
     threshold = np.partition(ranked, k)[k]
     top = (candidates & (score >= threshold)).astype(np.uint8)
-    rim_distance = cv2.distanceTransform(np.pad(field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
-    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
     bands = np.zeros(field.shape, bool)
-    for label in range(1, n_labels):
+    # Only components with a sample on the rim can touch it (such a sample is on their boundary).
+    touching = np.unique(labels[rim & top.astype(bool)])
+    touching = touching[touching > 0]
+    if touching.size == 0:
+        return bands
+    rim_distance = cv2.distanceTransform(np.pad(field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    for label in touching:
         mask = labels == label
         n = int(stats[label, cv2.CC_STAT_AREA])
         eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
