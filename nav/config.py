@@ -49,17 +49,34 @@ class NavConfig:
         value, no bend is read.
     process_noise : float
         Spectral density of the white-acceleration process noise (normalized image
-        units^2 / s^3): the lag-against-jitter knob.  30, chosen on the rendered tuning family's fast
-        swings (benchmarks/bench_nav.py ``--process-noise``; 150 frames, steering median / p90 deg,
-        excess jitter deg/frame, lag frames): 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives 9.0 / 14.4, 1.07, 3;
-        30 gives 8.9 / 10.6, 0.51, 1 (the region finder's raw point alone 9.0 / 10.6, 0.24).  At 0.3 a
-        fast swing is gated as an outlier for up to ``max_gated`` frames.  Earlier, with the top-5 %
-        centroid on the original clip, chosen with ``measurement_noise`` on the
-        rendered elbow (benchmarks/bench_nav.py, near-light model, 30 fps, constant R; in-view error
-        median / p90, steering second difference median / p90, deg): 2 / 0.05 gives
-        7.0 / 13.8, 0.28 / 1.15; 0.3 / 0.07 gives 7.9 / 13.3, 0.21 / 0.77; 0.1 / 0.1 gives
-        8.4 / 13.9, 0.19 / 0.76 and advances on 8 instead of 14 of the 21 frames with the lumen
-        ahead.  The trivial darkest-region cue jitters 0.35 / 1.24.
+        units^2 / s^3) while the lumen moves as the filter expects: the floor of the
+        innovation-adaptive process noise (:mod:`nav.filter`).  100, chosen on the rendered tuning
+        families (benchmarks/bench_nav.py; 150 frames a clip, steering median / p90 deg, excess
+        jitter deg/frame, lag frames).  With a constant noise 0.3 gives 9.3 / 33.1, 1.58, 4; 3 gives
+        9.0 / 14.4, 1.07, 3; 30 gives 8.9 / 10.6, 0.51, 1 (an earlier lumen point).  With the adaptive
+        noise (``process_noise_max`` 3000, ``coast_velocity_decay_s`` 0.1) and the current lumen point,
+        a floor of 10 / 30 / 100 gives 7.1 / 11.6, 0.75 / 7.0 / 11.7, 0.57 / 7.0 / 11.4, 0.54 on the
+        tuning family and 7.9 / 46.8, 0.90 / 7.7 / 46.7, 0.90 / 7.7 / 46.1, 0.76 on tuning-occluded,
+        against 7.3 / 13.1, 0.87 and 8.0 / 50.3, 1.19 for a constant 30 (tuning raw lumen point
+        6.9 / 11.3, 0.48): a lower floor smooths the steady stretches but lags into each swing.
+    process_noise_max : float
+        Ceiling of the adaptive process noise.  A measurement beyond the chi-square gate under the
+        current noise is tested again under this one: within the gate there, it is a swing, followed
+        at once with this noise; beyond it, an outlier, gated.  Equal to ``process_noise``: a
+        constant noise.  3000 on the tuning family (floor 30, the earlier lumen point): 300 gives
+        7.2 / 13.3, 0.89 (a 50-degree swing in 3 frames is still gated on its first frame), 3000 and
+        30000 7.1 / 12.3, 0.62.
+    nis_window : int
+        The process noise is raised when the NIS of the last ``nis_window`` measurements sums above
+        its chi-square 95 % quantile (``2 nis_window`` degrees of freedom), by their mean over its
+        expectation 2 (at least doubled), and halved toward ``process_noise`` after each measurement
+        within it.  3 (1 gives the same figures on the tuning family within 0.02 deg/frame).
+    coast_velocity_decay_s : float
+        While coasting (no usable measurement), the filtered velocity relaxes to zero with this time
+        constant and the position moves by its integral: a coast extrapolated along the last velocity
+        drifted off during stretches the gates reject (the tuning family's blur-gated frames, 6 deg
+        in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000, the earlier lumen point): 0.05 /
+        0.1 / 0.2 / none give 7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
@@ -135,6 +152,13 @@ class NavConfig:
     blur_sharpness : float
         Gate: the blurriest direction's sharpness over the sharpest's below this is motion blur
         (real laryngoscopy frames 0.92-0.95 sharp, 0.55-0.75 with a 21-31 px blur at 512 px).
+    blur_agreement : float
+        ... and at least this share of the field's tiles with fine detail blurriest along the same
+        direction as the whole frame (:mod:`nav.quality`): a motion smear is one direction over the
+        frame, oriented texture is not.  0.8, between the rendered tuning family's frames that read
+        below ``blur_sharpness`` without any blur (0.17-0.71) and motion-blurred frames: the
+        tests' 15 and 31 px blurs of textured renderings 1.0, real laryngoscopy sequences 1-2
+        blurred by 21-31 px at 512 px (horizontal, vertical, diagonal) 0.89-1.0.
     """
 
     deep_fraction: float = 0.05
@@ -143,7 +167,10 @@ class NavConfig:
     min_support: float = 0.05
     saturation_level: float = 0.98
     bend_slope: float = 0.05
-    process_noise: float = 30.0
+    process_noise: float = 100.0
+    process_noise_max: float = 3000.0
+    nis_window: int = 3
+    coast_velocity_decay_s: float = 0.1
     initial_velocity_std: float = 0.5
     measurement_noise: float = 0.07
     gate_chi2: float = 13.8
@@ -161,6 +188,7 @@ class NavConfig:
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
+    blur_agreement: float = 0.8
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -182,6 +210,11 @@ class NavConfig:
             (0.0 < self.saturation_level <= 1.0, "saturation_level must be in (0, 1]", self.saturation_level),
             (self.bend_slope >= 0.0, "bend_slope must be >= 0", self.bend_slope),
             (self.process_noise > 0.0, "process_noise must be > 0", self.process_noise),
+            (self.process_noise_max >= self.process_noise, "process_noise_max must be >= process_noise",
+             self.process_noise_max),
+            (isinstance(self.nis_window, int) and self.nis_window >= 1, "nis_window must be an integer >= 1",
+             self.nis_window),
+            (self.coast_velocity_decay_s > 0.0, "coast_velocity_decay_s must be > 0", self.coast_velocity_decay_s),
             (self.initial_velocity_std > 0.0, "initial_velocity_std must be > 0", self.initial_velocity_std),
             (self.measurement_noise > 0.0, "measurement_noise must be > 0", self.measurement_noise),
             (self.gate_chi2 > 0.0, "gate_chi2 must be > 0", self.gate_chi2),
@@ -205,6 +238,7 @@ class NavConfig:
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
             (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
+            (0.0 <= self.blur_agreement <= 1.0, "blur_agreement must be in [0, 1]", self.blur_agreement),
         ]
         for ok, message, value in checks:
             if not ok:
