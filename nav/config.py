@@ -11,7 +11,8 @@ from nav.errors import NavConfigError
 #: Upper bounds of the unbounded settings: ten half image sizes of noise, an hour of gap, ...
 _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "initial_velocity_std": 1e3,
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
-             "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0}
+             "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
+             "process_noise_max": 1e6, "nis_window": 1000}
 
 
 @dataclass(frozen=True, slots=True)
