@@ -35,7 +35,7 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2 and fresh3 on request), each pooled over its clips: median / p90 angle, excess jitter (the
+fresh2, fresh3 and fresh4 on request), each pooled over its clips: median / p90 angle, excess jitter (the
 frame-to-frame change of the command beyond the true direction's change, degrees per frame, over
 consecutive in-view frames; every method scored the same way, the trivial cue and the peer raw per
 frame), lag (the cross-correlation delay of the command behind the true direction, frames per
@@ -412,6 +412,17 @@ RANGES = (
                  bend_angle_deg=(40.0, 48.0), bend_direction_deg=(260.0, 340.0), seeds=(9501, 9502, 9503),
                  occluders=(((125.0, 160.0), (0.26, 0.32), (0.21, 0.3)),
                             ((0.82, 1.0), (0.17, 0.22), (0.26, 0.35), (151.0, 200.0)))),
+    # Defined after fresh3 had been run and its gain x6 advances diagnosed, with the exposure rules
+    # (overexposed_min_saturated, advance_max_brightening) chosen on the tuning families, and run
+    # once, at the very end: the held-out claim for those rules.  Disjoint from every family above
+    # in each range: narrow beam, strong light, dark low-contrast albedo, many highlights, narrow
+    # field of view, a small tall tube with a sharp bend, its own occluders.
+    FamilyRanges("fresh4", light_offset_mm=(4.6, 5.2), beam_sigma_deg=(30.0, 36.0), light_power=(390.0, 430.0),
+                 albedo=(0.30, 0.36), albedo_variation=(0.10, 0.18), highlights=(21, 25), hfov_deg=(60.0, 68.0),
+                 semi_axis_x_mm=(7.5, 8.3), semi_axis_y_mm=(12.2, 13.0), bend_radius_mm=(18.0, 21.0),
+                 bend_angle_deg=(126.0, 140.0), bend_direction_deg=(175.0, 195.0), seeds=(9601, 9602, 9603),
+                 occluders=(((30.0, 55.0), (0.33, 0.38), (0.31, 0.36)),
+                            ((0.25, 0.38), (0.23, 0.27), (0.36, 0.42), (201.0, 230.0)))),
 )
 
 
@@ -715,6 +726,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh2' family: the held-out claim, run once at the very end")
     parser.add_argument("--fresh3", action="store_true",
                         help="also run the 'fresh3' family (occluders too): the held-out claim after fresh2, run once")
+    parser.add_argument("--fresh4", action="store_true",
+                        help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
@@ -727,7 +740,7 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3") or getattr(args, r.name)]
+    families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3", "fresh4") or getattr(args, r.name)]
     for ranges in families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()

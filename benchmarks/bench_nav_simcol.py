@@ -91,7 +91,8 @@ def truth_result(depth: np.ndarray, image: np.ndarray) -> DepthResult:
     """The true depth as an SFS result (normalized to [0, 1], the brightness from the image)."""
     valid = depth > 0
     normalized = normalize_depth(depth.astype(np.float32), valid)
-    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255.0
+    # The frames are 16-bit PNGs (SOURCE.txt says 8; OpenCV reads uint16): scale by the type's range.
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32) / np.iinfo(image.dtype).max
     return DepthResult(depth=normalized, brightness=gray, field_mask=valid, valid_mask=valid,
                        highlight_mask=np.zeros(valid.shape, bool), side_view=side_view(normalized),
                        top_view=top_view(normalized, n_levels=10), model="truth")

@@ -12,7 +12,8 @@ from nav.errors import NavConfigError
 _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "initial_velocity_std": 1e3,
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
-             "process_noise_max": 1e6, "nis_window": 1000}
+             "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6,
+             "brightening_window_s": 3600.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +129,13 @@ class NavConfig:
         its distance, is near black at a sound exposure.  Tuning family (3 clips, 158 frames with the
         lumen in view) 0.002-0.090 and real laryngoscopy sequences 1-2 0.004-0.088, gain x6
         0.24-0.44; 0.15 is about their geometric midpoint.
+    overexposed_min_saturated : float
+        The ``overexposed_floor`` rule also needs at least this fraction of the field at or above
+        ``saturation_level``: over-exposure clips.  A scene lit so that its lumen is not black (an
+        ambient term, a short or wide tube) lifts the darkest tenth without clipping anything:
+        the 10 SimCol3D frames (another renderer's colon, ``benchmarks/bench_nav_simcol.py``) read
+        a floor of 0.25-0.26 with 0 % saturated and were all gated ``overexposed`` without it.
+        The tuning families' gain x6 frames saturate 0.32-0.74; 0.05.
     overexposed_release : float
         Once a frame failed the ``overexposed`` gate, the following frames stay ``overexposed``
         until the darkest tenth of the field (the gate's floor, over ``saturation_level``) reads at
@@ -144,6 +152,16 @@ class NavConfig:
         only (3 clips, 390 ordinary frames, benchmarks/bench_nav.py): ordinary frames saturate
         median 0.10, p90 0.32; of the 31 that advanced, 29 saturate below 0.2 (max 0.28), so the
         ceiling costs 2 of them; real laryngoscopy sequences 1-2 saturate 0.00.
+    advance_max_brightening : float
+        ``advance`` also needs the field's median brightness (over ``saturation_level``) at most
+        this many times its lowest over the previous ``brightening_window_s``: a sudden
+        brightening is a gain change or a fast approach to a wall (the inverse-square falloff),
+        neither a time to move forward.  Chosen on the tuning families (tuning and
+        tuning-occluded, 6 clips): the 10 ordinary frames that advanced read at most 1.49, the gain
+        x6 frames at least 2.01; 1.75 is about their geometric midpoint.  A gain that stays high
+        longer than the window is judged by the saturation rules alone.
+    brightening_window_s : float
+        The window of ``advance_max_brightening``, in seconds of media time (15 frames at 30 fps).
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -184,8 +202,11 @@ class NavConfig:
     covered_contrast: float = 0.12
     overexposed_fraction: float = 0.5
     overexposed_floor: float = 0.15
+    overexposed_min_saturated: float = 0.05
     overexposed_release: float = 0.1
     advance_max_saturated: float = 0.2
+    advance_max_brightening: float = 1.75
+    brightening_window_s: float = 0.5
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -235,6 +256,12 @@ class NavConfig:
              "overexposed_release must be in (0, overexposed_floor]", self.overexposed_release),
             (0.0 <= self.advance_max_saturated <= 1.0, "advance_max_saturated must be in [0, 1]",
              self.advance_max_saturated),
+            (0.0 <= self.overexposed_min_saturated <= 1.0, "overexposed_min_saturated must be in [0, 1]",
+             self.overexposed_min_saturated),
+            (self.advance_max_brightening >= 1.0, "advance_max_brightening must be >= 1",
+             self.advance_max_brightening),
+            (self.brightening_window_s >= 0.0, "brightening_window_s must be >= 0 (0: no brightening rule)",
+             self.brightening_window_s),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

@@ -9,6 +9,7 @@ frame timestamps passed in, never from a clock.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from typing import Protocol
@@ -71,6 +72,8 @@ class Navigator:
         self._ok_run = config.advance_settle_frames
         # The last frame was over-exposed (its gate's hysteresis).
         self._overexposed = False
+        # (timestamp_ns, field median brightness) of the frames of the last brightening_window_s.
+        self._levels: collections.deque[tuple[int, float]] = collections.deque()
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -85,6 +88,25 @@ class Navigator:
             fx, fy, cx, cy = pinhole
             self._ray_cosines[key] = ray_cosine(shape, fx=fx, fy=fy, cx=cx, cy=cy)
         return self._ray_cosines[key]
+
+    def _brightening(self, level: float, timestamp_ns: int, *, record: bool) -> bool:
+        """True when ``level`` is over ``advance_max_brightening`` times the lowest of the last
+        ``brightening_window_s`` (NavConfig); with ``record``, keeps ``level`` for the frames to come.
+
+        Only frames that passed the gates are kept: a dark, covered or over-exposed frame is no
+        reference for what a sound exposure looks like (after a dark frame every lit one would
+        look like a brightening, and over-exposed ones would lift the reference).
+        """
+        window_ns = round(self.config.brightening_window_s * 1e9)
+        levels = self._levels
+        while levels and timestamp_ns - levels[0][0] > window_ns:
+            levels.popleft()
+        lowest = min((value for _, value in levels), default=math.nan)
+        brightening = math.isfinite(level) and math.isfinite(lowest) and \
+            level > self.config.advance_max_brightening * lowest
+        if record and math.isfinite(level) and window_ns > 0:
+            levels.append((timestamp_ns, level))
+        return brightening
 
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
@@ -109,6 +131,7 @@ class Navigator:
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
         quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg)
+        passed = quality.ok  # the gates' own verdict, before the over-exposure hysteresis
         # Over-exposure holds until the darkest tenth is dark again (NavConfig.overexposed_release).
         if quality.ok and self._overexposed and quality.floor > cfg.overexposed_release:
             quality = dataclasses.replace(quality, reason="overexposed")
@@ -128,7 +151,8 @@ class Navigator:
         settled = self._ok_run >= cfg.advance_settle_frames
         # Walls one cannot see (saturated, no shading) are no place to move forward (NavConfig).
         readable = quality.saturated <= cfg.advance_max_saturated
-        advance = valid and not step.coasting and ahead and confident and settled and readable
+        steady = not self._brightening(quality.level, timestamp_ns, record=passed)
+        advance = valid and not step.coasting and ahead and confident and settled and readable and steady
         if not quality.ok:
             reason = quality.reason
         elif not features.valid:

@@ -23,7 +23,10 @@ at any input and working size, and compares one statistic with one threshold of
     lifts it in proportion (gain x6: 0.24-0.44) long before half the field saturates (a scene lit
     dimly to begin with saturates only a third at gain x6, while ordinary frames near a wall
     saturate up to half).  A lens on lit tissue is as bright (0.38-0.56) but has no contrast: it is
-    named ``covered``, the floor being checked after the contrast.
+    named ``covered``, the floor being checked after the contrast.  The floor rule also needs
+    some clipping (at least ``overexposed_min_saturated`` of the field saturated): a scene whose
+    lumen is not black because of how it is lit (another renderer's colon: floor 0.25, nothing
+    saturated) is not over-exposed.
 ``dark``
     The fraction of the field without an estimate (blank: darker than the SFS dark threshold)
     exceeds ``dark_fraction``: nothing lit is left to read a direction from.
@@ -91,6 +94,9 @@ class FrameQuality:
     floor : float
         Brightness of the darkest tenth of the field (10th percentile on the grid) over
         ``saturation_level``, at most 1 (NaN without field).
+    level : float
+        The field's median brightness over ``saturation_level`` (NaN without field): what the
+        navigator's brightening rule compares from frame to frame.
     blank : float
         Fraction of the field without a depth estimate.
     sharpness : float
@@ -110,6 +116,7 @@ class FrameQuality:
     sharpness: float
     reason: str
     blur_agreement: float = math.nan
+    level: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -239,8 +246,9 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
     # Not the low-passed brightness: the low-pass would lift a small, far lumen by its bright surround.
-    floor = (min(1.0, float(np.percentile(light[inside], 10)) / config.saturation_level) if inside.any()
-             else math.nan)
+    floor, level = ((float(v) / config.saturation_level for v in np.percentile(light[inside], (10, 50)))
+                    if inside.any() else (math.nan, math.nan))
+    floor = min(1.0, floor)
 
     core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
     maps = _sharpness_maps(light, core)
@@ -257,11 +265,11 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         reason = "overexposed"
     elif contrast < config.covered_contrast:
         reason = "covered"
-    elif floor > config.overexposed_floor:
+    elif floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated:
         reason = "overexposed"
     elif math.isfinite(sharpness) and sharpness < config.blur_sharpness and not agreement < config.blur_agreement:
         reason = "blur"
     else:
         reason = "ok"
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
-                        reason=reason, blur_agreement=agreement)
+                        reason=reason, blur_agreement=agreement, level=level)

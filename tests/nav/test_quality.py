@@ -272,3 +272,43 @@ def test_oriented_texture_is_not_motion_blur():
     blurred = estimator(_field_blur(_textured(image), 15))
     quality = frame_quality(blurred.brightness, blurred.field_mask, blurred.valid_mask, config=CONFIG)
     assert quality.reason == "blur" and quality.blur_agreement >= CONFIG.blur_agreement
+
+
+def _lifted(image: np.ndarray, offset: int) -> np.ndarray:
+    """The frame with its lumen lit by the scene (an ambient term): every field pixel + ``offset``, capped below
+    the saturation level, the field stop left black."""
+    field = render_elbow(SCENE, CAMERA, POSES[0]).field_mask
+    lifted = image.astype(np.int32)
+    lifted[field] += offset
+    return np.clip(lifted, 0, 240).astype(np.uint8)
+
+
+def test_a_lumen_lit_by_the_scene_is_not_over_exposed_without_clipping():
+    # Another renderer's colon (SimCol3D) lights its far lumen: floor 0.25, nothing saturated.  The
+    # same here: the rendered frame lifted by 70 grey levels, capped at 240 of 255.  Its darkest tenth
+    # is above overexposed_floor, but under overexposed_min_saturated of the field clips, so it is no
+    # over-exposure; requiring no clipping at all (0) gates it, which is what the rule decides.
+    image = _lifted(_frame(0), 70)
+    quality = _quality(image)
+    assert quality.floor > CONFIG.overexposed_floor
+    assert quality.saturated < CONFIG.overexposed_min_saturated
+    assert quality.reason != "overexposed"
+    assert _quality(image, NavConfig(overexposed_min_saturated=0.0)).reason == "overexposed"
+
+
+@pytest.mark.parametrize("ceiling, held", [(CONFIG.advance_max_brightening, True), (1e6, False)])
+def test_a_sudden_brightening_holds_advance_for_the_window(ceiling, held):
+    # The lumen ahead, then the gain tripled: a valid, ungated frame (under advance_max_saturated of it
+    # saturates), but its median brightness jumps over advance_max_brightening times the last half
+    # second's: no advance for brightening_window_s (15 frames at 30 fps), then the new exposure is the
+    # reference and the advance comes back.  With the rule off it never stops.
+    sound, bright = (_estimator()(_frame(0, gain=gain)) for gain in (1.0, 3.0))
+    levels = [_quality(_frame(0, gain=gain)).level for gain in (1.0, 3.0)]
+    assert levels[1] > CONFIG.advance_max_brightening * levels[0]
+    navigator = Navigator(NavConfig(advance_max_brightening=ceiling), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    sequence = [sound] * 10 + [bright] * 25
+    commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
+    assert commands[9].advance
+    assert all(c.valid and c.reason == "ok" for c in commands[10:])
+    window = round(CONFIG.brightening_window_s * 1e9 / FRAME_NS)
+    assert [c.advance for c in commands[10:]] == [not held or k >= window for k in range(25)]
