@@ -1,8 +1,14 @@
 """Per-frame relative depth: preprocessing, a shading model, normalization, views.
 
-:class:`DepthEstimator` holds only its configuration (pixel-ray grids are cached per size
-and pinhole by :func:`sfs.camera.ray_cosine`; the integrators cache their own frequency
-grids), so one instance serves a whole stream.  It runs at the working size
+:class:`DepthEstimator` holds its configuration and one piece of state, the last circular
+field stop it fitted (pixel-ray grids are cached per size and pinhole by
+:func:`sfs.camera.ray_cosine`; the integrators cache their own frequency grids), so one
+instance serves a whole stream.  The field stop is a property of the optics: each frame is
+checked against the kept circle (:meth:`sfs.preprocess.FieldStop.holds`, a few percent of a
+fit's cost) and re-fitted only when it disagrees, so a change of scope, of zoom or of image
+size is picked up on the first frame that shows it.  While the check holds, the kept mask is
+used even where a fresh fit of that frame would land a pixel off or fail (a lumen over part
+of the rim): ``tests/sfs/test_depth.py`` bounds the difference to fitting every frame.  It runs at the working size
 ``SFSConfig.working_size`` picks (by default at most :data:`sfs.config.WORK_WIDTH` px wide)
 with that size's own pinhole, and its :class:`DepthResult` carries the results at the
 working size; the input-size arrays existing consumers read (``depth``, ``brightness``,
@@ -40,7 +46,7 @@ from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.preprocess import Preprocessed, preprocess, to_gray
+from sfs.preprocess import FieldStop, Preprocessed, fit_field_stop, preprocess, to_gray
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
 __all__ = ["MODELS", "DepthEstimator", "DepthResult", "ModelContext", "ModelFunction", "estimate_depth",
@@ -306,6 +312,19 @@ class DepthEstimator:
                                  f"use one of {', '.join(sorted(MODELS))}")
         self.config = config
         self._model = MODELS[config.model]
+        #: The last field stop fitted (see the module docstring); None before the first frame.
+        self._field_stop: FieldStop | None = None
+
+    def _field_mask(self, gray: np.ndarray) -> np.ndarray | None:
+        """The field stop's mask for this working-size frame: the kept one while it holds, else a new fit."""
+        config = self.config.preprocess
+        if not config.field_stop:
+            return None
+        stop = self._field_stop
+        if stop is None or not stop.holds(gray):
+            stop = fit_field_stop(gray, threshold=config.field_stop_threshold)
+            self._field_stop = stop
+        return stop.mask
 
     def __call__(self, image: np.ndarray) -> DepthResult:
         """Estimate the depth of one frame.
@@ -335,7 +354,7 @@ class DepthEstimator:
         work_shape = gray.shape
         pinhole = config.camera.working_pinhole(input_shape, work_shape)
         fx, fy, cx, cy = pinhole
-        pre = preprocess(gray, config.preprocess, config.camera, fx=fx)
+        pre = preprocess(gray, config.preprocess, config.camera, fx=fx, field_mask=self._field_mask(gray))
         context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine(work_shape, fx=fx, fy=fy, cx=cx, cy=cy))
         depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
         return DepthResult.at_working_size(

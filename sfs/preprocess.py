@@ -126,6 +126,12 @@ _OPEN_KERNEL = np.ones((5, 5), np.uint8)
 _EDGE_KERNEL = np.ones((3, 3), np.uint8)
 #: Value the flood fill gives the border-connected dark regions (the dark mask is 0 / 1).
 _BORDER_DARK = 2
+#: A kept circular stop holds while this share of the ring ``_RIM_INSET`` px inside its
+#: circle is lit (:meth:`FieldStop.holds`): the fit's minimum arc.
+_RIM_LIT_SHARE = _MIN_ARC_DEG / 360.0
+_RIM_INSET = (3.0, 1.0)
+#: ... and at most this share less of it is lit than on the frame it was fitted to.
+_RIM_LIT_DROP = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +158,84 @@ class Preprocessed:
     field_mask: np.ndarray
     valid_mask: np.ndarray
     highlight_mask: np.ndarray
+
+
+class FieldStop:
+    """The field stop fitted to one frame, and whether it still holds for a later one.
+
+    The stop is a property of the optics, not of the scene, so a stream can keep the circle
+    it fitted and re-fit only when a new frame disagrees with it (:meth:`holds`), which costs
+    a few percent of a fit.  Only a circular stop is kept: a crop without circle, an irregular
+    stop and no stop are re-fitted every frame.
+
+    Parameters
+    ----------
+    mask : ndarray, shape (H, W), bool
+        True inside the field; made read-only (a kept stop's mask serves many frames).
+    threshold : float
+        The field stop threshold it was fitted with.
+    circle : tuple (cx, cy, r) or None
+        The fitted circle, in pixels; None for a stop that is not a circle.
+    crop : tuple (top, bottom, left, right) or None
+        The sensor's rectangular crop (slice bounds) that cuts the circle.
+    gray : ndarray, shape (H, W), float32, or None
+        The frame a circle was fitted to (required with ``circle``): how much of its rim is lit.
+    """
+
+    __slots__ = ("_beyond", "_rim", "_rim_lit", "circle", "mask", "threshold")
+
+    def __init__(self, mask: np.ndarray, threshold: float, *, circle: tuple[float, float, float] | None = None,
+                 crop: tuple[int, int, int, int] | None = None, gray: np.ndarray | None = None) -> None:
+        mask.flags.writeable = False
+        self.mask, self.threshold, self.circle = mask, float(threshold), circle
+        self._beyond = self._rim = np.empty(0, np.intp)
+        self._rim_lit = 0.0
+        if circle is None:
+            return
+        if gray is None or gray.shape != mask.shape:
+            raise ImageFormatError("a circular FieldStop needs the frame it was fitted to (gray) of the mask's shape; "
+                                   "build it with fit_field_stop")
+        height, width = mask.shape
+        cx, cy, r = circle
+        top, bottom, left, right = crop if crop is not None else (0, height, 0, width)
+        yy = np.arange(height, dtype=np.float32)[:, None] - np.float32(cy)
+        xx = np.arange(width, dtype=np.float32)[None, :] - np.float32(cx)
+        squared = xx * xx + yy * yy
+        in_crop = np.zeros((height, width), bool)
+        in_crop[top:bottom, left:right] = True
+        # The pixels the fit requires (almost) unlit, as _fit_disc tests them, and the crop's outside.
+        self._beyond = np.flatnonzero((squared > np.float32((r + 2.0) ** 2)) | ~in_crop)
+        inner, outer = (max(r - offset, 0.0) for offset in _RIM_INSET)
+        self._rim = np.flatnonzero((squared > np.float32(inner ** 2)) & (squared <= np.float32(outer ** 2)) & in_crop)
+        self._rim_lit = self._rim_lit_share(gray)
+
+    def _rim_lit_share(self, gray: np.ndarray) -> float:
+        """Share of the rim ring's pixels as bright as a step's lit side (0 for an empty ring)."""
+        if self._rim.size == 0:
+            return 0.0
+        lit = np.count_nonzero(gray.ravel()[self._rim] >= np.float32(_STEP_LIT * self.threshold))
+        return lit / self._rim.size
+
+    def holds(self, gray: np.ndarray) -> bool:
+        """Whether ``gray`` is still seen through this stop, so that its mask may be reused.
+
+        True for a circular stop when (1) at most ``_OUTSIDE_LIT`` of the frame's lit pixels
+        (at least ``threshold``) lie more than 2 px outside the circle or outside the crop,
+        the fit's own test: a wider, shifted or vanished stop lights them; and (2) at least
+        ``_RIM_LIT_SHARE`` (the fit's minimum arc, 90 of 360 degrees) of the ring 1 to 3 px
+        inside the circle is as bright as a step's lit side, and at most ``_RIM_LIT_DROP``
+        less of it than on the fitted frame: a narrower or shifted stop inside the circle
+        darkens most of it.  A dark lumen moving over the rim may fail (2) too, and then the
+        next fit decides.  Always False for a stop that is not a circle or a frame of another
+        size.
+        """
+        if self.circle is None or gray.shape != self.mask.shape or self._rim.size == 0:
+            return False
+        threshold = np.float32(self.threshold)
+        lit = np.count_nonzero(gray >= threshold)
+        if np.count_nonzero(gray.ravel()[self._beyond] >= threshold) > _OUTSIDE_LIT * lit:
+            return False
+        return self._rim_lit_share(gray) >= max(_RIM_LIT_SHARE, self._rim_lit - _RIM_LIT_DROP)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -214,7 +298,7 @@ def _is_gray(image: object) -> bool:
 
 
 def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
-    """Find the endoscope's field of view.
+    """Find the endoscope's field of view (the mask of :func:`fit_field_stop`).
 
     The field stop is a fixed geometric mask: a rectangular crop of the sensor, a circle
     (an endoscope's round view, possibly cut by the sensor's edges) inside it, or
@@ -246,6 +330,25 @@ def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
         True inside the field.  All True when the image has no dark border, all False
         when it is dark throughout.
     """
+    return fit_field_stop(gray, threshold=threshold).mask
+
+
+def fit_field_stop(gray: np.ndarray, *, threshold: float) -> FieldStop:
+    """Fit the field stop of one frame (see :func:`field_stop_mask` for how).
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), float32
+        Brightness in [0, 1].
+    threshold : float
+        Brightness under which a border-connected pixel may belong to the field stop.
+
+    Returns
+    -------
+    FieldStop
+        Its ``mask`` is :func:`field_stop_mask`'s result; a circular stop can be checked
+        against later frames (:meth:`FieldStop.holds`).
+    """
     height, width = gray.shape
     dark = (gray < threshold).view(np.uint8)
     # A stop is a region, not a line of dark pixels: open away anything thinner than 5 px.
@@ -257,23 +360,24 @@ def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
     cv2.floodFill(framed, None, (0, 0), _BORDER_DARK, flags=4)
     border_dark = framed[1:-1, 1:-1] == _BORDER_DARK
     if not border_dark.any():
-        return np.ones((height, width), bool)
+        return FieldStop(np.ones((height, width), bool), threshold)
     crop = np.zeros((height, width), bool)
     sides = _crop_sides(border_dark)
     if sides is None:
-        return crop
+        return FieldStop(crop, threshold)
     top, bottom, left, right = sides
     crop[top:bottom, left:right] = True
     inner_dark = border_dark & crop
     if not inner_dark.any():
-        return crop
+        return FieldStop(crop, threshold)
     edge, step = _step_edge(gray, inner_dark, (top, bottom, left, right), threshold=threshold)
-    disc = _fit_disc(step, gray >= threshold)
-    if disc is not None:
-        return disc & crop
+    fitted = _fit_disc(step, gray >= threshold)
+    if fitted is not None:
+        disc, circle = fitted
+        return FieldStop(disc & crop, threshold, circle=circle, crop=sides, gray=gray)
     if step.sum() >= _STEP_SHARE * edge.sum():
-        return crop & ~inner_dark
-    return crop
+        return FieldStop(crop & ~inner_dark, threshold)
+    return FieldStop(crop, threshold)
 
 
 def _crop_sides(border_dark: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -343,8 +447,8 @@ def _step_edge(gray: np.ndarray, dark: np.ndarray, crop: tuple[int, int, int, in
     return edge, step
 
 
-def _fit_disc(step: np.ndarray, lit: np.ndarray) -> np.ndarray | None:
-    """Return the disc of the field stop's circle through the step points, or None.
+def _fit_disc(step: np.ndarray, lit: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float]] | None:
+    """Return the disc of the field stop's circle through the step points and the circle ``(cx, cy, r)``, or None.
 
     RANSAC over deterministic point triples (the same frame always gives the same mask)
     picks the circle with most step points within ``max(1.5 px, _CIRCLE_RESIDUAL * r)``;
@@ -403,7 +507,7 @@ def _fit_disc(step: np.ndarray, lit: np.ndarray) -> np.ndarray | None:
         return None
     # The step points are the outermost field pixels, so the circle passes through their
     # centres; half a pixel more keeps them inside.
-    return squared <= np.float32((r + 0.5) ** 2)
+    return squared <= np.float32((r + 0.5) ** 2), (float(cx), float(cy), float(r))
 
 
 def _on_circle(x: np.ndarray, y: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
@@ -643,7 +747,7 @@ def highlight_window_px(config: PreprocessConfig, fx: float, shape: tuple[int, i
 
 
 def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig, *,
-               fx: float | None = None) -> Preprocessed:
+               fx: float | None = None, field_mask: np.ndarray | None = None) -> Preprocessed:
     """Run the paper's preprocessing (Sec. IV) on one frame.
 
     Parameters
@@ -658,15 +762,29 @@ def preprocess(image: np.ndarray, config: PreprocessConfig, camera: CameraConfig
         Horizontal focal length in pixels of ``image``, which sizes the highlight window
         (a resized working image has its own, :meth:`sfs.camera.CameraConfig.working_pinhole`);
         None: ``camera``'s for an image of this size.
+    field_mask : ndarray, shape (H, W), bool, or None
+        The field stop's mask when the caller already has it (a kept :class:`FieldStop`);
+        None: fitted to this frame if ``config.field_stop``, else all True.
 
     Returns
     -------
     Preprocessed
+
+    Raises
+    ------
+    ImageFormatError
+        For an unusable image, or a ``field_mask`` of another shape or type.
     """
     gray = image if _is_gray(image) else to_gray(image)
     if fx is None:
         fx = camera.pinhole(*gray.shape)[0]
-    if config.field_stop:
+    if field_mask is not None:
+        if not (isinstance(field_mask, np.ndarray) and field_mask.dtype == bool and field_mask.shape == gray.shape):
+            raise ImageFormatError(f"field_mask must be a bool array of the image's shape {gray.shape}, got "
+                                   f"{getattr(field_mask, 'dtype', type(field_mask).__name__)} "
+                                   f"{getattr(field_mask, 'shape', '')}; pass FieldStop.mask of this frame's size")
+        field = field_mask
+    elif config.field_stop:
         field = field_stop_mask(gray, threshold=config.field_stop_threshold)
     else:
         field = np.ones(gray.shape, bool)

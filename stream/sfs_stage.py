@@ -3,7 +3,8 @@
 A thin wrapper of :class:`sfs.depth.DepthEstimator`.  Each frame is estimated from its
 own image: reusing the previous frame's depth as the starting guess was measured to
 lower the near-light model's accuracy on a moving tip (see :mod:`sfs.nearlight`), so the
-stage keeps no state between frames and a change of image size needs no reset.
+stage keeps no depth between frames; the estimator keeps only the field stop it fitted,
+checked against every frame (:mod:`sfs.depth`), and a change of image size needs no reset.
 """
 
 from __future__ import annotations

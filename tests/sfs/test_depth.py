@@ -224,3 +224,77 @@ def test_a_result_built_at_one_size_is_its_own_working_size(elbow):
                         top_view=built.top_view, model=built.model)
     assert again.work_depth is again.depth and again.input_shape == again.work_shape == elbow.image.shape[:2]
     assert again.top_view is built.top_view and again.intrinsics is None
+
+
+# --- the kept field stop (DepthEstimator re-fits only when a frame disagrees with it) ------------------
+
+STREAM_CAMERA = EndoscopeCamera(width=240, height=180, noise_sigma=1.0)
+
+
+def _narrowed(image: np.ndarray, *, scale: float = 1.0, shift: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """``image`` seen through a circular stop ``scale`` times the inscribed one, its centre moved by ``shift`` px."""
+    height, width = image.shape[:2]
+    y, x = np.mgrid[:height, :width]
+    radius = scale * (min(height, width) - 1) / 2.0
+    inside = (x - (width - 1) / 2.0 - shift[0]) ** 2 + (y - (height - 1) / 2.0 - shift[1]) ** 2 <= radius**2
+    return np.where(inside[:, :, None], image, 0).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def moving_tip():
+    """Twelve frames of a tip advancing and swaying (the scope's circular stop throughout)."""
+    return [render_elbow(ElbowScene(), STREAM_CAMERA, TipPose(s_mm=4.0 + 2.0 * k, yaw_deg=6.0 * np.sin(k / 2.0)),
+                         seed=10 + k) for k in range(12)]
+
+
+def test_a_kept_field_stop_measures_like_a_fit_every_frame(moving_tip):
+    # Measured on these frames: the kept mask differs from each frame's own fit by 0-4 rim pixels of
+    # 43200, the depth by more than 0.01 on at most 0.4 % of the valid pixels (the near-light
+    # correction next to those pixels), r against the truth by less than 0.0005.  Bounds: 0.05 % of
+    # the pixels, 1 % of the valid ones, r at most 0.002 lower.
+    estimator = DepthEstimator(SFSConfig())
+    streamed = [estimator(rendering.image) for rendering in moving_tip]
+    fresh = [estimate_depth(rendering.image) for rendering in moving_tip]
+    # The stop was fitted once and kept: the same mask serves every frame.
+    assert all(result.work_field_mask is streamed[0].work_field_mask for result in streamed)
+    r_streamed, r_fresh = [], []
+    for kept, fitted, rendering in zip(streamed, fresh, moving_tip, strict=True):
+        assert np.count_nonzero(kept.work_field_mask != fitted.work_field_mask) <= 0.0005 * kept.work_field_mask.size
+        both = kept.work_valid_mask & fitted.work_valid_mask
+        assert np.count_nonzero(np.abs(kept.work_depth - fitted.work_depth)[both] > 0.01) <= 0.01 * both.sum()
+        truth = cv2.resize(rendering.depth, kept.work_shape[::-1], interpolation=cv2.INTER_NEAREST)
+        for results, result in ((r_streamed, kept), (r_fresh, fitted)):
+            mask = result.work_valid_mask & np.isfinite(truth)
+            results.append(fitted_pearson(result.work_depth, truth, mask))
+    assert np.mean(r_streamed) >= np.mean(r_fresh) - 0.002
+
+
+@pytest.mark.parametrize("change", ["narrower", "shifted", "crop", "none"])
+def test_a_change_of_field_stop_is_picked_up_on_the_first_frame_that_shows_it(moving_tip, change):
+    before = [rendering.image for rendering in moving_tip[:3]]
+    if change == "narrower":
+        after = [_narrowed(image, scale=0.8) for image in before]
+    elif change == "shifted":
+        after = [_narrowed(image, scale=0.9, shift=(12.0, 0.0)) for image in before]
+    else:
+        camera = replace(STREAM_CAMERA, field_stop=change)
+        after = [render_elbow(ElbowScene(), camera, TipPose(s_mm=4.0 + 2.0 * k), seed=k).image for k in range(3)]
+    estimator = DepthEstimator(SFSConfig())
+    for image in before:
+        estimator(image)
+    for segment in (after, before):
+        for k, image in enumerate(segment):
+            kept, fitted = estimator(image).work_field_mask, estimate_depth(image).work_field_mask
+            if k == 0:
+                # The first frame through the new stop is fitted anew: exactly its own fit.
+                np.testing.assert_array_equal(kept, fitted)
+            else:
+                assert np.count_nonzero(kept != fitted) <= 0.0005 * kept.size
+
+
+def test_a_kept_field_stop_is_refitted_for_another_image_size(moving_tip):
+    estimator = DepthEstimator(SFSConfig(work_size="full"))
+    estimator(moving_tip[0].image)
+    small = cv2.resize(moving_tip[1].image, (160, 120), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(estimator(small).field_mask,
+                                  estimate_depth(small, SFSConfig(work_size="full")).field_mask)

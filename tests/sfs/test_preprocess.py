@@ -9,8 +9,10 @@ import pytest
 from sfs.config import CameraConfig, PreprocessConfig
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.preprocess import (
+    FieldStop,
     _kasa_circle,
     field_stop_mask,
+    fit_field_stop,
     highlight_mask,
     highlight_window_px,
     preprocess,
@@ -400,3 +402,54 @@ def test_the_highlight_window_of_an_orthographic_camera_is_at_most_the_image(sha
 def test_rejects_a_bad_highlight_window(fraction):
     with pytest.raises(SFSConfigError, match="highlight_window_f"):
         PreprocessConfig(highlight_window_f=fraction)
+
+
+def _rendered_gray(field_stop: str = "circle") -> np.ndarray:
+    camera = EndoscopeCamera(width=240, height=180, field_stop=field_stop, noise_sigma=1.0)
+    return to_gray(render_elbow(ElbowScene(), camera, TipPose(s_mm=6.0), seed=2).image)
+
+
+def test_a_fitted_circular_stop_holds_for_its_own_frame_and_not_for_a_dark_one():
+    gray = _rendered_gray()
+    stop = fit_field_stop(gray, threshold=0.04)
+    assert stop.circle is not None
+    np.testing.assert_array_equal(stop.mask, field_stop_mask(gray, threshold=0.04))
+    assert stop.holds(gray)
+    assert not stop.holds(np.zeros_like(gray))  # lens covered: nothing lit on the rim
+    assert not stop.holds(np.full_like(gray, 0.5))  # stop gone: lit all around it
+    assert not stop.holds(gray[:, :-8])  # another size
+
+
+def test_a_stop_that_is_not_a_circle_never_holds():
+    gray = _rendered_gray("none")
+    stop = fit_field_stop(gray, threshold=0.04)
+    assert stop.circle is None and stop.mask.all()
+    assert not stop.holds(gray)
+
+
+def test_a_kept_mask_is_read_only():
+    stop = fit_field_stop(_rendered_gray(), threshold=0.04)
+    with pytest.raises(ValueError, match="read-only"):
+        stop.mask[0, 0] = True
+
+
+def test_a_circular_stop_without_its_frame_is_rejected():
+    mask = np.ones((180, 240), bool)
+    with pytest.raises(ImageFormatError, match="fit_field_stop"):
+        FieldStop(mask, 0.04, circle=(120.0, 90.0, 89.0), crop=(0, 180, 0, 240))
+
+
+def test_preprocess_uses_a_given_field_mask():
+    gray = _rendered_gray()
+    mask = fit_field_stop(gray, threshold=0.04).mask
+    given = preprocess(gray, PreprocessConfig(), CameraConfig(), field_mask=mask)
+    fitted = preprocess(gray, PreprocessConfig(), CameraConfig())
+    assert given.field_mask is mask
+    for name in ("brightness", "valid_mask", "highlight_mask"):
+        np.testing.assert_array_equal(getattr(given, name), getattr(fitted, name))
+
+
+@pytest.mark.parametrize("field_mask", [np.ones((180, 200), bool), np.ones((180, 240), np.uint8), [[True]]])
+def test_preprocess_rejects_a_field_mask_that_does_not_fit(field_mask):
+    with pytest.raises(ImageFormatError, match="field_mask"):
+        preprocess(_rendered_gray(), PreprocessConfig(), CameraConfig(), field_mask=field_mask)
