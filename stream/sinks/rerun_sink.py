@@ -42,6 +42,7 @@ import threading
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import IO, Any
 from urllib.parse import urlsplit
@@ -326,10 +327,48 @@ def depth_u16(depth: np.ndarray) -> np.ndarray:
     return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
 
 
-def _pixel_centres(mask: np.ndarray) -> np.ndarray:
-    """Image coordinates (x, y) of the centres of the True pixels of ``mask``, shape (N, 2) float32."""
+def _pixel_centres(mask: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Image coordinates (x, y) of the centres of the True pixels of ``mask`` resized to ``shape``, (N, 2) float32.
+
+    ``shape = (H, W)`` (None: ``mask``'s own) is the size ``mask`` is resized to by nearest pixel,
+    as :class:`sfs.depth.DepthResult` resizes its masks to the input size: the points are those of
+    ``cv2.resize(mask, (W, H), interpolation=cv2.INTER_NEAREST)``, in the same (raster) order,
+    computed from the few True pixels of the small mask, not from the resized one (a 640x480 resize
+    and scan per frame for a few hundred points).
+    """
+    if shape is None or tuple(shape) == mask.shape:
+        rows, cols = np.divmod(np.flatnonzero(mask), mask.shape[1])
+        return np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
+    (row_starts, row_stops), (col_starts, col_stops) = _nearest_spans(mask.shape, tuple(shape))
     rows, cols = np.divmod(np.flatnonzero(mask), mask.shape[1])
-    return np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
+    # Each True pixel becomes the block of output rows and columns that take it (empty when
+    # shrinking skips it); the blocks' flat output indices, sorted, are the raster order.
+    first_row, first_col = row_starts[rows], col_starts[cols]
+    height, width = row_stops[rows] - first_row, col_stops[cols] - first_col
+    sizes = height * width
+    pixel = np.repeat(np.arange(rows.size), sizes)
+    within = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    block_width = width[pixel]
+    flat = (first_row[pixel] + within // block_width) * shape[1] + first_col[pixel] + within % block_width
+    out_rows, out_cols = np.divmod(np.sort(flat), shape[1])
+    return np.column_stack((out_cols, out_rows)).astype(np.float32) + np.float32(0.5)
+
+
+@lru_cache(maxsize=8)
+def _nearest_spans(small: tuple[int, int], large: tuple[int, int]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """For each row and each column of a ``small`` (h, w) image, the span of ``large`` (H, W) rows or columns
+    that a nearest-pixel ``cv2.resize`` from ``small`` to ``large`` fills from it: ``((row starts, row stops),
+    (column starts, column stops))``, empty spans where none.  Read from OpenCV's own mapping (a resize of
+    the index ramps), which is monotone, so each span is one run.
+    """
+    spans = []
+    for length, target in zip(small, large, strict=True):
+        source = cv2.resize(np.arange(length, dtype=np.int32).reshape(1, -1), (target, 1),
+                            interpolation=cv2.INTER_NEAREST).ravel()
+        starts = np.searchsorted(source, np.arange(length), side="left")
+        stops = np.searchsorted(source, np.arange(length), side="right")
+        spans.append((starts, stops))
+    return tuple(spans)
 
 
 def _child_environment() -> dict[str, str]:
@@ -599,8 +638,9 @@ class RerunSink:
             # Level -1 (no estimate) becomes class 0, level k class k + 1 (n_levels <= 64 fits in uint8).
             payload |= {"depth": depth_u16(_shown(result.work_depth, display)), "brightness": brightness_jpeg.tobytes(),
                         "classes": (_shown(result.work_top_view.levels, display) + 1).astype(np.uint8),
-                        "highlights": _pixel_centres(result.highlight_mask), "profile_y": np.asarray(side.profile_y),
-                        "lower_y": np.asarray(side.lower_y), "upper_y": np.asarray(side.upper_y)}
+                        "highlights": _pixel_centres(result.work_highlight_mask, result.input_shape),
+                        "profile_y": np.asarray(side.profile_y), "lower_y": np.asarray(side.lower_y),
+                        "upper_y": np.asarray(side.upper_y)}
         return payload
 
     def _read_replies(self, child_targets: ChildTargets) -> None:

@@ -37,6 +37,7 @@ from stream.sinks.rerun_sink import (
     DEPTH_NEAR,
     DISPLAY_WIDTH,
     RerunSink,
+    _pixel_centres,
     display_size,
     read_message,
     rrd_segment_path,
@@ -550,3 +551,19 @@ def test_a_run_with_segments_publishes_every_file_under_its_name(tmp_path: Path)
 def test_a_segment_length_that_is_not_a_duration_is_refused(minutes: float) -> None:
     with pytest.raises(ConfigError, match=r"sinks\.rrd_segment_minutes"):
         SinkConfig(rrd_segment_minutes=minutes)
+
+
+@pytest.mark.parametrize(("small", "large"), [((180, 240), (480, 640)), ((120, 160), (480, 640)),
+                                              ((240, 320), (240, 640)), ((50, 70), (37, 333)),
+                                              ((181, 241), (720, 1280)), ((60, 80), (60, 80))])
+def test_highlight_points_of_a_working_size_mask_are_those_of_its_nearest_resize(small, large):
+    # The sink draws the highlights in input pixels from the working-size mask, without building the
+    # input-size mask: the same points, in the same order, as the centres of the resized mask's pixels
+    # (enlarged, shrunk, one axis only, the same size).
+    mask = np.random.default_rng(sum(small)).random(small) < 0.05
+    mask[0, 0] = mask[-1, -1] = True
+    resized = cv2.resize(mask.view(np.uint8), large[::-1], interpolation=cv2.INTER_NEAREST).view(bool)
+    rows, cols = np.nonzero(resized)
+    expected = np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
+    np.testing.assert_array_equal(_pixel_centres(mask, large), expected)
+    assert _pixel_centres(np.zeros(small, bool), large).shape == (0, 2)
