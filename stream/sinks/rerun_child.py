@@ -57,6 +57,7 @@ from typing import IO, Any
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -201,6 +202,27 @@ def _repeat(value: Any, count: int) -> list[Any]:
     return [value] * count
 
 
+#: Rerun's arrow type of a blob (an image buffer, an encoded image): a list of non-null bytes.
+BLOB_TYPE = pa.list_(pa.field("item", pa.uint8(), nullable=False))
+
+
+def _blobs(values: Sequence[bytes] | Sequence[np.ndarray]) -> pa.ListArray:
+    """One batch's blobs as one arrow list array: the bytes joined once, with their offsets.
+
+    What Rerun's own conversion builds from a list of bytes or a stack of images (a test checks
+    it), without its per-row arrays and copies: a tenth of its cost for a batch of depth images.
+    """
+    if values and isinstance(values[0], bytes):
+        sizes = np.fromiter((len(value) for value in values), np.int64, len(values))
+        flat = np.frombuffer(b"".join(values), np.uint8)
+    else:
+        flat = np.stack(values).reshape(-1).view(np.uint8) if values else np.zeros(0, np.uint8)
+        sizes = np.full(len(values), flat.size // max(len(values), 1), np.int64)
+    offsets = np.zeros(len(values) + 1, np.int32)
+    np.cumsum(sizes, out=offsets[1:])
+    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat), type=BLOB_TYPE)
+
+
 class ColumnBatch:
     """Rows waiting for the next ``send_columns``: per entity, ``(frame, media time ns, value)``.
 
@@ -309,7 +331,7 @@ class RerunLogger:
             return rr.Scalars.columns(scalars=np.asarray(values, np.float64))
 
         def jpeg(values: list[bytes]) -> Any:
-            return rr.EncodedImage.columns(blob=values, media_type=_repeat("image/jpeg", len(values)))
+            return rr.EncodedImage.columns(blob=_blobs(values), media_type=_repeat("image/jpeg", len(values)))
 
         def stage_ms(values: list[dict[str, float]]) -> Any:
             # A stage first seen in a later frame is NaN (no point) in the earlier rows.
@@ -335,13 +357,13 @@ class RerunLogger:
 
     def _depth_columns(self, values: list[np.ndarray]) -> Any:
         count = len(values)
-        return rr.DepthImage.columns(buffer=np.stack(values).reshape(count, -1).view(np.uint8),
+        return rr.DepthImage.columns(buffer=_blobs(values),
                                      format=_repeat(self._display_format("U16"), count),
                                      meter=np.full(count, DEPTH_METER, np.float32), colormap=_repeat("turbo", count))
 
     def _levels_columns(self, values: list[np.ndarray]) -> Any:
         count = len(values)
-        return rr.SegmentationImage.columns(buffer=np.stack(values).reshape(count, -1),
+        return rr.SegmentationImage.columns(buffer=_blobs(values),
                                             format=_repeat(self._display_format("U8"), count))
 
     def _highlight_columns(self, values: list[np.ndarray]) -> list[Any]:
