@@ -44,6 +44,9 @@ class Frame:
         Added by the navigation stage.
     timings_ns : Mapping[str, int]
         Wall time each stage spent on this frame, by stage name.
+    camera_jpeg : bytes or None
+        The JPEG file ``image`` was decoded from, when the source had one (an MJPG video, a
+        replayed recording): the sinks store these bytes instead of encoding ``image`` again.
     """
 
     index: int
@@ -54,6 +57,7 @@ class Frame:
     depth: DepthResult | None = None
     nav: NavCommand | None = None
     timings_ns: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+    camera_jpeg: bytes | None = None
 
     def with_(self, **changes: Any) -> Frame:
         """Return a copy with ``changes`` applied (``dataclasses.replace``)."""

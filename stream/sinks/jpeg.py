@@ -6,7 +6,9 @@ its defaults, already the fast ones: 4:2:0 chroma, no Huffman optimization, whic
 cost 50 % more for 5 % fewer bytes), and two cores are shared by SFS and both writer
 threads.  :func:`stream.sinks.open_sinks` gives both sinks one
 :class:`JpegCache`; the first writer thread to reach a frame encodes it, the other
-reuses the bytes.
+reuses the bytes.  A frame that carries its camera's own JPEG (``Frame.camera_jpeg``: an MJPG
+video, a replayed recording) is stored as those bytes, not encoded again: no generation loss,
+and no encoding cost.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class JpegCache:
 
     def jpeg(self, frame: Frame) -> bytes:
         """The JPEG file bytes of ``frame.image``; raises :class:`stream.mcap_schema.McapCodecError`."""
+        if frame.camera_jpeg is not None:
+            return frame.camera_jpeg
         key = (frame.index, id(frame.image))
         with self._lock:
             data = self._encoded.get(key)

@@ -112,13 +112,16 @@ class McapSource:
                 if self._index == 0:
                     raise NoFramesError(f"{self.uri!r}: no {TOPIC_IMAGE} message could be read")
                 return None
-            image = decode_image(record.decoded_message)
+            message = record.decoded_message
+            image = decode_image(message)
         except (McapError, McapCodecError, struct.error, CRCValidationError, *CHUNK_DECOMPRESSION_ERRORS) as exc:
             error = NoFramesError if self._index == 0 else SourceError
             raise error(f"{self.uri!r}: image {self._index} of {TOPIC_IMAGE} cannot be read ({exc}); the file is "
                         f"damaged, try `oralstream recover {self.uri} --out fixed.mcap`") from exc
+        # A recorded JPEG is stored again as it is: replaying a recording loses nothing more.
         frame = Frame(index=self._index, timestamp_ns=record.message.log_time, image=image, source=self.uri,
-                      capture_ns=time.monotonic_ns())
+                      capture_ns=time.monotonic_ns(),
+                      camera_jpeg=bytes(message.data) if message.format == "jpeg" else None)
         self._index += 1
         return frame
 

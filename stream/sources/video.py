@@ -8,7 +8,18 @@ times at all gets exactly ``index / fps``.  ``fps`` comes from ``CAP_PROP_FPS``;
 the container gives none, ``SourceConfig.fps`` or 30 is used, with a warning.
 
 A truncated file delivers the frames before the cut and then ends normally, with a
-warning naming the frame it stopped at and the count its container lists.  A video over
+warning naming the frame it stopped at and the count its container lists.
+
+An MJPG video also hands each frame's own JPEG file to the sinks (``Frame.camera_jpeg``), so
+they store it instead of encoding the image again (~1.2 ms of CPU per 640x480 frame): a
+second capture of the same file in OpenCV's raw mode (``CAP_PROP_FORMAT = -1``: packets,
+demuxed, not decoded) is read in step with the decoding one.  The image is still FFmpeg's
+decoding (``cv2.imdecode`` of the same bytes differs by up to 26 grey levels in the chroma's
+upsampling), so the depth is unchanged.  The bytes are passed on only when they are a
+complete JPEG file with its own Huffman tables (an MJPG without them, "AVI1" style, is not
+a file a viewer decodes) and the first packet decodes to the first image, and only while the two captures are at the
+same media time (a packet the decoder skips would put them out of step); otherwise, from
+then on, and for every other codec, the sinks encode as before.  A video over
 ``MAX_IMAGE_PIXELS`` a frame is refused before its first frame is decoded.
 """
 
@@ -20,12 +31,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
 from stream.paths import utf8_path
 from stream.sources.images import DEFAULT_IMAGE_FPS, MAX_IMAGE_PIXELS
+
+#: A JPEG file starts with SOI and ends with EOI; DHT holds its Huffman tables.
+_SOI, _EOI, _DHT = b"\xff\xd8", b"\xff\xd9", b"\xff\xc4"
+#: The first packet, decoded by OpenCV, is the first decoded image when their mean absolute
+#: difference is at most this many grey levels (two JPEG decoders differ by ~0.7).
+_SAME_PICTURE_LEVELS = 4.0
 
 
 class VideoFileSource:
@@ -82,13 +100,42 @@ class VideoFileSource:
             self.fps = config.fps or DEFAULT_IMAGE_FPS
             log(f"video file {uri!r} reports no valid frame rate ({container_fps!r}); assuming {self.fps:g} fps")
         self._period_ns = 1e9 / self.fps
+        self._packets = self._open_packets(path)
         self._index = 0
         self._last_timestamp_ns: int | None = None
         self._pending = self._next()
         if self._pending is None:
-            self._capture.release()
+            self.close()
             raise NoFramesError(f"video file {uri!r} opened but no frame could be decoded from it; "
                                 "the file is truncated before its first frame or uses an unsupported codec")
+
+    def _open_packets(self, path: Path) -> cv2.VideoCapture | None:
+        """The raw-mode capture of an MJPG file (see the module docstring), or None for any other codec."""
+        if int(self._capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little") != b"MJPG":
+            return None
+        packets = cv2.VideoCapture(utf8_path(path, flag="--source"), cv2.CAP_FFMPEG)
+        if not (packets.isOpened() and packets.set(cv2.CAP_PROP_FORMAT, -1)):
+            packets.release()
+            return None
+        return packets
+
+    def _camera_jpeg(self, image: np.ndarray) -> bytes | None:
+        """The next packet as a JPEG file for ``image``, or None (and no more packets) where it is not one."""
+        ok, packet = self._packets.read()
+        data = packet.tobytes() if ok and packet is not None else b""
+        # In step: the decoder skips a packet it cannot decode, and the two would drift apart.
+        in_step = self._packets.get(cv2.CAP_PROP_POS_MSEC) == self._capture.get(cv2.CAP_PROP_POS_MSEC)
+        usable = in_step and data[:2] == _SOI and data[-2:] == _EOI and _DHT in data
+        if usable and self._index == 0:
+            # Once, that the two captures are in step and the packets are this video's frames.
+            decoded = cv2.imdecode(packet, cv2.IMREAD_UNCHANGED)
+            usable = (decoded is not None and decoded.shape == image.shape
+                      and float(cv2.absdiff(decoded, image).mean()) <= _SAME_PICTURE_LEVELS)
+        if not usable:
+            self._packets.release()
+            self._packets = None
+            return None
+        return data
 
     def _timestamp_ns(self) -> int:
         container_ns = self._capture.get(cv2.CAP_PROP_POS_MSEC) * 1e6
@@ -110,8 +157,9 @@ class VideoFileSource:
                           f"{self._frame_count} its container lists (truncated or corrupt from there)")
             return None
         timestamp_ns = self._timestamp_ns()
+        camera_jpeg = self._camera_jpeg(image) if self._packets is not None else None
         frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,
-                      capture_ns=time.monotonic_ns())
+                      capture_ns=time.monotonic_ns(), camera_jpeg=camera_jpeg)
         self._index += 1
         self._last_timestamp_ns = timestamp_ns
         return frame
@@ -130,4 +178,7 @@ class VideoFileSource:
         if self._capture is not None:
             self._capture.release()
             self._capture = None
+        if self._packets is not None:
+            self._packets.release()
+            self._packets = None
         self._pending = None

@@ -43,3 +43,9 @@ def test_quality_out_of_range_is_refused(quality: int) -> None:
 def test_capacity_below_one_is_refused() -> None:
     with pytest.raises(ValueError, match="capacity"):
         JpegCache(quality=90, capacity=0)
+
+
+def test_a_frame_with_its_camera_jpeg_is_stored_as_those_bytes() -> None:
+    frame = make_frames(1)[0]
+    camera_jpeg = compress_image(frame.image, jpeg_quality=75)  # as a camera would have sent it
+    assert JpegCache(quality=90).jpeg(frame.with_(camera_jpeg=camera_jpeg)) is camera_jpeg

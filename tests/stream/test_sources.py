@@ -11,7 +11,9 @@ from mcap.writer import Writer
 
 from stream.config import AppConfig, SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
+from stream.frame import Frame
 from stream.record import record
+from stream.sinks.mcap_sink import McapSink
 from stream.sources import open_source
 from stream.sources import video as video_module
 from tests.conftest import endoscope_frame
@@ -195,3 +197,62 @@ def test_mcap_without_frames_is_no_frames(tmp_path) -> None:
     with pytest.raises(NoFramesError) as caught:
         open_source(str(path), SourceConfig())
     assert str(path) in str(caught.value)
+
+
+def _decoded(data: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+
+
+def test_an_mjpg_video_hands_each_frame_its_own_jpeg_and_decodes_as_before(make_clip) -> None:
+    path = make_clip(frames=10, size=(160, 120))
+    source = open_source(str(path), SourceConfig())
+    frames = read_all(source)
+    source.close()
+    plain = cv2.VideoCapture(str(path))
+    for frame in frames:
+        ok, image = plain.read()
+        # The image is the decoding capture's, bit for bit; its JPEG file is the packet it came from.
+        assert ok and np.array_equal(frame.image, image)
+        assert frame.camera_jpeg is not None and frame.camera_jpeg[:2] == b"\xff\xd8"
+        # Another JPEG decoder (libjpeg-turbo against FFmpeg's) differs by a fraction of a level on average.
+        assert cv2.absdiff(_decoded(frame.camera_jpeg), frame.image).mean() < 1.5
+    plain.release()
+
+
+def test_camera_jpegs_stop_when_the_two_captures_fall_out_of_step(make_clip) -> None:
+    source = open_source(str(make_clip(frames=6)), SourceConfig())
+    first = source.read()  # decoded at open, with its packet
+    source._packets.read()  # the packet capture one frame ahead, as after a packet the decoder skipped
+    rest = read_all(source)
+    source.close()
+    assert first.camera_jpeg is not None
+    assert len(rest) == 5 and all(frame.camera_jpeg is None for frame in rest)
+
+
+def test_a_video_of_another_codec_has_no_camera_jpeg(tmp_path) -> None:
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 20.0, (160, 120))
+    if not writer.isOpened():
+        pytest.skip("this OpenCV build cannot write FFV1")
+    for index in range(3):
+        writer.write(endoscope_frame(index, (160, 120)))
+    writer.release()
+    source = open_source(str(path), SourceConfig())
+    frames = read_all(source)
+    source.close()
+    assert len(frames) == 3 and all(frame.camera_jpeg is None for frame in frames)
+
+
+def test_a_replayed_recording_hands_on_its_recorded_jpeg(tmp_path) -> None:
+    # A recording made from a camera's JPEGs stores them as they came; its replay hands them on again.
+    image = endoscope_frame(0, (160, 120))
+    data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, log=lambda line: None)
+    sink.write(Frame(index=0, timestamp_ns=0, image=image, source="test", camera_jpeg=data))
+    sink.close()
+    source = open_source(str(path), SourceConfig())
+    (replayed,) = read_all(source)
+    source.close()
+    assert replayed.camera_jpeg == data
+    assert np.array_equal(replayed.image, _decoded(data))
