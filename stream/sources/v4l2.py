@@ -20,6 +20,14 @@ plugged back in.
 
 OpenCV's V4L2 read blocks until a frame arrives or its read timeout (set to
 ``stall_timeout_s`` where the backend supports ``CAP_PROP_READ_TIMEOUT_MSEC``) expires.
+
+An MJPG camera is read raw (``CAP_PROP_CONVERT_RGB = 0``: the driver's buffer, a JPEG file)
+and decoded here with ``cv2.imdecode(..., IMREAD_COLOR)``, which is what OpenCV's V4L2
+backend does with it otherwise, so the image is the same; the file itself goes on to the
+sinks (``Frame.camera_jpeg``), which store it instead of encoding the image again, when it
+is complete and carries its own Huffman tables (many USB cameras leave them out, as MJPG
+allows; such frames are decoded all the same and the sinks encode them).  A backend or
+driver that keeps delivering decoded images is read as before.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from stream.config import SourceConfig
 from stream.errors import ConfigError, NoFramesError, SourceError
 from stream.frame import Frame
 from stream.sources.images import to_frame_image
+from stream.sources.video import is_jpeg_file
 
 
 class Capture(Protocol):
@@ -140,11 +149,13 @@ class V4L2Source:
             capture.set(cv2.CAP_PROP_FPS, config.fps)
         capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         capture.set(cv2.CAP_PROP_READ_TIMEOUT_MSEC, config.stall_timeout_s * 1000.0)
-        self._read_back_format(capture)
+        if self._read_back_format(capture) == "MJPG":
+            # The driver's JPEG buffers, decoded in _grab (see the module docstring).
+            capture.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         return capture
 
-    def _read_back_format(self, capture: Capture) -> None:
-        """Set ``fps`` from what the driver gave and warn about anything not as requested."""
+    def _read_back_format(self, capture: Capture) -> str:
+        """Set ``fps`` from what the driver gave and warn about anything not as requested; returns the fourcc."""
         config = self._config
         width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
         height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
@@ -161,22 +172,32 @@ class V4L2Source:
             mismatches.append(f"{fps:g} fps instead of {config.fps:g}")
         if mismatches:
             self._log(f"camera {self.uri!r} gave {', '.join(mismatches)}; continuing with what it gave")
+        return fourcc
 
-    def _grab(self) -> tuple[bool, np.ndarray | None, float]:
-        """One read: (read succeeded, usable image or None, driver time in ms)."""
+    def _grab(self) -> tuple[bool, np.ndarray | None, float, bytes | None]:
+        """One read: (read succeeded, usable image or None, driver time in ms, the camera's JPEG file or None)."""
         with self._lock:
             if self._capture is None:
-                return False, None, math.nan
+                return False, None, math.nan, None
             ok, image = self._capture.read()
             driver_ms = self._capture.get(cv2.CAP_PROP_POS_MSEC) if ok else math.nan
-        return bool(ok), (to_frame_image(image) if ok else None), driver_ms
+        if not ok:
+            return False, None, driver_ms, None
+        camera_jpeg = None
+        if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim <= 2 and image.size and (
+                image.ndim == 1 or image.shape[0] == 1):
+            # A raw driver buffer (one row of bytes): a JPEG file, or garbage.
+            data = image.tobytes()
+            image = cv2.imdecode(image.reshape(-1), cv2.IMREAD_COLOR) if data[:2] == b"\xff\xd8" else None
+            camera_jpeg = data if image is not None and is_jpeg_file(data) else None
+        return True, to_frame_image(image), driver_ms, camera_jpeg
 
     def _first_frame(self) -> Frame:
         deadline = time.monotonic() + self._config.stall_timeout_s
         while time.monotonic() < deadline:
-            ok, image, driver_ms = self._grab()
+            ok, image, driver_ms, camera_jpeg = self._grab()
             if image is not None:
-                return self._stamp(image, driver_ms)
+                return self._stamp(image, driver_ms, camera_jpeg)
             if not ok:
                 # A camera that just opened may fail its first reads; wait instead of spinning.
                 self._closed.wait(min(self._config.reopen_backoff_s, max(0.0, deadline - time.monotonic())))
@@ -185,7 +206,7 @@ class V4L2Source:
                             f"{self._config.stall_timeout_s:g} s; check the cable and that no other program "
                             "holds it, or raise source.stall_timeout_s")
 
-    def _stamp(self, image: np.ndarray, driver_ms: float) -> Frame:
+    def _stamp(self, image: np.ndarray, driver_ms: float, camera_jpeg: bytes | None) -> Frame:
         capture_ns = time.monotonic_ns()
         if self._first_capture_ns is None:
             self._first_capture_ns = capture_ns
@@ -203,7 +224,7 @@ class V4L2Source:
         self._previous_image = image
         self._backoff_s = self._config.reopen_backoff_s
         frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,
-                      capture_ns=capture_ns)
+                      capture_ns=capture_ns, camera_jpeg=camera_jpeg)
         self._index += 1
         return frame
 
@@ -242,7 +263,7 @@ class V4L2Source:
         last_new = time.monotonic()
         unusable = 0
         while not self._closed.is_set():
-            ok, image, driver_ms = self._grab()
+            ok, image, driver_ms, camera_jpeg = self._grab()
             if self._closed.is_set():
                 return None
             if not ok:
@@ -250,7 +271,7 @@ class V4L2Source:
                 last_new, unusable = time.monotonic(), 0
                 continue
             if image is not None and not self._is_repeat(image):
-                return self._stamp(image, driver_ms)
+                return self._stamp(image, driver_ms, camera_jpeg)
             unusable += 1
             stalled_s = time.monotonic() - last_new
             if unusable >= self._max_repeats or stalled_s > self._config.stall_timeout_s:

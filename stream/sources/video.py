@@ -46,6 +46,15 @@ _SOI, _EOI, _DHT = b"\xff\xd8", b"\xff\xd9", b"\xff\xc4"
 _SAME_PICTURE_LEVELS = 4.0
 
 
+def is_jpeg_file(data: bytes) -> bool:
+    """Whether ``data`` is a whole JPEG file that any viewer decodes: SOI to EOI, with its own Huffman tables.
+
+    Motion JPEG may leave the tables out (the decoder then assumes the standard ones); such a
+    frame is not a file to store as is.
+    """
+    return data[:2] == _SOI and data[-2:] == _EOI and _DHT in data
+
+
 class VideoFileSource:
     """Frames of a video file, in decoding order.
 
@@ -125,7 +134,7 @@ class VideoFileSource:
         data = packet.tobytes() if ok and packet is not None else b""
         # In step: the decoder skips a packet it cannot decode, and the two would drift apart.
         in_step = self._packets.get(cv2.CAP_PROP_POS_MSEC) == self._capture.get(cv2.CAP_PROP_POS_MSEC)
-        usable = in_step and data[:2] == _SOI and data[-2:] == _EOI and _DHT in data
+        usable = in_step and is_jpeg_file(data)
         if usable and self._index == 0:
             # Once, that the two captures are in step and the packets are this video's frames.
             decoded = cv2.imdecode(packet, cv2.IMREAD_UNCHANGED)

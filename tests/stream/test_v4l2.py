@@ -203,3 +203,65 @@ def test_a_camera_that_cannot_be_opened_fails_at_once() -> None:
 def test_a_camera_that_gives_no_frame_is_no_frames() -> None:
     with pytest.raises(NoFramesError, match="no usable frame"):
         open_fake(FakeDevice([[Read(ok=False)] * 3]))
+
+
+def _jpeg_buffer(k: int, *, huffman_tables: bool = True) -> np.ndarray:
+    """Frame ``k`` as a driver's MJPG buffer (one row of bytes), with or without its DHT segments."""
+    data = cv2.imencode(".jpg", endoscope_frame(k), [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+    if not huffman_tables:
+        kept, at = bytearray(data[:2]), 2
+        while data[at + 1] != 0xDA:  # segments up to the scan; the scan and EOI follow as they are
+            length = int.from_bytes(data[at + 2:at + 4], "big")
+            if data[at + 1] != 0xC4:
+                kept += data[at:at + 2 + length]
+            at += 2 + length
+        data = bytes(kept + data[at:])
+    return np.frombuffer(data, np.uint8).reshape(1, -1)
+
+
+class MjpgCapture(FakeCapture):
+    """A V4L2-like MJPG camera: with CONVERT_RGB off, each read is the driver's JPEG buffer of the scripted frame."""
+
+    def __init__(self, device: FakeDevice, session: list[Read] | None, *, huffman_tables: bool) -> None:
+        super().__init__(device, session)
+        self._huffman_tables = huffman_tables
+
+    def read(self) -> tuple[bool, object]:
+        step = self._session[0] if self._session else None
+        ok, image = super().read()
+        if ok and step is not None and step.k is not None and self._set.get(cv2.CAP_PROP_CONVERT_RGB) == 0:
+            return ok, _jpeg_buffer(step.k, huffman_tables=self._huffman_tables)
+        return ok, image
+
+
+@pytest.mark.parametrize("huffman_tables", [True, False])
+def test_an_mjpg_camera_is_read_raw_and_its_jpeg_handed_to_the_sinks(huffman_tables) -> None:
+    device = FakeDevice([[Read(0), Read(1), Read(2)]])
+    source = V4L2Source(0, uri="v4l2:0", config=FAST, log=lambda line: None,
+                        capture_factory=lambda _: MjpgCapture(device, device.sessions[0],
+                                                              huffman_tables=huffman_tables))
+    frames = [source.read() for _ in range(3)]
+    source.close()
+    for k, frame in enumerate(frames):
+        buffer = _jpeg_buffer(k, huffman_tables=huffman_tables)
+        # The image is what OpenCV's V4L2 backend makes of the buffer when it decodes it itself.
+        np.testing.assert_array_equal(frame.image, cv2.imdecode(buffer.reshape(-1), cv2.IMREAD_COLOR))
+        # The file goes to the sinks only when it carries its Huffman tables.
+        assert frame.camera_jpeg == (buffer.tobytes() if huffman_tables else None)
+
+
+def test_a_camera_of_another_format_is_not_read_raw() -> None:
+    device = FakeDevice([[Read(0)]], reported={cv2.CAP_PROP_FOURCC: cv2.VideoWriter_fourcc(*"YUYV")})
+    source, _ = open_fake(device)
+    frame = source.read()
+    source.close()
+    assert cv2.CAP_PROP_CONVERT_RGB not in device.settings[0]
+    assert frame.camera_jpeg is None and frame_id(frame) == 0
+
+
+def test_a_raw_buffer_that_is_not_a_jpeg_is_garbage() -> None:
+    device = FakeDevice([[Read(image=np.arange(64, dtype=np.uint8).reshape(1, -1)), Read(1)]])
+    source, _ = open_fake(device)
+    frame = source.read()
+    source.close()
+    assert frame_id(frame) == 1 and frame.camera_jpeg is None
