@@ -555,25 +555,29 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def io_floor_fps(source: Path) -> float:
-    """The I/O floor of a clip: frames per second to decode every frame and JPEG-encode it at quality 90, one thread."""
+def io_floor_fps(source: Path) -> tuple[float, float]:
+    """The I/O floor of a clip: frames per second to decode every frame and JPEG-encode it at quality 90, one thread.
+
+    Also returns the mean bytes of those quality-90 JPEGs: what the sinks stored per frame before they kept a
+    camera's own JPEG, a denominator for the MCAP's bytes that does not depend on the clip's own encoding.
+    """
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         began = time.perf_counter_ns()
         capture = cv2.VideoCapture(str(source), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
-        count = 0
+        count = encoded_bytes = 0
         while True:
             ok, image = capture.read()
             if not ok:
                 break
-            cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            encoded_bytes += cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].size
             count += 1
         capture.release()
         elapsed_s = (time.perf_counter_ns() - began) / 1e9
     finally:
         cv2.setNumThreads(threads)
-    return count / elapsed_s
+    return count / elapsed_s, encoded_bytes / max(count, 1)
 
 
 def _child_env() -> dict[str, str]:
@@ -631,8 +635,10 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     """
     source = distinct_clip(RATIO_SIZE, frames)
     floors, runs, imports, firsts = [], [], [], []
+    q90_bytes = 0.0
     for _ in range(rounds):
-        floors.append(io_floor_fps(source))
+        floor_fps, q90_bytes = io_floor_fps(source)
+        floors.append(floor_fps)
         runs.append(run_cli(source, pace="asap"))
         imports.append(bare_import_s())
         firsts.append(first_frame_s(source))
@@ -647,6 +653,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
         "first_frame_over_import": _stats([a / b for a, b in zip(firsts, imports, strict=True)]),
         "mcap_bytes_per_frame": _stats(mcap_per_frame), "camera_jpeg_bytes_per_frame": _stats(camera_per_frame),
         "mcap_over_jpeg": _stats([a / b for a, b in zip(mcap_per_frame, camera_per_frame, strict=True)]),
+        "q90_jpeg_bytes_per_frame": q90_bytes, "mcap_over_q90_jpeg": _stats([a / q90_bytes for a in mcap_per_frame]),
         "topic_bytes_per_frame": {topic: size / runs[-1]["frames"] for topic, size in runs[-1]["topic_bytes"].items()},
         "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
         "realtime": {},
@@ -786,6 +793,12 @@ def print_ratios(ratios: dict[str, Any]) -> None:
          f"{ratios['camera_jpeg_bytes_per_frame']['median'] / 1024:.1f} KiB",
          cell(ratios["mcap_over_jpeg"]), _verdict(ratios["mcap_over_jpeg"]["median"], RATIO_GOALS["mcap_over_jpeg"])],
     ]
+    if "mcap_over_q90_jpeg" in ratios:
+        # The sinks store an MJPG source's own JPEG: the ratio above then depends on the clip's encoding.
+        rows.append(["MCAP bytes / the same frames as JPEG q90 (what the sinks stored before), per frame",
+                     f"{ratios['mcap_bytes_per_frame']['median'] / 1024:.1f} KiB / "
+                     f"{ratios['q90_jpeg_bytes_per_frame'] / 1024:.1f} KiB",
+                     cell(ratios["mcap_over_q90_jpeg"]), "(for comparison)"])
     n = ratios["pipeline_fps"]["n"]
     print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip of {DISTINCT} distinct renders, "
           f"{n} alternating rounds "
