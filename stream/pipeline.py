@@ -375,6 +375,37 @@ class _Release:
         self.restamp = not self.keep_newest
 
 
+#: Threads of OpenCV's own pool while a pipeline is open (see :func:`_opencv_threads`).
+OPENCV_THREADS = 1
+#: The environment variable by which a user sets OpenCV's pool size; when set, it is left alone.
+OPENCV_THREADS_ENV = "OPENCV_FOR_THREADS_NUM"
+
+
+@contextmanager
+def _opencv_threads() -> Iterator[None]:
+    """Run OpenCV's parallel loops on :data:`OPENCV_THREADS` thread while the pipeline is open; restore it after.
+
+    SFS, navigation, both writer threads and the Rerun child already share two cores, and on the
+    240x180 working images and 640x480 frames OpenCV's pool bought no wall time but cost CPU:
+    both sinks, 640x480 asap, 6 alternated runs each, 18.5 -> 16.8 ms of CPU a frame (all processes)
+    at 86.0 -> 92.6 fps, and in a second set 18.8 -> 17.2 ms at 89.9 -> 89.6 fps (the SFS stage alone
+    3.94 -> 3.70 ms of CPU, 3.75 -> 3.71 ms wall).  The count is
+    process-wide: the previous one is restored on close.  A user who set ``OPENCV_FOR_THREADS_NUM``
+    chose a size, which is left as it is.
+    """
+    if OPENCV_THREADS_ENV in os.environ:
+        yield
+        return
+    import cv2  # here: the pipeline's own module needs no OpenCV otherwise
+
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(OPENCV_THREADS)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
+
+
 class Pipeline:
     """The pipeline as an iterator of :class:`Step`: what ``oralstream run`` and the Python API both drive.
 
@@ -473,6 +504,7 @@ class Pipeline:
     def _open(self) -> None:
         config, cleanup, log = self.config, self._cleanup, self._log
         cleanup.enter_context(_stop_on_signals(self._stop))
+        cleanup.enter_context(_opencv_threads())
         source = None if isinstance(self._source_arg, str) else self._source_arg
         if source is not None:
             cleanup.callback(source.close)

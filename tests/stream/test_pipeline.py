@@ -333,3 +333,22 @@ def test_no_drop_keeps_every_frame_of_a_realtime_file_behind_a_slow_stage() -> N
     assert stage.seen == list(range(FILE_FRAMES)) and result.stats["dropped"] == 0
     assert time.monotonic() - started >= FILE_FRAMES * SLOW_STAGE_S  # it fell behind the media instead
 
+
+
+@pytest.mark.parametrize("user_set", [False, True])
+def test_opencv_runs_on_one_thread_during_a_run_unless_the_user_chose(monkeypatch, user_set: bool) -> None:
+    import cv2
+
+    if user_set:
+        monkeypatch.setenv("OPENCV_FOR_THREADS_NUM", "2")
+    else:
+        monkeypatch.delenv("OPENCV_FOR_THREADS_NUM", raising=False)
+    cv2.setNumThreads(2)
+    seen: list[int] = []
+    try:
+        run_pipeline(config(pace="asap"), source=ListSource(3), sinks=[Sink()],
+                     stages=[Stage(action=lambda frame: seen.append(cv2.getNumThreads()))])
+        assert seen == [2 if user_set else 1] * 3
+        assert cv2.getNumThreads() == 2  # restored after the run
+    finally:
+        cv2.setNumThreads(-1)
