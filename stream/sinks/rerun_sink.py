@@ -324,7 +324,12 @@ def _shown(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 def depth_u16(depth: np.ndarray) -> np.ndarray:
     """Normalized depth (NaN = none) to the shown depth ``DEPTH_NEAR + d * (1 - DEPTH_NEAR)`` in uint16 units."""
     shown = depth * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER)
-    return np.nan_to_num(shown, nan=0.0, copy=False).astype(np.uint16)
+    if shown.dtype == np.float32:
+        # No depth (NaN) becomes 0 in place: cv2.patchNaNs is ~3x faster than np.nan_to_num here (float32 only).
+        cv2.patchNaNs(shown, 0.0)
+    else:
+        np.nan_to_num(shown, nan=0.0, copy=False)
+    return shown.astype(np.uint16)
 
 
 def _pixel_centres(mask: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:

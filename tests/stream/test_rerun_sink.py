@@ -39,6 +39,7 @@ from stream.sinks.rerun_sink import (
     DISPLAY_WIDTH,
     RerunSink,
     _pixel_centres,
+    depth_u16,
     display_size,
     read_message,
     rrd_segment_path,
@@ -589,3 +590,15 @@ def test_batched_blobs_are_the_columns_rerun_builds_itself():
     for ours, theirs in pairs:
         for our_column, their_column in zip(ours, theirs, strict=True):
             assert our_column.as_arrow_array().equals(their_column.as_arrow_array())
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_shown_depth_in_uint16_with_no_depth_as_zero(dtype):
+    depth = np.array([[0.0, 0.5, 1.0], [np.nan, 0.25, np.nan]], dtype)
+    shown = depth_u16(depth)
+    assert shown.dtype == np.uint16
+    assert shown[1, 0] == shown[1, 2] == 0
+    finite = ~np.isnan(depth)
+    expected = (depth[finite] * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER))
+    np.testing.assert_array_equal(shown[finite], expected.astype(np.uint16))
+    assert shown[finite].min() > 0  # the nearest depth is DEPTH_NEAR, never "no depth"
