@@ -1,8 +1,14 @@
 """Per-frame relative depth: preprocessing, a shading model, normalization, views.
 
-:class:`DepthEstimator` holds only its configuration (pixel-ray grids are cached per size
-and pinhole by :func:`sfs.camera.ray_cosine`; the integrators cache their own frequency
-grids), so one instance serves a whole stream.  It runs at the working size
+:class:`DepthEstimator` holds its configuration and one piece of state, the last circular
+field stop it fitted (pixel-ray grids are cached per size and pinhole by
+:func:`sfs.camera.ray_cosine`; the integrators cache their own frequency grids), so one
+instance serves a whole stream.  The field stop is a property of the optics: each frame is
+checked against the kept circle (:meth:`sfs.preprocess.FieldStop.holds`, a few percent of a
+fit's cost) and re-fitted only when it disagrees, so a change of scope, of zoom or of image
+size is picked up on the first frame that shows it.  While the check holds, the kept mask is
+used even where a fresh fit of that frame would land a pixel off or fail (a lumen over part
+of the rim): ``tests/sfs/test_depth.py`` bounds the difference to fitting every frame.  It runs at the working size
 ``SFSConfig.working_size`` picks (by default at most :data:`sfs.config.WORK_WIDTH` px wide)
 with that size's own pinhole, and its :class:`DepthResult` carries the results at the
 working size; the input-size arrays existing consumers read (``depth``, ``brightness``,
@@ -40,7 +46,7 @@ from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.preprocess import Preprocessed, preprocess, to_gray
+from sfs.preprocess import FieldStop, Preprocessed, fit_field_stop, preprocess, to_gray
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
 __all__ = ["MODELS", "DepthEstimator", "DepthResult", "ModelContext", "ModelFunction", "estimate_depth",
@@ -249,6 +255,30 @@ MODELS: dict[str, ModelFunction] = {
 }
 
 
+def _percentiles(sample: np.ndarray, percentiles: tuple[float, ...]) -> np.ndarray:
+    """``np.percentile(sample, percentiles)`` (its default "linear" method), bit for bit, at ~40 % of its cost.
+
+    One ``np.partition`` at the order statistics the percentiles fall between, then numpy's own
+    interpolation (``numpy.lib._function_base_impl._lerp``: from the lower neighbour below the
+    midpoint, from the upper one at and above it), without the generic code around it.
+    ``sample`` is 1-D, non-empty and finite.
+    """
+    count = sample.size
+    virtual = (count - 1) * (np.asarray(percentiles, np.float64) / 100.0)
+    lower = np.floor(virtual)
+    upper = lower + 1.0
+    above = virtual >= count - 1
+    lower[above] = upper[above] = -1
+    lower_index, upper_index = lower.astype(np.intp), upper.astype(np.intp)
+    ordered = np.partition(sample, np.unique(np.concatenate(([0, -1], lower_index, upper_index))))
+    low, high = ordered[lower_index], ordered[upper_index]
+    weight = virtual - lower
+    step = high - low
+    result = np.add(low, step * weight)
+    np.subtract(high, step * (1.0 - weight), out=result, where=weight >= 0.5, casting="unsafe")
+    return result
+
+
 def normalize_depth(raw: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
     """Map a raw depth to [0, 1] by its robust range (see the module docstring).
 
@@ -271,7 +301,7 @@ def normalize_depth(raw: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
         sample = raw[valid]
     if sample.size == 0:
         return depth
-    near, far = np.percentile(sample, NORMALIZE_PERCENTILES)
+    near, far = _percentiles(sample, NORMALIZE_PERCENTILES)
     span = far - near
     if not span > 0.0:
         depth[valid] = 0.0
@@ -306,6 +336,19 @@ class DepthEstimator:
                                  f"use one of {', '.join(sorted(MODELS))}")
         self.config = config
         self._model = MODELS[config.model]
+        #: The last field stop fitted (see the module docstring); None before the first frame.
+        self._field_stop: FieldStop | None = None
+
+    def _field_mask(self, gray: np.ndarray) -> np.ndarray | None:
+        """The field stop's mask for this working-size frame: the kept one while it holds, else a new fit."""
+        config = self.config.preprocess
+        if not config.field_stop:
+            return None
+        stop = self._field_stop
+        if stop is None or not stop.holds(gray):
+            stop = fit_field_stop(gray, threshold=config.field_stop_threshold)
+            self._field_stop = stop
+        return stop.mask
 
     def __call__(self, image: np.ndarray) -> DepthResult:
         """Estimate the depth of one frame.
@@ -335,7 +378,7 @@ class DepthEstimator:
         work_shape = gray.shape
         pinhole = config.camera.working_pinhole(input_shape, work_shape)
         fx, fy, cx, cy = pinhole
-        pre = preprocess(gray, config.preprocess, config.camera, fx=fx)
+        pre = preprocess(gray, config.preprocess, config.camera, fx=fx, field_mask=self._field_mask(gray))
         context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine(work_shape, fx=fx, fy=fy, cx=cx, cy=cy))
         depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
         return DepthResult.at_working_size(

@@ -30,6 +30,7 @@ from stream.sinks.rerun_child import (
     PROFILE_CLASS,
     SLOPE_CLASS,
     UPPER_CLASS,
+    _blobs,
     _slope_line,
 )
 from stream.sinks.rerun_sink import (
@@ -37,6 +38,8 @@ from stream.sinks.rerun_sink import (
     DEPTH_NEAR,
     DISPLAY_WIDTH,
     RerunSink,
+    _pixel_centres,
+    depth_u16,
     display_size,
     read_message,
     rrd_segment_path,
@@ -550,3 +553,52 @@ def test_a_run_with_segments_publishes_every_file_under_its_name(tmp_path: Path)
 def test_a_segment_length_that_is_not_a_duration_is_refused(minutes: float) -> None:
     with pytest.raises(ConfigError, match=r"sinks\.rrd_segment_minutes"):
         SinkConfig(rrd_segment_minutes=minutes)
+
+
+@pytest.mark.parametrize(("small", "large"), [((180, 240), (480, 640)), ((120, 160), (480, 640)),
+                                              ((240, 320), (240, 640)), ((50, 70), (37, 333)),
+                                              ((181, 241), (720, 1280)), ((60, 80), (60, 80))])
+def test_highlight_points_of_a_working_size_mask_are_those_of_its_nearest_resize(small, large):
+    # The sink draws the highlights in input pixels from the working-size mask, without building the
+    # input-size mask: the same points, in the same order, as the centres of the resized mask's pixels
+    # (enlarged, shrunk, one axis only, the same size).
+    mask = np.random.default_rng(sum(small)).random(small) < 0.05
+    mask[0, 0] = mask[-1, -1] = True
+    resized = cv2.resize(mask.view(np.uint8), large[::-1], interpolation=cv2.INTER_NEAREST).view(bool)
+    rows, cols = np.nonzero(resized)
+    expected = np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
+    np.testing.assert_array_equal(_pixel_centres(mask, large), expected)
+    assert _pixel_centres(np.zeros(small, bool), large).shape == (0, 2)
+
+
+def test_batched_blobs_are_the_columns_rerun_builds_itself():
+    # The child hands Rerun each batch's images as one arrow array; Rerun's own conversion of the
+    # same bytes (JPEG files of different sizes) and image stacks (uint16 depth, uint8 levels) must
+    # give the very same columns, whatever the Rerun version.
+    import rerun as rr
+
+    rng = np.random.default_rng(3)
+    files = [rng.integers(0, 256, size, dtype=np.uint8).tobytes() for size in (5, 300, 0, 17)]
+    depth = [rng.integers(0, 2**16, (6, 8), dtype=np.uint16) for _ in range(3)]
+    levels = [rng.integers(0, 11, (6, 8), dtype=np.uint8) for _ in range(3)]
+    image_format = rr.components.ImageFormat(width=8, height=6, channel_datatype="U16")
+    pairs = [(rr.EncodedImage.columns(blob=_blobs(files)), rr.EncodedImage.columns(blob=files)),
+             (rr.DepthImage.columns(buffer=_blobs(depth), format=[image_format] * 3),
+              rr.DepthImage.columns(buffer=np.stack(depth).reshape(3, -1).view(np.uint8), format=[image_format] * 3)),
+             (rr.SegmentationImage.columns(buffer=_blobs(levels)),
+              rr.SegmentationImage.columns(buffer=np.stack(levels).reshape(3, -1)))]
+    for ours, theirs in pairs:
+        for our_column, their_column in zip(ours, theirs, strict=True):
+            assert our_column.as_arrow_array().equals(their_column.as_arrow_array())
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_shown_depth_in_uint16_with_no_depth_as_zero(dtype):
+    depth = np.array([[0.0, 0.5, 1.0], [np.nan, 0.25, np.nan]], dtype)
+    shown = depth_u16(depth)
+    assert shown.dtype == np.uint16
+    assert shown[1, 0] == shown[1, 2] == 0
+    finite = ~np.isnan(depth)
+    expected = (depth[finite] * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER))
+    np.testing.assert_array_equal(shown[finite], expected.astype(np.uint16))
+    assert shown[finite].min() > 0  # the nearest depth is DEPTH_NEAR, never "no depth"
