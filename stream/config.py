@@ -119,6 +119,10 @@ class PipelineConfig:
                               f"{self.queue_size!r}")
 
 
+#: ``SinkConfig.camera_jpeg``: store the camera's own JPEG where there is one, or always encode.
+CAMERA_JPEG_MODES = ("source", "encode")
+
+
 @dataclass(frozen=True, slots=True)
 class SinkConfig:
     """Where results go.
@@ -138,7 +142,12 @@ class SinkConfig:
     headless : bool
         No viewer at all (Rerun logs only to ``rrd`` / ``connect`` if given).
     jpeg_quality : int
-        Quality of the camera image stored as JPEG.
+        Quality of the camera image stored as JPEG, where it is encoded (see ``camera_jpeg``).
+    camera_jpeg : str
+        ``"source"`` (default): a frame that arrives as a JPEG (an MJPG video or camera, a replayed
+        recording) is stored as those very bytes, with no second generation of loss and no
+        encoding time; other frames are encoded at ``jpeg_quality``.  ``"encode"``: every frame is
+        encoded at ``jpeg_quality``, e.g. to store less than a camera's large JPEGs take.
     command_out : tuple of str
         Where each frame's steering command is sent as it is computed, e.g.
         ``("udp://127.0.0.1:9870",)`` (:mod:`stream.sinks.command_sink`); checked and
@@ -156,12 +165,16 @@ class SinkConfig:
     bind: str = "127.0.0.1"
     headless: bool = False
     jpeg_quality: int = 90
+    camera_jpeg: str = "source"
     command_out: tuple[str, ...] = ()
     rrd_segment_minutes: float = 10.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"sinks.jpeg_quality must be in [1, 100], got {self.jpeg_quality!r}")
+        if self.camera_jpeg not in CAMERA_JPEG_MODES:
+            raise ConfigError(f"sinks.camera_jpeg must be one of {', '.join(map(repr, CAMERA_JPEG_MODES))}, got "
+                              f"{self.camera_jpeg!r}")
         repeated = sorted({url for url in self.command_out if self.command_out.count(url) > 1})
         if repeated:
             raise ConfigError(f"sinks.command_out names {repeated[0]!r} twice; give each destination once")

@@ -90,7 +90,7 @@ def open_sinks(config: AppConfig, *, log: Callable[[str], None], live: bool = Fa
         # a run without sinks never needs.
         from stream.sinks.jpeg import JpegCache
 
-        jpeg = JpegCache(quality=settings.jpeg_quality)
+        jpeg = JpegCache(quality=settings.jpeg_quality, use_camera_jpeg=settings.camera_jpeg == "source")
         if settings.mcap:
             from stream.sinks.mcap_sink import McapSink
 

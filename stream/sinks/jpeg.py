@@ -31,23 +31,27 @@ class JpegCache:
     ----------
     quality : int
         JPEG quality, 1..100.
+    use_camera_jpeg : bool
+        Return a frame's own ``camera_jpeg`` where it has one (``SinkConfig.camera_jpeg ==
+        "source"``); else encode every frame.
     capacity : int
         Frames whose encoding is kept (oldest forgotten first).
     """
 
-    def __init__(self, *, quality: int, capacity: int = CAPACITY) -> None:
+    def __init__(self, *, quality: int, use_camera_jpeg: bool = True, capacity: int = CAPACITY) -> None:
         if not 1 <= quality <= 100:
             raise ValueError(f"JPEG quality must be in [1, 100], got {quality!r}")
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity!r}")
         self.quality = quality
+        self.use_camera_jpeg = use_camera_jpeg
         self._capacity = capacity
         self._encoded: OrderedDict[tuple[int, int], bytes] = OrderedDict()
         self._lock = threading.Lock()
 
     def jpeg(self, frame: Frame) -> bytes:
         """The JPEG file bytes of ``frame.image``; raises :class:`stream.mcap_schema.McapCodecError`."""
-        if frame.camera_jpeg is not None:
+        if frame.camera_jpeg is not None and self.use_camera_jpeg:
             return frame.camera_jpeg
         key = (frame.index, id(frame.image))
         with self._lock:

@@ -414,7 +414,8 @@ class RerunSink:
                  queue_size: int = 16, drop_when_full: bool = False, jpeg: JpegCache | None = None,
                  info: Callable[[str], None] | None = None) -> None:
         self._config = config
-        self._jpeg = jpeg if jpeg is not None else JpegCache(quality=config.sinks.jpeg_quality)
+        self._jpeg = jpeg if jpeg is not None else JpegCache(quality=config.sinks.jpeg_quality,
+                                                             use_camera_jpeg=config.sinks.camera_jpeg == "source")
         self._log = log
         self._info = log if info is None else info
         self._server: _WebViewerServer | None = None

@@ -49,3 +49,24 @@ def test_a_frame_with_its_camera_jpeg_is_stored_as_those_bytes() -> None:
     frame = make_frames(1)[0]
     camera_jpeg = compress_image(frame.image, jpeg_quality=75)  # as a camera would have sent it
     assert JpegCache(quality=90).jpeg(frame.with_(camera_jpeg=camera_jpeg)) is camera_jpeg
+
+
+def test_camera_jpeg_encode_mode_encodes_even_a_frame_that_has_its_own() -> None:
+    # SinkConfig.camera_jpeg = "encode": the camera's JPEG (here a quality-30 one) is not kept; the frame
+    # is encoded at the configured quality, so the stored bytes differ and decode close to the image.
+    frame = make_frames(1)[0]
+    camera_jpeg = compress_image(frame.image, jpeg_quality=30)
+    stored = JpegCache(quality=95, use_camera_jpeg=False).jpeg(frame.with_(camera_jpeg=camera_jpeg))
+    assert stored != camera_jpeg and stored == compress_image(frame.image, jpeg_quality=95)
+    decoded = cv2.imdecode(np.frombuffer(stored, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert cv2.absdiff(decoded, frame.image).mean() < cv2.absdiff(
+        cv2.imdecode(np.frombuffer(camera_jpeg, np.uint8), cv2.IMREAD_UNCHANGED), frame.image).mean()
+
+
+def test_camera_jpeg_mode_is_checked() -> None:
+    from stream.config import SinkConfig
+    from stream.errors import ConfigError
+
+    assert SinkConfig(camera_jpeg="encode").camera_jpeg == "encode"
+    with pytest.raises(ConfigError, match=r"sinks\.camera_jpeg must be one of 'source', 'encode', got 'raw'"):
+        SinkConfig(camera_jpeg="raw")
