@@ -300,6 +300,10 @@ def viewer_unreachable(url: str) -> str | None:
         return exc.strerror or str(exc) or type(exc).__name__
 
 
+#: How much lower the Rerun child's scheduling priority is than the pipeline's (nice steps).
+CHILD_NICE = 10
+
+
 def display_size(height: int, width: int) -> tuple[int, int]:
     """``(width, height)`` the SFS outputs of a ``height`` x ``width`` frame are shown at (aspect kept)."""
     if width <= DISPLAY_WIDTH:
@@ -502,6 +506,16 @@ class RerunSink:
                                     _CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                    env=_child_environment(), process_group=0)
         self._process = process
+        # Below the pipeline's priority: the child only logs for later inspection, while the
+        # steering command is due every frame.  While it imports Rerun (~0.8 s of CPU) it took a
+        # core from the first frames; at 60 % of this machine's asap rate the p99 latency was
+        # 33.0 ms at equal priority and 22.5 ms with the child 10 lower (medians of 4 alternated
+        # 10 s runs, 42 fps, period 23.8 ms).  A machine with a core to spare sees no difference.
+        # Set right after the spawn, before the child starts its threads, which inherit it.
+        try:
+            os.setpriority(os.PRIO_PROCESS, process.pid, min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE))
+        except OSError:
+            pass  # not allowed here (a sandbox): the child runs at the pipeline's priority
         assert process.stdin is not None
         try:
             fcntl.fcntl(process.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)

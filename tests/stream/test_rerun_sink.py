@@ -34,6 +34,7 @@ from stream.sinks.rerun_child import (
     _slope_line,
 )
 from stream.sinks.rerun_sink import (
+    CHILD_NICE,
     DEPTH_METER,
     DEPTH_NEAR,
     DISPLAY_WIDTH,
@@ -173,6 +174,25 @@ def test_chunks_are_one_per_entity_per_batch_not_per_frame(tmp_path: Path) -> No
     rows = sum(chunk.num_rows for chunk in temporal)
     # 40 frames handed over at once reach the child within FILE_FLUSH_S: one batch, one chunk per entity.
     assert len(temporal) <= 2 * len(entities) and rows >= len(frames) * 8, (len(temporal), len(entities), rows)
+
+
+def test_the_child_runs_below_the_pipeline_priority_and_its_threads_too(tmp_path: Path) -> None:
+    # CHILD_NICE steps lower (capped at 19): the logging child yields the CPU to the steering
+    # pipeline; its threads, started after the spawn, inherit it.
+    sink = RerunSink(RerunTargets(rrd=str(tmp_path / "nice.rrd")), config=AppConfig(), log=lambda line: None)
+    try:
+        write_all(sink, make_frames(3), wait=True)
+        pid = sink._process.pid
+        expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
+        deadline = time.monotonic() + 30.0  # until Rerun's own threads have started
+        while len(list(Path(f"/proc/{pid}/task").iterdir())) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        threads = list(Path(f"/proc/{pid}/task").iterdir())
+        assert len(threads) > 1
+        for task in threads:
+            assert int((task / "stat").read_text().rsplit(")", 1)[1].split()[16]) == expected, task.name
+    finally:
+        sink.close()
 
 
 def test_frames_without_depth_or_nav_log_only_the_image_and_timing(tmp_path: Path) -> None:
