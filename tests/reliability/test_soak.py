@@ -9,7 +9,7 @@ full soak judges by is too noisy over a few thousand frames.
 With the Rerun sink the warm-up is the first 25 %: its buffers (and the allocator's
 arenas of its threads) fill over the first ~1500 frames, +10 MiB from frame 800 to 1500
 and flat after that in a 6000-frame run; the 50,000-frame soak then stays within +2.7 MiB
-(docs/faults.md).
+(docs/reliability.md).
 """
 
 from __future__ import annotations
