@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import IO, Any
@@ -606,16 +605,3 @@ def _reply(replies: IO[bytes], kind: str, **fields: Any) -> None:
         write_message(replies, kind, fields)
     except BrokenPipeError:
         return  # the sink's process is gone (killed): the logging goes on to the end of its data regardless
-
-
-def main() -> int:
-    """Entry point of the child: keep stdout for the replies, ignore the stop signals, serve stdin."""
-    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
-        signal.signal(signum, signal.SIG_IGN)
-    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
-    return serve(sys.stdin.buffer, replies)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -97,7 +97,8 @@ _HEADER = struct.Struct("<II")
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope", "runner_up_x", "runner_up_y",
                "margin")
-_CHILD_MODULE = "stream.sinks.rerun_child"
+#: The child's entry point: it spools the pipe, then imports :mod:`stream.sinks.rerun_child`.
+_CHILD_MODULE = "stream.sinks.rerun_spool"
 
 
 @dataclass(frozen=True, slots=True)
