@@ -56,6 +56,10 @@ def test_it_reads_ahead_of_the_logger_while_the_logger_is_busy() -> None:
         spool = Spool(source)
         writer.join(timeout=10)
         assert not writer.is_alive()
+        # The last bytes may still be in the pipe when the writer returns: the spool takes them in.
+        deadline = time.monotonic() + 10.0
+        while spool.held < 24 * 180 * 240 * 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert spool.held >= 24 * 180 * 240 * 2
 
 
