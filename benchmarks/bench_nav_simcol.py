@@ -35,15 +35,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import data_root
-from benchmarks.nav_eval import HIT_DILATION, hit, normalized_centroid, peer_detector, trivial_cue
+from benchmarks.nav_eval import HIT_DILATION, hit, normalized_centroid, peer_detector, ray_angle_deg, trivial_cue
 from nav.config import NavConfig
 from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult, normalize_depth
 from sfs.views import side_view, top_view
 
-#: SimCol3D's pinhole (SOURCE.txt): f and the principal point, in pixels of the 475 x 475 frame.
-FOCAL_PX, CENTRE_PX = 227.6, 237.5
+#: SimCol3D's focal length (SOURCE.txt), in pixels of the 475 x 475 frame; its principal point (237.5) is the centre.
+FOCAL_PX = 227.6
+#: Its horizontal field of view.
+HFOV_DEG = math.degrees(2 * math.atan(475 / 2 / FOCAL_PX))
 #: Share of the pixels that is "deepest" for the truth centre and for the hit zone.
 CENTRE_SHARE, ZONE_SHARE = 0.05, 0.10
 FRAME_NS = 33_333_333
@@ -74,17 +76,11 @@ def truth(depth: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
     return centre, zone
 
 
-def ray_angle_deg(a: tuple[float, float], b: tuple[float, float], shape: tuple[int, int]) -> float:
-    """Angle between the SimCol camera rays of two normalized points; 90 for a missing point."""
-    if not all(math.isfinite(v) for v in (*a, *b)):
-        return 90.0
-    h, w = shape
-    rays = []
-    for x, y in (a, b):
-        col, row = x * w / 2 + (w - 1) / 2, y * h / 2 + (h - 1) / 2
-        v = np.array([(col - CENTRE_PX) / FOCAL_PX, (row - CENTRE_PX) / FOCAL_PX, 1.0])
-        rays.append(v / np.linalg.norm(v))
-    return math.degrees(math.acos(float(np.clip(rays[0] @ rays[1], -1.0, 1.0))))
+def angle_deg(a: tuple[float, float], b: tuple[float, float], shape: tuple[int, int]) -> float:
+    """Ray angle between two normalized points under SimCol's pinhole (its principal point is the
+    image centre to half a pixel); 90 for a missing point, a miss."""
+    angle = ray_angle_deg(a, b, shape, hfov_deg=HFOV_DEG)
+    return 90.0 if not math.isfinite(angle) else angle
 
 
 def truth_result(depth: np.ndarray, image: np.ndarray) -> DepthResult:
@@ -105,8 +101,7 @@ def main() -> int:
         return 0
     frames = load(root / "simcol3d_sample")
     truths = [truth(depth) for _, depth in frames]
-    hfov = math.degrees(2 * math.atan(475 / 2 / FOCAL_PX))
-    estimator = DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=hfov)))
+    estimator = DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=HFOV_DEG)))
     results = [estimator(image) for image, _ in frames]
     config = NavConfig()
     steering = Navigator(config)
@@ -133,7 +128,7 @@ def main() -> int:
     print(f"  {'method':44s} {'hit':>5s} {'median deg':>10s} {'max deg':>8s}")
     for name, pts in points.items():
         hits = [hit(p, zone) for p, (_, zone) in zip(pts, truths, strict=True)]
-        angles = [ray_angle_deg(p, c, frames[0][1].shape) for p, c in zip(pts, centres, strict=True)]
+        angles = [angle_deg(p, c, frames[0][1].shape) for p, c in zip(pts, centres, strict=True)]
         print(f"  {name:44s} {np.mean(hits):5.2f} {np.median(angles):10.1f} {max(angles):8.1f}")
     print("  oralstream raw (SFS) reasons: " + ", ".join(f"{r} {reasons.count(r)}" for r in sorted(set(reasons))))
     return 0
