@@ -13,7 +13,8 @@ topic                     schema (encoding)             content
 ``/sfs/depth``            foxglove.RawImage (protobuf)  normalized depth at SFS's working
                                                         size, ``16UC1``: 0 where there is
                                                         no estimate, else 1 + depth x
-                                                        :data:`DEPTH_LEVELS`
+                                                        levels (:data:`DEPTH_LEVELS`, in the
+                                                        channel's metadata)
 ``/camera/calibration``   foxglove.CameraCalibration    the camera's pinhole at the input
                           (protobuf)                    size (Foxglove projects
                                                         ``/camera/image`` with it)
@@ -61,11 +62,20 @@ IMAGE_FORMATS = ("jpeg", "png")
 DEPTH_ENCODING = "16UC1"
 #: Older recordings' depth: float32, NaN without estimate, at the input size; still read.
 DEPTH_ENCODING_FLOAT = "32FC1"
-#: A stored depth pixel ``v`` is ``(v - 1) / DEPTH_LEVELS`` of the normalized range, 0 none.
-#: 12 bits: a step of 2.4e-4, 1/400 of a contour level of the default 10 and ~1/250 of the
-#: default model's RMSE against truth on the rendered elbows (README, Accuracy), for a
-#: seventh fewer bytes than 16 bits with zstd chunks (README, MCAP topics).
-DEPTH_LEVELS = 4095
+#: A stored depth pixel ``v`` is ``(v - 1) / levels`` of the normalized range, 0 none, where
+#: ``levels`` is the depth channel's :data:`DEPTH_LEVELS_KEY` metadata.  Written: 10 bits, a step
+#: of 9.8e-4, 1/100 of a contour level of the default 10 and ~1/60 of the default model's RMSE
+#: against truth on the rendered elbows (README, Accuracy).  Measured side by side on bench_perf's
+#: ratio clip (benchmarks/bench_depth_storage.py): 30.4 KiB a frame against 39.5 at 12 bits and
+#: 45.9 at 16 (zstd chunks, the same writer CPU), and the stored depth's Pearson r against the
+#: renderer's truth 0.9725 at 10, 12 bits and float alike (to 4 decimals).
+DEPTH_LEVELS = 1023
+#: Key of the ``/sfs/depth`` channel's metadata that states its ``levels`` (decimal).
+DEPTH_LEVELS_KEY = "depth_levels"
+#: The levels of recordings written before the channel stated them (12 bits).
+LEGACY_DEPTH_LEVELS = 4095
+#: Levels a reader accepts: at least 1 bit, and 0 plus ``levels + 1`` codes fit in 16 bits.
+MAX_DEPTH_LEVELS = 65534
 
 _JSON_TYPES: dict[type, dict[str, Any]] = {
     bool: {"type": "boolean"},
@@ -188,7 +198,33 @@ def decode_image(message: CompressedImage) -> np.ndarray:
     return image
 
 
-def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
+def depth_channel_metadata(levels: int = DEPTH_LEVELS) -> dict[str, str]:
+    """The ``/sfs/depth`` channel's metadata: the levels its pixels count in."""
+    return {DEPTH_LEVELS_KEY: str(levels)}
+
+
+def depth_levels(metadata: Mapping[str, str]) -> int:
+    """The levels of a ``/sfs/depth`` channel from its metadata; :data:`LEGACY_DEPTH_LEVELS` without the key.
+
+    Raises
+    ------
+    McapCodecError
+        The key holds anything but an integer in 1..:data:`MAX_DEPTH_LEVELS`.
+    """
+    text = metadata.get(DEPTH_LEVELS_KEY)
+    if text is None:
+        return LEGACY_DEPTH_LEVELS
+    try:
+        levels = int(text)
+    except ValueError:
+        levels = 0
+    if not 1 <= levels <= MAX_DEPTH_LEVELS:
+        raise McapCodecError(f"the {TOPIC_DEPTH} channel's {DEPTH_LEVELS_KEY!r} metadata must be an integer in "
+                             f"1..{MAX_DEPTH_LEVELS}, got {text!r}; the recording is damaged")
+    return levels
+
+
+def encode_depth(depth: np.ndarray, *, timestamp_ns: int, levels: int = DEPTH_LEVELS) -> RawImage:
     """A normalized depth map as a ``foxglove.RawImage``, ``16UC1`` (see :data:`DEPTH_LEVELS`).
 
     Parameters
@@ -197,6 +233,9 @@ def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
         Relative depth in [0, 1], NaN where there is no estimate (stored as 0).
     timestamp_ns : int
         The frame's media time.
+    levels : int
+        Steps of the normalized range; the channel's metadata must state the same
+        (:func:`depth_channel_metadata`).
 
     Returns
     -------
@@ -205,18 +244,26 @@ def encode_depth(depth: np.ndarray, *, timestamp_ns: int) -> RawImage:
     """
     if depth.ndim != 2:
         raise McapCodecError(f"depth must be a 2-D (H, W) array, got shape {depth.shape}")
+    if not 1 <= levels <= MAX_DEPTH_LEVELS:
+        raise McapCodecError(f"depth levels must be in 1..{MAX_DEPTH_LEVELS}, got {levels!r}")
     height, width = depth.shape
-    levels = np.ascontiguousarray(depth, dtype=np.float32) * np.float32(DEPTH_LEVELS)
+    scaled = np.ascontiguousarray(depth, dtype=np.float32) * np.float32(levels)
     # NaN becomes -1 before the shift, so no estimate lands on 0; the clip guards the range.
-    cv2.patchNaNs(levels, -1.0)
-    np.clip(levels, -1.0, DEPTH_LEVELS, out=levels)
-    pixels = (np.rint(levels) + 1.0).astype("<u2")
+    cv2.patchNaNs(scaled, -1.0)
+    np.clip(scaled, -1.0, levels, out=scaled)
+    pixels = (np.rint(scaled) + 1.0).astype("<u2")
     return RawImage(timestamp=_timestamp(timestamp_ns), frame_id=CAMERA_FRAME_ID, width=width, height=height,
                     encoding=DEPTH_ENCODING, step=2 * width, data=pixels.tobytes())
 
 
-def decode_depth(message: RawImage) -> np.ndarray:
+def decode_depth(message: RawImage, *, levels: int) -> np.ndarray:
     """Unpack ``/sfs/depth``: a ``16UC1`` ``foxglove.RawImage``, or an older recording's ``32FC1``.
+
+    Parameters
+    ----------
+    message : RawImage
+    levels : int
+        The channel's levels (:func:`depth_levels` of its metadata).
 
     Returns
     -------
@@ -226,7 +273,7 @@ def decode_depth(message: RawImage) -> np.ndarray:
     if message.encoding == DEPTH_ENCODING:
         rows = np.frombuffer(message.data, dtype="<u2").reshape(message.height, message.step // 2)
         values = rows[:, : message.width].astype(np.float32)
-        depth = (values - np.float32(1.0)) * np.float32(1.0 / DEPTH_LEVELS)
+        depth = (values - np.float32(1.0)) * np.float32(1.0 / levels)
         depth[values == 0] = np.nan
         return depth
     if message.encoding == DEPTH_ENCODING_FLOAT:

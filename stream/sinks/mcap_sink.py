@@ -12,9 +12,9 @@ open chunk, about one second; everything before it reads back with a front-to-ba
 bound tuned for one image size is minutes of data at another.
 
 Chunks are zstd (the library's default): with ``/sfs/depth`` stored at the working size as
-12-bit ``16UC1`` (:mod:`stream.mcap_schema`), zstd finds what lz4 cannot in those bits, a
-fifth fewer bytes for about a millisecond more writer CPU per 640x480 frame (README, MCAP
-topics).  Readers accept both.
+10-bit ``16UC1`` (:mod:`stream.mcap_schema`), zstd finds what lz4 cannot in those bits, a
+fifth fewer bytes for about a millisecond more writer CPU per 640x480 frame (measured at 12
+bits; README, MCAP topics).  Readers accept both.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ from stream.mcap_schema import (
     TOPIC_NAV,
     McapCodecError,
     calibration_message,
+    depth_channel_metadata,
     encode_depth,
     encode_json,
     image_message,
@@ -122,7 +123,10 @@ class FrameWriter:
         if channel_id is None:
             schema, message_encoding = _topic_schema(topic)
             schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
-            channel_id = self._channels[topic] = self._writer.register_channel(topic, message_encoding, schema_id)
+            # The depth channel states its levels, so a reader decodes any version's depth.
+            metadata = depth_channel_metadata() if topic == TOPIC_DEPTH else {}
+            channel_id = self._channels[topic] = self._writer.register_channel(topic, message_encoding, schema_id,
+                                                                               metadata)
         return channel_id
 
     def write_messages(self, timestamp_ns: int, messages: Mapping[str, Payload], *, sequence: int = 0) -> None:

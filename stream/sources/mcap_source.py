@@ -28,7 +28,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
-from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, McapCodecError, decode_depth, decode_image
+from stream.mcap_schema import TOPIC_DEPTH, TOPIC_IMAGE, McapCodecError, decode_depth, decode_image, depth_levels
 from stream.mcap_tools import CHUNK_DECOMPRESSION_ERRORS
 
 
@@ -154,7 +154,7 @@ def recorded_depths(uri: str) -> Iterator[tuple[int, np.ndarray]]:
     try:
         for record in source._reader.iter_decoded_messages(topics=[TOPIC_DEPTH], log_time_order=True):
             try:
-                depth = decode_depth(record.decoded_message)
+                depth = decode_depth(record.decoded_message, levels=depth_levels(record.channel.metadata))
             except McapCodecError as exc:
                 raise SourceError(f"{uri!r}: a {TOPIC_DEPTH} message cannot be read ({exc}); replay it with a "
                                   "matching oralstream version") from exc

@@ -177,7 +177,7 @@ def test_depth_reads_back_within_half_a_level_with_nan_where_invalid(recorded) -
     frames, by_topic, _ = recorded
     for frame, (_, _, raw) in zip(frames, by_topic[TOPIC_DEPTH], strict=True):
         assert raw.encoding == "16UC1" and raw.step == 2 * WIDTH and raw.frame_id == "camera"
-        depth = decode_depth(raw)
+        depth = decode_depth(raw, levels=DEPTH_LEVELS)
         assert depth.shape == frame.depth.work_depth.shape
         assert np.array_equal(np.isnan(depth), np.isnan(frame.depth.work_depth))
         valid = ~np.isnan(depth)
@@ -194,7 +194,7 @@ def test_depth_is_stored_at_the_working_size_with_both_calibrations(tmp_path: Pa
     write_all(sink, [frame])
     sink.close()
     by_topic = read_by_topic((tmp_path / "run.mcap").read_bytes())
-    depth = decode_depth(by_topic[TOPIC_DEPTH][0][2])
+    depth = decode_depth(by_topic[TOPIC_DEPTH][0][2], levels=DEPTH_LEVELS)
     assert depth.shape == frame.depth.work_shape == (180, 240)
     camera = by_topic[TOPIC_CAMERA_CALIBRATION][0]
     at_depth = by_topic[TOPIC_DEPTH_CALIBRATION][0]
@@ -278,8 +278,10 @@ def _write_both(frames: list[Frame], compression: CompressionType) -> tuple[byte
         for topic, message in messages.items():
             if topic not in channels:
                 schema, encoding = _topic_schema(topic)
+                # The depth channel states its levels (the file's one departure from a bare library writer).
                 channels[topic] = reference.register_channel(
-                    topic, encoding, reference.register_schema(schema.name, schema.encoding, schema.data))
+                    topic, encoding, reference.register_schema(schema.name, schema.encoding, schema.data),
+                    {"depth_levels": str(DEPTH_LEVELS)} if topic == TOPIC_DEPTH else {})
             reference.add_message(channels[topic], log_time=frame.timestamp_ns, publish_time=frame.timestamp_ns,
                                   data=_serialized(message), sequence=frame.index)
     reference.finish()
@@ -366,12 +368,12 @@ def test_float_depth_of_older_recordings_still_reads() -> None:
     depth = np.random.default_rng(4).random((HEIGHT, WIDTH)).astype(np.float32)
     depth[1, 2] = np.nan
     old = RawImage(width=WIDTH, height=HEIGHT, encoding="32FC1", step=4 * WIDTH, data=depth.astype("<f4").tobytes())
-    assert np.array_equal(decode_depth(old), depth, equal_nan=True)
+    assert np.array_equal(decode_depth(old, levels=DEPTH_LEVELS), depth, equal_nan=True)
 
 
 def test_a_depth_encoding_that_is_not_stored_is_refused() -> None:
     with pytest.raises(McapCodecError, match="'8UC1'"):
-        decode_depth(RawImage(width=2, height=2, encoding="8UC1", step=2, data=bytes(4)))
+        decode_depth(RawImage(width=2, height=2, encoding="8UC1", step=2, data=bytes(4)), levels=DEPTH_LEVELS)
 
 
 def test_a_topic_that_is_not_oralstreams_is_refused() -> None:
@@ -529,3 +531,9 @@ def test_mcap_path_in_a_read_only_folder_is_refused(tmp_path: Path) -> None:
 def test_bad_jpeg_quality_is_refused(tmp_path: Path) -> None:
     with pytest.raises(SinkError, match="jpeg_quality"):
         McapSink(tmp_path / "q.mcap", log=lambda line: None, jpeg_quality=0)
+
+
+@pytest.mark.parametrize("levels", [0, -1, 65535, 10**9])
+def test_depth_levels_out_of_16_bits_are_refused(levels: int) -> None:
+    with pytest.raises(McapCodecError, match=r"depth levels must be in 1\.\.65534"):
+        encode_depth(np.zeros((2, 2)), timestamp_ns=0, levels=levels)

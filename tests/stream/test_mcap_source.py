@@ -15,8 +15,17 @@ from mcap.writer import CompressionType, Writer
 from stream.config import AppConfig, SourceConfig
 from stream.errors import NoFramesError, SourceError, SourceNotFoundError
 from stream.frame import Frame
-from stream.mcap_schema import DEPTH_LEVELS, TOPIC_DEPTH, TOPIC_IMAGE, TOPIC_LATENCY, encode_image
+from stream.mcap_schema import (
+    DEPTH_LEVELS,
+    LEGACY_DEPTH_LEVELS,
+    TOPIC_DEPTH,
+    TOPIC_IMAGE,
+    TOPIC_LATENCY,
+    encode_depth,
+    encode_image,
+)
 from stream.sfs_stage import SFSStage
+from stream.sinks import mcap_sink
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.mcap_sink import FrameWriter, McapSink, frame_messages
 from stream.sources.mcap_source import McapSource, recorded_depths
@@ -199,3 +208,47 @@ def test_a_recorded_depth_in_an_unknown_encoding_is_one_clear_error(tmp_path: Pa
         writer.finish()
     with pytest.raises(SourceError, match=r"/sfs/depth message cannot be read .*'8UC1'"):
         list(recorded_depths(str(path)))
+
+
+def _one_depth_recording(path: Path, depth: np.ndarray, *, levels: int) -> None:
+    with open(path, "wb") as file:
+        writer = FrameWriter(file)
+        writer.write_messages(0, {TOPIC_IMAGE: encode_image(make_frames(1)[0].image, timestamp_ns=0),
+                                  TOPIC_DEPTH: encode_depth(depth, timestamp_ns=0, levels=levels)})
+        writer.finish()
+
+
+def test_a_recording_from_before_the_channel_stated_its_levels_reads_at_12_bits(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Earlier versions wrote 12-bit depth on a channel without metadata.
+    monkeypatch.setattr(mcap_sink, "depth_channel_metadata", lambda: {})
+    depth = np.random.default_rng(5).random((6, 8)).astype(np.float32)
+    depth[2, 3] = np.nan
+    _one_depth_recording(tmp_path / "old.mcap", depth, levels=LEGACY_DEPTH_LEVELS)
+    [(_, stored)] = recorded_depths(str(tmp_path / "old.mcap"))
+    valid = ~np.isnan(depth)
+    assert np.array_equal(~np.isnan(stored), valid)
+    assert np.abs(stored[valid] - depth[valid]).max() <= 0.5 / LEGACY_DEPTH_LEVELS + 1e-7
+
+
+def test_the_depth_channel_states_the_levels_it_was_written_at(tmp_path: Path) -> None:
+    depth = np.linspace(0.0, 1.0, 48, dtype=np.float32).reshape(6, 8)
+    _one_depth_recording(tmp_path / "run.mcap", depth, levels=DEPTH_LEVELS)
+    with open(tmp_path / "run.mcap", "rb") as file:
+        channels = make_reader(file).get_summary().channels.values()
+    [metadata] = [channel.metadata for channel in channels if channel.topic == TOPIC_DEPTH]
+    assert metadata == {"depth_levels": str(DEPTH_LEVELS)}
+    [(_, stored)] = recorded_depths(str(tmp_path / "run.mcap"))
+    assert np.abs(stored - depth).max() <= 0.5 / DEPTH_LEVELS + 1e-7
+    # Read at the wrong scale, the top of the range would land elsewhere: the key is what decides.
+    assert abs(float(stored.max()) - 1.0) <= 0.5 / DEPTH_LEVELS
+
+
+@pytest.mark.parametrize("levels", ["0", "-3", "65535", "ten", "1e3", ""])
+def test_damaged_depth_levels_metadata_is_one_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          levels: str) -> None:
+    monkeypatch.setattr(mcap_sink, "depth_channel_metadata", lambda: {"depth_levels": levels})
+    _one_depth_recording(tmp_path / "bad.mcap", np.zeros((6, 8), np.float32), levels=DEPTH_LEVELS)
+    with pytest.raises(SourceError, match=r"^[^\n]*/sfs/depth message cannot be read .*'depth_levels' metadata "
+                                          r"must be an integer in 1\.\.65534"):
+        list(recorded_depths(str(tmp_path / "bad.mcap")))
