@@ -1,0 +1,208 @@
+"""Navigation on a second, independent renderer: torus clips (:mod:`benchmarks.torus_render`), held out by model.
+
+Every rendered family of ``bench_nav.py`` comes from :mod:`sfs.render`, the renderer the navigation
+was tuned on: a held-out family there is held out by parameters only.  These clips come from a
+renderer that shares neither code nor modelling choices with it (an exact torus, Oren-Nayar
+and Blinn-Phong reflectance with inter-reflection, a ``cos^m`` beam, auto-exposure, vignetting,
+shot noise, sRGB and JPEG; see its docstring).  Nothing in ``nav/`` or ``sfs/`` was chosen on
+them: this benchmark was written after the navigation rules of its first run were fixed, and
+its figures are reported as they come out.
+
+Each clip (a seed of :data:`SEEDS`) draws its scene from :data:`RANGES` and follows a path along
+the bend: the tip swaying off the centreline, yawed toward the bend by a share of the lumen's
+angle, swaying, rolling (the bend turns in the image) and making two fast swings (20 degrees in 3
+frames, held, and back); then a 10-frame ``lens covered`` stretch and an 8-frame ``over-exposed``
+one (gain x6).  The pipeline reads the frames the way a user would set it up for this camera:
+``--gamma 2.2`` (the frames are sRGB) and the clip's field of view.
+
+Rows and columns are ``bench_nav.py``'s (:class:`benchmarks.bench_nav.Pooled`): the ray angle to
+the true lumen with the lumen in view (median, p90), the excess jitter (change of the command
+beyond the true change, deg/frame), the lag (cross-correlation delay, frames, per clip);
+oralstream's steered and raw points, the trivial cue (centroid of the darkest tenth) and the
+peer (Zabulis / Martin), in the same run; then the gates on the covered and over-exposed stretches.
+
+    .venv/bin/python benchmarks/bench_nav_torus.py --cache /tmp/toruscache
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import pickle
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.bench_nav import Pooled, gate_line, gate_metrics
+from benchmarks.nav_eval import peer_detector, trivial_cue
+from benchmarks.torus_render import TorusPose, TorusRenderer, TorusScene, intrinsics, lumen_truth
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator
+
+FPS = 30.0
+SEEDS = (9001, 9002, 9003, 9004, 9005, 9006)
+#: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
+COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
+OVEREXPOSED_GAIN = 6.0
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """Uniform ranges of the scene parameters."""
+
+    bend_radius_mm: tuple[float, float] = (14.0, 60.0)
+    tube_radius_mm: tuple[float, float] = (6.0, 11.0)
+    hfov_deg: tuple[float, float] = (75.0, 105.0)
+    field_stop: tuple[float, float] = (0.9, 1.0)
+    light_offset_mm: tuple[float, float] = (0.5, 3.0)
+    beam_power: tuple[float, float] = (0.5, 4.0)
+    roughness: tuple[float, float] = (0.0, 0.5)
+    interreflection: tuple[float, float] = (0.03, 0.15)
+    specular: tuple[float, float] = (0.2, 1.0)
+    shininess: tuple[float, float] = (15.0, 80.0)
+    wet_fraction: tuple[float, float] = (0.1, 0.5)
+    albedo_contrast: tuple[float, float] = (0.1, 0.35)
+    vessel_density: tuple[float, float] = (0.5, 1.5)
+    jpeg_quality: tuple[float, float] = (70.0, 95.0)
+    full_well: tuple[float, float] = (1500.0, 6000.0)
+    read_noise: tuple[float, float] = (1.0, 5.0)
+
+
+RANGES = Ranges()
+
+
+def sample_scene(seed: int) -> TorusScene:
+    rng = np.random.default_rng(seed)
+
+    def draw(name: str) -> float:
+        low, high = getattr(RANGES, name)
+        return float(rng.uniform(low, high))
+
+    tube = draw("tube_radius_mm")
+    bend = max(draw("bend_radius_mm"), 1.6 * tube)
+    offset, angle = draw("light_offset_mm"), rng.uniform(0.0, 2.0 * math.pi)
+    return TorusScene(bend_radius_mm=bend, tube_radius_mm=tube, hfov_deg=draw("hfov_deg"),
+                      field_stop=draw("field_stop"),
+                      light_offset_mm=(offset * math.cos(angle), offset * math.sin(angle)),
+                      beam_power=draw("beam_power"), roughness=draw("roughness"),
+                      interreflection=draw("interreflection"), specular=draw("specular"),
+                      shininess=draw("shininess"), wet_fraction=draw("wet_fraction"),
+                      albedo_contrast=draw("albedo_contrast"), vessel_density=draw("vessel_density"),
+                      tint=(float(rng.uniform(0.3, 0.5)), float(rng.uniform(0.4, 0.6)), 1.0),
+                      jpeg_quality=round(draw("jpeg_quality")), full_well=draw("full_well"),
+                      read_noise=draw("read_noise"), seed=seed)
+
+
+def _swing(t: np.ndarray, start: float, frames: int, n: int, size_deg: float) -> np.ndarray:
+    """A fast swing: ``size_deg`` in 3 frames from frame ``start * n``, held ``frames``, back in 3."""
+    k = t * (n - 1)
+    k0 = start * (n - 1)
+    rise = np.clip((k - k0) / 3.0, 0.0, 1.0)
+    fall = np.clip((k - (k0 + 3.0 + frames)) / 3.0, 0.0, 1.0)
+    return size_deg * (rise - fall)
+
+
+def clip_poses(scene: TorusScene, n: int, seed: int) -> list[TorusPose]:
+    rng = np.random.default_rng(seed + 1)
+    ahead = lumen_truth(scene, TorusPose())
+    lumen_angle = math.degrees(math.atan2(ahead[0], ahead[2]))
+    bias = float(rng.uniform(0.4, 0.8)) * lumen_angle
+    t = np.linspace(0.0, 1.0, n)
+    r = scene.tube_radius_mm
+    phases = rng.uniform(0.0, 2.0 * math.pi, 4)
+    offset_x = 0.35 * r * np.sin(2 * np.pi * 0.8 * t + phases[0])
+    offset_y = 0.35 * r * np.sin(2 * np.pi * 0.6 * t + phases[1])
+    sign = rng.choice([-1.0, 1.0], 2)
+    yaw = bias + 12.0 * np.sin(2 * np.pi * 1.1 * t + phases[2]) + _swing(t, 0.2, 12, n, 20.0 * sign[0])
+    pitch = 10.0 * np.sin(2 * np.pi * 0.9 * t + phases[3]) + _swing(t, 0.62, 12, n, 20.0 * sign[1])
+    roll0, turn = rng.uniform(0.0, 360.0), rng.uniform(60.0, 180.0) * rng.choice([-1.0, 1.0])
+    roll = roll0 + turn * t
+    return [TorusPose(offset_mm=(float(offset_x[k]), float(offset_y[k])), yaw_deg=float(yaw[k]),
+                      pitch_deg=float(pitch[k]), roll_deg=float(roll[k])) for k in range(n)]
+
+
+def stretch_of(k: int, n: int) -> str:
+    for name, (start, frames) in (("lens covered", COVERED), ("over-exposed", OVEREXPOSED)):
+        first = round(start * n)
+        if first <= k < first + frames:
+            return name
+    return "normal"
+
+
+def render_clip(seed: int, n: int, width: int, height: int, cache: Path | None) -> tuple[TorusScene, list]:
+    scene = sample_scene(seed)
+    path = None if cache is None else cache / f"torus_{seed}_{n}_{width}x{height}.pkl"
+    if path is not None and path.exists():
+        with open(path, "rb") as handle:
+            return scene, pickle.load(handle)
+    renderer = TorusRenderer(scene, width, height)
+    frames = []
+    for k, pose in enumerate(clip_poses(scene, n, seed)):
+        stretch = stretch_of(k, n)
+        frames.append(renderer.frame(pose, stretch, OVEREXPOSED_GAIN if stretch == "over-exposed" else 1.0))
+    if path is not None:
+        partial = path.with_suffix(".partial")
+        with open(partial, "wb") as handle:
+            pickle.dump(frames, handle)
+        partial.rename(path)
+    return scene, frames
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=120, help="frames of each clip")
+    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
+    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered clips (outside the repo)")
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    size = (width, height)
+    names = ["oralstream steer", "  raw lumen point", "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]
+    pooled = {name: Pooled([], [], []) for name in names}
+    gates: dict = {}
+    stretches: dict[str, int] = {}
+    for seed in SEEDS:
+        scene, frames = render_clip(seed, args.frames, width, height, args.cache)
+        frames = [replace(f, lumen_dir=np.asarray(f.lumen_dir)) for f in frames]
+        for f in frames:
+            stretches[f.stretch] = stretches.get(f.stretch, 0) + 1
+        camera = CameraConfig(hfov_deg=scene.hfov_deg, gamma=2.2)
+        estimator = DepthEstimator(SFSConfig(camera=camera))
+        results = [estimator(f.image) for f in frames]
+        navigator = Navigator(NavConfig(), camera=camera)
+        commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS)) for k, r in enumerate(results)]
+        pinhole = intrinsics(width, height, scene.hfov_deg)
+        pooled["oralstream steer"].add(np.array([[c.steer_x, c.steer_y] for c in commands]), frames, pinhole, size)
+        pooled["  raw lumen point"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames, pinhole, size)
+        pooled["trivial darkest 10% (raw)"].add(
+            np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+            pinhole, size)
+        pooled["peer Zabulis detector (raw)"].add(
+            np.array([peer_detector(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+            pinhole, size)
+        gate_metrics(commands, frames, gates)
+        print(f"  clip {seed}: bend R {scene.bend_radius_mm:.1f} mm, tube r {scene.tube_radius_mm:.1f} mm, hfov "
+              f"{scene.hfov_deg:.0f} deg, beam cos^{scene.beam_power:.1f}, roughness {scene.roughness:.2f}, "
+              f"inter-reflection {scene.interreflection:.2f}, JPEG q{scene.jpeg_quality}", flush=True)
+    print(f"torus renderer (held out by model): clips {', '.join(map(str, SEEDS))}, {args.frames} frames each "
+          f"{width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
+    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
+          f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
+    for name, figures in pooled.items():
+        print(figures.row(name))
+    print(f"    gates: {gate_line(gates)}")
+    print(f"whole run {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
