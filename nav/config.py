@@ -13,7 +13,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6,
-             "brightening_window_s": 3600.0}
+             "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +162,27 @@ class NavConfig:
         longer than the window is judged by the saturation rules alone.
     brightening_window_s : float
         The window of ``advance_max_brightening``, in seconds of media time (15 frames at 30 fps).
+    exposure_jump : float
+        Gate: a frame whose share of the field with a colour channel clipped
+        (``FrameQuality.clipped``) is at least this much above the previous frame's is
+        over-exposed (a gain or exposure step), and so are the frames after it until the share
+        falls back (``exposure_release``).  The grey the other gates read misses it: tissue is
+        red, its red channel clips first, and a red 255 over green and blue at half is a grey of
+        0.6, so a gain x6 frame can hold no grey pixel at full scale.  An absolute share cannot
+        tell it either: SimCol3D's colon (another renderer) clips red over 0.42-0.48 of every
+        ordinary frame, and the rendered tuning families' frames near a wall up to 0.58.  From one
+        frame to the next, ordinary frames rise by at most 0.36 on the tuning families (tuning and
+        tuning-occluded: 2 of their 900 ordinary frames reach 0.3) and 0.13 on the torus renderer's
+        clips 9001-9006 (benchmarks/bench_nav_torus.py, the tuning seeds); the first gain x6 frame
+        by 0.44-0.76 and 0.35-0.91; 0.3.  A gain that ramps over several frames is left to the
+        other gates.
+    exposure_release : float
+        The jump's over-exposure ends at the first frame whose clipped share is within this of the
+        share before the jump, or has fallen from the highest since by ``exposure_jump`` (the gain
+        went back while the view changed).
+    exposure_max_hold_s : float
+        ... or after this long (seconds of media time): a clipped share that stays up is the
+        scene's own (a red-saturated camera, like SimCol3D's), judged by the other gates from then on.
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -207,6 +228,9 @@ class NavConfig:
     advance_max_saturated: float = 0.2
     advance_max_brightening: float = 1.75
     brightening_window_s: float = 0.5
+    exposure_jump: float = 0.3
+    exposure_release: float = 0.1
+    exposure_max_hold_s: float = 3.0
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -262,6 +286,10 @@ class NavConfig:
              self.advance_max_brightening),
             (self.brightening_window_s >= 0.0, "brightening_window_s must be >= 0 (0: no brightening rule)",
              self.brightening_window_s),
+            (0.0 < self.exposure_jump <= 1.0, "exposure_jump must be in (0, 1]", self.exposure_jump),
+            (0.0 <= self.exposure_release < self.exposure_jump, "exposure_release must be in [0, exposure_jump)",
+             self.exposure_release),
+            (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

@@ -43,6 +43,8 @@ class DepthLike(Protocol):
     work_side_view: SideView
     work_intrinsics: tuple[float, float, float, float] | None
     input_shape: tuple[int, int]
+    #: Pixels with a colour channel clipped, or None (read with a default: optional).
+    work_clipped_mask: np.ndarray | None
 
 
 class Navigator:
@@ -74,6 +76,10 @@ class Navigator:
         self._overexposed = False
         # (timestamp_ns, field median brightness) of the frames of the last brightening_window_s.
         self._levels: collections.deque[tuple[int, float]] = collections.deque()
+        # The clipped share of the field of the last frame that had one.
+        self._last_clipped = math.nan
+        # An exposure jump in force: (the clipped share before it, the highest since, when it began).
+        self._jump: tuple[float, float, int] | None = None
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -108,6 +114,22 @@ class Navigator:
             levels.append((timestamp_ns, level))
         return brightening
 
+    def _exposure_jump(self, clipped: float, timestamp_ns: int) -> bool:
+        """True while an exposure jump holds (``NavConfig.exposure_jump``); keeps ``clipped`` for the next frame."""
+        cfg = self.config
+        if not math.isfinite(clipped):
+            return self._jump is not None  # no colour information: the state stands
+        previous, self._last_clipped = self._last_clipped, clipped
+        if self._jump is not None:
+            before, highest, since = self._jump
+            highest = max(highest, clipped)
+            released = (clipped <= before + cfg.exposure_release or clipped <= highest - cfg.exposure_jump
+                        or timestamp_ns - since > round(cfg.exposure_max_hold_s * 1e9))
+            self._jump = None if released else (before, highest, since)
+        if self._jump is None and math.isfinite(previous) and clipped - previous >= cfg.exposure_jump:
+            self._jump = (previous, clipped, timestamp_ns)
+        return self._jump is not None
+
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
 
@@ -130,12 +152,20 @@ class Navigator:
         if not isinstance(frame, int | np.integer):
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
-        quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg)
+        clipped_mask = getattr(depth, "work_clipped_mask", None)
+        quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg,
+                                clipped_mask=clipped_mask)
         passed = quality.ok  # the gates' own verdict, before the over-exposure hysteresis
         # Over-exposure holds until the darkest tenth is dark again (NavConfig.overexposed_release).
         if quality.ok and self._overexposed and quality.floor > cfg.overexposed_release:
             quality = dataclasses.replace(quality, reason="overexposed")
         self._overexposed = quality.reason == "overexposed"
+        # A step in the clipped share is an exposure step the grey cannot show (NavConfig.exposure_jump);
+        # it has its own release, so it does not arm the floor's hysteresis above (a scene whose lumen
+        # is lit, like SimCol3D's, would never be let out of it).
+        if self._exposure_jump(quality.clipped, timestamp_ns) and quality.ok:
+            quality = dataclasses.replace(quality, reason="overexposed")
+            passed = False
         prior = self._filter.predicted_position(timestamp_ns)
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,

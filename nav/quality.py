@@ -107,6 +107,9 @@ class FrameQuality:
     blur_agreement : float
         Share of the frame's tiles with fine detail that are blurriest along the frame's blurriest
         direction (NaN unless the sharpness is below ``blur_sharpness``, or with fewer than 3 such tiles).
+    clipped : float
+        Fraction of the field with a colour channel clipped (``DepthResult.work_clipped_mask``;
+        NaN without that mask): what the navigator's exposure-jump rule follows from frame to frame.
     """
 
     contrast: float
@@ -117,6 +120,7 @@ class FrameQuality:
     reason: str
     blur_agreement: float = math.nan
     level: float = math.nan
+    clipped: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -211,7 +215,7 @@ def _blur_agreement(maps: list, core: np.ndarray, blurriest: int) -> float:
 
 
 def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np.ndarray, *,
-                  config: NavConfig) -> FrameQuality:
+                  config: NavConfig, clipped_mask: np.ndarray | None = None) -> FrameQuality:
     """Measure one frame against the quality gates (see the module docstring).
 
     Parameters
@@ -224,6 +228,8 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         ``saturation_level``, ``covered_contrast``, ``overexposed_fraction``, ``overexposed_floor``,
         ``dark_fraction``
         and ``blur_sharpness`` are used.
+    clipped_mask : ndarray, shape (H, W), bool, or None
+        Pixels with a colour channel clipped; only measured (``FrameQuality.clipped``).
 
     Returns
     -------
@@ -236,6 +242,7 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     in_field = brightness[field_mask]
     saturated = float(np.count_nonzero(in_field >= config.saturation_level)) / n_field
     blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
+    clipped = math.nan if clipped_mask is None else float(np.count_nonzero(field_mask & clipped_mask)) / n_field
 
     field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
     light = _grid(np.where(field_mask, brightness, 0.0), GRID_WIDTH)
@@ -272,4 +279,4 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     else:
         reason = "ok"
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
-                        reason=reason, blur_agreement=agreement, level=level)
+                        reason=reason, blur_agreement=agreement, level=level, clipped=clipped)

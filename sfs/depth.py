@@ -46,7 +46,7 @@ from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.preprocess import FieldStop, Preprocessed, fit_field_stop, preprocess, to_gray
+from sfs.preprocess import FieldStop, Preprocessed, clipped_mask, fit_field_stop, preprocess, to_gray
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
 __all__ = ["MODELS", "DepthEstimator", "DepthResult", "ModelContext", "ModelFunction", "estimate_depth",
@@ -107,16 +107,20 @@ class DepthResult:
         Pinholes of the input and of the working image (each axis scaled by its own
         factor, :meth:`sfs.camera.CameraConfig.working_pinhole`); None when unknown (a
         result built by keyword).
+    work_clipped_mask : ndarray, shape (h, w), bool, or None
+        Pixels with a colour channel clipped (:func:`sfs.preprocess.clipped_mask`), sampled to
+        the working size; None when unknown (a result built by keyword without ``clipped_mask``).
     """
 
-    __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_depth",
-                 "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_side_view")
+    __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_clipped_mask",
+                 "work_depth", "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_side_view")
 
     def __init__(self, *, depth: np.ndarray, brightness: np.ndarray, field_mask: np.ndarray,
                  valid_mask: np.ndarray, highlight_mask: np.ndarray, side_view: SideView, top_view: TopView,
-                 model: str) -> None:
+                 model: str, clipped_mask: np.ndarray | None = None) -> None:
         self._set(work_depth=depth, work_brightness=brightness, work_field_mask=field_mask,
                   work_highlight_mask=highlight_mask, work_side_view=side_view, model=model,
+                  work_clipped_mask=clipped_mask,
                   n_levels=top_view.n_levels, input_shape=tuple(depth.shape[:2]), intrinsics=None,
                   work_intrinsics=None, _cache={"work_valid_mask": valid_mask, "work_top_view": top_view})
 
@@ -124,11 +128,13 @@ class DepthResult:
     def at_working_size(cls, *, work_depth: np.ndarray, work_brightness: np.ndarray, work_field_mask: np.ndarray,
                         work_highlight_mask: np.ndarray, work_side_view: SideView, n_levels: int, model: str,
                         input_shape: tuple[int, int], intrinsics: Pinhole | None = None,
-                        work_intrinsics: Pinhole | None = None) -> DepthResult:
+                        work_intrinsics: Pinhole | None = None,
+                        work_clipped_mask: np.ndarray | None = None) -> DepthResult:
         """The estimator's result: everything at the working size, the input size resized on demand."""
         result = cls.__new__(cls)
         result._set(work_depth=work_depth, work_brightness=work_brightness, work_field_mask=work_field_mask,
                     work_highlight_mask=work_highlight_mask, work_side_view=work_side_view, model=model,
+                    work_clipped_mask=work_clipped_mask,
                     n_levels=n_levels, input_shape=tuple(input_shape), intrinsics=intrinsics,
                     work_intrinsics=work_intrinsics, _cache={})
         return result
@@ -373,6 +379,7 @@ class DepthEstimator:
         gray = to_gray(image)
         input_shape = gray.shape
         work_size = config.working_size(*input_shape)
+        clipped = clipped_mask(image, work_size)
         if work_size != (input_shape[1], input_shape[0]):
             gray = cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA)
         work_shape = gray.shape
@@ -385,7 +392,7 @@ class DepthEstimator:
             work_depth=depth, work_brightness=pre.brightness, work_field_mask=pre.field_mask,
             work_highlight_mask=pre.highlight_mask, work_side_view=side_view(depth), n_levels=config.n_levels,
             model=config.model, input_shape=input_shape, intrinsics=config.camera.pinhole(*input_shape),
-            work_intrinsics=pinhole)
+            work_intrinsics=pinhole, work_clipped_mask=clipped)
 
 
 def estimate_depth(image: np.ndarray, config: SFSConfig | None = None) -> DepthResult:

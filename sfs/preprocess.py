@@ -64,6 +64,7 @@ Decisions, where the paper is silent:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -289,6 +290,50 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     gray = image.astype(np.float32)  # always a copy, scaled in place
     gray *= np.float32(scale)
     return gray
+
+
+#: A channel at or above this share of its full scale is clipped (250 of 255 in 8 bits): JPEG
+#: ringing spreads a clipped area's 255 over 250-255.
+CLIP_LEVEL = 0.98
+
+
+def clipped_mask(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Pixels with any colour channel clipped (at or above :data:`CLIP_LEVEL` of full scale), at ``size``.
+
+    The grey :func:`to_gray` makes of a clipped colour pixel is not clipped: endoscopic tissue is
+    red, so its red channel clips first, and an over-exposed frame can hold no grey pixel at full
+    scale (a red 255 with green and blue at half is a grey of 0.6).  This mask is what the
+    navigation's exposure gates read (:mod:`nav.quality`).
+
+    Parameters
+    ----------
+    image : ndarray
+        A frame :func:`to_gray` accepts (its checks already passed); an alpha channel is ignored.
+    size : (width, height)
+        The working size: the mask is sampled to it (nearest pixel; it feeds shares of the field).
+
+    Returns
+    -------
+    ndarray, shape (height, width), bool
+    """
+    if image.dtype == np.uint8:
+        top: float = math.ceil(CLIP_LEVEL * 255) - 1
+        full: float = 255
+    elif image.dtype == np.uint16:
+        top, full = math.ceil(CLIP_LEVEL * 65535) - 1, 65535
+    else:
+        top, full = float(np.nextafter(np.float32(CLIP_LEVEL), np.float32(0.0))), 1.0
+        image = image.astype(np.float32, copy=False)
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    lower = (0,) * channels if channels > 1 else 0
+    upper = (top, top, top, full)[:channels] if channels > 1 else top
+    if channels == 1 and image.ndim == 3:
+        image = image[:, :, 0]
+    # One pass over the frame: inRange marks the pixels whose every channel is below the level.
+    unclipped = cv2.inRange(image, lower, upper)
+    if (unclipped.shape[1], unclipped.shape[0]) != tuple(size):
+        unclipped = cv2.resize(unclipped, tuple(size), interpolation=cv2.INTER_NEAREST)
+    return unclipped == 0
 
 
 def _is_gray(image: object) -> bool:

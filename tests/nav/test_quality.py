@@ -236,7 +236,10 @@ def test_over_exposure_holds_until_the_darkest_tenth_is_dark_again(release, held
     sound, over, easing = (_estimator()(_dim_frame(0, gain)) for gain in (1.0, 6.0, 4.0))
     floor = _quality(_dim_frame(0, 4.0)).floor
     assert CONFIG.overexposed_release < floor < CONFIG.overexposed_floor
-    navigator = Navigator(NavConfig(overexposed_release=release), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    # The exposure-jump rule off: these grey frames clip 0.49 of the field at x6 and 0.19 at x4, a fall
+    # just short of a jump's worth, so that rule alone would hold the eased frames (nav/navigator.py).
+    config = NavConfig(overexposed_release=release, exposure_jump=1.0, exposure_release=0.0)
+    navigator = Navigator(config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
     sequence = [sound] * 5 + [over] * 3 + [easing] * 4 + [sound] * 6
     commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
     assert [c.reason for c in commands[5:8]] == ["overexposed"] * 3
@@ -305,7 +308,10 @@ def test_a_sudden_brightening_holds_advance_for_the_window(ceiling, held):
     sound, bright = (_estimator()(_frame(0, gain=gain)) for gain in (1.0, 3.0))
     levels = [_quality(_frame(0, gain=gain)).level for gain in (1.0, 3.0)]
     assert levels[1] > CONFIG.advance_max_brightening * levels[0]
-    navigator = Navigator(NavConfig(advance_max_brightening=ceiling), camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    # The exposure-jump rule off: tripling the gain clips 0.44 of this grey frame's field (0.002 before),
+    # which that rule gates as over-exposure (tests/nav/test_exposure_jump.py); here the brightening alone.
+    config = NavConfig(advance_max_brightening=ceiling, exposure_jump=1.0, exposure_release=0.0)
+    navigator = Navigator(config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
     sequence = [sound] * 10 + [bright] * 25
     commands = [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
     assert commands[9].advance

@@ -1,0 +1,115 @@
+"""The exposure-jump gate (NavConfig.exposure_jump): a step in the clipped colour share is over-exposure.
+
+The frames are the rendered oral elbow coloured as tissue (red: the red channel is the grey, green
+and blue at 0.55 and 0.45 of it), so a gain step clips the red channel while the grey the other
+gates read stays below full scale.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from nav.config import NavConfig
+from nav.errors import NavConfigError
+from nav.navigator import Navigator
+from sfs.config import CameraConfig, SFSConfig
+from sfs.depth import DepthEstimator, DepthResult
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+
+CAMERA = EndoscopeCamera(width=320, height=240, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
+SCENE = ElbowScene(albedo_variation=0.35, albedo_seed=3)
+POSE = TipPose(s_mm=5.0)
+FRAME_NS = 33_333_333
+#: BGR reflectance of tissue relative to its red.
+TINT = np.array([0.45, 0.55, 1.0])
+
+
+@functools.cache
+def _gray(gain: float) -> np.ndarray:
+    camera = EndoscopeCamera(width=CAMERA.width, height=CAMERA.height, light_offset_mm=CAMERA.light_offset_mm,
+                             noise_sigma=CAMERA.noise_sigma, light_power=CAMERA.light_power * gain)
+    image = render_elbow(SCENE, camera, POSE, highlights=0, seed=0).image
+    return image if image.ndim == 2 else image.mean(axis=2)
+
+
+def _red(gain: float, red_gain: float = 1.0) -> np.ndarray:
+    gray = _gray(gain).astype(np.float64)
+    return np.clip(np.rint(gray[..., None] * TINT * np.array([1.0, 1.0, red_gain])), 0, 255).astype(np.uint8)
+
+
+@functools.cache
+def _result(gain: float, red_gain: float = 1.0) -> DepthResult:
+    return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=CAMERA.hfov_deg)))(_red(gain, red_gain))
+
+
+def _run(sequence: list[DepthResult], config: NavConfig | None = None) -> list:
+    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
+    return [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
+
+
+def _clipped_share(result: DepthResult) -> float:
+    return float(result.work_clipped_mask[result.work_field_mask].mean())
+
+
+def test_a_gain_step_that_clips_red_is_over_exposure_the_grey_cannot_see():
+    sound, bright = _result(1.0), _result(6.0)
+    # The grey never reaches full scale: the saturation gates pass the gain x6 frame alone...
+    assert _run([bright])[0].reason == "ok"
+    # ... while its red channel clips over far more of the field than before.
+    assert _clipped_share(bright) - _clipped_share(sound) >= NavConfig().exposure_jump
+    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 15)
+    assert all(c.valid for c in commands[5:10])
+    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
+    back = next(k for k, c in enumerate(commands[18:]) if c.valid)
+    assert back <= 10
+    # The rule is what decides: off, the gain x6 frames pass as ok.
+    off = _run([sound] * 10 + [bright] * 8, NavConfig(exposure_jump=1.0, exposure_release=0.0))
+    assert all(c.reason == "ok" for c in off[10:18])
+
+
+def test_a_camera_that_always_clips_red_is_not_over_exposed():
+    # SimCol3D's colon clips red over 0.42-0.48 of every ordinary frame: steady, no step.
+    steady = _result(1.0, red_gain=4.0)
+    assert _clipped_share(steady) > NavConfig().exposure_jump
+    commands = _run([steady] * 30)
+    assert all(c.reason != "overexposed" for c in commands)
+
+
+def test_a_clipped_share_that_stays_up_is_released_after_the_longest_hold():
+    config = NavConfig(exposure_max_hold_s=1.0)
+    commands = _run([_result(1.0)] * 10 + [_result(6.0)] * 60, config)
+    held = [c.reason == "overexposed" for c in commands[10:]]
+    hold = round(config.exposure_max_hold_s * 1e9 / FRAME_NS)
+    assert all(held[: hold + 1]) and not any(held[hold + 2:])
+
+
+def test_the_gain_going_back_while_the_view_changes_ends_the_jump():
+    # After the step, the clipped share falls by a jump's worth but stays above the share before
+    # it: the gain went back while the tip came nearer a red-saturating wall.
+    before, bright, after = _result(1.0), _result(6.0), _result(1.0, red_gain=2.5)
+    assert _clipped_share(after) > _clipped_share(before) + NavConfig().exposure_release
+    assert _clipped_share(bright) - _clipped_share(after) >= NavConfig().exposure_jump
+    commands = _run([before] * 10 + [bright] * 5 + [after] * 5)
+    assert all(c.reason == "overexposed" for c in commands[10:15])
+    assert all(c.reason != "overexposed" for c in commands[15:])
+
+
+def test_without_colour_information_the_rule_does_not_judge():
+    # A result built by keyword carries no clipped mask: the other gates alone decide.
+    sound, bright = _result(1.0), _result(6.0)
+    strip = [DepthResult(depth=r.work_depth, brightness=r.work_brightness, field_mask=r.work_field_mask,
+                         valid_mask=r.work_valid_mask, highlight_mask=r.work_highlight_mask,
+                         side_view=r.work_side_view, top_view=r.work_top_view, model=r.model) for r in (sound, bright)]
+    commands = _run([strip[0]] * 10 + [strip[1]] * 8)
+    assert all(c.reason == "ok" for c in commands[10:18])
+
+
+@pytest.mark.parametrize("field, value", [("exposure_jump", 0.0), ("exposure_jump", 1.5),
+                                          ("exposure_release", -0.1), ("exposure_release", 0.3),
+                                          ("exposure_max_hold_s", 0.0), ("exposure_max_hold_s", 1e9)])
+def test_exposure_settings_out_of_range_are_refused(field, value):
+    with pytest.raises(NavConfigError, match=field):
+        NavConfig(**{field: value})
