@@ -4,15 +4,16 @@ Every rendered family of ``bench_nav.py`` comes from :mod:`sfs.render`, the rend
 was tuned on: a held-out family there is held out by parameters only.  These clips come from a
 renderer that shares neither code nor modelling choices with it (an exact torus, Oren-Nayar
 and Blinn-Phong reflectance with inter-reflection, a ``cos^m`` beam, auto-exposure, vignetting,
-shot noise, sRGB and JPEG; see its docstring).  Nothing in ``nav/`` or ``sfs/`` was chosen on
-them: this benchmark was written after the navigation rules of its first run were fixed, and
-its figures are reported as they come out.
+shot noise, sRGB and JPEG; see its docstring).  It was written after the navigation rules of
+8922cef were fixed and first run on them (the tuning seeds); two rules were then chosen looking at
+those seeds (:data:`SEEDS`), so the held-out figures are the reporting seeds'.
 
-Each clip (a seed of :data:`SEEDS`) draws its scene from :data:`RANGES` and follows a path along
-the bend: the tip swaying off the centreline, yawed toward the bend by a share of the lumen's
-angle, swaying, rolling (the bend turns in the image) and making two fast swings (20 degrees in 3
-frames, held, and back); then a 10-frame ``lens covered`` stretch and an 8-frame ``over-exposed``
-one (gain x6).  The pipeline reads the frames the way a user would set it up for this camera:
+Each clip (a seed of :data:`SEEDS`, the tuning seeds, or :data:`REPORT_SEEDS`, the reporting
+ones) draws its scene from :data:`RANGES` and follows a path along the bend: the tip swaying
+off the centreline, yawed toward the bend by a share of the lumen's angle, swaying, rolling
+(the bend turns in the image) and making two fast swings (20 degrees in 3 frames, held, and
+back); then a 10-frame ``lens covered`` stretch and an 8-frame ``over-exposed`` one (gain x6).
+The pipeline reads the frames the way a user would set it up for this camera:
 ``--gamma 2.2`` (the frames are sRGB) and the clip's field of view.
 
 Rows and columns are ``bench_nav.py``'s (:class:`benchmarks.bench_nav.Pooled`): the ray angle to
@@ -47,7 +48,12 @@ from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 
 FPS = 30.0
+#: The tuning seeds: run first on the navigation of 8922cef, before any rule was chosen on them; since
+#: then the exposure-jump gate (NavConfig.exposure_jump) and the hysteresis's resume were chosen
+#: looking at them.
 SEEDS = (9001, 9002, 9003, 9004, 9005, 9006)
+#: The reporting seeds (same ranges): the held-out claim, run once at the end (``--report``).
+REPORT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -155,23 +161,15 @@ def render_clip(seed: int, n: int, width: int, height: int, cache: Path | None) 
     return scene, frames
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=120, help="frames of each clip")
-    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
-    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered clips (outside the repo)")
-    args = parser.parse_args(argv)
-    width, height = (int(v) for v in args.size.lower().split("x"))
-    if args.cache is not None:
-        args.cache.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    size = (width, height)
+def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[int, int], cache: Path | None) -> None:
+    """Every clip of ``seeds`` through the SFS and the navigator; figures pooled over the clips."""
+    width, height = size
     names = ["oralstream steer", "  raw lumen point", "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]
     pooled = {name: Pooled([], [], []) for name in names}
     gates: dict = {}
     stretches: dict[str, int] = {}
-    for seed in SEEDS:
-        scene, frames = render_clip(seed, args.frames, width, height, args.cache)
+    for seed in seeds:
+        scene, frames = render_clip(seed, n_frames, width, height, cache)
         frames = [replace(f, lumen_dir=np.asarray(f.lumen_dir)) for f in frames]
         for f in frames:
             stretches[f.stretch] = stretches.get(f.stretch, 0) + 1
@@ -193,13 +191,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  clip {seed}: bend R {scene.bend_radius_mm:.1f} mm, tube r {scene.tube_radius_mm:.1f} mm, hfov "
               f"{scene.hfov_deg:.0f} deg, beam cos^{scene.beam_power:.1f}, roughness {scene.roughness:.2f}, "
               f"inter-reflection {scene.interreflection:.2f}, JPEG q{scene.jpeg_quality}", flush=True)
-    print(f"torus renderer (held out by model): clips {', '.join(map(str, SEEDS))}, {args.frames} frames each "
-          f"{width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
+    print(f"torus renderer (held out by model), {family} seeds: clips {', '.join(map(str, seeds))}, {n_frames} "
+          f"frames each {width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
     print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
           f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
     for name, figures in pooled.items():
         print(figures.row(name))
     print(f"    gates: {gate_line(gates)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=120, help="frames of each clip")
+    parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
+    parser.add_argument("--cache", type=Path, default=None, help="folder for rendered clips (outside the repo)")
+    parser.add_argument("--report", action="store_true",
+                        help="also the reporting seeds: the held-out claim, run once at the very end")
+    args = parser.parse_args(argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    families = [("tuning", SEEDS)] + ([("reporting", REPORT_SEEDS)] if args.report else [])
+    for name, seeds in families:
+        run_family(name, seeds, args.frames, (width, height), args.cache)
     print(f"whole run {time.perf_counter() - start:.0f} s")
     return 0
 

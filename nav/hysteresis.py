@@ -9,7 +9,11 @@ only once the confidence reaches ``threshold + margin`` and off only once it fal
 above the threshold, which is never undercut (the navigator's ``advance``: a robot is never
 told to move forward on less than ``advance_confidence``).  A frame without a measurement
 at all (lens covered, over-exposed, nothing usable) switches it off on that frame, whatever
-the margin.
+the margin.  With ``resume``, a decision that was on when the measurements stopped comes back
+on at the lower threshold once they return: the gate interrupted it, the confidence did not
+fall, and a lumen tracked at a confidence inside the band would otherwise stay lost after
+every covered or over-exposed stretch (the torus renderer's clip 9006, confidence 0.20-0.28,
+benchmarks/bench_nav_torus.py).
 """
 
 from __future__ import annotations
@@ -28,12 +32,18 @@ class Hysteresis:
         ``value >= threshold``.
     hard_floor : bool
         Switch off below ``threshold`` rather than ``threshold - margin``.
+    resume : bool
+        After frames without a measurement, come back on at the lower threshold if the decision
+        was on when they began.
     """
 
-    def __init__(self, threshold: float, margin: float, *, hard_floor: bool = False) -> None:
+    def __init__(self, threshold: float, margin: float, *, hard_floor: bool = False, resume: bool = False) -> None:
         self._enter = threshold + margin
         self._leave = threshold if hard_floor else threshold - margin
         self._on = False
+        self._resume = resume
+        # On when the measurements stopped (``resume``): the lower threshold brings it back.
+        self._interrupted = False
 
     @property
     def on(self) -> bool:
@@ -54,5 +64,10 @@ class Hysteresis:
         -------
         bool
         """
-        self._on = available and value >= (self._leave if self._on else self._enter)
+        if not available:
+            self._interrupted = self._resume and (self._on or self._interrupted)
+            self._on = False
+            return False
+        self._on = value >= (self._leave if self._on or self._interrupted else self._enter)
+        self._interrupted = False
         return self._on

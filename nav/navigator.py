@@ -68,7 +68,8 @@ class Navigator:
         self.config = config
         self.camera = camera
         self._filter = SteeringFilter(config)
-        self._valid = Hysteresis(config.min_confidence, config.confidence_margin)
+        # A gate interrupts the track without lowering its confidence: it resumes (nav.hysteresis).
+        self._valid = Hysteresis(config.min_confidence, config.confidence_margin, resume=True)
         self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
         # Consecutive frames that passed the quality gates; a fresh navigator has nothing to distrust.
         self._ok_run = config.advance_settle_frames

@@ -49,3 +49,22 @@ def test_noise_about_the_threshold_flips_far_less():
         flips[margin] = _flips([latch.update(float(v)) for v in values])
     assert flips[0.0] > 100
     assert flips[0.1] < flips[0.0] / 10
+
+
+def test_resume_brings_an_interrupted_decision_back_at_the_lower_threshold():
+    latch = Hysteresis(0.2, 0.1, resume=True)
+    # On at 0.35, held at 0.25 (inside the band), then three frames without a measurement.
+    decisions = [latch.update(0.35), latch.update(0.25)]
+    decisions += [latch.update(0.25, available=False) for _ in range(3)]
+    # Back at 0.25: on again, without reaching 0.3 first; then off below 0.1 as always.
+    decisions += [latch.update(0.25), latch.update(0.12), latch.update(0.09), latch.update(0.25)]
+    assert decisions == [True, True, False, False, False, True, True, False, False]
+
+
+def test_resume_does_not_switch_on_what_was_off():
+    latch = Hysteresis(0.2, 0.1, resume=True)
+    decisions = [latch.update(0.25), latch.update(0.25, available=False), latch.update(0.25), latch.update(0.31)]
+    assert decisions == [False, False, False, True]
+    # Without resume an interruption needs the upper threshold again.
+    plain = Hysteresis(0.2, 0.1)
+    assert [plain.update(0.35), plain.update(0.25, available=False), plain.update(0.25)] == [True, False, False]
