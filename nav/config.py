@@ -174,8 +174,11 @@ class NavConfig:
         frame to the next, ordinary frames rise by at most 0.36 on the tuning families (tuning and
         tuning-occluded: 2 of their 900 ordinary frames reach 0.3) and 0.13 on the torus renderer's
         clips 9001-9006 (benchmarks/bench_nav_torus.py, the tuning seeds); the first gain x6 frame
-        by 0.44-0.76 and 0.35-0.91; 0.3.  A gain that ramps over several frames is left to the
-        other gates.
+        by 0.44-0.76 and 0.35-0.91; 0.4, above every ordinary frame's rise: at 0.3 a wall that
+        clipped 0.36 more in one frame was held over-exposed while the tip stayed near it, and the
+        tuning family's steering went from 7.0 / 11.4 to 7.6 / 13.0 deg (median / p90).  The price:
+        the torus clip 9006's gain step (0.35) is missed.  A gain that ramps over several frames is
+        left to the other gates.
     exposure_release : float
         The jump's over-exposure ends at the first frame whose clipped share is within this of the
         share before the jump, or has fallen from the highest since by ``exposure_jump`` (the gain
@@ -228,7 +231,7 @@ class NavConfig:
     advance_max_saturated: float = 0.2
     advance_max_brightening: float = 1.75
     brightening_window_s: float = 0.5
-    exposure_jump: float = 0.3
+    exposure_jump: float = 0.4
     exposure_release: float = 0.1
     exposure_max_hold_s: float = 3.0
     advance_settle_frames: int = 3

@@ -89,7 +89,7 @@ def test_a_clipped_share_that_stays_up_is_released_after_the_longest_hold():
 def test_the_gain_going_back_while_the_view_changes_ends_the_jump():
     # After the step, the clipped share falls by a jump's worth but stays above the share before
     # it: the gain went back while the tip came nearer a red-saturating wall.
-    before, bright, after = _result(1.0), _result(6.0), _result(1.0, red_gain=2.5)
+    before, bright, after = _result(1.0), _result(6.0, red_gain=1.5), _result(1.0, red_gain=2.5)
     assert _clipped_share(after) > _clipped_share(before) + NavConfig().exposure_release
     assert _clipped_share(bright) - _clipped_share(after) >= NavConfig().exposure_jump
     commands = _run([before] * 10 + [bright] * 5 + [after] * 5)
@@ -108,7 +108,7 @@ def test_without_colour_information_the_rule_does_not_judge():
 
 
 @pytest.mark.parametrize("field, value", [("exposure_jump", 0.0), ("exposure_jump", 1.5),
-                                          ("exposure_release", -0.1), ("exposure_release", 0.3),
+                                          ("exposure_release", -0.1), ("exposure_release", 0.4),
                                           ("exposure_max_hold_s", 0.0), ("exposure_max_hold_s", 1e9)])
 def test_exposure_settings_out_of_range_are_refused(field, value):
     with pytest.raises(NavConfigError, match=field):
