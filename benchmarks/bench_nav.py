@@ -43,7 +43,11 @@ clip), frames without a ray and, on families with occluders (a blade's rim shado
 ``sfs.render.occlude``), in-view frames whose point lies on an occluder; the gates' figures on the
 covered and gain x6 stretches (not valid, advance, frames to valid again and how many of those had
 the lumen in view).  Then the real laryngoscopy frames, split by sequence both ways (hit rate,
-median angle, frames whose point lies on a labelled tool or the blade).
+median angle, frames whose point lies on a labelled tool or the blade); with ``--vocalfolds-repo ROOT
+--patients 1 [2 ...]``, every frame of those patients in the vocalfolds repository's own layout
+(``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All of patient 1 (the shared
+subset included) is tuning data; patient 2 is the held-out claim, run once.  ``--real-only`` runs the real
+frames alone (seconds).
 
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
@@ -67,7 +71,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import data_root
-from benchmarks.nav_eval import HIT_DILATION, OFF_CENTRE, load_vocalfolds, peer_detector, real_scores, trivial_cue
+from benchmarks.nav_eval import (
+    GLOTTIS_PX,
+    HIT_DILATION,
+    OFF_CENTRE,
+    load_vocalfolds,
+    load_vocalfolds_repo,
+    peer_detector,
+    real_scores,
+    trivial_cue,
+)
 from nav.config import NavConfig
 from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
@@ -672,8 +685,8 @@ def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cac
 # --- The real laryngoscopy frames ------------------------------------------------------------------
 
 
-def real_frames_section(root: Path, configs: dict) -> None:
-    frames = load_vocalfolds(root)
+def real_points(frames: list, configs: dict) -> tuple[dict, dict]:
+    """Each method's raw lumen point per frame, and the navigator's reason per frame for each config."""
     # sRGB laryngoscope video: read with the camera response of sRGB (README, --gamma 2.2).
     estimator = DepthEstimator(SFSConfig(camera=CameraConfig(gamma=2.2)))
     results = [estimator(f.image) for f in frames]
@@ -691,25 +704,71 @@ def real_frames_section(root: Path, configs: dict) -> None:
     methods["trivial darkest 10%"] = [trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]
     methods["peer Zabulis detector"] = [peer_detector(f.image, r.field_mask) for f, r in zip(frames, results,
                                                                                              strict=True)]
-    print(f"real laryngoscopy, {root.name}: {len(frames)} frames; hit = raw lumen point inside the airway label "
-          f"(glottis | tube) dilated by {HIT_DILATION:.0%} of the width; angle = median ray angle to the label "
-          f"centroid over frames with |p| >= {OFF_CENTRE} (90-deg hfov pinhole)")
+    return methods, reasons
+
+
+def real_cell(points: list, frames: list, index: list[int]) -> tuple[float, float, int, int, int, int]:
+    """Hit rate, median angle, points on a tool; frames, off-centre frames, frames with a tool."""
+    hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
+    # The point on a labelled tool or the laryngoscope blade (class 5).
+    on_tool = sum(on_mask(np.array(points[k]), frames[k].tool) for k in index)
+    n_tool = sum(bool(frames[k].tool.any()) for k in index)
+    return hit_rate, angle, on_tool, len(index), n_off, n_tool
+
+
+def real_header(what: str) -> str:
+    return (f"hit = raw lumen point inside the airway label (glottis | tube) dilated by {HIT_DILATION:.0%} of the "
+            f"width; angle = median ray angle to the label centroid over frames with |p| >= {OFF_CENTRE} (90-deg "
+            f"hfov pinhole); {what}")
+
+
+def real_frames_section(root: Path, configs: dict) -> None:
+    """The shared 52-frame subset, split by sequence both ways (tune on 1-2, report on 3-4, and the reverse)."""
+    frames = load_vocalfolds(root)
+    methods, reasons = real_points(frames, configs)
+    print(f"real laryngoscopy, {root.name}: {len(frames)} frames; " + real_header("all of patient 1 is tuning data"))
     for split, (tune, report) in (("A", ((1, 2), (3, 4))), ("B", ((3, 4), (1, 2)))):
         print(f"  split {split}: tuning sequences {tune}, reporting sequences {report}")
         print(f"    {'method':34s} {'tuning hit':>10s} {'angle':>6s} {'on tool':>7s}   {'REPORTING hit':>13s} "
               f"{'angle':>6s} {'on tool':>7s} {'(n, n off-centre, n with a tool)':>32s}")
         for name, points in methods.items():
-            cells = []
-            for seqs in (tune, report):
-                index = [k for k, f in enumerate(frames) if f.sequence in seqs]
-                hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
-                # The point on a labelled tool or the laryngoscope blade (class 5).
-                on_tool = sum(on_mask(np.array(points[k]), frames[k].tool) for k in index)
-                n_tool = sum(bool(frames[k].tool.any()) for k in index)
-                cells.append((hit_rate, angle, on_tool, len(index), n_off, n_tool))
+            cells = [real_cell(points, frames, [k for k, f in enumerate(frames) if f.sequence in seqs])
+                     for seqs in (tune, report)]
             (th, ta, tt, _, _, _), (rh, ra, rt, rn, ro, rtn) = cells
             print(f"    {name:34s} {th:10.2f} {ta:6.1f} {tt:7d}   {rh:13.2f} {ra:6.1f} {rt:7d} "
                   f"{f'({rn}, {ro}, {rtn})':>32s}")
+    for name, why in reasons.items():
+        print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
+
+
+def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict) -> None:
+    """Every kept frame of the given patients (``load_vocalfolds_repo``): per patient, per sequence and pooled."""
+    frames = load_vocalfolds_repo(root, patients)
+    if not frames:
+        print(f"real laryngoscopy, {root}: no frame of patients {patients} kept")
+        return
+    methods, reasons = real_points(frames, configs)
+    print(f"real laryngoscopy, {root} patients {', '.join(map(str, patients))}: {len(frames)} frames with "
+          f"{GLOTTIS_PX[0]}..{GLOTTIS_PX[1]} px of glottal space; "
+          + real_header("patient 1 is tuning data, any other patient held out"))
+    groups = []
+    for patient in patients:
+        in_patient = [k for k, f in enumerate(frames) if f.patient == patient]
+        for sequence in sorted({frames[k].sequence for k in in_patient}):
+            groups.append((f"patient {patient} seq {sequence}", [k for k in in_patient
+                                                                 if frames[k].sequence == sequence]))
+        groups.append((f"patient {patient} pooled", in_patient))
+    if len(patients) > 1:
+        groups.append(("all pooled", list(range(len(frames)))))
+    print(f"    {'frames':22s} {'method':34s} {'hit':>5s} {'angle':>6s} {'on tool':>7s} "
+          f"{'(n, n off-centre, n with a tool)':>32s}")
+    for group, index in groups:
+        if not index:
+            continue
+        for name, points in methods.items():
+            hit_rate, angle, on_tool, n, n_off, n_tool = real_cell(points, frames, index)
+            print(f"    {group:22s} {name:34s} {hit_rate:5.2f} {angle:6.1f} {on_tool:7d} "
+                  f"{f'({n}, {n_off}, {n_tool})':>32s}")
     for name, why in reasons.items():
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
 
@@ -729,6 +788,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh4", action="store_true",
                         help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
+    parser.add_argument("--real-only", action="store_true",
+                        help="only the real laryngoscopy frames (the shared subset and --vocalfolds-repo): seconds")
+    parser.add_argument("--vocalfolds-repo", type=Path, default=None,
+                        help="root of the vocalfolds repository's layout (img/patientP/seqS/*.png, annot/...): "
+                             "every frame of --patients, per patient and sequence")
+    parser.add_argument("--patients", type=int, nargs="+", default=[1],
+                        help="patients of --vocalfolds-repo (default 1; patient 1 is tuning data)")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
     args = parser.parse_args(argv)
@@ -741,7 +807,9 @@ def main(argv: list[str] | None = None) -> int:
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
     families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3", "fresh4") or getattr(args, r.name)]
-    for ranges in families:
+    if args.real_only and args.no_real:
+        parser.error("--real-only and --no-real exclude each other: drop one")
+    for ranges in [] if args.real_only else families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()
     if args.no_real:
@@ -750,7 +818,9 @@ def main(argv: list[str] | None = None) -> int:
         real_frames_section(root / "vocalfolds_p1", configs)
     else:
         print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
-    if not args.quick:
+    if args.vocalfolds_repo is not None and not args.no_real:
+        repo_frames_section(args.vocalfolds_repo, tuple(args.patients), configs)
+    if not args.quick and not args.real_only:
         print("legacy clip (the benchmark's original video and rows):")
         legacy_clip(args)
     print(f"whole run {time.perf_counter() - start:.0f} s")

@@ -88,6 +88,28 @@ class LabelledFrame:
     centre: tuple[float, float]
     #: The label's surgical tools, the laryngoscope blade included (class 5).
     tool: np.ndarray | None = None
+    patient: int = 1
+
+
+#: The shared subset's rule (../shared/data/vocalfolds_p1/SOURCE.txt): a frame counts when its glottal
+#: space (class 3) covers this many pixels, so that the opening is in view and does not fill the image.
+GLOTTIS_PX = (2_000, 65_536)
+
+
+def labelled_frame(image: np.ndarray, label: np.ndarray, *, sequence: int, name: str,
+                   centre: tuple[float, float] | None = None, patient: int = 1) -> LabelledFrame:
+    """One frame's truth from its label map: airway = glottis (3) | tube (6), its 3 % dilation, tool = class 5.
+
+    ``centre`` (normalized) defaults to the airway's centroid.
+    """
+    airway = (label == 3) | (label == 6)
+    radius = round(HIT_DILATION * label.shape[1])
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    zone = cv2.dilate(airway.astype(np.uint8), disc).astype(bool)
+    if centre is None:
+        centre = normalized_centroid(*np.nonzero(airway), label.shape)
+    return LabelledFrame(sequence=sequence, name=name, image=image, airway=airway, hit_zone=zone, centre=centre,
+                         tool=label == 5, patient=patient)
 
 
 def load_vocalfolds(root: Path) -> list[LabelledFrame]:
@@ -97,14 +119,52 @@ def load_vocalfolds(root: Path) -> list[LabelledFrame]:
         for row in csv.DictReader(handle):
             image = cv2.imread(str(root / "img" / row["file"]), cv2.IMREAD_COLOR)
             label = cv2.imread(str(root / "annot" / row["file"]), cv2.IMREAD_UNCHANGED)
-            airway = (label == 3) | (label == 6)
-            radius = round(HIT_DILATION * label.shape[1])
-            disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-            zone = cv2.dilate(airway.astype(np.uint8), disc).astype(bool)
             sequence = int(row["file"].split("/")[1].removeprefix("seq"))
-            frames.append(LabelledFrame(sequence=sequence, name=row["file"], image=image, airway=airway,
-                                        hit_zone=zone, centre=(float(row["airway_nx"]), float(row["airway_ny"])),
-                                        tool=label == 5))
+            frames.append(labelled_frame(image, label, sequence=sequence, name=row["file"],
+                                         centre=(float(row["airway_nx"]), float(row["airway_ny"]))))
+    return frames
+
+
+def load_vocalfolds_repo(root: Path, patients: tuple[int, ...]) -> list[LabelledFrame]:
+    """Every labelled frame of the given patients in the vocalfolds repository's own layout.
+
+    ``root/img/patientP/seqS/*.png`` with its label map at ``root/annot/patientP/seqS/`` (same name),
+    whatever sequences exist, kept when its glottal space covers :data:`GLOTTIS_PX` pixels (the
+    shared subset's rule, without its cap per sequence); the truth is :func:`labelled_frame`'s.
+    The frame's ``sequence`` is S and its ``name`` ``patientP/seqS/<file>``.
+
+    Raises
+    ------
+    FileNotFoundError
+        A patient's image folder is missing, or an image has no label map.
+    ValueError
+        A label map is not single-channel, or an image is unreadable or not of its label's size.
+    """
+    frames = []
+    for patient in patients:
+        folder = root / "img" / f"patient{patient}"
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no folder {folder}: --vocalfolds-repo must be the repository's root "
+                                    f"(img/patientP/seqS/*.png, annot/...) and patient {patient} in it")
+        sequences = sorted((p for p in folder.glob("seq*") if p.is_dir() and p.name[3:].isdigit()),
+                           key=lambda p: int(p.name[3:]))
+        for seq_dir in sequences:
+            for image_path in sorted(seq_dir.glob("*.png")):
+                name = f"patient{patient}/{seq_dir.name}/{image_path.name}"
+                label_path = root / "annot" / name
+                if not label_path.is_file():
+                    raise FileNotFoundError(f"no label map {label_path} for {image_path}")
+                label = cv2.imread(str(label_path), cv2.IMREAD_UNCHANGED)
+                if label is None or label.ndim != 2:
+                    raise ValueError(f"{label_path} is no single-channel label map: use the repository's annot/")
+                glottis = int(np.count_nonzero(label == 3))
+                if not GLOTTIS_PX[0] <= glottis <= GLOTTIS_PX[1]:
+                    continue
+                image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+                if image is None or image.shape[:2] != label.shape:
+                    raise ValueError(f"{image_path} is no image of its label map's size {label.shape}")
+                frames.append(labelled_frame(image, label, sequence=int(seq_dir.name[3:]), name=name,
+                                             patient=patient))
     return frames
 
 
