@@ -387,6 +387,12 @@ class FamilyRanges:
     occluders: tuple | None = None
 
 
+#: The families every change is tuned on.  The others default ones ("reporting") were looked at
+#: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
+#: each once for a claim.
+TUNING = ("tuning", "tuning-occluded")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4")
+
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
                  albedo=(0.70, 0.80), albedo_variation=(0.30, 0.40), highlights=(4, 8), hfov_deg=(86.0, 94.0),
@@ -788,6 +794,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh4", action="store_true",
                         help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
+    parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
+                        default=None, help="run only these of the default families (and any --freshN)")
+    parser.add_argument("--no-legacy", action="store_true", help="skip the legacy clip")
     parser.add_argument("--real-only", action="store_true",
                         help="only the real laryngoscopy frames (the shared subset and --vocalfolds-repo): seconds")
     parser.add_argument("--vocalfolds-repo", type=Path, default=None,
@@ -806,7 +815,9 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3", "fresh4") or getattr(args, r.name)]
+    families = [r for r in RANGES if r.name not in HELD_OUT or getattr(args, r.name.replace("-", "_"))]
+    if args.families:
+        families = [r for r in families if r.name in args.families]
     if args.real_only and args.no_real:
         parser.error("--real-only and --no-real exclude each other: drop one")
     for ranges in [] if args.real_only else families:
@@ -820,7 +831,7 @@ def main(argv: list[str] | None = None) -> int:
         print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
     if args.vocalfolds_repo is not None and not args.no_real:
         repo_frames_section(args.vocalfolds_repo, tuple(args.patients), configs)
-    if not args.quick and not args.real_only:
+    if not (args.quick or args.real_only or args.no_legacy):
         print("legacy clip (the benchmark's original video and rows):")
         legacy_clip(args)
     print(f"whole run {time.perf_counter() - start:.0f} s")

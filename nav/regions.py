@@ -304,7 +304,7 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
     t = norm
     while True:
         t += step
-        px, py = t * dx / norm + (w - 1) / 2.0, t * dy / norm + (h - 1) / 2.0
+        px, py = t * dx + (w - 1) / 2.0, t * dy + (h - 1) / 2.0
         row, col = round(py / stride), round(px / stride)
         if not (0 <= row < field.shape[0] and 0 <= col < field.shape[1]) or not field[row, col]:
             return last

@@ -11,7 +11,7 @@ from nav.command import REASONS
 from nav.config import NavConfig
 from nav.features import lumen_features
 from nav.navigator import Navigator
-from nav.regions import MAX_OUTLINE
+from nav.regions import MAX_OUTLINE, _rim_point
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
@@ -174,3 +174,16 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
     monkeypatch.setattr(nav.regions, "BAND_HUG", 0.0)
     on_shadow, angle_without = on_shadow_and_angle(_features(result))
     assert on_shadow and angle_without > angle
+
+
+@pytest.mark.parametrize(("x", "y"), [(0.3, 0.0), (0.0, -0.5), (0.2, 0.2)])
+def test_rim_point_lies_on_the_field_edge(x, y):
+    # A circular field stop of normalized radius 0.8 (square image, grid stride 2): the ray from
+    # the centre through (x, y) leaves it at radius 0.8, within a grid sample, in the same direction.
+    size, stride = 320, 2
+    grid = np.arange(0, size, stride)
+    gx, gy = np.meshgrid((grid - (size - 1) / 2) / (size / 2), (grid - (size - 1) / 2) / (size / 2))
+    field = np.hypot(gx, gy) <= 0.8
+    rx, ry = _rim_point(field, x, y, stride=stride, shape=(size, size))
+    assert math.hypot(rx, ry) == pytest.approx(0.8, abs=2 * stride / size)
+    assert math.atan2(ry, rx) == pytest.approx(math.atan2(y, x), abs=1e-9)
