@@ -35,19 +35,19 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2, fresh3 and fresh4 on request), each pooled over its clips: median / p90 angle, excess jitter (the
-frame-to-frame change of the command beyond the true direction's change, degrees per frame, over
-consecutive in-view frames; every method scored the same way, the trivial cue and the peer raw per
-frame), lag (the cross-correlation delay of the command behind the true direction, frames per
-clip), frames without a ray and, on families with occluders (a blade's rim shadow and an instrument,
-``sfs.render.occlude``), in-view frames whose point lies on an occluder; the gates' figures on the
-covered and gain x6 stretches (not valid, advance, frames to valid again and how many of those had
-the lumen in view).  Then the real laryngoscopy frames, split by sequence both ways (hit rate,
-median angle, frames whose point lies on a labelled tool or the blade); with ``--vocalfolds-repo ROOT
---patients 1 [2 ...]``, every frame of those patients in the vocalfolds repository's own layout
-(``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All of patient 1 (the shared
-subset included) is tuning data; patient 2 is the held-out claim, run once.  ``--real-only`` runs the real
-frames alone (seconds).
+fresh2, fresh3, fresh4 and fresh5 on request; ``TUNING`` names the families tuned on), each pooled over
+its clips: median / p90 angle, excess jitter (the frame-to-frame change of the command beyond the true
+direction's change, degrees per frame, over consecutive in-view frames; every method scored the same
+way, the trivial cue and the peer raw per frame), lag (the cross-correlation delay of the command behind
+the true direction, frames per clip), frames without a ray and, on families with occluders (a blade's
+rim shadow and an instrument, ``sfs.render.occlude``), in-view frames whose point lies on an occluder;
+the gates' figures on the covered and gain x6 stretches (not valid, advance, frames to valid again and
+how many of those had the lumen in view).  Then the real laryngoscopy frames, split by sequence both
+ways (hit rate, median angle, frames whose point lies on a labelled tool or the blade); with
+``--vocalfolds-repo ROOT --patients 1 [2 ...]``, every frame of those patients in the vocalfolds
+repository's own layout (``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All
+of patient 1 (the shared subset included) is tuning data; patient 2 is the held-out claim, run once.
+``--real-only`` runs the real frames alone (seconds).
 
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
@@ -357,6 +357,8 @@ class Family:
     highlights: int
     seed: int
     occluders: tuple = ()
+    #: The fast swings: (yaw amplitude deg, frames each flip is spread over).
+    swing: tuple[float, int] = (25.0, 3)
 
 
 @dataclass(frozen=True)
@@ -385,13 +387,15 @@ class FamilyRanges:
     #: Blade rim shadow and instrument ranges (sfs.render.occlude), or None for a clean view:
     #: (span deg, depth, darkness) of the shadow and (length, width, darkness, highlight) of one tool.
     occluders: tuple | None = None
+    #: The fast swings of every clip (not drawn): yaw amplitude (deg) and the frames each flip takes.
+    swing: tuple[float, int] = (25.0, 3)
 
 
 #: The families every change is tuned on.  The others default ones ("reporting") were looked at
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -442,6 +446,19 @@ RANGES = (
                  bend_angle_deg=(126.0, 140.0), bend_direction_deg=(175.0, 195.0), seeds=(9601, 9602, 9603),
                  occluders=(((30.0, 55.0), (0.33, 0.38), (0.31, 0.36)),
                             ((0.25, 0.38), (0.23, 0.27), (0.36, 0.42), (201.0, 230.0)))),
+    # Defined by the fifth navigation round (all of real patient 1 and the tuning families used for
+    # tuning), never run by it: the lead runs it once, at the very end, for the rendered claim.
+    # Disjoint from every family above in each range: light guide next to the lens, a very wide
+    # beam, weak light, a pale mucosa with strong texture, many highlights, a narrow field of view,
+    # a wide flat tube with a gentle long bend toward the lower right, a black blade shadow over
+    # a large arc, a long, wide, near-black instrument, and faster swings (32 deg in 2 frames).
+    FamilyRanges("fresh5", light_offset_mm=(0.25, 0.45), beam_sigma_deg=(82.0, 88.0), light_power=(110.0, 135.0),
+                 albedo=(0.66, 0.69), albedo_variation=(0.72, 0.80), highlights=(26, 30), hfov_deg=(52.0, 58.0),
+                 semi_axis_x_mm=(14.7, 15.5), semi_axis_y_mm=(8.55, 8.95), bend_radius_mm=(49.0, 54.0),
+                 bend_angle_deg=(30.0, 38.0), bend_direction_deg=(112.0, 128.0), seeds=(9701, 9702, 9703),
+                 occluders=(((161.0, 200.0), (0.39, 0.45), (0.0, 0.04)),
+                            ((1.02, 1.3), (0.28, 0.32), (0.02, 0.09), (231.0, 250.0))),
+                 swing=(32.0, 2)),
 )
 
 
@@ -462,7 +479,7 @@ def sample_family(ranges: FamilyRanges, seed: int) -> Family:
                     beam_sigma_deg=draw(ranges.beam_sigma_deg), light_power=draw(ranges.light_power),
                     hfov_deg=draw(ranges.hfov_deg), highlights=int(rng.integers(ranges.highlights[0],
                                                                                  ranges.highlights[1] + 1)),
-                    seed=seed)
+                    seed=seed, swing=ranges.swing)
     if ranges.occluders is None:
         return family
     # Drawn after everything else, so a family's clips are its clean clips with occluders laid on.
@@ -491,9 +508,12 @@ def family_poses(family: Family, n_frames: int) -> list[TipPose]:
     phase = rng.uniform(0, 2 * np.pi, 3)
     offset_x = 0.3 * a * np.sin(2 * np.pi * 1.1 * t + phase[0])
     offset_y = 0.3 * b * np.sin(2 * np.pi * 0.8 * t + phase[1])
-    # Fast swings: a square wave of +-25 deg in yaw, its edges spread over 3 frames, plus a slow pitch.
+    # Fast swings: a square wave of +-amplitude in yaw (25 deg), its edges spread over a few frames
+    # (3), plus a slow pitch.
+    amplitude, edge = family.swing
     square = np.sign(np.sin(2 * np.pi * 2.5 * t + phase[2]))
-    yaw = 25.0 * np.convolve(np.pad(square, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    padded = np.pad(square, ((edge - 1) // 2, edge - 1 - (edge - 1) // 2), mode="edge")
+    yaw = amplitude * np.convolve(padded, np.ones(edge) / edge, mode="valid")
     pitch = 20.0 * np.sin(2 * np.pi * 0.7 * t) + 5.0
     return [TipPose(s_mm=float(s[k]), offset_mm=(float(offset_x[k]), float(offset_y[k])), yaw_deg=float(yaw[k]),
                     pitch_deg=float(pitch[k])) for k in range(n_frames)]
@@ -793,6 +813,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh3' family (occluders too): the held-out claim after fresh2, run once")
     parser.add_argument("--fresh4", action="store_true",
                         help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
+    parser.add_argument("--fresh5", action="store_true",
+                        help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN)")
