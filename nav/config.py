@@ -95,8 +95,8 @@ class NavConfig:
         When no measurement has been accepted for longer than this (a gap between frames or a
         long coast), the filter forgets its state.
     min_confidence : float
-        Measurements below this confidence are not used (``valid`` false, the filter predicts
-        only), with the hysteresis of ``confidence_margin``.
+        Below this confidence the command is not ``valid`` (nor advances), with the hysteresis of
+        ``confidence_margin``; the steering filter still takes the measurement (:mod:`nav.filter`).
     advance_radius : float
         Forward motion is allowed only while the smoothed steering point lies within this
         normalized radius of the image centre (the lumen is ahead).

@@ -18,9 +18,12 @@ covariances step by step.
 
 Around that filter:
 
-* ``R = sigma^2 I`` whatever the measurement's confidence; confidence only decides whether a
-  measurement is offered at all (the navigator's ``min_confidence`` with its hysteresis), so the
-  filter does not take it.  The lumen confidence ranks how lumen-like the deep region looks, not
+* ``R = sigma^2 I`` whatever the measurement's confidence; the navigator offers every frame that
+  passed the quality gates and has a region, and the confidence decides only whether the command
+  is ``valid`` (``min_confidence`` with its hysteresis) and may advance.  Offering only the valid
+  ones left the steering on a stale prediction through low-confidence stretches (on the rendered
+  tuning-occluded family, benchmarks/bench_nav.py: steering p90 46.2 deg against 19.7 when all are
+  offered; the tuning family unchanged).  The lumen confidence ranks how lumen-like the deep region looks, not
   how noisy its centroid is: on the rendered elbow (benchmarks/bench_nav.py)
   the raw lumen's frame-to-frame step does not correlate with it (Spearman -0.03, near-light
   model), while it swings from 0.2 to 1 between consecutive frames.  ``R = (sigma /

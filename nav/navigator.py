@@ -144,7 +144,11 @@ class Navigator:
         available = quality.ok and features.valid
         valid = self._valid.update(features.confidence, available=available)
         confident = self._confident.update(features.confidence, available=valid)
-        step = self._filter.step(features.lumen if valid else None, timestamp_ns=timestamp_ns)
+        # The filter takes every measurement the gates let through, whatever its confidence (which
+        # decides ``valid`` and ``advance``): while a rival region (a blade's shadow) kept the
+        # confidence under the hysteresis, the steering coasted on a stale point for up to
+        # reset_gap_s (tuning-occluded, clip 102: 61 deg off for 28 frames, the raw point 10-17).
+        step = self._filter.step(features.lumen if available else None, timestamp_ns=timestamp_ns)
         steer_x, steer_y = (float(v) for v in step.position)
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         self._ok_run = self._ok_run + 1 if quality.ok else 0
