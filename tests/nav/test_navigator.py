@@ -13,7 +13,7 @@ from nav.command import NavCommand
 from nav.config import NavConfig
 from nav.errors import NavConfigError, NavInputError, NavTimestampError
 from nav.navigator import Navigator
-from tests.nav.scenes import NARROW_CAMERA, blank_result, blob_result, depth_result
+from tests.nav.scenes import NARROW_CAMERA, blank_result, blob_depth, blob_result, depth_result
 
 FRAME_NS = 33_333_333
 
@@ -223,3 +223,24 @@ def test_falling_below_advance_confidence_stops_on_that_frame():
     # stays in use (0.35 > min_confidence - margin = 0.1).
     commands = _run(NavConfig(), [0.8] * 5 + [0.35, 0.35])
     assert [(c.valid, c.advance) for c in commands[4:]] == [(True, True), (True, False), (True, False)]
+
+
+def test_low_confidence_measurements_still_steer_but_are_not_valid():
+    # A drifting lumen with a rival nearly as deep (0.9 of its depth): the margin keeps the
+    # confidence near 0.35, under min_confidence 0.5 + margin 0.1 to acquire.  The command is never
+    # valid nor advances, but the filter follows the lumen, so that the steering is on it when the
+    # confidence returns, not on a stale prediction.
+    config = NavConfig(min_confidence=0.5, confidence_margin=0.1, advance_confidence=0.6)
+    navigator = Navigator(config, camera=NARROW_CAMERA)
+    positions = [(-0.5 + 0.03 * k, -0.4 + 0.02 * k) for k in range(16)]
+    commands = []
+    for k, (x, y) in enumerate(positions):
+        depth = np.maximum(blob_depth(x, y, sigma=0.15), 0.9 * blob_depth(0.5, 0.5, sigma=0.15))
+        commands.append(navigator.update(depth_result(depth, np.ones(depth.shape, bool)), frame=k,
+                                         timestamp_ns=k * FRAME_NS))
+    assert all(c.confidence < 0.4 and not c.valid and not c.advance for c in commands)
+    assert {c.reason for c in commands} == {"low_confidence"}
+    last = commands[-1]
+    assert not last.coasting
+    assert last.steer_x == pytest.approx(positions[-1][0], abs=0.03)
+    assert last.steer_y == pytest.approx(positions[-1][1], abs=0.03)

@@ -1,9 +1,10 @@
 """Lumen finding on real laryngoscopy frames (../shared/data/vocalfolds_p1; skipped when absent).
 
-The region finder's weights were chosen on sequences 1-2 (and the rendered tuning family,
-benchmarks/bench_nav.py); sequences 3-4 are held out.  The hit test is the issue's: the raw lumen
-point inside the airway label (glottis 3 | tube 6) dilated by 3 % of the width.  Measured: 0.75 on
-the held-out sequences (0.42 for the darkest-tenth centroid), 1.00 on the tuning ones.
+The region finder's weights were first chosen on sequences 1-2 (and the rendered tuning family,
+benchmarks/bench_nav.py) with 3-4 held out; since then all of patient 1 is tuning data, and the
+held-out claim is patient 2 (``bench_nav.py --vocalfolds-repo ... --patients 2``, run once).  The hit
+test is the issue's: the raw lumen point inside the airway label (glottis 3 | tube 6) dilated by 3 %
+of the width.  Measured: 0.79 on sequences 3-4 (0.42 for the darkest-tenth centroid), 1.00 on 1-2.
 """
 
 from __future__ import annotations
