@@ -786,14 +786,20 @@ def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict) ->
         groups.append((f"patient {patient} pooled", in_patient))
     if len(patients) > 1:
         groups.append(("all pooled", list(range(len(frames)))))
-    print(f"    {'frames':22s} {'method':34s} {'hit':>5s} {'angle':>6s} {'on tool':>7s} "
-          f"{'(n, n off-centre, n with a tool)':>32s}")
+    # The navigator's own verdict: the share of frames it calls valid, and the hit rate among them.
+    print(f"    {'frames':22s} {'method':34s} {'hit':>5s} {'angle':>6s} {'on tool':>7s} {'valid':>5s} "
+          f"{'hit|valid':>9s} {'(n, n off-centre, n with a tool)':>32s}")
     for group, index in groups:
         if not index:
             continue
         for name, points in methods.items():
             hit_rate, angle, on_tool, n, n_off, n_tool = real_cell(points, frames, index)
-            print(f"    {group:22s} {name:34s} {hit_rate:5.2f} {angle:6.1f} {on_tool:7d} "
+            verdict = f"{'-':>5s} {'-':>9s}"
+            if name in reasons:
+                valid = [k for k in index if reasons[name][k] == "ok"]
+                valid_hit = real_cell(points, frames, valid)[0] if valid else math.nan
+                verdict = f"{len(valid) / n:5.2f} {valid_hit:9.2f}"
+            print(f"    {group:22s} {name:34s} {hit_rate:5.2f} {angle:6.1f} {on_tool:7d} {verdict} "
                   f"{f'({n}, {n_off}, {n_tool})':>32s}")
     for name, why in reasons.items():
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
