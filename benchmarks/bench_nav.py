@@ -823,7 +823,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
-                        default=None, help="run only these of the default families (and any --freshN)")
+                        default=None, help="run only these of the default families (and any --freshN asked for)")
     parser.add_argument("--no-legacy", action="store_true", help="skip the legacy clip")
     parser.add_argument("--real-only", action="store_true",
                         help="only the real laryngoscopy frames (the shared subset and --vocalfolds-repo): seconds")
@@ -845,7 +845,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     families = [r for r in RANGES if r.name not in HELD_OUT or getattr(args, r.name.replace("-", "_"))]
     if args.families:
-        families = [r for r in families if r.name in args.families]
+        families = [r for r in families if r.name in HELD_OUT or r.name in args.families]
     if args.real_only and args.no_real:
         parser.error("--real-only and --no-real exclude each other: drop one")
     for ranges in [] if args.real_only else families:
