@@ -35,15 +35,19 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2, fresh3 and fresh4 on request), each pooled over its clips: median / p90 angle, excess jitter (the
-frame-to-frame change of the command beyond the true direction's change, degrees per frame, over
-consecutive in-view frames; every method scored the same way, the trivial cue and the peer raw per
-frame), lag (the cross-correlation delay of the command behind the true direction, frames per
-clip), frames without a ray and, on families with occluders (a blade's rim shadow and an instrument,
-``sfs.render.occlude``), in-view frames whose point lies on an occluder; the gates' figures on the
-covered and gain x6 stretches (not valid, advance, frames to valid again and how many of those had
-the lumen in view).  Then the real laryngoscopy frames, split by sequence both ways (hit rate,
-median angle, frames whose point lies on a labelled tool or the blade).
+fresh2, fresh3, fresh4 and fresh5 on request; ``TUNING`` names the families tuned on), each pooled over
+its clips: median / p90 angle, excess jitter (the frame-to-frame change of the command beyond the true
+direction's change, degrees per frame, over consecutive in-view frames; every method scored the same
+way, the trivial cue and the peer raw per frame), lag (the cross-correlation delay of the command behind
+the true direction, frames per clip), frames without a ray and, on families with occluders (a blade's
+rim shadow and an instrument, ``sfs.render.occlude``), in-view frames whose point lies on an occluder;
+the gates' figures on the covered and gain x6 stretches (not valid, advance, frames to valid again and
+how many of those had the lumen in view).  Then the real laryngoscopy frames, split by sequence both
+ways (hit rate, median angle, frames whose point lies on a labelled tool or the blade); with
+``--vocalfolds-repo ROOT --patients 1 [2 ...]``, every frame of those patients in the vocalfolds
+repository's own layout (``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All
+of patient 1 (the shared subset included) is tuning data; patient 2 is the held-out claim, run once.
+``--real-only`` runs the real frames alone (seconds).
 
 Run: ``python benchmarks/bench_nav.py [--frames N] [--size WxH] [--cache DIR]``.  Rendering
 dominates the run time (about a second per 320x240 frame); ``--cache`` keeps the renders in an
@@ -67,7 +71,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import data_root
-from benchmarks.nav_eval import HIT_DILATION, OFF_CENTRE, load_vocalfolds, peer_detector, real_scores, trivial_cue
+from benchmarks.nav_eval import (
+    GLOTTIS_PX,
+    HIT_DILATION,
+    OFF_CENTRE,
+    load_vocalfolds,
+    load_vocalfolds_repo,
+    peer_detector,
+    real_scores,
+    trivial_cue,
+)
 from nav.config import NavConfig
 from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
@@ -344,6 +357,8 @@ class Family:
     highlights: int
     seed: int
     occluders: tuple = ()
+    #: The fast swings: (yaw amplitude deg, frames each flip is spread over).
+    swing: tuple[float, int] = (25.0, 3)
 
 
 @dataclass(frozen=True)
@@ -372,7 +387,15 @@ class FamilyRanges:
     #: Blade rim shadow and instrument ranges (sfs.render.occlude), or None for a clean view:
     #: (span deg, depth, darkness) of the shadow and (length, width, darkness, highlight) of one tool.
     occluders: tuple | None = None
+    #: The fast swings of every clip (not drawn): yaw amplitude (deg) and the frames each flip takes.
+    swing: tuple[float, int] = (25.0, 3)
 
+
+#: The families every change is tuned on.  The others default ones ("reporting") were looked at
+#: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
+#: each once for a claim.
+TUNING = ("tuning", "tuning-occluded")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -423,6 +446,19 @@ RANGES = (
                  bend_angle_deg=(126.0, 140.0), bend_direction_deg=(175.0, 195.0), seeds=(9601, 9602, 9603),
                  occluders=(((30.0, 55.0), (0.33, 0.38), (0.31, 0.36)),
                             ((0.25, 0.38), (0.23, 0.27), (0.36, 0.42), (201.0, 230.0)))),
+    # Defined by the fifth navigation round (all of real patient 1 and the tuning families used for
+    # tuning), never run by it: the lead runs it once, at the very end, for the rendered claim.
+    # Disjoint from every family above in each range: light guide next to the lens, a very wide
+    # beam, weak light, a pale mucosa with strong texture, many highlights, a narrow field of view,
+    # a wide flat tube with a gentle long bend toward the lower right, a black blade shadow over
+    # a large arc, a long, wide, near-black instrument, and faster swings (32 deg in 2 frames).
+    FamilyRanges("fresh5", light_offset_mm=(0.25, 0.45), beam_sigma_deg=(82.0, 88.0), light_power=(110.0, 135.0),
+                 albedo=(0.66, 0.69), albedo_variation=(0.72, 0.80), highlights=(26, 30), hfov_deg=(52.0, 58.0),
+                 semi_axis_x_mm=(14.7, 15.5), semi_axis_y_mm=(8.55, 8.95), bend_radius_mm=(49.0, 54.0),
+                 bend_angle_deg=(30.0, 38.0), bend_direction_deg=(112.0, 128.0), seeds=(9701, 9702, 9703),
+                 occluders=(((161.0, 200.0), (0.39, 0.45), (0.0, 0.04)),
+                            ((1.02, 1.3), (0.28, 0.32), (0.02, 0.09), (231.0, 250.0))),
+                 swing=(32.0, 2)),
 )
 
 
@@ -443,7 +479,7 @@ def sample_family(ranges: FamilyRanges, seed: int) -> Family:
                     beam_sigma_deg=draw(ranges.beam_sigma_deg), light_power=draw(ranges.light_power),
                     hfov_deg=draw(ranges.hfov_deg), highlights=int(rng.integers(ranges.highlights[0],
                                                                                  ranges.highlights[1] + 1)),
-                    seed=seed)
+                    seed=seed, swing=ranges.swing)
     if ranges.occluders is None:
         return family
     # Drawn after everything else, so a family's clips are its clean clips with occluders laid on.
@@ -472,9 +508,12 @@ def family_poses(family: Family, n_frames: int) -> list[TipPose]:
     phase = rng.uniform(0, 2 * np.pi, 3)
     offset_x = 0.3 * a * np.sin(2 * np.pi * 1.1 * t + phase[0])
     offset_y = 0.3 * b * np.sin(2 * np.pi * 0.8 * t + phase[1])
-    # Fast swings: a square wave of +-25 deg in yaw, its edges spread over 3 frames, plus a slow pitch.
+    # Fast swings: a square wave of +-amplitude in yaw (25 deg), its edges spread over a few frames
+    # (3), plus a slow pitch.
+    amplitude, edge = family.swing
     square = np.sign(np.sin(2 * np.pi * 2.5 * t + phase[2]))
-    yaw = 25.0 * np.convolve(np.pad(square, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    padded = np.pad(square, ((edge - 1) // 2, edge - 1 - (edge - 1) // 2), mode="edge")
+    yaw = amplitude * np.convolve(padded, np.ones(edge) / edge, mode="valid")
     pitch = 20.0 * np.sin(2 * np.pi * 0.7 * t) + 5.0
     return [TipPose(s_mm=float(s[k]), offset_mm=(float(offset_x[k]), float(offset_y[k])), yaw_deg=float(yaw[k]),
                     pitch_deg=float(pitch[k])) for k in range(n_frames)]
@@ -672,8 +711,8 @@ def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cac
 # --- The real laryngoscopy frames ------------------------------------------------------------------
 
 
-def real_frames_section(root: Path, configs: dict) -> None:
-    frames = load_vocalfolds(root)
+def real_points(frames: list, configs: dict) -> tuple[dict, dict]:
+    """Each method's raw lumen point per frame, and the navigator's reason per frame for each config."""
     # sRGB laryngoscope video: read with the camera response of sRGB (README, --gamma 2.2).
     estimator = DepthEstimator(SFSConfig(camera=CameraConfig(gamma=2.2)))
     results = [estimator(f.image) for f in frames]
@@ -691,25 +730,77 @@ def real_frames_section(root: Path, configs: dict) -> None:
     methods["trivial darkest 10%"] = [trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]
     methods["peer Zabulis detector"] = [peer_detector(f.image, r.field_mask) for f, r in zip(frames, results,
                                                                                              strict=True)]
-    print(f"real laryngoscopy, {root.name}: {len(frames)} frames; hit = raw lumen point inside the airway label "
-          f"(glottis | tube) dilated by {HIT_DILATION:.0%} of the width; angle = median ray angle to the label "
-          f"centroid over frames with |p| >= {OFF_CENTRE} (90-deg hfov pinhole)")
+    return methods, reasons
+
+
+def real_cell(points: list, frames: list, index: list[int]) -> tuple[float, float, int, int, int, int]:
+    """Hit rate, median angle, points on a tool; frames, off-centre frames, frames with a tool."""
+    hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
+    # The point on a labelled tool or the laryngoscope blade (class 5).
+    on_tool = sum(on_mask(np.array(points[k]), frames[k].tool) for k in index)
+    n_tool = sum(bool(frames[k].tool.any()) for k in index)
+    return hit_rate, angle, on_tool, len(index), n_off, n_tool
+
+
+def real_header(what: str) -> str:
+    return (f"hit = raw lumen point inside the airway label (glottis | tube) dilated by {HIT_DILATION:.0%} of the "
+            f"width; angle = median ray angle to the label centroid over frames with |p| >= {OFF_CENTRE} (90-deg "
+            f"hfov pinhole); {what}")
+
+
+def real_frames_section(root: Path, configs: dict) -> None:
+    """The shared 52-frame subset, split by sequence both ways (tune on 1-2, report on 3-4, and the reverse)."""
+    frames = load_vocalfolds(root)
+    methods, reasons = real_points(frames, configs)
+    print(f"real laryngoscopy, {root.name}: {len(frames)} frames; " + real_header("all of patient 1 is tuning data"))
     for split, (tune, report) in (("A", ((1, 2), (3, 4))), ("B", ((3, 4), (1, 2)))):
         print(f"  split {split}: tuning sequences {tune}, reporting sequences {report}")
         print(f"    {'method':34s} {'tuning hit':>10s} {'angle':>6s} {'on tool':>7s}   {'REPORTING hit':>13s} "
               f"{'angle':>6s} {'on tool':>7s} {'(n, n off-centre, n with a tool)':>32s}")
         for name, points in methods.items():
-            cells = []
-            for seqs in (tune, report):
-                index = [k for k, f in enumerate(frames) if f.sequence in seqs]
-                hit_rate, angle, n_off = real_scores([points[k] for k in index], [frames[k] for k in index])
-                # The point on a labelled tool or the laryngoscope blade (class 5).
-                on_tool = sum(on_mask(np.array(points[k]), frames[k].tool) for k in index)
-                n_tool = sum(bool(frames[k].tool.any()) for k in index)
-                cells.append((hit_rate, angle, on_tool, len(index), n_off, n_tool))
+            cells = [real_cell(points, frames, [k for k, f in enumerate(frames) if f.sequence in seqs])
+                     for seqs in (tune, report)]
             (th, ta, tt, _, _, _), (rh, ra, rt, rn, ro, rtn) = cells
             print(f"    {name:34s} {th:10.2f} {ta:6.1f} {tt:7d}   {rh:13.2f} {ra:6.1f} {rt:7d} "
                   f"{f'({rn}, {ro}, {rtn})':>32s}")
+    for name, why in reasons.items():
+        print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
+
+
+def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict) -> None:
+    """Every kept frame of the given patients (``load_vocalfolds_repo``): per patient, per sequence and pooled."""
+    frames = load_vocalfolds_repo(root, patients)
+    if not frames:
+        print(f"real laryngoscopy, {root}: no frame of patients {patients} kept")
+        return
+    methods, reasons = real_points(frames, configs)
+    print(f"real laryngoscopy, {root} patients {', '.join(map(str, patients))}: {len(frames)} frames with "
+          f"{GLOTTIS_PX[0]}..{GLOTTIS_PX[1]} px of glottal space; "
+          + real_header("patient 1 is tuning data, any other patient held out"))
+    groups = []
+    for patient in patients:
+        in_patient = [k for k, f in enumerate(frames) if f.patient == patient]
+        for sequence in sorted({frames[k].sequence for k in in_patient}):
+            groups.append((f"patient {patient} seq {sequence}", [k for k in in_patient
+                                                                 if frames[k].sequence == sequence]))
+        groups.append((f"patient {patient} pooled", in_patient))
+    if len(patients) > 1:
+        groups.append(("all pooled", list(range(len(frames)))))
+    # The navigator's own verdict: the share of frames it calls valid, and the hit rate among them.
+    print(f"    {'frames':22s} {'method':34s} {'hit':>5s} {'angle':>6s} {'on tool':>7s} {'valid':>5s} "
+          f"{'hit|valid':>9s} {'(n, n off-centre, n with a tool)':>32s}")
+    for group, index in groups:
+        if not index:
+            continue
+        for name, points in methods.items():
+            hit_rate, angle, on_tool, n, n_off, n_tool = real_cell(points, frames, index)
+            verdict = f"{'-':>5s} {'-':>9s}"
+            if name in reasons:
+                valid = [k for k in index if reasons[name][k] == "ok"]
+                valid_hit = real_cell(points, frames, valid)[0] if valid else math.nan
+                verdict = f"{len(valid) / n:5.2f} {valid_hit:9.2f}"
+            print(f"    {group:22s} {name:34s} {hit_rate:5.2f} {angle:6.1f} {on_tool:7d} {verdict} "
+                  f"{f'({n}, {n_off}, {n_tool})':>32s}")
     for name, why in reasons.items():
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
 
@@ -728,7 +819,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh3' family (occluders too): the held-out claim after fresh2, run once")
     parser.add_argument("--fresh4", action="store_true",
                         help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
+    parser.add_argument("--fresh5", action="store_true",
+                        help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
+    parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
+                        default=None, help="run only these of the default families (and any --freshN asked for)")
+    parser.add_argument("--no-legacy", action="store_true", help="skip the legacy clip")
+    parser.add_argument("--real-only", action="store_true",
+                        help="only the real laryngoscopy frames (the shared subset and --vocalfolds-repo): seconds")
+    parser.add_argument("--vocalfolds-repo", type=Path, default=None,
+                        help="root of the vocalfolds repository's layout (img/patientP/seqS/*.png, annot/...): "
+                             "every frame of --patients, per patient and sequence")
+    parser.add_argument("--patients", type=int, nargs="+", default=[1],
+                        help="patients of --vocalfolds-repo (default 1; patient 1 is tuning data)")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
     args = parser.parse_args(argv)
@@ -740,8 +843,12 @@ def main(argv: list[str] | None = None) -> int:
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
     start = time.perf_counter()
-    families = [r for r in RANGES if r.name not in ("fresh", "fresh2", "fresh3", "fresh4") or getattr(args, r.name)]
-    for ranges in families:
+    families = [r for r in RANGES if r.name not in HELD_OUT or getattr(args, r.name.replace("-", "_"))]
+    if args.families:
+        families = [r for r in families if r.name in HELD_OUT or r.name in args.families]
+    if args.real_only and args.no_real:
+        parser.error("--real-only and --no-real exclude each other: drop one")
+    for ranges in [] if args.real_only else families:
         run_family(ranges, args.frames, width, height, args.cache, configs)
     root = data_root()
     if args.no_real:
@@ -750,7 +857,9 @@ def main(argv: list[str] | None = None) -> int:
         real_frames_section(root / "vocalfolds_p1", configs)
     else:
         print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
-    if not args.quick:
+    if args.vocalfolds_repo is not None and not args.no_real:
+        repo_frames_section(args.vocalfolds_repo, tuple(args.patients), configs)
+    if not (args.quick or args.real_only or args.no_legacy):
         print("legacy clip (the benchmark's original video and rows):")
         legacy_clip(args)
     print(f"whole run {time.perf_counter() - start:.0f} s")
