@@ -13,7 +13,10 @@ code and none of its modelling choices:
   inter-reflection term (a low-pass of the direct light, ``kappa``) that lifts the far lumen.
 * **Light and camera**: a point light off the lens by ``light_offset_mm`` with a ``cos^m`` beam
   (not a Gaussian), inverse-square falloff, ``cos^4`` lens vignetting, a slow auto-exposure,
-  shot and read noise, sRGB encoding and a JPEG round trip at ``jpeg_quality``.
+  shot and read noise, sRGB encoding and a JPEG round trip at ``jpeg_quality``.  Colour: one
+  signal, clipped at full scale and encoded, then scaled per channel by ``tint`` (red 1), so only
+  the red channel reaches 255, as tissue's red does first (a simplification: a real sensor
+  clips each channel at its own level).
 * **Texture**: a solid albedo (random sinusoids of the 3-D point, mm) with dark vessel lines, and a wet mask.
 
 Truth is defined as for the project's renderer, so the figures compare: the lumen ahead is the
