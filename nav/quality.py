@@ -44,8 +44,12 @@ at any input and working size, and compares one statistic with one threshold of
     motion blur agrees 0.89-1.0 (the tests' 15 and 31 px blurs, real laryngoscopy sequences 1-2
     blurred by 21-31 px).
 
-The gates are pure functions of the frame (no state): the navigator's hysteresis and filter
-decide what follows from a gated frame (``valid`` false, the filter coasts, no advance).
+The gates are pure functions of the frame: the navigator's hysteresis and filter decide what
+follows from a gated frame (``valid`` false, the filter coasts, no advance).  What depends on the
+field mask alone (its grid, the normalized convolution's weight, the core and its neighbour pairs)
+is kept for the last field mask seen, compared byte for byte, since the SFS stage keeps its field
+stop from frame to frame; ``tests/nav/test_quality.py`` checks every statistic bit for bit against a
+straightforward reading that recomputes everything.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ import cv2
 import numpy as np
 
 from nav.config import NavConfig
+from sfs.stats import percentiles
 
 #: The gates' statistics are computed on a grid at most this many samples wide (INTER_AREA).
 GRID_WIDTH = 160
@@ -144,31 +149,107 @@ def _line_kernel(direction: tuple[int, int]) -> np.ndarray:
     return kernel / kernel.sum()
 
 
-def _sharpness_maps(light: np.ndarray, core: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+_LINE_KERNELS = tuple(_line_kernel(direction) for direction in _DIRECTIONS)
+_CORE_KERNEL = np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)
+
+
+@dataclass(frozen=True, slots=True)
+class _Pairs:
+    """The grid's neighbour pairs along one direction: ``light[there] - light[here]``.
+
+    ``inner`` marks the pairs (at ``here``) whose two samples are both in the core;
+    ``keep`` is it over ``here`` as a bit mask (all ones or zeros per sample), which zeroes the
+    other pairs' float32 bit patterns exactly (outside ``here`` there is no pair).
+    """
+
+    here: tuple[slice, slice]
+    there: tuple[slice, slice]
+    inner: np.ndarray
+    keep: np.ndarray
+
+
+class _FieldGrid:
+    """What the gates derive from the field mask alone, on the grid.
+
+    The field stop is a property of the optics (the SFS stage keeps the one it fitted), so
+    consecutive frames share it: :func:`_field_grid` keeps the last one, compared byte for
+    byte, and the gates' field statistics, the normalized convolution's weight and the
+    sharpness statistic's pairs are computed once per field stop rather than per frame.
+    """
+
+    __slots__ = ("_tiles", "any_inside", "core", "denominator", "inside", "key", "n_field", "pairs")
+
+    def __init__(self, field_mask: np.ndarray, key: tuple) -> None:
+        self.key = key
+        self.n_field = int(np.count_nonzero(field_mask))
+        field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
+        self.inside = field > 0.99
+        self.any_inside = bool(self.inside.any())
+        # Normalized convolution: the field stop's black does not darken the samples next to it.
+        weight = cv2.GaussianBlur(field, (0, 0), _CONTRAST_SIGMA)
+        self.denominator = np.maximum(weight, np.float32(1e-3))[self.inside]
+        self.core = cv2.erode(self.inside.astype(np.uint8), _CORE_KERNEL).astype(bool)
+        h, w = field.shape
+        pairs = []
+        for dr, dc in _DIRECTIONS:
+            c0, c1 = max(0, -dc), w - max(0, dc)
+            here = (slice(0, h - dr), slice(c0, c1))
+            there = (slice(dr, h), slice(c0 + dc, c1 + dc))
+            inner = np.zeros((h, w), bool)
+            inner[here] = self.core[here] & self.core[there]
+            keep = np.where(inner[here], np.int32(-1), np.int32(0))
+            pairs.append(_Pairs(here=here, there=there, inner=inner, keep=keep))
+        self.pairs = tuple(pairs)
+        self._tiles: list[np.ndarray] | None = None
+
+    def tiles(self) -> list[np.ndarray]:
+        """The :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core with at least :data:`_MIN_TILE_SAMPLES`."""
+        if self._tiles is None:
+            self._tiles = _core_tiles(self.core)
+        return self._tiles
+
+
+#: The last field's grid (see :class:`_FieldGrid`); replaced whole, so threads never see half of one.
+_last_field: _FieldGrid | None = None
+
+
+def _field_grid(field_mask: np.ndarray) -> _FieldGrid:
+    global _last_field
+    key = (field_mask.shape, field_mask.tobytes())
+    cached = _last_field
+    if cached is not None and cached.key == key:
+        return cached
+    cached = _last_field = _FieldGrid(field_mask, key)
+    return cached
+
+
+def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per direction of :data:`_DIRECTIONS`, the terms of the blur effect of Crete et al. (2007).
 
     Re-blurring a sharp image along a direction lowers its neighbour differences along it a lot,
     re-blurring an image already blurred along it hardly.  For each direction: the absolute
     neighbour differences ``d_F`` and their decrease under a ``_REBLUR``-sample line blur
-    ``max(d_F - d_B, 0)``, on the grid (a sample and its neighbour both in ``core``; zero elsewhere),
-    and the mask of the samples counted.  ``s_V / s_F``, their sums' ratio over a region, is the
-    sharpness along that direction.
+    ``max(d_F - d_B, 0)``, on the grid (a sample and its neighbour both in the core; zero
+    elsewhere), and the mask of the samples counted.  ``s_V / s_F``, their sums' ratio over a
+    region, is the sharpness along that direction.
     """
-    h, w = light.shape
     maps = []
-    for dr, dc in _DIRECTIONS:
-        reblurred = cv2.filter2D(light, -1, _line_kernel((dr, dc)), borderType=cv2.BORDER_REFLECT)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        here = (slice(0, h - dr), slice(c0, c1))
-        there = (slice(dr, h), slice(c0 + dc, c1 + dc))
-        inner = np.zeros((h, w), bool)
-        inner[here] = core[here] & core[there]
-        d_f = np.zeros((h, w), np.float32)
-        d_f[here] = np.abs(light[there] - light[here])
-        d_b = np.zeros((h, w), np.float32)
-        d_b[here] = np.abs(reblurred[there] - reblurred[here])
-        d_f[~inner] = 0.0
-        maps.append((d_f, np.maximum(d_f - d_b, 0.0) * inner, inner))
+    for kernel, pair in zip(_LINE_KERNELS, pairs, strict=True):
+        here, there = pair.here, pair.there
+        reblurred = cv2.filter2D(light, -1, kernel, borderType=cv2.BORDER_REFLECT)
+        # cv2.absdiff, cv2.bitwise_and and np.subtract write into the views of the zeroed maps: |a - b| and
+        # the zeroed pairs are the same float32 values as numpy's abs and a masked assignment, in one pass each.
+        d_f = np.zeros(light.shape, np.float32)
+        d_f_here = d_f[here]
+        cv2.absdiff(light[there], light[here], dst=d_f_here)
+        cv2.bitwise_and(d_f_here.view(np.int32), pair.keep, dst=d_f_here.view(np.int32))
+        d_b = cv2.absdiff(reblurred[there], reblurred[here])
+        gain = np.zeros(light.shape, np.float32)
+        gain_here = gain[here]
+        np.subtract(d_f_here, d_b, out=gain_here)
+        # Zero where d_F was zeroed (d_B >= 0), so no mask is needed.
+        np.maximum(gain_here, np.float32(0.0), out=gain_here)
+        maps.append((d_f, gain, pair.inner))
     return maps
 
 
@@ -182,7 +263,23 @@ def _directional_sharpness(maps: list, region: np.ndarray | None = None) -> list
     return values
 
 
-def _blur_agreement(maps: list, core: np.ndarray, blurriest: int) -> float:
+def _core_tiles(core: np.ndarray) -> list[np.ndarray]:
+    rows, cols = np.nonzero(core)
+    if rows.size == 0:
+        return []
+    row_edges = np.linspace(rows.min(), rows.max() + 1, _BLUR_TILES + 1).astype(int)
+    col_edges = np.linspace(cols.min(), cols.max() + 1, _BLUR_TILES + 1).astype(int)
+    tiles = []
+    for i, j in itertools.product(range(_BLUR_TILES), repeat=2):
+        tile = np.zeros(core.shape, bool)
+        tile[row_edges[i]:row_edges[i + 1], col_edges[j]:col_edges[j + 1]] = True
+        tile &= core
+        if np.count_nonzero(tile) >= _MIN_TILE_SAMPLES:
+            tiles.append(tile)
+    return tiles
+
+
+def _blur_agreement(maps: list, tiles: list[np.ndarray], blurriest: int) -> float:
     """Share of the :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core (those with fine detail)
     whose blurriest direction is the frame's ``blurriest``; NaN when fewer than 3 tiles have detail.
 
@@ -190,18 +287,8 @@ def _blur_agreement(maps: list, core: np.ndarray, blurriest: int) -> float:
     it; texture or shading that is merely oriented (vessel-like lines, the tube's wall contours)
     changes its orientation across the frame.
     """
-    rows, cols = np.nonzero(core)
-    if rows.size == 0:
-        return math.nan
-    row_edges = np.linspace(rows.min(), rows.max() + 1, _BLUR_TILES + 1).astype(int)
-    col_edges = np.linspace(cols.min(), cols.max() + 1, _BLUR_TILES + 1).astype(int)
     agree, judged = 0, 0
-    for i, j in itertools.product(range(_BLUR_TILES), repeat=2):
-        tile = np.zeros(core.shape, bool)
-        tile[row_edges[i]:row_edges[i + 1], col_edges[j]:col_edges[j + 1]] = True
-        tile &= core
-        if np.count_nonzero(tile) < _MIN_TILE_SAMPLES:
-            continue
+    for tile in tiles:
         values = _directional_sharpness(maps, tile)
         if max(values) < _MIN_DETAIL:
             continue
@@ -229,35 +316,34 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     -------
     FrameQuality
     """
-    n_field = int(np.count_nonzero(field_mask))
+    grid = _field_grid(field_mask)
+    n_field = grid.n_field
     if n_field == 0:
         return FrameQuality(contrast=math.nan, saturated=0.0, floor=math.nan, blank=1.0, sharpness=math.nan,
                             reason="dark")
-    in_field = brightness[field_mask]
-    saturated = float(np.count_nonzero(in_field >= config.saturation_level)) / n_field
+    saturated = float(np.count_nonzero((brightness >= config.saturation_level) & field_mask)) / n_field
     blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
 
-    field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
-    light = _grid(np.where(field_mask, brightness, 0.0), GRID_WIDTH)
-    inside = field > 0.99
-    # Normalized convolution: the field stop's black does not darken the samples next to it.
-    weight = cv2.GaussianBlur(field, (0, 0), _CONTRAST_SIGMA)
-    smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA) / np.maximum(weight, np.float32(1e-3))
-    low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
+    # cv2.copyTo: np.where(field_mask, brightness, 0) in a third of its time.
+    light = _grid(cv2.copyTo(brightness, field_mask.view(np.uint8)), GRID_WIDTH)
+    inside = grid.inside
+    if grid.any_inside:
+        smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA)[inside] / grid.denominator
+        low, high = (float(v) for v in percentiles(smooth, (10, 90)))
+        # Not the low-passed brightness: the low-pass would lift a small, far lumen by its bright surround.
+        floor, level = (float(v) / config.saturation_level for v in percentiles(light[inside], (10, 50)))
+    else:
+        low, high, floor, level = 0.0, 0.0, math.nan, math.nan
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
-    # Not the low-passed brightness: the low-pass would lift a small, far lumen by its bright surround.
-    floor, level = ((float(v) / config.saturation_level for v in np.percentile(light[inside], (10, 50)))
-                    if inside.any() else (math.nan, math.nan))
     floor = min(1.0, floor)
 
-    core = cv2.erode(inside.astype(np.uint8), np.ones((2 * _RIM_MARGIN + 1,) * 2, np.uint8)).astype(bool)
-    maps = _sharpness_maps(light, core)
+    maps = _sharpness_maps(light, grid.pairs)
     directional = _directional_sharpness(maps)
     # A frame without fine detail in any direction (smooth shading) says nothing about blur.
     sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan
     agreement = math.nan
     if math.isfinite(sharpness) and sharpness < config.blur_sharpness:
-        agreement = _blur_agreement(maps, core, int(np.argmin(directional)))
+        agreement = _blur_agreement(maps, grid.tiles(), int(np.argmin(directional)))
 
     if blank > config.dark_fraction:
         reason = "dark"

@@ -47,6 +47,7 @@ from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
 from sfs.preprocess import FieldStop, Preprocessed, fit_field_stop, preprocess, to_gray
+from sfs.stats import percentiles
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
 __all__ = ["MODELS", "DepthEstimator", "DepthResult", "ModelContext", "ModelFunction", "estimate_depth",
@@ -255,30 +256,6 @@ MODELS: dict[str, ModelFunction] = {
 }
 
 
-def _percentiles(sample: np.ndarray, percentiles: tuple[float, ...]) -> np.ndarray:
-    """``np.percentile(sample, percentiles)`` (its default "linear" method), bit for bit, at ~40 % of its cost.
-
-    One ``np.partition`` at the order statistics the percentiles fall between, then numpy's own
-    interpolation (``numpy.lib._function_base_impl._lerp``: from the lower neighbour below the
-    midpoint, from the upper one at and above it), without the generic code around it.
-    ``sample`` is 1-D, non-empty and finite.
-    """
-    count = sample.size
-    virtual = (count - 1) * (np.asarray(percentiles, np.float64) / 100.0)
-    lower = np.floor(virtual)
-    upper = lower + 1.0
-    above = virtual >= count - 1
-    lower[above] = upper[above] = -1
-    lower_index, upper_index = lower.astype(np.intp), upper.astype(np.intp)
-    ordered = np.partition(sample, np.unique(np.concatenate(([0, -1], lower_index, upper_index))))
-    low, high = ordered[lower_index], ordered[upper_index]
-    weight = virtual - lower
-    step = high - low
-    result = np.add(low, step * weight)
-    np.subtract(high, step * (1.0 - weight), out=result, where=weight >= 0.5, casting="unsafe")
-    return result
-
-
 def normalize_depth(raw: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
     """Map a raw depth to [0, 1] by its robust range (see the module docstring).
 
@@ -301,7 +278,7 @@ def normalize_depth(raw: np.ndarray, valid_mask: np.ndarray) -> np.ndarray:
         sample = raw[valid]
     if sample.size == 0:
         return depth
-    near, far = _percentiles(sample, NORMALIZE_PERCENTILES)
+    near, far = percentiles(sample, NORMALIZE_PERCENTILES)
     span = far - near
     if not span > 0.0:
         depth[valid] = 0.0

@@ -15,7 +15,7 @@ import pytest
 
 from nav.config import NavConfig
 from nav.navigator import Navigator
-from nav.quality import frame_quality
+from nav.quality import GATES, GRID_WIDTH, FrameQuality, frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
@@ -312,3 +312,114 @@ def test_a_sudden_brightening_holds_advance_for_the_window(ceiling, held):
     assert all(c.valid and c.reason == "ok" for c in commands[10:])
     window = round(CONFIG.brightening_window_s * 1e9 / FRAME_NS)
     assert [c.advance for c in commands[10:]] == [not held or k >= window for k in range(25)]
+
+
+def _reference_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np.ndarray,
+                       config: NavConfig) -> FrameQuality:
+    """The gates' statistics as the module docstring states them, straightforwardly: np.percentile, masked
+    assignments, the grid and the field's blur recomputed for every frame, one tile mask at a time."""
+    n_field = int(np.count_nonzero(field_mask))
+    if n_field == 0:
+        return FrameQuality(contrast=math.nan, saturated=0.0, floor=math.nan, blank=1.0, sharpness=math.nan,
+                            reason="dark")
+    saturated = float(np.count_nonzero(brightness[field_mask] >= config.saturation_level)) / n_field
+    blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
+
+    def grid(array: np.ndarray) -> np.ndarray:
+        h, w = array.shape
+        array = array.astype(np.float32, copy=False)
+        if w <= GRID_WIDTH:
+            return array
+        return cv2.resize(array, (GRID_WIDTH, max(2, round(h * GRID_WIDTH / w))), interpolation=cv2.INTER_AREA)
+
+    field, light = grid(field_mask.astype(np.float32)), grid(np.where(field_mask, brightness, 0.0))
+    inside = field > 0.99
+    weight = cv2.GaussianBlur(field, (0, 0), 6.4)
+    smooth = cv2.GaussianBlur(light, (0, 0), 6.4) / np.maximum(weight, np.float32(1e-3))
+    low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
+    contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
+    floor, level = ((float(v) / config.saturation_level for v in np.percentile(light[inside], (10, 50)))
+                    if inside.any() else (math.nan, math.nan))
+    floor = min(1.0, floor)
+
+    core = cv2.erode(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    h, w = light.shape
+    maps = []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        kernel = np.zeros((9, 9), np.float32)
+        for k in range(-4, 5):
+            kernel[4 + k * dr, 4 + k * dc] = 1.0
+        reblurred = cv2.filter2D(light, -1, kernel / kernel.sum(), borderType=cv2.BORDER_REFLECT)
+        c0, c1 = max(0, -dc), w - max(0, dc)
+        here, there = (slice(0, h - dr), slice(c0, c1)), (slice(dr, h), slice(c0 + dc, c1 + dc))
+        inner = np.zeros((h, w), bool)
+        inner[here] = core[here] & core[there]
+        d_f, d_b = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
+        d_f[here] = np.abs(light[there] - light[here])
+        d_b[here] = np.abs(reblurred[there] - reblurred[here])
+        d_f[~inner] = 0.0
+        maps.append((d_f, np.maximum(d_f - d_b, 0.0) * inner))
+
+    def directional(region: np.ndarray) -> list[float]:
+        sums = [(float(d_f[region].sum()), float(gain[region].sum())) for d_f, gain in maps]
+        return [s_v / s_f if s_f > 0.0 else 0.0 for s_f, s_v in sums]
+
+    def whole() -> list[float]:
+        sums = [(float(d_f.sum()), float(gain.sum())) for d_f, gain in maps]
+        return [s_v / s_f if s_f > 0.0 else 0.0 for s_f, s_v in sums]
+
+    values = whole()
+    sharpness = min(values) / max(values) if max(values) >= 0.55 else math.nan
+    agreement = math.nan
+    if math.isfinite(sharpness) and sharpness < config.blur_sharpness:
+        rows, cols = np.nonzero(core)
+        row_edges = np.linspace(rows.min(), rows.max() + 1, 4).astype(int)
+        col_edges = np.linspace(cols.min(), cols.max() + 1, 4).astype(int)
+        agree = judged = 0
+        for i in range(3):
+            for j in range(3):
+                tile = np.zeros(core.shape, bool)
+                tile[row_edges[i]:row_edges[i + 1], col_edges[j]:col_edges[j + 1]] = True
+                tile &= core
+                tile_values = directional(tile) if np.count_nonzero(tile) >= 50 else [0.0]
+                if max(tile_values) >= 0.55:
+                    judged += 1
+                    agree += int(np.argmin(tile_values)) == int(np.argmin(values))
+        agreement = agree / judged if judged >= 3 else math.nan
+    gates = [("dark", blank > config.dark_fraction), ("overexposed", saturated > config.overexposed_fraction),
+             ("covered", contrast < config.covered_contrast),
+             ("overexposed", floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated),
+             ("blur", math.isfinite(sharpness) and sharpness < config.blur_sharpness
+              and not agreement < config.blur_agreement)]
+    reason = next((name for name, failed in gates if failed), "ok")
+    return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
+                        reason=reason, blur_agreement=agreement, level=level)
+
+
+def _bits(quality: FrameQuality) -> tuple:
+    return tuple(np.float64(v).tobytes() if isinstance(v, float) else v
+                 for v in (getattr(quality, name) for name in FrameQuality.__slots__))
+
+
+def test_the_gates_statistics_are_a_straightforward_readings_bit_for_bit():
+    # frame_quality keeps the last field's grid (the field stop is kept from frame to frame) and finds the
+    # order statistics its own way; every statistic must still be the straightforward reading's, bit for bit:
+    # on sharp, textured, blurred, covered, over-exposed, dark and oriented frames, at the working and the
+    # input size, through a change of field stop (a crop), and with the statistics of every tile computed.
+    oriented, oriented_estimator = _oriented_frame()
+    cropped = _frame(1).copy()
+    cropped[:, :40] = 0
+    images = [_frame(0), _field_blur(_textured(_frame(1)), 0), _field_blur(_textured(_frame(1)), 15), cropped,
+              _field_blur(_textured(_frame(2)), 31), _covered(120), _frame(0, gain=6.0), _dim_frame(0, 6.0),
+              _frame(1, gain=0.02), np.zeros((CAMERA.height, CAMERA.width, 3), np.uint8), _frame(2)]
+    results = [_estimator()(image) for image in images]
+    results += [oriented_estimator(oriented), oriented_estimator(_field_blur(_textured(oriented), 15))]
+    reasons = set()
+    for config in (CONFIG, NavConfig(blur_sharpness=1.0)):
+        for result in results:
+            for arrays in ((result.work_brightness, result.work_field_mask, result.work_valid_mask),
+                           (result.brightness, result.field_mask, result.valid_mask)):
+                found, expected = frame_quality(*arrays, config=config), _reference_quality(*arrays, config)
+                assert _bits(found) == _bits(expected), (found, expected)
+                reasons.add(found.reason)
+    assert reasons == set(GATES) | {"ok"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sfs.config import WORK_WIDTH, CameraConfig, SFSConfig
-from sfs.depth import MODELS, DepthEstimator, DepthResult, _percentiles, estimate_depth, normalize_depth
+from sfs.depth import MODELS, DepthEstimator, DepthResult, estimate_depth, normalize_depth
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from tests.sfs.scenes import fitted_pearson
@@ -298,15 +298,3 @@ def test_a_kept_field_stop_is_refitted_for_another_image_size(moving_tip):
     small = cv2.resize(moving_tip[1].image, (160, 120), interpolation=cv2.INTER_AREA)
     np.testing.assert_array_equal(estimator(small).field_mask,
                                   estimate_depth(small, SFSConfig(work_size="full")).field_mask)
-
-
-@pytest.mark.parametrize("size", [1, 2, 3, 7, 100, 101, 6999])
-def test_the_robust_range_is_numpys_percentile_bit_for_bit(size):
-    rng = np.random.default_rng(size)
-    for sample in (rng.random(size).astype(np.float32), rng.integers(0, 4, size).astype(np.float32),
-                   (rng.normal(size=size) * 50).astype(np.float64)):
-        for percentiles in ((1.0, 99.0), (0.0, 100.0), (37.5, 50.0)):
-            expected = np.percentile(sample, percentiles)
-            found = _percentiles(sample, percentiles)
-            assert found.dtype == expected.dtype
-            np.testing.assert_array_equal(found, expected)
