@@ -144,13 +144,24 @@ def resize_side_view(view: SideView, *, height: int, width: int) -> SideView:
     SideView
         Profiles of shape (height,) and (width,), float32.
     """
-    def along(profile: np.ndarray, length: int) -> np.ndarray:
-        column = np.ascontiguousarray(profile, dtype=np.float32).reshape(-1, 1)
-        return cv2.resize(column, (1, length), interpolation=cv2.INTER_LINEAR).ravel()
+    return SideView(profile_y=resize_profile(view.profile_y, height), lower_y=resize_profile(view.lower_y, height),
+                    upper_y=resize_profile(view.upper_y, height), profile_x=resize_profile(view.profile_x, width),
+                    lower_x=resize_profile(view.lower_x, width), upper_x=resize_profile(view.upper_x, width))
 
-    return SideView(profile_y=along(view.profile_y, height), lower_y=along(view.lower_y, height),
-                    upper_y=along(view.upper_y, height), profile_x=along(view.profile_x, width),
-                    lower_x=along(view.lower_x, width), upper_x=along(view.upper_x, width))
+
+def resize_profile(profile: np.ndarray, length: int) -> np.ndarray:
+    """One profile of a :class:`SideView` resized to ``length`` as :func:`resize_side_view` resizes it.
+
+    For a consumer that needs some of the resized profiles only (the Rerun sink shows the
+    per-row ones): each costs an OpenCV call, which lets go of the interpreter lock and
+    must take it back.
+
+    Returns
+    -------
+    ndarray, shape (length,), float32
+    """
+    column = np.ascontiguousarray(profile, dtype=np.float32).reshape(-1, 1)
+    return cv2.resize(column, (1, length), interpolation=cv2.INTER_LINEAR).ravel()
 
 
 def top_view(depth: np.ndarray, *, n_levels: int) -> TopView:

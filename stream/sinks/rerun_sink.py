@@ -53,6 +53,7 @@ import rerun_cli
 
 import stream
 from sfs.config import WORK_WIDTH
+from sfs.views import resize_profile
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
@@ -649,7 +650,11 @@ class RerunSink:
                "outline": [[float(x), float(y)] for x, y in nav.outline]}}
         result = frame.depth
         if result is not None:
-            side = result.side_view
+            # Only the per-row profiles are shown: resize those three, not the whole input-size side view.
+            height = result.input_shape[0]
+            side = [resize_profile(profile, height) if result.resized else profile
+                    for profile in (result.work_side_view.profile_y, result.work_side_view.lower_y,
+                                    result.work_side_view.upper_y)]
             # From the working-size arrays (at the default working size they are the display size):
             # the input-size views would be resized up only to be resized down again here.
             brightness = cv2.convertScaleAbs(_shown(result.work_brightness, display), alpha=255.0)
@@ -660,8 +665,8 @@ class RerunSink:
             payload |= {"depth": depth_u16(_shown(result.work_depth, display)), "brightness": brightness_jpeg.tobytes(),
                         "classes": (_shown(result.work_top_view.levels, display) + 1).astype(np.uint8),
                         "highlights": _pixel_centres(result.work_highlight_mask, result.input_shape),
-                        "profile_y": np.asarray(side.profile_y), "lower_y": np.asarray(side.lower_y),
-                        "upper_y": np.asarray(side.upper_y)}
+                        "profile_y": np.asarray(side[0]), "lower_y": np.asarray(side[1]),
+                        "upper_y": np.asarray(side[2])}
         return payload
 
     def _read_replies(self, child_targets: ChildTargets) -> None:

@@ -622,3 +622,21 @@ def test_shown_depth_in_uint16_with_no_depth_as_zero(dtype):
     expected = (depth[finite] * np.float32((1.0 - DEPTH_NEAR) * DEPTH_METER) + np.float32(DEPTH_NEAR * DEPTH_METER))
     np.testing.assert_array_equal(shown[finite], expected.astype(np.uint16))
     assert shown[finite].min() > 0  # the nearest depth is DEPTH_NEAR, never "no depth"
+
+
+def test_the_side_view_shown_is_the_input_size_ones_rows(tmp_path: Path) -> None:
+    # The sink resizes only the per-row profiles it shows; they must be the input-size side view's.
+    from sfs.config import SFSConfig
+    from sfs.depth import DepthEstimator
+
+    image = cv2.resize(make_frames(1)[0].image, (640, 480), interpolation=cv2.INTER_LINEAR)
+    result = DepthEstimator(SFSConfig())(image)
+    assert result.resized
+    frame = make_frames(1)[0].with_(image=image, depth=result)
+    sink = RerunSink(RerunTargets(rrd=str(tmp_path / "run.rrd")), config=AppConfig(), log=lambda line: None)
+    try:
+        payload = sink._payload(frame, time.monotonic_ns(), display_size(480, 640))
+    finally:
+        sink.close()
+    for name in ("profile_y", "lower_y", "upper_y"):
+        np.testing.assert_array_equal(payload[name], getattr(result.side_view, name))
