@@ -201,11 +201,17 @@ class _FieldGrid:
             pairs.append(_Pairs(here=here, there=there, inner=inner, keep=keep))
         self.pairs = tuple(pairs)
         self._tiles: list[np.ndarray] | None = None
+        # Shared by every frame with this field: read-only, so that no caller can change them under the next one.
+        for array in (self.inside, self.denominator, self.core, *(p.inner for p in pairs), *(p.keep for p in pairs)):
+            array.flags.writeable = False
 
     def tiles(self) -> list[np.ndarray]:
         """The :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core with at least :data:`_MIN_TILE_SAMPLES`."""
         if self._tiles is None:
-            self._tiles = _core_tiles(self.core)
+            tiles = _core_tiles(self.core)
+            for tile in tiles:
+                tile.flags.writeable = False
+            self._tiles = tiles
         return self._tiles
 
 
