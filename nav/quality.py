@@ -200,17 +200,17 @@ class _FieldGrid:
             keep = np.where(inner[here], np.int32(-1), np.int32(0))
             pairs.append(_Pairs(here=here, there=there, inner=inner, keep=keep))
         self.pairs = tuple(pairs)
-        self._tiles: list[np.ndarray] | None = None
+        self._tiles: list[_Tile] | None = None
         # Shared by every frame with this field: read-only, so that no caller can change them under the next one.
         for array in (self.inside, self.denominator, self.core, *(p.inner for p in pairs), *(p.keep for p in pairs)):
             array.flags.writeable = False
 
-    def tiles(self) -> list[np.ndarray]:
+    def tiles(self) -> list[_Tile]:
         """The :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core with at least :data:`_MIN_TILE_SAMPLES`."""
         if self._tiles is None:
             tiles = _core_tiles(self.core)
-            for tile in tiles:
-                tile.flags.writeable = False
+            for _, mask in tiles:
+                mask.flags.writeable = False
             self._tiles = tiles
         return self._tiles
 
@@ -259,17 +259,28 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
     return maps
 
 
-def _directional_sharpness(maps: list, region: np.ndarray | None = None) -> list[float]:
-    """Per direction, ``s_V / s_F`` over ``region`` (the whole core when None); 0 without differences."""
+#: A tile of the core: its rectangle of the grid and the core's samples within it.
+_Tile = tuple[tuple[slice, slice], np.ndarray]
+
+
+def _directional_sharpness(maps: list, tile: _Tile | None = None) -> list[float]:
+    """Per direction, ``s_V / s_F`` over ``tile`` (the whole core when None); 0 without differences.
+
+    A tile's samples are gathered from its rectangle, in the order a mask over the whole grid
+    gathers them (row by row), so their sums are the same floats at a fraction of the cost.
+    """
     values = []
     for d_f, gain, _ in maps:
-        s_f = float(d_f.sum() if region is None else d_f[region].sum())
-        s_v = float(gain.sum() if region is None else gain[region].sum())
+        if tile is None:
+            s_f, s_v = float(d_f.sum()), float(gain.sum())
+        else:
+            rectangle, mask = tile
+            s_f, s_v = float(d_f[rectangle][mask].sum()), float(gain[rectangle][mask].sum())
         values.append(s_v / s_f if s_f > 0.0 else 0.0)
     return values
 
 
-def _core_tiles(core: np.ndarray) -> list[np.ndarray]:
+def _core_tiles(core: np.ndarray) -> list[_Tile]:
     rows, cols = np.nonzero(core)
     if rows.size == 0:
         return []
@@ -277,15 +288,14 @@ def _core_tiles(core: np.ndarray) -> list[np.ndarray]:
     col_edges = np.linspace(cols.min(), cols.max() + 1, _BLUR_TILES + 1).astype(int)
     tiles = []
     for i, j in itertools.product(range(_BLUR_TILES), repeat=2):
-        tile = np.zeros(core.shape, bool)
-        tile[row_edges[i]:row_edges[i + 1], col_edges[j]:col_edges[j + 1]] = True
-        tile &= core
-        if np.count_nonzero(tile) >= _MIN_TILE_SAMPLES:
-            tiles.append(tile)
+        rectangle = (slice(row_edges[i], row_edges[i + 1]), slice(col_edges[j], col_edges[j + 1]))
+        mask = np.ascontiguousarray(core[rectangle])
+        if np.count_nonzero(mask) >= _MIN_TILE_SAMPLES:
+            tiles.append((rectangle, mask))
     return tiles
 
 
-def _blur_agreement(maps: list, tiles: list[np.ndarray], blurriest: int) -> float:
+def _blur_agreement(maps: list, tiles: list[_Tile], blurriest: int) -> float:
     """Share of the :data:`_BLUR_TILES` x :data:`_BLUR_TILES` tiles of the core (those with fine detail)
     whose blurriest direction is the frame's ``blurriest``; NaN when fewer than 3 tiles have detail.
 
