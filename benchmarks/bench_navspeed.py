@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
                 work_depth=r.work_depth, work_brightness=r.work_brightness, work_field_mask=r.work_field_mask,
                 work_highlight_mask=r.work_highlight_mask, work_side_view=r.work_side_view, n_levels=r.n_levels,
                 model=r.model, input_shape=r.input_shape, intrinsics=r.intrinsics,
-                work_intrinsics=r.work_intrinsics)
+                work_intrinsics=r.work_intrinsics, work_clipped_mask=r.work_clipped_mask)
 
         times: dict[str, list[float]] = {"old": [], "new": []}
         for _ in range(args.rounds):
