@@ -665,14 +665,50 @@ def gate_line(counts: dict) -> str:
         for stretch, c in counts.items())
 
 
+def pooled_methods(configs: dict) -> tuple[dict[str, Pooled], dict[str, dict]]:
+    """Empty pooled figures for each configuration's steering and raw point, the trivial cue and the peer; gates."""
+    names = [*(f"oralstream steer [{n}]" for n in configs), *(f"  raw lumen point [{n}]" for n in configs),
+             "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]
+    return {name: Pooled([], [], []) for name in names}, {name: {} for name in configs}
+
+
+def score_clip(frames: list, results: list[DepthResult], camera: CameraConfig, intrinsics: tuple,
+               size: tuple[int, int], configs: dict, pooled: dict[str, Pooled], gates: dict[str, dict]) -> None:
+    """One clip through a fresh navigator per configuration, and the trivial cue and the peer, into ``pooled``.
+
+    ``frames`` carry ``image``, ``stretch``, ``lumen_dir`` and ``occluded`` (:class:`VideoFrame` or alike).
+    """
+    for name, config in configs.items():
+        navigator = Navigator(config, camera=camera)
+        commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS)) for k, r in enumerate(results)]
+        pooled[f"oralstream steer [{name}]"].add(np.array([[c.steer_x, c.steer_y] for c in commands]), frames,
+                                                 intrinsics, size)
+        pooled[f"  raw lumen point [{name}]"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames,
+                                                  intrinsics, size)
+        gate_metrics(commands, frames, gates[name])
+    pooled["trivial darkest 10% (raw)"].add(
+        np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+        intrinsics, size)
+    pooled["peer Zabulis detector (raw)"].add(
+        np.array([peer_detector(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
+        intrinsics, size)
+
+
+def print_pooled(title: str, pooled: dict[str, Pooled], gates: dict[str, dict]) -> None:
+    print(title)
+    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
+          f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
+    for name, figures in pooled.items():
+        print(figures.row(name))
+    for name, counts in gates.items():
+        print(f"    gates [{name}]: {gate_line(counts)}")
+
+
 def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cache: Path | None,
                configs: dict) -> None:
     """Every clip of the family through the SFS and the navigator; figures pooled over the clips."""
     size = (width, height)
-    pooled = {name: Pooled([], [], []) for name in [*(f"oralstream steer [{n}]" for n in configs),
-                                                     *(f"  raw lumen point [{n}]" for n in configs),
-                                                     "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]}
-    gates: dict[str, dict] = {name: {} for name in configs}
+    pooled, gates = pooled_methods(configs)
     stretches: dict[str, int] = {}
     for seed in ranges.seeds:
         family = sample_family(ranges, seed)
@@ -682,30 +718,10 @@ def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cac
         camera = CameraConfig(hfov_deg=family.hfov_deg)
         intrinsics = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg).intrinsics
         estimator = DepthEstimator(SFSConfig(camera=camera))
-        results = [estimator(f.image) for f in frames]
-        for name, config in configs.items():
-            navigator = Navigator(config, camera=camera)
-            commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS))
-                        for k, r in enumerate(results)]
-            pooled[f"oralstream steer [{name}]"].add(np.array([[c.steer_x, c.steer_y] for c in commands]), frames,
-                                                     intrinsics, size)
-            pooled[f"  raw lumen point [{name}]"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames,
-                                                      intrinsics, size)
-            gate_metrics(commands, frames, gates[name])
-        pooled["trivial darkest 10% (raw)"].add(
-            np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
-            intrinsics, size)
-        pooled["peer Zabulis detector (raw)"].add(
-            np.array([peer_detector(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
-            intrinsics, size)
-    print(f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames each "
-          f"{width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
-    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
-          f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
-    for name, figures in pooled.items():
-        print(figures.row(name))
-    for name, counts in gates.items():
-        print(f"    gates [{name}]: {gate_line(counts)}")
+        score_clip(frames, [estimator(f.image) for f in frames], camera, intrinsics, size, configs, pooled, gates)
+    print_pooled(f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames "
+                 f"each {width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()),
+                 pooled, gates)
 
 
 # --- The real laryngoscopy frames ------------------------------------------------------------------

@@ -39,11 +39,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.bench_nav import Pooled, gate_line, gate_metrics
-from benchmarks.nav_eval import peer_detector, trivial_cue
+from benchmarks.bench_nav import pooled_methods, print_pooled, score_clip
 from benchmarks.torus_render import TorusPose, TorusRenderer, TorusScene, intrinsics, lumen_truth
 from nav.config import NavConfig
-from nav.navigator import Navigator
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 
@@ -161,12 +159,12 @@ def render_clip(seed: int, n: int, width: int, height: int, cache: Path | None) 
     return scene, frames
 
 
-def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[int, int], cache: Path | None) -> None:
+def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[int, int], cache: Path | None,
+               configs: dict | None = None) -> None:
     """Every clip of ``seeds`` through the SFS and the navigator; figures pooled over the clips."""
+    configs = {"default": NavConfig()} if configs is None else configs
     width, height = size
-    names = ["oralstream steer", "  raw lumen point", "trivial darkest 10% (raw)", "peer Zabulis detector (raw)"]
-    pooled = {name: Pooled([], [], []) for name in names}
-    gates: dict = {}
+    pooled, gates = pooled_methods(configs)
     stretches: dict[str, int] = {}
     for seed in seeds:
         scene, frames = render_clip(seed, n_frames, width, height, cache)
@@ -175,29 +173,14 @@ def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[i
             stretches[f.stretch] = stretches.get(f.stretch, 0) + 1
         camera = CameraConfig(hfov_deg=scene.hfov_deg, gamma=2.2)
         estimator = DepthEstimator(SFSConfig(camera=camera))
-        results = [estimator(f.image) for f in frames]
-        navigator = Navigator(NavConfig(), camera=camera)
-        commands = [navigator.update(r, frame=k, timestamp_ns=round(k * 1e9 / FPS)) for k, r in enumerate(results)]
-        pinhole = intrinsics(width, height, scene.hfov_deg)
-        pooled["oralstream steer"].add(np.array([[c.steer_x, c.steer_y] for c in commands]), frames, pinhole, size)
-        pooled["  raw lumen point"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames, pinhole, size)
-        pooled["trivial darkest 10% (raw)"].add(
-            np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
-            pinhole, size)
-        pooled["peer Zabulis detector (raw)"].add(
-            np.array([peer_detector(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
-            pinhole, size)
-        gate_metrics(commands, frames, gates)
+        score_clip(frames, [estimator(f.image) for f in frames], camera, intrinsics(width, height, scene.hfov_deg),
+                   size, configs, pooled, gates)
         print(f"  clip {seed}: bend R {scene.bend_radius_mm:.1f} mm, tube r {scene.tube_radius_mm:.1f} mm, hfov "
               f"{scene.hfov_deg:.0f} deg, beam cos^{scene.beam_power:.1f}, roughness {scene.roughness:.2f}, "
               f"inter-reflection {scene.interreflection:.2f}, JPEG q{scene.jpeg_quality}", flush=True)
-    print(f"torus renderer (held out by model), {family} seeds: clips {', '.join(map(str, seeds))}, {n_frames} "
-          f"frames each {width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
-    print(f"  {'method':30s} {'median':>7s} {'p90':>7s} {'jitter':>7s} {'lag/clip':>8s} {'no ray':>6s} "
-          f"{'on occl.':>8s}   (deg, deg, deg/frame excess, frames, frames; lumen in view, pooled over clips)")
-    for name, figures in pooled.items():
-        print(figures.row(name))
-    print(f"    gates: {gate_line(gates)}")
+    print_pooled(f"torus renderer (held out by model), {family} seeds: clips {', '.join(map(str, seeds))}, "
+                 f"{n_frames} frames each {width}x{height}; stretches "
+                 + ", ".join(f"{s} {n}" for s, n in stretches.items()), pooled, gates)
 
 
 def main(argv: list[str] | None = None) -> int:
