@@ -64,6 +64,8 @@ class TopicSummary:
         Intact messages on this topic.
     first_log_ns, last_log_ns : int or None
         Earliest and latest log time (ns); None without messages.
+    metadata : tuple of (key, value)
+        The channel's metadata, sorted by key (``/sfs/depth`` states its ``depth_levels``).
     """
 
     topic: str
@@ -73,6 +75,7 @@ class TopicSummary:
     message_count: int
     first_log_ns: int | None
     last_log_ns: int | None
+    metadata: tuple[tuple[str, str], ...] = ()
 
     @property
     def fps(self) -> float | None:
@@ -242,6 +245,7 @@ def inspect_mcap(path: str | Path) -> McapInspection:
             message_count=counts.get(cid, 0),
             first_log_ns=first.get(cid),
             last_log_ns=last.get(cid),
+            metadata=tuple(sorted(channel.metadata.items())),
         ))
     return McapInspection(
         path=str(p),
@@ -287,6 +291,8 @@ def format_inspection(info: McapInspection) -> str:
     for row in rows:
         lines.append("  " + "  ".join(cell.ljust(w) if i < 3 else cell.rjust(w)
                                       for i, (cell, w) in enumerate(zip(row, widths, strict=True))))
+    lines += [f"  {t.topic} metadata: " + ", ".join(f"{key}={value!r}" for key, value in t.metadata)
+              for t in info.topics if t.metadata]
     return "\n".join(lines)
 
 

@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from stream.cli import main
 from stream.errors import ConfigError, SinkError, SourceNotFoundError
+from stream.mcap_schema import DEPTH_LEVELS, TOPIC_DEPTH, TOPIC_IMAGE, encode_depth, encode_image
 from stream.mcap_tools import (
     NotMcapError,
     RecordingIsDirectoryError,
@@ -31,6 +32,7 @@ from stream.mcap_tools import (
     run_inspect,
     run_recover,
 )
+from stream.sinks.mcap_sink import FrameWriter
 
 CAMERA_FRAMES = 60
 CAMERA_PERIOD_NS = 33_333_333  # 30 Hz
@@ -308,3 +310,19 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Cap
     assert main(["inspect", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("oralstream: error: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_inspect_shows_and_recover_keeps_the_depth_channel_levels(tmp_path: Path) -> None:
+    # The sink's depth channel states its levels; inspect prints them, recover copies them.
+    path = tmp_path / "run.mcap"
+    with open(path, "wb") as file:
+        writer = FrameWriter(file)
+        writer.write_messages(0, {TOPIC_IMAGE: encode_image(np.zeros((16, 16, 3), np.uint8), timestamp_ns=0),
+                                  TOPIC_DEPTH: encode_depth(np.zeros((8, 8), np.float32), timestamp_ns=0)})
+        writer.finish()
+    line = f"  {TOPIC_DEPTH} metadata: depth_levels='{DEPTH_LEVELS}'"
+    assert line in format_inspection(inspect_mcap(path)).splitlines()
+    recover_mcap(path, tmp_path / "copy.mcap")
+    assert line in format_inspection(inspect_mcap(tmp_path / "copy.mcap")).splitlines()
+    # Channels without metadata print no such line.
+    assert sum("metadata:" in row for row in format_inspection(inspect_mcap(path)).splitlines()) == 1
