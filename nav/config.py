@@ -39,7 +39,10 @@ class NavConfig:
     darkness_weight : float
         Weight of the darkness rank against the ray-distance rank in the lumen score (0:
         depth alone, 1: brightness alone); the lumen is dark as well as deep, while a wall
-        at grazing incidence reads deep but is lit.  0.5 measured best.
+        at grazing incidence reads deep but is lit.  0.5 measured best when chosen; re-measured in
+        round 5 (docs/accuracy.md, Navigation), brightness alone (1.0) scores as well or better on
+        the rendered tuning families and the torus tuning seeds and slightly worse on patient 1
+        (hit 0.80 against 0.81), so 0.5 was kept for the real frames.
     min_support : float
         A frame where less than this fraction of the field has a usable depth estimate gives no
         measurement (blank, saturated or occluded frame).
