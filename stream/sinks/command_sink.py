@@ -121,7 +121,10 @@ def parse_url(url: str, *, flag: str = "--command-out") -> tuple[str, str, int]:
         Not of that form, another scheme, or a port outside 1..65535.
     """
     example = f"e.g. {flag} udp://127.0.0.1:9870"
-    parts = urlsplit(url)
+    try:
+        parts = urlsplit(url)
+    except ValueError as exc:  # an unclosed IPv6 bracket: 'udp://[::1'
+        raise ConfigError(f"{flag} {url!r} is not a URL ({exc}); {example} (IPv6: udp://[::1]:9870)") from None
     if parts.scheme not in SCHEMES:
         scheme = f"scheme {parts.scheme!r}" if parts.scheme else "no scheme"
         raise ConfigError(f"{flag} {url!r} has {scheme}; write udp://HOST:PORT (or zmq+tcp://HOST:PORT), {example}")

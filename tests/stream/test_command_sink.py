@@ -124,6 +124,8 @@ def test_a_datagram_with_a_32_point_outline_stays_under_1400_bytes_and_valid_jso
     ("udp://127.0.0.1:port", "not udp://HOST:PORT"),
     ("udp://:9870", "not udp://HOST:PORT"),
     ("udp://127.0.0.1:9870/robot", "not udp://HOST:PORT"),
+    ("udp://[::1", "is not a URL"),
+    ("udp://[::1:9870", "is not a URL"),
     ("tcp://127.0.0.1:9870", "has scheme 'tcp'"),
     ("127.0.0.1:9870", "has no scheme"),
     ("robot", "has no scheme"),
