@@ -35,7 +35,7 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2, fresh3, fresh4 and fresh5 on request; ``TUNING`` names the families tuned on), each pooled over
+fresh2, fresh3, fresh4, fresh5 and fresh6 on request; ``TUNING`` names the families tuned on), each pooled over
 its clips: median / p90 angle, excess jitter (the frame-to-frame change of the command beyond the true
 direction's change, degrees per frame, over consecutive in-view frames; every method scored the same
 way, the trivial cue and the peer raw per frame), lag (the cross-correlation delay of the command behind
@@ -395,7 +395,7 @@ class FamilyRanges:
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -459,6 +459,21 @@ RANGES = (
                  occluders=(((161.0, 200.0), (0.39, 0.45), (0.0, 0.04)),
                             ((1.02, 1.3), (0.28, 0.32), (0.02, 0.09), (231.0, 250.0))),
                  swing=(32.0, 2)),
+    # Defined by the lead at the start of the sixth round (2026-12-17 01:25 UTC), before any of that
+    # round's navigation changes were measured; fresh5 and all of patient 2 were seen by then, so
+    # this is the round's rendered held-out claim, run once at the very end.  Outside the range of
+    # every family above in each scene parameter: the light guide far from the lens, the widest
+    # beam, a weak-to-middling light, a pale, nearly untextured mucosa with many highlights, the
+    # widest field of view, a small, tall tube with the sharpest, longest bend, up and to the
+    # right; a faint shallow shadow over a wide arc and a short, thin, mid-grey instrument with a
+    # bright streak; wider swings.
+    FamilyRanges("fresh6", light_offset_mm=(5.3, 5.8), beam_sigma_deg=(89.0, 95.0), light_power=(213.0, 222.0),
+                 albedo=(0.91, 0.95), albedo_variation=(0.03, 0.08), highlights=(31, 35), hfov_deg=(111.0, 118.0),
+                 semi_axis_x_mm=(6.5, 7.3), semi_axis_y_mm=(13.2, 14.0), bend_radius_mm=(14.5, 17.0),
+                 bend_angle_deg=(141.0, 150.0), bend_direction_deg=(342.0, 358.0), seeds=(9801, 9802, 9803),
+                 occluders=(((205.0, 240.0), (0.05, 0.10), (0.43, 0.50)),
+                            ((0.15, 0.24), (0.04, 0.07), (0.45, 0.55), (251.0, 255.0))),
+                 swing=(36.0, 3)),
 )
 
 
@@ -837,6 +852,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh4' family: the held-out claim for the exposure rules, run once")
     parser.add_argument("--fresh5", action="store_true",
                         help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
+    parser.add_argument("--fresh6", action="store_true",
+                        help="also run the 'fresh6' family: round 6's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

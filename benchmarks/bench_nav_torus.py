@@ -52,6 +52,9 @@ FPS = 30.0
 SEEDS = (9001, 9002, 9003, 9004, 9005, 9006)
 #: The reporting seeds (same ranges): the held-out claim, run once at the end (``--report``).
 REPORT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
+#: Round 6's reporting seeds (same ranges), drawn by the lead before that round's changes were
+#: measured, after 9101-9108 had been seen: run once at the end (``--report2``).
+REPORT2_SEEDS = (9201, 9202, 9203, 9204, 9205, 9206, 9207, 9208, 9209, 9210)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -189,13 +192,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="320x240", help="WIDTHxHEIGHT")
     parser.add_argument("--cache", type=Path, default=None, help="folder for rendered clips (outside the repo)")
     parser.add_argument("--report", action="store_true",
-                        help="also the reporting seeds: the held-out claim, run once at the very end")
+                        help="also the reporting seeds 9101-9108 (round 5's held-out claim; seen since)")
+    parser.add_argument("--report2", action="store_true",
+                        help="also round 6's reporting seeds 9201-9210: the held-out claim, run once at the very end")
+    parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
     if args.cache is not None:
         args.cache.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    families = [("tuning", SEEDS)] + ([("reporting", REPORT_SEEDS)] if args.report else [])
+    families = [] if args.no_tuning else [("tuning", SEEDS)]
+    families += [("reporting", REPORT_SEEDS)] if args.report else []
+    families += [("reporting 2", REPORT2_SEEDS)] if args.report2 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache)
     print(f"whole run {time.perf_counter() - start:.0f} s")
