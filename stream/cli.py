@@ -109,6 +109,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--headless", action="store_true", default=None, help="open no viewer")
     out.add_argument("--stats-json", metavar="PATH",
                      help="write frames, drops, fps, latency and each sink's counts here at the end")
+    out.add_argument("--force", action="store_true", default=None,
+                     help="replace an existing --mcap / --rrd / --stats-json file even if it is not of that format")
     out.add_argument("--quiet", action="store_true", help="no progress line and no summary")
     out.add_argument("--command-out", action="append", metavar="URL",
                      help="send each steering command as a JSON datagram to udp://HOST:PORT (repeatable); "
@@ -202,7 +204,8 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         "pipeline": given(pace=args.pace, max_frames=args.max_frames, no_drop=args.no_drop),
         "sfs": sfs,
         "sinks": given(mcap=args.mcap, rrd=args.rrd, connect=args.connect, serve=args.serve, bind=args.bind,
-                       headless=args.headless, command_out=args.command_out and tuple(args.command_out)),
+                       headless=args.headless, command_out=args.command_out and tuple(args.command_out),
+                       force=args.force),
     }
     return {name: values for name, values in sections.items() if values}
 

@@ -156,6 +156,11 @@ class SinkConfig:
         Minutes of media each .rrd file holds before the next one starts (``run.001.rrd``, ...;
         one recording, one timeline); 0 keeps one file.  Each file's footer index is held in
         memory until the file closes, so segments keep a long run's memory flat.
+    force : bool
+        Replace an existing ``mcap`` / ``rrd`` (and the CLI's ``--stats-json``) file even when it
+        is not of that format; without it such a file is refused before anything opens
+        (:func:`stream.outputs.check_outputs`).  A file of the output's own format is replaced
+        either way, by a complete new one at the end of the run.
     """
 
     mcap: str | None = None
@@ -168,6 +173,7 @@ class SinkConfig:
     camera_jpeg: str = "source"
     command_out: tuple[str, ...] = ()
     rrd_segment_minutes: float = 10.0
+    force: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:

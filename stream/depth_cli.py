@@ -47,6 +47,7 @@ def _intrinsics(text: str) -> tuple[float, float, float, float]:
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", help="the image (png, jpg, bmp, tif; 8- or 16-bit, gray or colour)")
     parser.add_argument("--out", required=True, help="where to write the depth map (float32 .npy)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out even if it is not a .npy file")
     parser.add_argument("--model", choices=MODELS, default=SFSConfig().model,
                         help=f"shading model (default: {SFSConfig().model})")
     parser.add_argument("--integrator", choices=INTEGRATORS, default="dct",
@@ -111,7 +112,8 @@ def _depth(args: argparse.Namespace) -> None:
         raise ConfigError(f"--figure {args.figure!r}: the extension says no format matplotlib writes; end it in "
                           f"one of {', '.join('.' + name for name in FIGURE_FORMATS)} (.png recommended)")
     planned = check_outputs(inputs={"IMAGE": args.image}, outputs={"--out": args.out, "--figure": args.figure},
-                            examples={"--out": "depth.npy", "--figure": "figure.png"})
+                            examples={"--out": "depth.npy", "--figure": "figure.png"}, formats={"--out": "npy"},
+                            force=args.force)
     config = _config(args)
     image = read_image(args.image)
     try:

@@ -316,7 +316,7 @@ class RecoveryResult:
     source: McapInspection
 
 
-def recover_mcap(path: str | Path, out: str | Path) -> RecoveryResult:
+def recover_mcap(path: str | Path, out: str | Path, *, force: bool = False) -> RecoveryResult:
     """Copy every intact message of ``path`` (with its schema and channel) into a finalized ``out``.
 
     Messages keep their log time, publish time, sequence and bytes; schemas and
@@ -328,13 +328,15 @@ def recover_mcap(path: str | Path, out: str | Path) -> RecoveryResult:
     SourceNotFoundError, RecordingIsDirectoryError, SourceError, NotMcapError
         As for :func:`inspect_mcap`.
     ConfigError
-        ``out`` is the input file (by path, symlink or hard link), a directory or a pipe.
+        ``out`` is the input file (by path, symlink or hard link), a directory or a pipe, or an
+        existing file that is not an MCAP file (unless ``force``).
     SinkError
         ``out`` cannot be written.
     """
     info = inspect_mcap(path)
     p = Path(path)
-    planned = check_outputs(inputs={"RECORDING": p}, outputs={"--out": out}, examples={"--out": "fixed.mcap"})
+    planned = check_outputs(inputs={"RECORDING": p}, outputs={"--out": out}, examples={"--out": "fixed.mcap"},
+                            formats={"--out": "mcap"}, force=force)
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     messages = metadata = attachments = 0
@@ -395,12 +397,14 @@ def add_recover_parser(subparsers: argparse._SubParsersAction) -> argparse.Argum
                                                "the cut into a new, finalized MCAP file.")
     parser.add_argument("recording", help="the damaged .mcap file")
     parser.add_argument("--out", required=True, help="where to write the recovered .mcap")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing --out even if it is not an MCAP file")
     return parser
 
 
 def run_recover(args: argparse.Namespace) -> int:
     """Recover ``args.recording`` into ``args.out`` and print how many messages were kept."""
-    result = recover_mcap(args.recording, args.out)
+    result = recover_mcap(args.recording, args.out, force=args.force)
     state = "complete" if result.source.complete else result.source.problem
     print(f"{args.recording}: {state}")
     print(f"kept {result.messages} messages on {_topics(len(result.source.topics))}, {result.metadata} metadata, "

@@ -17,9 +17,12 @@ Every command that writes files goes through this module: ``run`` and the Python
 3. ``X.part`` is held with an advisory lock (``fcntl.flock``) for the whole run, so a
    second run on the same output fails at once, naming the pid that holds it.
 
-An existing ``X`` is replaced without ``--force``: it is replaced only by a complete new
-file, at the very end, so the old one is never lost to a run that fails; and outputs are
-results that a rerun (a script, ``regress --bless``) is expected to refresh.  A leftover
+An existing ``X`` *of the output's own format* (``formats``: an MCAP, a Rerun .rrd, a JSON
+file) is replaced without ``--force``: it is replaced only by a complete new file, at the
+very end, so the old one is never lost to a run that fails; and outputs are results that a
+rerun (a script, ``regress --bless``) is expected to refresh.  An existing, non-empty file of
+any other content (a video, notes, a typo's victim) is refused unless ``force`` is set: one
+line, exit 2, the file untouched.  A leftover
 ``X.part`` from a killed run is *not* replaced: it may be the only copy of that run's
 frames, so the new run stops and says how to rescue or delete it.
 
@@ -58,6 +61,29 @@ def mcap_is_finalized(path: Path) -> bool:
             return file.read() == MCAP_MAGIC
     except OSError:
         return False
+
+
+#: What an existing file must start with to be replaced without ``--force``, by output format:
+#: (leading bytes, what the message calls it).  A JSON file's first non-blank byte is ``{``.
+FORMATS: dict[str, tuple[bytes, str]] = {
+    "mcap": (MCAP_MAGIC, "an MCAP file"),
+    "rrd": (b"RRF", "a Rerun .rrd file"),
+    "json": (b"{", "a JSON object"),
+    "npy": (b"\x93NUMPY", "a NumPy .npy file"),
+}
+
+
+def _foreign(path: Path, form: str) -> bool:
+    """True when ``path`` is a non-empty regular file that does not start as a ``form`` file does."""
+    magic, _ = FORMATS[form]
+    try:
+        with path.open("rb") as file:
+            head = file.read(4096)
+    except OSError:
+        return False  # unreadable: the writability checks report it
+    if form == "json":
+        head = head.lstrip()
+    return bool(head) and not head.startswith(magic)
 
 
 def _identity(path: Path, *, flag: str) -> tuple[object, ...] | None:
@@ -117,7 +143,8 @@ class PlannedOutput:
 
 def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
                   outputs: Mapping[str, str | os.PathLike[str] | None],
-                  examples: Mapping[str, str] | None = None) -> dict[str, PlannedOutput]:
+                  examples: Mapping[str, str] | None = None, formats: Mapping[str, str] | None = None,
+                  force: bool = False) -> dict[str, PlannedOutput]:
     """Check that no output is an input or another output, before anything is opened.
 
     Parameters
@@ -129,6 +156,11 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
         Files the command writes; None entries are skipped.
     examples : mapping of flag -> file name, optional
         A file name suggested when an output is a directory (``{"--mcap": "run.mcap"}``).
+    formats : mapping of flag -> format, optional
+        The format each output writes, a key of :data:`FORMATS` (``{"--mcap": "mcap"}``): an
+        existing, non-empty file there that is not of that format is refused unless ``force``.
+    force : bool
+        Replace an existing file whatever it holds (``--force``).
 
     Returns
     -------
@@ -139,7 +171,8 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
     ------
     ConfigError
         Two of them are the same file (by path, symlink or hard link), an output is a
-        pipe or socket, or a path is empty or too long.
+        pipe or socket, an existing file of another format (without ``force``), or a path is
+        empty or too long.
     SinkError
         An output is a directory, a read-only file, or its folder does not exist.
     """
@@ -184,6 +217,10 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
                     raise ConfigError(f"{flag} {str(given)!r} is the same file as {seen[key]}; pass a different "
                                       f"output path")
                 seen[key] = f"{flag} {str(given)!r}"
+        form = (formats or {}).get(flag)
+        if form is not None and not force and mode is not None and stat.S_ISREG(mode) and _foreign(given, form):
+            raise ConfigError(f"{flag} {str(given)!r} exists and is not {FORMATS[form][1]}: writing there would "
+                              f"destroy it; pass another path, or --force to replace it")
         planned[flag] = output
     return planned
 

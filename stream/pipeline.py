@@ -555,7 +555,9 @@ class Pipeline:
         # The outputs, checked and reserved (X.part, locked) before the source or any file is opened, so a
         # clash or a second run on them stops here; settled in close(), after every sink has finished its file.
         planned = check_outputs(inputs=self._inputs, outputs={**self._own_outputs, **self._other_outputs},
-                                examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"})
+                                examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"},
+                                formats={"--mcap": "mcap", "--rrd": "rrd", "--stats-json": "json"},
+                                force=config.sinks.force)
         self._outputs = reserve_outputs(planned)
         # A second Ctrl-C keeps the outputs as X.part, except an MCAP its sink had already finished.
         self._outputs.complete_when_interrupted["--mcap"] = mcap_is_finalized

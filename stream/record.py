@@ -86,7 +86,7 @@ class RawRecordingSink:
 
 
 def record(source: str, out: str | Path, config: AppConfig, *,
-           log: Callable[[str], None] = lambda line: print(line, file=sys.stderr)) -> RunResult:
+           log: Callable[[str], None] = lambda line: print(line, file=sys.stderr), force: bool = False) -> RunResult:
     """Record the raw frames of ``source`` into ``out``.
 
     Parameters
@@ -100,13 +100,16 @@ def record(source: str, out: str | Path, config: AppConfig, *,
         read as fast as possible.
     log : callable
         Receives one-line warnings.
+    force : bool
+        Replace an existing ``out`` that is not an MCAP file (refused otherwise, untouched).
 
     Returns
     -------
     RunResult
         ``stats["frames"]`` frames were written; ``stop_reason`` tells why it stopped.
     """
-    planned = check_outputs(inputs={"--source": source}, outputs={"--out": out}, examples={"--out": "rec.mcap"})
+    planned = check_outputs(inputs={"--source": source}, outputs={"--out": out}, examples={"--out": "rec.mcap"},
+                            formats={"--out": "mcap"}, force=force)
     run_config = dataclasses.replace(config, pipeline=dataclasses.replace(config.pipeline, pace="asap"))
     # Recorded under a temporary name, renamed when finalized: a failed start keeps a previous file as it was.
     with reserved_outputs(planned) as reserved:
@@ -131,6 +134,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "Ctrl-C stops and finalizes the file.")
     parser.add_argument("--source", required=True, help="camera (v4l2:N, /dev/videoN), video, image folder or .mcap")
     parser.add_argument("--out", required=True, help="the .mcap file to write")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing --out even if it is not an MCAP file")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     parser.add_argument("--width", type=int, default=None, help="requested camera width")
     parser.add_argument("--height", type=int, default=None, help="requested camera height")
@@ -143,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     source = {key: value for key, value in (("width", args.width), ("height", args.height), ("fps", args.fps))
               if value is not None}
     config = load_config(overrides={"source": source, "pipeline": {"max_frames": args.max_frames}})
-    result = record(args.source, args.out, config)
+    result = record(args.source, args.out, config, force=args.force)
     print(f"recorded {result.stats['frames']} frames ({result.stats['dropped']} dropped) from {args.source} to "
           f"{args.out} ({result.stop_reason})")
     return result.exit_code

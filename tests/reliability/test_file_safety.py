@@ -10,6 +10,7 @@ what they produce instead.  Signals and concurrent runs use real processes.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import signal
@@ -107,10 +108,60 @@ def _toml(folder: Path, text: str) -> Path:
     return path
 
 
+#: How a previous output of each kind starts (stream.outputs.FORMATS): only a file of the
+#: output's own format is replaced without --force.
+PREVIOUS_HEAD = {".mcap": b"\x89MCAP0\r\n", ".rrd": b"RRF2", ".json": b'{"previous": '}
+
+
 def _previous(folder: Path, name: str = "out.mcap") -> Path:
+    """A previous output of ``name``'s kind (by suffix), which a refused run must leave as it was."""
     path = folder / name
-    path.write_bytes(b"a previous output that must survive " * 100)
+    path.write_bytes(PREVIOUS_HEAD.get(path.suffix, b"") + b"a previous output that must survive " * 100)
     return path
+
+
+def _foreign(folder: Path, name: str, content: bytes = b"the user's own notes, not an output\n") -> Path:
+    path = folder / name
+    path.write_bytes(content)
+    return path
+
+
+# D20: an output flag pointed at an existing file of another kind (a typo's victim).
+def _mcap_onto_another_video(f: Path) -> tuple[list[str], list[str]]:
+    other = f / "other.avi"
+    other.write_bytes((f / "clip.avi").read_bytes())
+    return ["--source", _clip(f), "--mcap", str(other)], ["--mcap", "other.avi", "not an MCAP file", "--force"]
+
+
+def _rrd_onto_notes(f: Path) -> tuple[list[str], list[str]]:
+    return ["--source", _clip(f), "--rrd", str(_foreign(f, "notes.txt"))], ["--rrd", "not a Rerun .rrd file"]
+
+
+def _stats_onto_csv(f: Path) -> tuple[list[str], list[str]]:
+    return (["--source", _clip(f), "--stats-json", str(_foreign(f, "table.csv", b"a,b\n1,2\n"))],
+            ["--stats-json", "not a JSON object"])
+
+
+def _mcap_symlink_to_notes(f: Path) -> tuple[list[str], list[str]]:
+    (f / "link.mcap").symlink_to(_foreign(f, "notes.txt"))
+    return ["--source", _clip(f), "--mcap", str(f / "link.mcap")], ["link.mcap", "not an MCAP file"]
+
+
+def _mcap_onto_rrd(f: Path) -> tuple[list[str], list[str]]:
+    return ["--source", _clip(f), "--mcap", str(_previous(f, "run.rrd"))], ["run.rrd", "not an MCAP file"]
+
+
+def _record_onto_an_image(f: Path) -> tuple[list[str], list[str]]:
+    return ["record", "--source", _clip(f), "--out", str(_image(f))], ["--out", "frame.png", "not an MCAP file"]
+
+
+def _depth_onto_an_image(f: Path) -> tuple[list[str], list[str]]:
+    other = _image(f, "other.png")
+    return ["depth", str(_image(f)), "--out", str(other)], ["--out", "other.png", "not a NumPy .npy file"]
+
+
+def _recover_onto_notes(f: Path) -> tuple[list[str], list[str]]:
+    return ["recover", str(_recording(f)), "--out", str(_foreign(f, "notes.txt"))], ["--out", "not an MCAP file"]
 
 
 def _clip(folder: Path) -> str:
@@ -340,6 +391,14 @@ CASES: dict[str, Case] = {
     "D19 bad --connect port keeps the previous output": _bad_connect_port,
     "D19 FIFO source keeps the previous output": _fifo_source,
     "D19 missing source keeps all three previous outputs": _source_missing_keeps_previous,
+    "D20 --mcap onto another video": _mcap_onto_another_video,
+    "D20 --rrd onto a text file": _rrd_onto_notes,
+    "D20 --stats-json onto a CSV": _stats_onto_csv,
+    "D20 --mcap a symlink to a text file": _mcap_symlink_to_notes,
+    "D20 --mcap onto an .rrd": _mcap_onto_rrd,
+    "D20 record --out onto an image": _record_onto_an_image,
+    "D20 recover --out onto a text file": _recover_onto_notes,
+    "D20 depth --out onto an image": _depth_onto_an_image,
     "--mcap ''": _empty_mcap_path,
     "leftover X.part of a killed run": _stale_part,
     **{f"D5 {flag} name over 255 bytes": _long(flag) for flag in (
@@ -375,7 +434,8 @@ CASES: dict[str, Case] = {
     "depth --figure fig.xyz": _figure_unknown_format,
 }
 #: Also run as a real process: the segfault, the traceback and the pipe cases in particular.
-IN_A_PROCESS = ("D6 --source not UTF-8", "D1 --mcap is the source", "D7 header claims 100000x100000 (run)",
+IN_A_PROCESS = ("D6 --source not UTF-8", "D1 --mcap is the source", "D20 --mcap onto another video",
+                "D7 header claims 100000x100000 (run)",
                 "D10 nested arrays", "D5 --source name over 255 bytes", "D19 image too small keeps the previous output")
 
 
@@ -493,6 +553,36 @@ def test_an_existing_output_is_replaced_only_by_a_complete_file(folder: Path) ->
     assert main(["--source", _clip(folder), "--mcap", str(out), *RUN]) == 0
     assert inspect_mcap(out).complete and topic_counts(out)[TOPIC_IMAGE] == 6
     assert not list(folder.glob("*.part"))
+
+
+def test_previous_outputs_of_their_own_format_and_empty_files_are_replaced_without_force(folder: Path) -> None:
+    mcap, rrd, stats = _previous(folder), _previous(folder, "out.rrd"), _previous(folder, "s.json")
+    empty = _foreign(folder, "empty.mcap", b"")
+    assert main(["--source", _clip(folder), "--mcap", str(mcap), "--rrd", str(rrd), "--stats-json", str(stats),
+                 *RUN]) == 0
+    assert main(["--source", _clip(folder), "--mcap", str(empty), *RUN]) == 0
+    assert inspect_mcap(mcap).complete and inspect_mcap(empty).complete
+    assert rrd.read_bytes().startswith(b"RRF") and b"survive" not in rrd.read_bytes()
+    assert json.loads(stats.read_text(encoding="utf-8"))["frames"] == 6
+
+
+@pytest.mark.parametrize("how", ["run", "record", "recover"])
+def test_force_replaces_a_file_of_another_kind(folder: Path, how: str) -> None:
+    notes = _foreign(folder, "notes.txt")
+    args = {"run": ["--source", _clip(folder), "--mcap", str(notes), *RUN],
+            "record": ["record", "--source", _clip(folder), "--out", str(notes)],
+            "recover": ["recover", str(_recording(folder)), "--out", str(notes)]}[how]
+    assert main(args) == EXIT_ERROR
+    assert notes.read_bytes() == b"the user's own notes, not an output\n"
+    assert main([*args, "--force"]) == 0
+    assert inspect_mcap(notes).complete and not list(folder.glob("*.part"))
+
+
+def test_force_can_be_set_in_the_settings_file(folder: Path) -> None:
+    notes = _foreign(folder, "notes.txt")
+    settings = _toml(folder, "[sinks]\nforce = true\n")
+    assert main(["--source", _clip(folder), "--config", str(settings), "--mcap", str(notes), *RUN]) == 0
+    assert inspect_mcap(notes).complete
 
 
 def test_a_symlinked_output_keeps_its_link_and_replaces_its_target(folder: Path) -> None:

@@ -162,7 +162,8 @@ def test_load_config_is_the_clis_loader() -> None:
 
 # -- the output guard, at the pipeline's depth: the API is as safe as `oralstream run` ----------------------------
 
-PREVIOUS = b"a previous run's output, to be replaced only by a complete file\n"
+#: A previous run's MCAP (its leading magic: only a file of the output's own format is replaced without force).
+PREVIOUS = b"\x89MCAP0\r\na previous run's output, to be replaced only by a complete file\n"
 
 
 def sha256(path: Path) -> str:

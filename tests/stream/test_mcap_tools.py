@@ -252,7 +252,7 @@ def test_run_recover_prints_how_many_were_kept(recording: Path, tmp_path: Path,
     offset = _chunk_spans(recording)[2][1]
     cut = _cut(recording, tmp_path / "cut.mcap", offset)
     out = tmp_path / "fixed.mcap"
-    assert run_recover(argparse.Namespace(recording=str(cut), out=str(out))) == 0
+    assert run_recover(argparse.Namespace(recording=str(cut), out=str(out), force=False)) == 0
     assert f"kept {len(_messages_of_chunks_ending_before(recording, offset))} messages" in capsys.readouterr().out
 
 
