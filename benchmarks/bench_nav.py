@@ -783,9 +783,15 @@ def real_frames_section(root: Path, configs: dict) -> None:
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
 
 
-def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict) -> None:
-    """Every kept frame of the given patients (``load_vocalfolds_repo``): per patient, per sequence and pooled."""
+def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict,
+                        sequences: tuple[int, ...] | None = None) -> None:
+    """Every kept frame of the given patients (``load_vocalfolds_repo``): per patient, per sequence and pooled.
+
+    ``sequences``: only those sequences' frames (one half of a split by sequence), else all.
+    """
     frames = load_vocalfolds_repo(root, patients)
+    if sequences is not None:
+        frames = [f for f in frames if f.sequence in sequences]
     if not frames:
         print(f"real laryngoscopy, {root}: no frame of patients {patients} kept")
         return
@@ -821,6 +827,19 @@ def repo_frames_section(root: Path, patients: tuple[int, ...], configs: dict) ->
         print(f"  {name}: reasons " + ", ".join(f"{r} {why.count(r)}" for r in sorted(set(why))))
 
 
+def parse_variant(text: str, parser: argparse.ArgumentParser) -> dict:
+    """``NAME=VALUE[,NAME=VALUE...]`` as NavConfig keyword arguments (each value typed like its default)."""
+    defaults = NavConfig()
+    settings = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        name = name.strip()
+        if not hasattr(defaults, name) or not value:
+            parser.error(f"--variant {text!r}: {item!r} is not NAME=VALUE of a NavConfig setting")
+        settings[name] = type(getattr(defaults, name))(value)
+    return settings
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=150, help="frames of each rendered clip")
@@ -848,6 +867,10 @@ def main(argv: list[str] | None = None) -> int:
                              "every frame of --patients, per patient and sequence")
     parser.add_argument("--patients", type=int, nargs="+", default=[1],
                         help="patients of --vocalfolds-repo (default 1; patient 1 is tuning data)")
+    parser.add_argument("--sequences", type=int, nargs="+", default=None,
+                        help="only these sequences of --vocalfolds-repo (a split's tuning or reporting half)")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
+                        help="also run NavConfig with these settings (repeatable), beside the default")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
     args = parser.parse_args(argv)
@@ -858,6 +881,8 @@ def main(argv: list[str] | None = None) -> int:
     width, height = (int(v) for v in args.size.lower().split("x"))
     configs = {"default": NavConfig()}
     configs.update({f"process_noise {q:g}": NavConfig(process_noise=q) for q in args.process_noise})
+    for variant in args.variant:
+        configs[variant] = NavConfig(**parse_variant(variant, parser))
     start = time.perf_counter()
     families = [r for r in RANGES if r.name not in HELD_OUT or getattr(args, r.name.replace("-", "_"))]
     if args.families:
@@ -874,7 +899,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("real laryngoscopy frames: ../shared/data/vocalfolds_p1 not found, skipped")
     if args.vocalfolds_repo is not None and not args.no_real:
-        repo_frames_section(args.vocalfolds_repo, tuple(args.patients), configs)
+        repo_frames_section(args.vocalfolds_repo, tuple(args.patients), configs,
+                            None if args.sequences is None else tuple(args.sequences))
     if not (args.quick or args.real_only or args.no_legacy):
         print("legacy clip (the benchmark's original video and rows):")
         legacy_clip(args)

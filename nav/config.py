@@ -12,7 +12,7 @@ from nav.errors import NavConfigError
 _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "initial_velocity_std": 1e3,
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
-             "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6,
+             "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "grey_lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0}
 
 
@@ -205,6 +205,22 @@ class NavConfig:
         below ``blur_sharpness`` without any blur (0.17-0.71) and motion-blurred frames: the
         tests' 15 and 31 px blurs of textured renderings 1.0, real laryngoscopy sequences 1-2
         blurred by 21-31 px at 512 px (horizontal, vertical, diagonal) 0.89-1.0.
+    grey_penalty : float
+        A grid sample that is lit and grey (:func:`nav.features.grey_samples`: an instrument or the
+        laryngoscope's blade, metallic grey or black plastic against red-pink mucosa) has its lumen
+        score multiplied by ``1 - grey_penalty`` before the regions are found.  0 (off) by default:
+        on real laryngoscopy (patient 2) it lifts the hit rate, on the rendered tuning-occluded family
+        it costs (the renderer's occluders are near black), see the N2 report; run it with
+        ``bench_nav.py --variant grey_penalty=0.5``.  Needs the frame's chroma
+        (``DepthResult.work_chroma``); a grey camera has none and is unaffected.
+    grey_chroma : float
+        Chroma ``(max - min) / max`` of the colour channels below which a lit sample is grey; at 1
+        every lit sample counts (the rule is then a near-black gate: the airway is near black, the
+        blade and the folds' shadows are not).  Real laryngoscopy (patient 2 sequences 5-6, label
+        maps): lit mucosa 0.5-0.8, the blade and tools 0.2-0.45; the renderer's mucosa 0.45.
+    grey_lit_level : float
+        A sample is lit from this many times the field's median usable brightness (the airway is
+        near black, its chroma noise).
     """
 
     deep_fraction: float = 0.05
@@ -241,6 +257,9 @@ class NavConfig:
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
     blur_agreement: float = 0.8
+    grey_penalty: float = 0.0
+    grey_chroma: float = 1.0
+    grey_lit_level: float = 0.04
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -301,6 +320,9 @@ class NavConfig:
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
             (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
             (0.0 <= self.blur_agreement <= 1.0, "blur_agreement must be in [0, 1]", self.blur_agreement),
+            (0.0 <= self.grey_penalty <= 1.0, "grey_penalty must be in [0, 1]", self.grey_penalty),
+            (0.0 <= self.grey_chroma <= 1.0, "grey_chroma must be in [0, 1]", self.grey_chroma),
+            (self.grey_lit_level >= 0.0, "grey_lit_level must be >= 0", self.grey_lit_level),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -187,3 +187,57 @@ def test_rim_point_lies_on_the_field_edge(x, y):
     rx, ry = _rim_point(field, x, y, stride=stride, shape=(size, size))
     assert math.hypot(rx, ry) == pytest.approx(0.8, abs=2 * stride / size)
     assert math.atan2(ry, rx) == pytest.approx(math.atan2(y, x), abs=1e-9)
+
+
+def test_grey_samples_are_lit_and_grey_and_never_dark():
+    from nav.features import grey_samples
+
+    config = NavConfig(grey_penalty=1.0, grey_chroma=0.42, grey_lit_level=0.04)
+    # median brightness 0.2: lit from 0.008.
+    brightness = np.array([0.2, 0.2, 0.2, 0.2, 0.005, 0.005, 0.3])
+    chroma = np.array([0.6, 0.2, 0.41, 0.43, 0.1, 0.9, 0.0], np.float32)
+    assert grey_samples(chroma, brightness, config=config).tolist() == [False, True, True, False, False, False, True]
+    # At grey_chroma 1 every lit sample counts (the near-black gate); the level is relative.
+    gate = NavConfig(grey_penalty=0.5, grey_chroma=1.0, grey_lit_level=0.04)
+    assert grey_samples(chroma, brightness, config=gate).tolist() == [True] * 4 + [False, False, True]
+    assert grey_samples(chroma, 10.0 * brightness, config=gate).tolist() == [True] * 4 + [False, False, True]
+    assert grey_samples(chroma[:0], brightness[:0], config=gate).size == 0
+
+
+def _grey_blade_frame():
+    """A rendered elbow (lumen lower left) with a flat grey blade laid over the field's left side."""
+    camera = EndoscopeCamera(width=320, height=240)
+    rendering = render_elbow(ElbowScene(), camera, TipPose(s_mm=20.0, yaw_deg=15.0), highlights=0, seed=1)
+    h, w = rendering.field_mask.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    ux, uy = math.cos(math.radians(200.0)), math.sin(math.radians(200.0))
+    along = (xx - w / 2) * ux + (yy - h / 2) * uy
+    across = np.abs(-(xx - w / 2) * uy + (yy - h / 2) * ux)
+    blade = (across < 0.4 * h / 2) & (along > 0.0) & rendering.field_mask
+    image = rendering.image.copy()
+    image[blade] = 30  # grey: equal channels, darker than the walls, lit against the near-black lumen
+    estimator = DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg)))
+    return estimator(image), blade, rendering, camera
+
+
+def test_a_grey_blade_next_to_the_lumen_is_not_the_lumen_with_the_gate():
+    # Without the gate (grey_penalty 0, the default) the lumen point lies on the blade, 34 deg off
+    # the true lumen ray (measured); with bench_nav's split-A setting it is off the blade, 12 deg
+    # off (the frame without the blade: 13).
+    result, blade, rendering, camera = _grey_blade_frame()
+    assert result.work_chroma is not None
+    fx, fy, _, _ = camera.intrinsics
+    h, w = blade.shape
+
+    def on_blade_and_angle(config):
+        command = Navigator(config).update(result, frame=0, timestamp_ns=0)
+        row = round(command.lumen_y * h / 2 + (h - 1) / 2)
+        col = round(command.lumen_x * w / 2 + (w - 1) / 2)
+        ray = np.array([command.lumen_x * w / (2 * fx), command.lumen_y * h / (2 * fy), 1.0])
+        angle = math.degrees(math.acos(float(ray @ np.array(rendering.lumen_dir) / np.linalg.norm(ray))))
+        return bool(blade[row, col]), angle
+
+    on_blade, angle = on_blade_and_angle(NavConfig())
+    assert on_blade and angle > 25.0
+    on_blade, angle = on_blade_and_angle(NavConfig(grey_penalty=0.5, grey_chroma=1.0, grey_lit_level=0.04))
+    assert not on_blade and angle < 16.0
