@@ -12,7 +12,7 @@ from nav.errors import NavConfigError
 _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "initial_velocity_std": 1e3,
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
-             "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "grey_lit_level": 1e3,
+             "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0}
 
 
@@ -205,22 +205,27 @@ class NavConfig:
         below ``blur_sharpness`` without any blur (0.17-0.71) and motion-blurred frames: the
         tests' 15 and 31 px blurs of textured renderings 1.0, real laryngoscopy sequences 1-2
         blurred by 21-31 px at 512 px (horizontal, vertical, diagonal) 0.89-1.0.
-    grey_penalty : float
-        A grid sample that is lit and grey (:func:`nav.features.grey_samples`: an instrument or the
-        laryngoscope's blade, metallic grey or black plastic against red-pink mucosa) has its lumen
-        score multiplied by ``1 - grey_penalty`` before the regions are found.  0 (off) by default:
-        on real laryngoscopy (patient 2) it lifts the hit rate, on the rendered tuning-occluded family
-        it costs (the renderer's occluders are near black), see the N2 report; run it with
-        ``bench_nav.py --variant grey_penalty=0.5``.  Needs the frame's chroma
-        (``DepthResult.work_chroma``); a grey camera has none and is unaffected.
-    grey_chroma : float
-        Chroma ``(max - min) / max`` of the colour channels below which a lit sample is grey; at 1
-        every lit sample counts (the rule is then a near-black gate: the airway is near black, the
-        blade and the folds' shadows are not).  Real laryngoscopy (patient 2 sequences 5-6, label
-        maps): lit mucosa 0.5-0.8, the blade and tools 0.2-0.45; the renderer's mucosa 0.45.
-    grey_lit_level : float
-        A sample is lit from this many times the field's median usable brightness (the airway is
-        near black, its chroma noise).
+    lit_penalty : float
+        A near-black gate on the lumen score: a usable grid sample at or above ``lit_level`` times
+        the field's median usable brightness (:func:`nav.features.lit_samples`) has its lumen score
+        multiplied by ``1 - lit_penalty`` before the regions are found.  The airway is near black;
+        the laryngoscope's blade, instruments and the folds' shadows are dark but lit, and the ranks
+        of darkness alone rank them next to it (patient 2: the raw point on a tool in 75 of 311
+        frames).  0 (off) by default: measured on real laryngoscopy it lifts the hit rate, on the
+        rendered tuning-occluded family it costs, the renderer's occluders being as black as the
+        lumen (``bench_nav.py --variant lit_penalty=0.5``; patient 2 by sequence, split A chose
+        0.5 / 0.04 on sequences 5-6 and reported on 7-8: hit 0.72 -> 0.98, median angle 7.3 -> 6.6
+        deg, trivial cue 0.68 / 12.9, peer 0.44 / 27.0; split B chose 1.0 / 0.02 on 7-8 and reported
+        on 5-6: 0.71 -> 1.00, 10.0 -> 8.1, trivial 0.84 / 11.3, peer 0.62 / 25.7, but 1.0 / 0.02 takes
+        patient 1 from 0.81 / 8.8 to 0.61 / 17.6, 0.5 / 0.04 to 0.82 / 8.5; rendered steering median /
+        p90 / excess jitter with 0.5 / 0.04: tuning 7.0 / 11.4 / 0.55 -> 6.3 / 10.2 / 0.73,
+        tuning-occluded 8.3 / 19.7 / 0.84 -> 7.7 / 27.8 / 1.50, frames on an occluder 56 -> 89).  A
+        chroma rule (lit and ``(max - min) / max`` of the colour channels below 0.42, chosen on 5-6:
+        0.91 / 8.0) reported 0.65 / 12.1 on 7-8 and cost 1.5 ms a 640x480 frame: not kept.
+    lit_level : float
+        The gate's level, a share of the field's median usable brightness (linear).  Patient 2,
+        sequences 5-6 (label maps, linear brightness): glottal space median 0.006, the blade and
+        tools 0.13, mucosa 0.25.
     """
 
     deep_fraction: float = 0.05
@@ -257,9 +262,8 @@ class NavConfig:
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
     blur_agreement: float = 0.8
-    grey_penalty: float = 0.0
-    grey_chroma: float = 1.0
-    grey_lit_level: float = 0.04
+    lit_penalty: float = 0.0
+    lit_level: float = 0.04
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -320,9 +324,8 @@ class NavConfig:
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),
             (self.blur_sharpness >= 0.0, "blur_sharpness must be >= 0", self.blur_sharpness),
             (0.0 <= self.blur_agreement <= 1.0, "blur_agreement must be in [0, 1]", self.blur_agreement),
-            (0.0 <= self.grey_penalty <= 1.0, "grey_penalty must be in [0, 1]", self.grey_penalty),
-            (0.0 <= self.grey_chroma <= 1.0, "grey_chroma must be in [0, 1]", self.grey_chroma),
-            (self.grey_lit_level >= 0.0, "grey_lit_level must be >= 0", self.grey_lit_level),
+            (0.0 <= self.lit_penalty <= 1.0, "lit_penalty must be in [0, 1]", self.lit_penalty),
+            (self.lit_level >= 0.0, "lit_level must be >= 0", self.lit_level),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -126,8 +126,7 @@ class LumenFeatures:
 
 
 def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndarray | None,
-                  brightness: np.ndarray | None, ray_cosine: np.ndarray | None,
-                  chroma: np.ndarray | None = None) -> None:
+                  brightness: np.ndarray | None, ray_cosine: np.ndarray | None) -> None:
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or min(depth.shape) < 2:
         raise NavInputError(
             f"depth must be a 2-D array of at least 2x2, got shape {getattr(depth, 'shape', type(depth))}"
@@ -142,7 +141,7 @@ def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndar
                 f"{name} must be a bool array of the depth's shape {depth.shape}, got "
                 f"{getattr(mask, 'dtype', type(mask))} {getattr(mask, 'shape', '')}"
             )
-    for name, array in (("brightness", brightness), ("ray_cosine", ray_cosine), ("chroma", chroma)):
+    for name, array in (("brightness", brightness), ("ray_cosine", ray_cosine)):
         if array is not None and (not isinstance(array, np.ndarray) or array.shape != depth.shape):
             raise NavInputError(
                 f"{name} must be an array of the depth's shape {depth.shape}, got "
@@ -223,22 +222,20 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     return ranks
 
 
-def grey_samples(chroma: np.ndarray, brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
-    """Samples that look like an instrument or the blade: lit, and grey (``NavConfig.grey_chroma``).
+def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
+    """Samples at or above ``lit_level`` times the median of ``brightness`` (the samples given): not near black.
 
-    Lit is at least ``grey_lit_level`` times the median of ``brightness`` (the samples given): the
-    airway is near black, and a very dark sample's chroma is noise (a few codes over one), so a
-    dark sample is never grey.  The level is relative, so a gain change does not move it.
+    The airway is near black (the inverse-square falloff of a far opening); the laryngoscope's
+    blade, instruments and the folds' shadows are dark but lit (``NavConfig.lit_penalty``).  The
+    level is relative, so a gain change does not move it.
     """
     if brightness.size == 0:
         return np.zeros(brightness.shape, bool)
-    lit = brightness >= np.float32(config.grey_lit_level) * np.float32(np.median(brightness))
-    return lit if config.grey_chroma >= 1.0 else lit & (chroma < np.float32(config.grey_chroma))
+    return brightness >= np.float32(config.lit_level) * np.float32(np.median(brightness))
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
-                 cos_alpha: np.ndarray | None, brightness: np.ndarray | None,
-                 chroma: np.ndarray | None = None) -> np.ndarray:
+                 cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
     """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
     # Ranked in float32 (the SFS output's precision), which the fast ranking needs.
     distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
@@ -248,10 +245,9 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
         rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
-        if chroma is not None and config.grey_penalty > 0.0:
-            # A grey, lit sample is an instrument or the blade, not the airway (NavConfig.grey_penalty).
-            grey = grey_samples(chroma[usable], brightness[usable], config=config)
-            rank = rank * (1.0 - config.grey_penalty * grey)
+        if config.lit_penalty > 0.0:
+            # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
+            rank = rank * (1.0 - config.lit_penalty * lit_samples(brightness[usable], config=config))
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
@@ -286,7 +282,6 @@ def lumen_features(
     side: SideView | None = None,
     ray_cosine: np.ndarray | None = None,
     prior: tuple[float, float] | None = None,
-    chroma: np.ndarray | None = None,
 ) -> LumenFeatures:
     """Read the lumen position, the side-view bend and their evidence from one depth map.
 
@@ -315,17 +310,13 @@ def lumen_features(
     prior : tuple of 2 floats, optional
         The lumen position tracked so far (the filter's prediction), favouring the region that
         continues it (:mod:`nav.regions`).
-    chroma : ndarray, shape (H, W), float, optional
-        Per-pixel chroma of the colour image (``DepthResult.work_chroma``); with ``brightness``,
-        grey lit samples (an instrument, the blade) score lower (``NavConfig.grey_penalty``).
-        Without it (a grey camera, a result without one) nothing is grey.
 
     Returns
     -------
     LumenFeatures
         ``confidence`` is ``min(1, support / 0.5) * distinctness * agreement``.
     """
-    _check_inputs(depth, valid_mask, field_mask, brightness, ray_cosine, chroma)
+    _check_inputs(depth, valid_mask, field_mask, brightness, ray_cosine)
     side = side_view(depth) if side is None else side
     slope, slope_x = _profile_slope(side.profile_y), _profile_slope(side.profile_x)
     bend = 0 if not math.isfinite(slope) or abs(slope) < config.bend_slope else int(math.copysign(1, slope))
@@ -335,7 +326,6 @@ def lumen_features(
     d, valid = _on_grid(depth, stride), _on_grid(valid_mask, stride)
     field = np.ones(d.shape, dtype=bool) if field_mask is None else _on_grid(field_mask, stride)
     brightness = None if brightness is None else _on_grid(brightness, stride)
-    chroma = None if chroma is None or brightness is None else _on_grid(chroma, stride)
     usable = valid & field & np.isfinite(d)
     if brightness is not None:
         usable &= brightness < config.saturation_level
@@ -346,8 +336,7 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness,
-                         chroma=chroma)
+                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
     candidates = usable | blank
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction)

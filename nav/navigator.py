@@ -170,8 +170,7 @@ class Navigator:
         prior = self._filter.predicted_position(timestamp_ns)
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,
-                                  side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior,
-                                  chroma=getattr(depth, "work_chroma", None))
+                                  side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior)
         # A gated frame offers no measurement at all: its lumen point would be noise.
         available = quality.ok and features.valid
         valid = self._valid.update(features.confidence, available=available)

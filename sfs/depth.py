@@ -46,7 +46,7 @@ from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.preprocess import FieldStop, Preprocessed, chroma_map, clipped_mask, fit_field_stop, preprocess, to_gray
+from sfs.preprocess import FieldStop, Preprocessed, clipped_mask, fit_field_stop, preprocess, to_gray
 from sfs.stats import percentiles
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
@@ -111,22 +111,17 @@ class DepthResult:
     work_clipped_mask : ndarray, shape (h, w), bool, or None
         Pixels with a colour channel clipped (:func:`sfs.preprocess.clipped_mask`), sampled to
         the working size; None when unknown (a result built by keyword without ``clipped_mask``).
-    work_chroma : ndarray, shape (h, w), float32, or None
-        Per-pixel chroma ``(max - min) / max`` of the colour channels at the working size
-        (:func:`sfs.preprocess.chroma_map`): grey instruments against red mucosa; None for a
-        grey input or when unknown (a result built by keyword without ``chroma``).
     """
 
-    __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_chroma",
-                 "work_clipped_mask", "work_depth", "work_field_mask", "work_highlight_mask", "work_intrinsics",
-                 "work_side_view")
+    __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_clipped_mask",
+                 "work_depth", "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_side_view")
 
     def __init__(self, *, depth: np.ndarray, brightness: np.ndarray, field_mask: np.ndarray,
                  valid_mask: np.ndarray, highlight_mask: np.ndarray, side_view: SideView, top_view: TopView,
-                 model: str, clipped_mask: np.ndarray | None = None, chroma: np.ndarray | None = None) -> None:
+                 model: str, clipped_mask: np.ndarray | None = None) -> None:
         self._set(work_depth=depth, work_brightness=brightness, work_field_mask=field_mask,
                   work_highlight_mask=highlight_mask, work_side_view=side_view, model=model,
-                  work_clipped_mask=clipped_mask, work_chroma=chroma,
+                  work_clipped_mask=clipped_mask,
                   n_levels=top_view.n_levels, input_shape=tuple(depth.shape[:2]), intrinsics=None,
                   work_intrinsics=None, _cache={"work_valid_mask": valid_mask, "work_top_view": top_view})
 
@@ -135,13 +130,12 @@ class DepthResult:
                         work_highlight_mask: np.ndarray, work_side_view: SideView, n_levels: int, model: str,
                         input_shape: tuple[int, int], intrinsics: Pinhole | None = None,
                         work_intrinsics: Pinhole | None = None,
-                        work_clipped_mask: np.ndarray | None = None,
-                        work_chroma: np.ndarray | None = None) -> DepthResult:
+                        work_clipped_mask: np.ndarray | None = None) -> DepthResult:
         """The estimator's result: everything at the working size, the input size resized on demand."""
         result = cls.__new__(cls)
         result._set(work_depth=work_depth, work_brightness=work_brightness, work_field_mask=work_field_mask,
                     work_highlight_mask=work_highlight_mask, work_side_view=work_side_view, model=model,
-                    work_clipped_mask=work_clipped_mask, work_chroma=work_chroma,
+                    work_clipped_mask=work_clipped_mask,
                     n_levels=n_levels, input_shape=tuple(input_shape), intrinsics=intrinsics,
                     work_intrinsics=work_intrinsics, _cache={})
         return result
@@ -365,7 +359,6 @@ class DepthEstimator:
         input_shape = gray.shape
         work_size = config.working_size(*input_shape)
         clipped = clipped_mask(image, work_size)
-        chroma = chroma_map(image, work_size)
         if work_size != (input_shape[1], input_shape[0]):
             gray = cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA)
         work_shape = gray.shape
@@ -378,7 +371,7 @@ class DepthEstimator:
             work_depth=depth, work_brightness=pre.brightness, work_field_mask=pre.field_mask,
             work_highlight_mask=pre.highlight_mask, work_side_view=side_view(depth), n_levels=config.n_levels,
             model=config.model, input_shape=input_shape, intrinsics=config.camera.pinhole(*input_shape),
-            work_intrinsics=pinhole, work_clipped_mask=clipped, work_chroma=chroma)
+            work_intrinsics=pinhole, work_clipped_mask=clipped)
 
 
 def estimate_depth(image: np.ndarray, config: SFSConfig | None = None) -> DepthResult:

@@ -336,40 +336,6 @@ def clipped_mask(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return unclipped == 0
 
 
-def chroma_map(image: np.ndarray, size: tuple[int, int]) -> np.ndarray | None:
-    """Per-pixel chroma ``(max - min) / max`` of the colour channels, at ``size``; None for a grey image.
-
-    Mucosa is red-pink (a chroma of 0.5-0.8 on real laryngoscopy frames), while instruments and
-    the laryngoscope's blade are metallic grey or black plastic (0.2-0.45 where lit).  The ratio
-    is read on the encoded channel values (no gamma: a ratio of sRGB codes still orders hues by
-    saturation) after an area resize of the colour image to the working size, so a pixel's chroma
-    is that of its whole cell.  Very dark pixels' chroma is noise (a code of 3 over 1 reads 0.67):
-    their consumer must leave them out by brightness (:mod:`nav.features`).
-
-    Parameters
-    ----------
-    image : ndarray
-        A frame :func:`to_gray` accepts (its checks already passed); an alpha channel is ignored.
-    size : (width, height)
-        The working size.
-
-    Returns
-    -------
-    ndarray, shape (height, width), float32 in [0, 1], or None
-        None for a single-channel image (no colour to read).
-    """
-    if image.ndim == 2 or image.shape[2] == 1:
-        return None
-    bgr = image[:, :, :3]
-    if (bgr.shape[1], bgr.shape[0]) != tuple(size):
-        bgr = cv2.resize(bgr, tuple(size), interpolation=cv2.INTER_AREA)
-    b, g, r = cv2.split(bgr)
-    top = cv2.max(cv2.max(b, g), r).astype(np.float32)
-    spread = top - cv2.min(cv2.min(b, g), r).astype(np.float32)
-    # The scale (8-bit, 16-bit or float) cancels in the ratio; a black pixel reads 0.
-    return spread / np.maximum(top, np.float32(np.finfo(np.float32).tiny))
-
-
 def _is_gray(image: object) -> bool:
     """True for what :func:`to_gray` returns (its checks already passed): skip converting it again."""
     return (isinstance(image, np.ndarray) and image.dtype == np.float32 and image.ndim == 2

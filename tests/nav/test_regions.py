@@ -189,19 +189,16 @@ def test_rim_point_lies_on_the_field_edge(x, y):
     assert math.atan2(ry, rx) == pytest.approx(math.atan2(y, x), abs=1e-9)
 
 
-def test_grey_samples_are_lit_and_grey_and_never_dark():
-    from nav.features import grey_samples
+def test_lit_samples_are_relative_to_the_median():
+    from nav.features import lit_samples
 
-    config = NavConfig(grey_penalty=1.0, grey_chroma=0.42, grey_lit_level=0.04)
-    # median brightness 0.2: lit from 0.008.
-    brightness = np.array([0.2, 0.2, 0.2, 0.2, 0.005, 0.005, 0.3])
-    chroma = np.array([0.6, 0.2, 0.41, 0.43, 0.1, 0.9, 0.0], np.float32)
-    assert grey_samples(chroma, brightness, config=config).tolist() == [False, True, True, False, False, False, True]
-    # At grey_chroma 1 every lit sample counts (the near-black gate); the level is relative.
-    gate = NavConfig(grey_penalty=0.5, grey_chroma=1.0, grey_lit_level=0.04)
-    assert grey_samples(chroma, brightness, config=gate).tolist() == [True] * 4 + [False, False, True]
-    assert grey_samples(chroma, 10.0 * brightness, config=gate).tolist() == [True] * 4 + [False, False, True]
-    assert grey_samples(chroma[:0], brightness[:0], config=gate).size == 0
+    config = NavConfig(lit_penalty=0.5, lit_level=0.04)
+    # Median 0.2: lit from 0.008, at any gain.
+    brightness = np.array([0.2, 0.2, 0.2, 0.0081, 0.0079, 0.005, 0.3])
+    expected = [True, True, True, True, False, False, True]
+    assert lit_samples(brightness, config=config).tolist() == expected
+    assert lit_samples(4.0 * brightness, config=config).tolist() == expected
+    assert lit_samples(brightness[:0], config=config).size == 0
 
 
 def _grey_blade_frame():
@@ -221,11 +218,10 @@ def _grey_blade_frame():
 
 
 def test_a_grey_blade_next_to_the_lumen_is_not_the_lumen_with_the_gate():
-    # Without the gate (grey_penalty 0, the default) the lumen point lies on the blade, 34 deg off
-    # the true lumen ray (measured); with bench_nav's split-A setting it is off the blade, 12 deg
-    # off (the frame without the blade: 13).
+    # Without the near-black gate (lit_penalty 0, the default) the lumen point lies on the blade,
+    # 34 deg off the true lumen ray (measured); with bench_nav's split-A setting it is off the blade,
+    # 12 deg off (the frame without the blade: 13).
     result, blade, rendering, camera = _grey_blade_frame()
-    assert result.work_chroma is not None
     fx, fy, _, _ = camera.intrinsics
     h, w = blade.shape
 
@@ -239,5 +235,5 @@ def test_a_grey_blade_next_to_the_lumen_is_not_the_lumen_with_the_gate():
 
     on_blade, angle = on_blade_and_angle(NavConfig())
     assert on_blade and angle > 25.0
-    on_blade, angle = on_blade_and_angle(NavConfig(grey_penalty=0.5, grey_chroma=1.0, grey_lit_level=0.04))
+    on_blade, angle = on_blade_and_angle(NavConfig(lit_penalty=0.5, lit_level=0.04))
     assert not on_blade and angle < 16.0
