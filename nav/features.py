@@ -222,6 +222,18 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     return ranks
 
 
+def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
+    """Samples at or above ``lit_level`` times the median of ``brightness`` (the samples given): not near black.
+
+    The airway is near black (the inverse-square falloff of a far opening); the laryngoscope's
+    blade, instruments and the folds' shadows are dark but lit (``NavConfig.lit_penalty``).  The
+    level is relative, so a gain change does not move it.
+    """
+    if brightness.size == 0:
+        return np.zeros(brightness.shape, bool)
+    return brightness >= np.float32(config.lit_level) * np.float32(np.median(brightness))
+
+
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
                  cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
     """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
@@ -233,6 +245,9 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
         rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
+        if config.lit_penalty > 0.0:
+            # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
+            rank = rank * (1.0 - config.lit_penalty * lit_samples(brightness[usable], config=config))
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
