@@ -13,7 +13,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6,
-             "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0}
+             "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6}
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,6 +189,27 @@ class NavConfig:
     exposure_max_hold_s : float
         ... or after this long (seconds of media time): a clipped share that stays up is the
         scene's own (a red-saturated camera, like SimCol3D's), judged by the other gates from then on.
+    gain_step : float
+        Gate: a frame whose field median and 90th percentile of brightness (``FrameQuality.level``,
+        ``upper``; a 90th percentile at ``saturation_level`` counts as risen) are both at least this
+        many times the previous frame's (that frame having passed every gate), the median rising by
+        at least ``gain_step_min_rise``, is over-exposed (a gain step), and so are the frames after
+        it until the median falls by this factor from its highest since (the gain went back), comes
+        within ``sqrt(gain_step)`` of the median before, or after ``exposure_max_hold_s``.  Ratios are
+        of the levels plus 0.01.  A gain multiplies every pixel, so the whole distribution rises by
+        its factor; turning the view onto a wall lifts the part that changed (the median) while the
+        brightest tenth stays.  The saturation and clipping rules miss a dim scene lifted into the
+        grey whose darkest tenth is a black occluder (fresh5, ``benchmarks/bench_nav.py``: gain x6
+        frames saturate 0.02-0.07 and clip 0.09-0.24 more than before).  Chosen on the tuning
+        families, fresh5 and the torus seeds (all seen): ordinary frames with a median rise of at
+        least 0.1 rise at most x2.22 (tuning, tuning-occluded), the first gain x6 frame of fresh5
+        x4.6-5.2 (median +0.17-0.22); 3 is about their geometric midpoint.  The torus renderer's gain
+        x6 frames rise x1.3-2.2 (its auto-exposure and tone curve): left to the exposure jump.
+    gain_step_min_rise : float
+        ... with the median rising by at least this (over ``saturation_level``): ratios of levels
+        near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
+        median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
+        frames' 0.165.
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -237,6 +258,8 @@ class NavConfig:
     exposure_jump: float = 0.4
     exposure_release: float = 0.1
     exposure_max_hold_s: float = 3.0
+    gain_step: float = 3.0
+    gain_step_min_rise: float = 0.1
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -296,6 +319,8 @@ class NavConfig:
             (0.0 <= self.exposure_release < self.exposure_jump, "exposure_release must be in [0, exposure_jump)",
              self.exposure_release),
             (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
+            (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
+            (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

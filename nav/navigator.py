@@ -22,9 +22,43 @@ from nav.errors import NavConfigError, NavInputError
 from nav.features import lumen_features
 from nav.filter import SteeringFilter
 from nav.hysteresis import Hysteresis
-from nav.quality import frame_quality
+from nav.quality import FrameQuality, frame_quality
 from sfs.camera import CameraConfig, ray_cosine
 from sfs.views import SideView
+
+#: Brightness (over ``saturation_level``) added to both sides of the gain step's ratios: about the
+#: sensor's noise floor, under which a ratio of levels means nothing.
+_LEVEL_FLOOR = 0.01
+
+
+def _ratio(a: float, b: float) -> float:
+    return (a + _LEVEL_FLOOR) / (b + _LEVEL_FLOOR)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _GainStep:
+    """A gain step in force (``NavConfig.gain_step``): the (median, p90) brightness of the frame before
+    it, the highest of each since, when it began, and whether the last frame looked released."""
+
+    before: tuple[float, float]
+    highest: tuple[float, float]
+    since_ns: int
+    releasing: bool = False
+
+    def follow(self, levels: tuple[float, float], timestamp_ns: int, cfg: NavConfig) -> _GainStep | None:
+        """The step after a frame of these levels, or None once it is over."""
+        if timestamp_ns - self.since_ns > round(cfg.exposure_max_hold_s * 1e9):
+            return None  # up so long that it is the scene's own exposure
+        highest = (max(self.highest[0], levels[0]), max(self.highest[1], levels[1]))
+        # The distribution is back near the one before the step, or has fallen by a step from its
+        # highest (the gain went back while the view changed): the median and the p90 both.
+        back = all(_ratio(v, b) <= math.sqrt(cfg.gain_step) for v, b in zip(levels, self.before, strict=True))
+        fallen = all(_ratio(h, v) >= cfg.gain_step for v, h in zip(levels, highest, strict=True))
+        if (back or fallen) and self.releasing:
+            return None
+        # One frame is not enough: a swing onto a dark region (a black blade shadow) reads like the gain
+        # going back for a frame (fresh5, clip 9702: frame 94 of its gain x6 stretch).
+        return _GainStep(before=self.before, highest=highest, since_ns=self.since_ns, releasing=back or fallen)
 
 
 class DepthLike(Protocol):
@@ -81,6 +115,10 @@ class Navigator:
         self._last_clipped = math.nan
         # An exposure jump in force: (the clipped share before it, the highest since, when it began).
         self._jump: tuple[float, float, int] | None = None
+        # (median, p90) brightness of the last frame if it passed every gate: the gain step's reference.
+        self._last_levels: tuple[float, float] | None = None
+        # A gain step in force (NavConfig.gain_step).
+        self._step: _GainStep | None = None
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -131,6 +169,30 @@ class Navigator:
             self._jump = (previous, clipped, timestamp_ns)
         return self._jump is not None
 
+    def _gain_step(self, quality: FrameQuality, timestamp_ns: int) -> bool:
+        """True while a gain step holds (``NavConfig.gain_step``); keeps this frame as the next one's reference.
+
+        ``quality`` carries the other gates' verdict: a step is looked for only on a frame they passed,
+        against the previous frame if it passed them too.
+        """
+        cfg = self.config
+        reference, self._last_levels = self._last_levels, None
+        levels = (quality.level, quality.upper)
+        if not all(math.isfinite(v) for v in levels):
+            return self._step is not None
+        if self._step is not None:
+            self._step = self._step.follow(levels, timestamp_ns, cfg)
+        if self._step is None and reference is not None and quality.ok:
+            # A gain lifts the whole distribution by its factor up to the clip (a p90 at saturation rose
+            # as far as it could); a view that turns onto a wall lifts only the part of it that changed.
+            risen = _ratio(levels[0], reference[0]) >= cfg.gain_step and (
+                levels[1] >= 1.0 or _ratio(levels[1], reference[1]) >= cfg.gain_step)
+            if risen and levels[0] - reference[0] >= cfg.gain_step_min_rise:
+                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns)
+        if self._step is None and quality.ok:
+            self._last_levels = levels
+        return self._step is not None
+
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
 
@@ -165,6 +227,11 @@ class Navigator:
         # it has its own release, so it does not arm the floor's hysteresis above (a scene whose lumen
         # is lit, like SimCol3D's, would never be let out of it).
         if self._exposure_jump(quality.clipped, timestamp_ns) and quality.ok:
+            quality = dataclasses.replace(quality, reason="overexposed")
+            passed = False
+        # A gain step the saturation and clipping rules miss: a dim scene lifted into the grey, its
+        # lumen hidden by a black occluder (NavConfig.gain_step).
+        if self._gain_step(quality, timestamp_ns) and quality.ok:
             quality = dataclasses.replace(quality, reason="overexposed")
             passed = False
         prior = self._filter.predicted_position(timestamp_ns)

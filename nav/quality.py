@@ -101,7 +101,7 @@ class FrameQuality:
         ``saturation_level``, at most 1 (NaN without field).
     level : float
         The field's median brightness over ``saturation_level`` (NaN without field): what the
-        navigator's brightening rule compares from frame to frame.
+        navigator's brightening rule and its gain-step gate compare from frame to frame.
     blank : float
         Fraction of the field without a depth estimate.
     sharpness : float
@@ -115,6 +115,9 @@ class FrameQuality:
     clipped : float
         Fraction of the field with a colour channel clipped (``DepthResult.work_clipped_mask``;
         NaN without that mask): what the navigator's exposure-jump rule follows from frame to frame.
+    upper : float
+        The field's 90th percentile of brightness over ``saturation_level`` (NaN without field): with
+        ``level``, what the navigator's gain-step gate compares from frame to frame.
     """
 
     contrast: float
@@ -126,6 +129,7 @@ class FrameQuality:
     blur_agreement: float = math.nan
     level: float = math.nan
     clipped: float = math.nan
+    upper: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -354,9 +358,9 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA)[inside] / grid.denominator
         low, high = (float(v) for v in percentiles(smooth, (10, 90)))
         # Not the low-passed brightness: the low-pass would lift a small, far lumen by its bright surround.
-        floor, level = (float(v) / config.saturation_level for v in percentiles(light[inside], (10, 50)))
+        floor, level, upper = (float(v) / config.saturation_level for v in percentiles(light[inside], (10, 50, 90)))
     else:
-        low, high, floor, level = 0.0, 0.0, math.nan, math.nan
+        low, high, floor, level, upper = 0.0, 0.0, math.nan, math.nan, math.nan
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
     floor = min(1.0, floor)
 
@@ -381,4 +385,4 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     else:
         reason = "ok"
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
-                        reason=reason, blur_agreement=agreement, level=level, clipped=clipped)
+                        reason=reason, blur_agreement=agreement, level=level, clipped=clipped, upper=upper)

@@ -344,8 +344,8 @@ def _reference_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mas
     smooth = cv2.GaussianBlur(light, (0, 0), 6.4) / np.maximum(weight, np.float32(1e-3))
     low, high = (float(v) for v in np.percentile(smooth[inside], (10, 90))) if inside.any() else (0.0, 0.0)
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
-    floor, level = ((float(v) / config.saturation_level for v in np.percentile(light[inside], (10, 50)))
-                    if inside.any() else (math.nan, math.nan))
+    floor, level, upper = ((float(v) / config.saturation_level for v in np.percentile(light[inside], (10, 50, 90)))
+                           if inside.any() else (math.nan, math.nan, math.nan))
     floor = min(1.0, floor)
 
     core = cv2.erode(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
@@ -399,7 +399,7 @@ def _reference_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mas
               and not agreement < config.blur_agreement)]
     reason = next((name for name, failed in gates if failed), "ok")
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
-                        reason=reason, blur_agreement=agreement, level=level)
+                        reason=reason, blur_agreement=agreement, level=level, upper=upper)
 
 
 def _bits(quality: FrameQuality) -> tuple:
