@@ -643,7 +643,10 @@ def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None
         if not index:
             continue
         c = counts.setdefault(stretch, {"n": 0, "invalid": 0, "advance": 0, "back": [], "back_in_view": [],
-                                        "reasons": set()})
+                                        "reasons": set(), "before": []})
+        # Was the track valid on the frame before the stretch: "valid again after" is a recovery only
+        # then; else it is how long the ordinary frames after it take to reach the confidence at all.
+        c["before"].append(index[0] > 0 and bool(commands[index[0] - 1].valid))
         c["n"] += len(index)
         c["invalid"] += sum(not commands[k].valid for k in index)
         c["advance"] += sum(commands[k].advance for k in index)
@@ -660,7 +663,8 @@ def gate_line(counts: dict) -> str:
     return "; ".join(
         f"{stretch}: n={c['n']} not valid {c['invalid'] / c['n']:.2f}, advance {c['advance']}, valid again after "
         f"{'/'.join(str(v) if v >= 0 else 'never' for v in c['back'])} frames "
-        f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}), "
+        f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}; "
+        f"valid on the frame before {'/'.join('yes' if v else 'no' for v in c['before'])}), "
         f"reasons {'/'.join(sorted(c['reasons']))}"
         for stretch, c in counts.items())
 

@@ -190,26 +190,30 @@ class NavConfig:
         ... or after this long (seconds of media time): a clipped share that stays up is the
         scene's own (a red-saturated camera, like SimCol3D's), judged by the other gates from then on.
     gain_step : float
-        Gate: a frame whose field median and 90th percentile of brightness (``FrameQuality.level``,
-        ``upper``; a 90th percentile at ``saturation_level`` counts as risen) are both at least this
-        many times the previous frame's (that frame having passed every gate), the median rising by
-        at least ``gain_step_min_rise``, is over-exposed (a gain step), and so are the frames after
-        it until the median falls by this factor from its highest since (the gain went back), comes
-        within ``sqrt(gain_step)`` of the median before, or after ``exposure_max_hold_s``.  Ratios are
-        of the levels plus 0.01.  A gain multiplies every pixel, so the whole distribution rises by
-        its factor; turning the view onto a wall lifts the part that changed (the median) while the
-        brightest tenth stays.  The saturation and clipping rules miss a dim scene lifted into the
-        grey whose darkest tenth is a black occluder (fresh5, ``benchmarks/bench_nav.py``: gain x6
-        frames saturate 0.02-0.07 and clip 0.09-0.24 more than before).  Chosen on the tuning
-        families, fresh5 and the torus seeds (all seen): ordinary frames with a median rise of at
-        least 0.1 rise at most x2.22 (tuning, tuning-occluded), the first gain x6 frame of fresh5
-        x4.6-5.2 (median +0.17-0.22); 3 is about their geometric midpoint.  The torus renderer's gain
-        x6 frames rise x1.3-2.2 (its auto-exposure and tone curve): left to the exposure jump.
+        Gate: a frame whose field median brightness (``FrameQuality.level``) is at least this many
+        times the previous frame's (that frame having passed every gate), rising by at least
+        ``gain_step_min_rise``, and whose 90th percentile (``upper``) rose by this factor too or as
+        far as it could (at ``saturation_level``, or with a tenth of the field colour-clipped: the
+        brightest tenth's grey is held where its red clipped) is over-exposed (a gain step), and so
+        are the frames after it until the median and the p90 both fall by this factor from their
+        highest since (the gain went back) or come within ``sqrt(gain_step)`` of the frame before,
+        on two frames in a row (one swing onto a black shadow reads like the gain going back), or
+        after ``exposure_max_hold_s``.  Ratios are of the levels plus 0.01.  A gain multiplies every
+        pixel, so the whole distribution rises by its factor; turning the view onto a wall lifts the
+        part that changed (the median) while the brightest tenth stays.  The saturation and clipping
+        rules missed a dim scene lifted into the grey whose darkest tenth is a black occluder
+        (fresh5, ``benchmarks/bench_nav.py``: its gain x6 frames saturate 0.02-0.07 and clip
+        0.09-0.24 more than before) and the torus clip 9105's step (clipped share +0.21).  Chosen on
+        the tuning families, fresh5 and the torus seeds 9001-9006 and 9101-9108 (all seen): ordinary
+        frames whose median rose by 0.1 or more rose at most x2.94 with their p90 counted as risen
+        (tuning-occluded clip 102, frame 131; x6.72 for a torus frame whose p90 rose x1.15), the
+        first gain x6 frames that no other rule gates x4.58-5.17 (fresh5 at both the median and the
+        p90, torus 9105 x4.88 with 0.21 clipped); 3.5 is between them.
     gain_step_min_rise : float
         ... with the median rising by at least this (over ``saturation_level``): ratios of levels
         near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
         median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
-        frames' 0.165.
+        frames' 0.132-0.22.
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -258,7 +262,7 @@ class NavConfig:
     exposure_jump: float = 0.4
     exposure_release: float = 0.1
     exposure_max_hold_s: float = 3.0
-    gain_step: float = 3.0
+    gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9

@@ -29,6 +29,8 @@ from sfs.views import SideView
 #: Brightness (over ``saturation_level``) added to both sides of the gain step's ratios: about the
 #: sensor's noise floor, under which a ratio of levels means nothing.
 _LEVEL_FLOOR = 0.01
+#: The share of the field above ``FrameQuality.upper`` (its 90th percentile).
+_UPPER_SHARE = 0.1
 
 
 def _ratio(a: float, b: float) -> float:
@@ -183,10 +185,12 @@ class Navigator:
         if self._step is not None:
             self._step = self._step.follow(levels, timestamp_ns, cfg)
         if self._step is None and reference is not None and quality.ok:
-            # A gain lifts the whole distribution by its factor up to the clip (a p90 at saturation rose
-            # as far as it could); a view that turns onto a wall lifts only the part of it that changed.
+            # A gain lifts the whole distribution by its factor up to the clip; a view that turns onto a
+            # wall lifts only the part of it that changed.  A p90 at saturation, or with a tenth of the
+            # field colour-clipped (the brightest tenth's grey held by its clipped red), rose as far as it could.
+            clipped = quality.clipped >= _UPPER_SHARE  # False when NaN (no colour information)
             risen = _ratio(levels[0], reference[0]) >= cfg.gain_step and (
-                levels[1] >= 1.0 or _ratio(levels[1], reference[1]) >= cfg.gain_step)
+                levels[1] >= 1.0 or clipped or _ratio(levels[1], reference[1]) >= cfg.gain_step)
             if risen and levels[0] - reference[0] >= cfg.gain_step_min_rise:
                 self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns)
         if self._step is None and quality.ok:

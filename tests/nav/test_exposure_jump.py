@@ -15,6 +15,7 @@ import pytest
 from nav.config import NavConfig
 from nav.errors import NavConfigError
 from nav.navigator import Navigator
+from nav.quality import frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
@@ -65,8 +66,9 @@ def test_a_gain_step_that_clips_red_is_over_exposure_the_grey_cannot_see():
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     back = next(k for k, c in enumerate(commands[18:]) if c.valid)
     assert back <= 10
-    # The rule is what decides: off, the gain x6 frames pass as ok.
-    off = _run([sound] * 10 + [bright] * 8, NavConfig(exposure_jump=1.0, exposure_release=0.0))
+    # The rule is what decides: off, the gain x6 frames pass as ok (with the gain-step gate off too, which
+    # sees this step as well: the median rises several times and the clipped red holds the p90).
+    off = _run([sound] * 10 + [bright] * 8, NavConfig(exposure_jump=1.0, exposure_release=0.0, gain_step=1e6))
     assert all(c.reason == "ok" for c in off[10:18])
 
 
@@ -113,3 +115,21 @@ def test_without_colour_information_the_rule_does_not_judge():
 def test_exposure_settings_out_of_range_are_refused(field, value):
     with pytest.raises(NavConfigError, match=field):
         NavConfig(**{field: value})
+
+
+def test_the_gain_step_gate_sees_a_red_clipping_step_by_its_clipped_p90():
+    # The same step with the exposure-jump rule off: the median rises over gain_step times, the p90 less
+    # (the brightest tenth's grey is held where its red clipped), but half the field is colour-clipped,
+    # so the p90 counts as risen as far as it could (NavConfig.gain_step).
+    def levels(result: DepthResult) -> tuple[float, float]:
+        q = frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask, config=NavConfig(),
+                          clipped_mask=result.work_clipped_mask)
+        return q.level + 0.01, q.upper + 0.01
+
+    (m0, u0), (m1, u1) = levels(_result(1.0)), levels(_result(6.0))
+    assert m1 / m0 >= NavConfig().gain_step > u1 / u0
+    assert _clipped_share(_result(6.0)) >= 0.1
+    sound, bright = _result(1.0), _result(6.0)
+    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 15, NavConfig(exposure_jump=1.0, exposure_release=0.0))
+    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
+    assert next(k for k, c in enumerate(commands[18:]) if c.valid) <= 10
