@@ -13,7 +13,8 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "measurement_noise": 10.0, "gate_chi2": 1e6, "max_gated": 1e6, "reset_gap_s": 3600.0,
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6,
-             "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6}
+             "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
+             "resume_frames": 1e6}
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,6 +215,17 @@ class NavConfig:
         near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
         median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
         frames' 0.132-0.22.
+    resume_frames : int
+        ``valid``'s resume after gated frames (:mod:`nav.hysteresis`): a track that was valid on any
+        of the this many frames before a gated stretch, not only on the last, comes back at
+        ``min_confidence - confidence_margin`` on any of the first ``resume_frames + 1`` frames
+        after it.  The edges of a covered or over-exposed stretch read low confidences without
+        failing a gate.  5 (1/6 s at 30 fps), chosen on the seen data (``benchmarks/bench_nav.py``
+        fresh5 and tuning-occluded, ``bench_nav_torus.py`` 9001-9006 and 9101-9108): 0 / 3 / 5 / 10
+        give fresh5's covered stretches valid again after 28/48/19, 28/48/0, 3/48/0, 3/0/0 frames and
+        its valid frames a steering error of 11.1 / 11.5 / 11.8 / 15.4 deg (median), torus 9006's
+        gain x6 stretch never / 1 / 1 / 1; tuning-occluded and the torus reporting seeds are the same
+        for all four.  ``advance`` has no resume (``advance_settle_frames``).
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -264,6 +276,7 @@ class NavConfig:
     exposure_max_hold_s: float = 3.0
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
+    resume_frames: int = 5
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -325,6 +338,8 @@ class NavConfig:
             (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
             (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
             (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
+            (isinstance(self.resume_frames, int) and self.resume_frames >= 0, "resume_frames must be an integer >= 0",
+             self.resume_frames),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

@@ -13,7 +13,12 @@ the margin.  With ``resume``, a decision that was on when the measurements stopp
 on at the lower threshold once they return: the gate interrupted it, the confidence did not
 fall, and a lumen tracked at a confidence inside the band would otherwise stay lost after
 every covered or over-exposed stretch (the torus renderer's clip 9006, confidence 0.20-0.28,
-benchmarks/bench_nav_torus.py).
+benchmarks/bench_nav_torus.py).  With ``resume_frames`` N, a decision that was on up to N frames
+before the measurements stopped resumes too, and the lower threshold holds for the first N + 1
+frames after them: a stretch a gate rejects rarely begins or ends on a clean frame (a cover arriving
+or lifting, a gain stepping, over a frame or two), and the frames at its edges read a low confidence
+without failing a gate (the torus clip 9006: 0.01 on the frame before its gain x6 stretch, 0.19-0.27
+after it; fresh5, clip 9703: valid 4 frames before its covered stretch).
 """
 
 from __future__ import annotations
@@ -35,15 +40,24 @@ class Hysteresis:
     resume : bool
         After frames without a measurement, come back on at the lower threshold if the decision
         was on when they began.
+    resume_frames : int
+        ... or on within this many frames before they began; the lower threshold then applies to
+        the first ``resume_frames + 1`` frames after them (0: to the first only).
     """
 
-    def __init__(self, threshold: float, margin: float, *, hard_floor: bool = False, resume: bool = False) -> None:
+    def __init__(self, threshold: float, margin: float, *, hard_floor: bool = False, resume: bool = False,
+                 resume_frames: int = 0) -> None:
         self._enter = threshold + margin
         self._leave = threshold if hard_floor else threshold - margin
         self._on = False
         self._resume = resume
-        # On when the measurements stopped (``resume``): the lower threshold brings it back.
+        self._resume_frames = resume_frames
+        # On when the measurements stopped, or up to ``resume_frames`` frames before (``resume``): the
+        # lower threshold brings it back on any of the first ``resume_frames + 1`` frames after.
         self._interrupted = False
+        # Frames with a measurement since the decision was last on (0 while on); after an interruption.
+        self._since_on = resume_frames + 1
+        self._after = 0
 
     @property
     def on(self) -> bool:
@@ -65,9 +79,14 @@ class Hysteresis:
         bool
         """
         if not available:
-            self._interrupted = self._resume and (self._on or self._interrupted)
+            if not self._interrupted:
+                self._interrupted = self._resume and (self._on or self._since_on <= self._resume_frames)
+                self._after = 0
             self._on = False
             return False
         self._on = value >= (self._leave if self._on or self._interrupted else self._enter)
-        self._interrupted = False
+        self._since_on = 0 if self._on else self._since_on + 1
+        self._after += 1
+        if self._on or self._after > self._resume_frames:
+            self._interrupted = False
         return self._on

@@ -105,7 +105,8 @@ class Navigator:
         self.camera = camera
         self._filter = SteeringFilter(config)
         # A gate interrupts the track without lowering its confidence: it resumes (nav.hysteresis).
-        self._valid = Hysteresis(config.min_confidence, config.confidence_margin, resume=True)
+        self._valid = Hysteresis(config.min_confidence, config.confidence_margin, resume=True,
+                                 resume_frames=config.resume_frames)
         self._confident = Hysteresis(config.advance_confidence, config.confidence_margin, hard_floor=True)
         # Consecutive frames that passed the quality gates; a fresh navigator has nothing to distrust.
         self._ok_run = config.advance_settle_frames

@@ -68,3 +68,32 @@ def test_resume_does_not_switch_on_what_was_off():
     # Without resume an interruption needs the upper threshold again.
     plain = Hysteresis(0.2, 0.1)
     assert [plain.update(0.35), plain.update(0.25, available=False), plain.update(0.25)] == [True, False, False]
+
+
+def test_resume_frames_bring_back_a_track_that_dipped_just_before_the_interruption():
+    # On, one frame at 0.01 (below the lower threshold) just before three frames without a measurement,
+    # then 0.25 (inside the band): with resume_frames 0 it needs 0.3 again; with 2 it resumes.
+    values = [(0.35, True), (0.01, True)] + [(0.0, False)] * 3 + [(0.25, True)] * 3
+    for frames, expected in ((0, [True, False, False, False, False, False, False, False]),
+                             (2, [True, False, False, False, False, True, True, True])):
+        latch = Hysteresis(0.2, 0.1, resume=True, resume_frames=frames)
+        assert [latch.update(v, available=a) for v, a in values] == expected
+
+
+def test_resume_frames_hold_the_lower_threshold_for_the_first_frames_after():
+    # A cover lifting over a frame or two: 0.05 (below 0.1), then 0.15.  With resume_frames 2 the
+    # lower threshold still applies on the second and third frames after; not on the fourth.
+    for after, expected in (([0.05, 0.15], [False, True]), ([0.05, 0.05, 0.15], [False, False, True]),
+                            ([0.05, 0.05, 0.05, 0.15], [False, False, False, False])):
+        latch = Hysteresis(0.2, 0.1, resume=True, resume_frames=2)
+        latch.update(0.35)
+        latch.update(0.0, available=False)
+        assert [latch.update(v) for v in after] == expected
+
+
+def test_resume_frames_do_not_reach_back_further():
+    # Off for 3 frames before the interruption: beyond resume_frames 2, nothing to resume.
+    latch = Hysteresis(0.2, 0.1, resume=True, resume_frames=2)
+    decisions = [latch.update(v) for v in (0.35, 0.05, 0.05, 0.05)]
+    decisions += [latch.update(0.0, available=False), latch.update(0.25)]
+    assert decisions == [True, False, False, False, False, False]
