@@ -3,8 +3,9 @@
 The frames are a dimly lit rendered elbow (weak light next to the lens, a wide beam, a narrow field of
 view, as the rendered family fresh5 of benchmarks/bench_nav.py) with a black blade shadow over a large
 arc of the rim and a near-black instrument laid on (sfs.render.occlude).  At gain x6 the walls are lifted
-into the grey while the occluders keep the darkest tenth black and under half the field saturates:
-neither saturation rule nor the exposure-jump rule (a grey image: no colour to clip) sees it.
+into the grey while the occluders keep the darkest tenth black and under half the field saturates,
+and the colour-clipped share rises by less than exposure_jump: neither saturation rule nor the
+exposure-jump rule sees it.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ def test_a_gain_step_of_a_dim_occluded_scene_passes_every_other_gate():
     # The occluders keep the darkest tenth black, under half the field saturates ...
     assert bright.floor < NavConfig().overexposed_floor
     assert bright.saturated < NavConfig().overexposed_fraction
+    assert bright.clipped - sound.clipped < NavConfig().exposure_jump
     # ... but the median and the p90 both rose several times over.
     assert _rise(_result(1.0), _result(6.0)) > NavConfig().gain_step
     assert bright.level - sound.level > NavConfig().gain_step_min_rise
