@@ -42,8 +42,9 @@ way, the trivial cue and the peer raw per frame), lag (the cross-correlation del
 the true direction, frames per clip), frames without a ray and, on families with occluders (a blade's
 rim shadow and an instrument, ``sfs.render.occlude``), in-view frames whose point lies on an occluder;
 the gates' figures on the covered and gain x6 stretches (not valid, advance, frames to valid again and
-how many of those had the lumen in view).  Then the real laryngoscopy frames, split by sequence both
-ways (hit rate, median angle, frames whose point lies on a labelled tool or the blade); with
+how many of those had the lumen in view, and whether the track was valid on the frame before: a
+recovery only then).  Then the real laryngoscopy frames, split by sequence both ways (hit rate, median
+angle, frames whose point lies on a labelled tool or the blade); with
 ``--vocalfolds-repo ROOT --patients 1 [2 ...]``, every frame of those patients in the vocalfolds
 repository's own layout (``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All
 of patient 1 (the shared subset included) is tuning data; patient 2 is the held-out claim, run once.
