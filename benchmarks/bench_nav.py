@@ -42,8 +42,9 @@ way, the trivial cue and the peer raw per frame), lag (the cross-correlation del
 the true direction, frames per clip), frames without a ray and, on families with occluders (a blade's
 rim shadow and an instrument, ``sfs.render.occlude``), in-view frames whose point lies on an occluder;
 the gates' figures on the covered and gain x6 stretches (not valid, advance, frames to valid again and
-how many of those had the lumen in view).  Then the real laryngoscopy frames, split by sequence both
-ways (hit rate, median angle, frames whose point lies on a labelled tool or the blade); with
+how many of those had the lumen in view, and whether the track was valid on the frame before: a
+recovery only then).  Then the real laryngoscopy frames, split by sequence both ways (hit rate, median
+angle, frames whose point lies on a labelled tool or the blade); with
 ``--vocalfolds-repo ROOT --patients 1 [2 ...]``, every frame of those patients in the vocalfolds
 repository's own layout (``nav_eval.load_vocalfolds_repo``), per patient, per sequence and pooled.  All
 of patient 1 (the shared subset included) is tuning data; patient 2 is the held-out claim, run once.
@@ -658,7 +659,10 @@ def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None
         if not index:
             continue
         c = counts.setdefault(stretch, {"n": 0, "invalid": 0, "advance": 0, "back": [], "back_in_view": [],
-                                        "reasons": set()})
+                                        "reasons": set(), "before": []})
+        # Was the track valid on the frame before the stretch: "valid again after" is a recovery only
+        # then; else it is how long the ordinary frames after it take to reach the confidence at all.
+        c["before"].append(index[0] > 0 and bool(commands[index[0] - 1].valid))
         c["n"] += len(index)
         c["invalid"] += sum(not commands[k].valid for k in index)
         c["advance"] += sum(commands[k].advance for k in index)
@@ -675,7 +679,8 @@ def gate_line(counts: dict) -> str:
     return "; ".join(
         f"{stretch}: n={c['n']} not valid {c['invalid'] / c['n']:.2f}, advance {c['advance']}, valid again after "
         f"{'/'.join(str(v) if v >= 0 else 'never' for v in c['back'])} frames "
-        f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}), "
+        f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}; "
+        f"valid on the frame before {'/'.join('yes' if v else 'no' for v in c['before'])}), "
         f"reasons {'/'.join(sorted(c['reasons']))}"
         for stretch, c in counts.items())
 
