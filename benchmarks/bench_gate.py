@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     image = render_elbow(ElbowScene(), EndoscopeCamera(width=640, height=480), TipPose(s_mm=20.0, yaw_deg=15.0),
                          seed=1).image
     result = DepthEstimator(SFSConfig())(image)
-    configs = {"gate off": NavConfig(), "gate on": NavConfig(lit_penalty=0.5, lit_level=0.04)}
+    configs = {"gate off": NavConfig(lit_penalty=0.0), "gate on": NavConfig(lit_penalty=0.5, lit_level=0.04)}
     times: dict[str, list[float]] = {name: [] for name in configs}
     for _ in range(args.rounds):
         for name, config in configs.items():

@@ -248,9 +248,12 @@ class NavConfig:
         multiplied by ``1 - lit_penalty`` before the regions are found.  The airway is near black;
         the laryngoscope's blade, instruments and the folds' shadows are dark but lit, and the ranks
         of darkness alone rank them next to it (patient 2: the raw point on a tool in 75 of 311
-        frames).  0 (off) by default: measured on real laryngoscopy it lifts the hit rate, on the
-        rendered tuning-occluded family it costs, the renderer's occluders being as black as the
-        lumen (``bench_nav.py --variant lit_penalty=0.5``; patient 2 by sequence, split A chose
+        frames).  0.5 by default (the lead's choice in round 6, before the held-out fresh6 family
+        and torus seeds 9201-9210 were run): on real laryngoscopy, the reference for "where is the
+        airway", it lifts the hit rate in both splits and holds patient 1; on the rendered
+        tuning-occluded family it costs, the renderer's occluders being as black as the lumen
+        while real blades and tools are lit (``bench_nav.py --variant lit_penalty=0``; patient 2 by
+        sequence, split A chose
         0.5 / 0.04 on sequences 5-6 and reported on 7-8: hit 0.72 -> 0.98, median angle 7.3 -> 6.6
         deg, trivial cue 0.68 / 12.9, peer 0.44 / 27.0; split B chose 1.0 / 0.02 on 7-8 and reported
         on 5-6: 0.71 -> 1.00, 10.0 -> 8.1, trivial 0.84 / 11.3, peer 0.62 / 25.7, but 1.0 / 0.02 takes
@@ -302,7 +305,7 @@ class NavConfig:
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
     blur_agreement: float = 0.8
-    lit_penalty: float = 0.0
+    lit_penalty: float = 0.5
     lit_level: float = 0.04
 
     def __post_init__(self) -> None:

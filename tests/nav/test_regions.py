@@ -218,7 +218,7 @@ def _grey_blade_frame():
 
 
 def test_a_grey_blade_next_to_the_lumen_is_not_the_lumen_with_the_gate():
-    # Without the near-black gate (lit_penalty 0, the default) the lumen point lies on the blade,
+    # Without the near-black gate (lit_penalty 0; the default is 0.5) the lumen point lies on the blade,
     # 34 deg off the true lumen ray (measured); with bench_nav's split-A setting it is off the blade,
     # 12 deg off (the frame without the blade: 13).
     result, blade, rendering, camera = _grey_blade_frame()
@@ -233,7 +233,8 @@ def test_a_grey_blade_next_to_the_lumen_is_not_the_lumen_with_the_gate():
         angle = math.degrees(math.acos(float(ray @ np.array(rendering.lumen_dir) / np.linalg.norm(ray))))
         return bool(blade[row, col]), angle
 
-    on_blade, angle = on_blade_and_angle(NavConfig())
+    on_blade, angle = on_blade_and_angle(NavConfig(lit_penalty=0.0))
     assert on_blade and angle > 25.0
     on_blade, angle = on_blade_and_angle(NavConfig(lit_penalty=0.5, lit_level=0.04))
     assert not on_blade and angle < 16.0
+    assert NavConfig() == NavConfig(lit_penalty=0.5, lit_level=0.04)  # the default is the gate on
