@@ -85,6 +85,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--no-drop", action="store_true", default=None,
                      help="realtime playback of a file keeps every frame even when processing falls behind "
                           "(default: like a live camera, the newest frame wins and drops are counted)")
+    run.add_argument("--sfs-in-process", action="store_false", default=None, dest="sfs_worker",
+                     help="estimate depth in this process rather than in a worker process beside navigation "
+                          "(the same results, slower on two cores or more)")
     camera = parser.add_argument_group("live camera format")
     camera.add_argument("--width", type=int, help="requested capture width in pixels")
     camera.add_argument("--height", type=int, help="requested capture height in pixels")
@@ -199,7 +202,8 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         sfs["camera"] = camera
     sections = {
         "source": given(width=args.width, height=args.height, fps=args.fps),
-        "pipeline": given(pace=args.pace, max_frames=args.max_frames, no_drop=args.no_drop),
+        "pipeline": given(pace=args.pace, max_frames=args.max_frames, no_drop=args.no_drop,
+                          sfs_worker=args.sfs_worker),
         "sfs": sfs,
         "sinks": given(mcap=args.mcap, rrd=args.rrd, connect=args.connect, serve=args.serve, bind=args.bind,
                        headless=args.headless, command_out=args.command_out and tuple(args.command_out)),

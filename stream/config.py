@@ -102,12 +102,17 @@ class PipelineConfig:
         processing falls behind.  By default such a file plays like a live camera: frames
         are released at their media time and, when the loop is still busy, the newest one
         wins and the others are counted as dropped.  ``"asap"`` never drops either way.
+    sfs_worker : bool
+        Run the default SFS stage in a worker process (:mod:`stream.sfs_worker`), so that one
+        frame's depth is computed while the previous frame goes through navigation and the
+        sinks; the results are the same.  False runs it in the pipeline's own process.
     """
 
     pace: str = "realtime"
     max_frames: int | None = None
     queue_size: int = 4
     no_drop: bool = False
+    sfs_worker: bool = True
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:
@@ -117,6 +122,8 @@ class PipelineConfig:
         if not isinstance(self.queue_size, int) or not 1 <= self.queue_size <= MAX_QUEUE_SIZE:
             raise ConfigError(f"pipeline.queue_size must be an integer in [1, {MAX_QUEUE_SIZE}], got "
                               f"{self.queue_size!r}")
+        if not isinstance(self.sfs_worker, bool):
+            raise ConfigError(f"pipeline.sfs_worker must be true or false, got {self.sfs_worker!r}")
 
 
 #: ``SinkConfig.camera_jpeg``: store the camera's own JPEG where there is one, or always encode.

@@ -65,7 +65,7 @@ from stream.frame import Frame
 from stream.outputs import OutputSet, check_outputs, mcap_is_finalized, reserve_outputs
 from stream.sinks.writer import WriterStats
 from stream.sources import open_source
-from stream.stage import Sink, Source, Stage
+from stream.stage import OverlappedStage, Sink, Source, Stage
 from stream.stats import RunStats
 
 if TYPE_CHECKING:
@@ -168,12 +168,24 @@ def _sink_failures(sinks: Sequence[Sink], *, frames: int) -> tuple[SinkFailure, 
 
 
 def default_stages(config: AppConfig) -> list[Stage]:
-    """The processing stages of a run, in order: SFS depth, then navigation."""
+    """The processing stages of a run, in order: SFS depth (in a worker process with
+    ``config.pipeline.sfs_worker``, :mod:`stream.sfs_worker`), then navigation."""
     # Imported here: only a run with default stages needs the SFS and nav cores.
     from stream.nav_stage import NavStage
+
     from stream.sfs_stage import SFSStage
 
-    return [SFSStage(config.sfs), NavStage(config.nav, camera=config.sfs.camera)]
+    sfs: Stage | None = None
+    if config.pipeline.sfs_worker:
+        from stream.sfs_worker import SFSWorkerStage
+
+        try:
+            sfs = SFSWorkerStage(config.sfs)
+        except OSError as error:  # no shared memory or no process to be had (e.g. a file size limit)
+            _LOG.info("estimating depth in this process: the SFS worker could not start (%s)", error)
+    if sfs is None:
+        sfs = SFSStage(config.sfs)
+    return [sfs, NavStage(config.nav, camera=config.sfs.camera)]
 
 
 class _Stop:
@@ -673,27 +685,62 @@ class Pipeline:
             self.close()
 
     def _steps(self) -> Generator[Step, None, str]:
+        """The loop.  An :class:`~stream.stage.OverlappedStage` first (the SFS worker) is handed the next
+        frame, when one is already waiting, before the current one goes through the later stages and
+        the sinks; frames come out in the order they went in, and a stop, the end or a reader failure
+        first finishes the frames in flight (at most ``depth``)."""
         policy, handoff, stats, stop = self._policy, self._handoff, self.stats, self._stop
         clock = _MediaClock(stop) if policy.clock_in_loop else None
         max_frames = self.config.pipeline.max_frames
-        while not stop.event.is_set():
-            item = handoff.get(_POLL_S)
-            if item is None:
-                continue
-            if item is _END:
-                return "end"
-            if isinstance(item, _ReaderFailure):
-                raise item.error
-            frame = cast(Frame, item)
-            if clock is not None:
-                released = clock.release(frame)
-                if released is None:
+        first = self._stages[0] if self._stages and isinstance(self._stages[0], OverlappedStage) else None
+        later = self._stages[1:] if first is not None else self._stages
+        # A paced file (no_drop) waits for each frame's media time: no frame is taken ahead of it.
+        depth = max(1, first.depth) if first is not None and clock is None else 1
+        inflight: deque[tuple[Frame, int]] = deque()
+        taken = 0
+        ended: str | None = None
+        failure: BaseException | None = None
+        while True:
+            # Take frames while there is room in flight: wait for one only when none is in flight.
+            while (len(inflight) < depth and ended is None and not stop.event.is_set()
+                   and (max_frames is None or taken < max_frames)):
+                item = handoff.get(0.0 if inflight else _POLL_S)
+                if item is None:
+                    if inflight:
+                        break
+                    continue
+                if item is _END:
+                    ended = "end"
                     break
-                frame = released
-            start_ns = time.monotonic_ns()
-            if policy.restamp:
-                frame = frame.with_(capture_ns=start_ns)
-            for stage in self._stages:
+                if isinstance(item, _ReaderFailure):
+                    ended, failure = "error", item.error
+                    break
+                frame = cast(Frame, item)
+                if clock is not None:
+                    released = clock.release(frame)
+                    if released is None:
+                        break
+                    frame = released
+                start_ns = time.monotonic_ns()
+                if policy.restamp:
+                    frame = frame.with_(capture_ns=start_ns)
+                if first is not None:
+                    first.submit(frame)
+                inflight.append((frame, start_ns))
+                taken += 1
+            if not inflight:
+                if failure is not None:
+                    raise failure
+                if ended is not None:
+                    return ended
+                if max_frames is not None and taken >= max_frames:
+                    return "max_frames"
+                return stop.reason or "end"
+            frame, start_ns = inflight.popleft()
+            if first is not None:
+                frame, duration_ns = first.collect()
+                frame = frame.with_timing(first.name, duration_ns)
+            for stage in later:
                 began_ns = time.perf_counter_ns()
                 frame = stage.process(frame)
                 frame = frame.with_timing(stage.name, time.perf_counter_ns() - began_ns)
@@ -708,9 +755,6 @@ class Pipeline:
             if self._progress is not None:
                 self._progress(stats)
             yield Step(frame)
-            if max_frames is not None and stats.frames >= max_frames:
-                return "max_frames"
-        return stop.reason or "end"
 
 
 def run_pipeline(config: AppConfig, *, source: Source | str, stages: Sequence[Stage] | None = None,

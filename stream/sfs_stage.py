@@ -16,6 +16,12 @@ from stream.errors import SourceError
 from stream.frame import Frame
 
 
+def source_error(frame: Frame, error: ImageFormatError) -> SourceError:
+    """The error a frame the SFS core cannot read raises: it names the input and the fix."""
+    return SourceError(f"{frame.source!r} frame {frame.index}: {error}; pass 8- or 16-bit gray or colour "
+                       "images of at least 8x8 pixels")
+
+
 class SFSStage:
     """Adds ``depth`` to each frame (stage name ``"sfs"``).
 
@@ -35,9 +41,7 @@ class SFSStage:
         try:
             result = self._estimator(frame.image)
         except ImageFormatError as error:
-            # Name the input and the fix: the SFS core only knows it got a bad array.
-            raise SourceError(f"{frame.source!r} frame {frame.index}: {error}; pass 8- or 16-bit gray or colour "
-                              "images of at least 8x8 pixels") from error
+            raise source_error(frame, error) from error
         return frame.with_(depth=result)
 
     def close(self) -> None:

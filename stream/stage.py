@@ -53,6 +53,23 @@ class Stage(Protocol):
 
 
 @runtime_checkable
+class OverlappedStage(Stage, Protocol):
+    """A stage that computes elsewhere (another process), so the loop can keep frames in flight.
+
+    As the first stage, the loop hands it up to ``depth`` frames with ``submit`` (the next one
+    while it finishes the previous one with the later stages and the sinks) and takes them back,
+    in the order they went in, with ``collect``: the frame with its result and the stage's own
+    compute time in ns.  ``process`` does both for one frame.
+    """
+
+    depth: int
+
+    def submit(self, frame: Frame) -> None: ...
+
+    def collect(self) -> tuple[Frame, int]: ...
+
+
+@runtime_checkable
 class Sink(Protocol):
     """Consumes processed frames at the end of the pipeline.
 

@@ -31,20 +31,18 @@ listed in :mod:`stream.sinks.rerun_child`.
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 import select
 import socket
-import struct
 import subprocess
 import sys
 import threading
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 from urllib.parse import urlsplit
 
 import cv2
@@ -61,6 +59,7 @@ from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
+from stream.wire import read_message, write_message
 
 #: Log data a served viewer buffers for late-connecting browsers.
 SERVER_MEMORY_LIMIT = "1GiB"
@@ -94,7 +93,6 @@ DEPTH_NEAR = 0.25
 #: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
 #: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
 DEPTH_METER = 10_000.0
-_HEADER = struct.Struct("<II")
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope", "runner_up_x", "runner_up_y",
                "margin")
@@ -180,72 +178,6 @@ def rrd_segment_write_path(rrd: str, segment: int) -> str:
     is closed, so a killed run leaves only ``.part`` files, never a cut file under a final name.
     """
     return rrd if segment == 0 else rrd_segment_path(rrd, segment) + PART_SUFFIX
-
-
-def write_message(stream_out: IO[bytes], kind: str, fields: Mapping[str, Any]) -> None:
-    """Write one message: a header, its ``fields`` as JSON, then each array or bytes field as is.
-
-    Top-level ``fields`` that are numpy arrays or bytes travel as raw buffers (their memory
-    is written to the pipe without a copy in the interpreter); everything else must be
-    JSON (NaN included).  Raw bytes and JSON rather than pickle: nothing read from the
-    pipe can run code.
-    """
-    meta: dict[str, Any] = {}
-    buffers: list[tuple[str, str | None, tuple[int, ...]]] = []
-    views: list[memoryview] = []
-    for name, value in fields.items():
-        if isinstance(value, np.ndarray):
-            value = np.ascontiguousarray(value)
-            buffers.append((name, value.dtype.str, value.shape))
-            # As flat bytes: a view of the same memory, also for an empty array.
-            views.append(memoryview(value.reshape(-1).view(np.uint8)))
-        elif isinstance(value, bytes):
-            buffers.append((name, None, ()))
-            views.append(memoryview(value))
-        else:
-            meta[name] = value
-    data = json.dumps({"kind": kind, "fields": meta, "buffers": buffers}).encode()
-    stream_out.write(_HEADER.pack(len(data), len(views)) + struct.pack(f"<{len(views)}Q",
-                                                                        *(view.nbytes for view in views)))
-    stream_out.write(data)
-    for view in views:
-        stream_out.write(view)
-    stream_out.flush()
-
-
-def read_message(stream_in: IO[bytes]) -> tuple[str, dict[str, Any]] | None:
-    """The next ``(kind, fields)`` of :func:`write_message`; None at the end of the stream.
-
-    A message cut short (its writer died while writing it) is the end of the stream too.
-    """
-    head = _read_exactly(stream_in, _HEADER.size)
-    if head is None:
-        return None
-    size, count = _HEADER.unpack(head)
-    lengths = _read_exactly(stream_in, 8 * count)
-    data = _read_exactly(stream_in, size) if lengths is not None else None
-    if lengths is None or data is None:
-        return None
-    meta = json.loads(data)
-    fields = meta["fields"]
-    for (name, dtype, shape), length in zip(meta["buffers"], struct.unpack(f"<{count}Q", lengths), strict=True):
-        buffer = _read_exactly(stream_in, length)
-        if buffer is None:
-            return None
-        fields[name] = bytes(buffer) if dtype is None else np.frombuffer(buffer, np.dtype(dtype)).reshape(shape)
-    return meta["kind"], fields
-
-
-def _read_exactly(stream_in: IO[bytes], size: int) -> bytearray | None:
-    buffer = bytearray(size)
-    view = memoryview(buffer)
-    filled = 0
-    while filled < size:
-        count = stream_in.readinto(view[filled:])
-        if not count:
-            return None
-        filled += count
-    return buffer
 
 
 def _require_free_port(bind: str, port: int) -> None:

@@ -1,0 +1,386 @@
+"""The SFS stage in a worker process, overlapped with navigation (``pipeline.sfs_worker``).
+
+On one process the SFS stage and navigation take turns on the interpreter lock (a
+navigation thread beside SFS gained nothing, :doc:`performance`), so the loop runs one
+frame's depth after the other's command.  :class:`SFSWorkerStage` estimates the depth in a
+child process (``python -m stream.sfs_worker``) instead: the loop hands it frame ``k + 1``
+(:meth:`SFSWorkerStage.submit`) before it runs navigation and the sinks on frame ``k``, and
+takes the depths back in the order the frames went in (:meth:`SFSWorkerStage.collect`).
+
+It is the same computation: the child owns one :class:`~sfs.depth.DepthEstimator` and is
+given every frame in order, so the field stop the estimator keeps between frames evolves as
+it does in :class:`~stream.sfs_stage.SFSStage`, and the depth results are bit for bit the same
+(``tests/stream/test_sfs_worker.py``).
+
+Transport: the images go through a shared memory file (``memfd``, a few slots, no name to leak;
+an image larger than a slot goes inline), the requests and the results (the working-size
+arrays of :class:`~sfs.depth.DepthResult` as raw buffers, ~0.5 MB at 240x180, the rest as
+JSON: :mod:`stream.wire`, no pickle) through the child's stdin and stdout.  The child's stdin
+reaching EOF is its one stop signal, whether the stage closes or this process dies (even by
+SIGKILL); its process group is its own, so a Ctrl-C at the terminal reaches only this process,
+which coordinates the stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import json
+import mmap
+import os
+import select
+import subprocess
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from sfs.config import SFSConfig
+from sfs.depth import DepthResult
+from sfs.errors import ImageFormatError
+from stream.wire import read_message, write_message
+
+#: Image slots of the shared memory: at most this many frames may be in flight.
+SLOTS = 3
+#: Bytes of one slot: a 1920x1080 colour image of 16-bit samples; larger images go inline.
+SLOT_BYTES = 1920 * 1080 * 3 * 2
+#: The shared memory: an image slot and a result slot (the same size) per frame in flight.  Pages
+#: are only allocated where written (a 640x480 frame and its 240x180 result use ~1.5 MB a slot).
+MEMORY_BYTES = 2 * SLOTS * SLOT_BYTES
+#: Requested capacity of the result pipe (Linux ``F_SETPIPE_SZ``, bounded by ``fs.pipe-max-size``):
+#: a working-size result fits, so the child does not wait for the loop to read it.
+PIPE_BYTES = 1 << 20
+#: Frames estimated in this process while the child starts; the next one waits for the child
+#: (whose import takes ~0.3 s on a quiet machine; the history is replayed to it, see _hand_over).
+HISTORY_LIMIT = 64
+#: Seconds a frame waits for a child that is not ready once HISTORY_LIMIT frames were estimated here.
+STARTUP_TIMEOUT_S = 60.0
+# Seconds close() waits for the child to exit once its stdin is closed, before killing it.
+_EXIT_WAIT_S = 5.0
+
+
+# -- a DepthResult and an SFSConfig as wire fields ----------------------------------------------------
+
+#: The arrays of a result, at the working size, that travel as raw buffers.
+_ARRAYS = ("work_depth", "work_brightness", "work_field_mask", "work_highlight_mask")
+_SIDE = ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x")
+
+
+def result_fields(result: DepthResult, duration_ns: int) -> dict[str, Any]:
+    """The fields of :func:`stream.wire.write_message` that :func:`result_from_fields` rebuilds ``result`` from."""
+    fields: dict[str, Any] = {name: getattr(result, name) for name in _ARRAYS}
+    fields.update({f"side_{name}": getattr(result.work_side_view, name) for name in _SIDE})
+    if result.work_clipped_mask is not None:
+        fields["work_clipped_mask"] = result.work_clipped_mask
+    fields.update(n_levels=result.n_levels, model=result.model, input_shape=list(result.input_shape),
+                  intrinsics=result.intrinsics, work_intrinsics=result.work_intrinsics, duration_ns=duration_ns)
+    return fields
+
+
+def _pinhole(values: list[float] | None) -> tuple[float, float, float, float] | None:
+    return None if values is None else (values[0], values[1], values[2], values[3])
+
+
+def result_from_fields(fields: dict[str, Any]) -> DepthResult:
+    """The :class:`~sfs.depth.DepthResult` of :func:`result_fields` (the same arrays, bit for bit)."""
+    from sfs.views import SideView
+
+    height, width = fields["input_shape"]
+    return DepthResult.at_working_size(
+        **{name: fields[name] for name in _ARRAYS},
+        work_side_view=SideView(**{name: fields[f"side_{name}"] for name in _SIDE}),
+        n_levels=fields["n_levels"], model=fields["model"], input_shape=(height, width),
+        intrinsics=_pinhole(fields["intrinsics"]), work_intrinsics=_pinhole(fields["work_intrinsics"]),
+        work_clipped_mask=fields.get("work_clipped_mask"))
+
+
+def _to_memory(fields: dict[str, Any], memory: mmap.mmap, *, offset: int) -> dict[str, Any]:
+    """``fields`` with its arrays written to ``memory`` from ``offset`` on (they then do not go through
+    the pipe), when they fit in a slot; the pipe carries where each is, under ``"in_memory"``."""
+    arrays = {name: value for name, value in fields.items() if isinstance(value, np.ndarray)}
+    if sum(array.nbytes + 64 for array in arrays.values()) > SLOT_BYTES:
+        return fields
+    placed = []
+    for name, array in arrays.items():
+        np.copyto(np.ndarray(array.shape, dtype=array.dtype, buffer=memory, offset=offset), array)
+        placed.append([name, array.dtype.str, list(array.shape), offset])
+        offset += -(-array.nbytes // 64) * 64
+    return {name: value for name, value in fields.items() if name not in arrays} | {"in_memory": placed}
+
+
+def _from_memory(fields: dict[str, Any], memory: mmap.mmap) -> dict[str, Any]:
+    """The arrays :func:`_to_memory` placed, copied out of ``memory`` (the slot is reused after)."""
+    for name, dtype, shape, offset in fields.pop("in_memory", ()):
+        fields[name] = np.ndarray(tuple(shape), dtype=np.dtype(dtype), buffer=memory, offset=offset).copy()
+    return fields
+
+
+def _error_fields(error: Exception) -> dict[str, Any]:
+    return {"type": type(error).__name__, "message": str(error)}
+
+
+def _error(fields: dict[str, Any]) -> Exception:
+    """The error the child reported: an :mod:`sfs.errors` type by name, with its message."""
+    import sfs.errors
+
+    kind = getattr(sfs.errors, fields["type"], None)
+    if isinstance(kind, type) and issubclass(kind, Exception):
+        try:
+            return kind(fields["message"])
+        except Exception:  # a type whose constructor takes more than a message
+            pass
+    return SFSWorkerError(f"{fields['type']} in the SFS worker: {fields['message']}")
+
+
+def _grow_pipe(fd: int) -> None:
+    try:
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    except OSError:
+        return  # a smaller pipe only makes the child wait for the reader now and then
+
+
+def _child_environment() -> dict[str, str]:
+    """This process's environment, with the folder holding ``stream`` first on the child's ``PYTHONPATH``."""
+    import stream
+
+    env = dict(os.environ)
+    root = str(Path(stream.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(part for part in (root, env.get("PYTHONPATH")) if part)
+    return env
+
+
+class SFSWorkerError(RuntimeError):
+    """The worker process ended or answered out of turn (a bug or a killed process, not bad input)."""
+
+
+class SFSWorkerStage:
+    """The SFS stage (name ``"sfs"``) computed in a child process, frames in flight overlapped.
+
+    :meth:`process` is :class:`~stream.sfs_stage.SFSStage`'s, one frame at a time; the pipeline
+    loop uses :meth:`submit` and :meth:`collect` to keep up to :attr:`depth` frames in flight.
+
+    Parameters
+    ----------
+    config : SFSConfig
+        Passed to the child's :class:`~sfs.depth.DepthEstimator` (validated there on the
+        first frame as in this process: the same errors, raised by :meth:`collect`).
+    """
+
+    name = "sfs"
+    #: Frames the pipeline may keep in flight: one computed while the loop finishes the other.
+    depth = 2
+
+    def __init__(self, config: SFSConfig) -> None:
+        # Validate here, as SFSStage does when it builds its estimator.
+        from sfs.depth import DepthEstimator
+
+        # Frames are estimated here until the child is ready (see _hand_over); None after.
+        self._local: DepthEstimator | None = DepthEstimator(config)
+        self._history: list[np.ndarray] | None = []
+        self._memfd = os.memfd_create("oralstream-sfs", os.MFD_CLOEXEC)
+        try:
+            os.ftruncate(self._memfd, MEMORY_BYTES)
+            self._memory = mmap.mmap(self._memfd, MEMORY_BYTES)
+            self._child = subprocess.Popen(
+                [sys.executable, "-m", "stream.sfs_worker", str(self._memfd)], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, pass_fds=(self._memfd,), env=_child_environment(), start_new_session=True)
+        except BaseException:
+            if hasattr(self, "_memory"):
+                self._memory.close()
+            os.close(self._memfd)
+            raise
+        _grow_pipe(self._child.stdout.fileno())  # type: ignore[union-attr]
+        self._in: IO[bytes] = self._child.stdin  # type: ignore[assignment]
+        self._out: IO[bytes] = self._child.stdout  # type: ignore[assignment]
+        self._inflight: deque[Any] = deque()
+        self._next_slot = 0
+        self._closed = False
+        write_message(self._in, "config", {"sfs": json.dumps(dataclasses.asdict(config))})
+
+    def submit(self, frame: Any) -> None:
+        """Hand ``frame`` to the child; its depth comes back from :meth:`collect`, in submission order.
+
+        Until the child is ready (it imports numpy, OpenCV and :mod:`sfs` as this process starts),
+        the frame is estimated here, at once, by this process's own estimator; see :meth:`_hand_over`.
+        """
+        if len(self._inflight) >= SLOTS:
+            raise SFSWorkerError(f"{SLOTS} frames already in flight; collect one first")
+        if self._local is not None and not self._hand_over(wait=self._must_wait()):
+            assert self._history is not None
+            self._history.append(frame.image)
+            began = time.perf_counter_ns()
+            try:
+                done: Any = frame.with_(depth=self._local(frame.image))
+            except ImageFormatError as error:  # raised by collect(), for this frame, as the child's would be
+                from stream.sfs_stage import source_error
+
+                done = source_error(frame, error)
+                done.__cause__ = error
+            except Exception as error:
+                done = error
+            self._inflight.append((frame, done, time.perf_counter_ns() - began))
+            return
+        image = np.asarray(frame.image)
+        # Slot k of the images and of the results is this frame's until it is collected.
+        slot, self._next_slot = self._next_slot, (self._next_slot + 1) % SLOTS
+        fields: dict[str, Any] = {"slot": slot}
+        if image.nbytes <= SLOT_BYTES and not image.dtype.hasobject:
+            view = np.ndarray(image.shape, dtype=image.dtype, buffer=self._memory, offset=slot * SLOT_BYTES)
+            np.copyto(view, image)
+            fields |= {"shape": list(image.shape), "dtype": image.dtype.str}
+        else:
+            fields["image"] = image
+        self._inflight.append((frame, None, 0))
+        self._send("frame", fields)
+
+    def ready(self, timeout: float = 0.0) -> bool:
+        """Wait up to ``timeout`` seconds for the child to be ready; True once frames go to it."""
+        return self._local is None or self._hand_over(wait=timeout)
+
+    def _must_wait(self) -> float:
+        assert self._history is not None
+        return STARTUP_TIMEOUT_S if len(self._history) >= HISTORY_LIMIT else 0.0
+
+    def _hand_over(self, *, wait: float) -> bool:
+        """Whether the child is ready; the first time it is, bring its estimator to this one's state.
+
+        The estimator keeps the field stop it fitted from frame to frame: the child is given every
+        image estimated here so far (it estimates them and replies nothing), so that its estimator
+        has seen the same frames in the same order, hence gives the next frame the depth this one
+        would.  Once :data:`HISTORY_LIMIT` frames were estimated here, the next waits for the child.
+        """
+        assert self._history is not None
+        if self._child.poll() is not None:
+            raise self._gone()
+        readable, _, _ = select.select([self._out], [], [], wait)
+        if not readable:
+            if wait >= STARTUP_TIMEOUT_S:
+                raise SFSWorkerError(f"the SFS worker process did not start within {STARTUP_TIMEOUT_S:g} s")
+            return False
+        reply = read_message(self._out)
+        if reply is None or reply[0] != "ready":
+            raise self._gone()
+        for image in self._history:
+            self._send("replay", {"image": np.asarray(image)})
+        self._history = None
+        self._local = None
+        return True
+
+    def _send(self, kind: str, fields: dict[str, Any]) -> None:
+        try:
+            write_message(self._in, kind, fields)
+        except (BrokenPipeError, OSError) as error:
+            raise self._gone() from error
+
+    def collect(self) -> tuple[Any, int]:
+        """The oldest submitted frame with its depth, and the compute time in ns (the child's, or this process's).
+
+        Raises what :class:`~stream.sfs_stage.SFSStage` raises for that frame.
+        """
+        if not self._inflight:
+            raise SFSWorkerError("no frame in flight")
+        frame, done, duration_ns = self._inflight.popleft()
+        if done is not None:
+            if isinstance(done, Exception):
+                raise done
+            return done, duration_ns
+        reply = read_message(self._out)
+        if reply is None:
+            raise self._gone()
+        kind, fields = reply
+        if kind == "error":
+            from stream.sfs_stage import source_error
+
+            error = _error(fields)
+            if isinstance(error, ImageFormatError):
+                raise source_error(frame, error) from error
+            raise error
+        return frame.with_(depth=result_from_fields(_from_memory(fields, self._memory))), fields["duration_ns"]
+
+    def process(self, frame: Any) -> Any:
+        """Return ``frame.with_(depth=...)``, one frame at a time."""
+        self.submit(frame)
+        return self.collect()[0]
+
+    def _gone(self) -> SFSWorkerError:
+        status = self._child.poll()
+        return SFSWorkerError(f"the SFS worker process ended (exit status {status}); see its message above")
+
+    def close(self) -> None:
+        """Close the child's stdin, wait for it to exit (kill it after a few seconds), release the memory."""
+        if self._closed:
+            return
+        self._closed = True
+        for stream_ in (self._in, self._out):
+            try:
+                stream_.close()
+            except OSError:
+                pass
+        try:
+            self._child.wait(_EXIT_WAIT_S)
+        except subprocess.TimeoutExpired:
+            self._child.kill()
+            self._child.wait()
+        self._memory.close()
+        os.close(self._memfd)
+
+
+def serve(requests: IO[bytes], replies: IO[bytes], memory: mmap.mmap) -> int:
+    """The child: estimate each requested frame in order and reply; returns at EOF of ``requests``."""
+    from sfs.depth import DepthEstimator
+    from stream.config import build_dataclass
+
+    opening = read_message(requests)
+    if opening is None:
+        return 0
+    estimator = DepthEstimator(build_dataclass(SFSConfig, json.loads(opening[1]["sfs"]), prefix="sfs"))
+    write_message(replies, "ready", {})
+    while (message := read_message(requests)) is not None:
+        kind, fields = message
+        if kind == "replay":  # a frame the parent estimated itself while this process started
+            try:
+                estimator(fields["image"])
+            except Exception:  # the parent raised it for that frame already
+                pass
+            continue
+        if "image" in fields:
+            image = fields["image"]
+        else:
+            image = np.ndarray(tuple(fields["shape"]), dtype=np.dtype(fields["dtype"]), buffer=memory,
+                               offset=fields["slot"] * SLOT_BYTES)
+        began = time.perf_counter_ns()
+        try:
+            result = estimator(image)
+        except Exception as error:  # raised in the pipeline's process, as SFSStage would
+            write_message(replies, "error", _error_fields(error))
+            continue
+        write_message(replies, "depth", _to_memory(result_fields(result, time.perf_counter_ns() - began), memory,
+                                                   offset=(SLOTS + fields["slot"]) * SLOT_BYTES))
+    return 0
+
+
+def _main(argv: list[str]) -> int:
+    import signal
+
+    # The parent coordinates every stop (and closes our stdin); a signal to the group is not ours to act on.
+    for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(signum, signal.SIG_IGN)
+    if "OPENCV_FOR_THREADS_NUM" not in os.environ:
+        import cv2
+
+        cv2.setNumThreads(1)  # as the pipeline sets it for its own process (stream.pipeline)
+    memfd = int(argv[0])
+    memory = mmap.mmap(memfd, MEMORY_BYTES)
+    try:
+        return serve(sys.stdin.buffer, sys.stdout.buffer, memory)
+    except BrokenPipeError:
+        return 0  # the parent went away; nothing is left to answer
+    finally:
+        memory.close()
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

@@ -1,0 +1,170 @@
+"""The SFS stage in a worker process: the same depth as in this process, frames in order, errors and stops."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from sfs.config import SFSConfig
+from stream.config import AppConfig, PipelineConfig
+from stream.errors import SourceError
+from stream.frame import Frame
+from stream.pipeline import Pipeline, default_stages
+from stream.sfs_stage import SFSStage
+from stream.sfs_worker import SLOT_BYTES, SFSWorkerError, SFSWorkerStage
+from tests.conftest import endoscope_frame
+
+ARRAYS = ("depth", "brightness", "field_mask", "valid_mask", "highlight_mask", "work_depth", "work_brightness",
+          "work_field_mask", "work_valid_mask", "work_highlight_mask", "work_clipped_mask")
+
+
+def frame(k: int, size: tuple[int, int] = (160, 120)) -> Frame:
+    return Frame(index=k, timestamp_ns=k * 33_000_000, image=endoscope_frame(k, size), source="test")
+
+
+def assert_same_depth(a, b) -> None:
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert np.array_equal(x, y, equal_nan=True), name
+    for name in ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x"):
+        assert np.array_equal(getattr(a.side_view, name), getattr(b.side_view, name), equal_nan=True), name
+    assert np.array_equal(a.top_view.levels, b.top_view.levels)
+    assert (a.model, a.n_levels, a.input_shape, a.work_shape, a.intrinsics, a.work_intrinsics) == (
+        b.model, b.n_levels, b.input_shape, b.work_shape, b.intrinsics, b.work_intrinsics)
+
+
+@pytest.mark.parametrize("ready_after", [0, 1, 4], ids=["child-from-the-first", "hand-over-after-1",
+                                                        "hand-over-after-4"])
+@pytest.mark.parametrize("config", [SFSConfig(), SFSConfig(work_size="full"), SFSConfig(model="paper")],
+                         ids=["default", "full-size", "paper"])
+def test_bit_for_bit_the_in_process_stage_frame_after_frame_overlapped_and_across_a_size_change(
+        config, ready_after) -> None:
+    # The estimator keeps its field stop between frames: the child must end up with every frame, in
+    # order, also those estimated in this process while it started (the hand-over replays them).
+    frames = [frame(k) for k in range(6)] + [frame(6, (80, 60)), frame(7, (80, 60)), frame(8)]
+    local = SFSStage(config)
+    worker = SFSWorkerStage(config)
+    try:
+        expected = [local.process(f) for f in frames]
+        got = []
+        for k, f in enumerate(frames):
+            if k == ready_after:
+                assert worker.ready(timeout=60.0)
+            worker.submit(f)  # two in flight, as the pipeline keeps them
+            if k:
+                got.append(worker.collect())
+        got.append(worker.collect())
+        assert worker._local is None  # the last frames were the child's
+    finally:
+        worker.close()
+    assert [f.index for f, _ in got] == [f.index for f in frames]
+    for (out, duration_ns), want in zip(got, expected, strict=True):
+        assert out.image is want.image or np.array_equal(out.image, want.image)
+        assert duration_ns > 0
+        assert_same_depth(out.depth, want.depth)
+
+
+def test_an_image_larger_than_a_slot_goes_inline_with_the_same_depth() -> None:
+    width = int(np.sqrt(SLOT_BYTES / 3 * 4 / 3)) + 8  # 4:3, more bytes than a slot
+    big = Frame(index=0, timestamp_ns=0, image=endoscope_frame(0, (width, width * 3 // 4)), source="test")
+    assert big.image.nbytes > SLOT_BYTES
+    worker = SFSWorkerStage(SFSConfig())
+    try:
+        assert_same_depth(worker.process(big).depth, SFSStage(SFSConfig()).process(big).depth)
+    finally:
+        worker.close()
+
+
+def test_a_bad_image_raises_the_in_process_stage_error_and_the_worker_goes_on() -> None:
+    bad = Frame(index=3, timestamp_ns=0, image=np.zeros((4, 4), np.uint8), source="cam")
+    with pytest.raises(SourceError) as local:
+        SFSStage(SFSConfig()).process(bad)
+    worker = SFSWorkerStage(SFSConfig())
+    try:
+        with pytest.raises(SourceError) as remote:
+            worker.process(bad)
+        assert str(remote.value) == str(local.value)
+        assert worker.process(frame(0)).depth.depth.shape == (120, 160)
+    finally:
+        worker.close()
+
+
+def test_a_worker_that_died_is_an_error_not_a_hang() -> None:
+    worker = SFSWorkerStage(SFSConfig())
+    try:
+        worker.process(frame(0))
+        os.kill(worker._child.pid, signal.SIGKILL)
+        worker._child.wait(10)
+        with pytest.raises(SFSWorkerError, match="ended"):
+            worker.process(frame(1))
+    finally:
+        worker.close()
+
+
+def test_close_ends_the_child_and_is_idempotent() -> None:
+    worker = SFSWorkerStage(SFSConfig())
+    worker.submit(frame(0))  # left in flight
+    worker.close()
+    worker.close()
+    assert worker._child.returncode is not None
+
+
+def test_default_stages_use_the_worker_unless_told_not_to() -> None:
+    stages = default_stages(AppConfig())
+    try:
+        assert isinstance(stages[0], SFSWorkerStage)
+    finally:
+        for stage in stages:
+            stage.close()
+    stages = default_stages(AppConfig(pipeline=PipelineConfig(sfs_worker=False)))
+    assert isinstance(stages[0], SFSStage)
+
+
+class Frames:
+    live, fps, uri = False, 30.0, "frames"
+
+    def __init__(self, n: int) -> None:
+        self._frames = [frame(k) for k in range(n)]
+        self.reads = 0
+
+    def read(self) -> Frame | None:
+        self.reads += 1
+        return self._frames.pop(0) if self._frames else None
+
+    def close(self) -> None:
+        pass
+
+
+def run(n: int, **pipeline) -> list[Frame]:
+    config = AppConfig(pipeline=PipelineConfig(pace="asap", **pipeline))
+    with Pipeline(config, source=Frames(n), sinks=[]) as running:
+        return [step.frame for step in running]
+
+
+@pytest.mark.parametrize("max_frames", [None, 1, 4])
+def test_pipeline_with_the_worker_yields_every_frame_in_order_with_the_same_depth_and_commands(max_frames) -> None:
+    overlapped = run(7, max_frames=max_frames)
+    serial = run(7, max_frames=max_frames, sfs_worker=False)
+    assert [f.index for f in overlapped] == [f.index for f in serial] == list(range(max_frames or 7))
+    for a, b in zip(overlapped, serial, strict=True):
+        assert_same_depth(a.depth, b.depth)
+        assert a.nav == b.nav
+        assert set(a.timings_ns) == {"sfs", "nav"}
+
+
+def test_a_stop_finishes_the_frames_in_flight_and_yields_each() -> None:
+    config = AppConfig(pipeline=PipelineConfig(pace="asap"))
+    source = Frames(20)
+    with Pipeline(config, source=source, sinks=[]) as running:
+        seen = []
+        for step in running:
+            seen.append(step.frame.index)
+            if len(seen) == 3:
+                running.stop()
+    # The frame taken ahead of the stop is finished too; nothing is taken after it.
+    assert seen in ([0, 1, 2], [0, 1, 2, 3])
+    assert running.result.stop_reason == "stopped" and running.stats.frames == len(seen)
