@@ -458,20 +458,21 @@ def _peak_rss_kib(pid: int) -> int:
 
 
 def run_cli(source: Path, *, pace: str, extra: Sequence[str] = (),
-            env: Mapping[str, str] | None = None) -> dict[str, Any]:
+            env: Mapping[str, str] | None = None, root: Path = REPO_ROOT) -> dict[str, Any]:
     """Run the command once with both sinks; its stats, peak RSS and what the sinks lost.
 
     ``env`` adds to (or overrides) this process's environment in the child's, e.g. a
-    thread-pool size such as ``OPENCV_FOR_THREADS_NUM``.
+    thread-pool size such as ``OPENCV_FOR_THREADS_NUM``; ``root`` is the tree whose ``stream``
+    runs (another revision's, :func:`unpack_revision`).
     """
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
         out = Path(folder)
         command = [sys.executable, "-m", "stream", "--source", str(source), "--pace", pace, "--headless",
                    "--mcap", str(out / "run.mcap"), "--rrd", str(out / "run.rrd"),
                    "--stats-json", str(out / "stats.json"), "--quiet", *extra]
-        child_env = dict(os.environ, PYTHONPATH=str(REPO_ROOT), **(env or {}))
+        child_env = dict(os.environ, PYTHONPATH=str(root), **(env or {}))
         with open(out / "stderr.txt", "w+") as stderr:
-            child = subprocess.Popen(command, cwd=REPO_ROOT, env=child_env, stdin=subprocess.DEVNULL,
+            child = subprocess.Popen(command, cwd=root, env=child_env, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL, stderr=stderr)
             # The child's own peak (VmHWM), polled: the ru_maxrss of wait4 would also count
             # this (forked) benchmark's memory, which Linux carries across exec.
@@ -625,23 +626,39 @@ def bench_straightforward(size: tuple[int, int], *, repeats: int) -> dict[str, A
             "ratio": _stats([b / a for a, b in zip(stage_ms, baseline_ms, strict=True)])}
 
 
-def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: float) -> dict[str, Any]:
+def unpack_revision(revision: str, folder: Path) -> Path:
+    """The packages of git ``revision`` (``stream``, ``sfs``, ``nav``) unpacked into ``folder``."""
+    archive = subprocess.run(["git", "-C", str(REPO_ROOT), "archive", revision, "stream", "sfs", "nav"],
+                             check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
+
+
+def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: float,
+                 baseline: str | None = None) -> dict[str, Any]:
     """The ratios of issue 14, each numerator and denominator measured alternately in one run.
 
     ``rounds`` times in turn: the I/O floor of the clip, the pipeline on it (asap, both sinks),
     a bare ``import numpy, cv2`` and the first-frame probe; then the SFS stage against the
     straightforward reading frame by frame; then realtime runs of a clip whose frame rate is
     60 % and 150 % of the median asap rate.  Ratios of the per-round pairs, medians.
+
+    With ``baseline`` (a git revision) each round also runs that revision's pipeline on the clip,
+    after this tree's, and its ratio to the same round's floor is reported beside.
     """
     source = distinct_clip(RATIO_SIZE, frames)
-    floors, runs, imports, firsts = [], [], [], []
+    floors, runs, imports, firsts, baseline_runs = [], [], [], [], []
     q90_bytes = 0.0
-    for _ in range(rounds):
-        floor_fps, q90_bytes = io_floor_fps(source)
-        floors.append(floor_fps)
-        runs.append(run_cli(source, pace="asap"))
-        imports.append(bare_import_s())
-        firsts.append(first_frame_s(source))
+    with tempfile.TemporaryDirectory(prefix="bench-baseline-") as folder:
+        baseline_root = unpack_revision(baseline, Path(folder)) if baseline else None
+        for _ in range(rounds):
+            floor_fps, q90_bytes = io_floor_fps(source)
+            floors.append(floor_fps)
+            runs.append(run_cli(source, pace="asap"))
+            if baseline_root is not None:
+                baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
+            imports.append(bare_import_s())
+            firsts.append(first_frame_s(source))
     asap_fps = [run["fps"] for run in runs]
     camera_per_frame = [run["topic_bytes"].get("/camera/image", 0) / run["frames"] for run in runs]
     mcap_per_frame = [run["mcap_bytes"] / run["frames"] for run in runs]
@@ -658,6 +675,14 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
         "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
         "realtime": {},
     }
+    if baseline_runs:
+        fps = [run["fps"] for run in baseline_runs]
+        results["baseline"] = {
+            "revision": baseline, "pipeline_fps": _stats(fps),
+            "pipeline_over_floor": _stats([a / b for a, b in zip(fps, floors, strict=True)]),
+            "cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in baseline_runs]),
+            "this_tree_cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in runs]),
+            "this_over_baseline_fps": _stats([a / b for a, b in zip(asap_fps, fps, strict=True)])}
     asap = float(np.median(asap_fps))
     for share in (0.6, 1.5):
         fps = max(1, round(share * asap))
@@ -799,6 +824,14 @@ def print_ratios(ratios: dict[str, Any]) -> None:
                      f"{ratios['mcap_bytes_per_frame']['median'] / 1024:.1f} KiB / "
                      f"{ratios['q90_jpeg_bytes_per_frame'] / 1024:.1f} KiB",
                      cell(ratios["mcap_over_q90_jpeg"]), "(for comparison)"])
+    if "baseline" in ratios:
+        base = ratios["baseline"]
+        rows.insert(1, [f"  baseline {base['revision']}: pipeline / I/O floor",
+                        f"{cell(base['pipeline_fps'], ' fps', 1)} / {cell(ratios['io_floor_fps'], ' fps', 1)}",
+                        cell(base["pipeline_over_floor"]),
+                        f"this tree / baseline fps {base['this_over_baseline_fps']['median']:.2f}; CPU "
+                        f"{base['this_tree_cpu_ms_per_frame']['median']:.1f} / {base['cpu_ms_per_frame']['median']:.1f}"
+                        " ms a frame"])
     n = ratios["pipeline_fps"]["n"]
     print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip of {DISTINCT} distinct renders, "
           f"{n} alternating rounds "
@@ -949,6 +982,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--work-sizes", default="640x480:320x240,1280x720:640x360",
                         help="input:work size pairs of the accuracy section")
     parser.add_argument("--ratio-rounds", type=int, default=3, help="alternating rounds of the ratio section")
+    parser.add_argument("--baseline", help="git revision whose pipeline the ratio section also runs, alternately")
     parser.add_argument("--ratio-frames", type=int, default=300, help="frames of the ratio section's asap clip")
     parser.add_argument("--writer-frames", type=int, default=90, help="frames of the MCAP writer section")
     parser.add_argument("--realtime-seconds", type=float, default=10.0,
@@ -966,7 +1000,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"bench_perf {meta['time']}  git {meta['git']}  {meta['cpus']} cpus  load {meta['load_avg']}")
     figures: dict[str, Any] = {}
     if "ratios" in sections:
-        figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames,
+        figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames, baseline=args.baseline,
                                          sfs_repeats=args.reference_repeats * 2, realtime_s=args.realtime_seconds)
         print_ratios(figures["ratios"])
     if "writer" in sections:
