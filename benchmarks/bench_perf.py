@@ -644,18 +644,21 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     60 % and 150 % of the median asap rate.  Ratios of the per-round pairs, medians.
 
     With ``baseline`` (a git revision) each round also runs that revision's pipeline on the clip,
-    after this tree's, and its ratio to the same round's floor is reported beside.
+    after this tree's in even rounds and before it in odd ones, and its ratio to the same round's
+    floor is reported beside.
     """
     source = distinct_clip(RATIO_SIZE, frames)
     floors, runs, imports, firsts, baseline_runs = [], [], [], [], []
     q90_bytes = 0.0
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as folder:
         baseline_root = unpack_revision(baseline, Path(folder)) if baseline else None
-        for _ in range(rounds):
+        for round_ in range(rounds):
             floor_fps, q90_bytes = io_floor_fps(source)
             floors.append(floor_fps)
+            if baseline_root is not None and round_ % 2:
+                baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
             runs.append(run_cli(source, pace="asap"))
-            if baseline_root is not None:
+            if baseline_root is not None and not round_ % 2:
                 baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
             imports.append(bare_import_s())
             firsts.append(first_frame_s(source))

@@ -37,7 +37,7 @@ import cv2
 from nav.errors import NavError
 from sfs.config import INTEGRATORS, MODELS, WORK_SIZES, WORK_WIDTH
 from sfs.errors import SFSError
-from stream.config import PACES, SinkConfig, load_config
+from stream.config import PACES, SFS_WORKER_MODES, SinkConfig, load_config
 from stream.console import Console
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.sources.images import MAX_IMAGE_PIXELS
@@ -85,9 +85,10 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--no-drop", action="store_true", default=None,
                      help="realtime playback of a file keeps every frame even when processing falls behind "
                           "(default: like a live camera, the newest frame wins and drops are counted)")
-    run.add_argument("--sfs-in-process", action="store_false", default=None, dest="sfs_worker",
-                     help="estimate depth in this process rather than in a worker process beside navigation "
-                          "(the same results, slower on two cores or more)")
+    run.add_argument("--sfs-worker", choices=SFS_WORKER_MODES,
+                     help="where depth is estimated: in a worker process beside navigation at --pace asap and in "
+                          "this process at realtime (asap, the default), always in the worker, or never (the same "
+                          "results either way)")
     camera = parser.add_argument_group("live camera format")
     camera.add_argument("--width", type=int, help="requested capture width in pixels")
     camera.add_argument("--height", type=int, help="requested capture height in pixels")

@@ -83,6 +83,10 @@ class SourceConfig:
                               f"{self.reopen_backoff_s!r}")
 
 
+#: ``PipelineConfig.sfs_worker``: when the SFS stage runs in its worker process.
+SFS_WORKER_MODES = ("asap", "always", "never")
+
+
 @dataclass(frozen=True, slots=True)
 class PipelineConfig:
     """Pacing and bounds of the pipeline loop.
@@ -102,17 +106,21 @@ class PipelineConfig:
         processing falls behind.  By default such a file plays like a live camera: frames
         are released at their media time and, when the loop is still busy, the newest one
         wins and the others are counted as dropped.  ``"asap"`` never drops either way.
-    sfs_worker : bool
-        Run the default SFS stage in a worker process (:mod:`stream.sfs_worker`), so that one
-        frame's depth is computed while the previous frame goes through navigation and the
-        sinks; the results are the same.  False runs it in the pipeline's own process.
+    sfs_worker : str
+        Where the default SFS stage runs: ``"asap"`` (the default) in a worker process
+        (:mod:`stream.sfs_worker`) at pace ``"asap"`` and in the pipeline's own process at
+        ``"realtime"``; ``"always"`` in the worker; ``"never"`` in the pipeline's process.  The
+        worker computes one frame's depth while the previous frame goes through navigation
+        and the sinks, which raises throughput when frames wait (asap) but adds the hand-over
+        to each frame's latency when none does (a camera being kept up with).  The results
+        are the same.
     """
 
     pace: str = "realtime"
     max_frames: int | None = None
     queue_size: int = 4
     no_drop: bool = False
-    sfs_worker: bool = True
+    sfs_worker: str = "asap"
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:
@@ -122,8 +130,14 @@ class PipelineConfig:
         if not isinstance(self.queue_size, int) or not 1 <= self.queue_size <= MAX_QUEUE_SIZE:
             raise ConfigError(f"pipeline.queue_size must be an integer in [1, {MAX_QUEUE_SIZE}], got "
                               f"{self.queue_size!r}")
-        if not isinstance(self.sfs_worker, bool):
-            raise ConfigError(f"pipeline.sfs_worker must be true or false, got {self.sfs_worker!r}")
+        if self.sfs_worker not in SFS_WORKER_MODES:
+            raise ConfigError(f"pipeline.sfs_worker must be one of {', '.join(SFS_WORKER_MODES)}; got "
+                              f"{self.sfs_worker!r}")
+
+    @property
+    def uses_sfs_worker(self) -> bool:
+        """Whether the default SFS stage runs in the worker process (see ``sfs_worker``)."""
+        return self.sfs_worker == "always" or (self.sfs_worker == "asap" and self.pace == "asap")
 
 
 #: ``SinkConfig.camera_jpeg``: store the camera's own JPEG where there is one, or always encode.

@@ -25,8 +25,14 @@ source stamps ``capture_ns`` when the camera delivered the image, a realtime fil
 the frame was released; at ``"asap"`` or with ``no_drop`` the loop restamps it when it
 takes the frame, so latency never counts the time a file frame waited for its turn.
 
-Shutdown: SIGINT, SIGTERM, SIGHUP or SIGQUIT lets the frame in flight finish, then stops
-(a frame waiting on the pacer is dropped); a second SIGINT raises ``KeyboardInterrupt`` at
+Stages: with :class:`~stream.stage.OverlappedStage` first (the SFS worker process,
+:mod:`stream.sfs_worker`), the loop hands it the next frame, when one is already waiting,
+before it runs the later stages and the sinks on the current one; frames leave in the order
+they came.  It never waits for a frame to take ahead, and a paced ``no_drop`` file takes none.
+
+Shutdown: SIGINT, SIGTERM, SIGHUP or SIGQUIT lets the frames in flight finish (the current
+one, and the next one when it was already handed to the SFS worker), then stops (a frame
+waiting on the pacer is dropped); a second SIGINT raises ``KeyboardInterrupt`` at
 once (see :func:`_stop_on_signals`).
 Either way every sink, stage and the source are closed (sinks first), and the command
 links last (their final stop is the run's last datagram), before returning.
@@ -168,15 +174,14 @@ def _sink_failures(sinks: Sequence[Sink], *, frames: int) -> tuple[SinkFailure, 
 
 
 def default_stages(config: AppConfig) -> list[Stage]:
-    """The processing stages of a run, in order: SFS depth (in a worker process with
-    ``config.pipeline.sfs_worker``, :mod:`stream.sfs_worker`), then navigation."""
+    """The processing stages of a run, in order: SFS depth (in a worker process when
+    ``config.pipeline.uses_sfs_worker``, :mod:`stream.sfs_worker`), then navigation."""
     # Imported here: only a run with default stages needs the SFS and nav cores.
     from stream.nav_stage import NavStage
-
     from stream.sfs_stage import SFSStage
 
     sfs: Stage | None = None
-    if config.pipeline.sfs_worker:
+    if config.pipeline.uses_sfs_worker:
         from stream.sfs_worker import SFSWorkerStage
 
         try:

@@ -10,7 +10,7 @@ import pytest
 
 from sfs.config import SFSConfig
 from stream.config import AppConfig, PipelineConfig
-from stream.errors import SourceError
+from stream.errors import ConfigError, SourceError
 from stream.frame import Frame
 from stream.pipeline import Pipeline, default_stages
 from stream.sfs_stage import SFSStage
@@ -113,15 +113,20 @@ def test_close_ends_the_child_and_is_idempotent() -> None:
     assert worker._child.returncode is not None
 
 
-def test_default_stages_use_the_worker_unless_told_not_to() -> None:
-    stages = default_stages(AppConfig())
+@pytest.mark.parametrize(("pace", "mode", "worker"), [
+    ("asap", "asap", True), ("realtime", "asap", False), ("realtime", "always", True), ("asap", "never", False)])
+def test_default_stages_use_the_worker_at_asap_unless_told_otherwise(pace, mode, worker) -> None:
+    stages = default_stages(AppConfig(pipeline=PipelineConfig(pace=pace, sfs_worker=mode)))
     try:
-        assert isinstance(stages[0], SFSWorkerStage)
+        assert isinstance(stages[0], SFSWorkerStage if worker else SFSStage)
     finally:
         for stage in stages:
             stage.close()
-    stages = default_stages(AppConfig(pipeline=PipelineConfig(sfs_worker=False)))
-    assert isinstance(stages[0], SFSStage)
+
+
+def test_a_mode_that_does_not_exist_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="sfs_worker"):
+        PipelineConfig(sfs_worker="sometimes")
 
 
 class Frames:
@@ -148,7 +153,7 @@ def run(n: int, **pipeline) -> list[Frame]:
 @pytest.mark.parametrize("max_frames", [None, 1, 4])
 def test_pipeline_with_the_worker_yields_every_frame_in_order_with_the_same_depth_and_commands(max_frames) -> None:
     overlapped = run(7, max_frames=max_frames)
-    serial = run(7, max_frames=max_frames, sfs_worker=False)
+    serial = run(7, max_frames=max_frames, sfs_worker="never")
     assert [f.index for f in overlapped] == [f.index for f in serial] == list(range(max_frames or 7))
     for a, b in zip(overlapped, serial, strict=True):
         assert_same_depth(a.depth, b.depth)
