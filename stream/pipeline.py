@@ -26,7 +26,7 @@ the frame was released; at ``"asap"`` or with ``no_drop`` the loop restamps it w
 takes the frame, so latency never counts the time a file frame waited for its turn.
 
 Stages: with :class:`~stream.stage.OverlappedStage` first (the SFS worker process,
-:mod:`stream.sfs_worker`), the loop hands it the next frame, when one is already waiting,
+:mod:`stream.sfs_worker`, with ``pipeline.sfs_worker``), the loop hands it the next frame, when one is already waiting,
 before it runs the later stages and the sinks on the current one; frames leave in the order
 they came.  It never waits for a frame to take ahead, and a paced ``no_drop`` file takes none.
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -114,9 +115,11 @@ def test_close_ends_the_child_and_is_idempotent() -> None:
 
 
 @pytest.mark.parametrize(("pace", "mode", "worker"), [
-    ("asap", "asap", True), ("realtime", "asap", False), ("realtime", "always", True), ("asap", "never", False)])
-def test_default_stages_use_the_worker_at_asap_unless_told_otherwise(pace, mode, worker) -> None:
-    stages = default_stages(AppConfig(pipeline=PipelineConfig(pace=pace, sfs_worker=mode)))
+    ("asap", None, False), ("asap", "asap", True), ("realtime", "asap", False), ("realtime", "always", True),
+    ("asap", "never", False)])
+def test_default_stages_use_the_worker_only_where_told(pace, mode, worker) -> None:
+    options = {} if mode is None else {"sfs_worker": mode}
+    stages = default_stages(AppConfig(pipeline=PipelineConfig(pace=pace, **options)))
     try:
         assert isinstance(stages[0], SFSWorkerStage if worker else SFSStage)
     finally:
@@ -145,7 +148,7 @@ class Frames:
 
 
 def run(n: int, **pipeline) -> list[Frame]:
-    config = AppConfig(pipeline=PipelineConfig(pace="asap", **pipeline))
+    config = AppConfig(pipeline=PipelineConfig(**{"pace": "asap", "sfs_worker": "asap", **pipeline}))
     with Pipeline(config, source=Frames(n), sinks=[]) as running:
         return [step.frame for step in running]
 
@@ -162,7 +165,7 @@ def test_pipeline_with_the_worker_yields_every_frame_in_order_with_the_same_dept
 
 
 def test_a_stop_finishes_the_frames_in_flight_and_yields_each() -> None:
-    config = AppConfig(pipeline=PipelineConfig(pace="asap"))
+    config = AppConfig(pipeline=PipelineConfig(pace="asap", sfs_worker="asap"))
     source = Frames(20)
     with Pipeline(config, source=source, sinks=[]) as running:
         seen = []
@@ -173,3 +176,40 @@ def test_a_stop_finishes_the_frames_in_flight_and_yields_each() -> None:
     # The frame taken ahead of the stop is finished too; nothing is taken after it.
     assert seen in ([0, 1, 2], [0, 1, 2, 3])
     assert running.result.stop_reason == "stopped" and running.stats.frames == len(seen)
+
+
+class Overlapped:
+    """An OverlappedStage that computes nothing and records how many frames were in flight."""
+
+    name, depth = "fake", 2
+
+    def __init__(self) -> None:
+        self.queue: list[Frame] = []
+        self.most_in_flight = 0
+
+    def submit(self, frame: Frame) -> None:
+        self.queue.append(frame)
+        self.most_in_flight = max(self.most_in_flight, len(self.queue))
+
+    def collect(self) -> tuple[Frame, int]:
+        time.sleep(0.005)  # the reader has frames waiting by now
+        return self.queue.pop(0), 1
+
+    def process(self, frame: Frame) -> Frame:
+        self.submit(frame)
+        return self.collect()[0]
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize(("pace", "no_drop", "most"), [("asap", False, 2), ("realtime", True, 1)])
+def test_the_loop_takes_the_next_frame_ahead_only_when_it_need_not_wait_for_it(pace, no_drop, most) -> None:
+    stage = Overlapped()
+    config = AppConfig(pipeline=PipelineConfig(pace=pace, no_drop=no_drop))
+    source = Frames(12)
+    source.fps = 500.0
+    with Pipeline(config, source=source, stages=[stage], sinks=[]) as running:
+        indices = [step.frame.index for step in running]
+    assert indices == list(range(12))
+    assert stage.most_in_flight == most
