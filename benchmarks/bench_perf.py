@@ -635,7 +635,7 @@ def unpack_revision(revision: str, folder: Path) -> Path:
 
 
 def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: float,
-                 baseline: str | None = None) -> dict[str, Any]:
+                 baseline: str | None = None, flags: Sequence[str] = ()) -> dict[str, Any]:
     """The ratios of issue 14, each numerator and denominator measured alternately in one run.
 
     ``rounds`` times in turn: the I/O floor of the clip, the pipeline on it (asap, both sinks),
@@ -645,7 +645,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
 
     With ``baseline`` (a git revision) each round also runs that revision's pipeline on the clip,
     after this tree's in even rounds and before it in odd ones, and its ratio to the same round's
-    floor is reported beside.
+    floor is reported beside.  ``flags`` go to this tree's asap runs only (e.g. ``--sfs-worker asap``).
     """
     source = distinct_clip(RATIO_SIZE, frames)
     floors, runs, imports, firsts, baseline_runs = [], [], [], [], []
@@ -657,7 +657,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
             floors.append(floor_fps)
             if baseline_root is not None and round_ % 2:
                 baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
-            runs.append(run_cli(source, pace="asap"))
+            runs.append(run_cli(source, pace="asap", extra=flags))
             if baseline_root is not None and not round_ % 2:
                 baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
             imports.append(bare_import_s())
@@ -676,7 +676,7 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
         "q90_jpeg_bytes_per_frame": q90_bytes, "mcap_over_q90_jpeg": _stats([a / q90_bytes for a in mcap_per_frame]),
         "topic_bytes_per_frame": {topic: size / runs[-1]["frames"] for topic, size in runs[-1]["topic_bytes"].items()},
         "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
-        "realtime": {},
+        "realtime": {}, "flags": list(flags),
     }
     if baseline_runs:
         fps = [run["fps"] for run in baseline_runs]
@@ -835,6 +835,8 @@ def print_ratios(ratios: dict[str, Any]) -> None:
                         f"this tree / baseline fps {base['this_over_baseline_fps']['median']:.2f}; CPU "
                         f"{base['this_tree_cpu_ms_per_frame']['median']:.1f} / {base['cpu_ms_per_frame']['median']:.1f}"
                         " ms a frame"])
+    if ratios.get("flags"):
+        print(f"(r) this tree's asap runs with {' '.join(ratios['flags'])}")
     n = ratios["pipeline_fps"]["n"]
     print(f"(r) ratios that travel, {ratios['size']}, {ratios['frames']}-frame clip of {DISTINCT} distinct renders, "
           f"{n} alternating rounds "
@@ -986,6 +988,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="input:work size pairs of the accuracy section")
     parser.add_argument("--ratio-rounds", type=int, default=3, help="alternating rounds of the ratio section")
     parser.add_argument("--baseline", help="git revision whose pipeline the ratio section also runs, alternately")
+    parser.add_argument("--flags", default="", help="flags of this tree's asap runs in the ratio section, e.g. "
+                        "'--sfs-worker asap' (not the baseline's)")
     parser.add_argument("--ratio-frames", type=int, default=300, help="frames of the ratio section's asap clip")
     parser.add_argument("--writer-frames", type=int, default=90, help="frames of the MCAP writer section")
     parser.add_argument("--realtime-seconds", type=float, default=10.0,
@@ -1004,6 +1008,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures: dict[str, Any] = {}
     if "ratios" in sections:
         figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames, baseline=args.baseline,
+                                         flags=args.flags.split(),
                                          sfs_repeats=args.reference_repeats * 2, realtime_s=args.realtime_seconds)
         print_ratios(figures["ratios"])
     if "writer" in sections:
