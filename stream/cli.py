@@ -86,9 +86,9 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
                      help="realtime playback of a file keeps every frame even when processing falls behind "
                           "(default: like a live camera, the newest frame wins and drops are counted)")
     run.add_argument("--sfs-worker", choices=SFS_WORKER_MODES,
-                     help="where depth is estimated: in this process (never, the default), in a worker process "
-                          "beside navigation at --pace asap and in this process at realtime (asap), or always in the "
-                          "worker (the same results either way)")
+                     help="where depth is estimated: in a worker process beside navigation at --pace asap and in "
+                          "this process at realtime (asap, the default), always in the worker, or never (the same "
+                          "results either way)")
     camera = parser.add_argument_group("live camera format")
     camera.add_argument("--width", type=int, help="requested capture width in pixels")
     camera.add_argument("--height", type=int, help="requested capture height in pixels")

@@ -107,22 +107,21 @@ class PipelineConfig:
         are released at their media time and, when the loop is still busy, the newest one
         wins and the others are counted as dropped.  ``"asap"`` never drops either way.
     sfs_worker : str
-        Where the default SFS stage runs: ``"never"`` (the default) in the pipeline's own
-        process; ``"asap"`` in a worker process (:mod:`stream.sfs_worker`) at pace ``"asap"``
-        and in the pipeline's process at ``"realtime"``; ``"always"`` in the worker.  The worker
-        computes one frame's depth while the previous frame goes through navigation and the
-        sinks, which can raise throughput when frames wait (asap) and a core is free, but adds
-        the hand-over to each frame's latency when none waits (a camera being kept up with),
-        and ~2 ms of CPU a 640x480 frame; on the shared 2-core machine it was measured at
-        0.84-1.05x the in-process throughput (docs/performance.md, round 6), hence off by
-        default.  The results are the same.
+        Where the default SFS stage runs: ``"asap"`` (the default) in a worker process
+        (:mod:`stream.sfs_worker`) at pace ``"asap"`` and in the pipeline's own process at
+        ``"realtime"``; ``"always"`` in the worker; ``"never"`` in the pipeline's process.  The
+        worker computes one frame's depth while the previous frame goes through navigation and
+        the sinks, which raises throughput when frames wait (asap) and a core is free (1.14-1.43x
+        on the shared 2-core machine at load 2-4, 0.84-0.97x at load 5-8, for ~1-3 ms of CPU a
+        640x480 frame more: docs/performance.md, round 6), but only adds the hand-over to each
+        frame's latency when none waits (a camera being kept up with).  The results are the same.
     """
 
     pace: str = "realtime"
     max_frames: int | None = None
     queue_size: int = 4
     no_drop: bool = False
-    sfs_worker: str = "never"
+    sfs_worker: str = "asap"
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:

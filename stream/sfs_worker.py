@@ -10,15 +10,16 @@ takes the depths back in the order the frames went in (:meth:`SFSWorkerStage.col
 It is the same computation: the child owns one :class:`~sfs.depth.DepthEstimator` and is
 given every frame in order, so the field stop the estimator keeps between frames evolves as
 it does in :class:`~stream.sfs_stage.SFSStage`, and the depth results are bit for bit the same
-(``tests/stream/test_sfs_worker.py``).
+(``tests/stream/test_sfs_worker.py``).  While the child imports, frames are estimated in this
+process and then replayed to the child before its first (:meth:`SFSWorkerStage._hand_over`).
 
-Transport: the images go through a shared memory file (``memfd``, a few slots, no name to leak;
-an image larger than a slot goes inline), the requests and the results (the working-size
-arrays of :class:`~sfs.depth.DepthResult` as raw buffers, ~0.5 MB at 240x180, the rest as
-JSON: :mod:`stream.wire`, no pickle) through the child's stdin and stdout.  The child's stdin
-reaching EOF is its one stop signal, whether the stage closes or this process dies (even by
-SIGKILL); its process group is its own, so a Ctrl-C at the terminal reaches only this process,
-which coordinates the stop.
+Transport: a shared memory file (``memfd``: no name to leak) holds a slot per frame in flight
+for its image and one for its result (the working-size arrays of
+:class:`~sfs.depth.DepthResult`, ~0.5 MB at 240x180); what does not fit goes through the pipe.
+The requests and replies are :mod:`stream.wire` messages (JSON and raw buffers, no pickle) on
+the child's stdin and stdout.  The child's stdin reaching EOF is its one stop signal, whether
+the stage closes or this process dies (even by SIGKILL); its process group is its own, so a
+Ctrl-C at the terminal reaches only this process, which coordinates the stop.
 """
 
 from __future__ import annotations

@@ -115,7 +115,8 @@ def test_close_ends_the_child_and_is_idempotent() -> None:
 
 
 @pytest.mark.parametrize(("pace", "mode", "worker"), [
-    ("asap", None, False), ("asap", "asap", True), ("realtime", "asap", False), ("realtime", "always", True),
+    ("asap", None, True), ("realtime", None, False), ("asap", "asap", True), ("realtime", "asap", False),
+    ("realtime", "always", True),
     ("asap", "never", False)])
 def test_default_stages_use_the_worker_only_where_told(pace, mode, worker) -> None:
     options = {} if mode is None else {"sfs_worker": mode}
