@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,9 +23,9 @@ FRAME_NS = 33_333_333
 H, W = 120, 160
 
 
-def _features(result, **kwargs):
-    return lumen_features(result.depth, result.valid_mask, config=CONFIG, field_mask=result.field_mask,
-                          brightness=result.brightness, side=result.side_view, **kwargs)
+def _features(result, config=None, **kwargs):
+    return lumen_features(result.depth, result.valid_mask, config=CONFIG if config is None else config,
+                          field_mask=result.field_mask, brightness=result.brightness, side=result.side_view, **kwargs)
 
 
 def _inside(point, outline) -> bool:
@@ -155,12 +156,15 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
     # A dark band along the left rim, darker than the lumen and merged with the dark wall next to
     # it at the wider levels: without the band rule (BAND_HUG) the lumen point lies on the shadow,
     # 17.0 deg off the true lumen ray (measured); with it, off the shadow and 15.9 off (the clean
-    # frame: 11.3).
+    # frame: 11.3).  The band rule alone, with the near-black gate off: this rendered shadow is as
+    # black as the lumen, the gate's known weak case (NavConfig.lit_penalty); with the gate on (the
+    # default) the point stays off the shadow, 18.8 deg off (measured).
     import nav.regions
 
     pose = TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133)
     result, shadow, rendering, camera = _shadowed_frame(pose, 20)
     fx, fy, _, _ = camera.intrinsics
+    gate_off = dataclasses.replace(CONFIG, lit_penalty=0.0)
 
     def on_shadow_and_angle(features):
         h, w = shadow.shape
@@ -169,10 +173,12 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
         angle = math.degrees(math.acos(float(ray @ np.array(rendering.lumen_dir) / np.linalg.norm(ray))))
         return bool(shadow[row, col]), angle
 
-    on_shadow, angle = on_shadow_and_angle(_features(result))
+    on_shadow, angle_gated = on_shadow_and_angle(_features(result))
+    assert not on_shadow and angle_gated < 20.0
+    on_shadow, angle = on_shadow_and_angle(_features(result, gate_off))
     assert not on_shadow and angle < 16.5
     monkeypatch.setattr(nav.regions, "BAND_HUG", 0.0)
-    on_shadow, angle_without = on_shadow_and_angle(_features(result))
+    on_shadow, angle_without = on_shadow_and_angle(_features(result, gate_off))
     assert on_shadow and angle_without > angle
 
 

@@ -104,8 +104,10 @@ def test_smoothing_reduces_frame_to_frame_jitter():
     # difference is below the raw one's.  At the default 0.5 grey levels the smoothed lumen score
     # leaves the raw ray as smooth as the swing itself.  At a process noise of 0.3: the default
     # (30, chosen for lag on fast swings, benchmarks/bench_nav.py) follows the measurement closely
-    # and trades this smoothing away.
-    navigator = Navigator(NavConfig(process_noise=0.3))
+    # and trades this smoothing away.  With the near-black gate off: it leaves this raw lumen as
+    # smooth as the filtered one (median second difference 0.0328 raw, 0.0336 filtered, measured),
+    # so the filter's smoothing is tested on the raw point without it.
+    navigator = Navigator(NavConfig(process_noise=0.3, lit_penalty=0.0))
     raw, smoothed = [], []
     for k, rendering in enumerate(_swinging_video(noise_sigma=6.0)):
         command = navigator.update(_depth(rendering, "paper"), frame=k, timestamp_ns=k * FRAME_NS)
