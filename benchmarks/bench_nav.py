@@ -35,7 +35,7 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2, fresh3, fresh4, fresh5 and fresh6 on request; ``TUNING`` names the families tuned on), each pooled over
+fresh2 ... fresh7 on request; ``TUNING`` names the families tuned on), each pooled over
 its clips: median / p90 angle, excess jitter (the frame-to-frame change of the command beyond the true
 direction's change, degrees per frame, over consecutive in-view frames; every method scored the same
 way, the trivial cue and the peer raw per frame), lag (the cross-correlation delay of the command behind
@@ -396,7 +396,7 @@ class FamilyRanges:
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -475,6 +475,17 @@ RANGES = (
                  occluders=(((205.0, 240.0), (0.05, 0.10), (0.43, 0.50)),
                             ((0.15, 0.24), (0.04, 0.07), (0.45, 0.55), (251.0, 255.0))),
                  swing=(36.0, 3)),
+    # Defined by the lead in round 6 (2026-12-17 02:20 UTC) after fresh6 had been run, before the
+    # round's filter work (which tunes on fresh5 and fresh6): run once at the end for that work's
+    # claim.  Disjoint from tuning, tuning-occluded, fresh5 and fresh6 in every range; it overlaps
+    # the long-seen reporting, fresh2 and fresh3 families in some (the ranges left are few).
+    FamilyRanges("fresh7", light_offset_mm=(3.2, 4.2), beam_sigma_deg=(44.0, 50.0), light_power=(150.0, 200.0),
+                 albedo=(0.50, 0.60), albedo_variation=(0.45, 0.60), highlights=(12, 18), hfov_deg=(96.0, 106.0),
+                 semi_axis_x_mm=(8.8, 9.8), semi_axis_y_mm=(10.0, 11.5), bend_radius_mm=(36.0, 44.0),
+                 bend_angle_deg=(55.0, 75.0), bend_direction_deg=(200.0, 260.0), seeds=(9901, 9902, 9903),
+                 occluders=(((90.0, 140.0), (0.15, 0.25), (0.20, 0.35)),
+                            ((0.5, 0.8), (0.10, 0.16), (0.25, 0.40), (150.0, 200.0))),
+                 swing=(30.0, 3)),
 )
 
 
@@ -878,6 +889,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
     parser.add_argument("--fresh6", action="store_true",
                         help="also run the 'fresh6' family: round 6's held-out rendered claim, run once by the lead")
+    parser.add_argument("--fresh7", action="store_true",
+                        help="also run the 'fresh7' family: the held-out claim of round 6's filter work, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

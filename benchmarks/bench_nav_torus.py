@@ -55,6 +55,8 @@ REPORT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
 #: Round 6's reporting seeds (same ranges), drawn by the lead before that round's changes were
 #: measured, after 9101-9108 had been seen: run once at the end (``--report2``).
 REPORT2_SEEDS = (9201, 9202, 9203, 9204, 9205, 9206, 9207, 9208, 9209, 9210)
+#: Drawn after 9201-9210 had been run, before round 6's filter work: its claim (``--report3``).
+REPORT3_SEEDS = (9301, 9302, 9303, 9304, 9305, 9306, 9307, 9308, 9309, 9310)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -195,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also the reporting seeds 9101-9108 (round 5's held-out claim; seen since)")
     parser.add_argument("--report2", action="store_true",
                         help="also round 6's reporting seeds 9201-9210: the held-out claim, run once at the very end")
+    parser.add_argument("--report3", action="store_true",
+                        help="also the seeds 9301-9310: the claim of round 6's filter work, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
@@ -204,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     families = [] if args.no_tuning else [("tuning", SEEDS)]
     families += [("reporting", REPORT_SEEDS)] if args.report else []
     families += [("reporting 2", REPORT2_SEEDS)] if args.report2 else []
+    families += [("reporting 3", REPORT3_SEEDS)] if args.report3 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache)
     print(f"whole run {time.perf_counter() - start:.0f} s")
