@@ -173,9 +173,10 @@ def _sink_failures(sinks: Sequence[Sink], *, frames: int) -> tuple[SinkFailure, 
     return tuple(failures)
 
 
-def default_stages(config: AppConfig) -> list[Stage]:
+def default_stages(config: AppConfig, *, log: Callable[[str], None] | None = None) -> list[Stage]:
     """The processing stages of a run, in order: SFS depth (in a worker process when
-    ``config.pipeline.uses_sfs_worker``, :mod:`stream.sfs_worker`), then navigation."""
+    ``config.pipeline.uses_sfs_worker``, :mod:`stream.sfs_worker`; ``log`` hears it if that
+    process ends mid-run and the depth goes on in this one), then navigation."""
     # Imported here: only a run with default stages needs the SFS and nav cores.
     from stream.nav_stage import NavStage
     from stream.sfs_stage import SFSStage
@@ -185,7 +186,7 @@ def default_stages(config: AppConfig) -> list[Stage]:
         from stream.sfs_worker import SFSWorkerStage
 
         try:
-            sfs = SFSWorkerStage(config.sfs)
+            sfs = SFSWorkerStage(config.sfs, log=log)
         except OSError as error:  # no shared memory or no process to be had (e.g. a file size limit)
             _LOG.info("estimating depth in this process: the SFS worker could not start (%s)", error)
     if sfs is None:
@@ -566,7 +567,7 @@ class Pipeline:
                 links.append(link)
         # Then stages (pure settings, cheapest to reject), the outputs, the source, then the other sinks;
         # a source that fails to open leaves no output file behind (its X.part is removed).
-        self._stages = default_stages(config) if self._stages_arg is None else list(self._stages_arg)
+        self._stages = default_stages(config, log=log) if self._stages_arg is None else list(self._stages_arg)
         for stage in self._stages:
             cleanup.callback(stage.close)
         # The outputs, checked and reserved (X.part, locked) before the source or any file is opened, so a

@@ -20,6 +20,11 @@ The requests and replies are :mod:`stream.wire` messages (JSON and raw buffers, 
 the child's stdin and stdout.  The child's stdin reaching EOF is its one stop signal, whether
 the stage closes or this process dies (even by SIGKILL); its process group is its own, so a
 Ctrl-C at the terminal reaches only this process, which coordinates the stop.
+
+A child that ends mid-run (killed by the out-of-memory killer, say) or never becomes ready
+does not end the run: the stage says so once (``log``) and estimates the frames in flight and
+every later one in this process, with a fresh estimator (its field stop fitted again on the
+first of them, so those depths are not bit for bit what the child would have given).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import subprocess
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -174,10 +180,14 @@ class SFSWorkerStage:
     #: Frames the pipeline may keep in flight: one computed while the loop finishes the other.
     depth = 2
 
-    def __init__(self, config: SFSConfig) -> None:
+    def __init__(self, config: SFSConfig, *, log: Callable[[str], None] | None = None) -> None:
         # Validate here, as SFSStage does when it builds its estimator.
         from sfs.depth import DepthEstimator
 
+        self._config = config
+        self._log = log if log is not None else (lambda line: print(f"oralstream: {line}", file=sys.stderr))
+        # The child ended or never became ready: every frame is estimated here (_fall_back).
+        self._fallen_back = False
         # Frames are estimated here until the child is ready (see _hand_over); None after.
         self._local: DepthEstimator | None = DepthEstimator(config)
         self._history: list[np.ndarray] | None = []
@@ -209,21 +219,17 @@ class SFSWorkerStage:
         """
         if len(self._inflight) >= SLOTS:
             raise SFSWorkerError(f"{SLOTS} frames already in flight; collect one first")
-        if self._local is not None and not self._hand_over(wait=self._must_wait()):
-            assert self._history is not None
-            self._history.append(frame.image)
-            began = time.perf_counter_ns()
+        if self._local is not None:
             try:
-                done: Any = frame.with_(depth=self._local(frame.image))
-            except ImageFormatError as error:  # raised by collect(), for this frame, as the child's would be
-                from stream.sfs_stage import source_error
-
-                done = source_error(frame, error)
-                done.__cause__ = error
-            except Exception as error:
-                done = error
-            self._inflight.append((frame, done, time.perf_counter_ns() - began))
-            return
+                ready = self._fallen_back is False and self._hand_over(wait=self._must_wait())
+            except SFSWorkerError as error:
+                self._fall_back(error)
+                ready = False
+            if not ready:
+                if self._history is not None:
+                    self._history.append(frame.image)
+                self._inflight.append((frame, *self._estimate_here(frame)))
+                return
         image = np.asarray(frame.image)
         # Slot k of the images and of the results is this frame's until it is collected.
         slot, self._next_slot = self._next_slot, (self._next_slot + 1) % SLOTS
@@ -235,10 +241,48 @@ class SFSWorkerStage:
         else:
             fields["image"] = image
         self._inflight.append((frame, None, 0))
-        self._send("frame", fields)
+        try:
+            self._send("frame", fields)
+        except SFSWorkerError as error:
+            self._fall_back(error)
+
+    def _estimate_here(self, frame: Any) -> tuple[Any, int]:
+        """``frame`` with its depth by this process's estimator (or the error collect() raises), and the ns it took."""
+        assert self._local is not None
+        began = time.perf_counter_ns()
+        try:
+            done: Any = frame.with_(depth=self._local(frame.image))
+        except ImageFormatError as error:  # raised by collect(), for this frame, as the child's would be
+            from stream.sfs_stage import source_error
+
+            done = source_error(frame, error)
+            done.__cause__ = error
+        except Exception as error:
+            done = error
+        return done, time.perf_counter_ns() - began
+
+    def _fall_back(self, error: SFSWorkerError) -> None:
+        """The child is gone (or never came): estimate the frames in flight and every later one here."""
+        from sfs.depth import DepthEstimator
+
+        if self._fallen_back:
+            return
+        self._fallen_back = True
+        self._local = DepthEstimator(self._config)
+        self._history = None
+        pending = [entry for entry in self._inflight]
+        first = next((f.index for f, done, _ in pending if done is None), None)
+        self._log(f"{error}; estimating depth in this process from "
+                  f"{'frame ' + str(first) if first is not None else 'the next frame'} on (the run goes on)")
+        self._inflight.clear()
+        for frame, done, duration_ns in pending:
+            entry = (frame, done, duration_ns) if done is not None else (frame, *self._estimate_here(frame))
+            self._inflight.append(entry)
 
     def ready(self, timeout: float = 0.0) -> bool:
         """Wait up to ``timeout`` seconds for the child to be ready; True once frames go to it."""
+        if self._fallen_back:
+            return False
         return self._local is None or self._hand_over(wait=timeout)
 
     def _must_wait(self) -> float:
@@ -288,9 +332,14 @@ class SFSWorkerStage:
             if isinstance(done, Exception):
                 raise done
             return done, duration_ns
-        reply = read_message(self._out)
+        try:
+            reply = read_message(self._out)
+        except (OSError, ValueError):
+            reply = None
         if reply is None:
-            raise self._gone()
+            self._inflight.appendleft((frame, None, 0))
+            self._fall_back(self._gone())
+            return self.collect()
         kind, fields = reply
         if kind == "error":
             from stream.sfs_stage import source_error
@@ -308,7 +357,9 @@ class SFSWorkerStage:
 
     def _gone(self) -> SFSWorkerError:
         status = self._child.poll()
-        return SFSWorkerError(f"the SFS worker process ended (exit status {status}); see its message above")
+        how = f"killed by signal {-status}" if status is not None and status < 0 else \
+            f"exit status {status}; see its message above"
+        return SFSWorkerError(f"the SFS worker process ended ({how})")
 
     def close(self) -> None:
         """Close the child's stdin, wait for it to exit (kill it after a few seconds), release the memory."""

@@ -15,7 +15,7 @@ from stream.errors import ConfigError, SourceError
 from stream.frame import Frame
 from stream.pipeline import Pipeline, default_stages
 from stream.sfs_stage import SFSStage
-from stream.sfs_worker import SLOT_BYTES, SFSWorkerError, SFSWorkerStage
+from stream.sfs_worker import SLOT_BYTES, SFSWorkerStage
 from tests.conftest import endoscope_frame
 
 ARRAYS = ("depth", "brightness", "field_mask", "valid_mask", "highlight_mask", "work_depth", "work_brightness",
@@ -94,16 +94,50 @@ def test_a_bad_image_raises_the_in_process_stage_error_and_the_worker_goes_on() 
         worker.close()
 
 
-def test_a_worker_that_died_is_an_error_not_a_hang() -> None:
-    worker = SFSWorkerStage(SFSConfig())
+@pytest.mark.parametrize("in_flight", [1, 2])
+def test_a_worker_that_dies_mid_run_hands_the_frames_to_this_process_without_losing_one(in_flight) -> None:
+    # Killed (by the OOM killer, say) after frame 0; then 1 or 2 frames handed to it at once (in
+    # flight), then one at a time: every frame comes back, in order, with depth, and from frame 1
+    # on it is a fresh in-process estimator's on those frames (its field stop fitted again), bit
+    # for bit.  Said once.
+    lines: list[str] = []
+    worker = SFSWorkerStage(SFSConfig(), log=lines.append)
+    frames = [frame(k) for k in range(6)]
     try:
-        worker.process(frame(0))
+        assert worker.ready(timeout=60.0)
+        got = [worker.process(frames[0])]
         os.kill(worker._child.pid, signal.SIGKILL)
         worker._child.wait(10)
-        with pytest.raises(SFSWorkerError, match="ended"):
-            worker.process(frame(1))
+        for f in frames[1:1 + in_flight]:
+            worker.submit(f)
+        got += [worker.collect()[0] for _ in range(in_flight)]
+        got += [worker.process(f) for f in frames[1 + in_flight:]]
+        assert not worker.ready(timeout=0.0)
     finally:
         worker.close()
+    assert [f.index for f in got] == [f.index for f in frames]
+    assert len(lines) == 1 and "SFS worker process ended" in lines[0] and "the run goes on" in lines[0]
+    fresh = SFSStage(SFSConfig())
+    for f, want in zip(got[1:], [fresh.process(f) for f in frames[1:]], strict=True):
+        assert_same_depth(f.depth, want.depth)
+
+
+def test_a_pipeline_whose_worker_is_killed_yields_every_frame_with_a_command() -> None:
+    config = AppConfig(pipeline=PipelineConfig(pace="asap", sfs_worker="always"))
+    lines: list[str] = []
+    with Pipeline(config, source=Frames(12), sinks=[], log=lines.append) as running:
+        out = []
+        for step in running:
+            out.append(step.frame)
+            if len(out) == 4:
+                worker = running._stages[0]
+                assert isinstance(worker, SFSWorkerStage)
+                os.kill(worker._child.pid, signal.SIGKILL)
+                worker._child.wait(10)
+    assert [f.index for f in out] == list(range(12))
+    assert all(f.depth is not None and f.nav is not None for f in out)
+    assert running.result.stop_reason == "end"
+    assert sum("SFS worker process ended" in line for line in lines) == 1
 
 
 def test_close_ends_the_child_and_is_idempotent() -> None:
