@@ -305,7 +305,7 @@ def test_a_bad_sink_path_fails_before_the_first_frame(tmp_path) -> None:
 
 
 def test_a_bad_stage_setting_fails_before_the_source_is_read(monkeypatch) -> None:
-    def reject(config: AppConfig) -> list:
+    def reject(config: AppConfig, **_: object) -> list:
         raise SFSConfigError("model 'magic' is not available")
 
     monkeypatch.setattr(pipeline, "default_stages", reject)
