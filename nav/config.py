@@ -140,6 +140,18 @@ class NavConfig:
         the 10 SimCol3D frames (another renderer's colon, ``benchmarks/bench_nav_simcol.py``) read
         a floor of 0.25-0.26 with 0 % saturated and were all gated ``overexposed`` without it.
         The tuning families' gain x6 frames saturate 0.32-0.74; 0.05.
+    overexposed_min_level : float
+        The ``overexposed_floor`` rule also needs the field's median brightness (over ``saturation_level``) at
+        or above this: a gain lifts the whole field, while a light guide far from the lens lifts the darkest
+        tenth of an ordinary frame without lifting its median.  The fresh6 family (light guide 5.3-5.8 mm off
+        the lens) has ordinary frames with a floor of 0.15-0.34, 5-44 % saturated and a median of 0.3-0.9; 68 of
+        its 284 in-view frames were gated ``overexposed`` (59 with a median under 0.75) and the steering
+        coasted, then had no ray for 39 frames (p90 39.9 deg against the raw point's 23.0,
+        ``benchmarks/bench_nav.py --fresh6``).  Gain x6 frames read a median of 0.98-1.02 (tuning,
+        tuning-occluded and fresh6 families, those with a floor above 0.1) and 0.70-0.87 for the dim scene of
+        ``tests/nav/test_quality.py``; 0.6 keeps all of those gated (chosen on the seen fresh6 and tuning
+        families).  0 restores the rule without it.  The hold (``overexposed_release``) does not read it: a gain
+        easing off lowers the median first (the dim scene at gain x4: median 0.47, floor 0.12).
     overexposed_release : float
         Once a frame failed the ``overexposed`` gate, the following frames stay ``overexposed``
         until the darkest tenth of the field (the gate's floor, over ``saturation_level``) reads at
@@ -291,6 +303,7 @@ class NavConfig:
     overexposed_fraction: float = 0.5
     overexposed_floor: float = 0.15
     overexposed_min_saturated: float = 0.05
+    overexposed_min_level: float = 0.6
     overexposed_release: float = 0.1
     advance_max_saturated: float = 0.2
     advance_max_brightening: float = 1.75
@@ -352,6 +365,7 @@ class NavConfig:
              "overexposed_release must be in (0, overexposed_floor]", self.overexposed_release),
             (0.0 <= self.advance_max_saturated <= 1.0, "advance_max_saturated must be in [0, 1]",
              self.advance_max_saturated),
+            (self.overexposed_min_level >= 0.0, "overexposed_min_level must be >= 0", self.overexposed_min_level),
             (0.0 <= self.overexposed_min_saturated <= 1.0, "overexposed_min_saturated must be in [0, 1]",
              self.overexposed_min_saturated),
             (self.advance_max_brightening >= 1.0, "advance_max_brightening must be >= 1",

@@ -26,7 +26,10 @@ at any input and working size, and compares one statistic with one threshold of
     named ``covered``, the floor being checked after the contrast.  The floor rule also needs
     some clipping (at least ``overexposed_min_saturated`` of the field saturated): a scene whose
     lumen is not black because of how it is lit (another renderer's colon: floor 0.25, nothing
-    saturated) is not over-exposed.
+    saturated) is not over-exposed.  And the field's median must be near saturation (at least
+    ``overexposed_min_level``): a gain lifts the whole field, while a light guide far from the lens
+    lifts the darkest tenth of an ordinary frame without lifting its median (the fresh6 family: floor
+    up to 0.34, median mostly under 0.6; gain x6 frames 0.70-1.02).
 ``dark``
     The fraction of the field without an estimate (blank: darker than the SFS dark threshold)
     exceeds ``dark_fraction``: nothing lit is left to read a direction from.
@@ -333,7 +336,7 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         The endoscope's field of view; the pixels with a depth estimate.
     config : NavConfig
         ``saturation_level``, ``covered_contrast``, ``overexposed_fraction``, ``overexposed_floor``,
-        ``dark_fraction``
+        ``overexposed_min_saturated``, ``overexposed_min_level``, ``dark_fraction``
         and ``blur_sharpness`` are used.
     clipped_mask : ndarray, shape (H, W), bool, or None
         Pixels with a colour channel clipped; only measured (``FrameQuality.clipped``).
@@ -378,7 +381,8 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
         reason = "overexposed"
     elif contrast < config.covered_contrast:
         reason = "covered"
-    elif floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated:
+    elif (floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated
+          and level >= config.overexposed_min_level):
         reason = "overexposed"
     elif math.isfinite(sharpness) and sharpness < config.blur_sharpness and not agreement < config.blur_agreement:
         reason = "blur"

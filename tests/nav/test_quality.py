@@ -286,6 +286,25 @@ def _lifted(image: np.ndarray, offset: int) -> np.ndarray:
     return np.clip(lifted, 0, 240).astype(np.uint8)
 
 
+def test_a_lit_lumen_with_highlights_is_not_over_exposed_while_the_median_is_off_saturation():
+    # A light guide far from the lens (the fresh6 family) lights the far lumen and its wet walls clip:
+    # the darkest tenth is above overexposed_floor and over overexposed_min_saturated of the field
+    # saturates, but the field's median stays well under saturation, which a gain would lift.  Here:
+    # the rendered frame lifted by 70 grey levels (capped at 240) with a tenth of the field, its
+    # brightest part, clipped at 255.
+    image = _lifted(_frame(0), 70)
+    field = render_elbow(SCENE, CAMERA, POSES[0]).field_mask
+    grey = image.astype(np.float64).mean(axis=2) if image.ndim == 3 else image.astype(np.float64)
+    image[field & (grey >= np.percentile(grey[field], 90))] = 255
+    quality = _quality(image)
+    assert quality.floor > CONFIG.overexposed_floor
+    assert quality.saturated >= CONFIG.overexposed_min_saturated
+    assert quality.level < CONFIG.overexposed_min_level
+    assert quality.reason != "overexposed"
+    # Without the median rule (main's gate) the same frame is gated: what the rule decides.
+    assert _quality(image, NavConfig(overexposed_min_level=0.0)).reason == "overexposed"
+
+
 def test_a_lumen_lit_by_the_scene_is_not_over_exposed_without_clipping():
     # Another renderer's colon (SimCol3D) lights its far lumen: floor 0.25, nothing saturated.  The
     # same here: the rendered frame lifted by 70 grey levels, capped at 240 of 255.  Its darkest tenth
@@ -296,7 +315,8 @@ def test_a_lumen_lit_by_the_scene_is_not_over_exposed_without_clipping():
     assert quality.floor > CONFIG.overexposed_floor
     assert quality.saturated < CONFIG.overexposed_min_saturated
     assert quality.reason != "overexposed"
-    assert _quality(image, NavConfig(overexposed_min_saturated=0.0)).reason == "overexposed"
+    # (The median rule off too: the lifted frame's median, 0.5, is also under overexposed_min_level.)
+    assert _quality(image, NavConfig(overexposed_min_saturated=0.0, overexposed_min_level=0.0)).reason == "overexposed"
 
 
 @pytest.mark.parametrize("ceiling, held", [(CONFIG.advance_max_brightening, True), (1e6, False)])
@@ -394,7 +414,8 @@ def _reference_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mas
         agreement = agree / judged if judged >= 3 else math.nan
     gates = [("dark", blank > config.dark_fraction), ("overexposed", saturated > config.overexposed_fraction),
              ("covered", contrast < config.covered_contrast),
-             ("overexposed", floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated),
+             ("overexposed", floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated
+              and level >= config.overexposed_min_level),
              ("blur", math.isfinite(sharpness) and sharpness < config.blur_sharpness
               and not agreement < config.blur_agreement)]
     reason = next((name for name, failed in gates if failed), "ok")
