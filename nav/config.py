@@ -83,6 +83,22 @@ class NavConfig:
         drifted off during stretches the gates reject (the tuning family's blur-gated frames, 6 deg
         in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000, the earlier lumen point): 0.05 /
         0.1 / 0.2 / none give 7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
+    gated_prediction : str
+        What a step whose measurement the chi-square gate rejected predicts.  ``"extrapolate"``: the
+        constant-velocity prediction the gate was tested against.  ``"coast"``: a coast from the
+        previous state (the velocity relaxing with ``coast_velocity_decay_s``, as without a
+        measurement).  ``"hold"``: a coast from the previous state with its velocity set to zero.
+        A noisy lumen point that jumps and comes back (fresh5: low-confidence frames behind a black
+        instrument) was followed on the jump, then gated on the way back, and the extrapolation of
+        the jump's velocity carried the command out of the image (normalized x, y of 2-3) for 2-3
+        frames.
+    max_rollback : int
+        1: a measurement the gate rejects is tested again against the state before the last
+        accepted measurement, predicted over both frames; within the gate there, the last one was the
+        outlier (a point that leapt for a frame and came back), and the filter takes it back and this
+        one instead (:mod:`nav.filter`).  0: no roll-back.  fresh5's low-confidence frames behind a
+        black instrument: a one-frame jump was followed and the way back gated, leaving the command on
+        the jump for a frame more than the raw point.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
@@ -290,6 +306,8 @@ class NavConfig:
     process_noise_max: float = 3000.0
     nis_window: int = 3
     coast_velocity_decay_s: float = 0.1
+    gated_prediction: str = "hold"
+    max_rollback: int = 1
     initial_velocity_std: float = 0.5
     measurement_noise: float = 0.07
     gate_chi2: float = 13.8
@@ -345,6 +363,9 @@ class NavConfig:
              self.process_noise_max),
             (isinstance(self.nis_window, int) and self.nis_window >= 1, "nis_window must be an integer >= 1",
              self.nis_window),
+            (self.gated_prediction in ("extrapolate", "coast", "hold"),
+             "gated_prediction must be 'extrapolate', 'coast' or 'hold'", self.gated_prediction),
+            (self.max_rollback in (0, 1), "max_rollback must be 0 or 1", self.max_rollback),
             (self.coast_velocity_decay_s > 0.0, "coast_velocity_decay_s must be > 0", self.coast_velocity_decay_s),
             (self.initial_velocity_std > 0.0, "initial_velocity_std must be > 0", self.initial_velocity_std),
             (self.measurement_noise > 0.0, "measurement_noise must be > 0", self.measurement_noise),

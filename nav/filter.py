@@ -167,6 +167,8 @@ class SteeringFilter:
         # Innovation-adaptive process noise: the spectral density in use and the last NIS values.
         self._q = config.process_noise
         self._recent_nis: list[float] = []
+        # (x, P, q, recent NIS, last accepted ns, its time) before the last step, when that step accepted.
+        self._undo: tuple | None = None
 
     @property
     def initialized(self) -> bool:
@@ -216,13 +218,17 @@ class SteeringFilter:
             self._initialized = False
             reset = True
         dt = None if self._last_ns is None else (timestamp_ns - self._last_ns) * 1e-9
-        self._last_ns = timestamp_ns
+        previous_ns, self._last_ns = self._last_ns, timestamp_ns
+        # The state before the last step, if that step accepted a measurement: what a roll-back returns to.
+        undo, self._undo = self._undo, None
 
         if not self._initialized:
             if z is not None:
                 self._initialize(z, timestamp_ns)
             return self._result(nis=math.nan, gated=False, coasting=z is None, reset=reset)
 
+        before = (self._kf.x.copy(), self._kf.P.copy())
+        snapshot = (before[0], before[1], self._q, list(self._recent_nis), self._last_accepted_ns, previous_ns)
         self._predict(dt, coasting=z is None)
         if z is None:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
@@ -241,10 +247,15 @@ class SteeringFilter:
                 self._kf.P = self._kf.P + extra
                 self._q = cfg.process_noise_max
                 S, nis = S_swing, nis_swing
+        if nis > cfg.gate_chi2 and undo is not None and cfg.max_rollback >= 1:
+            rolled = self._roll_back(undo, z, timestamp_ns)
+            if rolled is not None:
+                return self._result(nis=rolled, gated=False, coasting=False, reset=reset)
         self._adapt(nis)
         if nis > cfg.gate_chi2:
             self._n_gated += 1
             if self._n_gated < cfg.max_gated:
+                self._coast_gated(before, dt)
                 return self._result(nis=nis, gated=True, coasting=True, reset=reset)
             # The gate has rejected max_gated measurements in a row: trust the camera.
             self._initialize(z, timestamp_ns)
@@ -254,7 +265,49 @@ class SteeringFilter:
         self._symmetrize()
         self._n_gated = 0
         self._last_accepted_ns = timestamp_ns
+        self._undo = snapshot
         return self._result(nis=nis, gated=False, coasting=False, reset=reset)
+
+    def _roll_back(self, undo: tuple, z: np.ndarray, timestamp_ns: int) -> float | None:
+        """Take back the last accepted measurement when it, not ``z``, was the outlier (``NavConfig.max_rollback``).
+
+        ``z`` failed the gate against the state the last measurement left; if it passes against the state
+        before that measurement, predicted over both frames, the last one was a jump the lumen did not make
+        (a noisy point that leapt for a frame and came back), and following it then gating the way back left
+        the command on the jump.  The state returns to before it and takes ``z``; the NIS of ``z`` there is
+        returned, or None (nothing changed) when ``z`` fails that gate too.
+        """
+        cfg = self._config
+        current = (self._kf.x, self._kf.P, self._q, list(self._recent_nis), self._F.copy(), self._Q.copy())
+        x, P, q, recent, accepted_ns, state_ns = undo
+        self._kf.x, self._kf.P, self._q, self._recent_nis = x.copy(), P.copy(), q, list(recent)
+        self._predict((timestamp_ns - state_ns) * 1e-9)
+        R = self._measurement_covariance()
+        innovation = z - _H @ self._kf.x[:, 0]
+        S = _H @ self._kf.P @ _H.T + R
+        nis = float(innovation @ np.linalg.solve(S, innovation))
+        if nis > cfg.gate_chi2:
+            self._kf.x, self._kf.P, self._q, self._recent_nis, self._F, self._Q = current
+            return None
+        self._adapt(nis)
+        self._kf.update(z, R=R)
+        self._symmetrize()
+        self._n_gated = 0
+        self._last_accepted_ns = timestamp_ns
+        return nis
+
+    def _coast_gated(self, before: tuple[np.ndarray, np.ndarray], dt: float) -> None:
+        """A gated step is a coast (``NavConfig.gated_prediction``), not the constant-velocity prediction the
+        gate was tested against: the measurement disagreed with that prediction, so its velocity is suspect."""
+        mode = self._config.gated_prediction
+        if mode == "extrapolate":
+            return
+        self._kf.x, self._kf.P = before
+        if mode == "hold":
+            # The position stays where the last accepted measurement left it, the velocity forgotten.
+            self._kf.x = self._kf.x.copy()
+            self._kf.x[1, 0] = self._kf.x[3, 0] = 0.0
+        self._predict(dt, coasting=True)
 
     def _check(self, measurement: np.ndarray | None, timestamp_ns: int) -> np.ndarray | None:
         if not isinstance(timestamp_ns, int | np.integer):

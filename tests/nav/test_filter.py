@@ -17,8 +17,10 @@ FRAME_NS = int(1e9 / FPS)
 
 
 def _fixed(config: NavConfig) -> NavConfig:
-    """``config`` with a constant process noise and an undamped coast: the plain constant-velocity filter."""
-    return dataclasses.replace(config, process_noise_max=config.process_noise, coast_velocity_decay_s=1e30)
+    """``config`` with a constant process noise, an undamped coast and a gated step extrapolated: the plain
+    constant-velocity filter."""
+    return dataclasses.replace(config, process_noise_max=config.process_noise, coast_velocity_decay_s=1e30,
+                               gated_prediction="extrapolate", max_rollback=0)
 
 
 def _assert_covariance_ok(filt: SteeringFilter) -> None:
@@ -376,3 +378,45 @@ def test_coasting_relaxes_the_velocity():
     assert end.position[0] - start.position[0] <= velocity * tau * 1.05
     start, end = results["undamped"]
     assert end.position[0] - start.position[0] == pytest.approx(velocity * 29 / FPS, rel=0.05)
+
+
+def _jump_and_back(config: NavConfig) -> list:
+    """30 steady frames at (0.1, 0), one frame whose point leaps to (0.8, 0), then 10 frames back at (0.1, 0)."""
+    filt = SteeringFilter(config)
+    rng = np.random.default_rng(5)
+    truth = np.array([0.1, 0.0])
+    points = [truth + rng.normal(0.0, 0.01, 2) for _ in range(30)] + [np.array([0.8, 0.0])]
+    points += [truth + rng.normal(0.0, 0.01, 2) for _ in range(10)]
+    return [filt.step(z, timestamp_ns=(k + 1) * FRAME_NS) for k, z in enumerate(points)]
+
+
+def test_a_one_frame_leap_is_taken_back_when_the_point_returns():
+    # A noisy lumen point (fresh5, behind a black instrument) leaps for one frame and comes back.  The
+    # leap fits the swing test, so it is followed; the way back fails the gate against the state the
+    # leap left (tests below).  Tested against the state before the leap it passes: the leap is taken
+    # back (max_rollback 1) and the command is on the lumen again on the return frame.
+    steps = _jump_and_back(NavConfig())
+    assert not steps[30].gated and steps[30].position[0] > 0.3  # the leap was followed (a swing)
+    assert not any(s.gated for s in steps[31:])
+    assert all(abs(s.position[0] - 0.1) < 0.05 for s in steps[31:])
+
+
+def test_without_roll_back_the_gated_return_leaves_the_command_on_the_leap():
+    # The same with max_rollback 0 and the gated step extrapolated (the filter before the roll-back):
+    # the return is gated and the command carries the leap's velocity on, off the lumen.
+    old = dataclasses.replace(NavConfig(), max_rollback=0, gated_prediction="extrapolate")
+    steps = _jump_and_back(old)
+    assert steps[31].gated
+    assert steps[31].position[0] > 1.0  # carried out of the image (x > 1)
+
+
+def test_a_gated_step_holds_the_position_instead_of_extrapolating_the_velocity():
+    # gated_prediction 'hold': a gated step coasts from the previous state with the velocity dropped, so the
+    # command stays where the last accepted measurement left it; 'extrapolate' carries it on.
+    no_rollback = dataclasses.replace(NavConfig(), max_rollback=0)
+    held = _jump_and_back(no_rollback)
+    extrapolated = _jump_and_back(dataclasses.replace(no_rollback, gated_prediction="extrapolate"))
+    assert held[31].gated and extrapolated[31].gated
+    np.testing.assert_allclose(held[31].position, held[30].position, atol=1e-12)
+    np.testing.assert_allclose(held[31].velocity, 0.0, atol=1e-12)
+    assert extrapolated[31].position[0] > held[31].position[0] + 0.1
