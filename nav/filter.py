@@ -167,7 +167,7 @@ class SteeringFilter:
         # Innovation-adaptive process noise: the spectral density in use and the last NIS values.
         self._q = config.process_noise
         self._recent_nis: list[float] = []
-        # (x, P, q, recent NIS, last accepted ns, its time) before the last step, when that step accepted.
+        # (x, P, q, recent NIS, its time) before the last step, when that step accepted a measurement.
         self._undo: tuple | None = None
 
     @property
@@ -228,7 +228,7 @@ class SteeringFilter:
             return self._result(nis=math.nan, gated=False, coasting=z is None, reset=reset)
 
         before = (self._kf.x.copy(), self._kf.P.copy())
-        snapshot = (before[0], before[1], self._q, list(self._recent_nis), self._last_accepted_ns, previous_ns)
+        snapshot = (before[0], before[1], self._q, list(self._recent_nis), previous_ns)
         self._predict(dt, coasting=z is None)
         if z is None:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
@@ -279,7 +279,7 @@ class SteeringFilter:
         """
         cfg = self._config
         current = (self._kf.x, self._kf.P, self._q, list(self._recent_nis), self._F.copy(), self._Q.copy())
-        x, P, q, recent, accepted_ns, state_ns = undo
+        x, P, q, recent, state_ns = undo
         self._kf.x, self._kf.P, self._q, self._recent_nis = x.copy(), P.copy(), q, list(recent)
         self._predict((timestamp_ns - state_ns) * 1e-9)
         R = self._measurement_covariance()
