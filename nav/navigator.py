@@ -46,21 +46,33 @@ class _GainStep:
     highest: tuple[float, float]
     since_ns: int
     releasing: bool = False
+    #: The highest colour-clipped share of the field since the step began (NaN: no colour information).
+    clipped: float = math.nan
 
-    def follow(self, levels: tuple[float, float], timestamp_ns: int, cfg: NavConfig) -> _GainStep | None:
-        """The step after a frame of these levels, or None once it is over."""
+    def follow(self, levels: tuple[float, float], clipped: float, timestamp_ns: int,
+               cfg: NavConfig) -> _GainStep | None:
+        """The step after a frame of these levels and clipped share, or None once it is over."""
         if timestamp_ns - self.since_ns > round(cfg.exposure_max_hold_s * 1e9):
             return None  # up so long that it is the scene's own exposure
         highest = (max(self.highest[0], levels[0]), max(self.highest[1], levels[1]))
+        highest_clipped = max((v for v in (clipped, self.clipped) if math.isfinite(v)), default=math.nan)
         # The distribution is back near the one before the step, or has fallen by a step from its
         # highest (the gain went back while the view changed): the median and the p90 both.
         back = all(_ratio(v, b) <= math.sqrt(cfg.gain_step) for v, b in zip(levels, self.before, strict=True))
         fallen = all(_ratio(h, v) >= cfg.gain_step for v, h in zip(levels, highest, strict=True))
-        if (back or fallen) and self.releasing:
+        # A step whose p90 was held by clipping (a tenth of the field colour-clipped: how it was seen to rise)
+        # cannot show the p90 falling by a step; it is over when the clipping is gone and the median fell by
+        # half a step (the torus renderer's gain x6, seeds 9209-9210: the clipped share 0.69-0.77 -> 0.00, the
+        # median / 3.0-3.7, the p90 / 1.5-2.1, while the view moved, held 'overexposed' to the clip's end).
+        unclipped = (math.isfinite(clipped) and clipped < _UPPER_SHARE <= highest_clipped
+                     and _ratio(highest[0], levels[0]) >= math.sqrt(cfg.gain_step))
+        released = back or fallen or unclipped
+        if released and self.releasing:
             return None
         # One frame is not enough: a swing onto a dark region (a black blade shadow) reads like the gain
         # going back for a frame (fresh5, clip 9702: frame 94 of its gain x6 stretch).
-        return _GainStep(before=self.before, highest=highest, since_ns=self.since_ns, releasing=back or fallen)
+        return _GainStep(before=self.before, highest=highest, since_ns=self.since_ns, releasing=released,
+                         clipped=highest_clipped)
 
 
 class DepthLike(Protocol):
@@ -184,7 +196,7 @@ class Navigator:
         if not all(math.isfinite(v) for v in levels):
             return self._step is not None
         if self._step is not None:
-            self._step = self._step.follow(levels, timestamp_ns, cfg)
+            self._step = self._step.follow(levels, quality.clipped, timestamp_ns, cfg)
         if self._step is None and reference is not None and quality.ok:
             # A gain lifts the whole distribution by its factor up to the clip; a view that turns onto a
             # wall lifts only the part of it that changed.  A p90 at saturation, or with a tenth of the
@@ -193,7 +205,7 @@ class Navigator:
             risen = _ratio(levels[0], reference[0]) >= cfg.gain_step and (
                 levels[1] >= 1.0 or clipped or _ratio(levels[1], reference[1]) >= cfg.gain_step)
             if risen and levels[0] - reference[0] >= cfg.gain_step_min_rise:
-                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns)
+                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns, clipped=quality.clipped)
         if self._step is None and quality.ok:
             self._last_levels = levels
         return self._step is not None

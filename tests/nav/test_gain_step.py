@@ -125,3 +125,30 @@ def test_the_gain_step_reference_is_a_frame_that_passed_the_gates():
     commands = _run([sound] * 3 + [dark] * 3 + [sound] * 3)
     assert all(c.reason != "overexposed" for c in commands)
     assert np.isfinite(commands[-1].lumen_x)
+
+
+def test_a_clipped_gain_step_is_released_when_the_clipping_is_gone():
+    # The torus renderer's gain x6 (benchmarks/bench_nav_torus.py, seed 9210): the step was seen by its clipped
+    # share (0.37 -> 0.77 of the field colour-clipped), its p90 held at 0.435 by the clip.  When the gain
+    # goes back the view has moved: the median falls / 3.1 and the p90 / 2.1, neither by a step from the
+    # highest nor back to the levels before (0.047, 0.187), but the clipping is gone (0.00).  Two such
+    # frames release the step (one alone does not: a swing onto a dark region).
+    from nav.navigator import _GainStep
+
+    config = NavConfig()
+    step = _GainStep(before=(0.047, 0.187), highest=(0.314, 0.435), since_ns=0, clipped=0.369)
+    for k, (levels, clipped) in enumerate([((0.434, 0.435), 0.768), ((0.135, 0.210), 0.0)]):
+        step = step.follow(levels, clipped, (k + 1) * FRAME_NS, config)
+        assert step is not None
+    assert step.releasing
+    assert step.follow((0.147, 0.222), 0.0, 3 * FRAME_NS, config) is None
+    # Still clipped: the same levels hold the step.
+    held = _GainStep(before=(0.047, 0.187), highest=(0.434, 0.435), since_ns=0, clipped=0.768)
+    for k in range(3):
+        held = held.follow((0.135, 0.210), 0.5, (k + 1) * FRAME_NS, config)
+        assert held is not None
+    # Without colour information (the rule before: levels only) the step holds on these frames too.
+    blind = _GainStep(before=(0.047, 0.187), highest=(0.434, 0.435), since_ns=0)
+    for k in range(3):
+        blind = blind.follow((0.135, 0.210), float("nan"), (k + 1) * FRAME_NS, config)
+        assert blind is not None
