@@ -35,7 +35,12 @@ Around that filter:
   ``S = H P H^T + R``, rejects outliers before they reach the state.  After ``max_gated``
   consecutive rejections the filter re-initializes on the measurement: the scene really
   moved (the tip swung to another wall), and a gate that rejects forever would steer on a
-  stale prediction.
+  stale prediction.  A gated step holds the last position with the velocity dropped
+  (``NavConfig.gated_prediction``): the measurement disagreed with the prediction, so its velocity is
+  suspect, and extrapolating it carried the command out of the image after a one-frame leap of the
+  point (fresh5).  And a gated measurement is tested again against the state before the last accepted
+  one (``NavConfig.max_rollback``): within the gate there, the last one was the outlier, a leap the
+  point made for one frame, and it is taken back.
 * The process noise adapts to the innovations (issue #13's lag on fast swings).  A constant
   noise is either smooth and late into a swing (gated as an outlier for up to ``max_gated``
   frames, then a jump) or quick and noisy.  Here ``NavConfig.process_noise`` is the floor, used
