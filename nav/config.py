@@ -83,6 +83,22 @@ class NavConfig:
         drifted off during stretches the gates reject (the tuning family's blur-gated frames, 6 deg
         in 11 frames).  0.1 s (tuning family, floor 30, ceiling 3000, the earlier lumen point): 0.05 /
         0.1 / 0.2 / none give 7.1 / 12.3, 0.62 / 7.1 / 12.3, 0.62 / 7.0 / 12.3, 0.62 / 7.2 / 12.3, 0.65.
+    gated_prediction : str
+        What a step whose measurement the chi-square gate rejected predicts.  ``"extrapolate"``: the
+        constant-velocity prediction the gate was tested against.  ``"coast"``: a coast from the
+        previous state (the velocity relaxing with ``coast_velocity_decay_s``, as without a
+        measurement).  ``"hold"``: a coast from the previous state with its velocity set to zero.
+        A noisy lumen point that jumps and comes back (fresh5: low-confidence frames behind a black
+        instrument) was followed on the jump, then gated on the way back, and the extrapolation of
+        the jump's velocity carried the command out of the image (normalized x, y of 2-3) for 2-3
+        frames.
+    max_rollback : int
+        1: a measurement the gate rejects is tested again against the state before the last
+        accepted measurement, predicted over both frames; within the gate there, the last one was the
+        outlier (a point that leapt for a frame and came back), and the filter takes it back and this
+        one instead (:mod:`nav.filter`).  0: no roll-back.  fresh5's low-confidence frames behind a
+        black instrument: a one-frame jump was followed and the way back gated, leaving the command on
+        the jump for a frame more than the raw point.
     initial_velocity_std : float
         Standard deviation of the lumen's image velocity when the filter starts (normalized
         units / s).
@@ -140,6 +156,18 @@ class NavConfig:
         the 10 SimCol3D frames (another renderer's colon, ``benchmarks/bench_nav_simcol.py``) read
         a floor of 0.25-0.26 with 0 % saturated and were all gated ``overexposed`` without it.
         The tuning families' gain x6 frames saturate 0.32-0.74; 0.05.
+    overexposed_min_level : float
+        The ``overexposed_floor`` rule also needs the field's median brightness (over ``saturation_level``) at
+        or above this: a gain lifts the whole field, while a light guide far from the lens lifts the darkest
+        tenth of an ordinary frame without lifting its median.  The fresh6 family (light guide 5.3-5.8 mm off
+        the lens) has ordinary frames with a floor of 0.15-0.34, 5-44 % saturated and a median of 0.3-0.9; 68 of
+        its 284 in-view frames were gated ``overexposed`` (59 with a median under 0.75) and the steering
+        coasted, then had no ray for 39 frames (p90 39.9 deg against the raw point's 23.0,
+        ``benchmarks/bench_nav.py --fresh6``).  Gain x6 frames read a median of 0.98-1.02 (tuning,
+        tuning-occluded and fresh6 families, those with a floor above 0.1) and 0.70-0.87 for the dim scene of
+        ``tests/nav/test_quality.py``; 0.6 keeps all of those gated (chosen on the seen fresh6 and tuning
+        families).  0 restores the rule without it.  The hold (``overexposed_release``) does not read it: a gain
+        easing off lowers the median first (the dim scene at gain x4: median 0.47, floor 0.12).
     overexposed_release : float
         Once a frame failed the ``overexposed`` gate, the following frames stay ``overexposed``
         until the darkest tenth of the field (the gate's floor, over ``saturation_level``) reads at
@@ -278,6 +306,8 @@ class NavConfig:
     process_noise_max: float = 3000.0
     nis_window: int = 3
     coast_velocity_decay_s: float = 0.1
+    gated_prediction: str = "hold"
+    max_rollback: int = 1
     initial_velocity_std: float = 0.5
     measurement_noise: float = 0.07
     gate_chi2: float = 13.8
@@ -291,6 +321,7 @@ class NavConfig:
     overexposed_fraction: float = 0.5
     overexposed_floor: float = 0.15
     overexposed_min_saturated: float = 0.05
+    overexposed_min_level: float = 0.6
     overexposed_release: float = 0.1
     advance_max_saturated: float = 0.2
     advance_max_brightening: float = 1.75
@@ -332,6 +363,9 @@ class NavConfig:
              self.process_noise_max),
             (isinstance(self.nis_window, int) and self.nis_window >= 1, "nis_window must be an integer >= 1",
              self.nis_window),
+            (self.gated_prediction in ("extrapolate", "coast", "hold"),
+             "gated_prediction must be 'extrapolate', 'coast' or 'hold'", self.gated_prediction),
+            (self.max_rollback in (0, 1), "max_rollback must be 0 or 1", self.max_rollback),
             (self.coast_velocity_decay_s > 0.0, "coast_velocity_decay_s must be > 0", self.coast_velocity_decay_s),
             (self.initial_velocity_std > 0.0, "initial_velocity_std must be > 0", self.initial_velocity_std),
             (self.measurement_noise > 0.0, "measurement_noise must be > 0", self.measurement_noise),
@@ -352,6 +386,7 @@ class NavConfig:
              "overexposed_release must be in (0, overexposed_floor]", self.overexposed_release),
             (0.0 <= self.advance_max_saturated <= 1.0, "advance_max_saturated must be in [0, 1]",
              self.advance_max_saturated),
+            (self.overexposed_min_level >= 0.0, "overexposed_min_level must be >= 0", self.overexposed_min_level),
             (0.0 <= self.overexposed_min_saturated <= 1.0, "overexposed_min_saturated must be in [0, 1]",
              self.overexposed_min_saturated),
             (self.advance_max_brightening >= 1.0, "advance_max_brightening must be >= 1",
