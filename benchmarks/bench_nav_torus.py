@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.bench_nav import pooled_methods, print_pooled, score_clip
+from benchmarks.bench_nav import parse_variant, pooled_methods, print_pooled, score_clip
 from benchmarks.torus_render import TorusPose, TorusRenderer, TorusScene, intrinsics, lumen_truth
 from nav.config import NavConfig
 from sfs.config import CameraConfig, SFSConfig
@@ -200,7 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report3", action="store_true",
                         help="also the seeds 9301-9310: the claim of round 6's filter work, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
+                        help="also a NavConfig with these settings beside the default (repeatable)")
     args = parser.parse_args(argv)
+    configs = {"default": NavConfig()}
+    for variant in args.variant:
+        configs[variant] = NavConfig(**parse_variant(variant, parser))
     width, height = (int(v) for v in args.size.lower().split("x"))
     if args.cache is not None:
         args.cache.mkdir(parents=True, exist_ok=True)
@@ -210,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 2", REPORT2_SEEDS)] if args.report2 else []
     families += [("reporting 3", REPORT3_SEEDS)] if args.report3 else []
     for name, seeds in families:
-        run_family(name, seeds, args.frames, (width, height), args.cache)
+        run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
     return 0
 
