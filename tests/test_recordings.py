@@ -149,7 +149,8 @@ def test_regress_fails_on_worse_navigation_even_after_bless(tmp_path: Path, monk
     import stream.pipeline
 
     real_stages = stream.pipeline.default_stages
-    monkeypatch.setattr(stream.pipeline, "default_stages", lambda config: [*real_stages(config), _MirroredSteering()])
+    monkeypatch.setattr(stream.pipeline, "default_stages",
+                        lambda config, **kw: [*real_stages(config, **kw), _MirroredSteering()])
     assert main(["regress", "--recordings", folder]) == 1
     out = capsys.readouterr().out
     assert "ACCURACY BELOW FLOOR: lumen_error_median_deg" in out and "MISMATCH" in out
