@@ -888,7 +888,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh5", action="store_true",
                         help="also run the 'fresh5' family: round 5's held-out rendered claim, run once by the lead")
     parser.add_argument("--fresh6", action="store_true",
-                        help="also run the 'fresh6' family: round 6's held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh6' family: round 6's first held-out rendered claim (seen since)")
     parser.add_argument("--fresh7", action="store_true",
                         help="also run the 'fresh7' family: the held-out claim of round 6's filter work, run once")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")

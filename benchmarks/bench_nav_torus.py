@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", action="store_true",
                         help="also the reporting seeds 9101-9108 (round 5's held-out claim; seen since)")
     parser.add_argument("--report2", action="store_true",
-                        help="also round 6's reporting seeds 9201-9210: the held-out claim, run once at the very end")
+                        help="also round 6's first reporting seeds 9201-9210 (its first held-out claim; seen since)")
     parser.add_argument("--report3", action="store_true",
                         help="also the seeds 9301-9310: the claim of round 6's filter work, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
