@@ -221,7 +221,7 @@ class SFSWorkerStage:
             raise SFSWorkerError(f"{SLOTS} frames already in flight; collect one first")
         if self._local is not None:
             try:
-                ready = self._fallen_back is False and self._hand_over(wait=self._must_wait())
+                ready = not self._fallen_back and self._hand_over(wait=self._must_wait())
             except SFSWorkerError as error:
                 self._fall_back(error)
                 ready = False
@@ -270,7 +270,7 @@ class SFSWorkerStage:
         self._fallen_back = True
         self._local = DepthEstimator(self._config)
         self._history = None
-        pending = [entry for entry in self._inflight]
+        pending = list(self._inflight)
         first = next((f.index for f, done, _ in pending if done is None), None)
         self._log(f"{error}; estimating depth in this process from "
                   f"{'frame ' + str(first) if first is not None else 'the next frame'} on (the run goes on)")
