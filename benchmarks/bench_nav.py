@@ -35,7 +35,7 @@ same frames:
   confidence median and minimum, frames below ``min_confidence``, flips of ``valid`` and ``advance``.
 
 Before that clip, the rendered families of ``RANGES`` (tuning, reporting, tuning-occluded; fresh,
-fresh2 ... fresh7 on request; ``TUNING`` names the families tuned on), each pooled over
+fresh2 ... fresh8 on request; ``TUNING`` names the families tuned on), each pooled over
 its clips: median / p90 angle, excess jitter (the frame-to-frame change of the command beyond the true
 direction's change, degrees per frame, over consecutive in-view frames; every method scored the same
 way, the trivial cue and the peer raw per frame), lag (the cross-correlation delay of the command behind
@@ -396,7 +396,7 @@ class FamilyRanges:
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -486,6 +486,23 @@ RANGES = (
                  occluders=(((90.0, 140.0), (0.15, 0.25), (0.20, 0.35)),
                             ((0.5, 0.8), (0.10, 0.16), (0.25, 0.40), (150.0, 200.0))),
                  swing=(30.0, 3)),
+    # Defined by the lead at the start of the seventh round (2026-12-17 03:25 UTC), before any of
+    # that round's changes were measured; every family above, and both real patients, had been seen
+    # by then.  This is the round's rendered held-out claim, run once at the very end.  Outside the
+    # range of every family above in each scene parameter: a light guide at the lens, the narrowest
+    # beam, the strongest light, a dark, strongly textured mucosa with the most highlights, the
+    # widest field of view, a wide, flat (slit-like) tube with a long, gentle-radius bend toward
+    # the upper right; a narrow deep shadow, and a long, wide, lit-grey instrument without a streak
+    # (darker than the wall by about half, as the real instruments are); the widest, slowest swings.
+    # Only the clips' in-view frame counts were looked at before committing (216 of 360 at 160x120;
+    # a narrow field of view, 45-50 deg, left 102 and was replaced).
+    FamilyRanges("fresh8", light_offset_mm=(0.05, 0.22), beam_sigma_deg=(24.0, 29.0), light_power=(440.0, 500.0),
+                 albedo=(0.24, 0.29), albedo_variation=(0.82, 0.90), highlights=(36, 42), hfov_deg=(119.0, 125.0),
+                 semi_axis_x_mm=(16.0, 17.0), semi_axis_y_mm=(5.6, 6.3), bend_radius_mm=(56.0, 62.0),
+                 bend_angle_deg=(152.0, 162.0), bend_direction_deg=(0.0, 18.0), seeds=(10001, 10002, 10003),
+                 occluders=(((10.0, 28.0), (0.46, 0.55), (0.37, 0.42)),
+                            ((1.32, 1.5), (0.33, 0.40), (0.56, 0.66), (20.0, 50.0))),
+                 swing=(40.0, 4)),
 )
 
 
@@ -890,7 +907,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh6", action="store_true",
                         help="also run the 'fresh6' family: round 6's first held-out rendered claim (seen since)")
     parser.add_argument("--fresh7", action="store_true",
-                        help="also run the 'fresh7' family: the held-out claim of round 6's filter work, run once")
+                        help="also run the 'fresh7' family: the held-out claim of round 6's filter work (seen since)")
+    parser.add_argument("--fresh8", action="store_true",
+                        help="also run the 'fresh8' family: round 7's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")
