@@ -103,13 +103,24 @@ def _flag(final: Path) -> str:
     return f"--out {final.name}"
 
 
-def _check_clashes(out_dir: Path, paths: Sequence[Path], jobs: Sequence[Job]) -> None:
-    """No output of the batch is one of its inputs (by path, symlink or hard link) or another output."""
+def _output_format(final: Path) -> str:
+    """The format an output of the batch writes (a key of :data:`stream.outputs.FORMATS`)."""
+    if final.name == SUMMARY_NAME:
+        return "summary"
+    if final.name.endswith(MANIFEST_SUFFIX):
+        return "json"
+    return final.suffix[1:]  # "mcap" or "rrd"
+
+
+def _check_clashes(out_dir: Path, paths: Sequence[Path], jobs: Sequence[Job], *, force: bool) -> None:
+    """No output of the batch is one of its inputs (by path, symlink or hard link) or another output,
+    and none is an existing file of another kind (a user's notes named like an output), unless ``force``."""
     finals = [out_dir / SUMMARY_NAME]
     for job in jobs:
         finals += [*_outputs(job).values(), out_dir / f"{job.name}{MANIFEST_SUFFIX}"]
     check_outputs(inputs={f"batch input {position + 1}": path for position, path in enumerate(paths)},
-                  outputs={_flag(final): final for final in finals})
+                  outputs={_flag(final): final for final in finals},
+                  formats={_flag(final): _output_format(final) for final in finals}, force=force)
 
 
 # --- Inputs ---------------------------------------------------------------------------------------
@@ -399,7 +410,9 @@ def run_job(job: Job) -> Outcome:
     collector = _CommandCollector(figures=_needs_figures(Path(job.source)))
     try:
         planned = check_outputs(inputs={"batch input": job.source},
-                                outputs={_flag(final): final for final in finals.values()})
+                                outputs={_flag(final): final for final in finals.values()},
+                                formats={_flag(final): _output_format(final) for final in finals.values()},
+                                force=job.config.sinks.force)
         # Any error leaves the previous outputs as they were and removes the temporary files (nothing is kept).
         with reserved_outputs(planned, take_over_leftovers=True) as reserved:
             parts = {kind: reserved.part(_flag(final)) for kind, final in finals.items()}
@@ -623,8 +636,9 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
     Raises
     ------
     ConfigError
-        Bad inputs, ``--out``, ``--workers``, a missing Dask, an unreachable scheduler, or an
-        output that is an input (by path, symlink or hard link); before any work.
+        Bad inputs, ``--out``, ``--workers``, a missing Dask, an unreachable scheduler, an
+        output that is an input (by path, symlink or hard link), or an existing file in ``out``
+        named like an output but of another kind (unless ``config.sinks.force``); before any work.
     SinkError
         Another batch is writing into ``out`` (naming its pid); before any work.
     """
@@ -641,7 +655,7 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
         digest, settings = code_digest(), config_hash(config, rrd=rrd)
         jobs = [Job(source=str(path), name=name, out=str(out_dir), config=config, rrd=rrd, config_hash=settings,
                     code=digest) for path, name in zip(paths, output_names(paths), strict=True)]
-        _check_clashes(out_dir, paths, jobs)
+        _check_clashes(out_dir, paths, jobs, force=config.sinks.force)
         return _run_jobs(jobs, out_dir, workers=workers, scheduler=scheduler, console=console)
 
 
@@ -716,12 +730,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--config", metavar="FILE.toml", help="settings file of every run")
     parser.add_argument("--rrd", action="store_true", help="also write DIR/<name>.rrd")
     parser.add_argument("--quiet", action="store_true", help="no progress line and no table")
+    parser.add_argument("--force", action="store_true", default=None,
+                        help="replace files in DIR named like an output even if they are not of its kind "
+                             "(default: refuse, leaving them untouched; settings file: [sinks] force)")
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``oralstream batch``; print the summary table; return the exit status."""
     config = load_config(args.config)
+    if args.force:
+        config = dataclasses.replace(config, sinks=dataclasses.replace(config.sinks, force=True))
     console = Console(sys.stderr, quiet=args.quiet)
     result = run_batch(args.inputs, out=args.out, config=config, rrd=args.rrd, workers=args.workers,
                        scheduler=args.scheduler, console=console)

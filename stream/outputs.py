@@ -70,10 +70,11 @@ FORMATS: dict[str, tuple[bytes, str]] = {
     "rrd": (b"RRF", "a Rerun .rrd file"),
     "json": (b"{", "a JSON object"),
     "npy": (b"\x93NUMPY", "a NumPy .npy file"),
+    "summary": (b"recording,", "an oralstream batch summary.csv"),
 }
 
 
-def _foreign(path: Path, form: str) -> bool:
+def is_foreign(path: Path, form: str) -> bool:
     """True when ``path`` is a non-empty regular file that does not start as a ``form`` file does."""
     magic, _ = FORMATS[form]
     try:
@@ -218,7 +219,7 @@ def check_outputs(*, inputs: Mapping[str, str | os.PathLike[str] | None],
                                       f"output path")
                 seen[key] = f"{flag} {str(given)!r}"
         form = (formats or {}).get(flag)
-        if form is not None and not force and mode is not None and stat.S_ISREG(mode) and _foreign(given, form):
+        if form is not None and not force and mode is not None and stat.S_ISREG(mode) and is_foreign(given, form):
             raise ConfigError(f"{flag} {str(given)!r} exists and is not {FORMATS[form][1]}: writing there would "
                               f"destroy it; pass another path, or --force to replace it")
         planned[flag] = output

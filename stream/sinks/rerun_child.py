@@ -567,6 +567,16 @@ class RerunLogger:
                            rrd_segment_path(self._targets.rrd, segment))
             except OSError as exc:
                 return f"segment {segment} could not be renamed into place: {exc}"
+        written = {rrd_segment_path(self._targets.rrd, segment) for segment in range(1, self._segment + 1)}
+        for path in self._targets.stale_segments:
+            # An earlier run's segment beyond this run's last one (checked to be a Rerun file at the start).
+            if path not in written:
+                try:
+                    os.unlink(path)
+                except FileNotFoundError:
+                    pass
+                except OSError as exc:
+                    return f"an earlier run's segment {path} could not be removed: {exc}"
         return None
 
 

@@ -31,6 +31,7 @@ listed in :mod:`stream.sinks.rerun_child`.
 from __future__ import annotations
 
 import fcntl
+import glob
 import os
 import select
 import socket
@@ -53,9 +54,9 @@ import stream
 from sfs.config import WORK_WIDTH
 from sfs.views import resize_profile
 from stream.config import AppConfig
-from stream.errors import SinkError
+from stream.errors import ConfigError, SinkError
 from stream.frame import Frame
-from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX
+from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX, is_foreign
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
@@ -120,6 +121,10 @@ class ChildTargets:
         How long the final flush waits.
     n_levels : int
         Contour levels of the top view (one annotation colour each).
+    stale_segments : tuple of str
+        Later segments of an earlier run saved under the same name (``run.003.rrd``, Rerun files,
+        found at the start): those beyond this run's last segment are removed once this run's
+        segments are in place, so ``rerun run.rrd run.0*.rrd`` never mixes two runs.
     """
 
     recording_id: str
@@ -129,6 +134,7 @@ class ChildTargets:
     spawn: bool
     flush_timeout_s: float
     n_levels: int
+    stale_segments: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +174,36 @@ def rrd_segment_path(rrd: str, segment: int) -> str:
             break
     path = Path(rrd)
     return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
+
+
+def rrd_final_path(rrd: str) -> str:
+    """The name the first segment ends under: ``rrd`` without the output guard's temporary suffix."""
+    for suffix in (ALTERNATE_PART_SUFFIX, PART_SUFFIX):
+        if rrd.endswith(suffix):
+            return rrd[: -len(suffix)]
+    return rrd
+
+
+def existing_segments(rrd: str, *, force: bool) -> tuple[str, ...]:
+    """The later segments of ``rrd`` already on disk (``run.001.rrd``, ...), checked before the run.
+
+    Each is replaced by this run's segment of that number or, beyond this run's last one,
+    removed at its end (:attr:`ChildTargets.stale_segments`).  Only Rerun files are taken
+    for a run's segments: a file of another kind under such a name is refused.
+
+    Raises
+    ------
+    ConfigError
+        One of them is not a Rerun .rrd file (unless ``force``).
+    """
+    first = Path(rrd_segment_path(rrd, 1))
+    stem = first.name[: -len(f".001{first.suffix}")]
+    found = sorted(first.parent.glob(f"{glob.escape(stem)}.[0-9][0-9][0-9]{glob.escape(first.suffix)}"))
+    for path in found:
+        if not force and path.is_file() and is_foreign(path, "rrd"):
+            raise ConfigError(f"--rrd segment {str(path)!r} exists and is not a Rerun .rrd file: this run's later "
+                              f"segments would replace it; pass another --rrd path, or --force to replace it")
+    return tuple(str(path) for path in found)
 
 
 def rrd_segment_write_path(rrd: str, segment: int) -> str:
@@ -397,11 +433,17 @@ class RerunSink:
         """Probe the viewer, start the web viewer server and say where the data goes; the child opens the rest."""
         grpc_urls: list[str] = []
         segment_min = self._config.sinks.rrd_segment_minutes
+        stale: tuple[str, ...] = ()
         if targets.rrd:
+            if segment_min:
+                stale = existing_segments(targets.rrd, force=self._config.sinks.force)
             reason = " (no display found; pass --headless for no Rerun output)" if targets.rrd_is_default else ""
             more = (f", a new file every {segment_min:g} min of media ({rrd_segment_path(targets.rrd, 1)}, ...)"
                     if segment_min else "")
-            self._info(f"rerun: saving to {targets.rrd}{reason}{more}; open it with `rerun {targets.rrd}`")
+            final = rrd_final_path(targets.rrd)  # the name it has once the run ends (written as X.part until then)
+            earlier = (f"; the {len(stale)} later segment file(s) of an earlier run there ({stale[0]}, ...) are "
+                       f"replaced or removed when this run ends" if stale else "")
+            self._info(f"rerun: saving to {final}{reason}{more}{earlier}; open it with `rerun {final}`")
         if targets.connect:
             problem = viewer_unreachable(targets.connect)
             if problem is None:
@@ -422,7 +464,7 @@ class RerunSink:
                             rrd_segment_ns=round(segment_min * 60e9), grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
                             flush_timeout_s=CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S,
-                            n_levels=self._config.sfs.n_levels)
+                            n_levels=self._config.sfs.n_levels, stale_segments=stale)
 
     def _start_child(self, child_targets: ChildTargets) -> None:
         """Start the child and hand it the targets; it opens them while this process goes on.

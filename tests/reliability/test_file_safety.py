@@ -164,6 +164,17 @@ def _recover_onto_notes(f: Path) -> tuple[list[str], list[str]]:
     return ["recover", str(_recording(f)), "--out", str(_foreign(f, "notes.txt"))], ["--out", "not an MCAP file"]
 
 
+#: A .rrd segment every 0.12 s of media: the 6-frame clip at 20 fps (0.3 s) writes run.rrd, run.001.rrd, run.002.rrd.
+SEGMENTS = "[sinks]\nrrd_segment_minutes = 0.002\n"
+
+
+# D21: a later .rrd segment's name (run.002.rrd) holds a file of another kind.
+def _rrd_segment_onto_notes(f: Path) -> tuple[list[str], list[str]]:
+    _foreign(f, "run.002.rrd")
+    return (["--source", _clip(f), "--config", str(_toml(f, SEGMENTS)), "--rrd", str(f / "run.rrd")],
+            ["--rrd segment", "run.002.rrd", "not a Rerun .rrd file", "--force"])
+
+
 def _clip(folder: Path) -> str:
     return str(folder / "clip.avi")
 
@@ -399,6 +410,7 @@ CASES: dict[str, Case] = {
     "D20 record --out onto an image": _record_onto_an_image,
     "D20 recover --out onto a text file": _recover_onto_notes,
     "D20 depth --out onto an image": _depth_onto_an_image,
+    "D21 a later .rrd segment onto a text file": _rrd_segment_onto_notes,
     "--mcap ''": _empty_mcap_path,
     "leftover X.part of a killed run": _stale_part,
     **{f"D5 {flag} name over 255 bytes": _long(flag) for flag in (
@@ -576,6 +588,31 @@ def test_force_replaces_a_file_of_another_kind(folder: Path, how: str) -> None:
     assert notes.read_bytes() == b"the user's own notes, not an output\n"
     assert main([*args, "--force"]) == 0
     assert inspect_mcap(notes).complete and not list(folder.glob("*.part"))
+
+
+def test_later_rrd_segments_replace_an_earlier_runs_and_remove_those_beyond(folder: Path,
+                                                                            capfd: pytest.CaptureFixture[str]) -> None:
+    # An earlier, longer run under the same name left five later segments; this run writes two.
+    settings = _toml(folder, SEGMENTS)
+    earlier = [_previous(folder, f"run.{k:03d}.rrd") for k in range(1, 6)]
+    capfd.readouterr()
+    assert main(["--source", _clip(folder), "--config", str(settings), "--rrd", str(folder / "run.rrd"),
+                 "--headless", "--pace", "asap"]) == 0
+    err = capfd.readouterr().err
+    assert "5 later segment file(s) of an earlier run" in err, err
+    segments = sorted(p.name for p in folder.glob("run*.rrd"))
+    assert segments == ["run.001.rrd", "run.002.rrd", "run.rrd"], segments
+    for name in segments:
+        data = (folder / name).read_bytes()
+        assert data.startswith(b"RRF") and b"survive" not in data  # this run's, not the earlier run's
+    assert not earlier[2].exists() and not list(folder.glob("*.part"))
+
+
+def test_force_replaces_a_later_rrd_segment_of_another_kind(folder: Path) -> None:
+    args, _ = _rrd_segment_onto_notes(folder)
+    assert main([*args, *RUN]) == EXIT_ERROR
+    assert main([*args, *RUN, "--force"]) == 0
+    assert (folder / "run.002.rrd").read_bytes().startswith(b"RRF")
 
 
 def test_force_can_be_set_in_the_settings_file(folder: Path) -> None:

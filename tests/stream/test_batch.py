@@ -443,3 +443,30 @@ def test_local_workers_are_single_threaded_after_a_task_and_listen_on_loopback(s
         # A Dask scheduler runs what it is sent: the local cluster must listen on loopback only.
         listening = listening_sockets(os.getpid())
         assert listening and all(address.startswith("127.0.0.1:") for address in listening), listening
+
+
+def _sha(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+@needs_dask
+@pytest.mark.parametrize(("name", "content"), [("clip.mcap", b"the user's notes, named like an output\n"),
+                                               ("clip.rrd", b"notes\n"), ("clip.done.json", b"not json, notes\n"),
+                                               ("summary.csv", b"my,own,table\n1,2,3\n")])
+def test_a_file_of_another_kind_named_like_an_output_is_refused_and_untouched(
+        name: str, content: bytes, clips: list[Path], scheduler: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).write_bytes(content)
+    before = _sha(out)
+    assert main(["batch", str(clips[0]), "--out", str(out), "--scheduler", scheduler, "--rrd", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--out {name}" in err[0] and "--force" in err[0], err
+    assert _sha(out) == before
+    # --force replaces it with the batch's own output.
+    assert main(["batch", str(clips[0]), "--out", str(out), "--scheduler", scheduler, "--rrd", "--quiet",
+                 "--force"]) == 0
+    assert (out / name).read_bytes() != content
+    assert sorted(p.name for p in out.iterdir()) == ["clip.done.json", "clip.mcap", "clip.rrd", "summary.csv"]
+    assert (out / "summary.csv").read_text(encoding="utf-8").startswith("recording,name,")
