@@ -168,11 +168,7 @@ def rrd_segment_path(rrd: str, segment: int) -> str:
     """
     if segment == 0:
         return rrd
-    for suffix in (ALTERNATE_PART_SUFFIX, PART_SUFFIX):
-        if rrd.endswith(suffix):
-            rrd = rrd[: -len(suffix)]
-            break
-    path = Path(rrd)
+    path = Path(rrd_final_path(rrd))
     return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
 
 
