@@ -74,7 +74,7 @@ from stream.config import AppConfig, load_config
 from stream.console import Console
 from stream.errors import ConfigError, StreamError
 from stream.frame import Frame
-from stream.outputs import check_outputs, locked_folder, reserved_outputs, write_text_output
+from stream.outputs import check_outputs, locked_folder, numbered_sibling, reserved_outputs, write_text_output
 
 #: Format tag of the manifests; bump it when their meaning changes.
 MANIFEST_FORMAT = "oralstream-batch/1"
@@ -121,6 +121,17 @@ def _check_clashes(out_dir: Path, paths: Sequence[Path], jobs: Sequence[Job], *,
     check_outputs(inputs={f"batch input {position + 1}": path for position, path in enumerate(paths)},
                   outputs={_flag(final): final for final in finals},
                   formats={_flag(final): _output_format(final) for final in finals}, force=force)
+    if jobs and jobs[0].rrd and jobs[0].config.sinks.rrd_segment_minutes:
+        # One job's later .rrd segments (clip.001.rrd) must not be another job's .rrd (input clip.001.avi).
+        rrds = {str(final) for job in jobs for kind, final in _outputs(job).items() if kind == "rrd"}
+        for final in finals:
+            stem, dot, number = final.stem.rpartition(".")
+            base = final.with_name(f"{stem}{final.suffix}")
+            if dot and number.isdigit() and len(number) == 3 and str(base) in rrds \
+                    and numbered_sibling(base, int(number)) == final:
+                raise ConfigError(f"{_flag(final)} {str(final)!r} has the name of the later .rrd segment "
+                                  f"{int(number)} of {_flag(base)}; rename one of the inputs, or set "
+                                  f"[sinks] rrd_segment_minutes = 0 (one .rrd file each)")
 
 
 # --- Inputs ---------------------------------------------------------------------------------------

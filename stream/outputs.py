@@ -36,6 +36,7 @@ import dataclasses
 import errno
 import fcntl
 import os
+import re
 import stat
 from collections.abc import Callable, Collection, Iterator, Mapping
 from contextlib import contextmanager
@@ -72,6 +73,42 @@ FORMATS: dict[str, tuple[bytes, str]] = {
     "npy": (b"\x93NUMPY", "a NumPy .npy file"),
     "summary": (b"recording,", "an oralstream batch summary.csv"),
 }
+
+
+def numbered_sibling(path: str | os.PathLike[str], number: int) -> Path:
+    """``run.rrd``'s numbered sibling ``run.001.rrd`` (``number`` >= 1), e.g. a later .rrd segment."""
+    given = Path(path)
+    return given.with_name(f"{given.stem}.{number:03d}{given.suffix}")
+
+
+def sibling_number(base: str | os.PathLike[str], path: str | os.PathLike[str]) -> int | None:
+    """The number of ``path`` if it is a numbered sibling of ``base`` (:func:`numbered_sibling`), else None.
+
+    Both are compared by real path (symlinks resolved), so a link to a sibling counts.
+    """
+    real_base, real = Path(os.path.realpath(base)), Path(os.path.realpath(path))
+    if real.parent != real_base.parent:
+        return None
+    match = re.fullmatch(rf"{re.escape(real_base.stem)}\.(\d{{3}}){re.escape(real_base.suffix)}", real.name)
+    return int(match.group(1)) if match else None
+
+
+def check_numbered_siblings(base_flag: str, base: str | os.PathLike[str],
+                            others: Mapping[str, str | os.PathLike[str] | None], *, what: str) -> None:
+    """No input or other output of a command takes a name ``base``'s numbered siblings may take.
+
+    Raises
+    ------
+    ConfigError
+        One of ``others`` is named like one of them (``run.002.rrd`` beside ``--rrd run.rrd``).
+    """
+    for flag, path in others.items():
+        if path is None or not os.fspath(path) or flag == base_flag:
+            continue
+        number = sibling_number(base, path)
+        if number is not None:
+            raise ConfigError(f"{flag} {os.fspath(path)!r} has the name of {what} {number} of {base_flag} "
+                              f"{os.fspath(base)!r}, which this run may write; pass another path for one of them")
 
 
 def is_foreign(path: Path, form: str) -> bool:

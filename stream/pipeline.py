@@ -68,7 +68,7 @@ from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
-from stream.outputs import OutputSet, check_outputs, mcap_is_finalized, reserve_outputs
+from stream.outputs import OutputSet, check_numbered_siblings, check_outputs, mcap_is_finalized, reserve_outputs
 from stream.sinks.writer import WriterStats
 from stream.sources import open_source
 from stream.stage import OverlappedStage, Sink, Source, Stage
@@ -576,6 +576,10 @@ class Pipeline:
                                 examples={"--mcap": "run.mcap", "--rrd": "run.rrd", "--stats-json": "stats.json"},
                                 formats={"--mcap": "mcap", "--rrd": "rrd", "--stats-json": "json"},
                                 force=config.sinks.force)
+        if config.sinks.rrd_segment_minutes and self._own_outputs.get("--rrd"):
+            check_numbered_siblings("--rrd", cast(str, self._own_outputs["--rrd"]),
+                                    {**self._inputs, **self._own_outputs, **self._other_outputs},
+                                    what="the later .rrd segment")
         self._outputs = reserve_outputs(planned)
         # A second Ctrl-C keeps the outputs as X.part, except an MCAP its sink had already finished.
         self._outputs.complete_when_interrupted["--mcap"] = mcap_is_finalized

@@ -56,7 +56,7 @@ from sfs.views import resize_profile
 from stream.config import AppConfig
 from stream.errors import ConfigError, SinkError
 from stream.frame import Frame
-from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX, is_foreign
+from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX, is_foreign, numbered_sibling
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
@@ -168,8 +168,7 @@ def rrd_segment_path(rrd: str, segment: int) -> str:
     """
     if segment == 0:
         return rrd
-    path = Path(rrd_final_path(rrd))
-    return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
+    return str(numbered_sibling(rrd_final_path(rrd), segment))
 
 
 def rrd_final_path(rrd: str) -> str:

@@ -175,6 +175,18 @@ def _rrd_segment_onto_notes(f: Path) -> tuple[list[str], list[str]]:
             ["--rrd segment", "run.002.rrd", "not a Rerun .rrd file", "--force"])
 
 
+# D22: another output (or a link to one) takes a name the later .rrd segments may take.
+def _mcap_named_like_a_segment(f: Path) -> tuple[list[str], list[str]]:
+    return (["--source", _clip(f), "--rrd", str(f / "run.rrd"), "--mcap", str(f / "run.001.rrd")],
+            ["--mcap", "run.001.rrd", "later .rrd segment 1 of --rrd"])
+
+
+def _stats_linked_to_a_segment_name(f: Path) -> tuple[list[str], list[str]]:
+    (f / "stats.json").symlink_to(f / "run.012.rrd")  # dangling: run.012.rrd does not exist yet
+    return (["--source", _clip(f), "--rrd", str(f / "run.rrd"), "--stats-json", str(f / "stats.json")],
+            ["--stats-json", "stats.json", "later .rrd segment 12"])
+
+
 def _clip(folder: Path) -> str:
     return str(folder / "clip.avi")
 
@@ -411,6 +423,8 @@ CASES: dict[str, Case] = {
     "D20 recover --out onto a text file": _recover_onto_notes,
     "D20 depth --out onto an image": _depth_onto_an_image,
     "D21 a later .rrd segment onto a text file": _rrd_segment_onto_notes,
+    "D22 --mcap named like a later .rrd segment": _mcap_named_like_a_segment,
+    "D22 --stats-json a link to a later .rrd segment's name": _stats_linked_to_a_segment_name,
     "--mcap ''": _empty_mcap_path,
     "leftover X.part of a killed run": _stale_part,
     **{f"D5 {flag} name over 255 bytes": _long(flag) for flag in (

@@ -470,3 +470,17 @@ def test_a_file_of_another_kind_named_like_an_output_is_refused_and_untouched(
     assert (out / name).read_bytes() != content
     assert sorted(p.name for p in out.iterdir()) == ["clip.done.json", "clip.mcap", "clip.rrd", "summary.csv"]
     assert (out / "summary.csv").read_text(encoding="utf-8").startswith("recording,name,")
+
+
+@needs_dask
+def test_one_recordings_rrd_segment_name_being_anothers_rrd_is_refused(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # clip.avi's second .rrd segment would be clip.001.rrd, which is clip.001.avi's .rrd.
+    inputs = [_write_clip(tmp_path / "in" / name, 4) for name in ("clip.avi", "clip.001.avi")]
+    out = tmp_path / "out"
+    assert main(["batch", *map(str, inputs), "--out", str(out), "--workers", "1", "--rrd", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "clip.001.rrd" in err[0] and "segment 1 of --out clip.rrd" in err[0], err
+    assert list(out.iterdir()) == []
+    # Without .rrd files, or with one .rrd each, nothing clashes.
+    assert main(["batch", *map(str, inputs), "--out", str(out), "--workers", "1", "--quiet"]) == 0
