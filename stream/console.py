@@ -4,10 +4,17 @@ Everything goes to one text stream (stderr in the CLI).  On a terminal the progr
 one line rewritten in place a few times a second; otherwise (a log file, a pipe) a
 plain line is printed for the first frame and then every :data:`PIPE_INTERVAL_S`
 seconds, so logs stay readable.
+
+A stream whose reader went away (``oralstream ... 2>&1 | head -1``, a closed ``tee``) ends
+the printing, never the run: the console goes silent (its file descriptor is pointed at
+``/dev/null``, so nothing else in the process fails on it either) and the run goes on to
+finish its files and keep steering the robot.
 """
 
 from __future__ import annotations
 
+import errno
+import os
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
@@ -78,6 +85,8 @@ class Console:
 
     def __init__(self, stream: TextIO, *, quiet: bool = False) -> None:
         self._stream = stream
+        #: Set once a write found the stream's reader gone; nothing is written after that.
+        self.lost = False
         self._quiet = quiet
         self._tty = stream.isatty()
         self._interval_s = TTY_INTERVAL_S if self._tty else PIPE_INTERVAL_S
@@ -87,26 +96,24 @@ class Console:
     def end_line(self) -> None:
         """Finish the progress line on a terminal, so the next output starts on its own line."""
         if self._line_shown:
-            self._stream.write("\n")
+            self._write("\n")
             self._line_shown = False
 
     def warn(self, message: str) -> None:
         """Print one warning line (above the progress line on a terminal)."""
         if self._line_shown:
-            self._stream.write(_CLEAR_LINE)
+            self._write(_CLEAR_LINE)
             self._line_shown = False
-        self._stream.write(f"oralstream: warning: {message}\n")
-        self._stream.flush()
+        self._write(f"oralstream: warning: {message}\n")
 
     def info(self, message: str) -> None:
         """Print one notice line, e.g. where the data goes (above the progress line); nothing when quiet."""
         if self._quiet:
             return
         if self._line_shown:
-            self._stream.write(_CLEAR_LINE)
+            self._write(_CLEAR_LINE)
             self._line_shown = False
-        self._stream.write(f"oralstream: {message}\n")
-        self._stream.flush()
+        self._write(f"oralstream: {message}\n")
 
     def progress(self, stats: RunStats) -> None:
         """Show frames, rate and drops, at most every ``interval`` seconds (and for the first frame)."""
@@ -128,17 +135,40 @@ class Console:
     def _show(self, line: str, now: float) -> None:
         self._last_update = now
         if self._tty:
-            self._stream.write(f"{_CLEAR_LINE}{line}")
+            self._write(f"{_CLEAR_LINE}{line}")
             self._line_shown = True
         else:
-            self._stream.write(f"{line}\n")
-        self._stream.flush()
+            self._write(f"{line}\n")
 
     def summary(self, stats: dict[str, Any], *, stop_reason: str, source: str, outputs: Sequence[str],
                 failed: Mapping[str, str] | None = None) -> None:
         """End the progress line and print :func:`format_summary` (unless quiet)."""
         self.end_line()
         if not self._quiet:
-            self._stream.write(format_summary(stats, stop_reason=stop_reason, source=source, outputs=outputs,
-                                              failed=failed) + "\n")
-        self._stream.flush()
+            self._write(format_summary(stats, stop_reason=stop_reason, source=source, outputs=outputs,
+                                       failed=failed) + "\n")
+
+    def _write(self, text: str) -> None:
+        """Write and flush ``text``; a reader that went away silences the console (module docstring)."""
+        if self.lost:
+            return
+        try:
+            self._stream.write(text)
+            self._stream.flush()
+        except OSError as error:
+            if not isinstance(error, BrokenPipeError) and error.errno not in (errno.EPIPE, errno.ECONNRESET):
+                raise
+            self.lost = True
+            self._silence()
+
+    def _silence(self) -> None:
+        """Point the stream's descriptor at /dev/null, so its buffered text and later writes go nowhere."""
+        try:
+            fd = self._stream.fileno()
+        except (OSError, ValueError, AttributeError):
+            return  # not a file (a StringIO): nothing else writes to it
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, fd)
+        finally:
+            os.close(null)

@@ -783,3 +783,61 @@ def test_image_decode_never_sees_more_than_the_cap(tmp_path: Path) -> None:
     side = int(np.sqrt(MAX_IMAGE_PIXELS)) + 1
     image = _png_header_only(tmp_path / "over.png", side, side)
     assert main(["depth", str(image), "--out", str(tmp_path / "d.npy")]) == EXIT_ERROR
+
+
+@pytest.mark.parametrize("command_out", [False, True])
+def test_a_closed_stderr_pipe_silences_the_console_and_the_run_finishes_its_files(
+        long_clip: Path, tmp_path: Path, command_out: bool) -> None:
+    # `oralstream ... 2>&1 | head -1`, or a `tee` that is closed: the reader of stderr goes away after
+    # the first line.  Before, the next progress line's BrokenPipeError ended the run at frame 1 with
+    # 141, its outputs left as X.part (which then blocked the next run) and the robot's link cut.
+    out, rrd, stats = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "stats.json"
+    args = ["--source", str(long_clip), "--headless", "--pace", "asap", "--mcap", str(out), "--rrd", str(rrd),
+            "--stats-json", str(stats)]
+    receiver, frames, listening = None, [], None
+    if command_out:
+        import socket
+        import threading
+
+        receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        receiver.bind(("127.0.0.1", 0))
+        receiver.settimeout(0.5)
+        args += ["--command-out", f"udp://127.0.0.1:{receiver.getsockname()[1]}"]
+
+        def listen() -> None:  # as the robot's controller does, while the run goes on
+            while True:
+                try:
+                    message = json.loads(receiver.recv(65536))
+                except OSError:
+                    if process.poll() is not None:
+                        return
+                    continue
+                if message.get("frame") is not None:
+                    frames.append(message["frame"])
+                if message.get("final"):
+                    return
+
+        listening = threading.Thread(target=listen, daemon=True)
+    process = subprocess.Popen(command(*args), cwd=REPO, env=child_env(), stdin=subprocess.DEVNULL,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    if listening is not None:
+        listening.start()
+    try:
+        assert process.stderr is not None
+        first = process.stderr.readline()
+        assert first.startswith(b"oralstream: "), first
+        process.stderr.close()  # the reader goes away
+        status = process.wait(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    if listening is not None:
+        listening.join(10.0)
+        receiver.close()
+    assert status == 0
+    assert not list(tmp_path.glob("*.part"))
+    assert inspect_mcap(out).complete and topic_counts(out)[TOPIC_IMAGE] == 300
+    assert rrd.read_bytes().startswith(b"RRF")
+    assert json.loads(stats.read_text(encoding="utf-8"))["frames"] == 300
+    if receiver is not None:
+        assert frames == list(range(300))  # the robot kept getting every frame's command

@@ -75,3 +75,35 @@ def test_summary_gives_each_sink_the_counts_of_the_report() -> None:
         assert counts in line
         assert line.endswith(", failed") == (sink["failure"] is not None)
     assert "  FAILED      run.rrd: write failed at frame 5; at least 6 of 10 frames lost" in lines
+
+
+class GonePipe(io.StringIO):
+    """A stream whose reader went away: every flush fails as a closed pipe does."""
+
+    def flush(self) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+class FullDisk(io.StringIO):
+    def flush(self) -> None:
+        raise OSError(28, "No space left on device")
+
+
+def test_a_reader_that_went_away_silences_the_console_without_an_error() -> None:
+    console = Console(GonePipe())
+    console.warn("first")
+    assert console.lost
+    console.progress(stats_after(3))
+    console.info("later")
+    console.summary(stats_after(3).to_json_dict(), stop_reason="end", source="clip.avi", outputs=["run.mcap"])
+    assert console.lost
+
+
+def test_other_write_errors_still_raise() -> None:
+    console = Console(FullDisk())
+    try:
+        console.warn("x")
+    except OSError as error:
+        assert error.errno == 28 and not console.lost
+    else:
+        raise AssertionError("a full disk must not be taken for a closed pipe")
