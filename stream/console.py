@@ -5,15 +5,14 @@ one line rewritten in place a few times a second; otherwise (a log file, a pipe)
 plain line is printed for the first frame and then every :data:`PIPE_INTERVAL_S`
 seconds, so logs stay readable.
 
-A stream whose reader went away (``oralstream ... 2>&1 | head -1``, a closed ``tee``) ends
-the printing, never the run: the console goes silent (its file descriptor is pointed at
-``/dev/null``, so nothing else in the process fails on it either) and the run goes on to
-finish its files and keep steering the robot.
+A stream that can no longer be written (its reader went away: ``oralstream ... 2>&1 | head -1``,
+a closed ``tee``; a log file on a full disk) ends the printing, never the run: the console goes
+silent (its file descriptor is pointed at ``/dev/null``, so nothing else in the process fails on
+it either) and the run goes on to finish its files and keep steering the robot.
 """
 
 from __future__ import annotations
 
-import errno
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -155,9 +154,10 @@ class Console:
         try:
             self._stream.write(text)
             self._stream.flush()
-        except OSError as error:
-            if not isinstance(error, BrokenPipeError) and error.errno not in (errno.EPIPE, errno.ECONNRESET):
-                raise
+        except OSError:
+            # A closed pipe (EPIPE), a full disk under a log file (ENOSPC), an I/O error: there is
+            # nowhere left to say anything, and the run's files and the robot's commands matter more
+            # than its log.  As a C program's stderr, the console just stops.
             self.lost = True
             self._silence()
 

@@ -99,11 +99,8 @@ def test_a_reader_that_went_away_silences_the_console_without_an_error() -> None
     assert console.lost
 
 
-def test_other_write_errors_still_raise() -> None:
+def test_a_full_disk_under_the_log_silences_it_too() -> None:
     console = Console(FullDisk())
-    try:
-        console.warn("x")
-    except OSError as error:
-        assert error.errno == 28 and not console.lost
-    else:
-        raise AssertionError("a full disk must not be taken for a closed pipe")
+    console.warn("x")
+    console.progress(stats_after(1))
+    assert console.lost
