@@ -1,7 +1,8 @@
 """``python -m stream`` and the ``oralstream`` console script.
 
 :func:`entry` imports the command inside a ``try``: a Ctrl-C during the second or so of
-imports (OpenCV, NumPy) ends with one line and status 130, not a traceback.
+imports (OpenCV, NumPy) ends with one line and status 130, not a traceback.  Before any
+import it opens /dev/null on a standard descriptor the process was started without.
 """
 
 from __future__ import annotations
@@ -13,8 +14,31 @@ import sys
 _EXIT_INTERRUPTED = 130
 
 
+def open_standard_descriptors() -> None:
+    """Open /dev/null on any of descriptors 0-2 the process was started without (``oralstream ... >&- 2>&-``).
+
+    Otherwise the first files opened take those numbers, by the imports or the run: the MCAP or
+    the SFS worker's shared memory would become "stdout" or "stderr", every library's log line
+    (FFmpeg's, Rerun's) would be written into it, and ``sys.stdout`` / ``sys.stderr`` are None.
+    """
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: ``fd`` itself
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+            os.set_inheritable(fd, True)  # as a standard descriptor is: the worker processes get it too
+    if sys.stdout is None:
+        sys.stdout = open(1, "w", encoding="utf-8", errors="backslashreplace", closefd=False)
+    if sys.stderr is None:
+        sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", closefd=False)
+
+
 def entry() -> int:
     """Run ``oralstream`` with ``sys.argv``; return its exit status."""
+    open_standard_descriptors()
     try:
         from stream.cli import main
     except KeyboardInterrupt:

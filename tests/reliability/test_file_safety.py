@@ -841,3 +841,32 @@ def test_a_closed_stderr_pipe_silences_the_console_and_the_run_finishes_its_file
     assert json.loads(stats.read_text(encoding="utf-8"))["frames"] == 300
     if receiver is not None:
         assert frames == list(range(300))  # the robot kept getting every frame's command
+
+
+@pytest.mark.parametrize("closed", [(1,), (2,), (0, 1, 2)], ids=["stdout", "stderr", "all three"])
+def test_a_run_started_without_standard_descriptors_writes_complete_files(closed: tuple[int, ...], tmp_path: Path,
+                                                                          make_clip) -> None:
+    # `oralstream ... >&- 2>&-` (a careless daemon or cron line).  Before: with stderr closed the
+    # Rerun child died at start (the .rrd lost, exit 1); with stdout closed the SFS worker's shared
+    # memory took descriptor 1 and the worker died, and the run ended in an AttributeError (exit 1).
+    clip = make_clip(frames=12, size=(160, 120), fps=20.0)
+    out, rrd, stats = tmp_path / "run.mcap", tmp_path / "run.rrd", tmp_path / "stats.json"
+    log = tmp_path / "stderr.txt"
+
+    def close_them() -> None:
+        for fd in closed:
+            os.close(fd)
+
+    with log.open("wb") as err:
+        status = subprocess.run(command("--source", str(clip), "--headless", "--pace", "asap", "--mcap", str(out),
+                                        "--rrd", str(rrd), "--stats-json", str(stats)),
+                                cwd=REPO, env=child_env(), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=err, preexec_fn=close_them, timeout=120).returncode
+    assert status == 0, log.read_bytes()
+    report = json.loads(stats.read_text(encoding="utf-8"))
+    assert report["frames"] == 12
+    assert {name: sink["written"] for name, sink in report["sinks"].items()} == {"mcap": 12, "rerun": 12}
+    assert inspect_mcap(out).complete and topic_counts(out)[TOPIC_IMAGE] == 12
+    assert rrd.read_bytes().startswith(b"RRF") and not list(tmp_path.glob("*.part"))
+    if 2 not in closed:
+        assert "worker process ended" not in log.read_text(encoding="utf-8")
