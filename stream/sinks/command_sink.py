@@ -169,7 +169,7 @@ class _UdpTransport:
             # on a later send, which is then counted.
             self._socket.connect(destination.address)
         except OSError as error:
-            self._transport.close()
+            self._socket.close()
             raise ConfigError(f"--command-out {destination.url!r}: cannot send to {destination.address[0]} "
                               f"({error.strerror}); check the address and the network") from None
 

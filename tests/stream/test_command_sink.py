@@ -152,6 +152,19 @@ def test_the_cli_rejects_a_bad_url_with_exit_2_in_one_line_before_reading_the_so
     assert err.count("\n") == 1 and err.startswith("oralstream: error: --command-out 'udp://robot'")
 
 
+@pytest.mark.parametrize(("url", "why"), [("udp://255.255.255.255:9870", "Permission denied"),
+                                          ("udp://[fe80::1]:9870", "Invalid argument")])
+def test_an_address_the_socket_cannot_send_to_is_one_line_and_exit_2(url: str, why: str, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    # A broadcast address (the socket has no SO_BROADCAST) and a link-local IPv6 address without its
+    # interface (%eth0): the connect fails.  Before, the clean-up named a missing attribute: a traceback.
+    status = main(["--source", str(tmp_path / "missing.avi"), "--headless", "--command-out", url])
+    err = capsys.readouterr().err
+    assert status == EXIT_ERROR
+    assert err.count("\n") == 1 and err.startswith(f"oralstream: error: --command-out {url!r}: cannot send to"), err
+    assert why in err and "check the address" in err
+
+
 def test_the_same_destination_twice_is_rejected() -> None:
     with pytest.raises(ConfigError, match="twice"):
         load_config(overrides={"sinks": {"command_out": ["udp://127.0.0.1:9870", "udp://127.0.0.1:9870"]}})
