@@ -162,7 +162,11 @@ class _UdpTransport:
     """A non-blocking UDP socket connected to the destination."""
 
     def __init__(self, destination: Destination) -> None:
-        self._socket = socket.socket(destination.family, socket.SOCK_DGRAM)
+        try:
+            self._socket = socket.socket(destination.family, socket.SOCK_DGRAM)  # no IPv6 here: EAFNOSUPPORT
+        except OSError as error:
+            raise ConfigError(f"--command-out {destination.url!r}: cannot send to {destination.address[0]} "
+                              f"({error.strerror}); check the address and the network") from None
         self._socket.setblocking(False)
         try:
             # A connected UDP socket hears the receiver's "port unreachable" as ECONNREFUSED

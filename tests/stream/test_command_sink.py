@@ -153,7 +153,7 @@ def test_the_cli_rejects_a_bad_url_with_exit_2_in_one_line_before_reading_the_so
 
 
 @pytest.mark.parametrize(("url", "why"), [("udp://255.255.255.255:9870", "Permission denied"),
-                                          ("udp://[fe80::1]:9870", "Invalid argument")])
+                                          ("udp://[fe80::1]:9870", "")])  # EINVAL, or no IPv6 at all
 def test_an_address_the_socket_cannot_send_to_is_one_line_and_exit_2(url: str, why: str, tmp_path: Path,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     # A broadcast address (the socket has no SO_BROADCAST) and a link-local IPv6 address without its
