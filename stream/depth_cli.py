@@ -112,8 +112,8 @@ def _depth(args: argparse.Namespace) -> None:
         raise ConfigError(f"--figure {args.figure!r}: the extension says no format matplotlib writes; end it in "
                           f"one of {', '.join('.' + name for name in FIGURE_FORMATS)} (.png recommended)")
     planned = check_outputs(inputs={"IMAGE": args.image}, outputs={"--out": args.out, "--figure": args.figure},
-                            examples={"--out": "depth.npy", "--figure": "figure.png"}, formats={"--out": "npy"},
-                            force=args.force)
+                            examples={"--out": "depth.npy", "--figure": "figure.png"},
+                            formats={"--out": "npy", "--figure": "figure"}, force=args.force)
     config = _config(args)
     image = read_image(args.image)
     try:

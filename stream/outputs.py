@@ -65,13 +65,17 @@ def mcap_is_finalized(path: Path) -> bool:
 
 
 #: What an existing file must start with to be replaced without ``--force``, by output format:
-#: (leading bytes, what the message calls it).  A JSON file's first non-blank byte is ``{``.
-FORMATS: dict[str, tuple[bytes, str]] = {
+#: (leading bytes, or a tuple of the accepted ones; what the message calls it).  A JSON file's
+#: first non-blank byte is ``{``.  A figure may replace any image or figure file matplotlib
+#: writes (PNG, JPEG, TIFF, WebP, PDF, PostScript, SVG), whatever its name says.
+FORMATS: dict[str, tuple[bytes | tuple[bytes, ...], str]] = {
     "mcap": (MCAP_MAGIC, "an MCAP file"),
     "rrd": (b"RRF", "a Rerun .rrd file"),
     "json": (b"{", "a JSON object"),
     "npy": (b"\x93NUMPY", "a NumPy .npy file"),
     "summary": (b"recording,", "an oralstream batch summary.csv"),
+    "figure": ((b"\x89PNG", b"\xff\xd8\xff", b"II*\x00", b"MM\x00*", b"RIFF", b"%PDF", b"%!PS", b"<?xml", b"<svg"),
+               "an image or figure"),
 }
 
 

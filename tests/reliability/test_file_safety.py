@@ -160,6 +160,12 @@ def _depth_onto_an_image(f: Path) -> tuple[list[str], list[str]]:
     return ["depth", str(_image(f)), "--out", str(other)], ["--out", "other.png", "not a NumPy .npy file"]
 
 
+def _depth_figure_onto_notes(f: Path) -> tuple[list[str], list[str]]:
+    notes = _foreign(f, "fig.png")  # text saved under an image's name
+    return (["depth", str(_image(f)), "--out", str(f / "d.npy"), "--figure", str(notes)],
+            ["--figure", "fig.png", "not an image or figure", "--force"])
+
+
 def _recover_onto_notes(f: Path) -> tuple[list[str], list[str]]:
     return ["recover", str(_recording(f)), "--out", str(_foreign(f, "notes.txt"))], ["--out", "not an MCAP file"]
 
@@ -422,6 +428,7 @@ CASES: dict[str, Case] = {
     "D20 record --out onto an image": _record_onto_an_image,
     "D20 recover --out onto a text file": _recover_onto_notes,
     "D20 depth --out onto an image": _depth_onto_an_image,
+    "D20 depth --figure onto a text file": _depth_figure_onto_notes,
     "D21 a later .rrd segment onto a text file": _rrd_segment_onto_notes,
     "D22 --mcap named like a later .rrd segment": _mcap_named_like_a_segment,
     "D22 --stats-json a link to a later .rrd segment's name": _stats_linked_to_a_segment_name,
@@ -870,3 +877,18 @@ def test_a_run_started_without_standard_descriptors_writes_complete_files(closed
     assert rrd.read_bytes().startswith(b"RRF") and not list(tmp_path.glob("*.part"))
     if 2 not in closed:
         assert "worker process ended" not in log.read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("previous", ["png", "pdf"])
+def test_a_figure_replaces_a_previous_image_or_figure_without_force(folder: Path, previous: str) -> None:
+    # Any figure matplotlib writes may be replaced by another (an earlier run's, a PDF renamed .png).
+    figure = folder / "fig.png"
+    first = folder / f"first.{previous}"
+    assert main(["depth", str(_image(folder)), "--out", str(folder / "d.npy"), "--figure", str(first)]) == 0
+    figure.write_bytes(first.read_bytes())
+    assert main(["depth", str(_image(folder)), "--out", str(folder / "d.npy"), "--figure", str(figure)]) == 0
+    assert figure.read_bytes().startswith(b"\x89PNG")
+    notes = _foreign(folder, "notes.png")
+    assert main(["depth", str(_image(folder)), "--out", str(folder / "d.npy"), "--figure", str(notes),
+                 "--force"]) == 0
+    assert notes.read_bytes().startswith(b"\x89PNG")
