@@ -361,13 +361,22 @@ def _correction(g: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray, 
         blurred_weight = np.maximum(cv2.GaussianBlur(valid_weight, (ksize, ksize), smoothing_px), np.float32(1e-6))
     correction = np.zeros_like(g)
     log_depth, p, q, shading, scratch = (np.empty_like(g) for _ in range(5))
-    for _ in range(iterations):
-        np.add(g, correction, out=log_depth)
+    # -(1/4) w in one factor: -1/4 is a power of two, so p * (-1/4 w) rounds as (p * -1/4) * w.
+    step_weight = np.float32(-0.25) * weight
+    for iteration in range(iterations):
+        # The first iteration starts from c = 0: g + 0 is g, and (1 - w) 0 + x is x.
+        first = iteration == 0
         if smoothing_px > 0.0:
             # Normalized convolution: blank and field-stop pixels do not leak into the blur.
-            log_depth *= valid_weight
+            if first:
+                np.multiply(g, valid_weight, out=log_depth)
+            else:
+                np.add(g, correction, out=log_depth)
+                log_depth *= valid_weight
             cv2.GaussianBlur(log_depth, (ksize, ksize), smoothing_px, dst=log_depth)
             log_depth /= blurred_weight
+        else:
+            np.add(g, correction, out=log_depth)
         _gradient(log_depth.ravel(), pair_x, weight_x, 1, p.ravel(), step_x)
         _gradient(log_depth.ravel(), pair_y, weight_y, width, q.ravel(), step_y)
         # shading = 1 + a p + b q and W^2 = p^2 + q^2 + shading^2, in that order of rounding.
@@ -380,12 +389,14 @@ def _correction(g: np.ndarray, valid: np.ndarray, a: np.ndarray, b: np.ndarray, 
         q *= q
         p += q
         p += shading
-        # Eq. (3): -(1/2) ln W = -(1/4) ln W^2 (cv2.log: see falloff_log_depth).
+        # Eq. (3): -(1/2) ln W = -(1/4) ln W^2 (cv2.log: see falloff_log_depth), relaxed by w.
         cv2.log(p, p)
-        p *= np.float32(-0.25)
-        correction *= keep
-        p *= weight
-        correction += p
+        if first:
+            np.multiply(p, step_weight, out=correction)
+        else:
+            p *= step_weight
+            correction *= keep
+            correction += p
     full_correction[box] = correction
     return full_correction
 

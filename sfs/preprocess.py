@@ -329,11 +329,13 @@ def clipped_mask(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     upper = (top, top, top, full)[:channels] if channels > 1 else top
     if channels == 1 and image.ndim == 3:
         image = image[:, :, 0]
-    # One pass over the frame: inRange marks the pixels whose every channel is below the level.
-    unclipped = cv2.inRange(image, lower, upper)
-    if (unclipped.shape[1], unclipped.shape[0]) != tuple(size):
-        unclipped = cv2.resize(unclipped, tuple(size), interpolation=cv2.INTER_NEAREST)
-    return unclipped == 0
+    if (image.shape[1], image.shape[0]) != tuple(size):
+        # Nearest-pixel sampling picks the same pixels from the image as from its mask, and a test
+        # per pixel commutes with it: sampling first tests only the working size's pixels (a
+        # quarter of the CPU at 640x480 -> 240x180; the same mask).
+        image = cv2.resize(image, tuple(size), interpolation=cv2.INTER_NEAREST)
+    # inRange marks the pixels whose every channel is below the level.
+    return cv2.inRange(image, lower, upper) == 0
 
 
 def _is_gray(image: object) -> bool:

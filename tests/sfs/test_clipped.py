@@ -56,3 +56,33 @@ def test_the_estimator_carries_the_mask_at_the_working_size():
     mask = result.work_clipped_mask
     assert mask.shape == result.work_shape == (180, 240)
     assert mask.mean() == pytest.approx(0.5, abs=0.01)
+
+
+def _clipped_at_input_size_then_sampled(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The straightforward reading: every input pixel tested, the mask then sampled to ``size`` (nearest)."""
+    if image.dtype == np.float64:
+        image = image.astype(np.float32)
+    full = {np.uint8: 255, np.uint16: 65535}.get(image.dtype.type, 1.0)
+    colour = image[..., :3] if image.ndim == 3 else image
+    clipped = (colour >= CLIP_LEVEL * full) if colour.ndim == 2 else (colour >= CLIP_LEVEL * full).any(axis=2)
+    return cv2.resize(clipped.view(np.uint8), size, interpolation=cv2.INTER_NEAREST).view(bool)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32, np.float64])
+@pytest.mark.parametrize("channels", [0, 1, 3, 4])
+@pytest.mark.parametrize("size", [(240, 180), (64, 48), (100, 200), (320, 240)])
+def test_sampling_first_gives_the_mask_of_every_pixel_tested(dtype, channels, size):
+    # Random frames where about a third of the pixels have a channel at or above the level, at a
+    # size that is resized in both directions, unevenly (non-proportional working sizes included).
+    rng = np.random.default_rng(channels * 10 + len(size))
+    full = {np.uint8: 255, np.uint16: 65535}.get(dtype, 1.0)
+    shape = (240, 320) if channels == 0 else (240, 320, channels)
+    levels = rng.uniform(0.9, 1.0, shape) * full
+    image = (np.round(levels) if full != 1.0 else levels).astype(dtype)
+    mask = clipped_mask(image, size)
+    assert mask.shape == (size[1], size[0])
+    expected = _clipped_at_input_size_then_sampled(image if channels != 1 else image[..., 0], size)
+    if channels == 4:  # alpha is ignored: test only the colour channels
+        expected = _clipped_at_input_size_then_sampled(image[..., :3], size)
+    assert 0.1 < mask.mean() < 0.9
+    np.testing.assert_array_equal(mask, expected)
