@@ -748,12 +748,29 @@ def saturated_spot_mask(gray8: np.ndarray, valid_mask: np.ndarray) -> np.ndarray
     saturated = (gray8 >= _SATURATED_LEVEL) & valid_mask
     if not saturated.any():
         return spots
+    # Everything below happens within _SPOT_RING px of a saturated pixel: only the bounding box
+    # of the saturated pixels, widened by that, is labelled, dilated and searched.  The same
+    # result as on the whole frame: the labels keep their raster order, the dilation sees no
+    # label beyond the box (all 0 there), and the ring pixels are visited in the same order.
+    height, width = gray8.shape
+    left, top, box_width, box_height = cv2.boundingRect(saturated.view(np.uint8))
+    box = (slice(max(top - _SPOT_RING, 0), min(top + box_height + _SPOT_RING, height)),
+           slice(max(left - _SPOT_RING, 0), min(left + box_width + _SPOT_RING, width)))
+    max_area = _SPOT_MAX_AREA * np.count_nonzero(valid_mask)
+    spots[box] = _spots_in(np.ascontiguousarray(gray8[box]), np.ascontiguousarray(valid_mask[box]),
+                           np.ascontiguousarray(saturated[box]), max_area)
+    return spots
+
+
+def _spots_in(gray8: np.ndarray, valid_mask: np.ndarray, saturated: np.ndarray, max_area: float) -> np.ndarray:
+    """:func:`saturated_spot_mask` on contiguous arrays holding every saturated pixel and its ring."""
+    spots = np.zeros(gray8.shape, bool)
     # Areas by a count over the saturated pixels: the statistics of connectedComponentsWithStats
     # cost 2 ms per 480x640 frame, the labelling alone 0.3 ms.
     count, labels = cv2.connectedComponents(saturated.view(np.uint8), connectivity=8)
     saturated_index = np.flatnonzero(saturated)
     area = np.bincount(labels.ravel()[saturated_index], minlength=count)
-    small = area <= _SPOT_MAX_AREA * np.count_nonzero(valid_mask)
+    small = area <= max_area
     small[0] = False
     if not small.any():
         return spots

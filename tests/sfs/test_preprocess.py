@@ -453,3 +453,30 @@ def test_preprocess_uses_a_given_field_mask():
 def test_preprocess_rejects_a_field_mask_that_does_not_fit(field_mask):
     with pytest.raises(ImageFormatError, match="field_mask"):
         preprocess(_rendered_gray(), PreprocessConfig(), CameraConfig(), field_mask=field_mask)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_saturated_spots_in_their_box_are_those_of_the_whole_frame(seed):
+    # The spot search runs on the box of the saturated pixels widened by the ring; its mask must be
+    # the one the same search gives on the whole frame: spots of every size (some over the area
+    # cap), near the edges, close enough for their rings to overlap, and, for seed 5, over 255
+    # regions (the uint16 label path).  Whole-frame search: _spots_in on the whole frame.
+    from sfs.preprocess import _SPOT_MAX_AREA, _spots_in, saturated_spot_mask
+
+    rng = np.random.default_rng(seed)
+    height, width = 120, 160
+    gray8 = rng.integers(60, 200, (height, width)).astype(np.uint8)
+    valid = np.ones((height, width), bool)
+    valid[:, :6] = False
+    valid[rng.random((height, width)) < 0.05] = False
+    count = 400 if seed == 5 else 3 if seed == 4 else 12
+    for _ in range(count):
+        # Seed 4: three spots in the lower right quarter only (a box well inside the frame).
+        low_y, low_x = (height // 2, width // 2) if seed == 4 else (0, 0)
+        y, x = rng.integers(low_y, height), rng.integers(low_x, width)
+        radius = 0 if seed == 5 else int(rng.integers(0, 6))
+        gray8[max(y - radius, 0):y + radius + 1, max(x - radius, 0):x + radius + 1] = rng.integers(250, 256)
+    saturated = (gray8 >= 250) & valid
+    whole = _spots_in(gray8, valid, saturated, _SPOT_MAX_AREA * np.count_nonzero(valid))
+    assert whole.any()
+    np.testing.assert_array_equal(saturated_spot_mask(gray8, valid), whole)
