@@ -14,8 +14,8 @@ import os
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.sinks.rerun_targets import (
     GRPC_PORT,
@@ -27,6 +27,9 @@ from stream.sinks.rerun_targets import (
     web_viewer_url,
 )
 from stream.stage import Sink
+
+if TYPE_CHECKING:  # not imported at run time: the Rerun child imports this package, and stream.config imports sfs
+    from stream.config import AppConfig
 
 __all__ = ["GRPC_PORT", "WEB_VIEWER_PORT", "RerunTargets", "check_output_path", "choose_targets", "grpc_url",
            "is_loopback", "open_sinks", "web_viewer_url"]

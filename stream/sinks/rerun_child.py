@@ -36,43 +36,48 @@ Entity paths::
     nav/{lumen,steer}                 x and y of the measured lumen and the smoothed steering point
     nav/{confidence,slope,margin}
 
-Everything per frame is gathered into a batch (:class:`ColumnBatch`) and sent with
-``rr.send_columns``, one chunk per entity per batch, every :data:`FLUSH_S` of wall time when
+Everything per frame is gathered into a batch (:class:`ColumnBatch`) and sent as arrow
+columns (``rerun_bindings.send_arrow_chunk``, what ``rr.send_columns`` calls), one chunk
+per entity per batch, every :data:`FLUSH_S` of wall time when
 a viewer is a target (:data:`FILE_FLUSH_S` when the only target is a file) or every
 :data:`FLUSH_MAX_FRAMES` frames: per frame only Python lists grow, and Rerun converts each
 batch's arrays at once.  Each row carries its whole archetype (an image its format, an
 arrow its origin and class), so an entity exists only where its required component does:
 a run where navigation is never valid has no arrow, and no "component does not exist"
 error in the viewer.
+
+The child does not import the ``rerun`` Python package, only its native module
+``rerun_bindings`` and pyarrow: :mod:`stream.sinks.rerun_arrow` builds each archetype's
+columns, the static data and the blueprint as the package would (a test compares them).
+That import took ~0.4 s of CPU at every start, more than the rest of the child's start-up.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import time
 from collections.abc import Callable, Sequence
 from typing import IO, Any
 
-import cv2
 import numpy as np
 import pyarrow as pa
-import rerun as rr
-import rerun.blueprint as rrb
+import rerun_bindings as bindings
 
 from stream.errors import StreamError
 from stream.palette import NO_ESTIMATE_RGB
-from stream.sinks.rerun_sink import (
+from stream.sinks import rerun_arrow as ra
+from stream.sinks.rerun_protocol import (
     DEPTH_METER,
     DEPTH_NEAR,
     ChildTargets,
     StaticLayout,
-    read_message,
     rrd_segment_path,
     rrd_segment_write_path,
-    write_message,
 )
 from stream.sinks.rerun_targets import GRPC_PORT, grpc_url
+from stream.wire import read_message, write_message
 
 APPLICATION_ID = "oralstream"
 #: The spawned viewer drops the oldest data beyond this; a long run must not eat the machine.
@@ -105,50 +110,46 @@ class ViewerStartError(StreamError, RuntimeError):
     """The desktop viewer could not be started."""
 
 
-def _blueprint() -> rrb.Blueprint:
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="camera/image", name="camera"),
-                rrb.Spatial2DView(origin="sfs/brightness", name="brightness (SFS input)"),
-            ),
-            rrb.Vertical(
-                rrb.Spatial3DView(origin="/", contents=["camera/depth"], name="depth 3-D"),
-                rrb.Horizontal(
-                    rrb.Spatial2DView(origin="sfs/top_view", name="top view"),
-                    rrb.Spatial2DView(origin="side_view", name="side view: depth (x) per image row (y)"),
-                ),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="nav", name="steering"),
-                rrb.TimeSeriesView(origin="metrics", name="timing"),
-            ),
-            column_shares=[2, 2, 1],
-        ),
-        collapse_panels=True,
-    )
+#: The viewer's layout (:func:`stream.sinks.rerun_arrow.blueprint_entries`): what
+#: ``rrb.Horizontal(rrb.Vertical(rrb.Spatial2DView(origin="camera/image", name="camera"), ...),
+#: ..., column_shares=[2, 2, 1])`` with ``collapse_panels=True`` describes.
+BLUEPRINT = ("horizontal",
+             ("vertical", ("view", "2D", "camera/image", "camera", None),
+              ("view", "2D", "sfs/brightness", "brightness (SFS input)", None)),
+             ("vertical", ("view", "3D", "/", "depth 3-D", "camera/depth"),
+              ("horizontal", ("view", "2D", "sfs/top_view", "top view", None),
+               ("view", "2D", "side_view", "side view: depth (x) per image row (y)", None))),
+             ("vertical", ("view", "TimeSeries", "nav", "steering", None),
+              ("view", "TimeSeries", "metrics", "timing", None)))
+BLUEPRINT_COLUMN_SHARES = (2.0, 2.0, 1.0)
 
 
-def _level_colors(n_levels: int) -> list[tuple[int, int, int]]:
-    """One colour per contour level, 0 (near) to n_levels - 1 (deep), as the paper's figures: deep is blue."""
-    ramp = np.linspace(255, 0, n_levels).astype(np.uint8).reshape(-1, 1)
-    bgr = cv2.applyColorMap(ramp, cv2.COLORMAP_JET).reshape(-1, 3)
-    return [(int(r), int(g), int(b)) for b, g, r in bgr]
+def send_blueprint(rec: Any) -> None:
+    """Send :data:`BLUEPRINT` to ``rec`` as ``rec.send_blueprint(...)`` does (active and default)."""
+    blueprint = bindings.new_blueprint(application_id=APPLICATION_ID, make_default=False, make_thread_default=False,
+                                       default_enabled=True)
+    bindings.set_time_sequence("blueprint", 0, recording=blueprint)
+    for entity, columns in ra.blueprint_entries(BLUEPRINT, column_shares=BLUEPRINT_COLUMN_SHARES):
+        bindings.log_arrow_msg(entity, components=columns, static_=False, recording=blueprint)
+    bindings.send_blueprint(bindings.memory_recording(recording=blueprint), True, True, recording=rec)
 
 
-def _finite_runs(values: np.ndarray) -> list[np.ndarray]:
-    """Indices of the maximal runs of finite values (a line strip must not cross a NaN gap)."""
-    finite = np.isfinite(values)
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.astype(np.int8), [0]))))
-    return [np.arange(start, stop) for start, stop in zip(edges[::2], edges[1::2], strict=True) if stop - start > 1]
+def _profile_strips(profile: np.ndarray, *, width: float) -> tuple[np.ndarray, list[int]]:
+    """Side view strips of one profile: ``(points (N, 2) float32, points per strip)``.
 
-
-def _profile_strips(profile: np.ndarray, *, width: float) -> list[np.ndarray]:
-    """Side view strips: x = depth scaled to ``width`` pixels, y = image row."""
-    strips = []
-    for rows in _finite_runs(profile):
-        strips.append(np.column_stack((profile[rows] * width, rows)).astype(np.float32))
-    return strips
+    x = depth scaled to ``width`` pixels, y = image row; one strip per maximal run of at least
+    two finite values (a strip must not cross a NaN gap).
+    """
+    rows = np.flatnonzero(np.isfinite(profile))
+    if rows.size < 2:
+        return np.zeros((0, 2), np.float32), []
+    breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+    starts = np.concatenate(([0], breaks))
+    lengths = np.diff(np.concatenate((starts, [rows.size])))
+    keep = np.repeat(lengths > 1, lengths)
+    rows = rows[keep]
+    return (np.column_stack((profile[rows] * width, rows)).astype(np.float32),
+            [int(length) for length in lengths if length > 1])
 
 
 def _slope_line(profile: np.ndarray, slope: float, *, width: float) -> np.ndarray | None:
@@ -190,36 +191,50 @@ def side_axes(rows: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
     return strips, np.array(positions, np.float32), labels
 
 
-def _time_columns(rows: Sequence[tuple[int, int, Any]]) -> list[rr.TimeColumn]:
+def _time_columns(rows: Sequence[tuple[int, int, Any]]) -> dict[str, pa.Array]:
+    """The ``frame`` and ``media_time`` index columns of ``rows``, as ``rr.TimeColumn`` builds them."""
     indices = np.fromiter((row[0] for row in rows), np.int64, len(rows))
     times_ns = np.fromiter((row[1] for row in rows), np.int64, len(rows))
-    return [rr.TimeColumn("frame", sequence=indices),
-            rr.TimeColumn("media_time", duration=times_ns.astype("timedelta64[ns]"))]
+    return {"frame": pa.array(indices, pa.int64()),
+            "media_time": pa.array(times_ns.astype("timedelta64[ns]"), pa.duration("ns"))}
 
 
-def _repeat(value: Any, count: int) -> list[Any]:
-    return [value] * count
+SCALARS = ra.descriptor("Scalars", "scalars", "Scalar")
+BLOB = ra.descriptor("EncodedImage", "blob", "Blob")
+MEDIA_TYPE = ra.descriptor("EncodedImage", "media_type", "MediaType")
+DEPTH_BUFFER = ra.descriptor("DepthImage", "buffer", "ImageBuffer")
+DEPTH_FORMAT = ra.descriptor("DepthImage", "format", "ImageFormat")
+DEPTH_METER_COMPONENT = ra.descriptor("DepthImage", "meter", "DepthMeter")
+DEPTH_COLORMAP = ra.descriptor("DepthImage", "colormap", "Colormap")
+SEGMENTATION_BUFFER = ra.descriptor("SegmentationImage", "buffer", "ImageBuffer")
+SEGMENTATION_FORMAT = ra.descriptor("SegmentationImage", "format", "ImageFormat")
+POINTS_POSITIONS = ra.descriptor("Points2D", "positions", "Position2D")
+POINTS_RADII = ra.descriptor("Points2D", "radii", "Radius")
+POINTS_COLORS = ra.descriptor("Points2D", "colors", "Color")
+POINTS_LABELS = ra.descriptor("Points2D", "labels", "Text")
+POINTS_SHOW_LABELS = ra.descriptor("Points2D", "show_labels", "ShowLabels")
+POINTS_CLASS_IDS = ra.descriptor("Points2D", "class_ids", "ClassId")
+STRIPS = ra.descriptor("LineStrips2D", "strips", "LineStrip2D")
+STRIPS_RADII = ra.descriptor("LineStrips2D", "radii", "Radius")
+STRIPS_CLASS_IDS = ra.descriptor("LineStrips2D", "class_ids", "ClassId")
+ARROWS_VECTORS = ra.descriptor("Arrows2D", "vectors", "Vector2D")
+ARROWS_ORIGINS = ra.descriptor("Arrows2D", "origins", "Position2D")
+ARROWS_RADII = ra.descriptor("Arrows2D", "radii", "Radius")
+ARROWS_CLASS_IDS = ra.descriptor("Arrows2D", "class_ids", "ClassId")
 
 
-#: Rerun's arrow type of a blob (an image buffer, an encoded image): a list of non-null bytes.
-BLOB_TYPE = pa.list_(pa.field("item", pa.uint8(), nullable=False))
+def spawn_viewer() -> None:
+    """Start the desktop viewer listening on :data:`GRPC_PORT`, as ``rr.spawn(connect=False, ...)`` does."""
+    if os.environ.get("_RERUN_TEST_FORCE_SAVE") is not None:
+        return  # Rerun's own tests' switch: every stream is saved to disk, a viewer would be pointless
+    bindings.spawn(port=GRPC_PORT, memory_limit=VIEWER_MEMORY_LIMIT, server_memory_limit="1GiB",
+                   hide_welcome_screen=False, detach_process=True, executable_name="rerun", executable_path=None,
+                   extra_env=[("RERUN_APP_ONLY", "true")], headless=False)
 
 
-def _blobs(values: Sequence[bytes] | Sequence[np.ndarray]) -> pa.ListArray:
-    """One batch's blobs as one arrow list array: the bytes joined once, with their offsets.
-
-    What Rerun's own conversion builds from a list of bytes or a stack of images (a test checks
-    it), without its per-row arrays and copies: a tenth of its cost for a batch of depth images.
-    """
-    if values and isinstance(values[0], bytes):
-        sizes = np.fromiter((len(value) for value in values), np.int64, len(values))
-        flat = np.frombuffer(b"".join(values), np.uint8)
-    else:
-        flat = np.stack(values).reshape(-1).view(np.uint8) if values else np.zeros(0, np.uint8)
-        sizes = np.full(len(values), flat.size // max(len(values), 1), np.int64)
-    offsets = np.zeros(len(values) + 1, np.int32)
-    np.cumsum(sizes, out=offsets[1:])
-    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat), type=BLOB_TYPE)
+#: What sending a batch's columns raises for data Rerun refuses (pyarrow's errors are
+#: ValueError and TypeError subclasses; the native side raises ValueError or RuntimeError).
+REFUSED = (ValueError, TypeError, RuntimeError)
 
 
 class ColumnBatch:
@@ -246,7 +261,7 @@ class ColumnBatch:
             self._rows.setdefault(entity, []).append((index, timestamp_ns, value))
         self.frames += 1
 
-    def send(self, rec: rr.RecordingStream) -> None:
+    def send(self, rec: Any) -> None:
         """Send every entity's rows as one chunk each, then start empty.
 
         Raises ValueError naming the first entity Rerun refused, after sending all the others.
@@ -257,8 +272,9 @@ class ColumnBatch:
         for entity, entity_rows in rows.items():
             try:
                 columns = self._builders[entity]([row[2] for row in entity_rows])
-                rr.send_columns(entity, indexes=_time_columns(entity_rows), columns=columns, recording=rec)
-            except (ValueError, TypeError) as exc:
+                bindings.send_arrow_chunk(entity, timelines=_time_columns(entity_rows), components=columns,
+                                          recording=rec)
+            except REFUSED as exc:
                 refused.append(f"{entity} (frames {entity_rows[0][0]}-{entity_rows[-1][0]}): {exc}")
         if refused:
             raise ValueError(f"Rerun refused {'; '.join(refused)}")
@@ -282,26 +298,26 @@ class RerunLogger:
 
     def __init__(self, targets: ChildTargets) -> None:
         self._targets = targets
-        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=targets.recording_id)
+        # What ``rr.RecordingStream(APPLICATION_ID, recording_id=...)`` creates.
+        self._rec = bindings.new_recording(application_id=APPLICATION_ID, recording_id=targets.recording_id,
+                                           make_default=True, make_thread_default=True, default_enabled=True,
+                                           send_properties=True, batcher_config=None)
         self._layout: StaticLayout | None = None
         #: The pipeline stages in the order of ``metrics/stage_ms``'s series (first seen first).
         self._stages: list[str] = []
         self._batch = ColumnBatch(self._builders())
         self._flush_s = FLUSH_S if targets.grpc_urls or targets.spawn else FILE_FLUSH_S
-        # Strict mode turns a frame Rerun cannot take into ValueError/TypeError, which the
-        # sink counts (and reports once), instead of a RerunWarning per frame on stderr.
-        rr.set_strict_mode(True)
         #: The .rrd segment being written (:func:`stream.sinks.rerun_sink.rrd_segment_path`) and the
         #: media time (ns) at which the next one starts; None: one file (or none).
         self._segment = 0
         self._next_segment_ns: int | None = None
-        self._viewer_sinks: list[rr.sinks.LogSinkLike] = [rr.GrpcSink(url) for url in targets.grpc_urls]
+        self._viewer_sinks: list[Any] = [bindings.GrpcSink(url) for url in targets.grpc_urls]
         if targets.spawn:
             try:
-                rr.spawn(connect=False, port=GRPC_PORT, memory_limit=VIEWER_MEMORY_LIMIT, recording=self._rec)
+                spawn_viewer()
             except RuntimeError as exc:
                 raise ViewerStartError(str(exc)) from exc
-            self._viewer_sinks.append(rr.GrpcSink(grpc_url("127.0.0.1")))
+            self._viewer_sinks.append(bindings.GrpcSink(grpc_url("127.0.0.1")))
         self._set_sinks()
 
     def _set_sinks(self) -> None:
@@ -311,9 +327,9 @@ class RerunLogger:
             # With its footer (the index of every chunk, for random access), which the file
             # sink holds in memory until the file closes: batches keep it to one chunk per
             # entity per batch, and segments bound it.
-            sinks.insert(0, rr.FileSink(rrd_segment_write_path(self._targets.rrd, self._segment)))
-        self._rec.set_sinks(*sinks)
-        self._rec.send_blueprint(_blueprint())
+            sinks.insert(0, bindings.FileSink(rrd_segment_write_path(self._targets.rrd, self._segment)))
+        bindings.set_sinks(sinks, default_blueprint=None, recording=self._rec)
+        send_blueprint(self._rec)
 
     def _start_next_segment(self) -> None:
         """Close this .rrd (its footer is written) and go on in the next, with the static data again."""
@@ -323,22 +339,26 @@ class RerunLogger:
         assert self._layout is not None
         self.log_static(self._layout)
 
-    def _builders(self) -> dict[str, Callable[[list[Any]], Any]]:
-        """How each entity's batched values become component columns."""
+    def _builders(self) -> dict[str, Callable[[list[Any]], ra.Columns]]:
+        """How each entity's batched values become component columns (as ``rr.<Archetype>.columns`` builds them)."""
 
-        def scalars(values: list[Any]) -> Any:
-            return rr.Scalars.columns(scalars=np.asarray(values, np.float64))
+        def scalars(values: list[Any]) -> ra.Columns:
+            table = np.asarray(values, np.float64)
+            flat = pa.array(table.reshape(-1))
+            column = ra.one_per_row(flat) if table.ndim == 1 else ra.rows_of(flat, [table.shape[1]] * len(table))
+            return {SCALARS: column}
 
-        def jpeg(values: list[bytes]) -> Any:
-            return rr.EncodedImage.columns(blob=_blobs(values), media_type=_repeat("image/jpeg", len(values)))
+        def jpeg(values: list[bytes]) -> ra.Columns:
+            return {BLOB: ra.one_per_row(ra.blobs(values)),
+                    MEDIA_TYPE: ra.one_per_row(pa.array(["image/jpeg"] * len(values), pa.string()))}
 
-        def stage_ms(values: list[dict[str, float]]) -> Any:
+        def stage_ms(values: list[dict[str, float]]) -> ra.Columns:
             # A stage first seen in a later frame is NaN (no point) in the earlier rows.
             table = np.full((len(values), len(self._stages)), np.nan)
             for row, durations in enumerate(values):
                 for stage, duration_ms in durations.items():
                     table[row, self._stages.index(stage)] = duration_ms
-            return rr.Scalars.columns(scalars=table)
+            return scalars(table)  # type: ignore[arg-type]
 
         return {"camera/image": jpeg, "sfs/brightness": jpeg, "camera/depth": self._depth_columns,
                 "sfs/top_view": self._levels_columns, "camera/image/highlight": self._highlight_columns,
@@ -349,99 +369,107 @@ class RerunLogger:
                 "nav/confidence": scalars, "nav/slope": scalars, "metrics/fps": scalars,
                 "metrics/latency_ms": scalars, "metrics/stage_ms": stage_ms}
 
-    def _display_format(self, datatype: str) -> rr.components.ImageFormat:
+    def _display_format(self, datatype: int, count: int) -> pa.ListArray:
         assert self._layout is not None
         width, height = self._layout.display
-        return rr.components.ImageFormat(width=width, height=height, channel_datatype=datatype)
+        return ra.repeated(ra.image_format(width, height, datatype), count)
 
-    def _depth_columns(self, values: list[np.ndarray]) -> Any:
+    def _depth_columns(self, values: list[np.ndarray]) -> ra.Columns:
         count = len(values)
-        return rr.DepthImage.columns(buffer=_blobs(values),
-                                     format=_repeat(self._display_format("U16"), count),
-                                     meter=np.full(count, DEPTH_METER, np.float32), colormap=_repeat("turbo", count))
+        return {DEPTH_BUFFER: ra.one_per_row(ra.blobs(values)), DEPTH_FORMAT: self._display_format(ra.U16, count),
+                DEPTH_METER_COMPONENT: ra.one_per_row(pa.array(np.full(count, DEPTH_METER, np.float32))),
+                DEPTH_COLORMAP: ra.one_per_row(pa.array(np.full(count, ra.TURBO, np.uint8)))}
 
-    def _levels_columns(self, values: list[np.ndarray]) -> Any:
+    def _levels_columns(self, values: list[np.ndarray]) -> ra.Columns:
+        return {SEGMENTATION_BUFFER: ra.one_per_row(ra.blobs(values)),
+                SEGMENTATION_FORMAT: self._display_format(ra.U8, len(values))}
+
+    def _highlight_columns(self, values: list[np.ndarray]) -> ra.Columns:
         count = len(values)
-        return rr.SegmentationImage.columns(buffer=_blobs(values),
-                                            format=_repeat(self._display_format("U8"), count))
+        return {POINTS_POSITIONS: ra.rows_of(ra.vec2(np.concatenate(values)), [len(points) for points in values]),
+                POINTS_RADII: ra.one_per_row(pa.array(np.full(count, 0.5, np.float32))),
+                POINTS_CLASS_IDS: ra.one_per_row(pa.array(np.full(count, HIGHLIGHT_CLASS, np.uint16)))}
 
-    def _highlight_columns(self, values: list[np.ndarray]) -> list[Any]:
-        count = len(values)
-        positions = rr.Points2D.columns(positions=np.concatenate(values))
-        return [*positions.partition([len(points) for points in values]),
-                *rr.Points2D.columns(radii=np.full(count, 0.5, np.float32),
-                                     class_ids=np.full(count, HIGHLIGHT_CLASS, np.uint16))]
+    def _side_columns(self, values: list[tuple[np.ndarray, list[int], list[int]]]) -> ra.Columns:
+        per_frame = [len(lengths) for _, lengths, _ in values]
+        strips = ra.line_strips(np.concatenate([points for points, _, _ in values]),
+                                [length for _, lengths, _ in values for length in lengths])
+        classes = pa.array(np.fromiter((cls for _, _, frame_classes in values for cls in frame_classes), np.uint16))
+        return {STRIPS: ra.rows_of(strips, per_frame), STRIPS_CLASS_IDS: ra.rows_of(classes, per_frame)}
 
-    def _side_columns(self, values: list[tuple[list[np.ndarray], list[int]]]) -> Any:
-        strips = [strip for frame_strips, _ in values for strip in frame_strips]
-        classes = np.fromiter((cls for _, frame_classes in values for cls in frame_classes), np.uint16)
-        return rr.LineStrips2D.columns(strips=strips, class_ids=classes).partition(
-            [len(frame_strips) for frame_strips, _ in values])
-
-    def _steer_columns(self, values: list[tuple[float, float, int]]) -> Any:
+    def _steer_columns(self, values: list[tuple[float, float, int]]) -> ra.Columns:
         assert self._layout is not None
         table = np.asarray(values, np.float32)
         count = len(values)
         centre = np.float32([self._layout.width / 2.0, self._layout.height / 2.0])
-        return rr.Arrows2D.columns(vectors=table[:, :2], origins=np.tile(centre, (count, 1)),
-                                   radii=np.full(count, 2.0, np.float32), class_ids=table[:, 2].astype(np.uint16))
+        return {ARROWS_VECTORS: ra.one_per_row(ra.vec2(table[:, :2])),
+                ARROWS_ORIGINS: ra.one_per_row(ra.vec2(np.tile(centre, (count, 1)))),
+                ARROWS_RADII: ra.one_per_row(pa.array(np.full(count, 2.0, np.float32))),
+                ARROWS_CLASS_IDS: ra.one_per_row(pa.array(table[:, 2].astype(np.uint16)))}
 
-    def _lumen_columns(self, values: list[tuple[float, float]]) -> Any:
+    @staticmethod
+    def _marker_columns(values: list[Any], *, radius: float, color: tuple[int, int, int], label: str) -> ra.Columns:
         count = len(values)
-        return rr.Points2D.columns(positions=np.asarray(values, np.float32), radii=np.full(count, 4.0, np.float32),
-                                   colors=_repeat((255, 255, 255), count), labels=_repeat("lumen", count))
+        return {POINTS_POSITIONS: ra.one_per_row(ra.vec2(np.asarray(values, np.float32).reshape(-1, 2))),
+                POINTS_RADII: ra.one_per_row(pa.array(np.full(count, radius, np.float32))),
+                POINTS_COLORS: ra.one_per_row(pa.array(np.full(count, ra.rgba(color), np.uint32))),
+                POINTS_LABELS: ra.one_per_row(pa.array([label] * count, pa.string()))}
 
-    def _region_columns(self, values: list[tuple[np.ndarray, int]]) -> Any:
-        strips = [outline for outline, _ in values]
-        classes = np.fromiter((cls for _, cls in values), np.uint16, len(values))
-        return rr.LineStrips2D.columns(strips=strips, class_ids=classes, radii=np.full(len(values), 1.5, np.float32))
+    def _lumen_columns(self, values: list[tuple[float, float]]) -> ra.Columns:
+        return self._marker_columns(values, radius=4.0, color=(255, 255, 255), label="lumen")
 
-    def _runner_up_columns(self, values: list[tuple[float, float]]) -> Any:
+    def _region_columns(self, values: list[tuple[np.ndarray, int]]) -> ra.Columns:
         count = len(values)
-        return rr.Points2D.columns(positions=np.asarray(values, np.float32), radii=np.full(count, 3.0, np.float32),
-                                   colors=_repeat((170, 170, 255), count), labels=_repeat("runner-up", count))
+        strips = ra.line_strips(np.concatenate([outline for outline, _ in values]),
+                                [len(outline) for outline, _ in values])
+        return {STRIPS: ra.one_per_row(strips),
+                STRIPS_CLASS_IDS: ra.one_per_row(pa.array(np.fromiter((cls for _, cls in values), np.uint16, count))),
+                STRIPS_RADII: ra.one_per_row(pa.array(np.full(count, 1.5, np.float32)))}
 
-    def _status_columns(self, values: list[str]) -> Any:
+    def _runner_up_columns(self, values: list[tuple[float, float]]) -> ra.Columns:
+        return self._marker_columns(values, radius=3.0, color=(170, 170, 255), label="runner-up")
+
+    def _status_columns(self, values: list[str]) -> ra.Columns:
         # The frame's navigation verdict (``ok``, ``covered``, ``overexposed``, ...) written in the
         # camera view's top-left corner, so a gated frame says why it gives no guidance.
         count = len(values)
-        return rr.Points2D.columns(positions=np.tile(np.float32([[8.0, 8.0]]), (count, 1)),
-                                   radii=np.full(count, 0.5, np.float32), labels=values,
-                                   colors=_repeat((255, 255, 255), count), show_labels=np.ones(count, bool))
+        return {POINTS_POSITIONS: ra.one_per_row(ra.vec2(np.tile(np.float32([[8.0, 8.0]]), (count, 1)))),
+                POINTS_RADII: ra.one_per_row(pa.array(np.full(count, 0.5, np.float32))),
+                POINTS_COLORS: ra.one_per_row(pa.array(np.full(count, ra.rgba((255, 255, 255)), np.uint32))),
+                POINTS_LABELS: ra.one_per_row(pa.array(values, pa.string())),
+                POINTS_SHOW_LABELS: ra.one_per_row(pa.array(np.ones(count, bool)))}
+
+    def _log(self, entity: str, columns: ra.Columns) -> None:
+        bindings.log_arrow_msg(entity, components=columns, static_=True, recording=self._rec)
 
     def log_static(self, layout: StaticLayout) -> None:
         """Log what does not change from frame to frame, once per .rrd segment, each archetype whole."""
         self._layout = layout
-        rec = self._rec
         if self._stages:
             self._log_stage_names()
         display_width, display_height = layout.display
         for entity, (h, w), (fx, fy, cx, cy) in (("camera/image", (layout.height, layout.width), layout.image_pinhole),
                                                  ("camera/depth", (display_height, display_width),
                                                   layout.depth_pinhole)):
-            rec.log(entity, rr.Pinhole(focal_length=[fx, fy], principal_point=[cx, cy], width=w, height=h,
-                                       camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=DEPTH_NEAR),
-                    static=True)
-        rec.log("camera/image/highlight", rr.AnnotationContext([(HIGHLIGHT_CLASS, "saliva highlight", (255, 0, 255))]),
-                static=True)
-        rec.log("camera/image/steer", rr.AnnotationContext([(ADVANCE_CLASS, "advance", (0, 220, 0)),
-                                                            (HOLD_CLASS, "hold", (255, 160, 0))]), static=True)
-        rec.log("camera/image/lumen_region", rr.AnnotationContext([(ADVANCE_CLASS, "lumen region (valid)", (0, 220, 0)),
-                                                                   (HOLD_CLASS, "lumen region (not valid)",
-                                                                    (255, 160, 0))]), static=True)
+            self._log(entity, ra.pinhole(fx, fy, cx, cy, width=w, height=h, image_plane_distance=DEPTH_NEAR))
+        self._log("camera/image/highlight", ra.annotations([(HIGHLIGHT_CLASS, "saliva highlight", (255, 0, 255))]))
+        self._log("camera/image/steer", ra.annotations([(ADVANCE_CLASS, "advance", (0, 220, 0)),
+                                                        (HOLD_CLASS, "hold", (255, 160, 0))]))
+        self._log("camera/image/lumen_region", ra.annotations([(ADVANCE_CLASS, "lumen region (valid)", (0, 220, 0)),
+                                                               (HOLD_CLASS, "lumen region (not valid)",
+                                                                (255, 160, 0))]))
         # Class 0 is level -1: no estimate, in the one colour every output gives it.
         levels = [(0, "no estimate", NO_ESTIMATE_RGB)]
-        levels += [(k + 1, f"level {k}", color) for k, color in enumerate(_level_colors(self._targets.n_levels))]
-        rec.log("sfs/top_view", rr.AnnotationContext(levels), static=True)
-        rec.log("side_view/lines", rr.AnnotationContext(list(SIDE_CLASSES)), static=True)
+        levels += [(k + 1, f"level {k}", tuple(color)) for k, color in enumerate(self._targets.level_colors)]
+        self._log("sfs/top_view", ra.annotations(levels))
+        self._log("side_view/lines", ra.annotations(list(SIDE_CLASSES)))
         strips, positions, labels = side_axes(layout.height)
-        rec.log("side_view/axes", rr.LineStrips2D(strips, colors=(160, 160, 160), radii=0.5), static=True)
-        rec.log("side_view/axes/labels", rr.Points2D(positions, labels=labels, radii=0.1, colors=(200, 200, 200),
-                                                     show_labels=True), static=True)
-        rec.log("nav/lumen", rr.SeriesLines(names=["lumen x (measured)", "lumen y (measured)"],
-                                            colors=[(200, 120, 0), (240, 190, 90)]), static=True)
-        rec.log("nav/steer", rr.SeriesLines(names=["steer x (smoothed)", "steer y (smoothed)"],
-                                            colors=[(0, 160, 255), (120, 210, 255)]), static=True)
+        self._log("side_view/axes", ra.static_strips(strips, color=(160, 160, 160), radius=0.5))
+        self._log("side_view/axes/labels", ra.labelled_points(positions, labels, radius=0.1, color=(200, 200, 200)))
+        self._log("nav/lumen", ra.series_lines(["lumen x (measured)", "lumen y (measured)"],
+                                               [(200, 120, 0), (240, 190, 90)]))
+        self._log("nav/steer", ra.series_lines(["steer x (smoothed)", "steer y (smoothed)"],
+                                               [(0, 160, 255), (120, 210, 255)]))
 
     def log_frame(self, payload: dict[str, Any]) -> None:
         """Add one frame to the batch, and send the batch when it is due.
@@ -460,16 +488,23 @@ class RerunLogger:
             elif timestamp_ns >= self._next_segment_ns:
                 self._start_next_segment()
                 self._next_segment_ns += segment_ns * (1 + (timestamp_ns - self._next_segment_ns) // segment_ns)
+        rows = self._frame_rows(payload)
+        batch = self._batch
+        batch.add(payload["index"], timestamp_ns, rows)
+        if batch.frames >= FLUSH_MAX_FRAMES or time.monotonic() - (batch.started or 0.0) >= self._flush_s:
+            batch.send(self._rec)
+
+    def _frame_rows(self, payload: dict[str, Any]) -> list[tuple[str, Any]]:
+        """One frame's ``(entity, value)`` rows; raises ValueError for a payload that does not fit the layout."""
+        layout = self._layout
+        assert layout is not None
         rows: list[tuple[str, Any]] = [("camera/image", payload["jpeg"])]
         if "depth" in payload:
             rows += self._depth_rows(payload, layout)
         if payload["nav"] is not None:
             rows += self._nav_rows(payload, layout)
         rows += self._metrics_rows(payload)
-        batch = self._batch
-        batch.add(payload["index"], timestamp_ns, rows)
-        if batch.frames >= FLUSH_MAX_FRAMES or time.monotonic() - (batch.started or 0.0) >= self._flush_s:
-            batch.send(self._rec)
+        return rows
 
     def _depth_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
         display_width, display_height = layout.display
@@ -478,22 +513,25 @@ class RerunLogger:
                 raise ValueError(f"frame {payload['index']}: {name} is {payload[name].shape}, not the display size "
                                  f"{(display_height, display_width)}")
         rows = float(len(payload["profile_y"]))
-        strips: list[np.ndarray] = []
+        points: list[np.ndarray] = []
+        lengths: list[int] = []
         classes: list[int] = []
         for name, class_id in (("profile", PROFILE_CLASS), ("lower", LOWER_CLASS), ("upper", UPPER_CLASS)):
-            name_strips = _profile_strips(payload[f"{name}_y"], width=rows)
-            strips += name_strips
-            classes += [class_id] * len(name_strips)
+            name_points, name_lengths = _profile_strips(payload[f"{name}_y"], width=rows)
+            points.append(name_points)
+            lengths += name_lengths
+            classes += [class_id] * len(name_lengths)
         nav = payload["nav"]
         if nav is not None and np.isfinite(nav["slope"]):
             line = _slope_line(payload["profile_y"], nav["slope"], width=rows)
             if line is not None:
-                strips.append(line)
+                points.append(line)
+                lengths.append(len(line))
                 classes.append(SLOPE_CLASS)
         return [("camera/depth", payload["depth"]),
                 ("camera/image/highlight", np.asarray(payload["highlights"], np.float32).reshape(-1, 2)),
                 ("sfs/brightness", payload["brightness"]), ("sfs/top_view", payload["classes"]),
-                ("side_view/lines", (strips, classes))]
+                ("side_view/lines", (np.concatenate(points), lengths, classes))]
 
     def _nav_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
         """The navigation command's series and overlays (the arrow, the lumen marker): new command fields go here."""
@@ -538,8 +576,7 @@ class RerunLogger:
         return rows
 
     def _log_stage_names(self) -> None:
-        self._rec.log("metrics/stage_ms", rr.SeriesLines(names=[f"{stage} (ms)" for stage in self._stages]),
-                      static=True)
+        self._log("metrics/stage_ms", ra.series_lines([f"{stage} (ms)" for stage in self._stages]))
 
     def finish(self) -> str | None:
         """Send the last batch, flush to every target and disconnect; why not everything was delivered, or None."""
@@ -550,11 +587,11 @@ class RerunLogger:
         else:
             unsent = None
         try:
-            self._rec.flush(timeout_sec=self._targets.flush_timeout_s)
+            bindings.flush(timeout_sec=self._targets.flush_timeout_s, recording=self._rec)
         except RuntimeError as exc:
             return str(exc)  # the later segments stay .part: they may lack their tail
         finally:
-            self._rec.disconnect()
+            bindings.disconnect(recording=self._rec)
         return unsent or self._publish_segments()
 
     def _publish_segments(self) -> str | None:
@@ -572,6 +609,8 @@ class RerunLogger:
 
 def serve(requests: IO[bytes], replies: IO[bytes]) -> int:
     """Log what ``requests`` carries until it ends (see the module docstring); returns the exit status."""
+    # What importing ``rerun`` registers: Rerun's native side shuts down (its sinks flushed) at exit.
+    atexit.register(bindings.shutdown)
     opening = read_message(requests)
     if opening is None:
         return 0  # the sink went away before sending anything
@@ -592,7 +631,7 @@ def serve(requests: IO[bytes], replies: IO[bytes]) -> int:
             continue
         try:
             logger.log_frame(fields)
-        except (ValueError, TypeError, cv2.error) as exc:
+        except REFUSED as exc:
             _reply(replies, "lost", index=fields["index"], reason=str(exc))
     # The end bounds the rest: a disconnect stuck on a gone viewer must not keep the process.
     signal.alarm(int(targets.flush_timeout_s) + END_MARGIN_S)

@@ -39,7 +39,7 @@ import sys
 import threading
 import uuid
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -55,8 +55,14 @@ from sfs.views import resize_profile
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
-from stream.outputs import ALTERNATE_PART_SUFFIX, PART_SUFFIX
 from stream.sinks.jpeg import JpegCache
+from stream.sinks.rerun_protocol import (
+    DEPTH_METER,
+    DEPTH_NEAR,
+    ChildTargets,
+    StaticLayout,
+    rrd_segment_path,
+)
 from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
 from stream.wire import read_message, write_message
@@ -86,98 +92,11 @@ PIPE_BYTES = 1 << 20
 #: Widest display of the SFS outputs: SFS's default working width, so at the default
 #: settings the display holds every pixel SFS computed (and no more).
 DISPLAY_WIDTH = WORK_WIDTH
-#: The normalized depth d in [0, 1] is shown at distance DEPTH_NEAR + d * (1 - DEPTH_NEAR):
-#: relative depth has no scale, the offset keeps the nearest wall off the camera centre,
-#: and Rerun reserves 0 for "no depth", which is where NaN goes.
-DEPTH_NEAR = 0.25
-#: The shown depth is logged as uint16 in units of 1 / DEPTH_METER (a 1e-4 step, far below
-#: what the colormap or the 3-D view can show); 0 is Rerun's "no depth".
-DEPTH_METER = 10_000.0
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope", "runner_up_x", "runner_up_y",
                "margin")
 #: The child's entry point: it spools the pipe, then imports :mod:`stream.sinks.rerun_child`.
 _CHILD_MODULE = "stream.sinks.rerun_spool"
-
-
-@dataclass(frozen=True, slots=True)
-class ChildTargets:
-    """What the child logs to, and how (the first message it reads).
-
-    Attributes
-    ----------
-    recording_id : str
-        The recording's id in the viewer.
-    rrd : str or None
-        Save to this .rrd file (the first segment: :func:`rrd_segment_path`).
-    rrd_segment_ns : int
-        Media time each .rrd segment holds (ns); 0: one file.
-    grpc_urls : tuple of str
-        Stream to the viewers (or served viewer) at these URLs.
-    spawn : bool
-        Start the desktop viewer and stream to it.
-    flush_timeout_s : float
-        How long the final flush waits.
-    n_levels : int
-        Contour levels of the top view (one annotation colour each).
-    """
-
-    recording_id: str
-    rrd: str | None
-    rrd_segment_ns: int
-    grpc_urls: tuple[str, ...]
-    spawn: bool
-    flush_timeout_s: float
-    n_levels: int
-
-
-@dataclass(frozen=True, slots=True)
-class StaticLayout:
-    """The static data, sent with the first frame: the two pinholes and the display size.
-
-    Attributes
-    ----------
-    height, width : int
-        Input frame size (px).
-    display : tuple of int
-        ``(width, height)`` the SFS outputs are shown at.
-    image_pinhole, depth_pinhole : tuple of float
-        ``(fx, fy, cx, cy)`` at the input size and at the display size.
-    """
-
-    height: int
-    width: int
-    display: tuple[int, int]
-    image_pinhole: tuple[float, float, float, float]
-    depth_pinhole: tuple[float, float, float, float]
-
-
-def rrd_segment_path(rrd: str, segment: int) -> str:
-    """Name of .rrd segment ``segment`` of a recording saved to ``rrd``: ``run.rrd``, ``run.001.rrd``, ...
-
-    The one place that names the .rrd files.  All segments hold the same recording (one id),
-    so ``rerun run.rrd run.001.rrd`` shows one timeline.  When ``rrd`` is the output guard's
-    temporary name (``run.rrd.part``, :mod:`stream.outputs`), the later segments are named
-    after the user's ``run.rrd``, not after the temporary name.
-    """
-    if segment == 0:
-        return rrd
-    for suffix in (ALTERNATE_PART_SUFFIX, PART_SUFFIX):
-        if rrd.endswith(suffix):
-            rrd = rrd[: -len(suffix)]
-            break
-    path = Path(rrd)
-    return str(path.with_name(f"{path.stem}.{segment:03d}{path.suffix}"))
-
-
-def rrd_segment_write_path(rrd: str, segment: int) -> str:
-    """Where segment ``segment`` is written while the run goes on.
-
-    Segment 0 is ``rrd`` itself (the output guard publishes it at the end of the run); each
-    later one is written as ``<its name>.part`` and renamed to its name when the recording
-    is closed, so a killed run leaves only ``.part`` files, never a cut file under a final name.
-    """
-    return rrd if segment == 0 else rrd_segment_path(rrd, segment) + PART_SUFFIX
 
 
 def _require_free_port(bind: str, port: int) -> None:
@@ -268,6 +187,13 @@ def depth_u16(depth: np.ndarray) -> np.ndarray:
     else:
         np.nan_to_num(shown, nan=0.0, copy=False)
     return shown.astype(np.uint16)
+
+
+def level_colors(n_levels: int) -> tuple[tuple[int, int, int], ...]:
+    """One colour per contour level, 0 (near) to n_levels - 1 (deep), as the paper's figures: deep is blue."""
+    ramp = np.linspace(255, 0, n_levels).astype(np.uint8).reshape(-1, 1)
+    bgr = cv2.applyColorMap(ramp, cv2.COLORMAP_JET).reshape(-1, 3)
+    return tuple((int(r), int(g), int(b)) for b, g, r in bgr)
 
 
 def _pixel_centres(mask: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
@@ -422,7 +348,7 @@ class RerunSink:
                             rrd_segment_ns=round(segment_min * 60e9), grpc_urls=tuple(grpc_urls),
                             spawn=targets.spawn,
                             flush_timeout_s=CONNECT_FLUSH_TIMEOUT_S if targets.connect else FLUSH_TIMEOUT_S,
-                            n_levels=self._config.sfs.n_levels)
+                            level_colors=level_colors(self._config.sfs.n_levels))
 
     def _start_child(self, child_targets: ChildTargets) -> None:
         """Start the child and hand it the targets; it opens them while this process goes on.

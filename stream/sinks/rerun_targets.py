@@ -11,10 +11,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import quote
 
-from stream.config import SinkConfig
 from stream.errors import ConfigError
+
+if TYPE_CHECKING:  # the Rerun child imports this package: stream.config would import sfs
+    from stream.config import SinkConfig
 
 #: Rerun's default ports for the gRPC log server and the web viewer.
 GRPC_PORT = 9876

@@ -30,7 +30,6 @@ from stream.sinks.rerun_child import (
     PROFILE_CLASS,
     SLOPE_CLASS,
     UPPER_CLASS,
-    _blobs,
     _slope_line,
 )
 from stream.sinks.rerun_sink import (
@@ -589,27 +588,6 @@ def test_highlight_points_of_a_working_size_mask_are_those_of_its_nearest_resize
     expected = np.column_stack((cols, rows)).astype(np.float32) + np.float32(0.5)
     np.testing.assert_array_equal(_pixel_centres(mask, large), expected)
     assert _pixel_centres(np.zeros(small, bool), large).shape == (0, 2)
-
-
-def test_batched_blobs_are_the_columns_rerun_builds_itself():
-    # The child hands Rerun each batch's images as one arrow array; Rerun's own conversion of the
-    # same bytes (JPEG files of different sizes) and image stacks (uint16 depth, uint8 levels) must
-    # give the very same columns, whatever the Rerun version.
-    import rerun as rr
-
-    rng = np.random.default_rng(3)
-    files = [rng.integers(0, 256, size, dtype=np.uint8).tobytes() for size in (5, 300, 0, 17)]
-    depth = [rng.integers(0, 2**16, (6, 8), dtype=np.uint16) for _ in range(3)]
-    levels = [rng.integers(0, 11, (6, 8), dtype=np.uint8) for _ in range(3)]
-    image_format = rr.components.ImageFormat(width=8, height=6, channel_datatype="U16")
-    pairs = [(rr.EncodedImage.columns(blob=_blobs(files)), rr.EncodedImage.columns(blob=files)),
-             (rr.DepthImage.columns(buffer=_blobs(depth), format=[image_format] * 3),
-              rr.DepthImage.columns(buffer=np.stack(depth).reshape(3, -1).view(np.uint8), format=[image_format] * 3)),
-             (rr.SegmentationImage.columns(buffer=_blobs(levels)),
-              rr.SegmentationImage.columns(buffer=np.stack(levels).reshape(3, -1)))]
-    for ours, theirs in pairs:
-        for our_column, their_column in zip(ours, theirs, strict=True):
-            assert our_column.as_arrow_array().equals(their_column.as_arrow_array())
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

@@ -33,7 +33,7 @@ RECORDINGS = sorted((REPO / "recordings").glob("*.mcap"))
 SETTLE_S = 15.0
 #: Where Vulkan drivers register themselves (the loader's search path).
 VULKAN_ICD_DIRS = (Path("/usr/share/vulkan/icd.d"), Path("/etc/vulkan/icd.d"))
-#: The blueprint's views (stream/sinks/rerun_child.py, ``_blueprint``).
+#: The blueprint's views (stream/sinks/rerun_child.py, ``BLUEPRINT``).
 VIEWS = 7
 
 
