@@ -6,6 +6,8 @@ depth, views, a command every other frame), opens a :class:`stream.sinks.rerun_s
 JPEG, payload, pipe) plus the logging child's (reaped at ``close``, so ``os.times()`` counts it).
 Each variant runs with ``--frames`` and with ``--short`` frames; the difference over the frame
 difference is the per-frame cost net of start-up (importing rerun, the first chunk, the flush).
+The long run's CPU over its frames, start-up included, is printed too: what a run of that
+many frames pays (the pipeline's ratio clip has 300).
 The baseline is the revision's ``stream``/``sfs``/``nav``/``tests`` unpacked from git into a
 temporary folder.  Variants alternate, ``--rounds`` times; medians and ranges are printed.  The
 chunk count is read back from each .rrd of the long runs, and each gets ``rerun rrd verify``
@@ -107,6 +109,7 @@ def main() -> int:
         variants = {f"baseline {args.baseline}": base, "this tree": REPO}
         modes = {"own JPEG": False, "JPEG shared (both sinks)": True}
         per_frame: dict[tuple[str, str], list[float]] = {(v, m): [] for v in variants for m in modes}
+        whole: dict[tuple[str, str], list[float]] = {(v, m): [] for v in variants for m in modes}
         chunks: dict[str, list[float]] = {name: [] for name in variants}
         checks: dict[str, str] = {}
         for _round in range(args.rounds):
@@ -116,6 +119,7 @@ def main() -> int:
                     long = measure(root, args.frames, size, long_rrd, shared=shared)
                     short = measure(root, args.short, size, short_rrd, shared=shared)
                     per_frame[name, mode].append((long["cpu_s"] - short["cpu_s"]) / (args.frames - args.short) * 1e3)
+                    whole[name, mode].append(long["cpu_s"] / args.frames * 1e3)
                     if not shared:
                         chunks[name].append(chunks_in(long_rrd) / args.frames)
                         checks[name] = verify(long_rrd)
@@ -128,6 +132,15 @@ def main() -> int:
             medians = []
             for name in variants:
                 values = per_frame[name, mode]
+                medians.append(float(np.median(values)))
+                print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
+                      f"(range {min(values):.2f}-{max(values):.2f})")
+            print(f"  {mode:<25} ratio this tree / baseline: {medians[1] / medians[0]:.2f}")
+        print(f"  start-up included ({args.frames}-frame run's CPU / {args.frames}):")
+        for mode in modes:
+            medians = []
+            for name in variants:
+                values = whole[name, mode]
                 medians.append(float(np.median(values)))
                 print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
                       f"(range {min(values):.2f}-{max(values):.2f})")

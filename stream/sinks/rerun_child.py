@@ -134,22 +134,30 @@ def send_blueprint(rec: Any) -> None:
     bindings.send_blueprint(bindings.memory_recording(recording=blueprint), True, True, recording=rec)
 
 
-def _profile_strips(profile: np.ndarray, *, width: float) -> tuple[np.ndarray, list[int]]:
-    """Side view strips of one profile: ``(points (N, 2) float32, points per strip)``.
+def side_strips(profiles: np.ndarray, *, width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Side view strips of many profiles (P, H) at once: ``(points (N, 2) float32, points per strip, profile of
+    each strip)``, in the order of the profiles, then of the rows.
 
     x = depth scaled to ``width`` pixels, y = image row; one strip per maximal run of at least
-    two finite values (a strip must not cross a NaN gap).
+    two finite values (a strip must not cross a NaN gap).  A batch's profiles go through here
+    together: one profile at a time, the numpy calls' overhead cost more than their work.
     """
-    rows = np.flatnonzero(np.isfinite(profile))
-    if rows.size < 2:
-        return np.zeros((0, 2), np.float32), []
-    breaks = np.flatnonzero(np.diff(rows) != 1) + 1
-    starts = np.concatenate(([0], breaks))
-    lengths = np.diff(np.concatenate((starts, [rows.size])))
-    keep = np.repeat(lengths > 1, lengths)
-    rows = rows[keep]
-    return (np.column_stack((profile[rows] * width, rows)).astype(np.float32),
-            [int(length) for length in lengths if length > 1])
+    count, height = profiles.shape
+    finite = np.isfinite(profiles)
+    padded = np.zeros((count, height + 2), np.int8)
+    padded[:, 1:-1] = finite
+    edges = np.diff(padded, axis=1)
+    owners, starts = np.nonzero(edges == 1)
+    lengths = np.nonzero(edges == -1)[1] - starts  # the stops, in the same (profile, row) order as the starts
+    keep = lengths > 1
+    owners, lengths = owners[keep], lengths[keep]
+    # The strips' points are the finite values, less those of one-value runs, in row-major order.
+    alone = finite & (padded[:, :-2] == 0) & (padded[:, 2:] == 0)
+    shown = finite & ~alone
+    points = np.empty((int(lengths.sum()), 2), np.float32)
+    points[:, 0] = (profiles * width)[shown]
+    points[:, 1] = np.nonzero(shown)[1]
+    return points, lengths, owners
 
 
 def _slope_line(profile: np.ndarray, slope: float, *, width: float) -> np.ndarray | None:
@@ -172,7 +180,7 @@ def _slope_line(profile: np.ndarray, slope: float, *, width: float) -> np.ndarra
 def side_axes(rows: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
     """The side view's axes for ``rows`` image rows: ``(line strips, label positions, labels)``.
 
-    x is depth 0..1 drawn over ``rows`` pixels (as :func:`_profile_strips` draws it), y the
+    x is depth 0..1 drawn over ``rows`` pixels (as :func:`side_strips` draws it), y the
     image row (0 at the top, as in the image); a tick every 0.25 of depth and of the rows.
     """
     size = float(rows)
@@ -390,12 +398,33 @@ class RerunLogger:
                 POINTS_RADII: ra.one_per_row(pa.array(np.full(count, 0.5, np.float32))),
                 POINTS_CLASS_IDS: ra.one_per_row(pa.array(np.full(count, HIGHLIGHT_CLASS, np.uint16)))}
 
-    def _side_columns(self, values: list[tuple[np.ndarray, list[int], list[int]]]) -> ra.Columns:
-        per_frame = [len(lengths) for _, lengths, _ in values]
-        strips = ra.line_strips(np.concatenate([points for points, _, _ in values]),
-                                [length for _, lengths, _ in values for length in lengths])
-        classes = pa.array(np.fromiter((cls for _, _, frame_classes in values for cls in frame_classes), np.uint16))
-        return {STRIPS: ra.rows_of(strips, per_frame), STRIPS_CLASS_IDS: ra.rows_of(classes, per_frame)}
+    def _side_columns(self, values: list[tuple[np.ndarray, np.ndarray | None]]) -> ra.Columns:
+        """Each frame's strips of its three profiles (median, min, max per row), then its slope line, if any."""
+        profiles = np.stack([frame_profiles for frame_profiles, _ in values])
+        frames, kinds, height = profiles.shape
+        points, lengths, owners = side_strips(profiles.reshape(frames * kinds, height), width=float(height))
+        classes = np.array([PROFILE_CLASS, LOWER_CLASS, UPPER_CLASS], np.uint16)[owners % kinds]
+        run_ends = np.cumsum(np.bincount(owners // kinds, minlength=frames))
+        point_starts = np.concatenate(([0], np.cumsum(lengths)))
+        pieces: list[np.ndarray] = []
+        strip_lengths: list[np.ndarray] = []
+        strip_classes: list[np.ndarray] = []
+        per_frame: list[int] = []
+        first = 0
+        for (_, line), last in zip(values, run_ends, strict=True):
+            pieces.append(points[point_starts[first]:point_starts[last]])
+            strip_lengths.append(lengths[first:last])
+            strip_classes.append(classes[first:last])
+            per_frame.append(int(last - first))
+            if line is not None:
+                pieces.append(line)
+                strip_lengths.append(np.array([len(line)]))
+                strip_classes.append(np.array([SLOPE_CLASS], np.uint16))
+                per_frame[-1] += 1
+            first = last
+        strips = ra.line_strips(np.concatenate(pieces), np.concatenate(strip_lengths))
+        return {STRIPS: ra.rows_of(strips, per_frame),
+                STRIPS_CLASS_IDS: ra.rows_of(pa.array(np.concatenate(strip_classes).astype(np.uint16)), per_frame)}
 
     def _steer_columns(self, values: list[tuple[float, float, int]]) -> ra.Columns:
         assert self._layout is not None
@@ -512,26 +541,18 @@ class RerunLogger:
             if payload[name].shape != (display_height, display_width):
                 raise ValueError(f"frame {payload['index']}: {name} is {payload[name].shape}, not the display size "
                                  f"{(display_height, display_width)}")
-        rows = float(len(payload["profile_y"]))
-        points: list[np.ndarray] = []
-        lengths: list[int] = []
-        classes: list[int] = []
-        for name, class_id in (("profile", PROFILE_CLASS), ("lower", LOWER_CLASS), ("upper", UPPER_CLASS)):
-            name_points, name_lengths = _profile_strips(payload[f"{name}_y"], width=rows)
-            points.append(name_points)
-            lengths += name_lengths
-            classes += [class_id] * len(name_lengths)
+        profiles = np.stack([payload[name] for name in ("profile_y", "lower_y", "upper_y")])
+        if profiles.shape != (3, layout.height):
+            raise ValueError(f"frame {payload['index']}: the side view's profiles are {profiles.shape[1:]}, not the "
+                             f"input height {layout.height}")
         nav = payload["nav"]
+        line = None
         if nav is not None and np.isfinite(nav["slope"]):
-            line = _slope_line(payload["profile_y"], nav["slope"], width=rows)
-            if line is not None:
-                points.append(line)
-                lengths.append(len(line))
-                classes.append(SLOPE_CLASS)
+            line = _slope_line(payload["profile_y"], nav["slope"], width=float(layout.height))
         return [("camera/depth", payload["depth"]),
                 ("camera/image/highlight", np.asarray(payload["highlights"], np.float32).reshape(-1, 2)),
                 ("sfs/brightness", payload["brightness"]), ("sfs/top_view", payload["classes"]),
-                ("side_view/lines", (np.concatenate(points), lengths, classes))]
+                ("side_view/lines", (profiles, line))]
 
     def _nav_rows(self, payload: dict[str, Any], layout: StaticLayout) -> list[tuple[str, Any]]:
         """The navigation command's series and overlays (the arrow, the lumen marker): new command fields go here."""

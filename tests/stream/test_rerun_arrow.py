@@ -212,9 +212,9 @@ def test_time_columns_are_the_sdks() -> None:
     np.array([np.nan, 0.3, 0.2], np.float32),
     np.linspace(0.0, 1.0, 9, dtype=np.float32)])
 def test_side_view_strips_are_the_runs_of_finite_values(profile: np.ndarray) -> None:
-    points, lengths = child._profile_strips(profile, width=float(profile.size))
+    points, lengths, owners = child.side_strips(profile.reshape(1, -1), width=float(profile.size))
     expected = sdk_profile_strips(profile, width=float(profile.size))
-    assert lengths == [len(strip) for strip in expected]
+    assert lengths.tolist() == [len(strip) for strip in expected] and owners.tolist() == [0] * len(expected)
     np.testing.assert_array_equal(points, np.concatenate(expected) if expected else np.zeros((0, 2), np.float32))
 
 
