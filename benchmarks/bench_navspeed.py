@@ -6,7 +6,9 @@ same :class:`sfs.depth.DepthResult` frames, alternated frame by frame, on the sa
 Each call gets a fresh result object built from the estimator's working-size arrays, so a
 navigator that reads the input-size attributes pays their lazy resize, as it does in a stream.
 The frames are spread over the rendered tuning family's first clip (benchmarks/bench_nav.py),
-resized to the input size.  Medians over frames and rounds, ms per frame.
+resized to the input size.  Medians over frames and rounds, ms per frame.  OpenCV runs on one
+thread, as ``stream.pipeline`` sets it while a pipeline is open (``--threads 0``: OpenCV's default,
+which on a loaded 2-core machine costs the small calls of navigation their thread hand-overs).
 
     nice -n 10 .venv/bin/python benchmarks/bench_navspeed.py --baseline 3d4d257 --cache /tmp/nav3cache
 """
@@ -57,7 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=30, help="frames of the clip")
     parser.add_argument("--rounds", type=int, default=5, help="passes over the frames")
     parser.add_argument("--cache", type=Path, default=None, help="bench_nav's render cache")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="cv2.setNumThreads while navigating (1: the pipeline's; 0: OpenCV's default)")
     args = parser.parse_args(argv)
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
     width, height = (int(v) for v in args.size.lower().split("x"))
     with tempfile.TemporaryDirectory() as tmp:
         OldNavigator, OldConfig = import_revision_nav(args.baseline, Path(tmp))
@@ -83,20 +89,32 @@ def main(argv: list[str] | None = None) -> int:
                 work_intrinsics=r.work_intrinsics, work_clipped_mask=r.work_clipped_mask)
 
         times: dict[str, list[float]] = {"old": [], "new": []}
+        # The calling thread's CPU time too: with OpenCV on one thread all of navigation runs on it, and
+        # it does not count the waits for a core that the wall time does on a shared machine.
+        cpu: dict[str, list[float]] = {"old": [], "new": []}
+        default_threads = cv2.getNumThreads()
+        if args.threads > 0:
+            cv2.setNumThreads(args.threads)
         for _ in range(args.rounds):
             navigators = {"old": OldNavigator(OldConfig(), camera=camera), "new": Navigator(NavConfig(), camera=camera)}
             for k, r in enumerate(results):
                 for name, navigator in navigators.items():
                     depth = fresh(r)
-                    start = time.perf_counter_ns()
+                    start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
                     navigator.update(depth, frame=k, timestamp_ns=k * 33_333_333)
                     times[name].append((time.perf_counter_ns() - start) / 1e6)
+                    cpu[name].append((time.thread_time_ns() - start_cpu) / 1e6)
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(default_threads)
     old, new = (float(np.median(times[n])) for n in ("old", "new"))
+    old_cpu, new_cpu = (float(np.median(cpu[n])) for n in ("old", "new"))
     print(f"Navigator.update, {width}x{height} input (SFS working size {results[0].work_shape[1]}x"
-          f"{results[0].work_shape[0]}), {args.frames} frames x {args.rounds} rounds, alternated, median ms/frame:")
-    print(f"  {args.baseline:>12s} (old) {old:7.2f}   p90 {np.percentile(times['old'], 90):7.2f}")
+          f"{results[0].work_shape[0]}), {args.frames} frames x {args.rounds} rounds, alternated, OpenCV threads "
+          f"{threads}, median ms/frame:")
+    print(f"  {args.baseline:>12s} (old) {old:7.2f}   p90 {np.percentile(times['old'], 90):7.2f}   "
+          f"thread CPU {old_cpu:7.2f}")
     print(f"  {'this tree':>12s} (new) {new:7.2f}   p90 {np.percentile(times['new'], 90):7.2f}   "
-          f"old/new {old / new:.2f}x")
+          f"thread CPU {new_cpu:7.2f}   old/new {old / new:.2f}x, CPU {old_cpu / new_cpu:.2f}x")
     return 0
 
 

@@ -231,7 +231,22 @@ def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
     """
     if brightness.size == 0:
         return np.zeros(brightness.shape, bool)
-    return brightness >= np.float32(config.lit_level) * np.float32(np.median(brightness))
+    return brightness >= np.float32(config.lit_level) * np.float32(_median(brightness))
+
+
+def _median(values: np.ndarray) -> np.floating:
+    """``np.median(values)`` of a 1-D array, bit for bit: numpy's mean of its middle one or two order statistics.
+
+    Each from a single-``kth`` partition (the lower of two the largest below the upper); numpy's own
+    partitions with two ``kth`` at once, which takes several times as long (:func:`sfs.stats.percentiles`).
+    """
+    n = values.size
+    if values.ndim != 1 or n < 2 or np.isnan(values.max()):
+        return np.median(values)
+    half = n // 2
+    placed = np.partition(values, half)
+    middle = placed[half:half + 1] if n % 2 else np.stack((placed[:half].max(), placed[half]))
+    return middle.mean()
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
@@ -253,9 +268,26 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     score[usable] = rank
     score[blank] = 1.0
     # Normalized convolution over the field, so the field stop's black does not read as near.
-    weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
-    return smoothed / np.maximum(weight, np.float32(1e-3))
+    return smoothed / _score_weight(field)
+
+
+#: The normalized convolution's weight for the last field seen: (its shape and bytes, the weight).
+_last_weight: tuple[tuple, np.ndarray] | None = None
+
+
+def _score_weight(field: np.ndarray) -> np.ndarray:
+    """The field blurred as the score is, floored at 1e-3; kept for the last field (the SFS stage keeps its
+    field stop from frame to frame)."""
+    global _last_weight
+    key = (field.shape, field.tobytes())
+    cached = _last_weight
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    weight = np.maximum(cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA), np.float32(1e-3))
+    weight.flags.writeable = False
+    _last_weight = (key, weight)
+    return weight
 
 
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:

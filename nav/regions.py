@@ -37,6 +37,7 @@ sequences 1-2; benchmarks/bench_nav.py prints both splits).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -175,6 +176,127 @@ def _outline(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[tup
     return tuple((float(x), float(y)) for x, y in zip(xs, ys, strict=True))
 
 
+class _FieldGeometry:
+    """What the regions derive from the field on the grid alone: its size, its rim, the distance to its outside.
+
+    The SFS stage keeps its field stop from frame to frame, so :func:`_field_geometry` keeps the last
+    one, compared byte for byte (as :mod:`nav.quality` keeps its own), and the rim's dilation and the
+    distance transform are computed once per field stop rather than per frame.
+    """
+
+    __slots__ = ("_field", "_rim_distance", "key", "n_field", "rim", "rim_index")
+
+    def __init__(self, field: np.ndarray, key: tuple) -> None:
+        self.key = key
+        self._field = field.copy()
+        self.n_field = int(np.count_nonzero(field))
+        # The rim: field samples next to the outside of the field, or on the grid's border.
+        padded = np.pad(field, 1, constant_values=False)
+        near_outside = cv2.dilate((~padded).astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
+        self.rim = field & near_outside
+        self.rim.flags.writeable = False
+        self.rim_index = np.flatnonzero(self.rim)
+        self.rim_index.flags.writeable = False
+        self._rim_distance: np.ndarray | None = None
+
+    def rim_distance(self) -> np.ndarray:
+        """Per grid sample, the distance to the nearest sample outside the field (or off the grid)."""
+        if self._rim_distance is None:
+            distance = cv2.distanceTransform(np.pad(self._field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+            distance.flags.writeable = False
+            self._rim_distance = distance
+        return self._rim_distance
+
+
+#: The last field's geometry (see :class:`_FieldGeometry`); replaced whole, so threads never see half of one.
+_last_geometry: _FieldGeometry | None = None
+
+
+def _field_geometry(field: np.ndarray) -> _FieldGeometry:
+    global _last_geometry
+    key = (field.shape, field.tobytes())
+    cached = _last_geometry
+    if cached is not None and cached.key == key:
+        return cached
+    cached = _last_geometry = _FieldGeometry(field, key)
+    return cached
+
+
+@functools.lru_cache(maxsize=4)
+def _coordinates(grid_shape: tuple[int, int], stride: int, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """Per grid sample: its normalized x and y (:func:`_normalized`), its column and row times ``stride``
+    and its column and row (float64), each the same float a sample's own computation gives."""
+    gh, gw = grid_shape
+    cols, rows = np.arange(gw), np.arange(gh)
+    xs, ys = _normalized(cols, rows, stride, shape)
+    per_column = (xs, cols * float(stride), cols.astype(np.float64))
+    per_row = (ys, rows * float(stride), rows.astype(np.float64))
+    grids = []
+    for column, row in zip(per_column, per_row, strict=True):
+        grids += [np.ascontiguousarray(np.broadcast_to(column, grid_shape)),
+                  np.ascontiguousarray(np.broadcast_to(row[:, None], grid_shape))]
+    x, y, col_scaled, row_scaled, col, row = grids
+    for grid in grids:
+        grid.flags.writeable = False
+    return x, y, col_scaled, row_scaled, col, row
+
+
+@dataclass(frozen=True, slots=True)
+class _Level:
+    """One level's components: ``connectedComponentsWithStats`` of its samples, and per label the samples
+    on the rim and the interior samples (all eight neighbours in the level, hence in the same component)."""
+
+    labels: np.ndarray
+    stats: np.ndarray
+    rim_count: np.ndarray
+    interior_count: np.ndarray
+
+    @classmethod
+    def of(cls, top: np.ndarray, rim_index: np.ndarray) -> _Level:
+        n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top.view(np.uint8), connectivity=8)
+        # Outside the grid counts as outside the level (erode's default border would keep the samples
+        # on the grid's edge inside, and a frame without a field stop has its rim there).
+        interior = cv2.erode(top.view(np.uint8), _SQUARE, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        interior_count = np.bincount(labels[interior.view(bool)], minlength=n_labels)
+        # The rim samples on the components' outlines: all of them when the level lies in the field (a
+        # rim sample has a neighbour outside it, or off the grid), so the mask only guards other callers.
+        rim_labels = labels.ravel()[rim_index]
+        rim_count = np.bincount(rim_labels[interior.ravel()[rim_index] == 0], minlength=n_labels)
+        return cls(labels=labels, stats=stats, rim_count=rim_count, interior_count=interior_count)
+
+    def rim_contact(self, label: int) -> float:
+        """The share of the component's outline (its samples that are not interior) on the rim."""
+        n_boundary = int(self.stats[label, cv2.CC_STAT_AREA] - self.interior_count[label])
+        return float(self.rim_count[label]) / max(1, n_boundary)
+
+
+_SQUARE = np.ones((3, 3), np.uint8)
+
+
+def _box(stat: np.ndarray) -> tuple[slice, slice]:
+    """A component's bounding box (``connectedComponentsWithStats``' row of it) as slices of the grid."""
+    left, top = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
+    return slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH]))
+
+
+def _order_statistics(ranked: np.ndarray, kth: list[int]) -> list[float]:
+    """``np.partition(ranked, kth)[k]`` for each ``k`` of ``kth`` (non-increasing): the same values.
+
+    One single-``kth`` partition per level, each on the part below the previous one (numpy's
+    ``partition`` with several ``kth`` at once takes several times as long; :func:`sfs.stats.percentiles`).
+    An order statistic is one value whichever way it is found.
+    """
+    values, part, previous = [], ranked, None
+    for k in kth:
+        if k != previous:
+            # The k-th of the whole is the k-th of the part below a higher one.
+            placed = np.partition(part if previous is not None and k < previous else ranked, k)
+            value = placed[k]
+            part, previous = placed[:k], k
+        values.append(value)
+    return values
+
+
 def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
                  shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float) -> RegionChoice:
     """Candidate regions of the score map and the choice among them (see the module docstring).
@@ -200,35 +322,41 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     -------
     RegionChoice
     """
-    n_field = int(np.count_nonzero(field))
+    geometry = _field_geometry(field)
+    n_field = geometry.n_field
     if n_field == 0 or not np.any(candidates):
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
-    # The rim: field samples next to the outside of the field, or on the grid's border.
-    padded = np.pad(field, 1, constant_values=False)
-    outside = ~padded
-    near_outside = cv2.dilate(outside.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
-    rim = field & near_outside
-    # A dark band hugging the rim is a blade's shadow, not an opening: its samples are no candidates.
-    candidates = candidates & ~_rim_bands(score, candidates, field, rim, deep_fraction=deep_fraction)
+    # The top level of all candidates, labelled once: its components that hug the rim are a blade's
+    # shadow, not an opening, and their samples are no candidates (_rim_bands); without such a band it
+    # is also the first of the levels below, the same samples at the same threshold.
     ranked = score[candidates]
-    if ranked.size == 0:
-        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    k_top = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
+    threshold = np.partition(ranked, k_top)[k_top]
+    top = candidates & (score >= threshold)
+    labelled = _Level.of(top, geometry.rim_index)
+    bands = _rim_bands(labelled, geometry)
+    if bands is not None:
+        candidates = candidates & ~bands
+        ranked = score[candidates]
+        if ranked.size == 0:
+            return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions: list[Region] = []
     # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
     cores: list[tuple[np.ndarray, float]] = []
-    # Each level's threshold is the score ranked n_top from the top; one partition places them all.
+    # Each level's threshold is the score ranked n_top from the top.
     kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
-    placed = np.partition(ranked, kth)
-    for k in kth:
-        threshold = placed[k]
-        top = (candidates & (score >= threshold)).astype(np.uint8)
+    thresholds = _order_statistics(ranked, kth)
+    min_area = max(3, MIN_AREA * n_field)
+    coordinates = _coordinates(score.shape, stride, shape)
+    for level, threshold in enumerate(thresholds):
+        if level > 0 or bands is not None:
+            top = candidates & (score >= threshold)
+            labelled = _Level.of(top, geometry.rim_index)
         if len(cores) < CORE_LEVELS:
-            cores.append((top.astype(bool), float(threshold)))
-        n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
-        for label in range(1, n_labels):
-            if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
-                continue
-            regions.append(_region(labels, label, stats[label], score, rim, field, stride=stride, shape=shape,
+            cores.append((top, float(threshold)))
+        areas = labelled.stats[:, cv2.CC_STAT_AREA]
+        for label in np.flatnonzero(areas[1:] >= min_area) + 1:
+            regions.append(_region(labelled, int(label), score, field, coordinates, stride=stride, shape=shape,
                                    n_field=n_field, prior=prior, threshold=float(threshold)))
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
@@ -241,12 +369,13 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # away), by a quarter of the half height on the rendered elbow recordings; the top level's
     # alone sits beyond it, on the far wall (see CORE_LEVELS).
     points = []
+    flat_score = score.ravel()
     for core, threshold in cores:
         core_index = np.flatnonzero(core & best.mask)
         if core_index.size:
             rows, cols = np.divmod(core_index, core.shape[1])
             xs, ys = _normalized(cols, rows, stride, shape)
-            weight = score.ravel()[core_index].astype(np.float64) - threshold + 1e-6
+            weight = flat_score[core_index].astype(np.float64) - threshold + 1e-6
             points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
     x, y = best.x, best.y
     if points:
@@ -259,34 +388,32 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
 
 
-def _rim_bands(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, rim: np.ndarray, *,
-               deep_fraction: float) -> np.ndarray:
-    """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow."""
-    ranked = score[candidates]
-    k = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
-    threshold = np.partition(ranked, k)[k]
-    top = (candidates & (score >= threshold)).astype(np.uint8)
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
-    bands = np.zeros(field.shape, bool)
+def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
+    """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow.
+
+    None when no component is a band.  Each component is read inside its bounding box: outside it
+    lies none of it, and inside it its samples come in the same row-major order as on the whole grid.
+    """
     # Only components with a sample on the rim can touch it (such a sample is on their boundary).
-    touching = np.unique(labels[rim & top.astype(bool)])
-    touching = touching[touching > 0]
+    touching = np.flatnonzero(level.rim_count[1:]) + 1
     if touching.size == 0:
-        return bands
-    rim_distance = cv2.distanceTransform(np.pad(field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+        return None
+    rim_distance = geometry.rim_distance()
+    bands = None
     for label in touching:
-        mask = labels == label
-        n = int(stats[label, cv2.CC_STAT_AREA])
-        eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
-                           borderValue=0).astype(bool)
-        boundary = mask & ~eroded
-        contact = np.count_nonzero(boundary & rim) / max(1, np.count_nonzero(boundary))
-        hug = float(rim_distance[mask].mean()) / math.sqrt(n / math.pi)
+        stat = level.stats[label]
+        box = _box(stat)
+        inside = level.labels[box] == label
+        n = int(stat[cv2.CC_STAT_AREA])
+        contact = level.rim_contact(label)
+        hug = float(rim_distance[box][inside].mean()) / math.sqrt(n / math.pi)
         if contact >= BAND_RIM and hug < BAND_HUG:
-            rows, cols = np.nonzero(mask)
+            _, _, _, _, col, row = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
-            if compactness(cols.astype(np.float64), rows.astype(np.float64), 1.0) < BAND_COMPACT:
-                bands |= mask
+            if compactness(col[box][inside], row[box][inside], 1.0) < BAND_COMPACT:
+                if bands is None:
+                    bands = np.zeros(level.labels.shape, bool)
+                bands[box] |= inside
     return bands
 
 
@@ -311,37 +438,28 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
         last = (t * x / norm, t * y / norm)
 
 
-def _region(labels: np.ndarray, label: int, stat: np.ndarray, score: np.ndarray, rim: np.ndarray,
-            field: np.ndarray, *, stride: int, shape: tuple[int, int], n_field: int,
-            prior: tuple[float, float] | None, threshold: float) -> Region:
-    # Everything but the mask is computed inside the component's bounding box: the samples in
-    # the same row-major order as on the whole grid, at a fraction of the cost.
-    left, top = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
-    box = (slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH])))
-    mask = labels == label
+def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coordinates: tuple, *, stride: int,
+            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
+    # Everything but the mask is read inside the component's bounding box: the samples in the same
+    # row-major order as on the whole grid, at a fraction of the cost.
+    stat = level.stats[label]
+    box = _box(stat)
+    mask = level.labels == label
     inside = mask[box]
-    local_rows, local_cols = np.nonzero(inside)
-    rows, cols = local_rows + top, local_cols + left
-    xs, ys = _normalized(cols, rows, stride, shape)
+    grid_x, grid_y, col_scaled, row_scaled, _, _ = coordinates
+    xs, ys = grid_x[box][inside], grid_y[box][inside]
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
     values = score[box][inside]
     weight = values.astype(np.float64) - threshold + 1e-6
-    centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
-    # Outside the box, as outside the grid, counts as outside the region (erode's default border
-    # would keep the region's samples on the grid's edge inside, and a frame without a field stop
-    # has its rim there); the box is tight, so its outside holds none of the region.
-    eroded = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
-                       borderValue=0)
-    boundary = inside & ~eroded.astype(bool)
-    on_rim = boundary & rim[box]
-    n_boundary = max(1, int(np.count_nonzero(boundary)))
-    rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
+    total = weight.sum()
+    centroid_x, centroid_y = float(xs @ weight / total), float(ys @ weight / total)
+    rim_contact = level.rim_contact(label)
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
-    compact = compactness(cols * float(stride), rows * float(stride), float(stride**2))
+    compact = compactness(col_scaled[box][inside], row_scaled[box][inside], float(stride**2))
     mean_score = float(values.mean())
-    area = xs.size / n_field
+    area = int(stat[cv2.CC_STAT_AREA]) / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
     if prior is not None:

@@ -1,0 +1,356 @@
+"""Candidate lumen regions from the lumen score map, and the choice among them.
+
+A percentile centroid falls between two dark regions, or on a dark band at the edge (a
+laryngoscope blade's shadow), a dark instrument, or half of an opening that runs out of the
+frame.  Here the lumen is a *region*: the score map (:mod:`nav.features`: the ranks of ray
+distance and darkness, 0..1) is thresholded at a few levels, each level's connected components
+are candidates, and each candidate is scored by
+
+* its mean lumen score ``s`` (deep and dark), raised to :data:`SCORE_POWER`;
+* its compactness ``c`` (:func:`compactness`: 1 for a disc up to aspect 2, so also for a half
+  disc, an opening the rim cuts through its middle; near 0 for a band);
+* its area share ``a`` of the field, raised to :data:`AREA_POWER` (larger openings are surer);
+* its rim contact: the share ``r`` of the region's outline on the field's rim.  A band along the
+  rim (contact and elongation together) is the classic shadow false positive, so the score is
+  multiplied by ``1 - RIM_PENALTY * r * (1 - c)``;
+* its continuity with the lumen tracked so far (the filter's prediction ``prior``): the score is
+  multiplied by ``1 + CONTINUITY_GAIN * exp(-d^2 / (2 CONTINUITY_RADIUS^2))``, d the distance of
+  the region's centroid from the prior (normalized image units).
+
+The chosen region is the best, and its lumen point the mean of the score-weighted centroids of
+its parts in the top two levels (its cores: the levels choose the region, the cores locate the
+far end in it, :data:`CORE_LEVELS`);
+the runner-up is the best candidate that does not overlap it
+(the levels nest, so a region's own larger or smaller versions are not rivals).  The margin is
+``1 - runner_up / best`` (1 without a rival).  A chosen region whose rim contact is at least
+:data:`AT_RIM_CONTACT` points out of the field: its lumen point is where the ray from the image centre through its
+centroid leaves the field (the steering points at the rim in the region's direction), not the
+centroid, which lies inward of the true lumen.
+
+Before the levels, the top level's components that hug the rim (a thin band along it, the shadow of
+a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.
+
+These weights were chosen on the tuning split only (rendered tuning family and vocalfolds
+sequences 1-2; benchmarks/bench_nav.py prints both splits).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+#: Score levels, in multiples of ``NavConfig.deep_fraction``: the candidates are the components of
+#: these top fractions of the field's score.
+LEVELS = (1.0, 2.0, 4.0)
+#: Candidates smaller than this share of the field are noise.
+MIN_AREA = 0.004
+SCORE_POWER = 4.0
+AREA_POWER = 0.5
+RIM_PENALTY = 0.8
+CONTINUITY_GAIN = 0.5
+CONTINUITY_RADIUS = 0.3
+#: The lumen point is the mean of the score-weighted centroids of the chosen region's parts in the
+#: top this-many levels (its cores).  The top level's alone (1) leans past the true lumen to the far
+#: wall, more eccentric than the lumen on the rendered tuning family (a 33-degree swing read as 51), so
+#: its swings overshoot.  2, chosen on the tuning split (bench_nav tuning family, raw point median / p90
+#: deg and excess jitter deg/frame, then vocalfolds sequences 1-2 hit rate / median angle deg):
+#: 1 gives 6.7 / 12.0, 0.57 and 1.00 / 7.9; 2 gives 6.9 / 11.3, 0.48 and 1.00 / 6.6 (steering 7.0 / 12.3,
+#: 0.64 -> 7.0 / 11.7, 0.56); the second level's centroid alone 7.7 / 11.5, 0.41 and 1.00 / 7.7.
+CORE_LEVELS = 2
+#: A component of the top level touching the rim on at least BAND_RIM of its outline whose mean
+#: distance to the rim is below BAND_HUG of its equivalent radius ``sqrt(area / pi)`` hugs the rim: a
+#: band (a blade's shadow), removed from the candidates.  A half disc cut by the rim scores
+#: ``(4 / (3 pi)) sqrt(2) = 0.6``, a band of length L over thickness t ``0.5 sqrt(pi t / L)`` (0.44 at
+#: L = 4 t); the rendered tuning family's rim-touching components score 0.59 and up (5th percentile),
+#: the shadow-merged ones of bench_nav's tuning-occluded family 0.28-0.36 (lower quartile).  It must
+#: also be elongated, compactness below BAND_COMPACT (aspect above about 2.7): a quarter disc in a
+#: corner of a frame without a field stop hugs its two edges as closely and is an opening running out
+#: of the frame.  On the tuning split (bench_nav): tuning-occluded raw point on an occluder 183 -> 72 of
+#: 393 in-view frames, p90 25.5 -> 20.9 deg; the tuning family and vocalfolds 1-2 unchanged (BAND_HUG
+#: 0.5: 55 of 393, steering median 7.7 -> 8.0).  The price: an opening of which less than about 0.4
+#: of its diameter is in view, stretched along the rim, reads as a band.
+BAND_HUG = 0.45
+BAND_RIM = 0.2
+BAND_COMPACT = 0.75
+#: A region with at least this share of its outline on the rim leaves the view.
+AT_RIM_CONTACT = 0.5
+#: Outlines are simplified to at most this many points.
+MAX_OUTLINE = 32
+#: A region elongated up to this aspect ratio (as an ellipse) still counts as fully compact.
+COMPACT_ASPECT = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class Region:
+    """One candidate region, in normalized image coordinates.
+
+    Attributes
+    ----------
+    x, y : float
+        Lumen point: the centroid, or when ``at_rim`` the point where the ray from the image centre
+        through the centroid leaves the field.
+    centroid_x, centroid_y : float
+        Centroid of the region, weighted by the score above its level's threshold.
+    area : float
+        Share of the field, 0..1.
+    mean_score, compactness, rim_contact : float
+        The terms of its score (see the module docstring), each 0..1.
+    score : float
+        The combined score.
+    at_rim : bool
+        Rim contact at least :data:`AT_RIM_CONTACT`.
+    outline : tuple of (x, y)
+        The outer outline, at most :data:`MAX_OUTLINE` points; traced for the chosen region only
+        (empty for the others).
+    mask : ndarray, shape (h, w), bool
+        The region on the grid it was found on.
+    """
+
+    x: float
+    y: float
+    centroid_x: float
+    centroid_y: float
+    area: float
+    mean_score: float
+    compactness: float
+    rim_contact: float
+    score: float
+    at_rim: bool
+    outline: tuple[tuple[float, float], ...]
+    mask: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class RegionChoice:
+    """The chosen region, its runner-up, the margin between them, and the compactness of its core.
+
+    The core is the part of the chosen region in the top level (``deep_fraction``): a band along
+    a wall stays a thin band there even when a lower level widens it into a compact patch.
+    """
+
+    best: Region | None
+    runner_up: Region | None
+    margin: float
+    core_compactness: float = 0.0
+
+
+def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
+    """1 for a disc (up to aspect :data:`COMPACT_ASPECT`), falling as the region stretches into a band.
+
+    For a uniform ellipse of area A and major-axis variance l, ``A / (4 pi l)`` is its minor
+    over major axis ratio; a band along a wall scores near 0.
+    """
+    n = xs.size
+    if n < 3:
+        return 0.0
+    dx, dy = xs - xs.mean(), ys - ys.mean()
+    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
+    largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
+    if largest_variance <= 0.0:
+        return 0.0
+    ratio = n * cell_area / (4.0 * math.pi * largest_variance)
+    return min(1.0, COMPACT_ASPECT * ratio)
+
+
+def _normalized(cols: np.ndarray, rows: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple:
+    h, w = shape
+    return (cols * stride - (w - 1) / 2.0) / (w / 2.0), (rows * stride - (h - 1) / 2.0) / (h / 2.0)
+
+
+def _outline(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[tuple[float, float], ...]:
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return ()
+    contour = max(contours, key=cv2.contourArea)
+    epsilon = 0.5
+    while len(contour) > MAX_OUTLINE:
+        contour = cv2.approxPolyDP(contour, epsilon, closed=True)
+        epsilon *= 1.5
+    points = contour.reshape(-1, 2).astype(np.float64)
+    xs, ys = _normalized(points[:, 0], points[:, 1], stride, shape)
+    return tuple((float(x), float(y)) for x, y in zip(xs, ys, strict=True))
+
+
+def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
+                 shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float) -> RegionChoice:
+    """Candidate regions of the score map and the choice among them (see the module docstring).
+
+    Parameters
+    ----------
+    score : ndarray, shape (h, w), float
+        Lumen score 0..1 on the feature grid.
+    candidates : ndarray, shape (h, w), bool
+        Grid samples that may belong to the lumen (usable or blank, inside the field).
+    field : ndarray, shape (h, w), bool
+        The field of view on the grid.
+    stride : int
+        Grid stride in full-resolution pixels.
+    shape : tuple of 2 ints
+        Full-resolution image shape (H, W).
+    prior : tuple of 2 floats or None
+        The tracked lumen position (normalized), or None.
+    deep_fraction : float
+        The smallest level (``NavConfig.deep_fraction``); the others are its :data:`LEVELS` multiples.
+
+    Returns
+    -------
+    RegionChoice
+    """
+    n_field = int(np.count_nonzero(field))
+    if n_field == 0 or not np.any(candidates):
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    # The rim: field samples next to the outside of the field, or on the grid's border.
+    padded = np.pad(field, 1, constant_values=False)
+    outside = ~padded
+    near_outside = cv2.dilate(outside.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1].astype(bool)
+    rim = field & near_outside
+    # A dark band hugging the rim is a blade's shadow, not an opening: its samples are no candidates.
+    candidates = candidates & ~_rim_bands(score, candidates, field, rim, deep_fraction=deep_fraction)
+    ranked = score[candidates]
+    if ranked.size == 0:
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    regions: list[Region] = []
+    # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
+    cores: list[tuple[np.ndarray, float]] = []
+    # Each level's threshold is the score ranked n_top from the top; one partition places them all.
+    kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
+    placed = np.partition(ranked, kth)
+    for k in kth:
+        threshold = placed[k]
+        top = (candidates & (score >= threshold)).astype(np.uint8)
+        if len(cores) < CORE_LEVELS:
+            cores.append((top.astype(bool), float(threshold)))
+        n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+        for label in range(1, n_labels):
+            if stats[label, cv2.CC_STAT_AREA] < max(3, MIN_AREA * n_field):
+                continue
+            regions.append(_region(labels, label, stats[label], score, rim, field, stride=stride, shape=shape,
+                                   n_field=n_field, prior=prior, threshold=float(threshold)))
+    if not regions:
+        return RegionChoice(best=None, runner_up=None, margin=math.nan)
+    regions.sort(key=lambda r: r.score, reverse=True)
+    best = regions[0]
+    runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
+    margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
+    # The levels choose the region; its cores locate the lumen in it.  A wide level's centroid
+    # sits in the middle of the whole dark opening, short of its far end (where the tube bends
+    # away), by a quarter of the half height on the rendered elbow recordings; the top level's
+    # alone sits beyond it, on the far wall (see CORE_LEVELS).
+    points = []
+    for core, threshold in cores:
+        core_index = np.flatnonzero(core & best.mask)
+        if core_index.size:
+            rows, cols = np.divmod(core_index, core.shape[1])
+            xs, ys = _normalized(cols, rows, stride, shape)
+            weight = score.ravel()[core_index].astype(np.float64) - threshold + 1e-6
+            points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
+    x, y = best.x, best.y
+    if points:
+        x, y = float(np.mean([p[0] for p in points])), float(np.mean([p[1] for p in points]))
+        if best.at_rim:
+            x, y = _rim_point(field, x, y, stride=stride, shape=shape)
+    best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
+    core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
+    core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
+    return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
+
+
+def _rim_bands(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, rim: np.ndarray, *,
+               deep_fraction: float) -> np.ndarray:
+    """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow."""
+    ranked = score[candidates]
+    k = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
+    threshold = np.partition(ranked, k)[k]
+    top = (candidates & (score >= threshold)).astype(np.uint8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    bands = np.zeros(field.shape, bool)
+    # Only components with a sample on the rim can touch it (such a sample is on their boundary).
+    touching = np.unique(labels[rim & top.astype(bool)])
+    touching = touching[touching > 0]
+    if touching.size == 0:
+        return bands
+    rim_distance = cv2.distanceTransform(np.pad(field, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    for label in touching:
+        mask = labels == label
+        n = int(stats[label, cv2.CC_STAT_AREA])
+        eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=0).astype(bool)
+        boundary = mask & ~eroded
+        contact = np.count_nonzero(boundary & rim) / max(1, np.count_nonzero(boundary))
+        hug = float(rim_distance[mask].mean()) / math.sqrt(n / math.pi)
+        if contact >= BAND_RIM and hug < BAND_HUG:
+            rows, cols = np.nonzero(mask)
+            # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
+            if compactness(cols.astype(np.float64), rows.astype(np.float64), 1.0) < BAND_COMPACT:
+                bands |= mask
+    return bands
+
+
+def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
+    """Where the ray from the image centre through (x, y) leaves the field (normalized coordinates)."""
+    h, w = shape
+    norm = math.hypot(x, y)
+    if norm == 0.0:
+        return x, y
+    # Half a grid sample per step, in full-resolution pixels along the ray.
+    dx, dy = x / norm * (w / 2.0), y / norm * (h / 2.0)
+    length = math.hypot(dx, dy)
+    step = 0.5 * stride / length
+    last = (x, y)
+    t = norm
+    while True:
+        t += step
+        px, py = t * dx + (w - 1) / 2.0, t * dy + (h - 1) / 2.0
+        row, col = round(py / stride), round(px / stride)
+        if not (0 <= row < field.shape[0] and 0 <= col < field.shape[1]) or not field[row, col]:
+            return last
+        last = (t * x / norm, t * y / norm)
+
+
+def _region(labels: np.ndarray, label: int, stat: np.ndarray, score: np.ndarray, rim: np.ndarray,
+            field: np.ndarray, *, stride: int, shape: tuple[int, int], n_field: int,
+            prior: tuple[float, float] | None, threshold: float) -> Region:
+    # Everything but the mask is computed inside the component's bounding box: the samples in
+    # the same row-major order as on the whole grid, at a fraction of the cost.
+    left, top = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
+    box = (slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH])))
+    mask = labels == label
+    inside = mask[box]
+    local_rows, local_cols = np.nonzero(inside)
+    rows, cols = local_rows + top, local_cols + left
+    xs, ys = _normalized(cols, rows, stride, shape)
+    # Weighted by the score above the level's threshold: the centroid leans to the region's
+    # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
+    values = score[box][inside]
+    weight = values.astype(np.float64) - threshold + 1e-6
+    centroid_x, centroid_y = float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())
+    # Outside the box, as outside the grid, counts as outside the region (erode's default border
+    # would keep the region's samples on the grid's edge inside, and a frame without a field stop
+    # has its rim there); the box is tight, so its outside holds none of the region.
+    eroded = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0)
+    boundary = inside & ~eroded.astype(bool)
+    on_rim = boundary & rim[box]
+    n_boundary = max(1, int(np.count_nonzero(boundary)))
+    rim_contact = float(np.count_nonzero(on_rim)) / n_boundary
+    # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
+    # compact; a band along the rim does not.
+    compact = compactness(cols * float(stride), rows * float(stride), float(stride**2))
+    mean_score = float(values.mean())
+    area = xs.size / n_field
+    value = mean_score**SCORE_POWER * compact * area**AREA_POWER
+    value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
+    if prior is not None:
+        d2 = (centroid_x - prior[0]) ** 2 + (centroid_y - prior[1]) ** 2
+        value *= 1.0 + CONTINUITY_GAIN * math.exp(-d2 / (2.0 * CONTINUITY_RADIUS**2))
+    at_rim = rim_contact >= AT_RIM_CONTACT
+    x, y = centroid_x, centroid_y
+    if at_rim:
+        x, y = _rim_point(field, centroid_x, centroid_y, stride=stride, shape=shape)
+    return Region(x=x, y=y, centroid_x=centroid_x, centroid_y=centroid_y, area=area, mean_score=mean_score,
+                  compactness=compact, rim_contact=rim_contact, score=value, at_rim=at_rim,
+                  outline=(), mask=mask)
