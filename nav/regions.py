@@ -253,7 +253,10 @@ class _Level:
 
     @classmethod
     def of(cls, top: np.ndarray, rim_index: np.ndarray) -> _Level:
-        n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(top.view(np.uint8), connectivity=8)
+        # BBDT: the labels of OpenCV's default (Spaghetti, also a 2 x 2 block scan), with the statistics in
+        # about a third of its time on these grids (tests/nav/test_regions_equivalence.py checks the labels).
+        n_labels, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(top.view(np.uint8), 8, cv2.CV_32S,
+                                                                                   cv2.CCL_BBDT)
         # Outside the grid counts as outside the level (erode's default border would keep the samples
         # on the grid's edge inside, and a frame without a field stop has its rim there).
         interior = cv2.erode(top.view(np.uint8), _SQUARE, borderType=cv2.BORDER_CONSTANT, borderValue=0)

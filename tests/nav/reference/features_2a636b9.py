@@ -1,4 +1,7 @@
-"""Per-frame navigation features read from the depth map and its two views.
+"""Frozen copy of ``nav.features`` at git 2a636b9: the reference that tests/nav/test_regions_equivalence.py
+holds the optimized module to, bit for bit.  Not used by the package; do not edit.
+
+Per-frame navigation features read from the depth map and its two views.
 
 The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
 
@@ -45,8 +48,8 @@ import numpy as np
 
 from nav.config import NavConfig
 from nav.errors import NavInputError
-from tests.nav.reference.regions_2a636b9 import find_regions
 from sfs.views import SideView, side_view
+from tests.nav.reference.regions_2a636b9 import find_regions
 
 #: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
 #: region, and a strided grid keeps the per-frame cost to a few milliseconds.

@@ -1,4 +1,7 @@
-"""Candidate lumen regions from the lumen score map, and the choice among them.
+"""Frozen copy of ``nav.regions`` at git 2a636b9: the reference that tests/nav/test_regions_equivalence.py
+holds the optimized module to, bit for bit.  Not used by the package; do not edit.
+
+Candidate lumen regions from the lumen score map, and the choice among them.
 
 A percentile centroid falls between two dark regions, or on a dark band at the edge (a
 laryngoscope blade's shadow), a dark instrument, or half of an opening that runs out of the
