@@ -37,6 +37,7 @@ made of these three.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -152,13 +153,27 @@ def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndar
 def _profile_slope(profile: np.ndarray) -> float:
     """Least-squares slope of a profile against its normalized coordinate (-1..1)."""
     n = profile.size
-    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    coord, coord_centred, coord_norm = _profile_coordinate(n)
     finite = np.isfinite(profile)
-    if np.count_nonzero(finite) < 3:
+    n_finite = int(np.count_nonzero(finite))
+    if n_finite < 3:
         return math.nan
+    if n_finite == n:  # the usual case: the whole coordinate, centred once per length
+        p = profile.astype(np.float64)
+        return float(coord_centred @ (p - p.mean()) / coord_norm)
     c, p = coord[finite], profile[finite].astype(np.float64)
     c_centred = c - c.mean()
     return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+
+
+@functools.lru_cache(maxsize=8)
+def _profile_coordinate(n: int) -> tuple[np.ndarray, np.ndarray, np.float64]:
+    """A profile's normalized coordinate (-1..1), it centred, and the centred one's squared norm."""
+    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    centred = coord - coord.mean()
+    for array in (coord, centred):
+        array.flags.writeable = False
+    return coord, centred, centred @ centred
 
 
 def _claim_strength(norm: float, floor: float) -> float:

@@ -251,6 +251,10 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
     region, is the sharpness along that direction.
     """
     maps = []
+    # Finite (no NaN or infinity in it, else the sum is not finite): then the gain's max(., 0) is OpenCV's
+    # threshold to zero, the same floats in a third of the time (d_F - d_B is never -0.0: d_F is an absolute
+    # difference or a zeroed one, +0.0).  numpy's maximum keeps a NaN, which OpenCV's does not.
+    finite = math.isfinite(float(light.sum()))
     for kernel, pair in zip(_LINE_KERNELS, pairs, strict=True):
         here, there = pair.here, pair.there
         reblurred = cv2.filter2D(light, -1, kernel, borderType=cv2.BORDER_REFLECT)
@@ -263,9 +267,13 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
         d_b = cv2.absdiff(reblurred[there], reblurred[here])
         gain = np.zeros(light.shape, np.float32)
         gain_here = gain[here]
-        np.subtract(d_f_here, d_b, out=gain_here)
         # Zero where d_F was zeroed (d_B >= 0), so no mask is needed.
-        np.maximum(gain_here, np.float32(0.0), out=gain_here)
+        if finite:
+            cv2.subtract(d_f_here, d_b, dst=gain_here)
+            cv2.threshold(gain_here, 0.0, 0.0, cv2.THRESH_TOZERO, dst=gain_here)
+        else:
+            np.subtract(d_f_here, d_b, out=gain_here)
+            np.maximum(gain_here, np.float32(0.0), out=gain_here)
         maps.append((d_f, gain, pair.inner))
     return maps
 

@@ -148,7 +148,8 @@ def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     n = xs.size
     if n < 3:
         return 0.0
-    dx, dy = xs - xs.mean(), ys - ys.mean()
+    # The sum over n is np.mean's own arithmetic (numpy's _mean: the sum, then a true division by the count).
+    dx, dy = xs - xs.sum() / n, ys - ys.sum() / n
     var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
     largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
     if largest_variance <= 0.0:
@@ -173,7 +174,7 @@ def _outline(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[tup
         epsilon *= 1.5
     points = contour.reshape(-1, 2).astype(np.float64)
     xs, ys = _normalized(points[:, 0], points[:, 1], stride, shape)
-    return tuple((float(x), float(y)) for x, y in zip(xs, ys, strict=True))
+    return tuple(zip(xs.tolist(), ys.tolist(), strict=True))
 
 
 class _FieldGeometry:

@@ -206,3 +206,15 @@ def test_lumen_features_are_the_reference_bit_for_bit_without_the_optional_input
         _assert_same(features.lumen_features(depth, valid, **kwargs),
                      reference_features.lumen_features(depth, valid, **kwargs))
 
+
+
+def test_profile_slope_is_the_reference_bit_for_bit():
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        n = int(rng.integers(1, 400))
+        profile = np.cumsum(rng.normal(size=n)).astype(np.float32 if trial % 2 else np.float64)
+        if trial % 3 == 1:
+            profile[rng.random(n) < 0.2] = np.nan
+        elif trial % 3 == 2:
+            profile[rng.random(n) < 0.97] = np.nan  # fewer than three finite
+        assert _bits(features._profile_slope(profile)) == _bits(reference_features._profile_slope(profile))
