@@ -283,14 +283,17 @@ def _box(stat: np.ndarray) -> tuple[slice, slice]:
     return slice(top, top + int(stat[cv2.CC_STAT_HEIGHT])), slice(left, left + int(stat[cv2.CC_STAT_WIDTH]))
 
 
-def _order_statistics(ranked: np.ndarray, kth: list[int]) -> list[float]:
+def _order_statistics(ranked: np.ndarray, kth: list[int], placed: tuple[int, np.ndarray] | None = None) -> list:
     """``np.partition(ranked, kth)[k]`` for each ``k`` of ``kth`` (non-increasing): the same values.
 
     One single-``kth`` partition per level, each on the part below the previous one (numpy's
     ``partition`` with several ``kth`` at once takes several times as long; :func:`sfs.stats.percentiles`).
-    An order statistic is one value whichever way it is found.
+    An order statistic is one value whichever way it is found.  ``placed``: ``(k, np.partition(ranked, k))``
+    already at hand.
     """
-    values, part, previous = [], ranked, None
+    values, part, previous, value = [], ranked, None, None
+    if placed is not None and kth and kth[0] == placed[0]:
+        previous, part, value = placed[0], placed[1][:placed[0]], placed[1][placed[0]]
     for k in kth:
         if k != previous:
             # The k-th of the whole is the k-th of the part below a higher one.
@@ -335,7 +338,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # is also the first of the levels below, the same samples at the same threshold.
     ranked = score[candidates]
     k_top = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
-    threshold = np.partition(ranked, k_top)[k_top]
+    placed = np.partition(ranked, k_top)
+    threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
     bands = _rim_bands(labelled, geometry)
@@ -349,7 +353,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     cores: list[tuple[np.ndarray, float]] = []
     # Each level's threshold is the score ranked n_top from the top.
     kth = [ranked.size - max(1, math.ceil(min(1.0, level * deep_fraction) * ranked.size)) for level in LEVELS]
-    thresholds = _order_statistics(ranked, kth)
+    thresholds = _order_statistics(ranked, kth, None if bands is not None else (k_top, placed))
     min_area = max(3, MIN_AREA * n_field)
     coordinates = _coordinates(score.shape, stride, shape)
     for level, threshold in enumerate(thresholds):

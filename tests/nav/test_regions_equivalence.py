@@ -218,3 +218,19 @@ def test_profile_slope_is_the_reference_bit_for_bit():
         elif trial % 3 == 2:
             profile[rng.random(n) < 0.97] = np.nan  # fewer than three finite
         assert _bits(features._profile_slope(profile)) == _bits(reference_features._profile_slope(profile))
+
+
+def test_order_statistics_are_numpys_partition():
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(1, 500))
+        values = np.round(rng.random(n).astype(np.float32) * rng.choice([5, 1000]))  # with ties
+        kth = sorted(rng.integers(0, n, size=int(rng.integers(1, 4))).tolist(), reverse=True)
+        if trial % 4 == 0:
+            kth = kth[::-1]  # increasing too: each from the whole
+        placed = None
+        if trial % 3 == 0:
+            placed = (kth[0], np.partition(values, kth[0]))
+        expected = np.partition(values, kth)
+        got = regions._order_statistics(values, list(kth), placed)
+        assert [_bits(v) for v in got] == [_bits(expected[k]) for k in kth]
