@@ -223,18 +223,36 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
     keys += 2**31
     keys <<= 30
-    keys |= np.arange(n, dtype=np.int64)
+    index = _index(n)
+    keys |= index
     keys.view(np.float64).sort()
     order = (keys & (2**30 - 1)).astype(np.intp)
     keys >>= 30
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
     np.not_equal(keys[1:], keys[:-1], out=starts_group[1:])
+    ranks = np.empty(n)
+    if np.count_nonzero(starts_group) == n:
+        # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
+        ranks[order] = (index * 2) / (2.0 * (n - 1))
+        return ranks
     starts = np.flatnonzero(starts_group)
     ends = np.append(starts[1:], n)
-    ranks = np.empty(n)
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
     return ranks
+
+
+#: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
+_indices = np.arange(0, dtype=np.int64)
+
+
+def _index(n: int) -> np.ndarray:
+    global _indices
+    if _indices.size < n:
+        indices = np.arange(max(n, 2 * _indices.size), dtype=np.int64)
+        indices.flags.writeable = False
+        _indices = indices
+    return _indices[:n]
 
 
 def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:

@@ -226,7 +226,8 @@ def _field_geometry(field: np.ndarray) -> _FieldGeometry:
 @functools.lru_cache(maxsize=4)
 def _coordinates(grid_shape: tuple[int, int], stride: int, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
     """Per grid sample: its normalized x and y (:func:`_normalized`), its column and row times ``stride``
-    and its column and row (float64), each the same float a sample's own computation gives."""
+    and its column and row (float64), each the same float a sample's own computation gives; and the
+    first four stacked, shape (4, h, w)."""
     gh, gw = grid_shape
     cols, rows = np.arange(gw), np.arange(gh)
     xs, ys = _normalized(cols, rows, stride, shape)
@@ -236,10 +237,12 @@ def _coordinates(grid_shape: tuple[int, int], stride: int, shape: tuple[int, int
     for column, row in zip(per_column, per_row, strict=True):
         grids += [np.ascontiguousarray(np.broadcast_to(column, grid_shape)),
                   np.ascontiguousarray(np.broadcast_to(row[:, None], grid_shape))]
+    # The first four stacked: one gather reads them all for a region (its rows contiguous, in that order).
+    stacked = np.stack(grids[:4])
     x, y, col_scaled, row_scaled, col, row = grids
-    for grid in grids:
+    for grid in (*grids, stacked):
         grid.flags.writeable = False
-    return x, y, col_scaled, row_scaled, col, row
+    return x, y, col_scaled, row_scaled, col, row, stacked
 
 
 @dataclass(frozen=True, slots=True)
@@ -416,7 +419,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
         contact = level.rim_contact(label)
         hug = float(rim_distance[box][inside].mean()) / math.sqrt(n / math.pi)
         if contact >= BAND_RIM and hug < BAND_HUG:
-            _, _, _, _, col, row = _coordinates(level.labels.shape, 1, level.labels.shape)
+            _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
             if compactness(col[box][inside], row[box][inside], 1.0) < BAND_COMPACT:
                 if bands is None:
@@ -448,24 +451,22 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
 
 def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coordinates: tuple, *, stride: int,
             shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
-    # Everything but the mask is read inside the component's bounding box: the samples in the same
-    # row-major order as on the whole grid, at a fraction of the cost.
     stat = level.stats[label]
-    box = _box(stat)
     mask = level.labels == label
-    inside = mask[box]
-    grid_x, grid_y, col_scaled, row_scaled, _, _ = coordinates
-    xs, ys = grid_x[box][inside], grid_y[box][inside]
+    # The samples in row-major order, their four coordinates in one np.take: C-ordered, each row
+    # contiguous (a boolean index of the stack gives a strided result, whose sums and dots are other floats).
+    index = np.flatnonzero(mask)
+    xs, ys, cols, rows = np.take(coordinates[-1].reshape(4, -1), index, axis=1)
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
-    values = score[box][inside]
+    values = score.ravel()[index]
     weight = values.astype(np.float64) - threshold + 1e-6
     total = weight.sum()
     centroid_x, centroid_y = float(xs @ weight / total), float(ys @ weight / total)
     rim_contact = level.rim_contact(label)
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
-    compact = compactness(col_scaled[box][inside], row_scaled[box][inside], float(stride**2))
+    compact = compactness(cols, rows, float(stride**2))
     mean_score = float(values.mean())
     area = int(stat[cv2.CC_STAT_AREA]) / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER

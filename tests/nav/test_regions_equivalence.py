@@ -234,3 +234,16 @@ def test_order_statistics_are_numpys_partition():
         expected = np.partition(values, kth)
         got = regions._order_statistics(values, list(kth), placed)
         assert [_bits(v) for v in got] == [_bits(expected[k]) for k in kth]
+
+
+def test_ranks_are_the_reference_bit_for_bit():
+    rng = np.random.default_rng(13)
+    for trial in range(300):
+        n = int(rng.integers(1, 3000))
+        values = rng.normal(size=n).astype(np.float32)
+        if trial % 3 == 1:
+            values = np.round(values * 4) / 4  # ties
+        elif trial % 3 == 2:
+            values[rng.random(n) < 0.5] = -0.0
+            values[rng.random(n) < 0.3] = 0.0
+        assert _bits(features._ranks(values)) == _bits(reference_features._ranks(values))
