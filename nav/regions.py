@@ -412,13 +412,14 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
     rim_distance = geometry.rim_distance()
     bands = None
     for label in touching:
+        if level.rim_contact(label) < BAND_RIM:
+            continue  # from the counts alone: not a band, whatever its distance to the rim
         stat = level.stats[label]
         box = _box(stat)
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
-        contact = level.rim_contact(label)
         hug = float(rim_distance[box][inside].mean()) / math.sqrt(n / math.pi)
-        if contact >= BAND_RIM and hug < BAND_HUG:
+        if hug < BAND_HUG:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
             if compactness(col[box][inside], row[box][inside], 1.0) < BAND_COMPACT:
