@@ -37,6 +37,7 @@ made of these three.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -152,13 +153,27 @@ def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndar
 def _profile_slope(profile: np.ndarray) -> float:
     """Least-squares slope of a profile against its normalized coordinate (-1..1)."""
     n = profile.size
-    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    coord, coord_centred, coord_norm = _profile_coordinate(n)
     finite = np.isfinite(profile)
-    if np.count_nonzero(finite) < 3:
+    n_finite = int(np.count_nonzero(finite))
+    if n_finite < 3:
         return math.nan
+    if n_finite == n:  # the usual case: the whole coordinate, centred once per length
+        p = profile.astype(np.float64)
+        return float(coord_centred @ (p - p.mean()) / coord_norm)
     c, p = coord[finite], profile[finite].astype(np.float64)
     c_centred = c - c.mean()
     return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+
+
+@functools.lru_cache(maxsize=8)
+def _profile_coordinate(n: int) -> tuple[np.ndarray, np.ndarray, np.float64]:
+    """A profile's normalized coordinate (-1..1), it centred, and the centred one's squared norm."""
+    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    centred = coord - coord.mean()
+    for array in (coord, centred):
+        array.flags.writeable = False
+    return coord, centred, centred @ centred
 
 
 def _claim_strength(norm: float, floor: float) -> float:
@@ -208,18 +223,36 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
     keys += 2**31
     keys <<= 30
-    keys |= np.arange(n, dtype=np.int64)
+    index = _index(n)
+    keys |= index
     keys.view(np.float64).sort()
     order = (keys & (2**30 - 1)).astype(np.intp)
     keys >>= 30
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
     np.not_equal(keys[1:], keys[:-1], out=starts_group[1:])
+    ranks = np.empty(n)
+    if np.count_nonzero(starts_group) == n:
+        # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
+        ranks[order] = (index * 2) / (2.0 * (n - 1))
+        return ranks
     starts = np.flatnonzero(starts_group)
     ends = np.append(starts[1:], n)
-    ranks = np.empty(n)
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
     return ranks
+
+
+#: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
+_indices = np.arange(0, dtype=np.int64)
+
+
+def _index(n: int) -> np.ndarray:
+    global _indices
+    if _indices.size < n:
+        indices = np.arange(max(n, 2 * _indices.size), dtype=np.int64)
+        indices.flags.writeable = False
+        _indices = indices
+    return _indices[:n]
 
 
 def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
@@ -231,7 +264,22 @@ def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
     """
     if brightness.size == 0:
         return np.zeros(brightness.shape, bool)
-    return brightness >= np.float32(config.lit_level) * np.float32(np.median(brightness))
+    return brightness >= np.float32(config.lit_level) * np.float32(_median(brightness))
+
+
+def _median(values: np.ndarray) -> np.floating:
+    """``np.median(values)`` of a 1-D array, bit for bit: numpy's mean of its middle one or two order statistics.
+
+    Each from a single-``kth`` partition (the lower of two the largest below the upper); numpy's own
+    partitions with two ``kth`` at once, which takes several times as long (:func:`sfs.stats.percentiles`).
+    """
+    n = values.size
+    if values.ndim != 1 or n < 2 or np.isnan(values.max()):
+        return np.median(values)
+    half = n // 2
+    placed = np.partition(values, half)
+    middle = placed[half:half + 1] if n % 2 else np.stack((placed[:half].max(), placed[half]))
+    return middle.mean()
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
@@ -253,9 +301,26 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     score[usable] = rank
     score[blank] = 1.0
     # Normalized convolution over the field, so the field stop's black does not read as near.
-    weight = cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
-    return smoothed / np.maximum(weight, np.float32(1e-3))
+    return smoothed / _score_weight(field)
+
+
+#: The normalized convolution's weight for the last field seen: (its shape and bytes, the weight).
+_last_weight: tuple[tuple, np.ndarray] | None = None
+
+
+def _score_weight(field: np.ndarray) -> np.ndarray:
+    """The field blurred as the score is, floored at 1e-3; kept for the last field (the SFS stage keeps its
+    field stop from frame to frame)."""
+    global _last_weight
+    key = (field.shape, field.tobytes())
+    cached = _last_weight
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    weight = np.maximum(cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA), np.float32(1e-3))
+    weight.flags.writeable = False
+    _last_weight = (key, weight)
+    return weight
 
 
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
