@@ -294,6 +294,27 @@ class NavConfig:
         The gate's level, a share of the field's median usable brightness (linear).  Patient 2,
         sequences 5-6 (label maps, linear brightness): glottal space median 0.006, the blade and
         tools 0.13, mucosa 0.25.
+    dark_blend : float
+        The lumen point is moved this share of the way toward the centroid of the field's darkest tenth,
+        counting only its samples inside the chosen region's widest part (the component of the lowest
+        level, :data:`nav.regions.LEVELS`, that holds the region, among the choice's candidates: the rim
+        bands taken out); unchanged when none lies there, and for a region at the rim, whose point is on
+        the rim.  The cores' score-weighted point jumps by degrees from frame to frame where the true
+        lumen moves smoothly (round 7's per-frame trace, fresh7 and torus 9301-9310: 55-80 % of the
+        steering's excess jitter follows jumps of the raw point, the filter catching up on them most of
+        the rest; even a non-causal median of three frames left 1.3 deg/frame on 9301-9310); the darkest
+        tenth, a tenth of the field, is nearly as steady as the trivial cue, and restricted to the region
+        it is not the instrument or the shadow beside it.  0.6, chosen on the seen sets
+        (``benchmarks/bench_nav.py`` tuning, tuning-occluded, fresh5-7, ``bench_nav_torus.py``
+        9001-9310, all tuning data; 0.8 steadies a little more and moves the median further): steering
+        median / p90 deg, excess jitter deg/frame, 0 -> 0.6: tuning 6.3 / 10.2, 0.73 -> 7.9 / 11.5, 0.46;
+        fresh7 11.2 / 20.0, 1.24 -> 13.3 / 18.0, 1.04; torus 9301-9310 18.6 / 35.9, 1.82 -> 17.6 / 32.3, 1.36
+        (all sets: the round 7 report).  Real frames, 0 -> 0.6: patient 2 hit / median angle 0.98 / 6.7 ->
+        0.97 / 5.6 deg (sequence 7 0.96 / 5.8 -> 0.95 / 4.6, 8 1.00 / 8.1 -> 1.00 / 6.8); patient 1 0.82 /
+        8.5 -> 0.81 / 7.3.  The whole field's darkest tenth instead, weighted by ``0.6 exp(-d^2 / 0.32)``
+        of its distance d from the point, steadied the rendered sets as much but took patient 2's
+        sequence 8 from 8.1 to 12.1 deg (its darkest tenth on the blade and tools).  0: the region's
+        point alone (as before round 7).
     """
 
     deep_fraction: float = 0.05
@@ -338,6 +359,7 @@ class NavConfig:
     blur_agreement: float = 0.8
     lit_penalty: float = 0.5
     lit_level: float = 0.04
+    dark_blend: float = 0.6
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -408,6 +430,7 @@ class NavConfig:
             (0.0 <= self.blur_agreement <= 1.0, "blur_agreement must be in [0, 1]", self.blur_agreement),
             (0.0 <= self.lit_penalty <= 1.0, "lit_penalty must be in [0, 1]", self.lit_penalty),
             (self.lit_level >= 0.0, "lit_level must be >= 0", self.lit_level),
+            (0.0 <= self.dark_blend <= 1.0, "dark_blend must be in [0, 1]", self.dark_blend),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -68,8 +68,9 @@ class LumenFeatures:
     Attributes
     ----------
     lumen_x, lumen_y : float
-        The chosen lumen region's point (:mod:`nav.regions`; normalized image coordinates); NaN
-        when not valid.
+        The chosen lumen region's point (:mod:`nav.regions`; normalized image coordinates), moved
+        toward the darkest tenth of the region's widest part (``NavConfig.dark_blend``); NaN when not
+        valid.
     slope : float
         Side-view slope d(depth)/d(y) over rows (normalized depth per normalized image
         half height); NaN when fewer than three rows have depth.
@@ -258,6 +259,33 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     return smoothed / np.maximum(weight, np.float32(1e-3))
 
 
+def _widest_part(widest: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """The component of the widest level's labels (:attr:`nav.regions.RegionChoice.widest`) holding ``region``."""
+    overlap = np.bincount(widest[region], minlength=1)
+    overlap[0] = 0
+    return widest == int(np.argmax(overlap))
+
+
+def _dark_blend(point: tuple[float, float], brightness: np.ndarray, field: np.ndarray, part: np.ndarray, *,
+                stride: int, shape: tuple[int, int], weight: float) -> tuple[float, float]:
+    """``point`` moved by ``weight`` toward the centroid of the field's darkest tenth within ``part``
+    (``NavConfig.dark_blend``); unchanged when none of the darkest tenth lies in it."""
+    values = brightness[field]
+    k = values.size // 10
+    threshold = np.partition(values, k)[k]
+    rows, cols = np.nonzero(part & field & (brightness <= threshold))
+    if rows.size == 0:
+        return point
+    dark_x, dark_y = _normalized_mean(rows, cols, stride, shape)
+    return (1.0 - weight) * point[0] + weight * dark_x, (1.0 - weight) * point[1] + weight * dark_y
+
+
+def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
+    h, w = shape
+    return ((float(cols.mean()) * stride - (w - 1) / 2.0) / (w / 2.0),
+            (float(rows.mean()) * stride - (h - 1) / 2.0) / (h / 2.0))
+
+
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
     """Every ``stride``-th sample of each ``stride``-th row, as a contiguous copy.
 
@@ -344,6 +372,12 @@ def lumen_features(
     if best is None:
         return _invalid(slope, slope_x, bend, support)
     lumen_x, lumen_y = best.x, best.y
+    if brightness is not None and config.dark_blend > 0.0 and not best.at_rim:
+        # The cores' point jitters; the darkest tenth of the region's widest part is steady (NavConfig.dark_blend).
+        # Its candidates are the choice's, without the rim bands: a blade's shadow is no part of it.
+        part = _widest_part(choice.widest, best.mask)
+        lumen_x, lumen_y = _dark_blend((lumen_x, lumen_y), brightness, field, part, stride=stride, shape=(h, w),
+                                       weight=config.dark_blend)
     # A clear winner is one compact region, compact down to its deepest core (a band along a wall
     # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
     distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin

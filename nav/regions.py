@@ -136,6 +136,9 @@ class RegionChoice:
     runner_up: Region | None
     margin: float
     core_compactness: float = 0.0
+    #: The component labels of the widest level (the last of :data:`LEVELS`; 0 outside them), or None
+    #: with no choice.  The levels nest: the chosen region lies in one of its components.
+    widest: np.ndarray | None = None
 
 
 def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
@@ -256,7 +259,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
     core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
-    return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness)
+    return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
+                        widest=labels)
 
 
 def _rim_bands(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, rim: np.ndarray, *,
