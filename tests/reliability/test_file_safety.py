@@ -747,16 +747,31 @@ def test_two_sigterms_during_start_up_leave_valid_files(long_clip: Path, tmp_pat
     assert not part.exists() and not (tmp_path / "out.mcap.part").exists()
 
 
-@pytest.mark.parametrize("delay_s", [0.15, 0.4])
+def _wait_for_numpy(process: subprocess.Popen[str], timeout_s: float = 30.0) -> None:
+    """Wait until ``process`` has mapped NumPy's core library: it is past CPython's own start-up."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            if "_multiarray_umath" in Path(f"/proc/{process.pid}/maps").read_text():
+                return
+        except OSError:
+            pass
+        time.sleep(0.002)
+    raise AssertionError("the run never loaded NumPy")
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.25])
 def test_sigint_during_the_imports_is_one_line(tmp_path: Path, long_clip: Path, delay_s: float) -> None:
     # D17: a Ctrl-C in the first second (OpenCV and NumPy loading) used to print a traceback.
     # Where the signal lands depends on the machine's speed: during the imports it is the one
     # line "interrupted"; once the run has started it is the clean stop's summary.  Both exit 130
-    # without a traceback.  (Before ~50 ms a signal lands in CPython's own start-up, "init_import_site",
-    # which no program can handle.)
+    # without a traceback.  The signal is sent once NumPy is loading (and 0.25 s later), not after a
+    # fixed delay: on a loaded machine 0.15 s could still be in CPython's own start-up
+    # ("init_import_site", the site packages), which no program can handle.
     process = subprocess.Popen(command("--source", str(long_clip), "--headless"), cwd=REPO, env=child_env(),
                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True)
+    _wait_for_numpy(process)
     time.sleep(delay_s)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=30)
