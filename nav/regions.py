@@ -400,7 +400,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
     core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
-                        widest=labels)
+                        widest=labelled.labels)
 
 
 def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:

@@ -27,7 +27,8 @@ from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude,
 from tests.nav.reference import features_2a636b9 as reference_features
 from tests.nav.reference import regions_2a636b9 as reference_regions
 
-CONFIG = NavConfig()
+#: 2a636b9's settings: the frozen copies predate NavConfig.dark_blend (round 7), so it is off here.
+CONFIG = NavConfig(dark_blend=0.0)
 
 
 def _bits(value):
