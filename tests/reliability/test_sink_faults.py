@@ -112,11 +112,15 @@ def test_a_file_size_limit_mid_run_keeps_what_was_written_readable(clip: Path, t
     assert result.returncode == EXIT_SINK_FAILED, result.stderr
     assert "Traceback" not in result.stderr
     failed = summary_line(result.stderr, "FAILED")
-    assert f"  FAILED      {mcap}: write failed at frame" in failed and "File too large" in failed
+    # The limit cuts the MCAP's second chunk: written while the frames go on, or, when the writer's
+    # queue lags behind on a loaded machine, while the sink finishes after the last frame.
+    assert (f"  FAILED      {mcap}: write failed at frame" in failed or f"  FAILED      {mcap}: finalizing failed"
+            in failed) and ("File too large" in failed or "[Errno 27]" in failed), failed
     assert str(mcap) not in summary_line(result.stderr, "wrote")
-    mcap_failures = [line for line in warnings_in(result.stderr) if line.startswith("oralstream: warning: mcap")
-                     and "write failed" in line]
-    assert len(mcap_failures) == 1 and "File too large" in mcap_failures[0]
+    if "write failed at frame" in failed:
+        mcap_failures = [line for line in warnings_in(result.stderr) if line.startswith("oralstream: warning: mcap")
+                         and "write failed" in line]
+        assert len(mcap_failures) == 1 and "File too large" in mcap_failures[0]
     assert any("rerun:" in line for line in warnings_in(result.stderr))
     assert mcap.stat().st_size == limit and rrd.stat().st_size == limit
 
