@@ -16,10 +16,7 @@ which on a loaded 2-core machine costs the small calls of navigation their threa
 from __future__ import annotations
 
 import argparse
-import io
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -30,26 +27,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.common import import_revision  # noqa: E402
+
 
 def import_revision_nav(revision: str, folder: Path) -> tuple:
     """The revision's ``nav.navigator.Navigator`` and ``nav.config.NavConfig``, imported apart from this tree's."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision, "nav"], check=True,
-                             capture_output=True).stdout
-    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(folder, filter="data")
-    saved = {name: module for name, module in sys.modules.items() if name == "nav" or name.startswith("nav.")}
-    for name in saved:
-        del sys.modules[name]
-    sys.path.insert(0, str(folder))
-    try:
-        from nav.config import NavConfig
-        from nav.navigator import Navigator
-    finally:
-        sys.path.remove(str(folder))
-        for name in [n for n in sys.modules if n == "nav" or n.startswith("nav.")]:
-            del sys.modules[name]
-        sys.modules.update(saved)
-    return Navigator, NavConfig
+    return import_revision(revision, "nav", folder, [("nav.navigator", "Navigator"), ("nav.config", "NavConfig")])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,10 +19,7 @@ clip holds them) and every frame of the three recordings (recordings/*.avi).
 from __future__ import annotations
 
 import argparse
-import io
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -33,6 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.common import import_revision  # noqa: E402
+
 _SIDE = ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x")
 _ARRAYS = ("work_depth", "work_brightness", "work_field_mask", "work_highlight_mask", "work_valid_mask",
            "work_clipped_mask")
@@ -40,23 +39,7 @@ _ARRAYS = ("work_depth", "work_brightness", "work_field_mask", "work_highlight_m
 
 def import_revision_sfs(revision: str, folder: Path) -> tuple:
     """The revision's ``sfs.depth.DepthEstimator`` and ``sfs.config.SFSConfig``, imported apart from this tree's."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision, "sfs"], check=True,
-                             capture_output=True).stdout
-    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(folder, filter="data")
-    saved = {name: module for name, module in sys.modules.items() if name == "sfs" or name.startswith("sfs.")}
-    for name in saved:
-        del sys.modules[name]
-    sys.path.insert(0, str(folder))
-    try:
-        from sfs.config import SFSConfig
-        from sfs.depth import DepthEstimator
-    finally:
-        sys.path.remove(str(folder))
-        for name in [n for n in sys.modules if n == "sfs" or n.startswith("sfs.")]:
-            del sys.modules[name]
-        sys.modules.update(saved)
-    return DepthEstimator, SFSConfig
+    return import_revision(revision, "sfs", folder, [("sfs.depth", "DepthEstimator"), ("sfs.config", "SFSConfig")])
 
 
 def bench_frames(limit: int | None) -> list[np.ndarray]:

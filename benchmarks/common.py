@@ -119,3 +119,39 @@ def format_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str
     lines = ["  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)) for row in cells]
     lines.insert(1, "  ".join("-" * width for width in widths))
     return "\n".join(lines)
+
+
+def import_revision(revision: str, package: str, folder: Path, names: Sequence[tuple[str, str]]) -> tuple:
+    """Objects of a git revision's ``package`` (``("nav.navigator", "Navigator")``, ...), apart from this tree's.
+
+    The revision's package is unpacked into ``folder`` and imported under its own name; the
+    modules it brings are then taken out of ``sys.modules`` again (its objects keep their own
+    references), so this tree's package and the revision's run side by side in one process.
+    """
+    import importlib
+    import io
+    import subprocess
+    import sys
+    import tarfile
+
+    root = Path(__file__).resolve().parents[1]
+    archive = subprocess.run(["git", "-C", str(root), "archive", revision, package], check=True,
+                             capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+
+    def ours(name: str) -> bool:
+        return name == package or name.startswith(package + ".")
+
+    saved = {name: module for name, module in sys.modules.items() if ours(name)}
+    for name in saved:
+        del sys.modules[name]
+    sys.path.insert(0, str(folder))
+    try:
+        return tuple(getattr(importlib.import_module(module), attribute) for module, attribute in names)
+    finally:
+        sys.path.remove(str(folder))
+        for name in [n for n in sys.modules if ours(n)]:
+            del sys.modules[name]
+        sys.modules.update(saved)
+
