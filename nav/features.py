@@ -46,6 +46,7 @@ import numpy as np
 
 from nav.config import NavConfig
 from nav.errors import NavInputError
+from nav.fieldcache import LastField
 from nav.regions import find_regions
 from sfs.views import SideView, side_view
 
@@ -306,22 +307,15 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     return smoothed / _score_weight(field)
 
 
-#: The normalized convolution's weight for the last field seen: (its shape and bytes, the weight).
-_last_weight: tuple[tuple, np.ndarray] | None = None
-
-
-def _score_weight(field: np.ndarray) -> np.ndarray:
-    """The field blurred as the score is, floored at 1e-3; kept for the last field (the SFS stage keeps its
-    field stop from frame to frame)."""
-    global _last_weight
-    key = (field.shape, field.tobytes())
-    cached = _last_weight
-    if cached is not None and cached[0] == key:
-        return cached[1]
+def _blurred_field(field: np.ndarray) -> np.ndarray:
+    """The field blurred as the score is, floored at 1e-3 (read-only)."""
     weight = np.maximum(cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA), np.float32(1e-3))
     weight.flags.writeable = False
-    _last_weight = (key, weight)
     return weight
+
+
+#: The normalized convolution's weight, kept for the last field (:class:`nav.fieldcache.LastField`).
+_score_weight: LastField[np.ndarray] = LastField(_blurred_field)
 
 
 def _widest_part(widest: np.ndarray, region: np.ndarray) -> np.ndarray:

@@ -65,6 +65,7 @@ import cv2
 import numpy as np
 
 from nav.config import NavConfig
+from nav.fieldcache import LastField
 from sfs.stats import percentiles
 
 #: The gates' statistics are computed on a grid at most this many samples wide (INTER_AREA).
@@ -183,15 +184,14 @@ class _FieldGrid:
     """What the gates derive from the field mask alone, on the grid.
 
     The field stop is a property of the optics (the SFS stage keeps the one it fitted), so
-    consecutive frames share it: :func:`_field_grid` keeps the last one, compared byte for
-    byte, and the gates' field statistics, the normalized convolution's weight and the
+    consecutive frames share it: ``_field_grid`` (:class:`nav.fieldcache.LastField`) keeps the
+    last one, and the gates' field statistics, the normalized convolution's weight and the
     sharpness statistic's pairs are computed once per field stop rather than per frame.
     """
 
-    __slots__ = ("_tiles", "any_inside", "core", "denominator", "inside", "key", "n_field", "pairs")
+    __slots__ = ("_tiles", "any_inside", "core", "denominator", "inside", "n_field", "pairs")
 
-    def __init__(self, field_mask: np.ndarray, key: tuple) -> None:
-        self.key = key
+    def __init__(self, field_mask: np.ndarray) -> None:
         self.n_field = int(np.count_nonzero(field_mask))
         field = _grid(field_mask.astype(np.float32), GRID_WIDTH)
         self.inside = field > 0.99
@@ -226,18 +226,8 @@ class _FieldGrid:
         return self._tiles
 
 
-#: The last field's grid (see :class:`_FieldGrid`); replaced whole, so threads never see half of one.
-_last_field: _FieldGrid | None = None
-
-
-def _field_grid(field_mask: np.ndarray) -> _FieldGrid:
-    global _last_field
-    key = (field_mask.shape, field_mask.tobytes())
-    cached = _last_field
-    if cached is not None and cached.key == key:
-        return cached
-    cached = _last_field = _FieldGrid(field_mask, key)
-    return cached
+#: The last field's grid (see :class:`_FieldGrid`).
+_field_grid: LastField[_FieldGrid] = LastField(_FieldGrid)
 
 
 def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -44,6 +44,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from nav.fieldcache import LastField
+
 #: Score levels, in multiples of ``NavConfig.deep_fraction``: the candidates are the components of
 #: these top fractions of the field's score.
 LEVELS = (1.0, 2.0, 4.0)
@@ -183,15 +185,14 @@ def _outline(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[tup
 class _FieldGeometry:
     """What the regions derive from the field on the grid alone: its size, its rim, the distance to its outside.
 
-    The SFS stage keeps its field stop from frame to frame, so :func:`_field_geometry` keeps the last
-    one, compared byte for byte (as :mod:`nav.quality` keeps its own), and the rim's dilation and the
+    The SFS stage keeps its field stop from frame to frame, so ``_field_geometry``
+    (:class:`nav.fieldcache.LastField`) keeps the last one, and the rim's dilation and the
     distance transform are computed once per field stop rather than per frame.
     """
 
-    __slots__ = ("_field", "_rim_distance", "key", "n_field", "rim", "rim_index")
+    __slots__ = ("_field", "_rim_distance", "n_field", "rim", "rim_index")
 
-    def __init__(self, field: np.ndarray, key: tuple) -> None:
-        self.key = key
+    def __init__(self, field: np.ndarray) -> None:
         self._field = field.copy()
         self.n_field = int(np.count_nonzero(field))
         # The rim: field samples next to the outside of the field, or on the grid's border.
@@ -212,18 +213,8 @@ class _FieldGeometry:
         return self._rim_distance
 
 
-#: The last field's geometry (see :class:`_FieldGeometry`); replaced whole, so threads never see half of one.
-_last_geometry: _FieldGeometry | None = None
-
-
-def _field_geometry(field: np.ndarray) -> _FieldGeometry:
-    global _last_geometry
-    key = (field.shape, field.tobytes())
-    cached = _last_geometry
-    if cached is not None and cached.key == key:
-        return cached
-    cached = _last_geometry = _FieldGeometry(field, key)
-    return cached
+#: The last field's geometry (see :class:`_FieldGeometry`).
+_field_geometry: LastField[_FieldGeometry] = LastField(_FieldGeometry)
 
 
 @functools.lru_cache(maxsize=4)
