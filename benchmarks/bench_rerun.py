@@ -90,6 +90,18 @@ def verify(rrd: Path) -> str:
     return "FAIL: " + next((line for line in done.stderr.splitlines() if line.strip()), f"exit {done.returncode}")
 
 
+def _print_cpu(cpu: dict, modes, variants) -> None:
+    """One line per mode and variant (median and range, ms a frame), then this tree / baseline."""
+    for mode in modes:
+        medians = []
+        for name in variants:
+            values = cpu[name, mode]
+            medians.append(float(np.median(values)))
+            print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
+                  f"(range {min(values):.2f}-{max(values):.2f})")
+        print(f"  {mode:<25} ratio this tree / baseline: {medians[1] / medians[0]:.2f}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--baseline", default="ed344fc", help="git revision to compare with (default ed344fc)")
@@ -128,23 +140,9 @@ def main() -> int:
               f"alternated; CPU = sink process + logging child, per frame, net of start-up")
         for name in variants:
             print(f"  {name}: chunks {np.median(chunks[name]):.3f} per frame; rrd verify: {checks[name]}")
-        for mode in modes:
-            medians = []
-            for name in variants:
-                values = per_frame[name, mode]
-                medians.append(float(np.median(values)))
-                print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
-                      f"(range {min(values):.2f}-{max(values):.2f})")
-            print(f"  {mode:<25} ratio this tree / baseline: {medians[1] / medians[0]:.2f}")
+        _print_cpu(per_frame, modes, variants)
         print(f"  start-up included ({args.frames}-frame run's CPU / {args.frames}):")
-        for mode in modes:
-            medians = []
-            for name in variants:
-                values = whole[name, mode]
-                medians.append(float(np.median(values)))
-                print(f"  {mode:<25} {name:<18} CPU {medians[-1]:6.2f} ms/frame "
-                      f"(range {min(values):.2f}-{max(values):.2f})")
-            print(f"  {mode:<25} ratio this tree / baseline: {medians[1] / medians[0]:.2f}")
+        _print_cpu(whole, modes, variants)
         return 0
     finally:
         shutil.rmtree(folder, ignore_errors=True)
