@@ -309,7 +309,9 @@ class NavConfig:
         9001-9310, all tuning data; 0.8 steadies a little more and moves the median further): steering
         median / p90 deg, excess jitter deg/frame, 0 -> 0.6: tuning 6.3 / 10.2, 0.73 -> 7.9 / 11.5, 0.46;
         fresh7 11.2 / 20.0, 1.24 -> 13.3 / 18.0, 1.04; torus 9301-9310 18.6 / 35.9, 1.82 -> 17.6 / 32.3, 1.36
-        (all sets: the round 7 report).  Real frames, 0 -> 0.6: patient 2 hit / median angle 0.98 / 6.7 ->
+        (all sets: docs/accuracy.md, round 7).  Held out, run once after the choice: fresh8 32.7 / 40.9,
+        4.33 -> 31.6 / 38.9, 3.61; torus 9401-9410 20.8 / 37.4, 2.00 -> 18.9 / 35.3, 1.57 (both still behind
+        the trivial cue).  Real frames, 0 -> 0.6: patient 2 hit / median angle 0.98 / 6.7 ->
         0.97 / 5.6 deg (sequence 7 0.96 / 5.8 -> 0.95 / 4.6, 8 1.00 / 8.1 -> 1.00 / 6.8); patient 1 0.82 /
         8.5 -> 0.81 / 7.3.  The whole field's darkest tenth instead, weighted by ``0.6 exp(-d^2 / 0.32)``
         of its distance d from the point, steadied the rendered sets as much but took patient 2's
