@@ -46,20 +46,12 @@ from pathlib import Path
 import cv2
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from benchmarks.common import read_video  # noqa: E402
+
 CACHE = Path(tempfile.gettempdir()) / "oralstream-bench-batch"
 VARIANTS = ("sequential", "batch --workers 1", "batch --workers 2")
-
-
-def _frames(path: Path) -> list:
-    video = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, image = video.read()
-        if not ok:
-            break
-        frames.append(image)
-    video.release()
-    return frames
 
 
 def make_clips(count: int, frames: int) -> list[Path]:
@@ -71,7 +63,7 @@ def make_clips(count: int, frames: int) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     sources = sorted((REPO / "recordings").glob("*.avi"))
     for i, clip in enumerate(clips):
-        base = _frames(sources[i % len(sources)])
+        base = read_video(sources[i % len(sources)])
         cycle = base + base[-2:0:-1]  # forward and back, without repeating the ends
         start = (i // len(sources)) * 7
         first = base[0]

@@ -37,6 +37,10 @@ import cv2
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from benchmarks.common import read_video  # noqa: E402
+
 CLIP = REPO / "recordings" / "oral_elbow_pass.avi"
 
 
@@ -77,13 +81,8 @@ def looped_clip(loops: int, folder: Path) -> Path:
     """``CLIP`` repeated ``loops`` times as one MJPG file at its frame rate."""
     capture = cv2.VideoCapture(str(CLIP))
     fps = capture.get(cv2.CAP_PROP_FPS)
-    frames = []
-    while True:
-        ok, image = capture.read()
-        if not ok:
-            break
-        frames.append(image)
     capture.release()
+    frames = read_video(CLIP)
     path = folder / f"pass-x{loops}.avi"
     height, width = frames[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (width, height))

@@ -43,7 +43,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.bench_perf import CACHE, DISTINCT, FPS, HIGHLIGHTS, RATIO_SIZE, distinct_clip
-from benchmarks.common import REPO_ROOT, format_table, pearson_affine
+from benchmarks.common import REPO_ROOT, format_table, pearson_affine, read_video
 from sfs.config import SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
@@ -52,14 +52,7 @@ from stream.mcap_schema import DEPTH_LEVELS, MAX_DEPTH_LEVELS, decode_depth, enc
 
 def clip_frames(path: Path) -> tuple[list[np.ndarray], list[bytes]]:
     """Decoded frames and the raw MJPG packets of ``path``."""
-    decoded, packets = [], []
-    capture = cv2.VideoCapture(str(path))
-    while True:
-        ok, image = capture.read()
-        if not ok:
-            break
-        decoded.append(image)
-    capture.release()
+    decoded, packets = read_video(path), []
     raw = cv2.VideoCapture(str(path))
     raw.set(cv2.CAP_PROP_FORMAT, -1)
     while True:

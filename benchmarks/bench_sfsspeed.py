@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import import_revision  # noqa: E402
+from benchmarks.common import import_revision, read_video  # noqa: E402
 
 _SIDE = ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x")
 _ARRAYS = ("work_depth", "work_brightness", "work_field_mask", "work_highlight_mask", "work_valid_mask",
@@ -52,13 +52,7 @@ def bench_frames(limit: int | None) -> list[np.ndarray]:
     frames = [cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])[1], cv2.IMREAD_COLOR)
               for image in renders]
     for clip in sorted((ROOT / "recordings").glob("*.avi")):
-        capture = cv2.VideoCapture(str(clip))
-        while True:
-            ok, image = capture.read()
-            if not ok:
-                break
-            frames.append(image)
-        capture.release()
+        frames += read_video(clip)
     return frames[:limit] if limit else frames
 
 

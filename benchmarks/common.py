@@ -155,3 +155,19 @@ def import_revision(revision: str, package: str, folder: Path, names: Sequence[t
             del sys.modules[name]
         sys.modules.update(saved)
 
+
+def read_video(path: str | os.PathLike[str]) -> list[np.ndarray]:
+    """Every frame of the video at ``path``, decoded by OpenCV (BGR), in order."""
+    import cv2
+
+    capture = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        while True:
+            ok, image = capture.read()
+            if not ok:
+                return frames
+            frames.append(image)
+    finally:
+        capture.release()
+
