@@ -396,7 +396,7 @@ class FamilyRanges:
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -503,6 +503,20 @@ RANGES = (
                  occluders=(((10.0, 28.0), (0.46, 0.55), (0.37, 0.42)),
                             ((1.32, 1.5), (0.33, 0.40), (0.56, 0.66), (20.0, 50.0))),
                  swing=(40.0, 4)),
+    # Defined by the lead at the start of the eighth round (2026-12-17 05:35 UTC), before any of
+    # that round's changes were measured; every family above and both real patients had been seen.
+    # No range is left outside all the others, so this family is held out by seed, not by range:
+    # each parameter is drawn over the span of every family above (fresh8's narrow beam and wide
+    # view included), with its own occluders and swings, and four clips instead of three.  Run once
+    # by the lead at the very end, for the round's rendered claim.
+    FamilyRanges("fresh9", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
+                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
+                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
+                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+                 seeds=(10101, 10102, 10103, 10104),
+                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
+                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
+                 swing=(34.0, 3)),
 )
 
 
@@ -909,7 +923,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh7", action="store_true",
                         help="also run the 'fresh7' family: the held-out claim of round 6's filter work (seen since)")
     parser.add_argument("--fresh8", action="store_true",
-                        help="also run the 'fresh8' family: round 7's held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh8' family: round 7's held-out rendered claim (seen since)")
+    parser.add_argument("--fresh9", action="store_true",
+                        help="also run the 'fresh9' family: round 8's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")
