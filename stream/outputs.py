@@ -72,6 +72,7 @@ FORMATS: dict[str, tuple[bytes | tuple[bytes, ...], str]] = {
     "mcap": (MCAP_MAGIC, "an MCAP file"),
     "rrd": (b"RRF", "a Rerun .rrd file"),
     "json": (b"{", "a JSON object"),
+    "golden": (b"{", "an oralstream regress golden (JSON lines)"),
     "npy": (b"\x93NUMPY", "a NumPy .npy file"),
     "summary": (b"recording,", "an oralstream batch summary.csv"),
     "figure": ((b"\x89PNG", b"\xff\xd8\xff", b"II*\x00", b"MM\x00*", b"RIFF", b"%PDF", b"%!PS", b"<?xml", b"<svg"),
@@ -123,7 +124,7 @@ def is_foreign(path: Path, form: str) -> bool:
             head = file.read(4096)
     except OSError:
         return False  # unreadable: the writability checks report it
-    if form == "json":
+    if form in ("json", "golden"):
         head = head.lstrip()
     return bool(head) and not head.startswith(magic)
 

@@ -45,7 +45,7 @@ import numpy as np
 from stream.config import AppConfig, load_config
 from stream.errors import ConfigError, StreamError
 from stream.frame import Frame
-from stream.outputs import check_outputs, reserved_outputs
+from stream.outputs import PlannedOutput, check_outputs, reserved_outputs
 from stream.pipeline import run_pipeline
 from stream.truth import (
     FLOORS_NAME,
@@ -55,12 +55,12 @@ from stream.truth import (
     bless_floors,
     describe,
     floors_path,
+    floors_text,
     read_floors,
     read_truth,
     score,
     shortfalls,
     truth_path,
-    write_floors,
 )
 
 #: Format tag of the header line; bump it when the figures change meaning.
@@ -215,16 +215,28 @@ def config_fingerprint(config: AppConfig) -> dict[str, Any]:
     return {"sfs": dataclasses.asdict(config.sfs), "nav": dataclasses.asdict(config.nav)}
 
 
-def write_golden(path: str | Path, figures: Sequence[dict[str, Any]], *, recording: str,
-                 config: AppConfig) -> None:
-    """Write a golden file: the header line, then one line of figures per frame."""
+def golden_text(figures: Sequence[dict[str, Any]], *, recording: str, config: AppConfig) -> str:
+    """A golden file's text: the header line, then one line of figures per frame."""
     header = {"format": GOLDEN_FORMAT, "recording": recording, "frames": len(figures),
               "config": config_fingerprint(config)}
     lines = [json.dumps(header, sort_keys=True)]
     lines += [json.dumps(f, allow_nan=False) for f in figures]
-    # Through the output guard: a failed write keeps the previous golden whole.
-    with reserved_outputs(check_outputs(inputs={}, outputs={"golden": path})) as reserved:
-        reserved.part("golden").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return "\n".join(lines) + "\n"
+
+
+def write_golden(path: str | Path, figures: Sequence[dict[str, Any]], *, recording: str,
+                 config: AppConfig, source: str | Path | None = None, force: bool = False) -> None:
+    """Write a golden file (:func:`golden_text`) through the output guard.
+
+    ``source``, the recording replayed, is the guard's input: a golden that is that recording
+    (through a symlink or a hard link) is refused instead of overwritten.  An existing file there
+    that is not a golden is refused unless ``force``.  A failed write keeps the previous golden whole.
+    """
+    planned = check_outputs(inputs={"recording": source}, outputs={"golden": path}, formats={"golden": "golden"},
+                            force=force)
+    with reserved_outputs(planned) as reserved:
+        reserved.part("golden").write_text(golden_text(figures, recording=recording, config=config),
+                                           encoding="utf-8")
 
 
 def read_golden(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -437,11 +449,15 @@ def golden_path(recording: str | Path) -> Path:
     return p.with_name(p.stem + GOLDEN_SUFFIX)
 
 
-def bless(recording: str | Path, config: AppConfig, *, log: Callable[[str], None] = lambda _: None) -> Path:
+def bless(recording: str | Path, config: AppConfig, *, log: Callable[[str], None] = lambda _: None,
+          force: bool = False) -> Path:
     """Recompute and (over)write the golden of ``recording``; return its path."""
-    figures = run_recording(recording, config, log=log)
     path = golden_path(recording)
-    write_golden(path, figures, recording=Path(recording).name, config=config)
+    # Checked before the replay: a golden that cannot be written fails in a second, not after it.
+    check_outputs(inputs={"recording": recording}, outputs={"golden": path}, formats={"golden": "golden"},
+                  force=force)
+    figures = run_recording(recording, config, log=log)
+    write_golden(path, figures, recording=Path(recording).name, config=config, source=recording, force=force)
     return path
 
 
@@ -540,14 +556,49 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--accept-lower-accuracy", action="store_true",
                         help="with --bless: also lower the accuracy floors to this run's figures (a deliberate "
                              "trade, e.g. a new navigation)")
+    parser.add_argument("--force", action="store_true",
+                        help="with --bless: replace an existing file at a golden's path even if it is not a golden")
     parser.add_argument("--config", default=None, help="TOML configuration to run with (default: project "
                                                        "defaults)")
     return parser
 
 
+def plan_bless(recordings: Sequence[Path], floors_file: Path, *, config_path: str | Path | None = None,
+               force: bool = False) -> dict[str, PlannedOutput]:
+    """Check every file ``--bless`` writes before anything is replayed or written.
+
+    The inputs are the recordings, their truth files and the configuration; the outputs are the
+    goldens and the floors file.  No output may be one of the inputs or another output (by path,
+    symlink or hard link); an existing file at a golden's path must be a golden (or ``force``).
+
+    Raises
+    ------
+    ConfigError, SinkError
+        As :func:`stream.outputs.check_outputs`, naming the file and the fix.
+    """
+    inputs: dict[str, str | Path | None] = {"--config": config_path}
+    for recording in recordings:
+        inputs[f"recording {recording.name!r}:"] = recording
+        inputs[f"truth of {recording.name!r}:"] = truth_path(recording)
+    goldens: dict[str, str | Path | None] = {f"golden of {r.name!r}:": golden_path(r) for r in recordings}
+    # The floors file needs no format check: read_floors has parsed it (or it does not exist).
+    try:
+        return check_outputs(inputs=inputs, outputs=goldens | {"floors": floors_file},
+                             formats=dict.fromkeys(goldens, "golden"), force=force)
+    except ConfigError as exc:
+        # A golden's path follows from its recording's name: there is no output path to pass.
+        raise ConfigError(str(exc).replace("pass a different output path", "remove that link or rename the file")
+                          .replace("pass another path, or --force", "move it away, or pass --force")) from None
+
+
 def _bless_all(recordings: Sequence[Path], config: AppConfig, floors: Floors, *, floors_file: Path,
-               accept_lower: bool) -> int:
-    """Bless every recording, or none of them when accuracy fell below a floor (unless ``accept_lower``)."""
+               accept_lower: bool, planned: dict[str, PlannedOutput]) -> int:
+    """Bless every recording, or none of them when accuracy fell below a floor (unless ``accept_lower``).
+
+    The goldens and the floors (``planned``, :func:`plan_bless`) are written as one set of reserved
+    outputs: each is put in place only when every one was written, so an error or a signal
+    midway leaves the previous goldens and floors whole.
+    """
     runs = [(recording, run_recording(recording, config)) for recording in recordings]
     checks = [(recording, check_accuracy(recording, figures, floors)) for recording, figures in runs]
     below = [c for _, c in checks if c is not None and c.shortfalls]
@@ -557,18 +608,23 @@ def _bless_all(recordings: Sequence[Path], config: AppConfig, floors: Floors, *,
         print("regress: nothing blessed; fix the regression, or lower the floors deliberately with "
               "`oralstream regress --bless --accept-lower-accuracy`")
         return 1
-    for recording, figures in runs:
-        path = golden_path(recording)
-        write_golden(path, figures, recording=recording.name, config=config)
-        print(f"{recording.name}: blessed {path}")
     scored = [(recording, c) for recording, c in checks if c is not None]
-    if scored:
+    if not scored:
+        planned = {flag: output for flag, output in planned.items() if flag != "floors"}
+    messages = []
+    with reserved_outputs(planned) as reserved:
+        for recording, figures in runs:
+            text = golden_text(figures, recording=recording.name, config=config)
+            reserved.part(f"golden of {recording.name!r}:").write_text(text, encoding="utf-8")
+            messages.append(f"{recording.name}: blessed {golden_path(recording)}")
         for recording, c in scored:
             floors.recordings[recording.name] = bless_floors(c.floor, c.accuracy, accept_lower=accept_lower)
             lowered = "; lowered: " + ", ".join(s.metric for s in c.shortfalls) if c.shortfalls else ""
-            print(f"{recording.name}: accuracy floors {describe(c.accuracy)}{lowered}")
-        write_floors(floors_file, floors)
-        print(f"regress: accuracy floors in {floors_file}")
+            messages.append(f"{recording.name}: accuracy floors {describe(c.accuracy)}{lowered}")
+        if scored:
+            reserved.part("floors").write_text(floors_text(floors), encoding="utf-8")
+            messages.append(f"regress: accuracy floors in {floors_file}")
+    print("\n".join(messages))
     return 0
 
 
@@ -580,8 +636,12 @@ def run(args: argparse.Namespace) -> int:
     recordings = find_recordings(args.recordings)
     floors_file = floors_path(args.recordings)
     floors = read_floors(floors_file)
+    if args.force and not args.bless:
+        raise ConfigError("--force replaces files at the goldens' paths when blessing; pass it with --bless")
     if args.bless:
-        return _bless_all(recordings, config, floors, floors_file=floors_file, accept_lower=args.accept_lower_accuracy)
+        planned = plan_bless(recordings, floors_file, config_path=args.config, force=args.force)
+        return _bless_all(recordings, config, floors, floors_file=floors_file, accept_lower=args.accept_lower_accuracy,
+                          planned=planned)
     failed = 0
     for recording in recordings:
         comparison, figures = check_with_figures(recording, config)

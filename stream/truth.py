@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from stream.errors import StreamError
+from stream.outputs import write_text_output
 
 TRUTH_FORMAT = "oralstream-truth/1"
 #: Suffix of a recording's truth file, next to ``<clip>.mcap``.
@@ -269,8 +270,8 @@ def read_floors(path: str | Path) -> Floors:
     return floors
 
 
-def write_floors(path: str | Path, floors: Floors) -> None:
-    """Write ``floors`` as TOML (the tolerances first, then one table per recording)."""
+def floors_text(floors: Floors) -> str:
+    """``floors`` as TOML (the tolerances first, then one table per recording)."""
     lines = ["# Accuracy floors of `oralstream regress` against the recordings' *.truth.jsonl (stream/truth.py).",
              "# A metric worse than its floor by more than its tolerance fails `regress`, even after --bless;",
              "# --bless raises a floor when accuracy improves, and lowers one only with --accept-lower-accuracy.",
@@ -279,7 +280,12 @@ def write_floors(path: str | Path, floors: Floors) -> None:
     for recording in sorted(floors.recordings):
         lines += ["", f'["{recording}"]']
         lines += [f"{name} = {round(value, 4)!r}" for name, value in floors.recordings[recording].items()]
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return "\n".join(lines) + "\n"
+
+
+def write_floors(path: str | Path, floors: Floors) -> None:
+    """Write ``floors`` (:func:`floors_text`) through ``path.part``, renamed when complete."""
+    write_text_output(path, floors_text(floors), flag="floors")
 
 
 @dataclass(frozen=True, slots=True)

@@ -292,3 +292,87 @@ def test_cli_regress_empty_folder_is_one_line_and_exit_2(tmp_path: Path, capsys:
     assert main(["regress", "--recordings", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("oralstream: error: ") and err.count("\n") == 1
+
+
+def _fresh_copy(small_recordings: Path, tmp_path: Path) -> Path:
+    """A folder with a copy of the tiny recording and no golden, for tests that damage files."""
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    (folder / "tiny.mcap").write_bytes((small_recordings / "tiny.mcap").read_bytes())
+    return folder
+
+
+def _digest(path: Path) -> bytes:
+    import hashlib
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
+@pytest.mark.parametrize("link", ["symlink", "hardlink"])
+def test_bless_refuses_a_golden_that_is_the_recording(small_recordings: Path, tmp_path: Path, link: str,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # Before this guard a golden linked to its recording was written through the link: the
+    # recording became a golden and was lost.
+    folder = _fresh_copy(small_recordings, tmp_path)
+    recording, golden = folder / "tiny.mcap", folder / "tiny.golden.jsonl"
+    before = _digest(recording)
+    golden.symlink_to(recording.name) if link == "symlink" else golden.hardlink_to(recording)
+    assert main(["regress", "--bless", "--recordings", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("oralstream: error: golden of 'tiny.mcap'") and err.count("\n") == 1
+    assert "is the same file as recording 'tiny.mcap'" in err and "remove that link or rename the file" in err
+    assert _digest(recording) == before
+    assert sorted(p.name for p in folder.iterdir()) == ["tiny.golden.jsonl", "tiny.mcap"]  # no .part left
+
+
+def test_bless_refuses_a_golden_that_is_the_truth_file(small_recordings: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    folder = _fresh_copy(small_recordings, tmp_path)
+    truth = folder / "tiny.truth.jsonl"
+    truth.write_text('{"format": "not read: the guard runs first"}\n')
+    (folder / "tiny.golden.jsonl").hardlink_to(truth)
+    before = _digest(truth)
+    assert main(["regress", "--bless", "--recordings", str(folder)]) == 2
+    assert "is the same file as truth of 'tiny.mcap'" in capsys.readouterr().err
+    assert _digest(truth) == before
+
+
+def test_bless_refuses_a_foreign_file_at_a_golden_path_unless_forced(small_recordings: Path, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    folder = _fresh_copy(small_recordings, tmp_path)
+    notes = folder / "tiny.golden.jsonl"
+    notes.write_text("my notes on this clip\n")
+    assert main(["regress", "--bless", "--recordings", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "exists and is not an oralstream regress golden" in err and "pass --force" in err
+    assert notes.read_text() == "my notes on this clip\n"
+    assert main(["regress", "--force", "--recordings", str(folder)]) == 2  # --force only with --bless
+    assert "pass it with --bless" in capsys.readouterr().err
+    assert main(["regress", "--bless", "--force", "--recordings", str(folder)]) == 0
+    assert main(["regress", "--recordings", str(folder)]) == 0  # a real golden now, and it matches
+    # A golden is a golden: re-blessing over it needs no --force.
+    assert main(["regress", "--bless", "--recordings", str(folder)]) == 0
+
+
+def test_bless_writes_nothing_when_a_later_write_fails(small_recordings: Path, tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two recordings, the second with a truth file: its floors are written last.  When that
+    # write fails, neither golden nor the floors are replaced (one reserved set, committed whole).
+    import stream.regress as regress
+    folder = _fresh_copy(small_recordings, tmp_path)
+    (folder / "tiny2.mcap").write_bytes((folder / "tiny.mcap").read_bytes())
+    assert main(["regress", "--bless", "--recordings", str(folder)]) == 0
+    for path in folder.glob("*.golden.jsonl"):  # what a rewrite would replace: a golden of another run
+        path.write_text('{"format": "kept"}\n')
+    goldens = {p: _digest(p) for p in folder.glob("*.golden.jsonl")}
+    assert len(goldens) == 2
+
+    def broken(_figures: object, **_kw: object) -> str:
+        raise OSError(28, "No space left on device")
+    calls = iter([regress.golden_text, broken])
+    monkeypatch.setattr(regress, "golden_text", lambda figures, **kw: next(calls)(figures, **kw))
+    with pytest.raises(OSError):
+        regress.run(SimpleNamespace(bless=True, force=False, accept_lower_accuracy=False, config=None,
+                                    recordings=str(folder)))
+    assert {p: _digest(p) for p in folder.glob("*.golden.jsonl")} == goldens
+    assert sorted(p.name for p in folder.iterdir()) == ["tiny.golden.jsonl", "tiny.mcap", "tiny2.golden.jsonl",
+                                                        "tiny2.mcap"]
