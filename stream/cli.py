@@ -39,7 +39,7 @@ from sfs.config import INTEGRATORS, MODELS, WORK_SIZES, WORK_WIDTH
 from sfs.errors import SFSError
 from stream.config import PACES, SFS_WORKER_MODES, SinkConfig, load_config
 from stream.console import Console
-from stream.errors import ConfigError, SinkError, StreamError
+from stream.errors import ConfigError, SinkError, StoppedBySignal, StreamError
 from stream.sources.images import MAX_IMAGE_PIXELS
 
 PROG = "oralstream"
@@ -223,12 +223,11 @@ def _loss(lost: int, given: int) -> str:
     return f"all {given} frames were handed to it; its last ones may be missing"
 
 
-class _StoppedBeforeStart(StreamError):
+class _StoppedBeforeStart(StoppedBySignal):
     """A stop signal arrived while the run was being set up: nothing was written."""
 
     def __init__(self, name: str) -> None:
-        super().__init__(f"stopped by {name} before the first frame; no output was written")
-        self.status = 128 + signal.Signals[name].value
+        super().__init__(f"stopped by {name} before the first frame; no output was written", signal_name=name)
 
 
 @contextmanager
@@ -364,7 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = args.handler(args)
         sys.stdout.flush()  # a closed stdout pipe surfaces here, inside this try, not at exit
         return status
-    except _StoppedBeforeStart as stopped:
+    except StoppedBySignal as stopped:
         print(f"{PROG}: {stopped}", file=sys.stderr)
         return stopped.status
     except (StreamError, SFSError, NavError) as error:

@@ -29,3 +29,17 @@ class NoFramesError(SourceError):
 
 class SinkError(StreamError, OSError):
     """A sink could not open or write its output."""
+
+
+class StoppedBySignal(StreamError):
+    """A stop signal ended a command before its work was whole; nothing partial was written.
+
+    ``status`` is the exit status a shell expects after that signal (128 + its number).
+    """
+
+    def __init__(self, message: str, *, signal_name: str) -> None:
+        import signal
+
+        super().__init__(message)
+        self.signal_name = signal_name
+        self.status = 128 + signal.Signals[signal_name].value

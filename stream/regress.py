@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from stream.config import AppConfig, load_config
-from stream.errors import ConfigError, StreamError
+from stream.errors import ConfigError, StoppedBySignal, StreamError
 from stream.frame import Frame
 from stream.outputs import PlannedOutput, check_outputs, reserved_outputs
 from stream.pipeline import run_pipeline
@@ -439,7 +439,13 @@ def run_recording(recording: str | Path, config: AppConfig, *, log: Callable[[st
                   ) -> list[dict[str, Any]]:
     """Replay ``recording`` through the pipeline (asap, no output sinks); return its figures per frame."""
     sink = FiguresSink()
-    run_pipeline(regress_config(config), source=str(recording), sinks=[sink], log=log)
+    result = run_pipeline(regress_config(config), source=str(recording), sinks=[sink], log=log)
+    if result.stop_reason.startswith("SIG"):
+        # A cut replay is not the recording's figures: a golden made from it, or a check against
+        # one, would be wrong.  (Before, a signal mid-bless wrote a golden of the frames so far.)
+        raise StoppedBySignal(f"stopped by {result.stop_reason} while replaying {str(recording)!r} (after "
+                              f"{len(sink.figures)} frames); no golden or floor was written",
+                              signal_name=result.stop_reason)
     return sink.figures
 
 

@@ -376,3 +376,30 @@ def test_bless_writes_nothing_when_a_later_write_fails(small_recordings: Path, t
     assert {p: _digest(p) for p in folder.glob("*.golden.jsonl")} == goldens
     assert sorted(p.name for p in folder.iterdir()) == ["tiny.golden.jsonl", "tiny.mcap", "tiny2.golden.jsonl",
                                                         "tiny2.mcap"]
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_a_stop_signal_during_bless_writes_no_golden_and_exits_128_plus_it(
+        small_recordings: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, signame: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # Before, the replay stopped at the signal and --bless wrote a golden of the frames so far, exit 0.
+    import os
+    import signal
+
+    import stream.regress as regress
+    folder = _fresh_copy(small_recordings, tmp_path)
+    golden = folder / "tiny.golden.jsonl"
+    golden.write_text('{"format": "kept"}\n')
+    write = regress.FiguresSink.write
+
+    def write_then_signal(self: regress.FiguresSink, frame: Frame) -> None:
+        write(self, frame)
+        if len(self.figures) == 2:  # a real signal, to this process, handled by the pipeline's handler
+            os.kill(os.getpid(), getattr(signal, signame))
+    monkeypatch.setattr(regress.FiguresSink, "write", write_then_signal)
+    status = main(["regress", "--bless", "--recordings", str(folder)])
+    assert status == 128 + getattr(signal, signame)
+    err = capsys.readouterr().err
+    assert f"stopped by {signame} while replaying" in err and "no golden or floor was written" in err
+    assert golden.read_text() == '{"format": "kept"}\n'
+    assert sorted(p.name for p in folder.iterdir()) == ["tiny.golden.jsonl", "tiny.mcap"]
