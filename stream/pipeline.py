@@ -352,6 +352,46 @@ class _MediaClock:
         return frame.with_(capture_ns=time.monotonic_ns())
 
 
+class _IncreasingTimestamps:
+    """The source's frames, with timestamps that always increase.
+
+    Every stage downstream relies on it: the steering filter takes its time step from the
+    timestamps and refuses one that does not increase (:class:`nav.errors.NavTimestampError`),
+    and an MCAP reader orders by them.  The file and camera sources already keep them
+    increasing, but a recording from elsewhere (an MCAP with two frames at one log time) or a
+    source of the Python API need not: before, one such frame ended the run, and a robot lost
+    its command mid-stream.  A frame whose timestamp is not after the previous frame's is kept
+    (never dropped: a file's replay stays lossless) and given the previous one's + 1 ns; the
+    first is reported once and all are counted (``restamped`` in the stats).
+    """
+
+    def __init__(self, source: Source, log: Callable[[str], None]) -> None:
+        self._source, self._log = source, log
+        self._last_ns: int | None = None
+        self.restamped = 0
+
+    def __getattr__(self, name: str) -> object:  # uri, live, fps and whatever else the source offers
+        return getattr(self._source, name)
+
+    def read(self) -> Frame | None:
+        frame = self._source.read()
+        if frame is None:
+            return None
+        last = self._last_ns
+        if last is not None and frame.timestamp_ns <= last:
+            if not self.restamped:
+                self._log(f"source {self._source.uri!r}: frame {frame.index}'s timestamp {frame.timestamp_ns} ns is "
+                          f"not after the previous frame's {last} ns; it is given {last + 1} ns so time keeps "
+                          "increasing (later ones are counted as 'restamped' in the stats)")
+            self.restamped += 1
+            frame = frame.with_(timestamp_ns=last + 1)
+        self._last_ns = frame.timestamp_ns
+        return frame
+
+    def close(self) -> None:
+        self._source.close()
+
+
 def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaClock | None) -> None:
     """Reader thread: move frames from the source into the handoff until the end or a stop.
 
@@ -586,7 +626,7 @@ class Pipeline:
         if source is None:
             source = open_source(cast(str, self._source_arg), config.source, log=log)
             cleanup.callback(source.close)
-        self._source = source
+        source = self._source = cast(Source, _IncreasingTimestamps(source, log))
         sinks = self._sinks_arg
         if sinks is None:
             from stream.sinks import open_sinks
@@ -638,6 +678,8 @@ class Pipeline:
         finally:
             if hasattr(self, "_handoff"):
                 self.stats.dropped = self._handoff.dropped
+            if isinstance(getattr(self, "_source", None), _IncreasingTimestamps):
+                self.stats.restamped = self._source.restamped
             # Read after the sinks closed: a failure in finalizing counts too.
             for sink in self._sinks:
                 if isinstance(sink, CountingSink):

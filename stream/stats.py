@@ -83,6 +83,8 @@ class RunStats:
     def __init__(self) -> None:
         self.frames = 0
         self.dropped = 0
+        #: Frames whose timestamp did not increase, given the previous one's + 1 ns (see the pipeline).
+        self.restamped = 0
         self._latency = Reservoir()
         self._stages: dict[str, Reservoir] = {}
         self._sinks: dict[str, WriterStats] = {}
@@ -147,12 +149,13 @@ class RunStats:
         Returns
         -------
         dict
-            ``{"frames", "dropped", "fps", "latency_ms": {"p50", "p95", "p99", "max"},
+            ``{"frames", "dropped", "restamped", "fps", "latency_ms": {"p50", "p95", "p99", "max"},
             "stages_ms": {stage: {"p50", "p95", "max"}}, "sinks": {sink: {"given", "written",
             "dropped", "errors", "failure"}}}``; statistics of an empty series are ``None``
             (JSON has no NaN).  Top-level ``dropped`` counts frames the source delivered that
-            were never processed; a sink's ``given`` is ``frames``, its ``dropped`` the frames
-            its full queue dropped, ``errors`` the frames lost to errors and ``failure`` why its
+            were never processed, ``restamped`` those whose timestamp did not increase; a sink's
+            ``given`` is ``frames``, its ``dropped`` the frames its full queue dropped, ``errors``
+            the frames lost to errors and ``failure`` why its
             output stopped for good, or ``None`` (:class:`stream.sinks.writer.WriterStats`).
             For a file written in chunks, ``written`` may include frames of the chunk a fatal
             error lost, so ``given - written`` is a lower bound of the frames lost.
@@ -168,6 +171,7 @@ class RunStats:
         return {
             "frames": self.frames,
             "dropped": self.dropped,
+            "restamped": self.restamped,
             "fps": self.fps,
             "latency_ms": {"p50": finite(p50), "p95": finite(p95), "p99": finite(p99),
                            "max": finite(self._latency.max)},

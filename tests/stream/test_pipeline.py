@@ -206,7 +206,7 @@ def test_stats_report_is_complete_and_consistent() -> None:
     stages = [Stage("slow", delay_s=0.01), Stage("fast")]
     result = run_pipeline(config(pace="asap"), source=ListSource(15), stages=stages, sinks=[Sink()])
     stats = result.stats
-    assert set(stats) == {"frames", "dropped", "fps", "latency_ms", "stages_ms", "sinks"}
+    assert set(stats) == {"frames", "dropped", "restamped", "fps", "latency_ms", "stages_ms", "sinks"}
     assert set(stats["latency_ms"]) == {"p50", "p95", "p99", "max"}
     assert set(stats["stages_ms"]) == {"slow", "fast"}
     assert stats["frames"] == 15 and stats["dropped"] == 0
@@ -377,3 +377,66 @@ def test_opencv_runs_on_one_thread_during_a_run_unless_the_user_chose(monkeypatc
         assert cv2.getNumThreads() == 2  # restored after the run
     finally:
         cv2.setNumThreads(-1)
+
+
+class StampedSource:
+    """Rendered elbow frames at the given timestamps (ns), which need not increase."""
+
+    live = False
+
+    def __init__(self, stamps: list[int]) -> None:
+        from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
+        scene, camera = ElbowScene(), EndoscopeCamera(width=96, height=72)
+        poses = elbow_path(scene, len(stamps), start_mm=20.0, end_mm=30.0)
+        self.images = [render_elbow(scene, camera, pose, seed=k).image for k, pose in enumerate(poses)]
+        self.uri, self.fps, self._stamps, self._next = "stamped", 30.0, stamps, 0
+
+    def read(self) -> Frame | None:
+        k = self._next
+        if k >= len(self._stamps):
+            return None
+        self._next += 1
+        return Frame(index=k, timestamp_ns=self._stamps[k], image=self.images[k], source=self.uri)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("worker", ["never", "asap"])
+def test_timestamps_that_do_not_increase_are_restamped_and_the_run_goes_on(worker: str) -> None:
+    # Two frames at one log time, then one from the past: before, the steering filter raised
+    # NavTimestampError at the first repeat and the run ended there (a robot lost its command).
+    stamps = [0, 33_000_000, 33_000_000, 66_000_000, 20_000_000, 99_000_000]
+    warnings: list[str] = []
+
+    class Collect:
+        name = "collect"
+
+        def __init__(self) -> None:
+            self.frames: list[Frame] = []
+
+        def write(self, frame: Frame) -> None:
+            self.frames.append(frame)
+
+        def close(self) -> None:
+            pass
+
+    sink = Collect()
+    result = run_pipeline(config(pace="asap", sfs_worker=worker), source=StampedSource(stamps), sinks=[sink],
+                          log=warnings.append)
+    assert result.stop_reason == "end"
+    assert result.stats["frames"] == 6 and result.stats["restamped"] == 2
+    got = [f.timestamp_ns for f in sink.frames]
+    assert got == [0, 33_000_000, 33_000_001, 66_000_000, 66_000_001, 99_000_000]
+    assert all(f.nav is not None and f.depth is not None for f in sink.frames)
+    # The images are the source's, in its order: nothing dropped or reordered.
+    assert [f.index for f in sink.frames] == list(range(6))
+    restamp_notes = [w for w in warnings if "is not after the previous frame's" in w]
+    assert len(restamp_notes) == 1 and "frame 2's timestamp 33000000 ns" in restamp_notes[0]
+
+
+def test_increasing_timestamps_are_left_alone() -> None:
+    stamps = [0, 1, 2, 40_000_000, 10**18]
+    result = run_pipeline(config(pace="asap", sfs_worker="never"), source=StampedSource(stamps), stages=[],
+                          sinks=[], log=lambda _m: None)
+    assert result.stats["restamped"] == 0 and result.stats["frames"] == 5
