@@ -472,7 +472,13 @@ class RerunLogger:
         bindings.log_arrow_msg(entity, components=columns, static_=True, recording=self._rec)
 
     def log_static(self, layout: StaticLayout) -> None:
-        """Log what does not change from frame to frame, once per .rrd segment, each archetype whole."""
+        """Log what does not change from frame to frame, once per .rrd segment, each archetype whole.
+
+        Again when the frames change size: the batch of the earlier size goes out first, as a
+        batch's images are stacked into one column and must share a shape.
+        """
+        if self._batch.frames and self._layout is not None and self._layout != layout:
+            self._batch.send(self._rec)
         self._layout = layout
         if self._stages:
             self._log_stage_names()

@@ -311,6 +311,8 @@ class RerunSink:
         self._process: subprocess.Popen[bytes] | None = None
         #: The layout of the static data; None until the first frame.
         self._layout: StaticLayout | None = None
+        #: True once a frame of another size has been reported (once per run).
+        self._resized = False
         self._prev_arrival_ns: int | None = None
         self._closed = False
         #: Why the ``--connect`` viewer is not streamed to; None when it is, or was not asked for.
@@ -497,8 +499,17 @@ class RerunSink:
         process = self._process
         assert process is not None and process.stdin is not None
         messages: list[tuple[str, dict[str, Any]]] = []
-        if self._layout is None:
-            self._layout = self._layout_of(*frame.image.shape[:2])
+        size = frame.image.shape[:2]
+        if self._layout is None or (self._layout.height, self._layout.width) != size:
+            if self._layout is not None and not self._resized:
+                # A folder of images of mixed sizes, a camera that changed its format: before, every
+                # frame of another size was refused by the child and lost to the recording.
+                self._resized = True
+                self._log(f"rerun: frame {frame.index} is {size[1]}x{size[0]}, not {self._layout.width}x"
+                          f"{self._layout.height} as before; the camera's pinhole and views are logged again at the "
+                          "new size (Rerun keeps one static layout: the viewer shows the newest for the whole "
+                          "recording)")
+            self._layout = self._layout_of(*size)
             messages.append(("static", asdict(self._layout)))
         messages.append(("frame", self._payload(frame, arrival_ns, self._layout.display)))
         try:

@@ -618,3 +618,31 @@ def test_the_side_view_shown_is_the_input_size_ones_rows(tmp_path: Path) -> None
         sink.close()
     for name in ("profile_y", "lower_y", "upper_y"):
         np.testing.assert_array_equal(payload[name], getattr(result.side_view, name))
+
+
+def test_frames_that_change_size_are_all_logged_with_the_layout_again(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    # A folder of images of mixed sizes: before, the child refused every frame of another size
+    # (its side view did not fit the first frame's layout) and, once the layout was re-sent, a
+    # batch mixing two sizes failed to stack and lost the whole batch.
+    from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
+    from stream.cli import main
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    scene = ElbowScene()
+    sizes = [(160, 120), (160, 120), (320, 240), (100, 300), (160, 120)]
+    for k, (pose, (width, height)) in enumerate(zip(elbow_path(scene, len(sizes), start_mm=20.0, end_mm=30.0), sizes,
+                                                    strict=True)):
+        cv2.imwrite(str(folder / f"f{k:02d}.png"), render_elbow(scene, EndoscopeCamera(width=width, height=height),
+                                                               pose, seed=k).image)
+    path = tmp_path / "run.rrd"
+    assert main(["--source", str(folder), "--headless", "--pace", "asap", "--rrd", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert "frame 2 is 320x240, not 160x120 as before" in err
+    assert "could not be logged" not in err and "refused" not in err
+    logged = frames_logged(path)
+    for entity in ("/camera/image", "/camera/depth", "/sfs/top_view", "/side_view/lines", "/nav/confidence"):
+        assert logged[entity] == set(range(len(sizes))), entity
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
