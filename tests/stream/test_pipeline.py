@@ -409,19 +409,9 @@ def test_timestamps_that_do_not_increase_are_restamped_and_the_run_goes_on(worke
     stamps = [0, 33_000_000, 33_000_000, 66_000_000, 20_000_000, 99_000_000]
     warnings: list[str] = []
 
-    class Collect:
-        name = "collect"
+    from tests.reliability.helpers import RecordingSink
 
-        def __init__(self) -> None:
-            self.frames: list[Frame] = []
-
-        def write(self, frame: Frame) -> None:
-            self.frames.append(frame)
-
-        def close(self) -> None:
-            pass
-
-    sink = Collect()
+    sink = RecordingSink()
     result = run_pipeline(config(pace="asap", sfs_worker=worker), source=StampedSource(stamps), sinks=[sink],
                           log=warnings.append)
     assert result.stop_reason == "end"
