@@ -18,8 +18,9 @@ from stream.frame import Frame
 
 def source_error(frame: Frame, error: ImageFormatError) -> SourceError:
     """The error a frame the SFS core cannot read raises: it names the input and the fix."""
-    return SourceError(f"{frame.source!r} frame {frame.index}: {error}; pass 8- or 16-bit gray or colour "
-                       "images of at least 8x8 pixels")
+    # The core's own fix when it names one ("...; pass a finite image in [0, 1]"), else the general one.
+    fix = "" if "; pass " in str(error) else "; pass 8- or 16-bit gray or colour images of at least 8x8 pixels"
+    return SourceError(f"{frame.source!r} frame {frame.index}: {error}{fix}")
 
 
 class SFSStage:

@@ -34,3 +34,18 @@ def test_a_change_of_image_size_mid_stream_is_estimated_at_the_new_size() -> Non
     resized = stage.process(frame(3, size=(80, 60)))  # a camera reopened at another resolution
     assert all(out.depth.depth.shape == (120, 160) for out in outputs)
     assert resized.depth.depth.shape == (60, 80)
+
+
+def test_an_unreadable_frame_names_the_frame_and_one_fix() -> None:
+    import pytest
+
+    from stream.errors import SourceError
+    stage = SFSStage(SFSConfig())
+    cases = {"NaN": (np.full((120, 160), np.nan), "pass a finite image in [0, 1]"),
+             "bool": (np.ones((120, 160), bool), "pass 8- or 16-bit gray or colour images of at least 8x8 pixels")}
+    for image, fix in cases.values():
+        with pytest.raises(SourceError) as raised:
+            stage.process(Frame(index=3, timestamp_ns=0, image=image, source="api"))
+        message = str(raised.value)
+        assert message.startswith("'api' frame 3: ") and message.endswith(fix) and message.count("; pass ") == 1
+    stage.close()
