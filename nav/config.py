@@ -317,6 +317,25 @@ class NavConfig:
         of its distance d from the point, steadied the rendered sets as much but took patient 2's
         sequence 8 from 8.1 to 12.1 deg (its darkest tenth on the blade and tools).  0: the region's
         point alone (as before round 7).
+    ray_distance_power : float
+        The lumen score ranks the distance ``(d + depth_offset) / cos(alpha)^p``, p this power
+        (:mod:`nav.features`): 1 is the ray distance of a correct z-depth, 0 the z-depth itself.  The SFS
+        models neither a beam nor vignetting; a falloff ``cos(alpha)^k`` it does not model inflates its z
+        by ``cos(alpha)^(-k/2)`` toward the periphery (its falloff cue is ``z ~ 1 / sqrt(E)``), and the
+        ray distance of that z is ``cos(alpha)^(k/2 - 1)`` times the true one: ``p = 1 - k/2``.  The
+        camera's k is not known (a fit of it per frame, from the field's brightness percentiles over
+        the ray's angle, did not separate the rendered clips, k 4.5-8 by construction on the torus, from
+        the real frames: both read 0-2), so p is chosen on the seen sets: 0.75, a falloff of cos^0.5
+        left over.  Round 8's per-frame trace (main, raw point against the trivial cue): the point lies
+        outward of the truth (median radius +0.19 on torus 9401-9410, +0.25 on fresh8; the trivial cue
+        +0.08, +0.15), and the top tenth of z alone lies closer to the truth than that of ray distance
+        on every torus clip.  Steering median / p90 deg, excess jitter deg/frame, 1 -> 0.75 (all seen,
+        tuned on): torus 9001-9006 16.7 / 25.7, 1.50 -> 15.1 / 25.6, 1.31; 9401-9410 18.9 / 35.3, 1.57 ->
+        17.9 / 34.7, 1.51; tuning-occluded 8.3 / 24.8, 1.19 -> 8.1 / 22.1, 0.96; fresh8 unchanged
+        (docs/accuracy.md, round 8).  0 goes further on the renders (9401-9410 16.9 / 33.0) but takes
+        real patient 1's sequence 4, whose glottis is a sliver at the edge of a frame without a field
+        stop, from a hit rate of 0.59 to 0.34; 0.75 gives 0.61 there (patient 1 0.81 -> 0.82, patient 2
+        0.97 -> 0.97).  1: the ray distance as before round 8.
     """
 
     deep_fraction: float = 0.05
@@ -362,6 +381,7 @@ class NavConfig:
     lit_penalty: float = 0.5
     lit_level: float = 0.04
     dark_blend: float = 0.6
+    ray_distance_power: float = 0.75
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -433,6 +453,8 @@ class NavConfig:
             (0.0 <= self.lit_penalty <= 1.0, "lit_penalty must be in [0, 1]", self.lit_penalty),
             (self.lit_level >= 0.0, "lit_level must be >= 0", self.lit_level),
             (0.0 <= self.dark_blend <= 1.0, "dark_blend must be in [0, 1]", self.dark_blend),
+            (0.0 <= self.ray_distance_power <= 1.0, "ray_distance_power must be in [0, 1]",
+             self.ray_distance_power),
         ]
         for ok, message, value in checks:
             if not ok:

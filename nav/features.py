@@ -18,7 +18,11 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
   optical axis), which pulled a lumen at the edge of the field toward the image centre.
   The normalized depth d is z up to an unknown scale and offset, z ~ d + ``depth_offset``
   (the nearest z in units of the depth range; not recoverable from d, so configured), and
-  the ray distance is r ~ (d + ``depth_offset``) / cos(alpha).
+  the ray distance is r ~ (d + ``depth_offset``) / cos(alpha).  The SFS models no beam and no
+  vignetting, so a falloff ``cos(alpha)^k`` of the camera that it does not model inflates its z at
+  the periphery by ``cos(alpha)^(-k/2)`` (its falloff cue is ``z ~ 1 / sqrt(E)``): the ranked
+  distance is ``(d + depth_offset) / cos(alpha)^(1 - k/2)``, ``1 - k/2`` being
+  ``NavConfig.ray_distance_power``.
 * **Dark and deep.**  Walls at grazing incidence read as deep in shading-based depth but
   are lit; the lumen is both far and dark.  The score is the mean of the pixel's rank by r
   and its rank by darkness (linear brightness), weighted by ``darkness_weight``: ranks, so
@@ -289,8 +293,11 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
     # Ranked in float32 (the SFS output's precision), which the fast ranking needs.
     distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
-    if cos_alpha is not None:
-        distance /= cos_alpha[usable]
+    power = config.ray_distance_power
+    if cos_alpha is not None and power > 0.0:
+        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power).
+        cos_usable = cos_alpha[usable]
+        distance /= cos_usable if power == 1.0 else cos_usable ** np.float32(power)
     rank = _ranks(distance)
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
