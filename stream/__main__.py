@@ -39,6 +39,9 @@ def open_standard_descriptors() -> None:
 def entry() -> int:
     """Run ``oralstream`` with ``sys.argv``; return its exit status."""
     open_standard_descriptors()
+    from stream.processes import tune_cli_process
+
+    tune_cli_process()  # before NumPy loads OpenBLAS
     try:
         from stream.cli import main
     except KeyboardInterrupt:

@@ -40,7 +40,6 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
@@ -48,6 +47,7 @@ import numpy as np
 from sfs.config import SFSConfig
 from sfs.depth import DepthResult
 from sfs.errors import ImageFormatError
+from stream.processes import child_environment
 from stream.wire import read_message, write_message
 
 #: Image slots of the shared memory: at most this many frames may be in flight.
@@ -149,16 +149,6 @@ def _grow_pipe(fd: int) -> None:
         return  # a smaller pipe only makes the child wait for the reader now and then
 
 
-def _child_environment() -> dict[str, str]:
-    """This process's environment, with the folder holding ``stream`` first on the child's ``PYTHONPATH``."""
-    import stream
-
-    env = dict(os.environ)
-    root = str(Path(stream.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(part for part in (root, env.get("PYTHONPATH")) if part)
-    return env
-
-
 class SFSWorkerError(RuntimeError):
     """The worker process ended or answered out of turn (a bug or a killed process, not bad input)."""
 
@@ -197,7 +187,7 @@ class SFSWorkerStage:
             self._memory = mmap.mmap(self._memfd, MEMORY_BYTES)
             self._child = subprocess.Popen(
                 [sys.executable, "-m", "stream.sfs_worker", str(self._memfd)], stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE, pass_fds=(self._memfd,), env=_child_environment(), start_new_session=True)
+                stdout=subprocess.PIPE, pass_fds=(self._memfd,), env=child_environment(), start_new_session=True)
         except BaseException:
             if hasattr(self, "_memory"):
                 self._memory.close()

@@ -50,13 +50,13 @@ import cv2
 import numpy as np
 import rerun_cli
 
-import stream
 from sfs.config import WORK_WIDTH
 from sfs.views import resize_profile
 from stream.config import AppConfig
 from stream.errors import ConfigError, SinkError
 from stream.frame import Frame
 from stream.outputs import is_foreign
+from stream.processes import child_environment
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_protocol import (
     DEPTH_METER,
@@ -265,14 +265,6 @@ def _nearest_spans(small: tuple[int, int], large: tuple[int, int]) -> tuple[tupl
     return tuple(spans)
 
 
-def _child_environment() -> dict[str, str]:
-    """This process's environment, with the folder holding ``stream`` first on the child's ``PYTHONPATH``."""
-    env = dict(os.environ)
-    root = str(Path(stream.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(part for part in (root, env.get("PYTHONPATH")) if part)
-    return env
-
-
 class RerunSink:
     """Log frames to Rerun from a child process, fed by a background thread.
 
@@ -395,7 +387,7 @@ class RerunSink:
         # before it could ignore them itself, a stray signal must not end it either.
         process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$1"', sys.executable,
                                     _CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                   env=_child_environment(), process_group=0)
+                                   env=child_environment(), process_group=0)
         self._process = process
         # Below the pipeline's priority: the child only logs for later inspection, while the
         # steering command is due every frame.  While it imports Rerun (~0.8 s of CPU) it took a
