@@ -635,7 +635,7 @@ def unpack_revision(revision: str, folder: Path) -> Path:
 
 
 def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: float,
-                 baseline: str | None = None, flags: Sequence[str] = ()) -> dict[str, Any]:
+                 baseline: str | None = None, flags: Sequence[str] = (), realtime_rounds: int = 1) -> dict[str, Any]:
     """The ratios of issue 14, each numerator and denominator measured alternately in one run.
 
     ``rounds`` times in turn: the I/O floor of the clip, the pipeline on it (asap, both sinks),
@@ -646,6 +646,9 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
     With ``baseline`` (a git revision) each round also runs that revision's pipeline on the clip,
     after this tree's in even rounds and before it in odd ones, and its ratio to the same round's
     floor is reported beside.  ``flags`` go to this tree's asap runs only (e.g. ``--sfs-worker asap``).
+    Each realtime row is the median of ``realtime_rounds`` runs; with ``baseline``, that revision's
+    runs alternate with this tree's at the same clip rate (this tree's asap median) and are
+    reported beside.
     """
     source = distinct_clip(RATIO_SIZE, frames)
     floors, runs, imports, firsts, baseline_runs = [], [], [], [], []
@@ -662,41 +665,60 @@ def bench_ratios(*, rounds: int, frames: int, sfs_repeats: int, realtime_s: floa
                 baseline_runs.append(run_cli(source, pace="asap", root=baseline_root))
             imports.append(bare_import_s())
             firsts.append(first_frame_s(source))
-    asap_fps = [run["fps"] for run in runs]
-    camera_per_frame = [run["topic_bytes"].get("/camera/image", 0) / run["frames"] for run in runs]
-    mcap_per_frame = [run["mcap_bytes"] / run["frames"] for run in runs]
-    results: dict[str, Any] = {
-        "size": f"{RATIO_SIZE[0]}x{RATIO_SIZE[1]}", "frames": frames,
-        "io_floor_fps": _stats(floors), "pipeline_fps": _stats(asap_fps),
-        "pipeline_over_floor": _stats([a / b for a, b in zip(asap_fps, floors, strict=True)]),
-        "bare_import_s": _stats(imports), "first_frame_s": _stats(firsts),
-        "first_frame_over_import": _stats([a / b for a, b in zip(firsts, imports, strict=True)]),
-        "mcap_bytes_per_frame": _stats(mcap_per_frame), "camera_jpeg_bytes_per_frame": _stats(camera_per_frame),
-        "mcap_over_jpeg": _stats([a / b for a, b in zip(mcap_per_frame, camera_per_frame, strict=True)]),
-        "q90_jpeg_bytes_per_frame": q90_bytes, "mcap_over_q90_jpeg": _stats([a / q90_bytes for a in mcap_per_frame]),
-        "topic_bytes_per_frame": {topic: size / runs[-1]["frames"] for topic, size in runs[-1]["topic_bytes"].items()},
-        "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
-        "realtime": {}, "flags": list(flags),
-    }
-    if baseline_runs:
-        fps = [run["fps"] for run in baseline_runs]
-        results["baseline"] = {
-            "revision": baseline, "pipeline_fps": _stats(fps),
-            "pipeline_over_floor": _stats([a / b for a, b in zip(fps, floors, strict=True)]),
-            "cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in baseline_runs]),
-            "this_tree_cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in runs]),
-            "this_over_baseline_fps": _stats([a / b for a, b in zip(asap_fps, fps, strict=True)])}
-    asap = float(np.median(asap_fps))
-    for share in (0.6, 1.5):
-        fps = max(1, round(share * asap))
-        run = run_cli(distinct_clip(RATIO_SIZE, max(round(realtime_s * fps), 10), fps=fps), pace="realtime")
-        period_ms = 1e3 / fps
-        latency = run["latency_ms"]
-        results["realtime"][f"{share:.0%} of asap"] = {
-            "fps_clip": fps, "period_ms": period_ms, "frames": run["frames"], "dropped": run["dropped"],
-            "fps": run["fps"], "latency_ms": latency, "p99_over_period": latency["p99"] / period_ms,
-            "p99_over_p50": latency["p99"] / latency["p50"]}
+        asap_fps = [run["fps"] for run in runs]
+        camera_per_frame = [run["topic_bytes"].get("/camera/image", 0) / run["frames"] for run in runs]
+        mcap_per_frame = [run["mcap_bytes"] / run["frames"] for run in runs]
+        results: dict[str, Any] = {
+            "size": f"{RATIO_SIZE[0]}x{RATIO_SIZE[1]}", "frames": frames,
+            "io_floor_fps": _stats(floors), "pipeline_fps": _stats(asap_fps),
+            "pipeline_over_floor": _stats([a / b for a, b in zip(asap_fps, floors, strict=True)]),
+            "bare_import_s": _stats(imports), "first_frame_s": _stats(firsts),
+            "first_frame_over_import": _stats([a / b for a, b in zip(firsts, imports, strict=True)]),
+            "mcap_bytes_per_frame": _stats(mcap_per_frame), "camera_jpeg_bytes_per_frame": _stats(camera_per_frame),
+            "mcap_over_jpeg": _stats([a / b for a, b in zip(mcap_per_frame, camera_per_frame, strict=True)]),
+            "q90_jpeg_bytes_per_frame": q90_bytes,
+            "mcap_over_q90_jpeg": _stats([a / q90_bytes for a in mcap_per_frame]),
+            "topic_bytes_per_frame": {topic: size / runs[-1]["frames"]
+                                      for topic, size in runs[-1]["topic_bytes"].items()},
+            "sfs": bench_straightforward(RATIO_SIZE, repeats=sfs_repeats),
+            "realtime": {}, "realtime_baseline": {}, "flags": list(flags),
+        }
+        if baseline_runs:
+            fps = [run["fps"] for run in baseline_runs]
+            results["baseline"] = {
+                "revision": baseline, "pipeline_fps": _stats(fps),
+                "pipeline_over_floor": _stats([a / b for a, b in zip(fps, floors, strict=True)]),
+                "cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in baseline_runs]),
+                "this_tree_cpu_ms_per_frame": _stats([run["cpu_ms_per_frame"] for run in runs]),
+                "this_over_baseline_fps": _stats([a / b for a, b in zip(asap_fps, fps, strict=True)])}
+        asap = float(np.median(asap_fps))
+        for share in (0.6, 1.5):
+            clip_fps = max(1, round(share * asap))
+            realtime_clip = distinct_clip(RATIO_SIZE, max(round(realtime_s * clip_fps), 10), fps=clip_fps)
+            ours, theirs = [], []
+            for round_ in range(realtime_rounds):
+                if baseline_root is not None and round_ % 2:
+                    theirs.append(run_cli(realtime_clip, pace="realtime", root=baseline_root))
+                ours.append(run_cli(realtime_clip, pace="realtime"))
+                if baseline_root is not None and not round_ % 2:
+                    theirs.append(run_cli(realtime_clip, pace="realtime", root=baseline_root))
+            results["realtime"][f"{share:.0%} of asap"] = _realtime_row(ours, clip_fps)
+            if theirs:
+                results["realtime_baseline"][f"{share:.0%} of asap"] = _realtime_row(theirs, clip_fps)
     return results
+
+
+def _realtime_row(runs: Sequence[dict[str, Any]], fps: int) -> dict[str, Any]:
+    """One realtime row: the medians over ``runs`` of one tree at a clip rate of ``fps``."""
+    period_ms = 1e3 / fps
+    latency = {key: float(np.median([run["latency_ms"][key] for run in runs])) for key in runs[0]["latency_ms"]}
+    return {"fps_clip": fps, "period_ms": period_ms, "runs": len(runs),
+            "frames": float(np.median([run["frames"] for run in runs])),
+            "dropped": float(np.median([run["dropped"] for run in runs])),
+            "fps": float(np.median([run["fps"] for run in runs])), "latency_ms": latency,
+            "p99_over_period": float(np.median([run["latency_ms"]["p99"] / period_ms for run in runs])),
+            "p99_over_p50": float(np.median([run["latency_ms"]["p99"] / run["latency_ms"]["p50"] for run in runs])),
+            "per_run_p99_ms": [run["latency_ms"]["p99"] for run in runs]}
 
 
 def _distinct_frames(size: tuple[int, int], count: int) -> list[Frame]:
@@ -845,15 +867,21 @@ def print_ratios(ratios: dict[str, Any]) -> None:
     print("    MCAP payload per frame by topic (before chunk compression): " + ", ".join(
         f"{topic} {size / 1024:.1f} KiB" for topic, size in ratios["topic_bytes_per_frame"].items()))
     rows = []
+    baseline_rows = ratios.get("realtime_baseline", {})
     for name, run in ratios["realtime"].items():
-        latency = run["latency_ms"]
-        rows.append([name, f"{run['fps_clip']} fps ({run['period_ms']:.1f} ms)", run["frames"], run["dropped"],
-                     f"{latency['p50']:.1f}", f"{latency['p99']:.1f}", f"{latency['max']:.1f}",
-                     f"{run['p99_over_period']:.2f}", f"{run['p99_over_p50']:.2f}"])
+        tree_runs = [("this tree", run)]
+        if name in baseline_rows:
+            tree_runs.append((f"baseline {ratios['baseline']['revision']}", baseline_rows[name]))
+        for tree, row in tree_runs:
+            latency = row["latency_ms"]
+            rows.append([name, tree, f"{row['fps_clip']} fps ({row['period_ms']:.1f} ms)", row.get("runs", 1),
+                         f"{row['frames']:.0f}", f"{row['dropped']:.0f}", f"{latency['p50']:.1f}",
+                         f"{latency['p99']:.1f}", f"{latency['max']:.1f}", f"{row['p99_over_period']:.2f}",
+                         f"{row['p99_over_p50']:.2f}"])
     print("    realtime (both sinks): a clip at a share of the median asap rate; goal at 60 %: p99 <= period "
-          "and <= 2.5 p50")
-    print(format_table(["clip rate", "fps (period)", "frames", "dropped", "lat p50", "lat p99", "lat max",
-                        "p99/period", "p99/p50"], rows))
+          "and <= 2.5 p50; medians of the runs (a baseline's alternate with this tree's at the same rate)")
+    print(format_table(["clip rate", "tree", "fps (period)", "runs", "frames", "dropped", "lat p50", "lat p99",
+                        "lat max", "p99/period", "p99/p50"], rows))
 
 
 # ----------------------------------------------------------------------------- report
@@ -992,6 +1020,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "'--sfs-worker asap' (not the baseline's)")
     parser.add_argument("--ratio-frames", type=int, default=300, help="frames of the ratio section's asap clip")
     parser.add_argument("--writer-frames", type=int, default=90, help="frames of the MCAP writer section")
+    parser.add_argument("--realtime-rounds", type=int, default=1,
+                        help="runs of each realtime row (alternating with --baseline's at the same clip rate)")
     parser.add_argument("--realtime-seconds", type=float, default=10.0,
                         help="media seconds of the ratio section's realtime runs")
     parser.add_argument("--json", type=Path, help="where to save the figures (default benchmarks/results/)")
@@ -1008,7 +1038,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures: dict[str, Any] = {}
     if "ratios" in sections:
         figures["ratios"] = bench_ratios(rounds=args.ratio_rounds, frames=args.ratio_frames, baseline=args.baseline,
-                                         flags=args.flags.split(),
+                                         flags=args.flags.split(), realtime_rounds=args.realtime_rounds,
                                          sfs_repeats=args.reference_repeats * 2, realtime_s=args.realtime_seconds)
         print_ratios(figures["ratios"])
     if "writer" in sections:
