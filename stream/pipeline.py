@@ -25,6 +25,14 @@ source stamps ``capture_ns`` when the camera delivered the image, a realtime fil
 the frame was released; at ``"asap"`` or with ``no_drop`` the loop restamps it when it
 takes the frame, so latency never counts the time a file frame waited for its turn.
 
+Scheduling of a paced run (``"realtime"``, or a live source): the sinks' writer threads and the
+stages share CPython's interpreter lock, so while a frame is in the stages the writer threads do
+not start on another frame (:class:`stream.sinks.writer.Foreground`; they write between frames,
+while the loop waits for the next one), and CPython's switch interval is
+:data:`PACED_SWITCH_INTERVAL_S` while the run is open (restored on close), so a stage's thread
+gets the lock back within that much when a C call returns.  ``"asap"`` keeps both as they were:
+there the loop always has a frame, and the writers run beside it.
+
 Stages: with :class:`~stream.stage.OverlappedStage` first (the SFS worker process,
 :mod:`stream.sfs_worker`, with ``pipeline.sfs_worker``), the loop hands it the next frame, when one is already waiting,
 before it runs the later stages and the sinks on the current one; frames leave in the order
