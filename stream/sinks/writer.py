@@ -61,7 +61,10 @@ class Foreground:
     computes a frame (:meth:`busy`), a writer does not start on its next frame
     (:meth:`wait_idle`); it writes between frames, when the loop waits for the next one.  A
     frame whose writing has begun is finished (the stages then share the lock with it at the
-    pipeline's shorter switch interval, :func:`stream.pipeline._switch_interval`).
+    pipeline's shorter switch interval, :func:`stream.pipeline._switch_interval`).  A writer
+    that waits goes on as soon as the loop has finished its frame, even when the loop took the
+    next one before the writer got the CPU (on a loaded machine a writer would otherwise hardly
+    ever find the loop idle, and fall behind).
 
     Only a paced run marks itself busy: at ``--pace asap`` the loop always has a frame and its
     writers run beside it as before.  A writer whose queue is half full or more does not give
@@ -73,6 +76,7 @@ class Foreground:
     def __init__(self) -> None:
         self._changed = threading.Condition()
         self._busy = 0
+        self._idle_since = 0  # counts the loop's returns to idle
 
     @contextmanager
     def busy(self) -> Iterator[None]:
@@ -85,6 +89,7 @@ class Foreground:
             with self._changed:
                 self._busy -= 1
                 if not self._busy:
+                    self._idle_since += 1
                     self._changed.notify_all()
 
     @property
@@ -93,10 +98,17 @@ class Foreground:
         return self._busy > 0
 
     def wait_idle(self, timeout: float | None = None) -> bool:
-        """Wait until no loop has a frame in progress, at most ``timeout`` seconds (default
-        :data:`GIVE_WAY_MAX_S`); True when none has."""
+        """Wait until the loops have been idle since the call, at most ``timeout`` seconds (default
+        :data:`GIVE_WAY_MAX_S`); True when they were.
+
+        "Have been": a loop that went idle and took its next frame before this thread was scheduled
+        again still lets it go, so a writer behind a loop that is always busy writes a frame per
+        frame the loop finishes, rather than one per timeout.
+        """
         with self._changed:
-            return self._changed.wait_for(lambda: not self._busy, GIVE_WAY_MAX_S if timeout is None else timeout)
+            since = self._idle_since
+            return self._changed.wait_for(lambda: not self._busy or self._idle_since != since,
+                                          GIVE_WAY_MAX_S if timeout is None else timeout)
 
 
 #: The process's one :class:`Foreground`: the pipeline marks it, every :class:`BackgroundWriter` gives way to it.

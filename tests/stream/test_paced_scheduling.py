@@ -183,3 +183,16 @@ def test_a_realtime_run_writes_every_processed_frame_with_its_latency_to_the_mca
     assert all(entry["latency_ms"] is not None and entry["latency_ms"] >= 0.0 and "work" in entry["stages_ms"]
                for entry in latency)
     assert not logs
+
+
+def test_a_waiting_writer_goes_on_once_the_loop_has_finished_a_frame_even_if_it_is_busy_again() -> None:
+    foreground = Foreground()
+    done: list[bool] = []
+    with foreground.busy():
+        waiter = threading.Thread(target=lambda: done.append(foreground.wait_idle(30.0)))
+        waiter.start()
+        waiter.join(0.2)
+        assert waiter.is_alive()  # the loop is still on its frame
+    with foreground.busy():  # the next frame began before the waiter ran
+        waiter.join(30.0)
+        assert done == [True]
