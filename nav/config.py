@@ -336,6 +336,42 @@ class NavConfig:
         real patient 1's sequence 4, whose glottis is a sliver at the edge of a frame without a field
         stop, from a hit rate of 0.59 to 0.34; 0.75 gives 0.61 there (patient 1 0.81 -> 0.82, patient 2
         0.97 -> 0.97).  1: the ray distance as before round 8.
+    depth_point : float
+        The lumen point is the centroid of the deepest ``depth_point`` share of the SFS's z-depth inside
+        the chosen region's widest part (the part ``dark_blend`` uses), where the two gates below pass;
+        the dark blend is then ``depth_blend``.  Not for a region at the rim.  The score's cores,
+        blended toward the darkest tenth, are drawn outward by a beam and vignetting the SFS does not
+        model; its z much less (round 8's trace: the top tenth of z lies nearer the truth on every torus
+        clip).  0.2, on the seen sets (round 8b, docs/accuracy.md): steering median / p90 deg, excess
+        jitter deg/frame, 0 (nav8r) -> 0.2: fresh8 31.6 / 38.8, 3.61 -> 20.2 / 34.5, 5.53; torus
+        9001-9006 15.1 / 25.6, 1.31 -> 10.0 / 20.2, 1.31; 9101-9108 24.3 / 37.8 -> 14.2 / 29.2; 9201-9210
+        16.2 / 34.3 -> 11.7 / 23.1; 9301-9310 16.0 / 31.1 -> 11.3 / 24.6; 9401-9410 17.9 / 34.7, 1.51 ->
+        11.4 / 29.7, 1.35; but fresh6 12.2 / 19.0 -> 14.8 / 24.8, fresh7 13.3 / 18.0 -> 15.1 / 25.4,
+        tuning 7.9 / 11.4 -> 8.2 / 12.5 (bench_nav's renderer, the light guide 1.5-5.8 mm off the lens:
+        the z is skewed there and no per-frame cue found separates it).  Real frames: hit rates
+        unchanged to the frame (patient 1 79 of 96, patient 2 302 of 311), the median angle 6.9 -> 8.2 and
+        5.7 -> 6.9 deg (the frames whose z passes the gates lose the dark blend).  0: off (nav8r).
+    depth_roughness : float
+        The z-deepest point is used only where the z map is smooth: its fine-scale roughness over the
+        field (:func:`nav.features.z_roughness`: the spread of z less its Gaussian blur of sigma 1.5 grid
+        samples, over the spread of z) at most this.  A Lambertian wall's shading gives a smooth z; the
+        real mucosa's vessels, texture and specular edges give the SFS steps whose maxima lie on the
+        edges.  Measured per frame (the z point against nav8r's placement): every real frame where the z
+        point loses the hit reads 0.43 or more (patient 1 from 0.555, patient 2 from 0.43); the rendered
+        seen sets' 90th percentiles are 0.16-0.33 (fresh8 below 0.35 on every frame); 0.4 keeps both
+        patients' hits to the frame (without the gate patient 1 0.82 -> 0.73, patient 2 0.97 -> 0.89) and
+        passes 99-100 % of the torus and fresh8 frames, 32-38 % of the real ones.
+    depth_agreement : float
+        ... and only where at least this share of the deepest fifth lies inside the region the score chose
+        (its mask, not the widest part): the two cues agree on where the far end is.  0.5, on the seen
+        sets: 0 -> 0.5, tuning 9.2 / 12.8 -> 8.2 / 12.5, tuning-occluded 10.3 / 24.7 -> 9.1 / 18.6, fresh6
+        16.9 / 24.7 -> 14.8 / 24.8, fresh7 17.7 / 26.6 -> 15.1 / 25.4, fresh8 20.6 / 32.2 -> 20.2 / 34.5,
+        torus 9401-9410 11.4 / 27.7 -> 11.4 / 29.7 (precomputed-SFS replay of the benchmarks' scoring).
+    depth_blend : float
+        The dark blend (``dark_blend``) applied to the z-deepest point.  0: round 8's finding, the
+        blend toward the darkest tenth is the outward pull the z point avoids.  0.3 (same run as
+        ``depth_point``): fresh6 13.6 / 20.9, fresh7 14.8 / 22.3, fresh8 23.0 / 34.3, torus 9401-9410
+        13.2 / 30.3, real median angle 7.0 and 6.3.
     """
 
     deep_fraction: float = 0.05
@@ -382,6 +418,10 @@ class NavConfig:
     lit_level: float = 0.04
     dark_blend: float = 0.6
     ray_distance_power: float = 0.75
+    depth_point: float = 0.2
+    depth_roughness: float = 0.4
+    depth_agreement: float = 0.5
+    depth_blend: float = 0.0
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -455,6 +495,10 @@ class NavConfig:
             (0.0 <= self.dark_blend <= 1.0, "dark_blend must be in [0, 1]", self.dark_blend),
             (0.0 <= self.ray_distance_power <= 1.0, "ray_distance_power must be in [0, 1]",
              self.ray_distance_power),
+            (0.0 <= self.depth_point <= 1.0, "depth_point must be in [0, 1]", self.depth_point),
+            (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
+            (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
+            (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -31,6 +31,12 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
   the deep region into specks); its connected components at a few levels are the candidate
   regions (:mod:`nav.regions`), and the lumen is the chosen one, not a percentile centroid,
   which falls between two dark regions.
+* **The z-deepest point where the z map can be trusted.**  The lumen point is the centroid of the
+  deepest fifth of the z-depth inside the chosen region's widest part (``NavConfig.depth_point``),
+  not the score's cores blended toward the darkest tenth, where the z map is smooth
+  (``NavConfig.depth_roughness``: Lambertian walls; real mucosa's vessels and specular edges make
+  it rough and put its maxima on edges) and that fifth lies mostly in the chosen region
+  (``NavConfig.depth_agreement``).
 
 Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
 reached them) are the farthest of all, so they score highest; saturated pixels carry
@@ -346,6 +352,42 @@ def _dark_blend(point: tuple[float, float], brightness: np.ndarray, field: np.nd
     return (1.0 - weight) * point[0] + weight * dark_x, (1.0 - weight) * point[1] + weight * dark_y
 
 
+def z_roughness(d: np.ndarray, field: np.ndarray) -> float:
+    """The z map's fine-scale roughness over the field: the standard deviation of ``d`` less its normalized
+    Gaussian blur (sigma 1.5 grid samples) over that of ``d``, both over the field's finite samples; inf when
+    fewer than 2 (``NavConfig.depth_roughness``)."""
+    known = field & np.isfinite(d)
+    if np.count_nonzero(known) < 2:
+        return math.inf
+    z = np.where(known, d, 0.0).astype(np.float32)
+    weight = cv2.GaussianBlur(known.astype(np.float32), (0, 0), _SCORE_SIGMA)
+    smooth = cv2.GaussianBlur(z, (0, 0), _SCORE_SIGMA) / np.maximum(weight, np.float32(1e-3))
+    spread = float(np.std(z[known]))
+    if spread == 0.0:
+        return math.inf
+    return float(np.std((z - smooth)[known])) / spread
+
+
+def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
+                 shape: tuple[int, int], fraction: float, max_roughness: float,
+                 min_share: float) -> tuple[float, float] | None:
+    """The centroid of the deepest ``fraction`` of ``part``'s finite z-depth (``NavConfig.depth_point``); None
+    when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
+    less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
+    ``part`` has fewer than 5 finite samples."""
+    inside = part & field & np.isfinite(d)
+    if np.count_nonzero(inside) < 5 or z_roughness(d, field) > max_roughness:
+        return None
+    values = d[inside]
+    threshold = np.percentile(values, 100.0 * (1.0 - fraction))
+    deep = inside & (d >= threshold)
+    n_deep = np.count_nonzero(deep)
+    if n_deep == 0 or np.count_nonzero(deep & region) < min_share * n_deep:
+        return None
+    rows, cols = np.nonzero(deep)
+    return _normalized_mean(rows, cols, stride, shape)
+
+
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
     h, w = shape
     return ((float(cols.mean()) * stride - (w - 1) / 2.0) / (w / 2.0),
@@ -438,12 +480,22 @@ def lumen_features(
     if best is None:
         return _invalid(slope, slope_x, bend, support)
     lumen_x, lumen_y = best.x, best.y
-    if brightness is not None and config.dark_blend > 0.0 and not best.at_rim:
+    deep_point = None
+    if config.depth_point > 0.0 and not best.at_rim:
+        # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
+        deep_point = _depth_point(d, field, _widest_part(choice.widest, best.mask), best.mask, stride=stride,
+                                  shape=(h, w), fraction=config.depth_point, max_roughness=config.depth_roughness,
+                                  min_share=config.depth_agreement)
+    blend = config.dark_blend
+    if deep_point is not None:
+        lumen_x, lumen_y = deep_point
+        blend = config.depth_blend
+    if brightness is not None and blend > 0.0 and not best.at_rim:
         # The cores' point jitters; the darkest tenth of the region's widest part is steady (NavConfig.dark_blend).
         # Its candidates are the choice's, without the rim bands: a blade's shadow is no part of it.
         part = _widest_part(choice.widest, best.mask)
         lumen_x, lumen_y = _dark_blend((lumen_x, lumen_y), brightness, field, part, stride=stride, shape=(h, w),
-                                       weight=config.dark_blend)
+                                       weight=blend)
     # A clear winner is one compact region, compact down to its deepest core (a band along a wall
     # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
     distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin

@@ -9,6 +9,7 @@ region's widest part count: a dark instrument or another opening elsewhere has n
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,6 +20,9 @@ from nav.features import lumen_features
 from nav.navigator import Navigator
 from tests.nav.scenes import blob_depth, depth_result
 from tests.nav.test_rendered import FRAME_NS, _angle_deg, _depth, _ray, _swinging_video
+
+# The blend applies to the region's point: the z-deepest point (NavConfig.depth_point) off.
+BLEND = NavConfig(depth_point=0.0)
 
 
 def _features(result, config):
@@ -46,7 +50,7 @@ def test_a_dark_patch_outside_the_region_does_not_move_the_point():
     # The darkest tenth is the black patch at (-0.6, 0), outside the deep region's widest part: the
     # point is the region's own.
     result = _scene(-0.6, 0.0)
-    blended, plain = _features(result, NavConfig()), _features(result, NavConfig(dark_blend=0.0))
+    blended, plain = _features(result, BLEND), _features(result, dataclasses.replace(BLEND, dark_blend=0.0))
     assert plain.valid and blended.valid and plain.lumen_x > 0.2
     assert (blended.lumen_x, blended.lumen_y) == (plain.lumen_x, plain.lumen_y)
 
@@ -55,7 +59,7 @@ def test_the_darkest_tenth_inside_the_region_pulls_the_point_toward_it():
     # The darkest tenth is a black patch over the deep region's lower half: the point moves down,
     # toward the patch's part inside the region, by up to dark_blend of the way.
     result = _scene(0.4, 0.35)
-    blended, plain = _features(result, NavConfig()), _features(result, NavConfig(dark_blend=0.0))
+    blended, plain = _features(result, BLEND), _features(result, dataclasses.replace(BLEND, dark_blend=0.0))
     assert plain.valid and blended.valid
     assert blended.lumen_y > plain.lumen_y + 0.02
     assert blended.lumen_y < 0.35 + 0.5
@@ -92,8 +96,8 @@ def test_the_blend_steadies_the_steering_on_a_rendered_swing(source, bound):
     # deg/frame (the region point alone, as on 2a636b9: near-light 1.00, paper 1.36; with the blend 0.80,
     # 1.01, measured), at most 0.85 of the region point's alone, and its median error stays within
     # 1.5 deg of it (7.9 -> 8.4, 8.4 -> 8.5 deg).
-    jitter, median = _excess_and_median(NavConfig(), source)
+    jitter, median = _excess_and_median(BLEND, source)
     assert jitter < bound
-    plain_jitter, plain_median = _excess_and_median(NavConfig(dark_blend=0.0), source)
+    plain_jitter, plain_median = _excess_and_median(dataclasses.replace(BLEND, dark_blend=0.0), source)
     assert jitter <= 0.85 * plain_jitter
     assert median <= plain_median + 1.5

@@ -171,7 +171,9 @@ def test_ray_distance_brings_a_lumen_at_the_rim_closer(source):
     fx, fy, cx, cy = CAMERA.intrinsics
     errors = []
     for cosines in (None, ray_cosine(depth.depth.shape, fx=fx, fy=fy, cx=cx, cy=cy)):
-        features = lumen_features(depth.depth, depth.valid_mask, config=NavConfig(), field_mask=depth.field_mask,
+        # The region's point: the z-deepest point (NavConfig.depth_point) does not use the ray distance.
+        features = lumen_features(depth.depth, depth.valid_mask, config=NavConfig(depth_point=0.0),
+                                  field_mask=depth.field_mask,
                                   brightness=depth.brightness, side=depth.side_view, ray_cosine=cosines)
         errors.append(_angle_deg(_ray(features.lumen_x, features.lumen_y), np.array(rendering.lumen_dir)))
     by_z, by_ray = errors
