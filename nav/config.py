@@ -368,10 +368,14 @@ class NavConfig:
         16.9 / 24.7 -> 14.8 / 24.8, fresh7 17.7 / 26.6 -> 15.1 / 25.4, fresh8 20.6 / 32.2 -> 20.2 / 34.5,
         torus 9401-9410 11.4 / 27.7 -> 11.4 / 29.7 (precomputed-SFS replay of the benchmarks' scoring).
     depth_blend : float
-        The dark blend (``dark_blend``) applied to the z-deepest point.  0: round 8's finding, the
-        blend toward the darkest tenth is the outward pull the z point avoids.  0.3 (same run as
-        ``depth_point``): fresh6 13.6 / 20.9, fresh7 14.8 / 22.3, fresh8 23.0 / 34.3, torus 9401-9410
-        13.2 / 30.3, real median angle 7.0 and 6.3.
+        The dark blend (``dark_blend``) applied to the z-deepest point.  0.3, chosen by the lead at
+        integration on the seen sets of round 8b (docs/accuracy.md; the real frames weighed first): it
+        keeps the real frames' median angle near nav8r's (patient 1 6.9 -> 7.0, patient 2 5.7 -> 6.3,
+        against 8.2 and 6.9 at 0), halves the cost on bench_nav's renderer (fresh6 12.2 / 19.0 -> 13.6 /
+        20.9 against 14.8 / 24.8 at 0; fresh7 13.3 / 18.0 -> 14.8 / 22.3 against 15.1 / 25.4) and the
+        excess jitter's rise on fresh8 (3.61 -> 4.61 against 5.53), and keeps most of the torus gain,
+        each set's median and p90 still under the trivial cue's (9401-9410 17.9 / 34.7 -> 13.2 / 30.3,
+        trivial 16.7 / 33.0; 11.4 / 29.7 at 0).  0: no blend, the outward pull the z point avoids.
     """
 
     deep_fraction: float = 0.05
@@ -421,7 +425,7 @@ class NavConfig:
     depth_point: float = 0.2
     depth_roughness: float = 0.4
     depth_agreement: float = 0.5
-    depth_blend: float = 0.0
+    depth_blend: float = 0.3
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).

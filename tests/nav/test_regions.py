@@ -164,7 +164,9 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
     pose = TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133)
     result, shadow, rendering, camera = _shadowed_frame(pose, 20)
     fx, fy, _, _ = camera.intrinsics
-    gate_off = dataclasses.replace(CONFIG, lit_penalty=0.0)
+    # The band rule places the point within the region score; the z-deepest point (depth_point),
+    # which can move it off the shadow by itself, is off here so the rule is seen alone.
+    gate_off = dataclasses.replace(CONFIG, lit_penalty=0.0, depth_point=0.0)
 
     def on_shadow_and_angle(features):
         h, w = shadow.shape
