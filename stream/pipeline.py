@@ -25,14 +25,6 @@ source stamps ``capture_ns`` when the camera delivered the image, a realtime fil
 the frame was released; at ``"asap"`` or with ``no_drop`` the loop restamps it when it
 takes the frame, so latency never counts the time a file frame waited for its turn.
 
-Scheduling of a paced run (``"realtime"``, or a live source): the sinks' writer threads and the
-stages share CPython's interpreter lock, so while a frame is in the stages the writer threads do
-not start on another frame (:class:`stream.sinks.writer.Foreground`; they write between frames,
-while the loop waits for the next one), and CPython's switch interval is
-:data:`PACED_SWITCH_INTERVAL_S` while the run is open (restored on close), so a stage's thread
-gets the lock back within that much when a C call returns.  ``"asap"`` keeps both as they were:
-there the loop always has a frame, and the writers run beside it.
-
 Stages: with :class:`~stream.stage.OverlappedStage` first (the SFS worker process,
 :mod:`stream.sfs_worker`, with ``pipeline.sfs_worker``), the loop hands it the next frame, when one is already waiting,
 before it runs the later stages and the sinks on the current one; frames leave in the order
@@ -65,12 +57,11 @@ import dataclasses
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager, nullcontext
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
@@ -78,7 +69,7 @@ from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
 from stream.outputs import OutputSet, check_numbered_siblings, check_outputs, mcap_is_finalized, reserve_outputs
-from stream.sinks.writer import FOREGROUND, WriterStats
+from stream.sinks.writer import WriterStats
 from stream.sources import open_source
 from stream.stage import OverlappedStage, Sink, Source, Stage
 from stream.stats import RunStats
@@ -470,8 +461,6 @@ class _Release:
         self.clock_in_loop = realtime and not source.live and config.pipeline.no_drop
         # A camera's frames, and a file's released like a camera's, carry their delivery time.
         self.restamp = not self.keep_newest
-        # Frames arrive on a clock (a camera's, or a file's media time): latency, not throughput, is what counts.
-        self.paced = realtime or source.live
 
 
 #: Threads of OpenCV's own pool while a pipeline is open (see :func:`_opencv_threads`).
@@ -503,35 +492,6 @@ def _opencv_threads() -> Iterator[None]:
         yield
     finally:
         cv2.setNumThreads(previous)
-
-
-#: CPython's switch interval while a paced run is open (see :func:`_switch_interval`), in seconds.
-PACED_SWITCH_INTERVAL_S = 0.0005
-
-
-@contextmanager
-def _switch_interval(seconds: float) -> Iterator[None]:
-    """Lower CPython's switch interval to ``seconds`` while the block runs (never raise it); restore it after.
-
-    When a stage's C call (OpenCV, NumPy) returns, the loop's thread needs the interpreter lock
-    back; if a writer or the reader thread holds it in Python code, the loop waits until that
-    thread releases it or the switch interval (5 ms by default) has passed.  A paced run's
-    frames would pay that wait as latency, several times a frame.  The writers also give way
-    while a frame is in the stages (:class:`stream.sinks.writer.Foreground`); this bounds the
-    wait for a frame whose writing had already begun.  The interval is process-wide: the one
-    found is restored on close, unless something else changed it meanwhile.
-    """
-    previous = sys.getswitchinterval()
-    if previous <= seconds:
-        yield
-        return
-    sys.setswitchinterval(seconds)
-    ours = sys.getswitchinterval()
-    try:
-        yield
-    finally:
-        if sys.getswitchinterval() == ours:
-            sys.setswitchinterval(previous)
 
 
 class Pipeline:
@@ -683,8 +643,6 @@ class Pipeline:
         for sink in sinks:
             cleanup.callback(sink.close)
         self._policy = _Release(config, source)
-        if self._policy.paced:
-            cleanup.enter_context(_switch_interval(PACED_SWITCH_INTERVAL_S))
         self._handoff = _Handoff(config.pipeline.queue_size, keep_newest=self._policy.keep_newest)
         clock = _MediaClock(self._stop) if self._policy.clock_in_reader else None
         reader = threading.Thread(target=_read_frames, args=(source, self._handoff, self._stop, clock),
@@ -792,8 +750,6 @@ class Pipeline:
         later = self._stages[1:] if first is not None else self._stages
         # A paced file (no_drop) waits for each frame's media time: no frame is taken ahead of it.
         depth = max(1, first.depth) if first is not None and clock is None else 1
-        # A paced run's writer threads give way while a frame is in the stages (stream.sinks.writer.Foreground).
-        foreground = FOREGROUND.busy if policy.paced else nullcontext
         inflight: deque[tuple[Frame, int]] = deque()
         taken = 0
         ended: str | None = None
@@ -835,15 +791,14 @@ class Pipeline:
                     return "max_frames"
                 return stop.reason or "end"
             frame, start_ns = inflight.popleft()
-            with foreground():
-                if first is not None:
-                    frame, duration_ns = first.collect()
-                    frame = frame.with_timing(first.name, duration_ns)
-                for stage in later:
-                    began_ns = time.perf_counter_ns()
-                    frame = stage.process(frame)
-                    frame = frame.with_timing(stage.name, time.perf_counter_ns() - began_ns)
-                latency_ns = time.monotonic_ns() - frame.capture_ns
+            if first is not None:
+                frame, duration_ns = first.collect()
+                frame = frame.with_timing(first.name, duration_ns)
+            for stage in later:
+                began_ns = time.perf_counter_ns()
+                frame = stage.process(frame)
+                frame = frame.with_timing(stage.name, time.perf_counter_ns() - began_ns)
+            latency_ns = time.monotonic_ns() - frame.capture_ns
             for sink in self._sinks:
                 sink.write(frame)
             # An error from now on keeps the outputs (as X.part) rather than removing frames already written.

@@ -11,11 +11,6 @@ source:
 The thread calls the sink's ``handle`` once per frame and ``finish`` once at the end,
 so all state of the underlying writer is touched by that one thread only.
 
-While a paced run's loop has a frame in its stages (:data:`FOREGROUND`, which
-:mod:`stream.pipeline` marks for ``--pace realtime`` and live sources), a writer thread waits
-before it takes its next frame: a writer's Python work holds the interpreter lock the stages
-need, so it is done between frames (see :class:`Foreground`).
-
 Two kinds of error, both reported through ``log``, neither raised into the pipeline:
 
 - *fatal* (e.g. ``OSError`` from a full disk): reported once; the thread calls
@@ -30,8 +25,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from stream.frame import Frame
@@ -44,75 +38,6 @@ _WAIT_POLL_S = 0.5
 #: cores shared by SFS, two writer threads and Rerun's own, the frame being computed
 #: gets the CPU first, so a writer's burst does not become capture-to-command latency.
 WRITER_NICENESS = 5
-
-
-#: Longest a writer thread waits for the loop's frame in progress (:class:`Foreground`) before it
-#: takes its next frame anyway: a writer is never held for good by a loop that is always busy.
-GIVE_WAY_MAX_S = 0.05
-
-
-class Foreground:
-    """Whether a paced pipeline loop has a frame in its stages, which the writer threads give way to.
-
-    With CPython's interpreter lock a writer thread's pure-Python work (building messages,
-    the MCAP records, the Rerun payload) runs while the stages wait for the lock, and
-    CPython's switch interval (5 ms by default) lets it keep the lock that long after a stage's
-    C call returns: the frame's latency grows by the writers' work.  So, while the loop
-    computes a frame (:meth:`busy`), a writer does not start on its next frame
-    (:meth:`wait_idle`); it writes between frames, when the loop waits for the next one.  A
-    frame whose writing has begun is finished (the stages then share the lock with it at the
-    pipeline's shorter switch interval, :func:`stream.pipeline._switch_interval`).  A writer
-    that waits goes on as soon as the loop has finished its frame, even when the loop took the
-    next one before the writer got the CPU (on a loaded machine a writer would otherwise hardly
-    ever find the loop idle, and fall behind).
-
-    Only a paced run marks itself busy: at ``--pace asap`` the loop always has a frame and its
-    writers run beside it as before.  A writer whose queue is half full or more does not give
-    way: it has fallen behind, and a full queue would hold the loop itself (or drop frames).
-    Several loops in one process may be busy at once (a count); a writer waits at most
-    :data:`GIVE_WAY_MAX_S` at a time.
-    """
-
-    def __init__(self) -> None:
-        self._changed = threading.Condition()
-        self._busy = 0
-        self._idle_since = 0  # counts the loop's returns to idle
-
-    @contextmanager
-    def busy(self) -> Iterator[None]:
-        """Mark a frame in progress for the duration of the block."""
-        with self._changed:
-            self._busy += 1
-        try:
-            yield
-        finally:
-            with self._changed:
-                self._busy -= 1
-                if not self._busy:
-                    self._idle_since += 1
-                    self._changed.notify_all()
-
-    @property
-    def is_busy(self) -> bool:
-        """True while some loop has a frame in progress."""
-        return self._busy > 0
-
-    def wait_idle(self, timeout: float | None = None) -> bool:
-        """Wait until the loops have been idle since the call, at most ``timeout`` seconds (default
-        :data:`GIVE_WAY_MAX_S`); True when they were.
-
-        "Have been": a loop that went idle and took its next frame before this thread was scheduled
-        again still lets it go, so a writer behind a loop that is always busy writes a frame per
-        frame the loop finishes, rather than one per timeout.
-        """
-        with self._changed:
-            since = self._idle_since
-            return self._changed.wait_for(lambda: not self._busy or self._idle_since != since,
-                                          GIVE_WAY_MAX_S if timeout is None else timeout)
-
-
-#: The process's one :class:`Foreground`: the pipeline marks it, every :class:`BackgroundWriter` gives way to it.
-FOREGROUND = Foreground()
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,8 +249,6 @@ class BackgroundWriter:
                 with self._lock:
                     self._errors += 1
                 continue
-            if FOREGROUND.is_busy and self._queue.qsize() < self._queue.maxsize // 2:
-                FOREGROUND.wait_idle()
             self._write_one(*item)
         if self._failure is None:
             try:
