@@ -481,19 +481,20 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
     lumen_x, lumen_y = best.x, best.y
     deep_point = None
-    if config.depth_point > 0.0 and not best.at_rim:
+    # The chosen region's widest part: where the z-deepest point and the dark blend look.
+    wanted = config.depth_point > 0.0 or (brightness is not None and config.dark_blend > 0.0)
+    part = _widest_part(choice.widest, best.mask) if wanted and not best.at_rim else None
+    if config.depth_point > 0.0 and part is not None:
         # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
-        deep_point = _depth_point(d, field, _widest_part(choice.widest, best.mask), best.mask, stride=stride,
-                                  shape=(h, w), fraction=config.depth_point, max_roughness=config.depth_roughness,
-                                  min_share=config.depth_agreement)
+        deep_point = _depth_point(d, field, part, best.mask, stride=stride, shape=(h, w), fraction=config.depth_point,
+                                  max_roughness=config.depth_roughness, min_share=config.depth_agreement)
     blend = config.dark_blend
     if deep_point is not None:
         lumen_x, lumen_y = deep_point
         blend = config.depth_blend
-    if brightness is not None and blend > 0.0 and not best.at_rim:
+    if brightness is not None and blend > 0.0 and part is not None:
         # The cores' point jitters; the darkest tenth of the region's widest part is steady (NavConfig.dark_blend).
         # Its candidates are the choice's, without the rim bands: a blade's shadow is no part of it.
-        part = _widest_part(choice.widest, best.mask)
         lumen_x, lumen_y = _dark_blend((lumen_x, lumen_y), brightness, field, part, stride=stride, shape=(h, w),
                                        weight=blend)
     # A clear winner is one compact region, compact down to its deepest core (a band along a wall
