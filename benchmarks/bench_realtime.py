@@ -11,7 +11,7 @@ slowest 5 % of frames; then the medians of the runs per tree.
 ::
 
     nice -n 5 .venv/bin/python benchmarks/bench_realtime.py --fps 81 --rounds 4 --baseline main
-    nice -n 5 .venv/bin/python benchmarks/bench_realtime.py --fps 81 --rounds 3 --variants base,nowork,nogate,noswi
+    nice -n 5 .venv/bin/python benchmarks/bench_realtime.py --fps 81 --rounds 3 --variants base,nowork,swi0.5
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="alternated rounds")
     parser.add_argument("--baseline", help="a git revision run beside this tree (variant base)")
     parser.add_argument("--variants", default="base", help="comma-separated variants of this tree "
-                        "(realtime_probe.py: base, nowork, nogate, noswi, swiX)")
+                        "(realtime_probe.py: base, nowork, swiX)")
     args = parser.parse_args()
     clip = distinct_clip(RATIO_SIZE, max(round(args.seconds * args.fps), 10), fps=args.fps)
     period_ms = 1e3 / args.fps

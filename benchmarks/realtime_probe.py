@@ -12,9 +12,10 @@ waiting for the interpreter lock.  Also each sink ``write``'s wall time and ever
 ``BENCH_REALTIME_VARIANT`` selects an experiment (the tree's own code otherwise):
 
 * ``nowork``: the writer threads take the frames and do nothing with them;
-* ``nogate``: the writers never give way to the loop (``stream.sinks.writer.Foreground``; trees that have it);
-* ``noswi``: the switch interval stays CPython's 5 ms (trees that lower it, ``PACED_SWITCH_INTERVAL_S``);
 * ``swiX``: the switch interval is X ms for the whole process (e.g. ``swi0.5``).
+
+(Round 8's ``nogate`` and ``noswi`` switched off a scheduling change that was reverted at integration:
+they went with it, so no variant here silently measures the tree's own code under another name.)
 """
 
 from __future__ import annotations
@@ -99,12 +100,6 @@ def install(variant: str) -> dict[str, list[Any]]:
                 self._written += 1
 
         writer.BackgroundWriter._write_one = count_only  # type: ignore[method-assign]
-    elif variant == "nogate":
-        writer.Foreground.is_busy = property(lambda self: False)  # type: ignore[attr-defined]
-    elif variant == "noswi":
-        import stream.pipeline
-
-        stream.pipeline.PACED_SWITCH_INTERVAL_S = 1.0  # type: ignore[attr-defined]  # never lowers 5 ms
     elif variant.startswith("swi"):
         sys.setswitchinterval(float(variant[3:]) / 1e3)
     elif variant != "base":
