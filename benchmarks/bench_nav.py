@@ -396,7 +396,8 @@ class FamilyRanges:
 #: in earlier rounds and are no longer held out either; the HELD_OUT ones run only on request,
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
-HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9")
+HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
+            "fresh10")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -517,6 +518,19 @@ RANGES = (
                  occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
                             ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(34.0, 3)),
+    # Defined by the lead at the start of the ninth round (2026-12-17 07:55 UTC), before any of
+    # that round's changes were measured; every family above (fresh9 included) and both real patients
+    # had been seen.  Held out by seed, like fresh9: each parameter over the span of every family
+    # above, its own occluders, and faster swings (2 frames a flip) for the lag.  Run once by the
+    # lead at the very end, for the round's rendered claim.
+    FamilyRanges("fresh10", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
+                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
+                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
+                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+                 seeds=(10201, 10202, 10203, 10204),
+                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
+                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
+                 swing=(30.0, 2)),
 )
 
 
@@ -925,7 +939,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh8", action="store_true",
                         help="also run the 'fresh8' family: round 7's held-out rendered claim (seen since)")
     parser.add_argument("--fresh9", action="store_true",
-                        help="also run the 'fresh9' family: round 8's held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh9' family: round 8's held-out rendered claim (seen since)")
+    parser.add_argument("--fresh10", action="store_true",
+                        help="also run the 'fresh10' family: round 9's held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

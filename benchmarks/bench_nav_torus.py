@@ -63,6 +63,9 @@ REPORT4_SEEDS = (9401, 9402, 9403, 9404, 9405, 9406, 9407, 9408, 9409, 9410)
 #: Drawn by the lead at the start of round 8 (2026-12-17 05:35 UTC), after 9401-9410 had been run,
 #: before any of that round's changes were measured: its claim (``--report5``), run once at the end.
 REPORT5_SEEDS = (9501, 9502, 9503, 9504, 9505, 9506, 9507, 9508, 9509, 9510)
+#: Drawn by the lead at the start of round 9 (2026-12-17 07:55 UTC), after 9501-9510 had been run,
+#: before any of that round's changes were measured: its claim (``--report6``), run once at the end.
+REPORT6_SEEDS = (9601, 9602, 9603, 9604, 9605, 9606, 9607, 9608, 9609, 9610)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -208,7 +211,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report4", action="store_true",
                         help="also the seeds 9401-9410: round 7's held-out claim (seen since)")
     parser.add_argument("--report5", action="store_true",
-                        help="also the seeds 9501-9510: round 8's held-out claim, run once at the end")
+                        help="also the seeds 9501-9510: round 8's held-out claim (seen since)")
+    parser.add_argument("--report6", action="store_true",
+                        help="also the seeds 9601-9610: round 9's held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
@@ -226,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 3", REPORT3_SEEDS)] if args.report3 else []
     families += [("reporting 4", REPORT4_SEEDS)] if args.report4 else []
     families += [("reporting 5", REPORT5_SEEDS)] if args.report5 else []
+    families += [("reporting 6", REPORT6_SEEDS)] if args.report6 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
