@@ -32,7 +32,7 @@ from urllib.parse import urlsplit
 from nav.config import NavConfig
 from sfs.config import SFSConfig
 from stream.errors import ConfigError
-from stream.paths import check_path
+from stream.paths import check_path, read_input
 
 PACES = ("realtime", "asap")
 #: Largest capture width or height a camera is asked for (8K is 7680).
@@ -44,6 +44,8 @@ MAX_QUEUE_SIZE = 1024
 #: Deepest nesting of arrays and tables in a config file; ours is 3 deep.  Python's
 #: TOML parser recurses once per level, so 100,000 levels would be a RecursionError.
 MAX_TOML_DEPTH = 32
+#: Largest config file read, in bytes: the README's full example is under 4 KiB.
+MAX_CONFIG_BYTES = 1 << 20
 # An address written as four dotted numbers, which must then be a valid IPv4 address.
 _DOTTED = re.compile(r"[\d.]+")
 
@@ -328,7 +330,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, dict[str, A
         p = check_path(path, flag="--config")
         try:
             # utf-8-sig: a byte-order mark, as some Windows editors write, is not a TOML statement.
-            text = p.read_text(encoding="utf-8-sig")
+            text = read_input(p, what="config file", fix="pass a .toml file", limit=MAX_CONFIG_BYTES
+                              ).decode("utf-8-sig")
         except FileNotFoundError:
             raise ConfigError(f"config file {str(p)!r} does not exist; pass an existing .toml file") from None
         except IsADirectoryError:

@@ -30,7 +30,7 @@ from zstandard import ZstdError
 
 from stream.errors import SinkError, SourceError, SourceNotFoundError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
-from stream.paths import check_path
+from stream.paths import check_path, open_input
 
 #: Bytes of the MCAP magic that opens and closes every file.
 _MAGIC_SIZE = 8
@@ -195,9 +195,11 @@ def _open_recording(path: str | Path) -> tuple[Path, BinaryIO]:
     if p.is_dir():
         raise RecordingIsDirectoryError(f"{str(p)!r} is a directory; pass an .mcap file")
     try:
-        return p, p.open("rb")
+        return p, open_input(p, what="recording", fix="pass an .mcap file", error=SourceError)
     except FileNotFoundError:
         raise SourceNotFoundError(f"{str(p)!r} does not exist; pass the path of an .mcap recording") from None
+    except SourceError:
+        raise
     except OSError as exc:
         raise SourceError(f"{str(p)!r} cannot be read ({exc.strerror}); check its permissions") from None
 

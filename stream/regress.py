@@ -46,9 +46,11 @@ from stream.config import AppConfig, load_config
 from stream.errors import ConfigError, StoppedBySignal, StreamError
 from stream.frame import Frame
 from stream.outputs import PlannedOutput, check_outputs, reserved_outputs
+from stream.paths import read_input
 from stream.pipeline import run_pipeline
 from stream.truth import (
     FLOORS_NAME,
+    MAX_JSONL_BYTES,
     Accuracy,
     Floors,
     Shortfall,
@@ -250,10 +252,19 @@ def read_golden(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]
     """
     p = Path(path)
     try:
-        lines = p.read_text(encoding="utf-8").splitlines()
+        data = read_input(p, what="golden", fix="move it away and re-bless with `oralstream regress --bless`",
+                          limit=MAX_JSONL_BYTES, error=GoldenError)
     except FileNotFoundError:
         raise GoldenError(f"golden {str(p)!r} does not exist; create it with `oralstream regress --bless`") \
             from None
+    except OSError as exc:
+        raise GoldenError(f"golden {str(p)!r} cannot be read ({exc.strerror}); check it, or move it away and "
+                          f"re-bless with `oralstream regress --bless`") from None
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise GoldenError(f"golden {str(p)!r} is not UTF-8 text ({exc}); re-bless with `oralstream regress "
+                          f"--bless`") from None
     try:
         header, *figures = (json.loads(line) for line in lines)
     except (json.JSONDecodeError, ValueError) as exc:

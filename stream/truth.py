@@ -41,12 +41,18 @@ import numpy as np
 
 from stream.errors import StreamError
 from stream.outputs import write_text_output
+from stream.paths import read_input
 
 TRUTH_FORMAT = "oralstream-truth/1"
 #: Suffix of a recording's truth file, next to ``<clip>.mcap``.
 TRUTH_SUFFIX = ".truth.jsonl"
 #: Name of the floors file in a folder of recordings.
 FLOORS_NAME = "accuracy.toml"
+#: Largest truth or golden file read, in bytes (a frame's line is a few hundred bytes: over a day
+#: of 30 fps frames); anything larger is not one of ours.
+MAX_JSONL_BYTES = 1 << 30
+#: Largest floors file read, in bytes (ours is under 1 KiB).
+MAX_FLOORS_BYTES = 1 << 20
 
 
 class TruthError(StreamError, ValueError):
@@ -122,10 +128,14 @@ def read_truth(path: str | Path) -> Truth:
     """
     p = Path(path)
     try:
-        header, *frames = (json.loads(line) for line in p.read_text(encoding="utf-8").splitlines())
+        data = read_input(p, what="truth", fix="regenerate it with `python scripts/make_recordings.py`",
+                          limit=MAX_JSONL_BYTES, error=TruthError)
+        header, *frames = (json.loads(line) for line in data.decode("utf-8").splitlines())
     except FileNotFoundError:
         raise TruthError(f"truth {str(p)!r} does not exist; regenerate it with `python scripts/make_recordings.py`") \
             from None
+    except TruthError:
+        raise
     except (OSError, ValueError) as exc:
         raise TruthError(f"truth {str(p)!r} is not JSON lines ({exc}); regenerate it with "
                          "`python scripts/make_recordings.py --truth-only`") from None
@@ -251,7 +261,8 @@ def read_floors(path: str | Path) -> Floors:
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_input(p, what="floors file", fix="fix it or re-create it with `oralstream regress "
+                                        "--bless`", limit=MAX_FLOORS_BYTES, error=TruthError).decode("utf-8"))
     except FileNotFoundError:
         return Floors()
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:

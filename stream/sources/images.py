@@ -25,6 +25,7 @@ import numpy as np
 
 from stream.errors import NoFramesError
 from stream.frame import Frame
+from stream.paths import open_input
 
 #: File name endings (lower case) read as images.
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"})
@@ -32,6 +33,8 @@ IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"})
 DEFAULT_IMAGE_FPS = 30.0
 #: Largest image (width x height) decoded: 64 MP, 8 times a 4K frame.
 MAX_IMAGE_PIXELS = 64_000_000
+#: Largest image file read, in bytes: the pixel limit uncompressed at 16-bit RGBA is 512 MB.
+MAX_IMAGE_FILE_BYTES = 1 << 30
 # Bytes read to find the size in a header (a JPEG's SOF marker follows its EXIF and tables).
 _HEADER_BYTES = 1 << 18
 _JPEG_SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
@@ -104,7 +107,11 @@ def read_image_file(path: Path) -> np.ndarray:
         :data:`MAX_IMAGE_PIXELS` pixels.
     """
     try:
-        data = np.fromfile(path, dtype=np.uint8)
+        with open_input(path, what="", fix="pass an image file", limit=MAX_IMAGE_FILE_BYTES,
+                        error=ImageDecodeError) as file:
+            data = np.fromfile(file, dtype=np.uint8)
+    except ImageDecodeError:
+        raise
     except OSError as error:
         raise ImageDecodeError(f"cannot be read ({error.strerror}); check its permissions") from None
     size = header_size(data[:_HEADER_BYTES].tobytes())
