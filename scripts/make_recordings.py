@@ -20,6 +20,12 @@ paper's oral elbow seen from a scope tip with a point light) and written as
   configuration (:mod:`stream.regress`), i.e. this script re-blesses the goldens.
 
 Everything is seeded: the same code and library versions give the same files.
+
+The files go through the command's own output guard (:mod:`stream.outputs`): each is written
+under ``X.part`` and renamed when complete, so an interrupted run leaves the previous file in
+place; a file at one of those names that is not of its kind (``--out`` pointed at a folder of
+one's own files) is refused in one line unless ``--force``; an output that is a symlink keeps
+its link.
 """
 
 from __future__ import annotations
@@ -28,7 +34,9 @@ import argparse
 import dataclasses
 import json
 import math
+import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +48,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from sfs.render import ElbowScene, EndoscopeCamera, Rendering, TipPose, elbow_path, render_elbow  # noqa: E402
+from stream.errors import StreamError  # noqa: E402
 from stream.frame import Frame  # noqa: E402
+from stream.outputs import check_outputs, reserved_outputs  # noqa: E402
 from stream.record import RawRecordingSink  # noqa: E402
 from stream.regress import bless, depth_grid, regress_config  # noqa: E402
 
@@ -137,38 +147,57 @@ def _truth(index: int, pose: TipPose, rendering: Rendering, *, blank: bool) -> d
     }
 
 
-def make_clip(clip: Clip, out: Path, *, truth_only: bool = False) -> None:
-    """Render ``clip`` and write its .mcap, .avi and truth into ``out`` (only the truth with ``truth_only``)."""
+def make_clip(clip: Clip, out: Path, *, truth_only: bool = False, force: bool = False) -> None:
+    """Render ``clip`` and write its .mcap, .avi and truth into ``out`` (only the truth with ``truth_only``).
+
+    All of them are checked first (:func:`stream.outputs.check_outputs`: a file of another kind at
+    one of the names is refused unless ``force``) and written under temporary names, renamed only
+    once the clip is complete.
+    """
+    names = {"truth": out / f"{clip.name}.truth.jsonl"}
+    formats = {"truth": "truth"}
+    if not truth_only:
+        names |= {"mcap": out / f"{clip.name}.mcap", "avi": out / f"{clip.name}.avi"}
+        formats |= {"mcap": "mcap", "avi": "avi"}
+    flags = {key: f"{clip.name}'s {path.suffix}" for key, path in names.items()}
+    planned = check_outputs(inputs={}, outputs={flags[k]: p for k, p in names.items()},
+                            formats={flags[k]: f for k, f in formats.items()}, force=force)
     camera = EndoscopeCamera(width=WIDTH, height=HEIGHT, color=clip.color)
     blank_camera = dataclasses.replace(camera, light_power=camera.light_power * BLANK_LIGHT_FRACTION)
     poses = elbow_path(SCENE, clip.frames, start_mm=clip.start_mm, end_mm=clip.end_mm, sway_mm=clip.sway_mm,
                        swing_deg=clip.swing_deg, seed=clip.seed)
-    recording = None if truth_only else RawRecordingSink(out / f"{clip.name}.mcap")
-    video = None if truth_only else cv2.VideoWriter(str(out / f"{clip.name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"),
-                                                    FPS, (WIDTH, HEIGHT), clip.color)
     header = {"format": TRUTH_FORMAT, "clip": clip.name, "fps": FPS, "frames": clip.frames,
               "scene": dataclasses.asdict(SCENE), "camera": dataclasses.asdict(camera),
               "clip_settings": dataclasses.asdict(clip),
               "notes": "depth_mm is the renderer's z-depth in mm; lumen_x/y are normalized image coordinates "
                        "(x right, y down, -1..1), null when the lumen is out of view"}
     lines = [json.dumps(header, sort_keys=True)]
-    try:
-        for index, pose in enumerate(poses):
-            blank = clip.blank[0] <= index < clip.blank[1]
-            rendering = render_elbow(SCENE, blank_camera if blank else camera, pose, highlights=clip.highlights,
-                                     teeth=clip.teeth, saturate=clip.saturate, seed=clip.seed * 1000 + index)
+    with reserved_outputs(planned) as reserved, tempfile.TemporaryDirectory(dir=out, prefix=".render-") as scratch:
+        # OpenCV picks the container by the name's ending, so the video is rendered as scratch/X.avi
+        # and copied into its reserved temporary name (the locked file itself) once complete.
+        video_path = Path(scratch) / f"{clip.name}.avi"
+        recording = None if truth_only else RawRecordingSink(reserved.part(flags["mcap"]))
+        video = None if truth_only else cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"MJPG"), FPS,
+                                                        (WIDTH, HEIGHT), clip.color)
+        try:
+            for index, pose in enumerate(poses):
+                blank = clip.blank[0] <= index < clip.blank[1]
+                rendering = render_elbow(SCENE, blank_camera if blank else camera, pose, highlights=clip.highlights,
+                                         teeth=clip.teeth, saturate=clip.saturate, seed=clip.seed * 1000 + index)
+                if recording is not None and video is not None:
+                    recording.write(Frame(index=index, timestamp_ns=_timestamp_ns(index), image=rendering.image,
+                                          source=clip.name))
+                    video.write(rendering.image)
+                lines.append(json.dumps(_truth(index, pose, rendering, blank=blank)))
+                print(f"\r{clip.name}: frame {index + 1}/{clip.frames}", end="", file=sys.stderr, flush=True)
+        finally:
             if recording is not None and video is not None:
-                recording.write(Frame(index=index, timestamp_ns=_timestamp_ns(index), image=rendering.image,
-                                      source=clip.name))
-                video.write(rendering.image)
-            lines.append(json.dumps(_truth(index, pose, rendering, blank=blank)))
-            print(f"\r{clip.name}: frame {index + 1}/{clip.frames}", end="", file=sys.stderr, flush=True)
-    finally:
-        if recording is not None and video is not None:
-            recording.close()
-            video.release()
-    print(file=sys.stderr)
-    (out / f"{clip.name}.truth.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
+                recording.close()
+                video.release()
+        print(file=sys.stderr)
+        if video is not None:
+            shutil.copyfile(video_path, reserved.part(flags["avi"]))
+        reserved.part(flags["truth"]).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -177,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clips", nargs="*", default=None, help="only these clip names (default: all)")
     parser.add_argument("--truth-only", action="store_true",
                         help="rewrite only the .truth.jsonl files (the renderer is seeded: same truth, new fields)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace files at the clips' names even when they are not recordings, videos or truth")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     chosen = [c for c in CLIPS if args.clips is None or c.name in args.clips]
@@ -184,13 +215,17 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown clip {unknown[0]!r}; known: {', '.join(c.name for c in CLIPS)}")
     config = regress_config()
-    for clip in chosen:
-        make_clip(clip, args.out, truth_only=args.truth_only)
-        if args.truth_only:
-            print(f"{clip.name}: wrote .truth.jsonl")
-            continue
-        golden = bless(args.out / f"{clip.name}.mcap", config)
-        print(f"{clip.name}: wrote .mcap, .avi, .truth.jsonl; blessed {golden.name}")
+    try:
+        for clip in chosen:
+            make_clip(clip, args.out, truth_only=args.truth_only, force=args.force)
+            if args.truth_only:
+                print(f"{clip.name}: wrote .truth.jsonl")
+                continue
+            golden = bless(args.out / f"{clip.name}.mcap", config)
+            print(f"{clip.name}: wrote .mcap, .avi, .truth.jsonl; blessed {golden.name}")
+    except StreamError as error:
+        print(f"make_recordings: error: {error}", file=sys.stderr)
+        return 2
     total = sum(p.stat().st_size for p in args.out.iterdir() if p.is_file())
     print(f"{args.out}: {total / 2**20:.2f} MiB in total")
     return 0

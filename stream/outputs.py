@@ -73,6 +73,8 @@ FORMATS: dict[str, tuple[bytes | tuple[bytes, ...], str]] = {
     "rrd": (b"RRF", "a Rerun .rrd file"),
     "json": (b"{", "a JSON object"),
     "golden": (b"{", "an oralstream regress golden (JSON lines)"),
+    "truth": (b"{", "an oralstream truth file (JSON lines)"),
+    "avi": (b"RIFF", "an AVI video"),
     "npy": (b"\x93NUMPY", "a NumPy .npy file"),
     "summary": (b"recording,", "an oralstream batch summary.csv"),
     "figure": ((b"\x89PNG", b"\xff\xd8\xff", b"II*\x00", b"MM\x00*", b"RIFF", b"%PDF", b"%!PS", b"<?xml", b"<svg"),

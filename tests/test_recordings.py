@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -43,6 +45,7 @@ from stream.sources.mcap_source import McapSource
 from stream.truth import floors_path, read_floors, truth_path
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+REPO = RECORDINGS.parent
 CLIPS = sorted(p.stem for p in RECORDINGS.glob("*.mcap"))
 #: The README's sample clip.
 SAMPLE = "oral_elbow_pass"
@@ -235,3 +238,31 @@ def test_readme_sample_command_runs(tmp_path: Path, capsys: pytest.CaptureFixtur
                  "--stats-json", str(stats)])
     assert code == 0, capsys.readouterr().err
     assert json.loads(stats.read_text())["frames"] == len(read_golden(golden_path(_mcap(SAMPLE)))[1])
+
+
+def _make_recordings(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(REPO / "scripts" / "make_recordings.py"), *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_make_recordings_regenerates_the_truth_byte_for_byte_through_the_guard(tmp_path: Path) -> None:
+    # The script is seeded: its truth equals the committed one; written under .part and renamed,
+    # nothing else is left in the folder.
+    done = _make_recordings("--out", str(tmp_path), "--clips", "oral_elbow_pass", "--truth-only")
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["oral_elbow_pass.truth.jsonl"]
+    assert (tmp_path / "oral_elbow_pass.truth.jsonl").read_bytes() == \
+        (RECORDINGS / "oral_elbow_pass.truth.jsonl").read_bytes()
+
+
+@pytest.mark.parametrize("name", ["oral_elbow_pass.avi", "oral_elbow_pass.mcap", "oral_elbow_pass.truth.jsonl"])
+def test_make_recordings_refuses_a_file_of_another_kind_at_a_clips_name(name: str, tmp_path: Path) -> None:
+    # --out pointed at a folder of one's own: a note named like a clip's file is not replaced.
+    (tmp_path / name).write_text("my notes\n")
+    done = _make_recordings("--out", str(tmp_path), "--clips", "oral_elbow_pass")
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and lines[0].startswith("make_recordings: error: ") and "--force" in lines[0], lines
+    assert name in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+    assert (tmp_path / name).read_text() == "my notes\n"
