@@ -170,6 +170,9 @@ def expand_inputs(inputs: Sequence[str]) -> list[Path]:
                                   f"({', '.join(sorted(suffixes))}); pass a folder that does")
         elif Path(text).is_file():
             files = [Path(text)]
+        elif os.path.lexists(text):
+            raise ConfigError(f"batch input {text!r} is not a regular file (a pipe, socket, device or broken link); "
+                              f"pass recordings or videos, or folders or globs of them")
         else:
             raise ConfigError(f"batch input {text!r} does not exist; pass an existing file, folder or glob")
         found.extend(files)

@@ -484,3 +484,18 @@ def test_one_recordings_rrd_segment_name_being_anothers_rrd_is_refused(tmp_path:
     assert list(out.iterdir()) == []
     # Without .rrd files, or with one .rrd each, nothing clashes.
     assert main(["batch", *map(str, inputs), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+
+
+@pytest.mark.parametrize("kind", ["fifo", "broken link"])
+def test_an_input_that_is_there_but_not_a_file_is_named_as_such(kind: str, tmp_path: Path) -> None:
+    path = tmp_path / "clip.avi"
+    if kind == "fifo":
+        os.mkfifo(path)
+    else:
+        path.symlink_to(tmp_path / "gone.avi")
+    # It exists, so "does not exist" would send the user looking for a typo.
+    with pytest.raises(ConfigError, match=r"'.*clip\.avi' is not a regular file \(a pipe, socket, device or broken "
+                                          r"link\)"):
+        expand_inputs([str(path)])
+    with pytest.raises(ConfigError, match="does not exist"):
+        expand_inputs([str(tmp_path / "typo.avi")])
