@@ -912,7 +912,13 @@ def parse_variant(text: str, parser: argparse.ArgumentParser) -> dict:
         name = name.strip()
         if not hasattr(defaults, name) or not value:
             parser.error(f"--variant {text!r}: {item!r} is not NAME=VALUE of a NavConfig setting")
-        settings[name] = type(getattr(defaults, name))(value)
+        kind = type(getattr(defaults, name))
+        if kind is bool:
+            if value.lower() not in ("true", "false", "1", "0"):
+                parser.error(f"--variant {text!r}: {name} takes true or false, got {value!r}")
+            settings[name] = value.lower() in ("true", "1")
+        else:
+            settings[name] = kind(value)
     return settings
 
 

@@ -14,7 +14,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
-             "resume_frames": 1e6}
+             "resume_frames": 1e6, "steer_smoothing": 1e3}
 
 
 @dataclass(frozen=True, slots=True)
@@ -376,6 +376,28 @@ class NavConfig:
         excess jitter's rise on fresh8 (3.61 -> 4.61 against 5.53), and keeps most of the torus gain,
         each set's median and p90 still under the trivial cue's (9401-9410 17.9 / 34.7 -> 13.2 / 30.3,
         trivial 16.7 / 33.0; 11.4 / 29.7 at 0).  0: no blend, the outward pull the z point avoids.
+    steer_no_overshoot : bool
+        The steering command never passes the measurement: on a frame whose measurement the filter took,
+        each axis of the command stays between the previous command and the measured lumen point (the
+        filter's own state is kept, and its prediction still feeds the region choice).  The
+        constant-velocity filter carries the velocity of a swing past its end, where the lumen did not go:
+        round 9's per-frame trace (docs/accuracy.md, "Round 9: jitter") has the steering's excess jitter
+        after swings at 2-31 % of the total on the seen sets.  Steering median / p90 deg, excess jitter
+        deg/frame, False -> True (all seen): tuning 8.1 / 12.3, 0.35 -> 8.1 / 12.4, 0.25; tuning-occluded
+        8.8 / 17.9, 0.98 -> 8.8 / 18.7, 0.88; fresh8 23.0 / 34.3, 4.61 -> 22.9 / 34.3, 4.50; fresh9 11.6 /
+        31.9, 2.22 -> 11.6 / 31.9, 2.13; torus 9401-9410 13.2 / 30.3, 1.29 -> 13.2 / 30.2, 1.21; 9501-9510
+        12.5 / 20.9, 0.93 -> 12.5 / 20.4, 0.87; the lag per clip unchanged on every clip.  False: the
+        filter's position (before round 9).
+    steer_smoothing : float
+        A speed-adaptive output stage after ``steer_no_overshoot``: the command moves the share
+        ``a = f + (1 - f) (1 - exp(-u^2 / 2))`` of the way to its target, u the step over
+        ``steer_smoothing * measurement_noise`` and f ``steer_smoothing_floor``: a step within the
+        measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once.
+        0: off (the default; measured, not kept: 0.5 with the floor 0.3 lowers the excess jitter further
+        (tuning 0.19, below the trivial cue's 0.20; torus 9501-9510 0.82) but adds a frame of lag on a
+        torus clip and 0.5 deg to fresh8's median).
+    steer_smoothing_floor : float
+        The least share ``f`` of ``steer_smoothing``'s step (0..1).
     """
 
     deep_fraction: float = 0.05
@@ -426,6 +448,9 @@ class NavConfig:
     depth_roughness: float = 0.4
     depth_agreement: float = 0.5
     depth_blend: float = 0.3
+    steer_no_overshoot: bool = True
+    steer_smoothing: float = 0.0
+    steer_smoothing_floor: float = 0.3
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -503,6 +528,11 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",
+             self.steer_no_overshoot),
+            (self.steer_smoothing >= 0.0, "steer_smoothing must be >= 0 (0: off)", self.steer_smoothing),
+            (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
+             self.steer_smoothing_floor),
         ]
         for ok, message, value in checks:
             if not ok:

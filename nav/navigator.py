@@ -134,6 +134,8 @@ class Navigator:
         self._last_levels: tuple[float, float] | None = None
         # A gain step in force (NavConfig.gain_step).
         self._step: _GainStep | None = None
+        # The last command's steering point (NavConfig.steer_no_overshoot, steer_smoothing); None without one.
+        self._steer: np.ndarray | None = None
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -210,6 +212,29 @@ class Navigator:
             self._last_levels = levels
         return self._step is not None
 
+    def _output(self, step, measurement: np.ndarray | None) -> tuple[float, float]:
+        """The steering point after the filter: its position, kept from passing the measurement
+        (``NavConfig.steer_no_overshoot``) and damped within the measurement's noise (``steer_smoothing``).
+
+        The filter's state is not changed: its prediction still feeds the region choice.
+        """
+        cfg = self.config
+        position = step.position
+        previous = self._steer
+        if previous is None or step.reset or not np.all(np.isfinite(position)):
+            self._steer = position.copy() if np.all(np.isfinite(position)) else None
+            return float(position[0]), float(position[1])
+        target = position
+        if cfg.steer_no_overshoot and measurement is not None and not step.coasting:
+            # The constant-velocity state carries a swing's velocity past its end: no further than the lumen seen.
+            target = np.clip(position, np.minimum(previous, measurement), np.maximum(previous, measurement))
+        if cfg.steer_smoothing > 0.0:
+            u = math.hypot(*(target - previous)) / (cfg.steer_smoothing * cfg.measurement_noise)
+            share = cfg.steer_smoothing_floor + (1.0 - cfg.steer_smoothing_floor) * -math.expm1(-0.5 * u * u)
+            target = previous + share * (target - previous)
+        self._steer = target
+        return float(target[0]), float(target[1])
+
     def update(self, depth: DepthLike, *, frame: int, timestamp_ns: int) -> NavCommand:
         """Read one frame's depth and return its command.
 
@@ -263,8 +288,9 @@ class Navigator:
         # decides ``valid`` and ``advance``): while a rival region (a blade's shadow) kept the
         # confidence under the hysteresis, the steering coasted on a stale point for up to
         # reset_gap_s (tuning-occluded, clip 102: 61 deg off for 28 frames, the raw point 10-17).
-        step = self._filter.step(features.lumen if available else None, timestamp_ns=timestamp_ns)
-        steer_x, steer_y = (float(v) for v in step.position)
+        measurement = features.lumen if available else None
+        step = self._filter.step(measurement, timestamp_ns=timestamp_ns)
+        steer_x, steer_y = self._output(step, measurement)
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         self._ok_run = self._ok_run + 1 if quality.ok else 0
         settled = self._ok_run >= cfg.advance_settle_frames

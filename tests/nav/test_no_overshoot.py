@@ -1,0 +1,114 @@
+"""The steering command does not carry a swing past its end (``NavConfig.steer_no_overshoot``).
+
+Rendered oral-elbow frames (sfs.render, the true lumen direction known): the tip holds, swings its
+yaw by 30 degrees over 2 frames and holds again.  The constant-velocity filter, raised to its largest
+process noise by the swing, carries the swing's velocity past the frame the lumen stopped at; the
+command then swings past where the lumen is, and back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from sfs.config import SFSConfig
+from sfs.depth import DepthEstimator
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+
+CAMERA = EndoscopeCamera(width=160, height=120)
+FRAME_NS = 33_333_333
+#: Frames before the swing, of the swing, and after it.
+HOLD, SWING, AFTER = 8, 2, 10
+SWING_DEG = 30.0
+
+
+def _ray(x: float, y: float) -> np.ndarray:
+    fx, fy, _, _ = CAMERA.intrinsics
+    v = np.array([x * CAMERA.width / (2 * fx), y * CAMERA.height / (2 * fy), 1.0])
+    return v / np.linalg.norm(v)
+
+
+def _yaw_deg(ray: np.ndarray) -> float:
+    return math.degrees(math.atan2(ray[0], ray[2]))
+
+
+@functools.cache
+def _swing_clip():
+    yaws = [0.0] * HOLD + [SWING_DEG * (k + 1) / SWING for k in range(SWING)] + [SWING_DEG] * AFTER
+    scene = ElbowScene(albedo_variation=0.2)
+    return [render_elbow(scene, CAMERA, TipPose(s_mm=12.0, yaw_deg=-15.0 + yaw), highlights=3, seed=k)
+            for k, yaw in enumerate(yaws)]
+
+
+def _run(config: NavConfig):
+    estimator = DepthEstimator(SFSConfig())
+    navigator = Navigator(config)
+    commands = [navigator.update(estimator(r.image), frame=k, timestamp_ns=k * FRAME_NS)
+                for k, r in enumerate(_swing_clip())]
+    truth = [_yaw_deg(np.asarray(r.lumen_dir)) for r in _swing_clip()]
+    steer = [_yaw_deg(_ray(c.steer_x, c.steer_y)) for c in commands]
+    raw = [_yaw_deg(_ray(c.lumen_x, c.lumen_y)) for c in commands]
+    return commands, truth, steer, raw
+
+
+def test_the_swing_is_rendered_as_intended():
+    # The truth swings (the lumen moves in the image against the tip's yaw) and holds after it.
+    _, truth, _, _ = _run(NavConfig())
+    end = HOLD + SWING
+    assert abs(truth[end - 1] - truth[HOLD - 1]) > 0.5 * SWING_DEG
+    assert max(truth[end - 1:]) - min(truth[end - 1:]) < 1.0
+
+
+@pytest.mark.parametrize("no_overshoot", [True, False])
+def test_command_does_not_swing_past_the_lumen(no_overshoot):
+    # After the swing, how far the command's yaw goes past the true lumen's, in the swing's direction, is
+    # no more than the raw lumen point's (+0.5 deg): the command may lag the measurement, never lead it.
+    # Measured: the filter alone (False, before round 9) goes 0.8 deg past the lumen (its yaw -15.7, -15.8,
+    # then back, the truth -15.0) where the raw point stops 1.3 deg short of it; the rule stops 1.4 short.
+    commands, truth, steer, raw = _run(NavConfig(steer_no_overshoot=no_overshoot))
+    assert all(c.valid for c in commands[HOLD - 2:])
+    end = HOLD + SWING
+    sign = math.copysign(1.0, truth[end - 1] - truth[HOLD - 1])
+    past_steer = max(sign * (s - t) for s, t in zip(steer[end - 1:], truth[end - 1:], strict=True))
+    past_raw = max(sign * (r - t) for r, t in zip(raw[end - 1:], truth[end - 1:], strict=True))
+    if no_overshoot:
+        assert past_steer <= past_raw + 0.5
+    else:
+        # The reason for the rule: without it the filter's position does swing past the lumen.
+        assert past_steer > past_raw + 1.5
+
+
+def test_the_filter_state_is_kept():
+    # The rule shapes the command only: the filter's state, whose prediction feeds the region choice, is the
+    # same with and without it, so the raw lumen points are the same frame for frame.
+    a = _run(NavConfig())[0]
+    b = _run(NavConfig(steer_no_overshoot=False))[0]
+    assert [(c.lumen_x, c.lumen_y) for c in a] == [(c.lumen_x, c.lumen_y) for c in b]
+    assert [(c.innovation_nis, c.gated) for c in a] == [(c.innovation_nis, c.gated) for c in b]
+
+
+def test_the_command_stays_between_the_last_one_and_the_measurement():
+    # The invariant itself, on every frame whose measurement the filter took.
+    commands = _run(NavConfig())[0]
+    for previous, command in zip(commands, commands[1:], strict=False):
+        if command.coasting:
+            continue
+        for last, steer, lumen in ((previous.steer_x, command.steer_x, command.lumen_x),
+                                   (previous.steer_y, command.steer_y, command.lumen_y)):
+            assert min(last, lumen) - 1e-12 <= steer <= max(last, lumen) + 1e-12
+
+
+def test_smoothing_off_by_default_and_validated():
+    assert NavConfig().steer_smoothing == 0.0
+    with pytest.raises(Exception, match="steer_smoothing"):
+        NavConfig(steer_smoothing=-1.0)
+    with pytest.raises(Exception, match="steer_smoothing_floor"):
+        NavConfig(steer_smoothing_floor=1.5)
+    with pytest.raises(Exception, match="steer_no_overshoot"):
+        dataclasses.replace(NavConfig(), steer_no_overshoot=1)
