@@ -14,7 +14,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
-             "resume_frames": 1e6, "steer_smoothing": 1e3}
+             "resume_frames": 1e6, "steer_smoothing": 1e3, "switch_hold": 10.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -398,6 +398,21 @@ class NavConfig:
         torus clip and 0.5 deg to fresh8's median).
     steer_smoothing_floor : float
         The least share ``f`` of ``steer_smoothing``'s step (0..1).
+    switch_hold : float
+        The command holds (stays where it was) for a frame whose lumen point leapt by more than this
+        (normalized image units) from the last frame's while this frame's runner-up region lies within it of
+        the last frame's point: the region chosen before is still there, where it was, and the choice
+        switched between two candidates (a swing moves the whole view, the old region with it).  A switch
+        that persists is followed on the next frame; one that flips back (round 9's trace: 41 of fresh9's 107
+        switches and 38-41 of the torus sets' 116-130 flip back within 3 frames) is never followed.  The
+        filter takes the measurement as before (its state and prediction, and so the region choice, are
+        unchanged).  0.1, about 1.5 ``measurement_noise`` (0.07-0.1 give the same figures on every seen set
+        but tuning-occluded, 0.14 adds a frame of lag on a fresh8 clip); chosen and reported on the same
+        seen sets (the tuning family and torus 9401-9410 do not tell the values apart).  With
+        ``steer_no_overshoot``, steering median / p90 deg, excess jitter deg/frame, 0 -> 0.1: fresh9 11.6 /
+        31.9, 2.13 -> 11.6 / 28.4, 1.68; tuning-occluded 8.8 / 18.7, 0.88 -> 8.8 / 17.9, 0.88; torus
+        9401-9410 13.2 / 30.2, 1.21 -> 13.2 / 30.0, 1.18; fresh8 4.50 -> 4.54; tuning and torus 9501-9510
+        unchanged; the lag per clip unchanged on every clip.  0: off.
     """
 
     deep_fraction: float = 0.05
@@ -451,6 +466,7 @@ class NavConfig:
     steer_no_overshoot: bool = True
     steer_smoothing: float = 0.0
     steer_smoothing_floor: float = 0.3
+    switch_hold: float = 0.1
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -533,6 +549,7 @@ class NavConfig:
             (self.steer_smoothing >= 0.0, "steer_smoothing must be >= 0 (0: off)", self.steer_smoothing),
             (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
              self.steer_smoothing_floor),
+            (self.switch_hold >= 0.0, "switch_hold must be >= 0 (0: off)", self.switch_hold),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -136,6 +136,8 @@ class Navigator:
         self._step: _GainStep | None = None
         # The last command's steering point (NavConfig.steer_no_overshoot, steer_smoothing); None without one.
         self._steer: np.ndarray | None = None
+        # The last frame's measurement, when the filter took one (NavConfig.switch_hold).
+        self._last_measurement: np.ndarray | None = None
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -212,22 +214,31 @@ class Navigator:
             self._last_levels = levels
         return self._step is not None
 
-    def _output(self, step, measurement: np.ndarray | None) -> tuple[float, float]:
+    def _output(self, step, measurement: np.ndarray | None, runner_up: tuple[float, float]) -> tuple[float, float]:
         """The steering point after the filter: its position, kept from passing the measurement
-        (``NavConfig.steer_no_overshoot``) and damped within the measurement's noise (``steer_smoothing``).
+        (``NavConfig.steer_no_overshoot``), held on a switch between candidate regions (``switch_hold``) and
+        damped within the measurement's noise (``steer_smoothing``).
 
         The filter's state is not changed: its prediction still feeds the region choice.
         """
         cfg = self.config
         position = step.position
         previous = self._steer
+        took = measurement is not None and not step.coasting
+        last, self._last_measurement = self._last_measurement, measurement if took else None
         if previous is None or step.reset or not np.all(np.isfinite(position)):
             self._steer = position.copy() if np.all(np.isfinite(position)) else None
             return float(position[0]), float(position[1])
         target = position
-        if cfg.steer_no_overshoot and measurement is not None and not step.coasting:
+        if cfg.steer_no_overshoot and took:
             # The constant-velocity state carries a swing's velocity past its end: no further than the lumen seen.
             target = np.clip(position, np.minimum(previous, measurement), np.maximum(previous, measurement))
+        if cfg.switch_hold > 0.0 and took and last is not None and \
+                math.hypot(*(measurement - last)) > cfg.switch_hold and \
+                math.hypot(runner_up[0] - last[0], runner_up[1] - last[1]) <= cfg.switch_hold:
+            # The point leapt while the region chosen before is still where it was (now the runner-up): a
+            # switch between candidates, followed only once it persists.
+            target = previous
         if cfg.steer_smoothing > 0.0:
             u = math.hypot(*(target - previous)) / (cfg.steer_smoothing * cfg.measurement_noise)
             share = cfg.steer_smoothing_floor + (1.0 - cfg.steer_smoothing_floor) * -math.expm1(-0.5 * u * u)
@@ -290,7 +301,7 @@ class Navigator:
         # reset_gap_s (tuning-occluded, clip 102: 61 deg off for 28 frames, the raw point 10-17).
         measurement = features.lumen if available else None
         step = self._filter.step(measurement, timestamp_ns=timestamp_ns)
-        steer_x, steer_y = self._output(step, measurement)
+        steer_x, steer_y = self._output(step, measurement, (features.runner_up_x, features.runner_up_y))
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         self._ok_run = self._ok_run + 1 if quality.ok else 0
         settled = self._ok_run >= cfg.advance_settle_frames

@@ -1,4 +1,7 @@
-"""The steering command does not carry a swing past its end (``NavConfig.steer_no_overshoot``).
+"""The steering command after the filter: it does not carry a swing past its end (``NavConfig.steer_no_overshoot``)
+and does not follow a one-frame switch between candidate regions (``NavConfig.switch_hold``).
+
+The swing:
 
 Rendered oral-elbow frames (sfs.render, the true lumen direction known): the tip holds, swings its
 yaw by 30 degrees over 2 frames and holds again.  The constant-velocity filter, raised to its largest
@@ -10,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 
 import numpy as np
@@ -96,7 +100,7 @@ def test_the_filter_state_is_kept():
 def test_the_command_stays_between_the_last_one_and_the_measurement():
     # The invariant itself, on every frame whose measurement the filter took.
     commands = _run(NavConfig())[0]
-    for previous, command in zip(commands, commands[1:], strict=False):
+    for previous, command in itertools.pairwise(commands):
         if command.coasting:
             continue
         for last, steer, lumen in ((previous.steer_x, command.steer_x, command.lumen_x),
@@ -104,11 +108,80 @@ def test_the_command_stays_between_the_last_one_and_the_measurement():
             assert min(last, lumen) - 1e-12 <= steer <= max(last, lumen) + 1e-12
 
 
-def test_smoothing_off_by_default_and_validated():
+def test_settings_validated():
     assert NavConfig().steer_smoothing == 0.0
     with pytest.raises(Exception, match="steer_smoothing"):
         NavConfig(steer_smoothing=-1.0)
     with pytest.raises(Exception, match="steer_smoothing_floor"):
         NavConfig(steer_smoothing_floor=1.5)
+    with pytest.raises(Exception, match="switch_hold"):
+        NavConfig(switch_hold=-0.1)
     with pytest.raises(Exception, match="steer_no_overshoot"):
         dataclasses.replace(NavConfig(), steer_no_overshoot=1)
+
+
+#: The switch: a near-black disc (a dark instrument's end, a shadow) on one frame, 0.47 of the half image from the
+#: lumen on a path that otherwise sways by 2 degrees; the region choice takes the disc on that frame, the lumen's
+#: region its runner-up.
+LEAP, N_SWITCH = 10, 14
+
+
+@functools.cache
+def _switch_clip():
+    scene = ElbowScene(albedo_variation=0.2)
+    renderings = [render_elbow(scene, CAMERA, TipPose(s_mm=12.0, yaw_deg=-40.0 + 2.0 * math.sin(k / 3)), highlights=3,
+                               seed=k) for k in range(N_SWITCH)]
+    images = []
+    for k, r in enumerate(renderings):
+        image = r.image.copy()
+        if k == LEAP:
+            h, w = image.shape[:2]
+            yy, xx = np.mgrid[0:h, 0:w]
+            image[(xx - 1.3 * w / 2) ** 2 + (yy - 1.55 * h / 2) ** 2 < (0.2 * h / 2) ** 2] = 2
+        images.append(image)
+    return renderings, images
+
+
+def _run_switch(config: NavConfig):
+    renderings, images = _switch_clip()
+    estimator = DepthEstimator(SFSConfig())
+    navigator = Navigator(config)
+    commands = [navigator.update(estimator(image), frame=k, timestamp_ns=k * FRAME_NS)
+                for k, image in enumerate(images)]
+    truth = [np.asarray(r.lumen_dir) for r in renderings]
+    return commands, truth
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip(a @ b, -1.0, 1.0))))
+
+
+def _excess(commands, truth, frames) -> float:
+    """The command's change beyond the true lumen's (bench_nav's excess jitter), summed over ``frames``."""
+    rays = [_ray(c.steer_x, c.steer_y) for c in commands]
+    return sum(max(0.0, _angle_deg(rays[k], rays[k - 1]) - _angle_deg(truth[k], truth[k - 1])) for k in frames)
+
+
+@pytest.mark.parametrize("hold", [0.1, 0.0])
+def test_command_holds_on_a_one_frame_switch_between_regions(hold):
+    # On the switch frame the raw point leaps onto the disc (over 0.3 of the half image; more than 5 deg further
+    # from the lumen) and the runner-up is where the lumen's point was; the frame after, the lumen is chosen again.
+    # Held, the command barely moves over the two frames; followed (0, before round 9), it swings 13 deg toward
+    # the disc and back.  Measured: excess 0.0 deg held, 26.1 deg followed; the command's error on the switch
+    # frame 15.2 deg held, 18.8 followed, 14.7 the frame before.
+    commands, truth = _run_switch(NavConfig(switch_hold=hold))
+    before, leap, after = commands[LEAP - 1], commands[LEAP], commands[LEAP + 1]
+    assert all(c.valid for c in commands[LEAP - 3:])
+    assert math.hypot(leap.lumen_x - before.lumen_x, leap.lumen_y - before.lumen_y) > 0.3
+    assert math.hypot(leap.runner_up_x - before.lumen_x, leap.runner_up_y - before.lumen_y) <= 0.1
+    assert math.hypot(after.lumen_x - before.lumen_x, after.lumen_y - before.lumen_y) < 0.05
+    error = [_angle_deg(_ray(c.steer_x, c.steer_y), t) for c, t in zip(commands, truth, strict=True)]
+    raw_error = [_angle_deg(_ray(c.lumen_x, c.lumen_y), t) for c, t in zip(commands, truth, strict=True)]
+    assert raw_error[LEAP] > raw_error[LEAP - 1] + 5.0
+    excess = _excess(commands, truth, (LEAP, LEAP + 1))
+    if hold:
+        assert excess < 2.0
+        assert error[LEAP] < error[LEAP - 1] + 1.5
+    else:
+        assert excess > 5.0
+        assert error[LEAP] > error[LEAP - 1] + 3.0
