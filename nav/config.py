@@ -383,19 +383,21 @@ class NavConfig:
         constant-velocity filter carries the velocity of a swing past its end, where the lumen did not go:
         round 9's per-frame trace (docs/accuracy.md, "Round 9: jitter") has the steering's excess jitter
         after swings at 2-31 % of the total on the seen sets.  Steering median / p90 deg, excess jitter
-        deg/frame, False -> True (all seen): tuning 8.1 / 12.3, 0.35 -> 8.1 / 12.4, 0.25; tuning-occluded
-        8.8 / 17.9, 0.98 -> 8.8 / 18.7, 0.88; fresh8 23.0 / 34.3, 4.61 -> 22.9 / 34.3, 4.50; fresh9 11.6 /
-        31.9, 2.22 -> 11.6 / 31.9, 2.13; torus 9401-9410 13.2 / 30.3, 1.29 -> 13.2 / 30.2, 1.21; 9501-9510
-        12.5 / 20.9, 0.93 -> 12.5 / 20.4, 0.87; the lag per clip unchanged on every clip.  False: the
-        filter's position (before round 9).
+        deg/frame, False -> True (``switch_hold`` 0; all seen, tuned and reported on the same sets): tuning
+        8.1 / 12.3, 0.35 -> 8.1 / 12.4, 0.25; tuning-occluded 8.8 / 17.9, 0.98 -> 8.8 / 18.7, 0.88 (the p90
+        back to 17.9 with ``switch_hold``); fresh8 23.0 / 34.3, 4.61 -> 22.9 / 34.3, 4.50; fresh9 11.6 / 31.9,
+        2.22 -> 11.6 / 31.9, 2.13; torus 9401-9410 13.2 / 30.3, 1.29 -> 13.2 / 30.2, 1.21; 9501-9510 12.5 /
+        20.9, 0.93 -> 12.5 / 20.4, 0.87; the lag per clip unchanged on every clip.  False: the filter's
+        position (before round 9).
     steer_smoothing : float
         A speed-adaptive output stage after ``steer_no_overshoot``: the command moves the share
         ``a = f + (1 - f) (1 - exp(-u^2 / 2))`` of the way to its target, u the step over
         ``steer_smoothing * measurement_noise`` and f ``steer_smoothing_floor``: a step within the
         measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once.
-        0: off (the default; measured, not kept: 0.5 with the floor 0.3 lowers the excess jitter further
-        (tuning 0.19, below the trivial cue's 0.20; torus 9501-9510 0.82) but adds a frame of lag on a
-        torus clip and 0.5 deg to fresh8's median).
+        0: off (the default; measured, not kept: 0.5 with the floor 0.3, after the two rules, lowers the
+        excess jitter further, tuning 0.25 -> 0.19 (the trivial cue's 0.20), fresh9 1.68 -> 1.61, torus
+        9501-9510 0.87 -> 0.82, but adds a frame of lag on torus clip 9504 and takes fresh8's median from
+        22.9 to 23.5 deg; docs/accuracy.md, "Round 9: jitter").
     steer_smoothing_floor : float
         The least share ``f`` of ``steer_smoothing``'s step (0..1).
     switch_hold : float
