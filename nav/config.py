@@ -14,7 +14,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
-             "resume_frames": 1e6}
+             "resume_frames": 1e6, "steer_smoothing": 1e3, "switch_hold": 10.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -376,6 +376,45 @@ class NavConfig:
         excess jitter's rise on fresh8 (3.61 -> 4.61 against 5.53), and keeps most of the torus gain,
         each set's median and p90 still under the trivial cue's (9401-9410 17.9 / 34.7 -> 13.2 / 30.3,
         trivial 16.7 / 33.0; 11.4 / 29.7 at 0).  0: no blend, the outward pull the z point avoids.
+    steer_no_overshoot : bool
+        The steering command never passes the measurement: on a frame whose measurement the filter took,
+        each axis of the command stays between the previous command and the measured lumen point (the
+        filter's own state is kept, and its prediction still feeds the region choice).  The
+        constant-velocity filter carries the velocity of a swing past its end, where the lumen did not go:
+        round 9's per-frame trace (docs/accuracy.md, "Round 9: jitter") has the steering's excess jitter
+        after swings at 2-31 % of the total on the seen sets.  Steering median / p90 deg, excess jitter
+        deg/frame, False -> True (``switch_hold`` 0; all seen, tuned and reported on the same sets): tuning
+        8.1 / 12.3, 0.35 -> 8.1 / 12.4, 0.25; tuning-occluded 8.8 / 17.9, 0.98 -> 8.8 / 18.7, 0.88 (the p90
+        back to 17.9 with ``switch_hold``); fresh8 23.0 / 34.3, 4.61 -> 22.9 / 34.3, 4.50; fresh9 11.6 / 31.9,
+        2.22 -> 11.6 / 31.9, 2.13; torus 9401-9410 13.2 / 30.3, 1.29 -> 13.2 / 30.2, 1.21; 9501-9510 12.5 /
+        20.9, 0.93 -> 12.5 / 20.4, 0.87; the lag per clip unchanged on every clip.  False: the filter's
+        position (before round 9).
+    steer_smoothing : float
+        A speed-adaptive output stage after ``steer_no_overshoot``: the command moves the share
+        ``a = f + (1 - f) (1 - exp(-u^2 / 2))`` of the way to its target, u the step over
+        ``steer_smoothing * measurement_noise`` and f ``steer_smoothing_floor``: a step within the
+        measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once.
+        0: off (the default; measured, not kept: 0.5 with the floor 0.3, after the two rules, lowers the
+        excess jitter further, tuning 0.25 -> 0.19 (the trivial cue's 0.20), fresh9 1.68 -> 1.61, torus
+        9501-9510 0.87 -> 0.82, but adds a frame of lag on torus clip 9504 and takes fresh8's median from
+        22.9 to 23.5 deg; docs/accuracy.md, "Round 9: jitter").
+    steer_smoothing_floor : float
+        The least share ``f`` of ``steer_smoothing``'s step (0..1).
+    switch_hold : float
+        The command holds (stays where it was) for a frame whose lumen point leapt by more than this
+        (normalized image units) from the last frame's while this frame's runner-up region lies within it of
+        the last frame's point: the region chosen before is still there, where it was, and the choice
+        switched between two candidates (a swing moves the whole view, the old region with it).  A switch
+        that persists is followed on the next frame; one that flips back (round 9's trace: 41 of fresh9's 107
+        switches and 38-41 of the torus sets' 116-130 flip back within 3 frames) is never followed.  The
+        filter takes the measurement as before (its state and prediction, and so the region choice, are
+        unchanged).  0.1, about 1.5 ``measurement_noise`` (0.07-0.1 give the same figures on every seen set
+        but tuning-occluded, 0.14 adds a frame of lag on a fresh8 clip); chosen and reported on the same
+        seen sets (the tuning family and torus 9401-9410 do not tell the values apart).  With
+        ``steer_no_overshoot``, steering median / p90 deg, excess jitter deg/frame, 0 -> 0.1: fresh9 11.6 /
+        31.9, 2.13 -> 11.6 / 28.4, 1.68; tuning-occluded 8.8 / 18.7, 0.88 -> 8.8 / 17.9, 0.88; torus
+        9401-9410 13.2 / 30.2, 1.21 -> 13.2 / 30.0, 1.18; fresh8 4.50 -> 4.54; tuning and torus 9501-9510
+        unchanged; the lag per clip unchanged on every clip.  0: off.
     """
 
     deep_fraction: float = 0.05
@@ -426,6 +465,10 @@ class NavConfig:
     depth_roughness: float = 0.4
     depth_agreement: float = 0.5
     depth_blend: float = 0.3
+    steer_no_overshoot: bool = True
+    steer_smoothing: float = 0.0
+    steer_smoothing_floor: float = 0.3
+    switch_hold: float = 0.1
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -503,6 +546,12 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",
+             self.steer_no_overshoot),
+            (self.steer_smoothing >= 0.0, "steer_smoothing must be >= 0 (0: off)", self.steer_smoothing),
+            (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
+             self.steer_smoothing_floor),
+            (self.switch_hold >= 0.0, "switch_hold must be >= 0 (0: off)", self.switch_hold),
         ]
         for ok, message, value in checks:
             if not ok:
