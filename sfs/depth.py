@@ -46,7 +46,15 @@ from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
-from sfs.preprocess import FieldStop, Preprocessed, clipped_mask, fit_field_stop, preprocess, to_gray
+from sfs.preprocess import (
+    FieldStop,
+    Preprocessed,
+    clipped_mask,
+    fit_field_stop,
+    gray_levels,
+    preprocess,
+    resize_gray_levels,
+)
 from sfs.stats import percentiles
 from sfs.views import SideView, TopView, resize_side_view, side_view, top_view
 
@@ -355,12 +363,12 @@ class DepthEstimator:
             For an unusable image.
         """
         config = self.config
-        gray = to_gray(image)
-        input_shape = gray.shape
+        levels, scale = gray_levels(image)  # to_gray's checks and colour conversion
+        input_shape = levels.shape
         work_size = config.working_size(*input_shape)
+        # to_gray's grey resized with INTER_AREA, bit for bit (sfs.resize).
+        gray = resize_gray_levels(levels, scale, work_size)
         clipped = clipped_mask(image, work_size)
-        if work_size != (input_shape[1], input_shape[0]):
-            gray = cv2.resize(gray, work_size, interpolation=cv2.INTER_AREA)
         work_shape = gray.shape
         pinhole = config.camera.working_pinhole(input_shape, work_shape)
         fx, fy, cx, cy = pinhole

@@ -73,6 +73,7 @@ import numpy as np
 
 from sfs.config import CameraConfig, PreprocessConfig
 from sfs.errors import ImageFormatError
+from sfs.resize import area_resize_gray8
 
 #: 8-bit grey level at and above which a pixel is saturated.
 _SATURATED_LEVEL = 250
@@ -239,27 +240,8 @@ class FieldStop:
         return self._rim_lit_share(gray) >= max(_RIM_LIT_SHARE, self._rim_lit - _RIM_LIT_DROP)
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """Convert a frame to grayscale brightness in [0, 1].
-
-    Parameters
-    ----------
-    image : ndarray
-        Shape (H, W) uint8 or uint16 gray, (H, W, 3) BGR or (H, W, 4) BGRA of uint8 or
-        uint16, or a float image of the same shapes with values in [0, 1].
-
-    Returns
-    -------
-    gray : ndarray, shape (H, W), float32
-        Brightness as encoded by the camera (not yet linearized).
-
-    Raises
-    ------
-    ImageFormatError
-        For a wrong number of dimensions or channels, a side below :data:`MIN_SIDE`,
-        an unsupported dtype, or a float image with non-finite values or values
-        outside [0, 1].
-    """
+def gray_levels(image: np.ndarray) -> tuple[np.ndarray, np.float32]:
+    """:func:`to_gray`'s checks and colour conversion: the grey in the input's levels, and the factor to [0, 1]."""
     if not isinstance(image, np.ndarray):
         raise ImageFormatError(f"image must be a numpy array, got {type(image).__name__}; "
                                "read it with cv2.imread or pass a frame from a source")
@@ -287,9 +269,64 @@ def to_gray(image: np.ndarray) -> np.ndarray:
         # cvtColor keeps the dtype; float64 is not supported by it, float32 is.
         source = image.astype(np.float32) if image.dtype == np.float64 else image
         image = cv2.cvtColor(source, code)
+    return image, np.float32(scale)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """Convert a frame to grayscale brightness in [0, 1].
+
+    Parameters
+    ----------
+    image : ndarray
+        Shape (H, W) uint8 or uint16 gray, (H, W, 3) BGR or (H, W, 4) BGRA of uint8 or
+        uint16, or a float image of the same shapes with values in [0, 1].
+
+    Returns
+    -------
+    gray : ndarray, shape (H, W), float32
+        Brightness as encoded by the camera (not yet linearized).
+
+    Raises
+    ------
+    ImageFormatError
+        For a wrong number of dimensions or channels, a side below :data:`MIN_SIDE`,
+        an unsupported dtype, or a float image with non-finite values or values
+        outside [0, 1].
+    """
+    image, scale = gray_levels(image)
     gray = image.astype(np.float32)  # always a copy, scaled in place
-    gray *= np.float32(scale)
+    gray *= scale
     return gray
+
+
+def working_gray(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``cv2.resize(to_gray(image), size, interpolation=cv2.INTER_AREA)``, bit for bit (``to_gray`` at the same size).
+
+    An 8-bit frame at a ratio :func:`sfs.resize.area_plan` has a plan for (640x480 -> 240x180)
+    is resized by :func:`sfs.resize.area_resize_gray8` from its 8-bit grey, without the float
+    grey at the input size; any other by ``cv2.resize``.
+
+    Raises
+    ------
+    ImageFormatError
+        As :func:`to_gray`.
+    """
+    return resize_gray_levels(*gray_levels(image), size)
+
+
+def resize_gray_levels(levels: np.ndarray, scale: np.float32, size: tuple[int, int]) -> np.ndarray:
+    """:func:`working_gray` of what :func:`gray_levels` returned."""
+    if (levels.shape[1], levels.shape[0]) == tuple(size):
+        gray = levels.astype(np.float32)
+        gray *= scale
+        return gray
+    if levels.dtype == np.uint8:
+        resized = area_resize_gray8(np.ascontiguousarray(levels), scale, size)
+        if resized is not None:
+            return resized
+    gray = levels.astype(np.float32)
+    gray *= scale
+    return cv2.resize(gray, tuple(size), interpolation=cv2.INTER_AREA)
 
 
 #: A channel at or above this share of its full scale is clipped (250 of 255 in 8 bits): JPEG
