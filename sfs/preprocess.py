@@ -78,7 +78,7 @@ from sfs.resize import area_resize_gray8
 #: 8-bit grey level at and above which a pixel is saturated.
 _SATURATED_LEVEL = 250
 #: Extra pixels around the highlights' box of the nearest fill, so that the nearest site of each lies well inside it
-#: (:func:`_nearest_fill`): with 4 the box held on 123 of 126 frames of bench_sfsspeed's set, with 8 on all.
+#: (:func:`_nearest_fill`): with 4 the box held on 123 of 126 frames of bench_sfsspeed's set, with 6 and 8 on all.
 _FILL_SLACK = 6
 #: A saturated region is a specular spot when the valid pixels within this many px of it ...
 _SPOT_RING = 5
