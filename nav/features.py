@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -301,9 +302,9 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
     power = config.ray_distance_power
     if cos_alpha is not None and power > 0.0:
-        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power).
-        cos_usable = cos_alpha[usable]
-        distance /= cos_usable if power == 1.0 else cos_usable ** np.float32(power)
+        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power); the power
+        # of the kept pinhole's cosines kept with them.
+        distance /= (cos_alpha if power == 1.0 else _kept(_raised, cos_alpha, power))[usable]
     rank = _ranks(distance)
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
@@ -318,6 +319,34 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     # Normalized convolution over the field, so the field stop's black does not read as near.
     smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
     return smoothed / _score_weight(field)
+
+
+def _kept(build: Callable[..., np.ndarray], array: np.ndarray, parameter: float) -> np.ndarray:
+    """``build(array, parameter)`` (read-only), kept for the last ``array`` per ``build`` and ``parameter``
+    (:class:`nav.fieldcache.LastField`): a stream keeps its pinhole, hence its ray cosines."""
+    key = (build, parameter)
+    cache = _kept_values.get(key)
+    if cache is None:
+        if len(_kept_values) >= 16:
+            _kept_values.clear()
+        cache = _kept_values[key] = LastField(functools.partial(_read_only, build, parameter=parameter))
+    return cache(array)
+
+
+def _read_only(build: Callable[..., np.ndarray], array: np.ndarray, *, parameter: float) -> np.ndarray:
+    value = build(array, parameter)
+    value.flags.writeable = False
+    return value
+
+
+#: :func:`_kept`'s values, per (build, parameter).
+_kept_values: dict[tuple, LastField[np.ndarray]] = {}
+
+
+def _raised(cos_alpha: np.ndarray, power: float) -> np.ndarray:
+    """The ray cosines raised to ``power`` (float32): each the same float whether raised on the whole grid or on
+    the usable samples alone."""
+    return cos_alpha ** np.float32(power)
 
 
 def _blurred_field(field: np.ndarray) -> np.ndarray:
@@ -356,16 +385,61 @@ def z_roughness(d: np.ndarray, field: np.ndarray) -> float:
     """The z map's fine-scale roughness over the field: the standard deviation of ``d`` less its normalized
     Gaussian blur (sigma 1.5 grid samples) over that of ``d``, both over the field's finite samples; inf when
     fewer than 2 (``NavConfig.depth_roughness``)."""
-    known = field & np.isfinite(d)
+    return _z_roughness(d, field & np.isfinite(d))
+
+
+def _z_roughness(d: np.ndarray, known: np.ndarray) -> float:
+    """:func:`z_roughness` over ``known``, the field's finite samples."""
     if np.count_nonzero(known) < 2:
         return math.inf
-    z = np.where(known, d, 0.0).astype(np.float32)
+    # np.where(known, d, 0.0).astype(np.float32): for a float32 d, cv2.copyTo's zeroed rest, the same floats.
+    z = cv2.copyTo(d, known.view(np.uint8)) if d.dtype == np.float32 else np.where(known, d, 0.0).astype(np.float32)
     weight = cv2.GaussianBlur(known.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smooth = cv2.GaussianBlur(z, (0, 0), _SCORE_SIGMA) / np.maximum(weight, np.float32(1e-3))
-    spread = float(np.std(z[known]))
+    spread = float(_std(z[known]))
     if spread == 0.0:
         return math.inf
-    return float(np.std((z - smooth)[known])) / spread
+    return float(_std((z - smooth)[known])) / spread
+
+
+def _std(values: np.ndarray) -> np.floating:
+    """``np.std(values)`` of a non-empty 1-D float array, bit for bit: numpy's own steps (``numpy._core._methods._var``
+    and ``_std`` at ``axis=None``: the sum kept as a one-element array divided by the count as ``intp``, the
+    squared deviations' sum divided by it as a scalar, its square root) without the generic code around them."""
+    count = np.intp(values.size)
+    mean = np.add.reduce(values, axis=None, keepdims=True)
+    np.true_divide(mean, count, out=mean, casting="unsafe")
+    deviation = np.subtract(values, mean)
+    np.square(deviation, out=deviation)
+    total = np.add.reduce(deviation, axis=None)
+    variance = total.dtype.type(total / count)
+    return variance.dtype.type(np.sqrt(variance))
+
+
+def _percentile(values: np.ndarray, q: float) -> np.floating:
+    """``np.percentile(values, q)`` of a non-empty 1-D float array and a Python float ``q``, bit for bit but for
+    the sign of a zero (which of equal order statistics is found: a -0.0 for a 0.0, which compare equal).
+
+    numpy's "linear" method as it runs for a scalar ``q``: the virtual index ``(n - 1) * (q / 100)``, the order
+    statistics at and above its floor (both the largest at or beyond ``n - 1``), interpolated in the values'
+    own dtype by the weight as a Python float (from the lower one below 0.5, from the upper one at and above);
+    NaN when a value is NaN.  The order statistics from one single-``kth`` partition and the minimum above it
+    (numpy partitions at several ``kth`` at once, several times as long: :func:`sfs.stats.percentiles`).
+    """
+    n = values.size
+    virtual = (n - 1) * np.true_divide(q, 100)
+    largest = values.max()
+    if np.isnan(largest):
+        return values.dtype.type(np.nan)
+    if virtual >= n - 1:
+        lower_index, lower, upper = -1, largest, largest
+    else:
+        lower_index = int(np.floor(virtual))
+        placed = np.partition(values, lower_index)
+        lower, upper = placed[lower_index], placed[lower_index + 1:].min()
+    gamma = float(virtual - np.intp(lower_index))
+    step = upper - lower
+    return upper - step * (1 - gamma) if gamma >= 0.5 else lower + step * gamma
 
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
@@ -375,11 +449,12 @@ def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.
     when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
     less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
     ``part`` has fewer than 5 finite samples."""
-    inside = part & field & np.isfinite(d)
-    if np.count_nonzero(inside) < 5 or z_roughness(d, field) > max_roughness:
+    known = field & np.isfinite(d)
+    inside = part & known
+    if np.count_nonzero(inside) < 5 or _z_roughness(d, known) > max_roughness:
         return None
     values = d[inside]
-    threshold = np.percentile(values, 100.0 * (1.0 - fraction))
+    threshold = _percentile(values, 100.0 * (1.0 - fraction))
     deep = inside & (d >= threshold)
     n_deep = np.count_nonzero(deep)
     if n_deep == 0 or np.count_nonzero(deep & region) < min_share * n_deep:
@@ -472,7 +547,8 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
+                         cos_alpha=None if ray_cosine is None else _kept(_on_grid, ray_cosine, stride),
+                         brightness=brightness)
     candidates = usable | blank
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction)
