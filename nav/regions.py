@@ -163,6 +163,24 @@ def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     return min(1.0, COMPACT_ASPECT * ratio)
 
 
+def _mean(values: np.ndarray) -> np.floating:
+    """``values.mean()`` of a non-empty 1-D float array, bit for bit: numpy's own steps (``numpy._core._methods._mean``:
+    the sum in the values' dtype, divided by the count as ``intp``, cast back) without the generic code around them."""
+    total = np.add.reduce(values, axis=None)
+    return total.dtype.type(total / np.intp(values.size))
+
+
+def _mean_of_few(values: list[float]) -> float:
+    """``float(np.mean(values))`` of one or two Python floats, bit for bit: numpy's sum starts at 0.0 (a -0.0
+    alone sums to 0.0) and adds them in order, then divides by the count (more than two: numpy's own)."""
+    if len(values) > 2:
+        return float(np.mean(values))
+    total = 0.0
+    for value in values:
+        total += value
+    return total / len(values)
+
+
 def _normalized(cols: np.ndarray, rows: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple:
     h, w = shape
     return (cols * stride - (w - 1) / 2.0) / (w / 2.0), (rows * stride - (h - 1) / 2.0) / (h / 2.0)
@@ -384,7 +402,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
             points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
     x, y = best.x, best.y
     if points:
-        x, y = float(np.mean([p[0] for p in points])), float(np.mean([p[1] for p in points]))
+        x, y = _mean_of_few([p[0] for p in points]), _mean_of_few([p[1] for p in points])
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
     best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
@@ -413,7 +431,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
         box = _box(stat)
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
-        hug = float(rim_distance[box][inside].mean()) / math.sqrt(n / math.pi)
+        hug = float(_mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
         if hug < BAND_HUG:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
@@ -463,7 +481,7 @@ def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coo
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
     compact = compactness(cols, rows, float(stride**2))
-    mean_score = float(values.mean())
+    mean_score = float(_mean(values))
     area = int(stat[cv2.CC_STAT_AREA]) / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
