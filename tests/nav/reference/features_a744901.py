@@ -1,0 +1,514 @@
+"""Frozen copy of ``nav.features`` at git a744901 (main before round 9's perf9n): the reference that
+tests/nav/test_features_equivalence.py holds this tree's to, bit for bit.  Not to be edited.
+
+Per-frame navigation features read from the depth map and its two views.
+
+The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
+
+* on the oral section plane, from the **top view** of the 3-D contour map: where the
+  section's centre, the dark deep lumen, lies relative to the image centre.  Here: the
+  chosen lumen region of the score map (:mod:`nav.regions`), in normalized image coordinates
+  (x right, y down, -1..1 over half width and half height, 0 at the image centre).
+* perpendicular to it, from the **side (left) view**: "the curve's descending slope"
+  (Sec. IV-B) shows which way the oral elbow bends.  Here: the least-squares slope of the
+  per-row median depth against normalized y (``sfs.views.side_view``); positive means
+  deeper toward the bottom of the image, an elbow bending toward +y.
+
+"Deepest" ranks pixels by a lumen score, not by the normalized z-depth itself:
+
+* **Ray distance, not z-depth.**  The lumen is the far end of the tube along the line of
+  sight, and z = r cos(alpha) shrinks toward the periphery (alpha the ray's angle to the
+  optical axis), which pulled a lumen at the edge of the field toward the image centre.
+  The normalized depth d is z up to an unknown scale and offset, z ~ d + ``depth_offset``
+  (the nearest z in units of the depth range; not recoverable from d, so configured), and
+  the ray distance is r ~ (d + ``depth_offset``) / cos(alpha).  The SFS models no beam and no
+  vignetting, so a falloff ``cos(alpha)^k`` of the camera that it does not model inflates its z at
+  the periphery by ``cos(alpha)^(-k/2)`` (its falloff cue is ``z ~ 1 / sqrt(E)``): the ranked
+  distance is ``(d + depth_offset) / cos(alpha)^(1 - k/2)``, ``1 - k/2`` being
+  ``NavConfig.ray_distance_power``.
+* **Dark and deep.**  Walls at grazing incidence read as deep in shading-based depth but
+  are lit; the lumen is both far and dark.  The score is the mean of the pixel's rank by r
+  and its rank by darkness (linear brightness), weighted by ``darkness_weight``: ranks, so
+  that neither cue's units or affine normalization matter.
+* The score is smoothed over a few grid samples (depth noise would otherwise scatter
+  the deep region into specks); its connected components at a few levels are the candidate
+  regions (:mod:`nav.regions`), and the lumen is the chosen one, not a percentile centroid,
+  which falls between two dark regions.
+* **The z-deepest point where the z map can be trusted.**  The lumen point is the centroid of the
+  deepest fifth of the z-depth inside the chosen region's widest part (``NavConfig.depth_point``),
+  not the score's cores blended toward the darkest tenth, where the z map is smooth
+  (``NavConfig.depth_roughness``: Lambertian walls; real mucosa's vessels and specular edges make
+  it rough and put its maxima on edges) and that fifth lies mostly in the chosen region
+  (``NavConfig.depth_agreement``).
+
+Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
+reached them) are the farthest of all, so they score highest; saturated pixels carry
+no shading and score lowest.  The features also say how much of the field supported the
+estimate, how distinct the deep region is, whether the two views agree, and a confidence
+made of these three.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from nav.config import NavConfig
+from nav.errors import NavInputError
+from nav.fieldcache import LastField
+from sfs.views import SideView, side_view
+from tests.nav.reference.regions_a744901 import find_regions
+
+#: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
+#: region, and a strided grid keeps the per-frame cost to a few milliseconds.
+_GRID_WIDTH = 160
+#: Standard deviation (grid samples) of the Gaussian that smooths the lumen score: about
+#: 1 % of the grid width, well below a lumen's size, enough to merge noise specks.
+_SCORE_SIGMA = 1.5
+#: The lumen centroid is "at the centre" (no direction to agree or disagree with) within this radius;
+#: its direction counts fully from twice this radius (see ``_agreement``).
+_CENTRE_RADIUS = 0.2
+#: Full support score when at least this fraction of the field has a usable depth.
+_FULL_SUPPORT = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class LumenFeatures:
+    """What one depth map says about where to steer.
+
+    Attributes
+    ----------
+    lumen_x, lumen_y : float
+        The chosen lumen region's point (:mod:`nav.regions`; normalized image coordinates), moved
+        toward the darkest tenth of the region's widest part (``NavConfig.dark_blend``); NaN when not
+        valid.
+    slope : float
+        Side-view slope d(depth)/d(y) over rows (normalized depth per normalized image
+        half height); NaN when fewer than three rows have depth.
+    slope_x : float
+        The same over columns, d(depth)/d(x).
+    bend : int
+        Bend direction the side view implies along y: +1 toward +y (down), -1 toward -y
+        (up), 0 when ``|slope| < bend_slope``.
+    support : float
+        Fraction of the field with a usable (valid, unsaturated) depth, 0..1.
+    distinctness : float
+        How clearly the lumen is one compact region well ahead of its rival, 0..1: the geometric
+        mean of the compactness of the chosen region and of its deepest core, times ``margin``.
+    agreement : float
+        Agreement of the side-view slopes with the lumen's direction, 0..1.
+    confidence : float
+        ``support score * distinctness * agreement``, 0..1; 0 when not valid.
+    valid : bool
+        False when the frame has nothing to steer by (blank, saturated, occluded field).
+    area : float
+        The chosen region's share of the field (:mod:`nav.regions`); NaN when not valid.
+    margin : float
+        The chosen region's score margin over the runner-up, ``1 - runner_up / best``, 0..1
+        (1 without a rival); NaN when not valid.
+    runner_up_x, runner_up_y : float
+        The runner-up region's lumen point; NaN when there is none.
+    outline : tuple of (x, y)
+        The chosen region's outline (normalized coordinates, at most 32 points); empty when none.
+    at_rim : bool
+        The chosen region runs out of the field: the lumen point is where it meets the rim.
+    """
+
+    lumen_x: float
+    lumen_y: float
+    slope: float
+    slope_x: float
+    bend: int
+    support: float
+    distinctness: float
+    agreement: float
+    confidence: float
+    valid: bool
+    area: float = math.nan
+    margin: float = math.nan
+    runner_up_x: float = math.nan
+    runner_up_y: float = math.nan
+    outline: tuple[tuple[float, float], ...] = ()
+    at_rim: bool = False
+
+    @property
+    def lumen(self) -> np.ndarray | None:
+        """``(lumen_x, lumen_y)`` as an array of shape (2,), or None when not valid."""
+        return np.array([self.lumen_x, self.lumen_y]) if self.valid else None
+
+
+def _check_inputs(depth: np.ndarray, valid_mask: np.ndarray, field_mask: np.ndarray | None,
+                  brightness: np.ndarray | None, ray_cosine: np.ndarray | None) -> None:
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or min(depth.shape) < 2:
+        raise NavInputError(
+            f"depth must be a 2-D array of at least 2x2, got shape {getattr(depth, 'shape', type(depth))}"
+        )
+    if depth.dtype not in (np.float32, np.float64):
+        raise NavInputError(f"depth must be float32 or float64 (NaN = no estimate), got {depth.dtype}")
+    for name, mask in (("valid_mask", valid_mask), ("field_mask", field_mask)):
+        if mask is None and name == "field_mask":
+            continue
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != depth.shape:
+            raise NavInputError(
+                f"{name} must be a bool array of the depth's shape {depth.shape}, got "
+                f"{getattr(mask, 'dtype', type(mask))} {getattr(mask, 'shape', '')}"
+            )
+    for name, array in (("brightness", brightness), ("ray_cosine", ray_cosine)):
+        if array is not None and (not isinstance(array, np.ndarray) or array.shape != depth.shape):
+            raise NavInputError(
+                f"{name} must be an array of the depth's shape {depth.shape}, got "
+                f"{getattr(array, 'shape', type(array))}"
+            )
+
+
+def _profile_slope(profile: np.ndarray) -> float:
+    """Least-squares slope of a profile against its normalized coordinate (-1..1)."""
+    n = profile.size
+    coord, coord_centred, coord_norm = _profile_coordinate(n)
+    finite = np.isfinite(profile)
+    n_finite = int(np.count_nonzero(finite))
+    if n_finite < 3:
+        return math.nan
+    if n_finite == n:  # the usual case: the whole coordinate, centred once per length
+        p = profile.astype(np.float64)
+        return float(coord_centred @ (p - p.mean()) / coord_norm)
+    c, p = coord[finite], profile[finite].astype(np.float64)
+    c_centred = c - c.mean()
+    return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+
+
+@functools.lru_cache(maxsize=8)
+def _profile_coordinate(n: int) -> tuple[np.ndarray, np.ndarray, np.float64]:
+    """A profile's normalized coordinate (-1..1), it centred, and the centred one's squared norm."""
+    coord = (np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+    centred = coord - coord.mean()
+    for array in (coord, centred):
+        array.flags.writeable = False
+    return coord, centred, centred @ centred
+
+
+def _claim_strength(norm: float, floor: float) -> float:
+    """0 up to ``floor``, rising linearly to 1 at twice ``floor``: how firmly a direction is claimed."""
+    return min(1.0, max(0.0, norm / floor - 1.0))
+
+
+def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slope: float) -> float:
+    """``1 - strength * (1 - cos) / 2``, the cosine of the angle between the slope vector and the lumen's direction.
+
+    The side view points where depth increases; the lumen is the deepest place.  A centred
+    lumen, or a flat profile, makes no directional claim, so there is nothing to disagree with.
+    ``strength`` is the product of the two claims' strengths (:func:`_claim_strength` of the
+    lumen's radius over ``_CENTRE_RADIUS`` and of the slope over ``bend_slope``), so that the
+    agreement is continuous: with a step at the two floors, a lumen at radius 0.21 and a side
+    view barely tilted the other way (both within noise of "centred, flat") scored 0.05, and an
+    aligned tip looking down the rendered elbow dropped below ``min_confidence`` on 4 of 40 frames.
+    Two firm claims give ``(1 + cos) / 2``.
+    """
+    lx, ly = lumen
+    gx, gy = (0.0 if not math.isfinite(s) else s for s in slopes)
+    lumen_norm, slope_norm = math.hypot(lx, ly), math.hypot(gx, gy)
+    strength = _claim_strength(lumen_norm, _CENTRE_RADIUS) * _claim_strength(slope_norm, max(bend_slope, 1e-9))
+    if strength == 0.0:
+        return 1.0
+    cosine = (lx * gx + ly * gy) / (lumen_norm * slope_norm)
+    return 1.0 - strength * 0.5 * (1.0 - cosine)
+
+
+def _ranks(values: np.ndarray) -> np.ndarray:
+    """Rank of each value among all, scaled to [0, 1]; ties share their mean rank (a constant scores 0.5).
+
+    ``values`` is float32 without NaN, fewer than 2**30 of them.
+    """
+    n = values.size
+    if n < 2:
+        return np.full(n, 0.5)
+    # An argsort by one sort of 64-bit keys, the value's order-preserving bits above its index:
+    # numpy sorts float64 with SIMD, about five times as fast as it argsorts float32 (and 1.3
+    # times as fast as it sorts int64).
+    # * adding 0 turns -0.0 into 0.0, so that equal values have equal bits;
+    # * flipping all but the sign bit of a negative float32 makes its bits, read as int32, sort
+    #   in float order; adding 2**31 makes them 0 .. 2**32 - 1;
+    # * shifted above a 30-bit index, the keys stay below 2**62, and non-negative int64 below
+    #   the NaN patterns sort like the float64 with the same bits.
+    bits = (values + np.float32(0.0)).view(np.int32)
+    keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
+    keys += 2**31
+    keys <<= 30
+    index = _index(n)
+    keys |= index
+    keys.view(np.float64).sort()
+    order = (keys & (2**30 - 1)).astype(np.intp)
+    keys >>= 30
+    starts_group = np.empty(n, dtype=bool)
+    starts_group[0] = True
+    np.not_equal(keys[1:], keys[:-1], out=starts_group[1:])
+    ranks = np.empty(n)
+    if np.count_nonzero(starts_group) == n:
+        # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
+        ranks[order] = (index * 2) / (2.0 * (n - 1))
+        return ranks
+    starts = np.flatnonzero(starts_group)
+    ends = np.append(starts[1:], n)
+    ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
+    return ranks
+
+
+#: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
+_indices = np.arange(0, dtype=np.int64)
+
+
+def _index(n: int) -> np.ndarray:
+    global _indices
+    if _indices.size < n:
+        indices = np.arange(max(n, 2 * _indices.size), dtype=np.int64)
+        indices.flags.writeable = False
+        _indices = indices
+    return _indices[:n]
+
+
+def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
+    """Samples at or above ``lit_level`` times the median of ``brightness`` (the samples given): not near black.
+
+    The airway is near black (the inverse-square falloff of a far opening); the laryngoscope's
+    blade, instruments and the folds' shadows are dark but lit (``NavConfig.lit_penalty``).  The
+    level is relative, so a gain change does not move it.
+    """
+    if brightness.size == 0:
+        return np.zeros(brightness.shape, bool)
+    return brightness >= np.float32(config.lit_level) * np.float32(_median(brightness))
+
+
+def _median(values: np.ndarray) -> np.floating:
+    """``np.median(values)`` of a 1-D array, bit for bit: numpy's mean of its middle one or two order statistics.
+
+    Each from a single-``kth`` partition (the lower of two the largest below the upper); numpy's own
+    partitions with two ``kth`` at once, which takes several times as long (:func:`sfs.stats.percentiles`).
+    """
+    n = values.size
+    if values.ndim != 1 or n < 2 or np.isnan(values.max()):
+        return np.median(values)
+    half = n // 2
+    placed = np.partition(values, half)
+    middle = placed[half:half + 1] if n % 2 else np.stack((placed[:half].max(), placed[half]))
+    return middle.mean()
+
+
+def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
+                 cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
+    """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
+    # Ranked in float32 (the SFS output's precision), which the fast ranking needs.
+    distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
+    power = config.ray_distance_power
+    if cos_alpha is not None and power > 0.0:
+        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power).
+        cos_usable = cos_alpha[usable]
+        distance /= cos_usable if power == 1.0 else cos_usable ** np.float32(power)
+    rank = _ranks(distance)
+    if brightness is not None:
+        darkness = -brightness[usable].astype(np.float32, copy=False)
+        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
+        if config.lit_penalty > 0.0:
+            # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
+            rank = rank * (1.0 - config.lit_penalty * lit_samples(brightness[usable], config=config))
+    # Zero outside the field already: usable and blank samples lie in it.
+    score = np.zeros(d.shape, dtype=np.float32)
+    score[usable] = rank
+    score[blank] = 1.0
+    # Normalized convolution over the field, so the field stop's black does not read as near.
+    smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
+    return smoothed / _score_weight(field)
+
+
+def _blurred_field(field: np.ndarray) -> np.ndarray:
+    """The field blurred as the score is, floored at 1e-3 (read-only)."""
+    weight = np.maximum(cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SCORE_SIGMA), np.float32(1e-3))
+    weight.flags.writeable = False
+    return weight
+
+
+#: The normalized convolution's weight, kept for the last field (:class:`nav.fieldcache.LastField`).
+_score_weight: LastField[np.ndarray] = LastField(_blurred_field)
+
+
+def _widest_part(widest: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """The component of the widest level's labels (:attr:`nav.regions.RegionChoice.widest`) holding ``region``."""
+    overlap = np.bincount(widest[region], minlength=1)
+    overlap[0] = 0
+    return widest == int(np.argmax(overlap))
+
+
+def _dark_blend(point: tuple[float, float], brightness: np.ndarray, field: np.ndarray, part: np.ndarray, *,
+                stride: int, shape: tuple[int, int], weight: float) -> tuple[float, float]:
+    """``point`` moved by ``weight`` toward the centroid of the field's darkest tenth within ``part``
+    (``NavConfig.dark_blend``); unchanged when none of the darkest tenth lies in it."""
+    values = brightness[field]
+    k = values.size // 10
+    threshold = np.partition(values, k)[k]
+    rows, cols = np.nonzero(part & field & (brightness <= threshold))
+    if rows.size == 0:
+        return point
+    dark_x, dark_y = _normalized_mean(rows, cols, stride, shape)
+    return (1.0 - weight) * point[0] + weight * dark_x, (1.0 - weight) * point[1] + weight * dark_y
+
+
+def z_roughness(d: np.ndarray, field: np.ndarray) -> float:
+    """The z map's fine-scale roughness over the field: the standard deviation of ``d`` less its normalized
+    Gaussian blur (sigma 1.5 grid samples) over that of ``d``, both over the field's finite samples; inf when
+    fewer than 2 (``NavConfig.depth_roughness``)."""
+    known = field & np.isfinite(d)
+    if np.count_nonzero(known) < 2:
+        return math.inf
+    z = np.where(known, d, 0.0).astype(np.float32)
+    weight = cv2.GaussianBlur(known.astype(np.float32), (0, 0), _SCORE_SIGMA)
+    smooth = cv2.GaussianBlur(z, (0, 0), _SCORE_SIGMA) / np.maximum(weight, np.float32(1e-3))
+    spread = float(np.std(z[known]))
+    if spread == 0.0:
+        return math.inf
+    return float(np.std((z - smooth)[known])) / spread
+
+
+def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
+                 shape: tuple[int, int], fraction: float, max_roughness: float,
+                 min_share: float) -> tuple[float, float] | None:
+    """The centroid of the deepest ``fraction`` of ``part``'s finite z-depth (``NavConfig.depth_point``); None
+    when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
+    less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
+    ``part`` has fewer than 5 finite samples."""
+    inside = part & field & np.isfinite(d)
+    if np.count_nonzero(inside) < 5 or z_roughness(d, field) > max_roughness:
+        return None
+    values = d[inside]
+    threshold = np.percentile(values, 100.0 * (1.0 - fraction))
+    deep = inside & (d >= threshold)
+    n_deep = np.count_nonzero(deep)
+    if n_deep == 0 or np.count_nonzero(deep & region) < min_share * n_deep:
+        return None
+    rows, cols = np.nonzero(deep)
+    return _normalized_mean(rows, cols, stride, shape)
+
+
+def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
+    h, w = shape
+    return ((float(cols.mean()) * stride - (w - 1) / 2.0) / (w / 2.0),
+            (float(rows.mean()) * stride - (h - 1) / 2.0) / (h / 2.0))
+
+
+def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th sample of each ``stride``-th row, as a contiguous copy.
+
+    Operations on the strided view cost several times more than on the copy, and each
+    grid array is read a few times.
+    """
+    return np.ascontiguousarray(array[::stride, ::stride])
+
+
+def _invalid(slope: float, slope_x: float, bend: int, support: float) -> LumenFeatures:
+    return LumenFeatures(lumen_x=math.nan, lumen_y=math.nan, slope=slope, slope_x=slope_x, bend=bend,
+                         support=support, distinctness=0.0, agreement=0.0, confidence=0.0, valid=False)
+
+
+def lumen_features(
+    depth: np.ndarray,
+    valid_mask: np.ndarray,
+    *,
+    config: NavConfig,
+    field_mask: np.ndarray | None = None,
+    brightness: np.ndarray | None = None,
+    side: SideView | None = None,
+    ray_cosine: np.ndarray | None = None,
+    prior: tuple[float, float] | None = None,
+) -> LumenFeatures:
+    """Read the lumen position, the side-view bend and their evidence from one depth map.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), float32 or float64
+        Relative depth normalized to [0, 1] (0 nearest, 1 farthest), NaN where no estimate.
+    valid_mask : ndarray, shape (H, W), bool
+        Pixels with a depth estimate.  Pixels of the field outside it are blank (no light
+        came back) and score as the deepest.
+    config : NavConfig
+        ``deep_fraction``, ``depth_offset``, ``darkness_weight``, ``min_support``,
+        ``saturation_level`` and ``bend_slope`` are used.
+    field_mask : ndarray, shape (H, W), bool, optional
+        The endoscope's field of view; default all True.
+    brightness : ndarray, shape (H, W), float, optional
+        Linear brightness 0..1; pixels at or above ``saturation_level`` are left out, and
+        darker pixels score as more lumen-like.  Without it the score is the ray distance alone.
+    side : SideView, optional
+        The depth's side view if already computed (``DepthResult.side_view``); else it is
+        computed here with :func:`sfs.views.side_view`.
+    ray_cosine : ndarray, shape (H, W), float, optional
+        Cosine of each pixel's ray to the optical axis (:func:`sfs.cues.ray_cosine`), to rank
+        by ray distance rather than z-depth; without it the two are taken as equal (a
+        narrow field of view).
+    prior : tuple of 2 floats, optional
+        The lumen position tracked so far (the filter's prediction), favouring the region that
+        continues it (:mod:`nav.regions`).
+
+    Returns
+    -------
+    LumenFeatures
+        ``confidence`` is ``min(1, support / 0.5) * distinctness * agreement``.
+    """
+    _check_inputs(depth, valid_mask, field_mask, brightness, ray_cosine)
+    side = side_view(depth) if side is None else side
+    slope, slope_x = _profile_slope(side.profile_y), _profile_slope(side.profile_x)
+    bend = 0 if not math.isfinite(slope) or abs(slope) < config.bend_slope else int(math.copysign(1, slope))
+
+    h, w = depth.shape
+    stride = max(1, math.ceil(w / _GRID_WIDTH))
+    d, valid = _on_grid(depth, stride), _on_grid(valid_mask, stride)
+    field = np.ones(d.shape, dtype=bool) if field_mask is None else _on_grid(field_mask, stride)
+    brightness = None if brightness is None else _on_grid(brightness, stride)
+    usable = valid & field & np.isfinite(d)
+    if brightness is not None:
+        usable &= brightness < config.saturation_level
+    blank = field & ~valid
+    n_field = int(np.count_nonzero(field))
+    support = float(np.count_nonzero(usable)) / n_field if n_field else 0.0
+    if support < config.min_support:
+        return _invalid(slope, slope_x, bend, support)
+
+    score = _lumen_score(d, usable, blank, field, config=config,
+                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
+    candidates = usable | blank
+    choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
+                          deep_fraction=config.deep_fraction)
+    best = choice.best
+    if best is None:
+        return _invalid(slope, slope_x, bend, support)
+    lumen_x, lumen_y = best.x, best.y
+    deep_point = None
+    # The chosen region's widest part: where the z-deepest point and the dark blend look.
+    wanted = config.depth_point > 0.0 or (brightness is not None and config.dark_blend > 0.0)
+    part = _widest_part(choice.widest, best.mask) if wanted and not best.at_rim else None
+    if config.depth_point > 0.0 and part is not None:
+        # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
+        deep_point = _depth_point(d, field, part, best.mask, stride=stride, shape=(h, w), fraction=config.depth_point,
+                                  max_roughness=config.depth_roughness, min_share=config.depth_agreement)
+    blend = config.dark_blend
+    if deep_point is not None:
+        lumen_x, lumen_y = deep_point
+        blend = config.depth_blend
+    if brightness is not None and blend > 0.0 and part is not None:
+        # The cores' point jitters; the darkest tenth of the region's widest part is steady (NavConfig.dark_blend).
+        # Its candidates are the choice's, without the rim bands: a blade's shadow is no part of it.
+        lumen_x, lumen_y = _dark_blend((lumen_x, lumen_y), brightness, field, part, stride=stride, shape=(h, w),
+                                       weight=blend)
+    # A clear winner is one compact region, compact down to its deepest core (a band along a wall
+    # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
+    distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin
+    agreement = _agreement((lumen_x, lumen_y), (slope_x, slope), config.bend_slope)
+    confidence = min(1.0, support / _FULL_SUPPORT) * distinctness * agreement
+    runner_up = choice.runner_up
+    return LumenFeatures(lumen_x=lumen_x, lumen_y=lumen_y, slope=slope, slope_x=slope_x, bend=bend,
+                         support=support, distinctness=distinctness, agreement=agreement,
+                         confidence=confidence, valid=True, area=best.area, margin=choice.margin,
+                         runner_up_x=math.nan if runner_up is None else runner_up.x,
+                         runner_up_y=math.nan if runner_up is None else runner_up.y,
+                         outline=best.outline, at_rim=best.at_rim)
