@@ -9,6 +9,9 @@ The frames are spread over the rendered tuning family's first clip (benchmarks/b
 resized to the input size.  Medians over frames and rounds, ms per frame.  OpenCV runs on one
 thread, as ``stream.pipeline`` sets it while a pipeline is open (``--threads 0``: OpenCV's default,
 which on a loaded 2-core machine costs the small calls of navigation their thread hand-overs).
+``--isolate`` runs each navigator in a forked process of its own, still alternated frame by frame:
+in one process the two share a heap, and one's frees decide where the other's next allocations
+fault in fresh pages (a pipeline runs one navigator).
 
     nice -n 10 .venv/bin/python benchmarks/bench_navspeed.py --baseline 3d4d257 --cache /tmp/nav3cache
 """
@@ -35,6 +38,43 @@ def import_revision_nav(revision: str, folder: Path) -> tuple:
     return import_revision(revision, "nav", folder, [("nav.navigator", "Navigator"), ("nav.config", "NavConfig")])
 
 
+def _serve(connection, navigator_class, config_class, camera, results, fresh) -> None:
+    """A forked worker: a fresh navigator per round, one timed update per request (frame index), until None."""
+    navigator = None
+    while (k := connection.recv()) is not None:
+        if k == 0:
+            navigator = navigator_class(config_class(), camera=camera)
+        depth = fresh(results[k])
+        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
+        navigator.update(depth, frame=k, timestamp_ns=k * 33_333_333)
+        connection.send(((time.perf_counter_ns() - start) / 1e6, (time.thread_time_ns() - start_cpu) / 1e6))
+
+
+def _run_isolated(rounds: int, results: list, fresh, classes: dict, camera, times: dict, cpu: dict) -> None:
+    """``--isolate``: each navigator in a forked process of its own, the frames alternated between them."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("fork")
+    workers = {}
+    for name, (navigator_class, config_class) in classes.items():
+        parent, child = context.Pipe()
+        process = context.Process(target=_serve, args=(child, navigator_class, config_class, camera, results, fresh))
+        process.start()
+        workers[name] = (parent, process)
+    try:
+        for _ in range(rounds):
+            for k in range(len(results)):
+                for name, (connection, _) in workers.items():
+                    connection.send(k)
+                    wall, thread_cpu = connection.recv()
+                    times[name].append(wall)
+                    cpu[name].append(thread_cpu)
+    finally:
+        for connection, process in workers.values():
+            connection.send(None)
+            process.join()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", default="3d4d257", help="git revision whose nav to compare with")
@@ -44,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=None, help="bench_nav's render cache")
     parser.add_argument("--threads", type=int, default=1,
                         help="cv2.setNumThreads while navigating (1: the pipeline's; 0: OpenCV's default)")
+    parser.add_argument("--isolate", action="store_true",
+                        help="each navigator in its own forked process (still alternated frame by frame), so that "
+                             "one's allocations do not shape the other's heap")
     args = parser.parse_args(argv)
     if args.cache is not None:
         args.cache.mkdir(parents=True, exist_ok=True)
@@ -78,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
         default_threads = cv2.getNumThreads()
         if args.threads > 0:
             cv2.setNumThreads(args.threads)
-        for _ in range(args.rounds):
+        if args.isolate:
+            classes = {"old": (OldNavigator, OldConfig), "new": (Navigator, NavConfig)}
+            _run_isolated(args.rounds, results, fresh, classes, camera, times, cpu)
+        for _ in range(args.rounds if not args.isolate else 0):
             navigators = {"old": OldNavigator(OldConfig(), camera=camera), "new": Navigator(NavConfig(), camera=camera)}
             for k, r in enumerate(results):
                 for name, navigator in navigators.items():
@@ -93,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     old_cpu, new_cpu = (float(np.median(cpu[n])) for n in ("old", "new"))
     print(f"Navigator.update, {width}x{height} input (SFS working size {results[0].work_shape[1]}x"
           f"{results[0].work_shape[0]}), {args.frames} frames x {args.rounds} rounds, alternated, OpenCV threads "
-          f"{threads}, median ms/frame:")
+          f"{threads}{', each in its own process' if args.isolate else ''}, median ms/frame:")
     print(f"  {args.baseline:>12s} (old) {old:7.2f}   p90 {np.percentile(times['old'], 90):7.2f}   "
           f"thread CPU {old_cpu:7.2f}")
     print(f"  {'this tree':>12s} (new) {new:7.2f}   p90 {np.percentile(times['new'], 90):7.2f}   "
