@@ -364,6 +364,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         if ranked.size == 0:
             return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions: list[Region] = []
+    # Each region's level: two components of one level never overlap.
+    region_levels: list[int] = []
     # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
     cores: list[tuple[np.ndarray, float]] = []
     # Each level's threshold is the score ranked n_top from the top.
@@ -381,11 +383,14 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         for label in np.flatnonzero(areas[1:] >= min_area) + 1:
             regions.append(_region(labelled, int(label), score, field, coordinates, stride=stride, shape=shape,
                                    n_field=n_field, prior=prior, threshold=float(threshold)))
+            region_levels.append(level)
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
-    regions.sort(key=lambda r: r.score, reverse=True)
-    best = regions[0]
-    runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
+    # regions.sort(key=score, reverse=True), with each region's level: the same stable order.
+    order = sorted(range(len(regions)), key=lambda i: regions[i].score, reverse=True)
+    best, best_level = regions[order[0]], region_levels[order[0]]
+    runner_up = next((regions[i] for i in order[1:] if region_levels[i] == best_level
+                      or not np.any(regions[i].mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
     # The levels choose the region; its cores locate the lumen in it.  A wide level's centroid
     # sits in the middle of the whole dark opening, short of its far end (where the tube bends
@@ -393,21 +398,28 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # alone sits beyond it, on the far wall (see CORE_LEVELS).
     points = []
     flat_score = score.ravel()
+    # A core's samples in row-major order, their normalized coordinates and (the top core's, for its
+    # compactness) their scaled columns and rows in one np.take of the coordinate grids (_region's way).
+    stacked = coordinates[-1].reshape(4, -1)
+    top_core = None
     for core, threshold in cores:
         core_index = np.flatnonzero(core & best.mask)
+        if top_core is None:
+            top_core = np.take(stacked, core_index, axis=1)
+            xs, ys = top_core[0], top_core[1]
+        else:
+            xs, ys = np.take(stacked[:2], core_index, axis=1)
         if core_index.size:
-            rows, cols = np.divmod(core_index, core.shape[1])
-            xs, ys = _normalized(cols, rows, stride, shape)
             weight = flat_score[core_index].astype(np.float64) - threshold + 1e-6
-            points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
+            total = weight.sum()
+            points.append((float(xs @ weight / total), float(ys @ weight / total)))
     x, y = best.x, best.y
     if points:
         x, y = _mean_of_few([p[0] for p in points]), _mean_of_few([p[1] for p in points])
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
     best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
-    core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
-    core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
+    core_compactness = compactness(top_core[2], top_core[3], float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
                         widest=labelled.labels)
 
