@@ -311,7 +311,9 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
         rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
         if config.lit_penalty > 0.0:
             # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
-            rank = rank * (1.0 - config.lit_penalty * lit_samples(brightness[usable], config=config))
+            # rank * (1 - lit_penalty * lit): the lit samples' ranks times 1 - lit_penalty, the others' times 1.0
+            # (the same floats), in place: the rank is this function's own array.
+            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit_samples(brightness[usable], config=config))
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
