@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from nav import reductions
 from nav.config import NavConfig
 from nav.errors import NavInputError
 from nav.fieldcache import LastField
@@ -173,10 +174,10 @@ def _profile_slope(profile: np.ndarray) -> float:
         return math.nan
     if n_finite == n:  # the usual case: the whole coordinate, centred once per length
         p = profile.astype(np.float64)
-        return float(coord_centred @ (p - p.mean()) / coord_norm)
+        return float(coord_centred @ (p - reductions.mean(p)) / coord_norm)
     c, p = coord[finite], profile[finite].astype(np.float64)
-    c_centred = c - c.mean()
-    return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+    c_centred = c - reductions.mean(c)
+    return float(c_centred @ (p - reductions.mean(p)) / (c_centred @ c_centred))
 
 
 @functools.lru_cache(maxsize=8)
@@ -249,7 +250,7 @@ def _ranks(values: np.ndarray) -> np.ndarray:
         # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
         ranks[order] = (index * 2) / (2.0 * (n - 1))
         return ranks
-    starts = np.flatnonzero(starts_group)
+    starts = starts_group.nonzero()[0]
     ends = np.append(starts[1:], n)
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
     return ranks
@@ -290,9 +291,9 @@ def _median(values: np.ndarray) -> np.floating:
     if values.ndim != 1 or n < 2 or np.isnan(values.max()):
         return np.median(values)
     half = n // 2
-    placed = np.partition(values, half)
+    placed = reductions.partitioned(values, half)
     middle = placed[half:half + 1] if n % 2 else np.stack((placed[:half].max(), placed[half]))
-    return middle.mean()
+    return reductions.mean(middle)
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
@@ -375,8 +376,8 @@ def _dark_blend(point: tuple[float, float], brightness: np.ndarray, field: np.nd
     (``NavConfig.dark_blend``); unchanged when none of the darkest tenth lies in it."""
     values = brightness[field]
     k = values.size // 10
-    threshold = np.partition(values, k)[k]
-    rows, cols = np.nonzero(part & field & (brightness <= threshold))
+    threshold = reductions.partitioned(values, k)[k]
+    rows, cols = (part & field & (brightness <= threshold)).nonzero()
     if rows.size == 0:
         return point
     dark_x, dark_y = _normalized_mean(rows, cols, stride, shape)
@@ -398,50 +399,10 @@ def _z_roughness(d: np.ndarray, known: np.ndarray) -> float:
     z = cv2.copyTo(d, known.view(np.uint8)) if d.dtype == np.float32 else np.where(known, d, 0.0).astype(np.float32)
     weight = cv2.GaussianBlur(known.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smooth = cv2.GaussianBlur(z, (0, 0), _SCORE_SIGMA) / np.maximum(weight, np.float32(1e-3))
-    spread = float(_std(z[known]))
+    spread = float(reductions.std(z[known]))
     if spread == 0.0:
         return math.inf
-    return float(_std((z - smooth)[known])) / spread
-
-
-def _std(values: np.ndarray) -> np.floating:
-    """``np.std(values)`` of a non-empty 1-D float array, bit for bit: numpy's own steps (``numpy._core._methods._var``
-    and ``_std`` at ``axis=None``: the sum kept as a one-element array divided by the count as ``intp``, the
-    squared deviations' sum divided by it as a scalar, its square root) without the generic code around them."""
-    count = np.intp(values.size)
-    mean = np.add.reduce(values, axis=None, keepdims=True)
-    np.true_divide(mean, count, out=mean, casting="unsafe")
-    deviation = np.subtract(values, mean)
-    np.square(deviation, out=deviation)
-    total = np.add.reduce(deviation, axis=None)
-    variance = total.dtype.type(total / count)
-    return variance.dtype.type(np.sqrt(variance))
-
-
-def _percentile(values: np.ndarray, q: float) -> np.floating:
-    """``np.percentile(values, q)`` of a non-empty 1-D float array and a Python float ``q``, bit for bit but for
-    the sign of a zero (which of equal order statistics is found: a -0.0 for a 0.0, which compare equal).
-
-    numpy's "linear" method as it runs for a scalar ``q``: the virtual index ``(n - 1) * (q / 100)``, the order
-    statistics at and above its floor (both the largest at or beyond ``n - 1``), interpolated in the values'
-    own dtype by the weight as a Python float (from the lower one below 0.5, from the upper one at and above);
-    NaN when a value is NaN.  The order statistics from one single-``kth`` partition and the minimum above it
-    (numpy partitions at several ``kth`` at once, several times as long: :func:`sfs.stats.percentiles`).
-    """
-    n = values.size
-    virtual = (n - 1) * np.true_divide(q, 100)
-    largest = values.max()
-    if np.isnan(largest):
-        return values.dtype.type(np.nan)
-    if virtual >= n - 1:
-        lower_index, lower, upper = -1, largest, largest
-    else:
-        lower_index = int(np.floor(virtual))
-        placed = np.partition(values, lower_index)
-        lower, upper = placed[lower_index], placed[lower_index + 1:].min()
-    gamma = float(virtual - np.intp(lower_index))
-    step = upper - lower
-    return upper - step * (1 - gamma) if gamma >= 0.5 else lower + step * gamma
+    return float(reductions.std((z - smooth)[known])) / spread
 
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
@@ -456,19 +417,19 @@ def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.
     if np.count_nonzero(inside) < 5 or _z_roughness(d, known) > max_roughness:
         return None
     values = d[inside]
-    threshold = _percentile(values, 100.0 * (1.0 - fraction))
+    threshold = reductions.percentile(values, 100.0 * (1.0 - fraction))
     deep = inside & (d >= threshold)
     n_deep = np.count_nonzero(deep)
     if n_deep == 0 or np.count_nonzero(deep & region) < min_share * n_deep:
         return None
-    rows, cols = np.nonzero(deep)
+    rows, cols = deep.nonzero()
     return _normalized_mean(rows, cols, stride, shape)
 
 
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
     h, w = shape
-    return ((float(cols.mean()) * stride - (w - 1) / 2.0) / (w / 2.0),
-            (float(rows.mean()) * stride - (h - 1) / 2.0) / (h / 2.0))
+    return ((float(reductions.mean(cols)) * stride - (w - 1) / 2.0) / (w / 2.0),
+            (float(reductions.mean(rows)) * stride - (h - 1) / 2.0) / (h / 2.0))
 
 
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:

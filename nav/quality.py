@@ -244,7 +244,7 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
     # Finite (no NaN or infinity in it, else the sum is not finite): then the gain's max(., 0) is OpenCV's
     # threshold to zero, the same floats in a third of the time (d_F - d_B is never -0.0: d_F is an absolute
     # difference or a zeroed one, +0.0).  numpy's maximum keeps a NaN, which OpenCV's does not.
-    finite = math.isfinite(float(light.sum()))
+    finite = math.isfinite(float(np.add.reduce(light, axis=None)))
     for kernel, pair in zip(_LINE_KERNELS, pairs, strict=True):
         here, there = pair.here, pair.there
         reblurred = cv2.filter2D(light, -1, kernel, borderType=cv2.BORDER_REFLECT)
@@ -281,10 +281,10 @@ def _directional_sharpness(maps: list, tile: _Tile | None = None) -> list[float]
     values = []
     for d_f, gain, _ in maps:
         if tile is None:
-            s_f, s_v = float(d_f.sum()), float(gain.sum())
+            s_f, s_v = float(np.add.reduce(d_f, axis=None)), float(np.add.reduce(gain, axis=None))
         else:
             rectangle, mask = tile
-            s_f, s_v = float(d_f[rectangle][mask].sum()), float(gain[rectangle][mask].sum())
+            s_f, s_v = float(np.add.reduce(d_f[rectangle][mask])), float(np.add.reduce(gain[rectangle][mask]))
         values.append(s_v / s_f if s_f > 0.0 else 0.0)
     return values
 

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from nav import reductions
 from nav.fieldcache import LastField
 
 #: Score levels, in multiples of ``NavConfig.deep_fraction``: the candidates are the components of
@@ -153,32 +154,15 @@ def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     n = xs.size
     if n < 3:
         return 0.0
-    # The sum over n is np.mean's own arithmetic (numpy's _mean: the sum, then a true division by the count).
-    dx, dy = xs - xs.sum() / n, ys - ys.sum() / n
-    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
+    # The sum over n is np.mean's own arithmetic (numpy's _mean: the sum, then a true division by the count);
+    # np.add.reduce is the sum without ndarray.sum's wrapper.
+    dx, dy = xs - np.add.reduce(xs) / n, ys - np.add.reduce(ys) / n
+    var_x, var_y, cov_xy = float(dx @ dx) / (n - 1), float(dy @ dy) / (n - 1), float(dx @ dy) / (n - 1)
     largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
     if largest_variance <= 0.0:
         return 0.0
     ratio = n * cell_area / (4.0 * math.pi * largest_variance)
     return min(1.0, COMPACT_ASPECT * ratio)
-
-
-def _mean(values: np.ndarray) -> np.floating:
-    """``values.mean()`` of a non-empty 1-D float array, bit for bit: numpy's own steps (``numpy._core._methods._mean``:
-    the sum in the values' dtype, divided by the count as ``intp``, cast back) without the generic code around them."""
-    total = np.add.reduce(values, axis=None)
-    return total.dtype.type(total / np.intp(values.size))
-
-
-def _mean_of_few(values: list[float]) -> float:
-    """``float(np.mean(values))`` of one or two Python floats, bit for bit: numpy's sum starts at 0.0 (a -0.0
-    alone sums to 0.0) and adds them in order, then divides by the count (more than two: numpy's own)."""
-    if len(values) > 2:
-        return float(np.mean(values))
-    total = 0.0
-    for value in values:
-        total += value
-    return total / len(values)
 
 
 def _normalized(cols: np.ndarray, rows: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple:
@@ -312,7 +296,7 @@ def _order_statistics(ranked: np.ndarray, kth: list[int], placed: tuple[int, np.
     for k in kth:
         if k != previous:
             # The k-th of the whole is the k-th of the part below a higher one.
-            placed = np.partition(part if previous is not None and k < previous else ranked, k)
+            placed = reductions.partitioned(part if previous is not None and k < previous else ranked, k)
             value = placed[k]
             part, previous = placed[:k], k
         values.append(value)
@@ -353,7 +337,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # is also the first of the levels below, the same samples at the same threshold.
     ranked = score[candidates]
     k_top = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
-    placed = np.partition(ranked, k_top)
+    placed = reductions.partitioned(ranked, k_top)
     threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
@@ -380,7 +364,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         if len(cores) < CORE_LEVELS:
             cores.append((top, float(threshold)))
         areas = labelled.stats[:, cv2.CC_STAT_AREA]
-        for label in np.flatnonzero(areas[1:] >= min_area) + 1:
+        for label in (areas[1:] >= min_area).nonzero()[0] + 1:
             regions.append(_region(labelled, int(label), score, field, coordinates, stride=stride, shape=shape,
                                    n_field=n_field, prior=prior, threshold=float(threshold)))
             region_levels.append(level)
@@ -403,19 +387,19 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     stacked = coordinates[-1].reshape(4, -1)
     top_core = None
     for core, threshold in cores:
-        core_index = np.flatnonzero(core & best.mask)
+        core_index = (core & best.mask).ravel().nonzero()[0]
         if top_core is None:
-            top_core = np.take(stacked, core_index, axis=1)
+            top_core = stacked.take(core_index, axis=1)
             xs, ys = top_core[0], top_core[1]
         else:
-            xs, ys = np.take(stacked[:2], core_index, axis=1)
+            xs, ys = stacked[:2].take(core_index, axis=1)
         if core_index.size:
             weight = flat_score[core_index].astype(np.float64) - threshold + 1e-6
-            total = weight.sum()
+            total = np.add.reduce(weight)
             points.append((float(xs @ weight / total), float(ys @ weight / total)))
     x, y = best.x, best.y
     if points:
-        x, y = _mean_of_few([p[0] for p in points]), _mean_of_few([p[1] for p in points])
+        x, y = reductions.mean_of_few([p[0] for p in points]), reductions.mean_of_few([p[1] for p in points])
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
     best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
@@ -431,7 +415,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
     lies none of it, and inside it its samples come in the same row-major order as on the whole grid.
     """
     # Only components with a sample on the rim can touch it (such a sample is on their boundary).
-    touching = np.flatnonzero(level.rim_count[1:]) + 1
+    touching = level.rim_count[1:].nonzero()[0] + 1
     if touching.size == 0:
         return None
     rim_distance = geometry.rim_distance()
@@ -443,7 +427,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
         box = _box(stat)
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
-        hug = float(_mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
+        hug = float(reductions.mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
         if hug < BAND_HUG:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
@@ -481,19 +465,22 @@ def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coo
     mask = level.labels == label
     # The samples in row-major order, their four coordinates in one np.take: C-ordered, each row
     # contiguous (a boolean index of the stack gives a strided result, whose sums and dots are other floats).
-    index = np.flatnonzero(mask)
-    xs, ys, cols, rows = np.take(coordinates[-1].reshape(4, -1), index, axis=1)
+    index = mask.ravel().nonzero()[0]
+    xs, ys, cols, rows = coordinates[-1].reshape(4, -1).take(index, axis=1)
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
     values = score.ravel()[index]
-    weight = values.astype(np.float64) - threshold + 1e-6
-    total = weight.sum()
+    # values - threshold + 1e-6 in float64, in place: the same two roundings.
+    weight = values.astype(np.float64)
+    weight -= threshold
+    weight += 1e-6
+    total = np.add.reduce(weight)
     centroid_x, centroid_y = float(xs @ weight / total), float(ys @ weight / total)
     rim_contact = level.rim_contact(label)
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
     compact = compactness(cols, rows, float(stride**2))
-    mean_score = float(_mean(values))
+    mean_score = float(reductions.mean(values))
     area = int(stat[cv2.CC_STAT_AREA]) / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)

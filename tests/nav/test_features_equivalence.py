@@ -19,6 +19,7 @@ import pytest
 
 import nav.features as features
 import nav.regions as regions
+from nav import reductions
 from nav.config import NavConfig
 from sfs.camera import ray_cosine
 from sfs.config import CameraConfig, SFSConfig
@@ -52,7 +53,7 @@ def test_percentile_is_numpys_bit_for_bit():
         values = _random_values(rng, trial)
         q = float(rng.choice([0.0, 10.0, 50.0, 80.0, 100.0, rng.uniform(0.0, 100.0)]))
         with np.errstate(invalid="ignore"):
-            expected, got = np.percentile(values, q), features._percentile(values, q)
+            expected, got = np.percentile(values, q), reductions.percentile(values, q)
         assert type(got) is type(expected)
         # Equal order statistics may be found in another order: a -0.0 for a 0.0 (they compare equal).
         assert (got + 0.0).tobytes() == (expected + 0.0).tobytes(), (values, q)
@@ -63,7 +64,7 @@ def test_std_is_numpys_bit_for_bit():
     for trial in range(1500):
         values = _random_values(rng, trial)
         with np.errstate(invalid="ignore"):
-            expected, got = np.std(values), features._std(values)
+            expected, got = np.std(values), reductions.std(values)
         assert type(got) is type(expected)
         assert got.tobytes() == expected.tobytes()
 
@@ -72,8 +73,10 @@ def test_mean_is_numpys_bit_for_bit():
     rng = np.random.default_rng(23)
     for trial in range(1500):
         values = _random_values(rng, trial)
+        if trial % 4 == 3:  # sample indices (np.nonzero's intp) and masks: summed in float64
+            values = rng.integers(0, 2**40, size=values.size) if trial % 8 == 3 else rng.random(values.size) < 0.5
         with np.errstate(invalid="ignore"):
-            expected, got = values.mean(), regions._mean(values)
+            expected, got = values.mean(), reductions.mean(values)
         assert type(got) is type(expected)
         assert got.tobytes() == expected.tobytes()
 
