@@ -195,3 +195,22 @@ def test_the_cases_cover_the_rim_the_runner_up_and_both_sides_of_the_roughness_g
     roughness = [features.z_roughness(features._on_grid(result.work_depth, 2),
                                       features._on_grid(result.work_field_mask, 2)) for result in _rendered()]
     assert min(roughness) < CONFIGS[4].depth_roughness < max(roughness)
+
+
+def test_partitioned_is_numpys_partition():
+    rng = np.random.default_rng(43)
+    for trial in range(300):
+        values = _random_values(rng, trial)
+        kth = int(rng.integers(-values.size, values.size))
+        assert reductions.partitioned(values, kth).tobytes() == np.partition(values, kth).tobytes()
+
+
+def test_mean_of_few_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(41)
+    specials = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e308, -1e308, 5e-324]
+    for _ in range(3000):
+        values = [float(rng.choice(specials)) if rng.random() < 0.4
+                  else float(rng.normal() * 10.0 ** rng.integers(-5, 5)) for _ in range(int(rng.integers(1, 4)))]
+        with np.errstate(invalid="ignore", over="ignore"):
+            expected = float(np.mean(values))
+        assert _bits(reductions.mean_of_few(values)) == _bits(expected), values
