@@ -233,14 +233,18 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     #   in float order; adding 2**31 makes them 0 .. 2**32 - 1;
     # * shifted above a 30-bit index, the keys stay below 2**62, and non-negative int64 below
     #   the NaN patterns sort like the float64 with the same bits.
+    # (The temporaries are worked on in place: the same integers with fewer arrays of 10 000 made and freed.)
     bits = (values + np.float32(0.0)).view(np.int32)
-    keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
+    flip = bits >> 31
+    flip &= np.int32(0x7FFFFFFF)
+    flip ^= bits
+    keys = flip.astype(np.int64)
     keys += 2**31
     keys <<= 30
     index = _index(n)
     keys |= index
     keys.view(np.float64).sort()
-    order = (keys & (2**30 - 1)).astype(np.intp)
+    order = (keys & (2**30 - 1)).astype(np.intp, copy=False)
     keys >>= 30
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
@@ -309,7 +313,11 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     rank = _ranks(distance)
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
-        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
+        # (1 - w) * rank + w * rank_darkness, in place: the same two products and their sum.
+        dark_rank = _ranks(darkness)
+        rank *= 1.0 - config.darkness_weight
+        dark_rank *= config.darkness_weight
+        rank += dark_rank
         if config.lit_penalty > 0.0:
             # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
             # rank * (1 - lit_penalty * lit): the lit samples' ranks times 1 - lit_penalty, the others' times 1.0
