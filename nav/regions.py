@@ -36,7 +36,6 @@ sequences 1-2; benchmarks/bench_nav.py prints both splits).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -402,7 +401,10 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         x, y = reductions.mean_of_few([p[0] for p in points]), reductions.mean_of_few([p[1] for p in points])
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
-    best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
+    # dataclasses.replace(best, x=x, y=y, outline=...) without its generic field walk.
+    best = Region(x=x, y=y, centroid_x=best.centroid_x, centroid_y=best.centroid_y, area=best.area,
+                  mean_score=best.mean_score, compactness=best.compactness, rim_contact=best.rim_contact,
+                  score=best.score, at_rim=best.at_rim, outline=_outline(best.mask, stride, shape), mask=best.mask)
     core_compactness = compactness(top_core[2], top_core[3], float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
                         widest=labelled.labels)
