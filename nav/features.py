@@ -49,11 +49,13 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from nav import reductions
 from nav.config import NavConfig
 from nav.errors import NavInputError
 from nav.fieldcache import LastField
@@ -172,10 +174,10 @@ def _profile_slope(profile: np.ndarray) -> float:
         return math.nan
     if n_finite == n:  # the usual case: the whole coordinate, centred once per length
         p = profile.astype(np.float64)
-        return float(coord_centred @ (p - p.mean()) / coord_norm)
+        return float(coord_centred @ (p - reductions.mean(p)) / coord_norm)
     c, p = coord[finite], profile[finite].astype(np.float64)
-    c_centred = c - c.mean()
-    return float(c_centred @ (p - p.mean()) / (c_centred @ c_centred))
+    c_centred = c - reductions.mean(c)
+    return float(c_centred @ (p - reductions.mean(p)) / (c_centred @ c_centred))
 
 
 @functools.lru_cache(maxsize=8)
@@ -231,14 +233,18 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     #   in float order; adding 2**31 makes them 0 .. 2**32 - 1;
     # * shifted above a 30-bit index, the keys stay below 2**62, and non-negative int64 below
     #   the NaN patterns sort like the float64 with the same bits.
+    # (The temporaries are worked on in place: the same integers with fewer arrays of 10 000 made and freed.)
     bits = (values + np.float32(0.0)).view(np.int32)
-    keys = (bits ^ ((bits >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
+    flip = bits >> 31
+    flip &= np.int32(0x7FFFFFFF)
+    flip ^= bits
+    keys = flip.astype(np.int64)
     keys += 2**31
     keys <<= 30
     index = _index(n)
     keys |= index
     keys.view(np.float64).sort()
-    order = (keys & (2**30 - 1)).astype(np.intp)
+    order = (keys & (2**30 - 1)).astype(np.intp, copy=False)
     keys >>= 30
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
@@ -248,7 +254,7 @@ def _ranks(values: np.ndarray) -> np.ndarray:
         # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
         ranks[order] = (index * 2) / (2.0 * (n - 1))
         return ranks
-    starts = np.flatnonzero(starts_group)
+    starts = starts_group.nonzero()[0]
     ends = np.append(starts[1:], n)
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
     return ranks
@@ -289,9 +295,9 @@ def _median(values: np.ndarray) -> np.floating:
     if values.ndim != 1 or n < 2 or np.isnan(values.max()):
         return np.median(values)
     half = n // 2
-    placed = np.partition(values, half)
+    placed = reductions.partitioned(values, half)
     middle = placed[half:half + 1] if n % 2 else np.stack((placed[:half].max(), placed[half]))
-    return middle.mean()
+    return reductions.mean(middle)
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
@@ -301,16 +307,22 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
     power = config.ray_distance_power
     if cos_alpha is not None and power > 0.0:
-        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power).
-        cos_usable = cos_alpha[usable]
-        distance /= cos_usable if power == 1.0 else cos_usable ** np.float32(power)
+        # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power); the power
+        # of the kept pinhole's cosines kept with them.
+        distance /= (cos_alpha if power == 1.0 else _kept(_raised, cos_alpha, power))[usable]
     rank = _ranks(distance)
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
-        rank = (1.0 - config.darkness_weight) * rank + config.darkness_weight * _ranks(darkness)
+        # (1 - w) * rank + w * rank_darkness, in place: the same two products and their sum.
+        dark_rank = _ranks(darkness)
+        rank *= 1.0 - config.darkness_weight
+        dark_rank *= config.darkness_weight
+        rank += dark_rank
         if config.lit_penalty > 0.0:
             # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
-            rank = rank * (1.0 - config.lit_penalty * lit_samples(brightness[usable], config=config))
+            # rank * (1 - lit_penalty * lit): the lit samples' ranks times 1 - lit_penalty, the others' times 1.0
+            # (the same floats), in place: the rank is this function's own array.
+            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit_samples(brightness[usable], config=config))
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
@@ -318,6 +330,34 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     # Normalized convolution over the field, so the field stop's black does not read as near.
     smoothed = cv2.GaussianBlur(score, (0, 0), _SCORE_SIGMA)
     return smoothed / _score_weight(field)
+
+
+def _kept(build: Callable[..., np.ndarray], array: np.ndarray, parameter: float) -> np.ndarray:
+    """``build(array, parameter)`` (read-only), kept for the last ``array`` per ``build`` and ``parameter``
+    (:class:`nav.fieldcache.LastField`): a stream keeps its pinhole, hence its ray cosines."""
+    key = (build, parameter)
+    cache = _kept_values.get(key)
+    if cache is None:
+        if len(_kept_values) >= 16:
+            _kept_values.clear()
+        cache = _kept_values[key] = LastField(functools.partial(_read_only, build, parameter=parameter))
+    return cache(array)
+
+
+def _read_only(build: Callable[..., np.ndarray], array: np.ndarray, *, parameter: float) -> np.ndarray:
+    value = build(array, parameter)
+    value.flags.writeable = False
+    return value
+
+
+#: :func:`_kept`'s values, per (build, parameter).
+_kept_values: dict[tuple, LastField[np.ndarray]] = {}
+
+
+def _raised(cos_alpha: np.ndarray, power: float) -> np.ndarray:
+    """The ray cosines raised to ``power`` (float32): each the same float whether raised on the whole grid or on
+    the usable samples alone."""
+    return cos_alpha ** np.float32(power)
 
 
 def _blurred_field(field: np.ndarray) -> np.ndarray:
@@ -344,8 +384,8 @@ def _dark_blend(point: tuple[float, float], brightness: np.ndarray, field: np.nd
     (``NavConfig.dark_blend``); unchanged when none of the darkest tenth lies in it."""
     values = brightness[field]
     k = values.size // 10
-    threshold = np.partition(values, k)[k]
-    rows, cols = np.nonzero(part & field & (brightness <= threshold))
+    threshold = reductions.partitioned(values, k)[k]
+    rows, cols = (part & field & (brightness <= threshold)).nonzero()
     if rows.size == 0:
         return point
     dark_x, dark_y = _normalized_mean(rows, cols, stride, shape)
@@ -356,16 +396,21 @@ def z_roughness(d: np.ndarray, field: np.ndarray) -> float:
     """The z map's fine-scale roughness over the field: the standard deviation of ``d`` less its normalized
     Gaussian blur (sigma 1.5 grid samples) over that of ``d``, both over the field's finite samples; inf when
     fewer than 2 (``NavConfig.depth_roughness``)."""
-    known = field & np.isfinite(d)
+    return _z_roughness(d, field & np.isfinite(d))
+
+
+def _z_roughness(d: np.ndarray, known: np.ndarray) -> float:
+    """:func:`z_roughness` over ``known``, the field's finite samples."""
     if np.count_nonzero(known) < 2:
         return math.inf
-    z = np.where(known, d, 0.0).astype(np.float32)
+    # np.where(known, d, 0.0).astype(np.float32): for a float32 d, cv2.copyTo's zeroed rest, the same floats.
+    z = cv2.copyTo(d, known.view(np.uint8)) if d.dtype == np.float32 else np.where(known, d, 0.0).astype(np.float32)
     weight = cv2.GaussianBlur(known.astype(np.float32), (0, 0), _SCORE_SIGMA)
     smooth = cv2.GaussianBlur(z, (0, 0), _SCORE_SIGMA) / np.maximum(weight, np.float32(1e-3))
-    spread = float(np.std(z[known]))
+    spread = float(reductions.std(z[known]))
     if spread == 0.0:
         return math.inf
-    return float(np.std((z - smooth)[known])) / spread
+    return float(reductions.std((z - smooth)[known])) / spread
 
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
@@ -375,23 +420,24 @@ def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.
     when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
     less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
     ``part`` has fewer than 5 finite samples."""
-    inside = part & field & np.isfinite(d)
-    if np.count_nonzero(inside) < 5 or z_roughness(d, field) > max_roughness:
+    known = field & np.isfinite(d)
+    inside = part & known
+    if np.count_nonzero(inside) < 5 or _z_roughness(d, known) > max_roughness:
         return None
     values = d[inside]
-    threshold = np.percentile(values, 100.0 * (1.0 - fraction))
+    threshold = reductions.percentile(values, 100.0 * (1.0 - fraction))
     deep = inside & (d >= threshold)
     n_deep = np.count_nonzero(deep)
     if n_deep == 0 or np.count_nonzero(deep & region) < min_share * n_deep:
         return None
-    rows, cols = np.nonzero(deep)
+    rows, cols = deep.nonzero()
     return _normalized_mean(rows, cols, stride, shape)
 
 
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
     h, w = shape
-    return ((float(cols.mean()) * stride - (w - 1) / 2.0) / (w / 2.0),
-            (float(rows.mean()) * stride - (h - 1) / 2.0) / (h / 2.0))
+    return ((float(reductions.mean(cols)) * stride - (w - 1) / 2.0) / (w / 2.0),
+            (float(reductions.mean(rows)) * stride - (h - 1) / 2.0) / (h / 2.0))
 
 
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
@@ -472,7 +518,8 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride), brightness=brightness)
+                         cos_alpha=None if ray_cosine is None else _kept(_on_grid, ray_cosine, stride),
+                         brightness=brightness)
     candidates = usable | blank
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction)

@@ -36,7 +36,6 @@ sequences 1-2; benchmarks/bench_nav.py prints both splits).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from nav import reductions
 from nav.fieldcache import LastField
 
 #: Score levels, in multiples of ``NavConfig.deep_fraction``: the candidates are the components of
@@ -153,9 +153,10 @@ def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
     n = xs.size
     if n < 3:
         return 0.0
-    # The sum over n is np.mean's own arithmetic (numpy's _mean: the sum, then a true division by the count).
-    dx, dy = xs - xs.sum() / n, ys - ys.sum() / n
-    var_x, var_y, cov_xy = (float(a @ b) / (n - 1) for a, b in ((dx, dx), (dy, dy), (dx, dy)))
+    # The sum over n is np.mean's own arithmetic (numpy's _mean: the sum, then a true division by the count);
+    # np.add.reduce is the sum without ndarray.sum's wrapper.
+    dx, dy = xs - np.add.reduce(xs) / n, ys - np.add.reduce(ys) / n
+    var_x, var_y, cov_xy = float(dx @ dx) / (n - 1), float(dy @ dy) / (n - 1), float(dx @ dy) / (n - 1)
     largest_variance = 0.5 * (var_x + var_y) + math.hypot(0.5 * (var_x - var_y), cov_xy)
     if largest_variance <= 0.0:
         return 0.0
@@ -294,7 +295,7 @@ def _order_statistics(ranked: np.ndarray, kth: list[int], placed: tuple[int, np.
     for k in kth:
         if k != previous:
             # The k-th of the whole is the k-th of the part below a higher one.
-            placed = np.partition(part if previous is not None and k < previous else ranked, k)
+            placed = reductions.partitioned(part if previous is not None and k < previous else ranked, k)
             value = placed[k]
             part, previous = placed[:k], k
         values.append(value)
@@ -335,7 +336,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # is also the first of the levels below, the same samples at the same threshold.
     ranked = score[candidates]
     k_top = ranked.size - max(1, math.ceil(min(1.0, deep_fraction) * ranked.size))
-    placed = np.partition(ranked, k_top)
+    placed = reductions.partitioned(ranked, k_top)
     threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
@@ -346,6 +347,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         if ranked.size == 0:
             return RegionChoice(best=None, runner_up=None, margin=math.nan)
     regions: list[Region] = []
+    # Each region's level: two components of one level never overlap.
+    region_levels: list[int] = []
     # The top levels' samples and thresholds: the cores that locate the lumen in the chosen region.
     cores: list[tuple[np.ndarray, float]] = []
     # Each level's threshold is the score ranked n_top from the top.
@@ -360,14 +363,17 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         if len(cores) < CORE_LEVELS:
             cores.append((top, float(threshold)))
         areas = labelled.stats[:, cv2.CC_STAT_AREA]
-        for label in np.flatnonzero(areas[1:] >= min_area) + 1:
+        for label in (areas[1:] >= min_area).nonzero()[0] + 1:
             regions.append(_region(labelled, int(label), score, field, coordinates, stride=stride, shape=shape,
                                    n_field=n_field, prior=prior, threshold=float(threshold)))
+            region_levels.append(level)
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
-    regions.sort(key=lambda r: r.score, reverse=True)
-    best = regions[0]
-    runner_up = next((r for r in regions[1:] if not np.any(r.mask & best.mask)), None)
+    # regions.sort(key=score, reverse=True), with each region's level: the same stable order.
+    order = sorted(range(len(regions)), key=lambda i: regions[i].score, reverse=True)
+    best, best_level = regions[order[0]], region_levels[order[0]]
+    runner_up = next((regions[i] for i in order[1:] if region_levels[i] == best_level
+                      or not np.any(regions[i].mask & best.mask)), None)
     margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
     # The levels choose the region; its cores locate the lumen in it.  A wide level's centroid
     # sits in the middle of the whole dark opening, short of its far end (where the tube bends
@@ -375,21 +381,31 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     # alone sits beyond it, on the far wall (see CORE_LEVELS).
     points = []
     flat_score = score.ravel()
+    # A core's samples in row-major order, their normalized coordinates and (the top core's, for its
+    # compactness) their scaled columns and rows in one np.take of the coordinate grids (_region's way).
+    stacked = coordinates[-1].reshape(4, -1)
+    top_core = None
     for core, threshold in cores:
-        core_index = np.flatnonzero(core & best.mask)
+        core_index = (core & best.mask).ravel().nonzero()[0]
+        if top_core is None:
+            top_core = stacked.take(core_index, axis=1)
+            xs, ys = top_core[0], top_core[1]
+        else:
+            xs, ys = stacked[:2].take(core_index, axis=1)
         if core_index.size:
-            rows, cols = np.divmod(core_index, core.shape[1])
-            xs, ys = _normalized(cols, rows, stride, shape)
             weight = flat_score[core_index].astype(np.float64) - threshold + 1e-6
-            points.append((float(xs @ weight / weight.sum()), float(ys @ weight / weight.sum())))
+            total = np.add.reduce(weight)
+            points.append((float(xs @ weight / total), float(ys @ weight / total)))
     x, y = best.x, best.y
     if points:
-        x, y = float(np.mean([p[0] for p in points])), float(np.mean([p[1] for p in points]))
+        x, y = reductions.mean_of_few([p[0] for p in points]), reductions.mean_of_few([p[1] for p in points])
         if best.at_rim:
             x, y = _rim_point(field, x, y, stride=stride, shape=shape)
-    best = dataclasses.replace(best, x=x, y=y, outline=_outline(best.mask, stride, shape))
-    core_rows, core_cols = np.divmod(np.flatnonzero(cores[0][0] & best.mask), cores[0][0].shape[1])
-    core_compactness = compactness(core_cols * float(stride), core_rows * float(stride), float(stride**2))
+    # dataclasses.replace(best, x=x, y=y, outline=...) without its generic field walk.
+    best = Region(x=x, y=y, centroid_x=best.centroid_x, centroid_y=best.centroid_y, area=best.area,
+                  mean_score=best.mean_score, compactness=best.compactness, rim_contact=best.rim_contact,
+                  score=best.score, at_rim=best.at_rim, outline=_outline(best.mask, stride, shape), mask=best.mask)
+    core_compactness = compactness(top_core[2], top_core[3], float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
                         widest=labelled.labels)
 
@@ -401,7 +417,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
     lies none of it, and inside it its samples come in the same row-major order as on the whole grid.
     """
     # Only components with a sample on the rim can touch it (such a sample is on their boundary).
-    touching = np.flatnonzero(level.rim_count[1:]) + 1
+    touching = level.rim_count[1:].nonzero()[0] + 1
     if touching.size == 0:
         return None
     rim_distance = geometry.rim_distance()
@@ -413,7 +429,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
         box = _box(stat)
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
-        hug = float(rim_distance[box][inside].mean()) / math.sqrt(n / math.pi)
+        hug = float(reductions.mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
         if hug < BAND_HUG:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
@@ -451,19 +467,22 @@ def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coo
     mask = level.labels == label
     # The samples in row-major order, their four coordinates in one np.take: C-ordered, each row
     # contiguous (a boolean index of the stack gives a strided result, whose sums and dots are other floats).
-    index = np.flatnonzero(mask)
-    xs, ys, cols, rows = np.take(coordinates[-1].reshape(4, -1), index, axis=1)
+    index = mask.ravel().nonzero()[0]
+    xs, ys, cols, rows = coordinates[-1].reshape(4, -1).take(index, axis=1)
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
     values = score.ravel()[index]
-    weight = values.astype(np.float64) - threshold + 1e-6
-    total = weight.sum()
+    # values - threshold + 1e-6 in float64, in place: the same two roundings.
+    weight = values.astype(np.float64)
+    weight -= threshold
+    weight += 1e-6
+    total = np.add.reduce(weight)
     centroid_x, centroid_y = float(xs @ weight / total), float(ys @ weight / total)
     rim_contact = level.rim_contact(label)
     # A half disc (an opening the rim cuts through its middle) has aspect 2 and still counts as
     # compact; a band along the rim does not.
     compact = compactness(cols, rows, float(stride**2))
-    mean_score = float(values.mean())
+    mean_score = float(reductions.mean(values))
     area = int(stat[cv2.CC_STAT_AREA]) / n_field
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
