@@ -376,6 +376,33 @@ class NavConfig:
         excess jitter's rise on fresh8 (3.61 -> 4.61 against 5.53), and keeps most of the torus gain,
         each set's median and p90 still under the trivial cue's (9401-9410 17.9 / 34.7 -> 13.2 / 30.3,
         trivial 16.7 / 33.0; 11.4 / 29.7 at 0).  0: no blend, the outward pull the z point avoids.
+    silhouette_pull : float
+        The lumen point moves this share of the way toward the silhouette point (:mod:`nav.features`): the
+        centroid of the ``silhouette_share`` of the chosen region's widest part's boundary with the steepest
+        step of the blurred log brightness, at least 3 grid samples inside the field's rim.  In a bend the
+        farthest centreline point the camera sees lies just past the inner wall's occluding contour, where the
+        dark far region meets the bright, near inner wall; the region's deepest and darkest parts lie beyond it
+        on the far outer wall, which a beam and vignetting the SFS does not model darken further (round 9's
+        trace, docs/accuracy.md: on torus 9401-9410, 9501-9510 and fresh8 the raw point errs more across the
+        radius than along it, and every tube frame looked at shows the truth on the region's edge with the
+        bright wall).  A straight view has no one-sided step: the steep share spreads around the region and
+        its centroid stays near the region's.  Not for a region at the rim, nor where the z map is rough
+        (``silhouette_roughness``).  0.3, chosen on torus 9401-9410, fresh6 and tuning (0.4 gains more on the
+        torus but loses on tuning and fresh6), steering median / p90 deg, 0 -> 0.3 (precomputed-SFS replay
+        of the benchmarks, all seen): torus 9401-9410 13.2 / 30.3 -> 11.6 / 30.8, fresh6 13.6 / 20.9 -> 12.8 /
+        21.1, tuning 8.1 / 12.3 -> 8.0 / 11.5; on the others, 9501-9510 12.5 / 20.9 -> 10.4 / 19.6, fresh8
+        23.0 / 34.3 -> 20.0 / 30.1, fresh9 11.6 / 31.9 -> 10.6 / 32.1, tuning-occluded 8.8 / 17.9 -> 9.0 /
+        20.1.  Real frames (hit / median angle): patient 1 0.82 / 7.0 -> 0.82 / 6.8, patient 2 0.97 / 6.3 ->
+        0.97 / 6.1.  0: off (round 8's point).
+    silhouette_share : float
+        The share of the boundary (its steepest steps) whose centroid is the silhouette point.  0.2; 0.1 does
+        as well on the renders (fresh6 12.4 / 19.9, tuning-occluded 8.6 / 19.2) but patient 1's median angle
+        reads 7.4 against 6.8.
+    silhouette_roughness : float
+        The pull applies only where the z map's fine-scale roughness (:func:`nav.features.z_roughness`) is at
+        most this, as for the z-deepest point (``depth_roughness``): on real mucosa vessels and specular edges
+        make steep brightness steps that are no occluding contour.  0.4; without the gate (100) patient 1's
+        median angle reads 7.8 and patient 2's 6.7 (the rendered sets pass it on every frame measured).
     """
 
     deep_fraction: float = 0.05
@@ -426,6 +453,9 @@ class NavConfig:
     depth_roughness: float = 0.4
     depth_agreement: float = 0.5
     depth_blend: float = 0.3
+    silhouette_pull: float = 0.3
+    silhouette_share: float = 0.2
+    silhouette_roughness: float = 0.4
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -503,6 +533,9 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (0.0 <= self.silhouette_pull <= 1.0, "silhouette_pull must be in [0, 1]", self.silhouette_pull),
+            (0.0 < self.silhouette_share <= 1.0, "silhouette_share must be in (0, 1]", self.silhouette_share),
+            (self.silhouette_roughness >= 0.0, "silhouette_roughness must be >= 0", self.silhouette_roughness),
         ]
         for ok, message, value in checks:
             if not ok:

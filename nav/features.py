@@ -370,13 +370,13 @@ def z_roughness(d: np.ndarray, field: np.ndarray) -> float:
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
                  shape: tuple[int, int], fraction: float, max_roughness: float,
-                 min_share: float) -> tuple[float, float] | None:
+                 min_share: float, roughness: float | None = None) -> tuple[float, float] | None:
     """The centroid of the deepest ``fraction`` of ``part``'s finite z-depth (``NavConfig.depth_point``); None
     when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
     less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
-    ``part`` has fewer than 5 finite samples."""
+    ``part`` has fewer than 5 finite samples.  ``roughness``: :func:`z_roughness` of ``d`` if already computed."""
     inside = part & field & np.isfinite(d)
-    if np.count_nonzero(inside) < 5 or z_roughness(d, field) > max_roughness:
+    if np.count_nonzero(inside) < 5 or (z_roughness(d, field) if roughness is None else roughness) > max_roughness:
         return None
     values = d[inside]
     threshold = np.percentile(values, 100.0 * (1.0 - fraction))
@@ -386,6 +386,68 @@ def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.
         return None
     rows, cols = np.nonzero(deep)
     return _normalized_mean(rows, cols, stride, shape)
+
+
+#: Standard deviation (grid samples) of the blur of the log brightness whose gradient finds the silhouette.
+_SILHOUETTE_SIGMA = 2.0
+#: Boundary samples within this many grid samples of the field's rim are no silhouette (the field stop's edge).
+_SILHOUETTE_RIM = 3
+
+
+def _silhouette_geometry(field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The field less its rim band of :data:`_SILHOUETTE_RIM` samples, and its blur of sigma
+    :data:`_SILHOUETTE_SIGMA` floored at 1e-3 (the normalized convolution's weight); both read-only."""
+    size = 2 * _SILHOUETTE_RIM + 1
+    inner = cv2.erode(field.view(np.uint8), np.ones((size, size), np.uint8)).view(bool)
+    weight = np.maximum(cv2.GaussianBlur(field.astype(np.float32), (0, 0), _SILHOUETTE_SIGMA), np.float32(1e-3))
+    for array in (inner, weight):
+        array.flags.writeable = False
+    return inner, weight
+
+
+#: The silhouette's field geometry, kept for the last field (:class:`nav.fieldcache.LastField`).
+_silhouette_field: LastField[tuple[np.ndarray, np.ndarray]] = LastField(_silhouette_geometry)
+
+
+def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarray, *, stride: int,
+                      shape: tuple[int, int], share: float) -> tuple[float, float] | None:
+    """The centroid of the ``share`` of ``part``'s boundary with the steepest log-brightness step
+    (``NavConfig.silhouette_pull``); None when fewer than 5 boundary samples lie away from the field's rim.
+
+    The log brightness (a gain does not move it), blurred by a normalized convolution over the field of
+    sigma :data:`_SILHOUETTE_SIGMA`; its Sobel gradient's magnitude, taken at the boundary samples only
+    (``part`` less its 3 x 3 erosion, at least :data:`_SILHOUETTE_RIM` samples inside the field), ranks them.
+    """
+    inner_field, weight = _silhouette_field(field)
+    core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    edge = part & ~core & inner_field
+    rows, cols = np.nonzero(edge)
+    if rows.size < 5:
+        return None
+    # The blur over the boundary's bounding box and the blur kernel's reach beyond it (OpenCV's kernel of
+    # sigma 2 has a radius of 8), plus one sample for the gradient: the same values there as over the grid.
+    reach = 9
+    top, left_col = max(0, int(rows.min()) - reach), max(0, int(cols.min()) - reach)
+    bottom = min(field.shape[0], int(rows.max()) + reach + 1)
+    right_col = min(field.shape[1], int(cols.max()) + reach + 1)
+    box = (slice(top, bottom), slice(left_col, right_col))
+    log_b = np.log(np.maximum(brightness[box], np.float32(1e-4))).astype(np.float32, copy=False)
+    smooth = cv2.GaussianBlur(np.where(field[box], log_b, np.float32(0.0)), (0, 0), _SILHOUETTE_SIGMA)
+    smooth /= weight[box]
+    # Sobel's 3 x 3 kernels at the boundary samples alone (OpenCV's default border: reflect-101).
+    padded = np.pad(smooth, 1, mode="reflect")
+    r, c = rows - top + 1, cols - left_col + 1
+    left = padded[r - 1, c - 1] + 2.0 * padded[r, c - 1] + padded[r + 1, c - 1]
+    right = padded[r - 1, c + 1] + 2.0 * padded[r, c + 1] + padded[r + 1, c + 1]
+    up = padded[r - 1, c - 1] + 2.0 * padded[r - 1, c] + padded[r - 1, c + 1]
+    down = padded[r + 1, c - 1] + 2.0 * padded[r + 1, c] + padded[r + 1, c + 1]
+    values = np.hypot(right - left, down - up)
+    # np.percentile(values, 100 (1 - share))'s linear interpolation, as a threshold for ">=": the order
+    # statistic at the ceiling of its position.
+    k = math.ceil((values.size - 1) * (1.0 - share))
+    threshold = np.partition(values, k)[k]
+    steep = values >= threshold
+    return _normalized_mean(rows[steep], cols[steep], stride, shape)
 
 
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
@@ -482,12 +544,17 @@ def lumen_features(
     lumen_x, lumen_y = best.x, best.y
     deep_point = None
     # The chosen region's widest part: where the z-deepest point and the dark blend look.
-    wanted = config.depth_point > 0.0 or (brightness is not None and config.dark_blend > 0.0)
+    wanted = config.depth_point > 0.0 or (brightness is not None and (config.dark_blend > 0.0
+                                                                    or config.silhouette_pull > 0.0))
     part = _widest_part(choice.widest, best.mask) if wanted and not best.at_rim else None
+    # The z map's roughness, read by both the z-deepest point's and the silhouette's gates.
+    roughness = z_roughness(d, field) if part is not None and (config.depth_point > 0.0
+                                                               or config.silhouette_pull > 0.0) else math.inf
     if config.depth_point > 0.0 and part is not None:
         # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
         deep_point = _depth_point(d, field, part, best.mask, stride=stride, shape=(h, w), fraction=config.depth_point,
-                                  max_roughness=config.depth_roughness, min_share=config.depth_agreement)
+                                  max_roughness=config.depth_roughness, min_share=config.depth_agreement,
+                                  roughness=roughness)
     blend = config.dark_blend
     if deep_point is not None:
         lumen_x, lumen_y = deep_point
@@ -497,6 +564,15 @@ def lumen_features(
         # Its candidates are the choice's, without the rim bands: a blade's shadow is no part of it.
         lumen_x, lumen_y = _dark_blend((lumen_x, lumen_y), brightness, field, part, stride=stride, shape=(h, w),
                                        weight=blend)
+    if (brightness is not None and config.silhouette_pull > 0.0 and part is not None
+            and roughness <= config.silhouette_roughness):
+        # The far lumen lies past the near wall's silhouette, the region's steepest edge (NavConfig.silhouette_pull).
+        edge_point = _silhouette_point(brightness, field, part, stride=stride, shape=(h, w),
+                                       share=config.silhouette_share)
+        if edge_point is not None:
+            pull = config.silhouette_pull
+            lumen_x = (1.0 - pull) * lumen_x + pull * edge_point[0]
+            lumen_y = (1.0 - pull) * lumen_y + pull * edge_point[1]
     # A clear winner is one compact region, compact down to its deepest core (a band along a wall
     # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
     distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin

@@ -21,8 +21,9 @@ from nav.navigator import Navigator
 from tests.nav.scenes import blob_depth, depth_result
 from tests.nav.test_rendered import FRAME_NS, _angle_deg, _depth, _ray, _swinging_video
 
-# The blend applies to the region's point: the z-deepest point (NavConfig.depth_point) off.
-BLEND = NavConfig(depth_point=0.0)
+# The blend applies to the region's point: the z-deepest point (NavConfig.depth_point) and the silhouette's
+# pull (NavConfig.silhouette_pull, round 9) off, so that the blend is seen alone.
+BLEND = NavConfig(depth_point=0.0, silhouette_pull=0.0)
 
 
 def _features(result, config):

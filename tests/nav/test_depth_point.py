@@ -33,8 +33,9 @@ def test_the_z_deepest_fifth_is_nearer_the_true_lumen_on_a_torus_clip():
     # Torus seed 9006 (a cos^2.7 beam and cos^4 vignetting the SFS does not model; every other pose of
     # the benchmark's clip), measured: the raw point's median error 16.9 deg with depth_point 0 (nav8r's
     # placement), 13.4 with the default.  (Seed 9005: 12.9 -> 9.9.)
-    errors, _ = _raw_errors(9006, NavConfig())
-    region_errors, _ = _raw_errors(9006, NavConfig(depth_point=0.0))
+    # The silhouette's pull (NavConfig.silhouette_pull, round 9) off in both: the z point seen alone.
+    errors, _ = _raw_errors(9006, NavConfig(silhouette_pull=0.0))
+    region_errors, _ = _raw_errors(9006, NavConfig(depth_point=0.0, silhouette_pull=0.0))
     assert len(errors) >= 40 and len(region_errors) >= 40
     assert np.median(errors) <= np.median(region_errors) - 2.0
 
@@ -101,8 +102,9 @@ def test_a_z_deepest_fifth_outside_the_chosen_region_is_not_used():
     # deepest fifth of the z lies mostly outside the region the score chose, the z is the one misled.
     # Measured (120 frames): raw median 7.4 deg with the default, 8.8 with depth_agreement 0, 7.2 with
     # depth_point 0.
-    errors = _tuning_errors(103, NavConfig())
-    unchecked = _tuning_errors(103, NavConfig(depth_agreement=0.0))
+    # The silhouette's pull (NavConfig.silhouette_pull, round 9) off in both: the agreement gate seen alone.
+    errors = _tuning_errors(103, NavConfig(silhouette_pull=0.0))
+    unchecked = _tuning_errors(103, NavConfig(depth_agreement=0.0, silhouette_pull=0.0))
     assert len(errors) >= 30
     assert np.median(errors) <= np.median(unchecked) - 0.7
 

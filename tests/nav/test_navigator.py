@@ -21,7 +21,9 @@ FRAME_NS = 33_333_333
 def test_lumen_up_left_steers_up_left_and_not_forward():
     # Sign convention: up-left of centre is negative x and y; 0.75 off centre is beyond
     # advance_radius 0.5, so forward motion is not allowed.
-    navigator = Navigator(NavConfig(), camera=NARROW_CAMERA)
+    # The silhouette's pull (NavConfig.silhouette_pull) off: the blob's region runs into the frame's top edge,
+    # which leaves its steep boundary on the lower side, and the pull moves the point to (-0.49, -0.48).
+    navigator = Navigator(NavConfig(silhouette_pull=0.0), camera=NARROW_CAMERA)
     for k in range(10):
         command = navigator.update(blob_result(-0.5, -0.55), frame=k, timestamp_ns=k * FRAME_NS)
     assert command.valid and command.steer_x < 0 and command.steer_y < 0
@@ -86,7 +88,8 @@ def test_wall_ahead_gives_low_confidence_and_no_advance():
     # but with confidence < 0.3 (a lumen scores ~1) and never forward.
     _, x = np.mgrid[0:120, 0:160].astype(np.float32)
     wall = x / 159.0
-    navigator = Navigator(NavConfig(), camera=NARROW_CAMERA)
+    # The silhouette's pull (NavConfig.silhouette_pull) off: it moves the band's point to 0.75.
+    navigator = Navigator(NavConfig(silhouette_pull=0.0), camera=NARROW_CAMERA)
     command = navigator.update(depth_result(wall, np.ones(wall.shape, bool)), frame=0, timestamp_ns=0)
     assert command.confidence < 0.3
     assert command.lumen_x > 0.8 and not command.advance

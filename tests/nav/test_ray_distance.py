@@ -61,9 +61,11 @@ def test_the_unmodelled_falloff_does_not_push_the_point_outward():
     # clip), measured: the raw point's median error 19.5 deg with the ray distance (p = 1, main), 16.9
     # with the default; its radius beyond the truth's 0.190 -> 0.187 on average.  (Seed 9005: 13.6 ->
     # 12.9 deg, 0.116 -> 0.104; 9001 and 9004 within 0.3 deg.)
-    # The region's point (the z-deepest point, NavConfig.depth_point, off: it does not use the distance).
-    errors, excess = _raw_errors(9006, NavConfig(depth_point=0.0))
-    ray_errors, ray_excess = _raw_errors(9006, NavConfig(depth_point=0.0, ray_distance_power=1.0))
+    # The region's point (the z-deepest point, NavConfig.depth_point, off: it does not use the distance; the
+    # silhouette's pull, round 9, off too, so that the distance is seen alone).
+    errors, excess = _raw_errors(9006, NavConfig(depth_point=0.0, silhouette_pull=0.0))
+    ray_errors, ray_excess = _raw_errors(9006, NavConfig(depth_point=0.0, ray_distance_power=1.0,
+                                                         silhouette_pull=0.0))
     assert len(errors) >= 40 and len(ray_errors) >= 40
     assert np.median(errors) <= np.median(ray_errors) - 1.5
     assert np.mean(excess) < np.mean(ray_excess)

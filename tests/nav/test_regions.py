@@ -166,7 +166,8 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
     fx, fy, _, _ = camera.intrinsics
     # The band rule places the point within the region score; the z-deepest point (depth_point),
     # which can move it off the shadow by itself, is off here so the rule is seen alone.
-    gate_off = dataclasses.replace(CONFIG, lit_penalty=0.0, depth_point=0.0)
+    # The silhouette's pull (silhouette_pull, round 9) off as well: it moves the point 17.9 deg off (measured).
+    gate_off = dataclasses.replace(CONFIG, lit_penalty=0.0, depth_point=0.0, silhouette_pull=0.0)
 
     def on_shadow_and_angle(features):
         h, w = shadow.shape

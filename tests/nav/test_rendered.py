@@ -171,8 +171,9 @@ def test_ray_distance_brings_a_lumen_at_the_rim_closer(source):
     fx, fy, cx, cy = CAMERA.intrinsics
     errors = []
     for cosines in (None, ray_cosine(depth.depth.shape, fx=fx, fy=fy, cx=cx, cy=cy)):
-        # The region's point: the z-deepest point (NavConfig.depth_point) does not use the ray distance.
-        features = lumen_features(depth.depth, depth.valid_mask, config=NavConfig(depth_point=0.0),
+        # The region's point: the z-deepest point (NavConfig.depth_point) does not use the ray distance;
+        # the silhouette's pull (round 9) off too, so that the ranking is seen alone.
+        features = lumen_features(depth.depth, depth.valid_mask, config=NavConfig(depth_point=0.0, silhouette_pull=0.0),
                                   field_mask=depth.field_mask,
                                   brightness=depth.brightness, side=depth.side_view, ray_cosine=cosines)
         errors.append(_angle_deg(_ray(features.lumen_x, features.lumen_y), np.array(rendering.lumen_dir)))
