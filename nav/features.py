@@ -37,6 +37,10 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
   (``NavConfig.depth_roughness``: Lambertian walls; real mucosa's vessels and specular edges make
   it rough and put its maxima on edges) and that fifth lies mostly in the chosen region
   (``NavConfig.depth_agreement``).
+* **Toward the near wall's silhouette.**  In a bend the farthest centreline point seen lies just past the
+  inner wall's occluding contour, where the dark far region meets the bright near wall: the point moves
+  ``NavConfig.silhouette_pull`` of the way toward the centroid of the chosen region's boundary samples with
+  the steepest log-brightness step, where the z map is smooth (``NavConfig.silhouette_roughness``).
 
 Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
 reached them) are the farthest of all, so they score highest; saturated pixels carry
