@@ -29,8 +29,13 @@ from tests.nav.reference import features_a744901 as reference_features
 from tests.nav.reference import regions_a744901 as reference_regions
 from tests.nav.test_regions_equivalence import _assert_same, _bits, _circle, _random_case
 
-CONFIGS = (NavConfig(), NavConfig(depth_point=0.0), NavConfig(ray_distance_power=1.0, dark_blend=0.0),
-           NavConfig(lit_penalty=0.0, deep_fraction=0.3), NavConfig(ray_distance_power=0.0, depth_roughness=0.17))
+# a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py): it is off here, so that the
+# frozen copies compute the same point.
+_NO_PULL = dict(silhouette_pull=0.0)
+CONFIGS = (NavConfig(**_NO_PULL), NavConfig(depth_point=0.0, **_NO_PULL),
+           NavConfig(ray_distance_power=1.0, dark_blend=0.0, **_NO_PULL),
+           NavConfig(lit_penalty=0.0, deep_fraction=0.3, **_NO_PULL),
+           NavConfig(ray_distance_power=0.0, depth_roughness=0.17, **_NO_PULL))
 
 
 def _random_values(rng: np.random.Generator, trial: int) -> np.ndarray:
