@@ -36,8 +36,17 @@ def open_standard_descriptors() -> None:
         sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", closefd=False)
 
 
+def _interrupted() -> None:
+    sys.stderr.write("oralstream: interrupted\n")
+    sys.stderr.flush()
+    os._exit(_EXIT_INTERRUPTED)  # nothing is open yet; skip the half-imported modules' exit handlers
+
+
 def entry() -> int:
     """Run ``oralstream`` with ``sys.argv``; return its exit status."""
+    from stream import interrupts
+
+    interrupts.install()  # a Ctrl-C whose KeyboardInterrupt the imports swallow is still seen
     open_standard_descriptors()
     from stream.processes import tune_cli_process
 
@@ -45,9 +54,9 @@ def entry() -> int:
     try:
         from stream.cli import main
     except KeyboardInterrupt:
-        sys.stderr.write("oralstream: interrupted\n")
-        sys.stderr.flush()
-        os._exit(_EXIT_INTERRUPTED)  # nothing is open yet; skip the half-imported modules' exit handlers
+        _interrupted()
+    if interrupts.take():  # raised inside a __del__ or a collection during the imports, and ignored there
+        _interrupted()
     return main()
 
 

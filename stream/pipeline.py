@@ -65,6 +65,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
+from stream import interrupts
 from stream.config import AppConfig
 from stream.errors import SinkError
 from stream.frame import Frame
@@ -259,6 +260,10 @@ def _stop_on_signals(stop: _Stop) -> Iterator[None]:
         stop.request(signal.Signals(signum).name)
 
     previous = {signum: signal.signal(signum, handler) for signum in stop_signals()}
+    if interrupts.take():
+        # A Ctrl-C came before these handlers and its KeyboardInterrupt was lost (raised inside a
+        # __del__ or a garbage collection, where Python ignores it: stream.interrupts): stop now.
+        stop.request(signal.Signals.SIGINT.name)
     try:
         yield
     finally:
