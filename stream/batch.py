@@ -370,11 +370,11 @@ def _summary_row(job: Job, collector: _CommandCollector, stats: dict[str, Any], 
 
 def _truth_and_golden(source: Path, figures: list[dict[str, Any]], config: AppConfig) -> dict[str, Any]:
     """The accuracy, floors and golden columns of a run of ``source`` (``oralstream regress``'s checks)."""
-    from stream.truth import floors_path, read_floors, read_truth, score, shortfalls, truth_path
+    from stream.truth import floors_path, has_truth, read_floors, read_truth, score, shortfalls, truth_path
 
     columns: dict[str, Any] = {}
     truth = truth_path(source)
-    if truth.is_file():
+    if has_truth(source):
         accuracy = score(figures, read_truth(truth))
         columns.update(accuracy.as_dict())
         floors = read_floors(floors_path(source.parent))
@@ -387,9 +387,9 @@ def _truth_and_golden(source: Path, figures: list[dict[str, Any]], config: AppCo
 
 def _needs_figures(source: Path) -> bool:
     from stream.regress import golden_path
-    from stream.truth import truth_path
+    from stream.truth import has_truth
 
-    return truth_path(source).is_file() or golden_path(source).is_file()
+    return has_truth(source) or golden_path(source).is_file()
 
 
 def run_job(job: Job) -> Outcome:

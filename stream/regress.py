@@ -58,6 +58,7 @@ from stream.truth import (
     describe,
     floors_path,
     floors_text,
+    has_truth,
     read_floors,
     read_truth,
     score,
@@ -531,7 +532,7 @@ class AccuracyCheck:
 def check_accuracy(recording: str | Path, figures: Sequence[dict[str, Any]], floors: Floors) -> AccuracyCheck | None:
     """Score a replay of ``recording`` against its truth file and floors; None when it has no truth."""
     truth = truth_path(recording)
-    if not truth.is_file():
+    if not has_truth(recording):
         return None
     accuracy = score(figures, read_truth(truth))
     name = Path(recording).name

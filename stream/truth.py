@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -116,6 +117,13 @@ def truth_path(recording: str | Path) -> Path:
     """Where the truth of ``recording`` (``<clip>.mcap`` or ``<clip>.avi``) lives."""
     p = Path(recording)
     return p.with_name(p.stem + TRUTH_SUFFIX)
+
+
+def has_truth(recording: str | Path) -> bool:
+    """Whether anything is at ``recording``'s truth path: a file, or a FIFO, a directory or a broken link,
+    which :func:`read_truth` then refuses in one line (skipping it as "no truth" would hide the clip's
+    accuracy check without a word)."""
+    return os.path.lexists(truth_path(recording))
 
 
 def read_truth(path: str | Path) -> Truth:

@@ -82,6 +82,21 @@ def _regress_floors_fifo(folder: Path) -> tuple[list[str], list[str]]:
     return ["regress", "--recordings", str(out)], ["floors file", str(floors), "pipe (FIFO)"]
 
 
+def _regress_truth_fifo(folder: Path) -> tuple[list[str], list[str]]:
+    # Was read as "no truth": the clip's accuracy check skipped without a word.
+    out = _recordings(folder)
+    truth = _replace_with_fifo(out / "oral_elbow_pass.truth.jsonl")
+    return ["regress", "--recordings", str(out)], ["truth", str(truth), "pipe (FIFO)"]
+
+
+def _regress_truth_broken_link(folder: Path) -> tuple[list[str], list[str]]:
+    out = _recordings(folder)
+    truth = out / "oral_elbow_pass.truth.jsonl"
+    truth.unlink()
+    truth.symlink_to(folder / "moved.truth.jsonl")
+    return ["regress", "--recordings", str(out)], ["truth", str(truth), "does not exist"]
+
+
 def _inspect_fifo(folder: Path) -> tuple[list[str], list[str]]:
     recording = _fifo(folder / "cut.mcap")
     return ["inspect", str(recording)], ["recording", str(recording), "pipe (FIFO)", "pass an .mcap file"]
@@ -104,6 +119,8 @@ CASES: dict[str, Callable[[Path], tuple[list[str], list[str]]]] = {
     "--config of 2 GiB": _config_huge,
     "regress: a golden that is a FIFO": _regress_golden_fifo,
     "regress: floors that are a FIFO": _regress_floors_fifo,
+    "regress: a truth that is a FIFO": _regress_truth_fifo,
+    "regress: a truth that is a broken link": _regress_truth_broken_link,
     "inspect a FIFO": _inspect_fifo,
     "recover a FIFO": _recover_fifo,
     "depth of a FIFO": _depth_fifo,
