@@ -442,6 +442,34 @@ class NavConfig:
         most this, as for the z-deepest point (``depth_roughness``): on real mucosa vessels and specular edges
         make steep brightness steps that are no occluding contour.  0.4; without the gate (100) patient 1's
         median angle reads 7.8 and patient 2's 6.7 (the rendered sets pass it on every frame measured).
+    silhouette_outward : float
+        A pull with a shift pointing toward the image centre (the cosine of its angle with the lumen point's
+        own direction from the centre below this) applies only to a non-convex region (``silhouette_solidity``).
+        A lumen seen end-on off the axis is a convex hole, its truth at its middle; the wall between it and
+        the image centre is the nearer the beam's axis, so the hole's steepest boundary fifth is its
+        centre-facing arc without any occluding contour, and the pull drags the right point toward the centre
+        (the bundled pass clip, frames 19-39: the raw point within 0.01-0.05 of the truth, the pull's shifts
+        all within 38 deg of straight at the centre, the region's solidity 0.958-0.981).  A bend's inner wall
+        silhouette cuts into the dark region (torus 9401-9410: median solidity 0.73, 0.63 for the frames
+        whose shift points at the centre, and those gain the most from the pull).  0: outward or sideways
+        shifts always pull; -1: every shift pulls (round 9's nav9m pull).  Measured with
+        ``silhouette_solidity`` 0.95, steering median / p90 deg, nav9m's pull (this -1) -> 0 -> 0.95 (all
+        seen): recordings (``stream.regress.run_recording`` scored by ``stream.truth.score``) pass 3.33 /
+        5.32 -> 1.11 / 2.29 (pull off: 1.11 / 2.29), approach 6.53 / 7.34 -> 6.53 / 7.34, saliva_blank 6.24 /
+        6.78 -> 6.24 / 6.78; ``bench_nav.py --families tuning tuning-occluded --no-real --no-legacy`` tuning
+        8.0 / 11.8 -> 7.1 / 11.6 (jitter 0.31 -> 0.38), tuning-occluded 8.9 / 20.0 -> 8.9 / 20.0;
+        ``bench_nav_torus.py --no-tuning --report4`` 11.5 / 30.4 -> 11.5 / 30.4; ``bench_nav.py --real-only
+        --patients 1`` hit / median angle 0.82 / 6.8 -> 0.82 / 6.8.  Without the solidity escape (this 0,
+        ``silhouette_solidity`` 0: outward pulls only) the torus loses most of the pull's gain (12.7 / 30.9,
+        tuning 7.7 / 12.2); this -0.7 with no escape restores pass as well (torus 11.5 / 30.6) but sits on
+        the edge of pass's cosines (-0.8: pass 1.12 / 2.43) and refuses the torus frames that gain most.
+    silhouette_solidity : float
+        A region whose area over its convex hull's is at most this is not convex: a pull toward the image
+        centre applies to it (``silhouette_outward``).  0.95, chosen on the seen sets above (a sampled disc
+        or ellipse reads about 0.98; the recordings' regions 0.92-0.98, pass's 0.958-0.981: a thin margin,
+        0.9 leaves more); 0.9: torus 9401-9410 11.6 / 30.4, tuning 7.1 / 12.0, tuning-occluded 8.9 / 20.0,
+        the recordings as with 0.95; 0.97 (offline replay of the torus and pass frames) pulls on some of
+        pass's frames again.  1: every region (no gate).
     """
 
     deep_fraction: float = 0.05
@@ -499,6 +527,8 @@ class NavConfig:
     silhouette_pull: float = 0.3
     silhouette_share: float = 0.2
     silhouette_roughness: float = 0.4
+    silhouette_outward: float = 0.0
+    silhouette_solidity: float = 0.95
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -585,6 +615,10 @@ class NavConfig:
             (0.0 <= self.silhouette_pull <= 1.0, "silhouette_pull must be in [0, 1]", self.silhouette_pull),
             (0.0 < self.silhouette_share <= 1.0, "silhouette_share must be in (0, 1]", self.silhouette_share),
             (self.silhouette_roughness >= 0.0, "silhouette_roughness must be >= 0", self.silhouette_roughness),
+            (-1.0 <= self.silhouette_outward <= 1.0, "silhouette_outward must be in [-1, 1]",
+             self.silhouette_outward),
+            (0.0 <= self.silhouette_solidity <= 1.0, "silhouette_solidity must be in [0, 1]",
+             self.silhouette_solidity),
         ]
         for ok, message, value in checks:
             if not ok:

@@ -40,7 +40,10 @@ The paper's conclusion (Sec. V) decomposes the endoscope's next move in two:
 * **Toward the near wall's silhouette.**  In a bend the farthest centreline point seen lies just past the
   inner wall's occluding contour, where the dark far region meets the bright near wall: the point moves
   ``NavConfig.silhouette_pull`` of the way toward the centroid of the chosen region's boundary samples with
-  the steepest log-brightness step, where the z map is smooth (``NavConfig.silhouette_roughness``).
+  the steepest log-brightness step, where the z map is smooth (``NavConfig.silhouette_roughness``).  A shift
+  toward the image centre applies only to a non-convex region (``NavConfig.silhouette_outward`` and
+  ``silhouette_solidity``): a convex one is a lumen seen end-on, whose centre-facing arc is the steepest
+  because the wall there is nearer the beam's axis, no occluding contour.
 
 Pixels inside the field that the SFS stage "processed as blank" (Sec. IV-B: no light
 reached them) are the farthest of all, so they score highest; saturated pixels carry
@@ -500,6 +503,32 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     return _normalized_mean(rows[steep], cols[steep], stride, shape)
 
 
+def _outward(edge_point: tuple[float, float], point: tuple[float, float], min_cosine: float) -> bool:
+    """Whether the shift from ``point`` to ``edge_point`` points away from the image centre: the cosine of
+    its angle with ``point``'s own direction from the centre is at least ``min_cosine``
+    (``NavConfig.silhouette_outward``; -1 passes every shift, a point at the centre passes no other)."""
+    if min_cosine <= -1.0:
+        return True
+    dx, dy = edge_point[0] - point[0], edge_point[1] - point[1]
+    norm = math.hypot(dx, dy) * math.hypot(point[0], point[1])
+    if norm == 0.0:
+        return False
+    return (dx * point[0] + dy * point[1]) / norm >= min_cosine
+
+
+def _solidity(part: np.ndarray) -> float:
+    """``part``'s area over its convex hull's (``NavConfig.silhouette_solidity``), the hull of the sample
+    centres padded by half a sample along its perimeter: 1 for a convex region, about 0.98 for a sampled disc
+    or ellipse, less for a crescent."""
+    core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    rows, cols = np.nonzero(part & ~core)
+    if rows.size < 3:
+        return 1.0
+    hull = cv2.convexHull(np.stack([cols, rows], axis=1).astype(np.int32))
+    area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True)
+    return float(np.count_nonzero(part)) / area if area > 0.0 else 1.0
+
+
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
     h, w = shape
     return ((float(reductions.mean(cols)) * stride - (w - 1) / 2.0) / (w / 2.0),
@@ -620,7 +649,8 @@ def lumen_features(
         # The far lumen lies past the near wall's silhouette, the region's steepest edge (NavConfig.silhouette_pull).
         edge_point = _silhouette_point(brightness, field, part, stride=stride, shape=(h, w),
                                        share=config.silhouette_share)
-        if edge_point is not None:
+        if edge_point is not None and (_outward(edge_point, (lumen_x, lumen_y), config.silhouette_outward)
+                                       or _solidity(part) <= config.silhouette_solidity):
             pull = config.silhouette_pull
             lumen_x = (1.0 - pull) * lumen_x + pull * edge_point[0]
             lumen_y = (1.0 - pull) * lumen_y + pull * edge_point[1]

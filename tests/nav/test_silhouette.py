@@ -17,6 +17,10 @@ import pytest
 
 from nav.config import NavConfig
 from nav.features import lumen_features
+from nav.navigator import Navigator
+from sfs.config import SFSConfig
+from sfs.depth import DepthEstimator
+from sfs.render import ElbowScene, EndoscopeCamera, elbow_path, render_elbow
 from tests.nav.test_ray_distance import _raw_errors
 
 
@@ -67,8 +71,66 @@ def test_a_gain_does_not_move_the_pull():
     assert math.isclose(one.lumen_y, dimmer.lumen_y, abs_tol=0.02)
 
 
+def _pass_errors(config: NavConfig) -> list[float]:
+    """The raw point's ray angle to the true lumen (deg) on frames 19-39 of the bundled pass clip's path
+    (scripts/make_recordings.py's scene and poses, rendered at 160 x 120): the tip goes round the elbow, the
+    lumen entering from the frame's lower edge (truth lumen_y 0.95 -> 0.02)."""
+    scene = ElbowScene(albedo_variation=0.15, albedo_seed=3)
+    camera = EndoscopeCamera(width=160, height=120)
+    fx, fy, _, _ = camera.intrinsics
+    poses = elbow_path(scene, 40, start_mm=30.0, end_mm=85.0, sway_mm=1.5, swing_deg=8.0, seed=2)[19:]
+    estimator = DepthEstimator(SFSConfig())
+    navigator = Navigator(config)
+    errors = []
+    for k, pose in enumerate(poses):
+        rendering = render_elbow(scene, camera, pose)
+        command = navigator.update(estimator(rendering.image), frame=k, timestamp_ns=k * 33_333_333)
+        if not math.isfinite(command.lumen_x) or rendering.lumen_dir is None:
+            continue
+        ray = np.array([command.lumen_x * camera.width / (2 * fx), command.lumen_y * camera.height / (2 * fy), 1.0])
+        truth = np.asarray(rendering.lumen_dir, dtype=np.float64)
+        cosine = float(ray @ truth / np.linalg.norm(ray) / np.linalg.norm(truth))
+        errors.append(math.degrees(math.acos(min(1.0, max(-1.0, cosine)))))
+    return errors
+
+
+def test_no_pull_toward_the_image_centre_on_the_pass_clip():
+    # The lumen seen end-on in the frame's lower half: the region is the far hole and the truth its middle;
+    # its steepest boundary fifth is its upper arc (the lit wall between it and the image centre), no
+    # occluding contour past which the lumen lies, and the hole is convex (NavConfig.silhouette_outward and
+    # silhouette_solidity).  Measured, the raw point's median / p90 error: pull as in nav9m (every shift,
+    # silhouette_outward=-1) 3.42 / 5.19 deg, with the gate 0.89 / 2.13, pull off 0.89 / 2.13.
+    gated = _pass_errors(NavConfig())
+    always = _pass_errors(NavConfig(silhouette_outward=-1.0))
+    off = _pass_errors(NavConfig(silhouette_pull=0.0))
+    assert len(gated) == len(always) == len(off) >= 20
+    assert np.median(gated) <= 1.5 and np.median(always) >= 2.5
+    assert np.median(gated) <= np.median(off) + 0.2
+
+
+def test_the_outward_gate():
+    from nav.features import _outward
+    assert _outward((0.1, 0.7), (0.0, 0.5), 0.0)
+    assert not _outward((0.0, 0.3), (0.0, 0.5), 0.0)
+    assert _outward((0.0, 0.3), (0.0, 0.5), -1.0)
+    assert not _outward((0.3, 0.0), (0.0, 0.0), 0.0)
+    # Sideways (cosine 0) passes 0, not 0.5.
+    assert _outward((0.2, 0.5), (0.0, 0.5), 0.0) and not _outward((0.2, 0.5), (0.0, 0.5), 0.5)
+
+
+def test_solidity_tells_a_crescent_from_a_disc():
+    from nav.features import _solidity
+    y, x = np.mgrid[0:90, 0:120]
+    disc = np.hypot(x - 60, y - 45) < 20
+    crescent = disc & ~(np.hypot(x - 70, y - 45) < 16)
+    assert _solidity(disc) > 0.96
+    assert _solidity(crescent) < 0.7
+
+
 def test_silhouette_ranges():
     for name, value in (("silhouette_pull", -0.1), ("silhouette_pull", 1.5), ("silhouette_share", 0.0),
-                        ("silhouette_share", 1.5), ("silhouette_pull", math.nan)):
+                        ("silhouette_share", 1.5), ("silhouette_pull", math.nan), ("silhouette_outward", -1.5),
+                        ("silhouette_outward", 1.5), ("silhouette_outward", math.nan), ("silhouette_solidity", -0.1),
+                        ("silhouette_solidity", 1.5), ("silhouette_solidity", math.nan)):
         with pytest.raises(ValueError):
             NavConfig(**{name: value})
