@@ -459,7 +459,9 @@ class NavConfig:
         6.78 -> 6.24 / 6.78; ``bench_nav.py --families tuning tuning-occluded --no-real --no-legacy`` tuning
         8.0 / 11.8 -> 7.1 / 11.6 (jitter 0.31 -> 0.38), tuning-occluded 8.9 / 20.0 -> 8.9 / 20.0;
         ``bench_nav_torus.py --no-tuning --report4`` 11.5 / 30.4 -> 11.5 / 30.4; ``bench_nav.py --real-only
-        --patients 1`` hit / median angle 0.82 / 6.8 -> 0.82 / 6.8.  Without the solidity escape (this 0,
+        --patients 1`` hit / median angle 0.82 / 6.8 -> 0.82 / 6.8; ``--fresh6 --fresh8``, torus ``--report5``
+        unchanged (12.7 / 21.1, 20.0 / 29.1, 10.3 / 19.5); ``--fresh9`` loses, 10.6 / 31.1 -> 11.1 / 31.7 (the
+        pull off: 11.6 / 31.9).  Without the solidity escape (this 0,
         ``silhouette_solidity`` 0: outward pulls only) the torus loses most of the pull's gain (12.7 / 30.9,
         tuning 7.7 / 12.2); this -0.7 with no escape restores pass as well (torus 11.5 / 30.6) but sits on
         the edge of pass's cosines (-0.8: pass 1.12 / 2.43) and refuses the torus frames that gain most.
