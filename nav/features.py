@@ -484,20 +484,35 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     log_b = np.log(np.maximum(brightness[box], np.float32(1e-4))).astype(np.float32, copy=False)
     smooth = cv2.GaussianBlur(np.where(field[box], log_b, np.float32(0.0)), (0, 0), _SILHOUETTE_SIGMA)
     smooth /= weight[box]
-    # Sobel's 3 x 3 kernels at the boundary samples alone (OpenCV's default border: reflect-101).
-    padded = np.pad(smooth, 1, mode="reflect")
-    r, c = rows - top + 1, cols - left_col + 1
-    left = padded[r - 1, c - 1] + 2.0 * padded[r, c - 1] + padded[r + 1, c - 1]
-    right = padded[r - 1, c + 1] + 2.0 * padded[r, c + 1] + padded[r + 1, c + 1]
-    up = padded[r - 1, c - 1] + 2.0 * padded[r - 1, c] + padded[r - 1, c + 1]
-    down = padded[r + 1, c - 1] + 2.0 * padded[r + 1, c] + padded[r + 1, c + 1]
-    values = np.hypot(right - left, down - up)
+    values = _sobel_magnitude_at(smooth, rows - top, cols - left_col)
     # np.percentile(values, 100 (1 - share))'s linear interpolation, as a threshold for ">=": the order
     # statistic at the ceiling of its position.
     k = math.ceil((values.size - 1) * (1.0 - share))
     threshold = np.partition(values, k)[k]
     steep = values >= threshold
     return _normalized_mean(rows[steep], cols[steep], stride, shape)
+
+
+def _sobel_magnitude_at(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``np.hypot`` of the 3 x 3 Sobel derivatives of ``image`` (float32) at the samples ``(rows, cols)`` alone.
+
+    OpenCV's default border, reflect-101 (np.pad's "reflect", made by cv2.copyMakeBorder in a fifth of its
+    time); each neighbour by one flat index per sample and one ``take`` per offset, a 2-D fancy index costing
+    several times as much; the sums in the kernels' row order, ``a + 2 b + c``.
+    """
+    padded = cv2.copyMakeBorder(image, 1, 1, 1, 1, cv2.BORDER_REFLECT_101).ravel()
+    span = image.shape[1] + 2
+    at = (rows + 1) * span + (cols + 1)
+
+    def near(dr: int, dc: int) -> np.ndarray:
+        return padded.take(at + (dr * span + dc))
+
+    up_left, up_right, down_left, down_right = near(-1, -1), near(-1, 1), near(1, -1), near(1, 1)
+    left = up_left + 2.0 * near(0, -1) + down_left
+    right = up_right + 2.0 * near(0, 1) + down_right
+    up = up_left + 2.0 * near(-1, 0) + up_right
+    down = down_left + 2.0 * near(1, 0) + down_right
+    return np.hypot(right - left, down - up)
 
 
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:

@@ -72,3 +72,75 @@ def test_silhouette_ranges():
                         ("silhouette_share", 1.5), ("silhouette_pull", math.nan)):
         with pytest.raises(ValueError):
             NavConfig(**{name: value})
+
+
+
+def _sobel_at_reference(smooth: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """nav9m's Sobel magnitude at the boundary samples: np.pad's reflect border and 2-D fancy indices."""
+    padded = np.pad(smooth, 1, mode="reflect")
+    r, c = rows + 1, cols + 1
+    left = padded[r - 1, c - 1] + 2.0 * padded[r, c - 1] + padded[r + 1, c - 1]
+    right = padded[r - 1, c + 1] + 2.0 * padded[r, c + 1] + padded[r + 1, c + 1]
+    up = padded[r - 1, c - 1] + 2.0 * padded[r - 1, c] + padded[r - 1, c + 1]
+    down = padded[r + 1, c - 1] + 2.0 * padded[r + 1, c] + padded[r + 1, c + 1]
+    return np.hypot(right - left, down - up)
+
+
+def test_the_sobel_at_the_samples_is_the_reference_bit_for_bit():
+    from nav.features import _sobel_magnitude_at
+
+    rng = np.random.default_rng(11)
+    for h, w in ((2, 2), (3, 7), (19, 10), (58, 56), (120, 160)):
+        image = (rng.standard_normal((h, w)) * rng.choice([1e-3, 1.0, 1e3])).astype(np.float32)
+        rows, cols = np.nonzero(rng.random((h, w)) < 0.3)
+        got = _sobel_magnitude_at(image, rows, cols)
+        assert got.dtype == np.float32
+        assert got.tobytes() == _sobel_at_reference(image, rows, cols).tobytes(), (h, w)
+
+
+def _silhouette_point_reference(brightness, field, part, *, stride, shape, share):
+    """nav9m's ``_silhouette_point`` on the whole grid: np.pad and 2-D fancy indices for the Sobel at the boundary."""
+    import cv2
+
+    from nav.features import _normalized_mean, _silhouette_geometry
+
+    inner, weight = _silhouette_geometry(field)
+    core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    rows, cols = np.nonzero(part & ~core & inner)
+    if rows.size < 5:
+        return None
+    log_b = np.log(np.maximum(brightness, np.float32(1e-4))).astype(np.float32, copy=False)
+    smooth = cv2.GaussianBlur(np.where(field, log_b, np.float32(0.0)), (0, 0), 2.0) / weight
+    values = _sobel_at_reference(smooth, rows, cols)
+    steep = values >= np.percentile(values, 100.0 * (1.0 - share), method="higher")
+    return _normalized_mean(rows[steep], cols[steep], stride, shape)
+
+
+def test_the_silhouette_point_is_the_reference_reading_bit_for_bit():
+    # _silhouette_point's Sobel by cv2.copyMakeBorder and flat `take`s on the boundary's box (round 10) against
+    # nav9m's np.pad and 2-D fancy indices on the whole grid: the same point on random frames and parts, parts
+    # on the grid's edges and frames with and without a field stop included.
+    import cv2
+
+    from nav.features import _silhouette_point
+
+    rng = np.random.default_rng(10)
+    h, w = 90, 120
+    y, x = np.mgrid[0:h, 0:w]
+    disc = np.hypot((x - 59.5) / 64, (y - 44.5) / 48) < 1.0
+    checked = 0
+    for case in range(60):
+        brightness = rng.random((h, w), dtype=np.float32) ** 2
+        if case % 3 == 0:
+            brightness = cv2.GaussianBlur(brightness, (0, 0), 3.0)
+        part = np.hypot(y - rng.uniform(0, h), x - rng.uniform(0, w)) < rng.uniform(4, 40)
+        field = disc if case % 2 else np.ones((h, w), bool)
+        share = float(rng.choice([0.1, 0.25, 0.5, 1.0]))
+        kwargs = {"stride": 3, "shape": (h * 3, w * 3), "share": share}
+        new = _silhouette_point(brightness, field, part, **kwargs)
+        old = _silhouette_point_reference(brightness, field, part, **kwargs)
+        assert (new is None) == (old is None), case
+        if new is not None:
+            checked += 1
+            assert np.float64(new).tobytes() == np.float64(old).tobytes(), case
+    assert checked >= 30
