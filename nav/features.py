@@ -259,7 +259,9 @@ def _ranks(values: np.ndarray) -> np.ndarray:
         ranks[order] = (index * 2) / (2.0 * (n - 1))
         return ranks
     starts = starts_group.nonzero()[0]
-    ends = np.append(starts[1:], n)
+    ends = np.empty_like(starts)  # np.append(starts[1:], n) without its Python wrapper
+    ends[:-1] = starts[1:]
+    ends[-1] = n
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
     return ranks
 
@@ -419,12 +421,14 @@ def _z_roughness(d: np.ndarray, known: np.ndarray) -> float:
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
                  shape: tuple[int, int], fraction: float, max_roughness: float,
-                 min_share: float, roughness: float | None = None) -> tuple[float, float] | None:
+                 min_share: float, roughness: float | None = None,
+                 known: np.ndarray | None = None) -> tuple[float, float] | None:
     """The centroid of the deepest ``fraction`` of ``part``'s finite z-depth (``NavConfig.depth_point``); None
     when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
     less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
-    ``part`` has fewer than 5 finite samples.  ``roughness``: :func:`z_roughness` of ``d`` if already computed."""
-    known = field & np.isfinite(d)
+    ``part`` has fewer than 5 finite samples.  ``roughness``: :func:`z_roughness` of ``d`` if already computed;
+    ``known``: ``field & np.isfinite(d)`` if at hand."""
+    known = field & np.isfinite(d) if known is None else known
     inside = part & known
     if np.count_nonzero(inside) < 5 or (_z_roughness(d, known) if roughness is None else roughness) > max_roughness:
         return None
@@ -589,7 +593,9 @@ def lumen_features(
     d, valid = _on_grid(depth, stride), _on_grid(valid_mask, stride)
     field = np.ones(d.shape, dtype=bool) if field_mask is None else _on_grid(field_mask, stride)
     brightness = None if brightness is None else _on_grid(brightness, stride)
-    usable = valid & field & np.isfinite(d)
+    # The field's finite samples, read again by the z map's roughness and deepest point.
+    known = field & np.isfinite(d)
+    usable = valid & known
     if brightness is not None:
         usable &= brightness < config.saturation_level
     blank = field & ~valid
@@ -599,7 +605,7 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _kept(_on_grid, ray_cosine, stride),
+                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride),
                          brightness=brightness)
     candidates = usable | blank
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
@@ -614,13 +620,13 @@ def lumen_features(
                                                                     or config.silhouette_pull > 0.0))
     part = _widest_part(choice.widest, best.mask) if wanted and not best.at_rim else None
     # The z map's roughness, read by both the z-deepest point's and the silhouette's gates.
-    roughness = z_roughness(d, field) if part is not None and (config.depth_point > 0.0
-                                                               or config.silhouette_pull > 0.0) else math.inf
+    roughness = _z_roughness(d, known) if part is not None and (config.depth_point > 0.0
+                                                                or config.silhouette_pull > 0.0) else math.inf
     if config.depth_point > 0.0 and part is not None:
         # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
         deep_point = _depth_point(d, field, part, best.mask, stride=stride, shape=(h, w), fraction=config.depth_point,
                                   max_roughness=config.depth_roughness, min_share=config.depth_agreement,
-                                  roughness=roughness)
+                                  roughness=roughness, known=known)
     blend = config.dark_blend
     if deep_point is not None:
         lumen_x, lumen_y = deep_point
