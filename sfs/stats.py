@@ -32,7 +32,8 @@ def percentiles(sample: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
     """
     count = sample.size
     virtual = (count - 1) * (np.asarray(q, np.float64) / 100.0)
-    if np.isnan(sample.max()):
+    # np.maximum.reduce and np.minimum.reduce are ndarray.max and .min without their Python wrappers (~5 us each).
+    if np.isnan(np.maximum.reduce(sample, axis=None)):
         return np.full(virtual.shape, np.nan, np.result_type(sample.dtype, np.float64))
     lower = np.floor(virtual)
     above = virtual >= count - 1
@@ -48,7 +49,7 @@ def percentiles(sample: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
         part.partition(k)
         values[k] = part[k]
         if k + 1 < count and k + 1 not in values:
-            values[k + 1] = part[k + 1:].min() if k + 1 < end else ordered[end]
+            values[k + 1] = np.minimum.reduce(part[k + 1:]) if k + 1 < end else ordered[end]
         end = k
     low = np.array([values[k] for k in lower_index.tolist()], sample.dtype)
     high = np.array([values[k] for k in upper_index.tolist()], sample.dtype)
