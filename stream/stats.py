@@ -109,7 +109,10 @@ class RunStats:
         self.frames += 1
         self._latency.add(latency_ns / 1e6)
         for name, duration_ns in timings_ns.items():
-            self._stages.setdefault(name, Reservoir()).add(duration_ns / 1e6)
+            stage = self._stages.get(name)
+            if stage is None:  # not setdefault: its Reservoir (a random.Random seeded) took 8 us a call, twice a frame
+                stage = self._stages[name] = Reservoir()
+            stage.add(duration_ns / 1e6)
 
     def add_sink(self, name: str, counts: WriterStats) -> None:
         """Record what happened to the frames a sink was given, once it has closed.
