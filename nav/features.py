@@ -226,9 +226,15 @@ def _ranks(values: np.ndarray) -> np.ndarray:
 
     ``values`` is float32 without NaN, fewer than 2**30 of them.
     """
+    return _ranked(values)[0]
+
+
+def _ranked(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ranks` and the sort's order: ``values[order]`` ascending (equal values, and -0.0 with 0.0, by
+    their index)."""
     n = values.size
     if n < 2:
-        return np.full(n, 0.5)
+        return np.full(n, 0.5), np.arange(n, dtype=np.intp)
     # An argsort by one sort of 64-bit keys, the value's order-preserving bits above its index:
     # numpy sorts float64 with SIMD, about five times as fast as it argsorts float32 (and 1.3
     # times as fast as it sorts int64).
@@ -257,13 +263,13 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     if np.count_nonzero(starts_group) == n:
         # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
         ranks[order] = (index * 2) / (2.0 * (n - 1))
-        return ranks
+        return ranks, order
     starts = starts_group.nonzero()[0]
     ends = np.empty_like(starts)  # np.append(starts[1:], n) without its Python wrapper
     ends[:-1] = starts[1:]
     ends[-1] = n
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
-    return ranks
+    return ranks, order
 
 
 #: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
@@ -288,7 +294,24 @@ def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
     """
     if brightness.size == 0:
         return np.zeros(brightness.shape, bool)
-    return brightness >= np.float32(config.lit_level) * np.float32(_median(brightness))
+    return _lit(brightness, _median(brightness), config=config)
+
+
+def _lit(brightness: np.ndarray, median: np.floating, *, config: NavConfig) -> np.ndarray:
+    return brightness >= np.float32(config.lit_level) * np.float32(median)
+
+
+def _median_of_negated(negated: np.ndarray, order: np.ndarray) -> np.floating:
+    """``_median(-negated)`` from ``negated``'s ascending ``order`` (:func:`_ranked`): its middle one or two
+    values negated, numpy's mean of them (lower + upper, over 2) as :func:`_median` takes it.  Negating is
+    exact; of equal values one is as good as another, but for the sign of a zero, which a threshold
+    ``>= lit_level * median`` does not see."""
+    n = negated.size
+    half = n // 2
+    # Ascending -negated: its k-th value is -negated[order[n - 1 - k]].
+    upper = -negated[order[n - 1 - half]]
+    middle = np.stack((-negated[order[n - half]], upper)) if n % 2 == 0 else upper.reshape(1)
+    return reductions.mean(middle)
 
 
 def _median(values: np.ndarray) -> np.floating:
@@ -320,7 +343,7 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
         # (1 - w) * rank + w * rank_darkness, in place: the same two products and their sum.
-        dark_rank = _ranks(darkness)
+        dark_rank, dark_order = _ranked(darkness)
         rank *= 1.0 - config.darkness_weight
         dark_rank *= config.darkness_weight
         rank += dark_rank
@@ -328,7 +351,13 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
             # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
             # rank * (1 - lit_penalty * lit): the lit samples' ranks times 1 - lit_penalty, the others' times 1.0
             # (the same floats), in place: the rank is this function's own array.
-            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit_samples(brightness[usable], config=config))
+            # lit_samples(brightness[usable]): for float32 brightness its median from the darkness' order (-darkness
+            # is the brightness itself), without a partition of its own.
+            if brightness.dtype == np.float32 and darkness.size >= 2:
+                lit = _lit(-darkness, _median_of_negated(darkness, dark_order), config=config)
+            else:
+                lit = lit_samples(brightness[usable], config=config)
+            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit)
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank

@@ -100,6 +100,30 @@ def test_median_is_numpys_bit_for_bit():
         assert np.asarray(got).tobytes() == np.asarray(expected).tobytes()
 
 
+
+def test_the_median_from_the_darkness_order_is_numpys():
+    # _lumen_score reads lit_samples' median from the darkness ranking's order (round 10): numpy's median of the
+    # brightness, but for the sign of a zero, and the same lit samples.
+    rng = np.random.default_rng(8)
+    config = NavConfig()
+    for trial in range(400):
+        n = int(rng.integers(2, 3000))
+        brightness = (rng.random(n) * rng.choice([1e-3, 1.0, 30.0])).astype(np.float32)
+        if trial % 3 == 0:
+            brightness = np.round(brightness * 8) / np.float32(8)  # ties, zeros
+        if trial % 4 == 0:
+            brightness[rng.random(n) < 0.6] = rng.choice([0.0, -0.0])  # the median a zero of either sign
+        darkness = -brightness
+        _, order = features._ranked(darkness)
+        expected, got = np.median(brightness), features._median_of_negated(darkness, order)
+        assert np.asarray(got).dtype == np.asarray(expected).dtype
+        assert got == expected and (got != 0.0 or expected == 0.0)
+        if expected != 0.0:
+            assert np.asarray(got).tobytes() == np.asarray(expected).tobytes()
+        lit = features._lit(-darkness, got, config=config)
+        assert np.array_equal(lit, features.lit_samples(brightness, config=config))
+
+
 def _circle(shape: tuple[int, int], radius: float) -> np.ndarray:
     h, w = shape
     yy, xx = np.mgrid[0:h, 0:w]
