@@ -502,9 +502,7 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     (``part`` less its 3 x 3 erosion, at least :data:`_SILHOUETTE_RIM` samples inside the field), ranks them.
     """
     inner_field, weight = _silhouette_field(field)
-    core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-    edge = part & ~core & inner_field
-    rows, cols = np.nonzero(edge)
+    rows, cols = _boundary(part, inner_field)
     if rows.size < 5:
         return None
     # The blur over the boundary's bounding box and the blur kernel's reach beyond it (OpenCV's kernel of
@@ -524,6 +522,28 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     threshold = np.partition(values, k)[k]
     steep = values >= threshold
     return _normalized_mean(rows[steep], cols[steep], stride, shape)
+
+
+def _boundary(part: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(part & ~erode(part, 3 x 3) & inside)``: the samples of ``part`` (bool) with a neighbour outside it.
+
+    Found on ``part``'s bounding box grown by one sample within the grid: outside it no sample is in ``part``,
+    and inside it the erosion is the same as on the whole grid (the added samples are not in ``part``, and where
+    the box meets the grid's edge, so does the whole grid's: OpenCV's erosion border keeps a sample there).
+    The samples come in the whole grid's row-major order.
+    """
+    left, top, width, height = cv2.boundingRect(part.view(np.uint8))
+    if width == 0:
+        return np.nonzero(np.zeros((0, 0), bool))
+    bottom, right = min(part.shape[0], top + height + 1), min(part.shape[1], left + width + 1)
+    top, left = max(0, top - 1), max(0, left - 1)
+    box = (slice(top, bottom), slice(left, right))
+    near = part[box]
+    core = cv2.erode(near.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    rows, cols = np.nonzero(near & ~core & inside[box])
+    rows += top
+    cols += left
+    return rows, cols
 
 
 def _sobel_magnitude_at(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -144,3 +144,24 @@ def test_the_silhouette_point_is_the_reference_reading_bit_for_bit():
             checked += 1
             assert np.float64(new).tobytes() == np.float64(old).tobytes(), case
     assert checked >= 30
+
+
+def test_the_boundary_on_the_parts_box_is_the_whole_grids():
+    import cv2
+
+    from nav.features import _boundary
+
+    rng = np.random.default_rng(12)
+    h, w = 60, 80
+    y, x = np.mgrid[0:h, 0:w]
+    for case in range(300):
+        if case % 3 == 0:
+            part = rng.random((h, w)) < rng.uniform(0.0, 0.3)  # scattered samples, the edges included
+        else:
+            part = np.hypot(y - rng.uniform(-10, h + 10), x - rng.uniform(-10, w + 10)) < rng.uniform(0, 50)
+        inside = rng.random((h, w)) < 0.9 if case % 2 else np.ones((h, w), bool)
+        core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+        expected = np.nonzero(part & ~core & inside)
+        rows, cols = _boundary(part, inside)
+        assert rows.dtype == expected[0].dtype and cols.dtype == expected[1].dtype
+        assert np.array_equal(rows, expected[0]) and np.array_equal(cols, expected[1]), case
