@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["percentiles"]
 
 
 def percentiles(sample: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
-    """``np.percentile(sample, q)`` (its default "linear" method), bit for bit, at a fraction of its cost.
+    """``np.percentile(sample, q)`` (its default "linear" method), bit for bit (but for the sign of a zero: which
+    of equal order statistics is found), at a fraction of its cost.
 
     The order statistics the percentiles fall between, then numpy's own interpolation
     (``numpy.lib._function_base_impl._lerp``: from the lower neighbour below the midpoint, from
@@ -31,19 +34,24 @@ def percentiles(sample: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
         Of the dtype ``np.percentile`` returns.
     """
     count = sample.size
-    virtual = (count - 1) * (np.asarray(q, np.float64) / 100.0)
     # np.maximum.reduce and np.minimum.reduce are ndarray.max and .min without their Python wrappers (~5 us each).
     if np.isnan(np.maximum.reduce(sample, axis=None)):
-        return np.full(virtual.shape, np.nan, np.result_type(sample.dtype, np.float64))
-    lower = np.floor(virtual)
-    above = virtual >= count - 1
-    lower[above] = count - 1
-    lower_index = lower.astype(np.intp)
-    upper_index = np.minimum(lower_index + 1, count - 1)
+        return np.full(len(q), np.nan, np.result_type(sample.dtype, np.float64))
+    if np.result_type(sample.dtype, np.float64) != np.float64:
+        return np.percentile(sample, q)  # (long double: numpy's own)
+    # Per percentile, numpy's float64 steps on Python floats (the same IEEE doubles as its arrays of them, without
+    # a dozen small array operations): the virtual index, its floor (the last index at and beyond it) and weight.
+    lower_index, upper_index, weight = [], [], []
+    for percent in q:
+        virtual = (count - 1) * (float(percent) / 100.0)
+        lower = float(count - 1) if virtual >= count - 1 else float(math.floor(virtual))
+        lower_index.append(int(lower))
+        upper_index.append(min(int(lower) + 1, count - 1))
+        weight.append(virtual - lower)
     ordered = sample.copy()
     values: dict[int, object] = {}
     end = count
-    for k in sorted(set(lower_index.tolist()), reverse=True):
+    for k in sorted(set(lower_index), reverse=True):
         # ordered[:end] holds the `end` smallest values; put the k-th in place, then its successor.
         part = ordered[:end]
         part.partition(k)
@@ -51,10 +59,10 @@ def percentiles(sample: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
         if k + 1 < count and k + 1 not in values:
             values[k + 1] = np.minimum.reduce(part[k + 1:]) if k + 1 < end else ordered[end]
         end = k
-    low = np.array([values[k] for k in lower_index.tolist()], sample.dtype)
-    high = np.array([values[k] for k in upper_index.tolist()], sample.dtype)
-    weight = virtual - lower
-    step = high - low
-    result = np.add(low, step * weight)
-    np.subtract(high, step * (1.0 - weight), out=result, where=weight >= 0.5, casting="unsafe")
-    return result
+    result = []
+    for k_low, k_high, t in zip(lower_index, upper_index, weight, strict=True):
+        low, high = values[k_low], values[k_high]
+        # numpy's _lerp: the difference in the sample's dtype, then float64 (a float32 times a float64 array).
+        step = float(high - low)
+        result.append(float(high) - step * (1.0 - t) if t >= 0.5 else float(low) + step * t)
+    return np.array(result, np.float64)
