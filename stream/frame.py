@@ -69,7 +69,7 @@ class Frame:
                   "capture_ns": self.capture_ns, "depth": self.depth, "nav": self.nav, "timings_ns": self.timings_ns,
                   "camera_jpeg": self.camera_jpeg}
         fields.update(changes)
-        return Frame(**fields)
+        return type(self)(**fields)
 
     def with_timing(self, stage: str, duration_ns: int) -> Frame:
         """Return a copy with ``stage``'s wall time recorded."""
