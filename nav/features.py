@@ -229,9 +229,15 @@ def _ranks(values: np.ndarray) -> np.ndarray:
 
     ``values`` is float32 without NaN, fewer than 2**30 of them.
     """
+    return _ranked(values)[0]
+
+
+def _ranked(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ranks` and the sort's order: ``values[order]`` ascending (equal values, and -0.0 with 0.0, by
+    their index)."""
     n = values.size
     if n < 2:
-        return np.full(n, 0.5)
+        return np.full(n, 0.5), np.arange(n, dtype=np.intp)
     # An argsort by one sort of 64-bit keys, the value's order-preserving bits above its index:
     # numpy sorts float64 with SIMD, about five times as fast as it argsorts float32 (and 1.3
     # times as fast as it sorts int64).
@@ -260,11 +266,13 @@ def _ranks(values: np.ndarray) -> np.ndarray:
     if np.count_nonzero(starts_group) == n:
         # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
         ranks[order] = (index * 2) / (2.0 * (n - 1))
-        return ranks
+        return ranks, order
     starts = starts_group.nonzero()[0]
-    ends = np.append(starts[1:], n)
+    ends = np.empty_like(starts)  # np.append(starts[1:], n) without its Python wrapper
+    ends[:-1] = starts[1:]
+    ends[-1] = n
     ranks[order] = np.repeat((starts + ends - 1) / (2.0 * (n - 1)), ends - starts)
-    return ranks
+    return ranks, order
 
 
 #: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
@@ -289,7 +297,24 @@ def lit_samples(brightness: np.ndarray, *, config: NavConfig) -> np.ndarray:
     """
     if brightness.size == 0:
         return np.zeros(brightness.shape, bool)
-    return brightness >= np.float32(config.lit_level) * np.float32(_median(brightness))
+    return _lit(brightness, _median(brightness), config=config)
+
+
+def _lit(brightness: np.ndarray, median: np.floating, *, config: NavConfig) -> np.ndarray:
+    return brightness >= np.float32(config.lit_level) * np.float32(median)
+
+
+def _median_of_negated(negated: np.ndarray, order: np.ndarray) -> np.floating:
+    """``_median(-negated)`` from ``negated``'s ascending ``order`` (:func:`_ranked`): its middle one or two
+    values negated, numpy's mean of them (lower + upper, over 2) as :func:`_median` takes it.  Negating is
+    exact; of equal values one is as good as another, but for the sign of a zero, which a threshold
+    ``>= lit_level * median`` does not see."""
+    n = negated.size
+    half = n // 2
+    # Ascending -negated: its k-th value is -negated[order[n - 1 - k]].
+    upper = -negated[order[n - 1 - half]]
+    middle = np.stack((-negated[order[n - half]], upper)) if n % 2 == 0 else upper.reshape(1)
+    return reductions.mean(middle)
 
 
 def _median(values: np.ndarray) -> np.floating:
@@ -321,7 +346,7 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
         # (1 - w) * rank + w * rank_darkness, in place: the same two products and their sum.
-        dark_rank = _ranks(darkness)
+        dark_rank, dark_order = _ranked(darkness)
         rank *= 1.0 - config.darkness_weight
         dark_rank *= config.darkness_weight
         rank += dark_rank
@@ -329,7 +354,13 @@ def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np
             # A lit sample is not the near-black airway: the blade, an instrument (NavConfig.lit_penalty).
             # rank * (1 - lit_penalty * lit): the lit samples' ranks times 1 - lit_penalty, the others' times 1.0
             # (the same floats), in place: the rank is this function's own array.
-            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit_samples(brightness[usable], config=config))
+            # lit_samples(brightness[usable]): for float32 brightness its median from the darkness' order (-darkness
+            # is the brightness itself), without a partition of its own.
+            if brightness.dtype == np.float32 and darkness.size >= 2:
+                lit = _lit(-darkness, _median_of_negated(darkness, dark_order), config=config)
+            else:
+                lit = lit_samples(brightness[usable], config=config)
+            np.multiply(rank, 1.0 - config.lit_penalty, out=rank, where=lit)
     # Zero outside the field already: usable and blank samples lie in it.
     score = np.zeros(d.shape, dtype=np.float32)
     score[usable] = rank
@@ -422,12 +453,14 @@ def _z_roughness(d: np.ndarray, known: np.ndarray) -> float:
 
 def _depth_point(d: np.ndarray, field: np.ndarray, part: np.ndarray, region: np.ndarray, *, stride: int,
                  shape: tuple[int, int], fraction: float, max_roughness: float,
-                 min_share: float, roughness: float | None = None) -> tuple[float, float] | None:
+                 min_share: float, roughness: float | None = None,
+                 known: np.ndarray | None = None) -> tuple[float, float] | None:
     """The centroid of the deepest ``fraction`` of ``part``'s finite z-depth (``NavConfig.depth_point``); None
     when the z map is rougher than ``max_roughness`` (:func:`z_roughness`, ``NavConfig.depth_roughness``), when
     less than ``min_share`` of that deepest part lies in ``region`` (``NavConfig.depth_agreement``), or when
-    ``part`` has fewer than 5 finite samples.  ``roughness``: :func:`z_roughness` of ``d`` if already computed."""
-    known = field & np.isfinite(d)
+    ``part`` has fewer than 5 finite samples.  ``roughness``: :func:`z_roughness` of ``d`` if already computed;
+    ``known``: ``field & np.isfinite(d)`` if at hand."""
+    known = field & np.isfinite(d) if known is None else known
     inside = part & known
     if np.count_nonzero(inside) < 5 or (_z_roughness(d, known) if roughness is None else roughness) > max_roughness:
         return None
@@ -472,9 +505,7 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     (``part`` less its 3 x 3 erosion, at least :data:`_SILHOUETTE_RIM` samples inside the field), ranks them.
     """
     inner_field, weight = _silhouette_field(field)
-    core = cv2.erode(part.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-    edge = part & ~core & inner_field
-    rows, cols = np.nonzero(edge)
+    rows, cols = _boundary(part, inner_field)
     if rows.size < 5:
         return None
     # The blur over the boundary's bounding box and the blur kernel's reach beyond it (OpenCV's kernel of
@@ -487,14 +518,7 @@ def _silhouette_point(brightness: np.ndarray, field: np.ndarray, part: np.ndarra
     log_b = np.log(np.maximum(brightness[box], np.float32(1e-4))).astype(np.float32, copy=False)
     smooth = cv2.GaussianBlur(np.where(field[box], log_b, np.float32(0.0)), (0, 0), _SILHOUETTE_SIGMA)
     smooth /= weight[box]
-    # Sobel's 3 x 3 kernels at the boundary samples alone (OpenCV's default border: reflect-101).
-    padded = np.pad(smooth, 1, mode="reflect")
-    r, c = rows - top + 1, cols - left_col + 1
-    left = padded[r - 1, c - 1] + 2.0 * padded[r, c - 1] + padded[r + 1, c - 1]
-    right = padded[r - 1, c + 1] + 2.0 * padded[r, c + 1] + padded[r + 1, c + 1]
-    up = padded[r - 1, c - 1] + 2.0 * padded[r - 1, c] + padded[r - 1, c + 1]
-    down = padded[r + 1, c - 1] + 2.0 * padded[r + 1, c] + padded[r + 1, c + 1]
-    values = np.hypot(right - left, down - up)
+    values = _sobel_magnitude_at(smooth, rows - top, cols - left_col)
     # np.percentile(values, 100 (1 - share))'s linear interpolation, as a threshold for ">=": the order
     # statistic at the ceiling of its position.
     k = math.ceil((values.size - 1) * (1.0 - share))
@@ -527,6 +551,50 @@ def _solidity(part: np.ndarray) -> float:
     hull = cv2.convexHull(np.stack([cols, rows], axis=1).astype(np.int32))
     area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True)
     return float(np.count_nonzero(part)) / area if area > 0.0 else 1.0
+
+
+def _boundary(part: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(part & ~erode(part, 3 x 3) & inside)``: the samples of ``part`` (bool) with a neighbour outside it.
+
+    Found on ``part``'s bounding box grown by one sample within the grid: outside it no sample is in ``part``,
+    and inside it the erosion is the same as on the whole grid (the added samples are not in ``part``, and where
+    the box meets the grid's edge, so does the whole grid's: OpenCV's erosion border keeps a sample there).
+    The samples come in the whole grid's row-major order.
+    """
+    left, top, width, height = cv2.boundingRect(part.view(np.uint8))
+    if width == 0:
+        return np.nonzero(np.zeros((0, 0), bool))
+    bottom, right = min(part.shape[0], top + height + 1), min(part.shape[1], left + width + 1)
+    top, left = max(0, top - 1), max(0, left - 1)
+    box = (slice(top, bottom), slice(left, right))
+    near = part[box]
+    core = cv2.erode(near.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    rows, cols = np.nonzero(near & ~core & inside[box])
+    rows += top
+    cols += left
+    return rows, cols
+
+
+def _sobel_magnitude_at(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``np.hypot`` of the 3 x 3 Sobel derivatives of ``image`` (float32) at the samples ``(rows, cols)`` alone.
+
+    OpenCV's default border, reflect-101 (np.pad's "reflect", made by cv2.copyMakeBorder in a fifth of its
+    time); each neighbour by one flat index per sample and one ``take`` per offset, a 2-D fancy index costing
+    several times as much; the sums in the kernels' row order, ``a + 2 b + c``.
+    """
+    padded = cv2.copyMakeBorder(image, 1, 1, 1, 1, cv2.BORDER_REFLECT_101).ravel()
+    span = image.shape[1] + 2
+    at = (rows + 1) * span + (cols + 1)
+
+    def near(dr: int, dc: int) -> np.ndarray:
+        return padded.take(at + (dr * span + dc))
+
+    up_left, up_right, down_left, down_right = near(-1, -1), near(-1, 1), near(1, -1), near(1, 1)
+    left = up_left + 2.0 * near(0, -1) + down_left
+    right = up_right + 2.0 * near(0, 1) + down_right
+    up = up_left + 2.0 * near(-1, 0) + up_right
+    down = down_left + 2.0 * near(1, 0) + down_right
+    return np.hypot(right - left, down - up)
 
 
 def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
@@ -603,7 +671,9 @@ def lumen_features(
     d, valid = _on_grid(depth, stride), _on_grid(valid_mask, stride)
     field = np.ones(d.shape, dtype=bool) if field_mask is None else _on_grid(field_mask, stride)
     brightness = None if brightness is None else _on_grid(brightness, stride)
-    usable = valid & field & np.isfinite(d)
+    # The field's finite samples, read again by the z map's roughness and deepest point.
+    known = field & np.isfinite(d)
+    usable = valid & known
     if brightness is not None:
         usable &= brightness < config.saturation_level
     blank = field & ~valid
@@ -613,7 +683,7 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _kept(_on_grid, ray_cosine, stride),
+                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride),
                          brightness=brightness)
     candidates = usable | blank
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
@@ -628,13 +698,13 @@ def lumen_features(
                                                                     or config.silhouette_pull > 0.0))
     part = _widest_part(choice.widest, best.mask) if wanted and not best.at_rim else None
     # The z map's roughness, read by both the z-deepest point's and the silhouette's gates.
-    roughness = z_roughness(d, field) if part is not None and (config.depth_point > 0.0
-                                                               or config.silhouette_pull > 0.0) else math.inf
+    roughness = _z_roughness(d, known) if part is not None and (config.depth_point > 0.0
+                                                                or config.silhouette_pull > 0.0) else math.inf
     if config.depth_point > 0.0 and part is not None:
         # Where the z map is smooth (Lambertian walls), its deepest part is the lumen (NavConfig.depth_point).
         deep_point = _depth_point(d, field, part, best.mask, stride=stride, shape=(h, w), fraction=config.depth_point,
                                   max_roughness=config.depth_roughness, min_share=config.depth_agreement,
-                                  roughness=roughness)
+                                  roughness=roughness, known=known)
     blend = config.dark_blend
     if deep_point is not None:
         lumen_x, lumen_y = deep_point
