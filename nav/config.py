@@ -215,6 +215,15 @@ class NavConfig:
         The jump's over-exposure ends at the first frame whose clipped share is within this of the
         share before the jump, or has fallen from the highest since by ``exposure_jump`` (the gain
         went back while the view changed).
+    exposure_jump_gated_reference : bool
+        The jump is measured against the previous frame only if that frame passed the frame-quality gates
+        (True; a frame after a gated one has no reference, as for ``gain_step``).  A covered lens or a dark
+        frame clips nothing, so with False (the rule before round 10) every lit frame after one read as a jump
+        whenever its scene clips ``exposure_jump`` or more of the field: fresh10's clip 10203 (a bright scene,
+        ordinary frames clipping 0.38-0.66) went from its lens-covered stretch (clipped 0.00) to 0.62 and was
+        held ``overexposed`` for ``exposure_max_hold_s`` (frames 55-145, over its over-exposed stretch):
+        valid again after 91 frames (49 with the lumen in view), 51 in-view frames without a command.
+        Measured figures: see docs/accuracy.md, round 10 (exposure-jump reference).
     exposure_max_hold_s : float
         ... or after this long (seconds of media time): a clipped share that stays up is the
         scene's own (a red-saturated camera, like SimCol3D's), judged by the other gates from then on.
@@ -506,6 +515,7 @@ class NavConfig:
     brightening_window_s: float = 0.5
     exposure_jump: float = 0.4
     exposure_release: float = 0.1
+    exposure_jump_gated_reference: bool = True
     exposure_max_hold_s: float = 3.0
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
@@ -608,6 +618,8 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (isinstance(self.exposure_jump_gated_reference, bool),
+             "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",
              self.steer_no_overshoot),
             (self.steer_smoothing >= 0.0, "steer_smoothing must be >= 0 (0: off)", self.steer_smoothing),

@@ -172,12 +172,16 @@ class Navigator:
             levels.append((timestamp_ns, level))
         return brightening
 
-    def _exposure_jump(self, clipped: float, timestamp_ns: int) -> bool:
-        """True while an exposure jump holds (``NavConfig.exposure_jump``); keeps ``clipped`` for the next frame."""
+    def _exposure_jump(self, clipped: float, timestamp_ns: int, *, reference: bool) -> bool:
+        """True while an exposure jump holds (``NavConfig.exposure_jump``); with ``reference`` (the frame passed
+        the quality gates), keeps ``clipped`` for the next frame, else leaves the next frame without a reference."""
         cfg = self.config
         if not math.isfinite(clipped):
             return self._jump is not None  # no colour information: the state stands
-        previous, self._last_clipped = self._last_clipped, clipped
+        # A covered lens or a dark frame clips nothing: every lit frame after one would read as a jump
+        # (fresh10, clip 10203: a lens-covered stretch, clipped 0.00, then its ordinary frames, 0.62, held
+        # 'overexposed' for exposure_max_hold_s).  As for the gain step, a frame that failed a gate is no reference.
+        previous, self._last_clipped = self._last_clipped, clipped if reference else math.nan
         if self._jump is not None:
             before, highest, since = self._jump
             highest = max(highest, clipped)
@@ -279,7 +283,8 @@ class Navigator:
         # A step in the clipped share is an exposure step the grey cannot show (NavConfig.exposure_jump);
         # it has its own release, so it does not arm the floor's hysteresis above (a scene whose lumen
         # is lit, like SimCol3D's, would never be let out of it).
-        if self._exposure_jump(quality.clipped, timestamp_ns) and quality.ok:
+        reference = passed or not cfg.exposure_jump_gated_reference
+        if self._exposure_jump(quality.clipped, timestamp_ns, reference=reference) and quality.ok:
             quality = dataclasses.replace(quality, reason="overexposed")
             passed = False
         # A gain step the saturation and clipping rules miss: a dim scene lifted into the grey, its

@@ -133,3 +133,38 @@ def test_the_gain_step_gate_sees_a_red_clipping_step_by_its_clipped_p90():
     commands = _run([sound] * 10 + [bright] * 8 + [sound] * 15, NavConfig(exposure_jump=1.0, exposure_release=0.0))
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     assert next(k for k, c in enumerate(commands[18:]) if c.valid) <= 10
+
+
+def _covered(seed: int) -> DepthResult:
+    """A lens pressed on lit tissue (bench_nav's covered_image): a near-uniform tinted mid-grey, clipping nothing."""
+    field = render_elbow(SCENE, CAMERA, POSE, highlights=0, seed=0).field_mask
+    h, w = field.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (w / 2) ** 2
+    rng = np.random.default_rng(seed)
+    level = rng.uniform(90.0, 150.0) * (1.0 - 0.08 * r2)
+    image = level[..., None] * (TINT / TINT.mean())[None, None, :] + rng.normal(0.0, 1.0, (h, w, 3))
+    image[~field] = 0
+    image = np.clip(np.rint(image), 0, 255).astype(np.uint8)
+    return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=CAMERA.hfov_deg)))(image)
+
+
+def test_a_scene_that_clips_red_is_not_over_exposed_after_a_covered_lens():
+    # fresh10's clip 10203: a bright scene clipping red over half its field, then a lens-covered stretch
+    # (clipped 0.00); measured against the covered frame, its first lit frame read as a jump and the track
+    # was held 'overexposed' for exposure_max_hold_s.  A frame that failed a gate is no reference.
+    steady = _result(1.0, red_gain=4.0)
+    covered = [_covered(seed) for seed in range(6)]
+    assert all(_clipped_share(c) == 0.0 for c in covered)
+    assert _clipped_share(steady) >= NavConfig().exposure_jump
+    sequence = [steady] * 10 + covered + [steady] * 20
+    commands = _run(sequence)
+    assert all(c.valid for c in commands[5:10])
+    assert all(c.reason == "covered" and not c.valid and not c.advance for c in commands[10:16])
+    back = next(k for k, c in enumerate(commands[16:]) if c.valid)
+    assert back <= 10
+    assert all(c.reason == "ok" for c in commands[16 + back:])
+    # The rule is what decides: measured against the covered frame, the scene is held over-exposed.
+    old = _run(sequence, NavConfig(exposure_jump_gated_reference=False))
+    assert all(c.reason == "overexposed" and not c.valid for c in old[16:])
+
