@@ -220,10 +220,14 @@ class NavConfig:
         (True; a frame after a gated one has no reference, as for ``gain_step``).  A covered lens or a dark
         frame clips nothing, so with False (the rule before round 10) every lit frame after one read as a jump
         whenever its scene clips ``exposure_jump`` or more of the field: fresh10's clip 10203 (a bright scene,
-        ordinary frames clipping 0.38-0.66) went from its lens-covered stretch (clipped 0.00) to 0.62 and was
+        ordinary frames clipping 0.32-0.66) went from its lens-covered stretch (clipped 0.00) to 0.62 and was
         held ``overexposed`` for ``exposure_max_hold_s`` (frames 55-145, over its over-exposed stretch):
         valid again after 91 frames (49 with the lumen in view), 51 in-view frames without a command.
-        Measured figures: see docs/accuracy.md, round 10 (exposure-jump reference).
+        Measured beside False in the same runs, all sets seen (``benchmarks/bench_nav.py --fresh10 --fresh9 --fresh8
+        --fresh6 --families tuning tuning-occluded``, ``bench_nav_torus.py --report4 --report5 --report6``, the
+        real patients 1-2; docs/accuracy.md, round 10): fresh10 steering 9.1 / 22.2 deg, 1.14 deg/frame, no ray 51
+        -> 9.1 / 22.1, 1.08, no ray 2, clip 10203 valid again after its covered / over-exposed stretches 91 / 44
+        -> 0 / 1 frames; every other set, gates and real hit rates identical.
     exposure_max_hold_s : float
         ... or after this long (seconds of media time): a clipped share that stays up is the
         scene's own (a red-saturated camera, like SimCol3D's), judged by the other gates from then on.
