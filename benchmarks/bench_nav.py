@@ -397,7 +397,7 @@ class FamilyRanges:
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
 HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
-            "fresh10", "fresh11")
+            "fresh10", "fresh11", "fresh12")
 
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
@@ -540,6 +540,17 @@ RANGES = (
                  semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
                  bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
                  seeds=(10301, 10302, 10303, 10304, 10305, 10306),
+                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
+                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
+                 swing=(30.0, 2)),
+    # Defined by the lead in the tenth round (2026-12-17 10:35 UTC), after round 10's claim on
+    # fresh11 and torus 9701-9710 had been run and before any later change was measured; the
+    # same span and swings.  Run once by the lead, for the claim of changes made after it.
+    FamilyRanges("fresh12", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
+                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
+                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
+                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+                 seeds=(10401, 10402, 10403, 10404, 10405, 10406),
                  occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
                             ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(30.0, 2)),
@@ -961,7 +972,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh10", action="store_true",
                         help="also run the 'fresh10' family: round 9's held-out rendered claim (run; seen since)")
     parser.add_argument("--fresh11", action="store_true",
-                        help="also run the 'fresh11' family: round 10's held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh11' family: round 10's held-out rendered claim (run; seen since)")
+    parser.add_argument("--fresh12", action="store_true",
+                        help="also run the 'fresh12' family: the next held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

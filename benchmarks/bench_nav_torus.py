@@ -69,6 +69,9 @@ REPORT6_SEEDS = (9601, 9602, 9603, 9604, 9605, 9606, 9607, 9608, 9609, 9610)
 #: Defined by the lead in the tenth round (2026-12-17 10:10 UTC), after round 9's claim on ``--report6``
 #: had been run and before any later change was measured: round 10's claim (``--report7``), run once.
 REPORT7_SEEDS = (9701, 9702, 9703, 9704, 9705, 9706, 9707, 9708, 9709, 9710)
+#: Defined after round 10's claim on ``--report7`` had been run (2026-12-17 10:35 UTC), before any later
+#: change was measured: the next claim (``--report8``), run once.
+REPORT8_SEEDS = (9801, 9802, 9803, 9804, 9805, 9806, 9807, 9808, 9809, 9810)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -218,7 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report6", action="store_true",
                         help="also the seeds 9601-9610: round 9's held-out claim (run once; seen since)")
     parser.add_argument("--report7", action="store_true",
-                        help="also the seeds 9701-9710: round 10's held-out claim, run once at the end")
+                        help="also the seeds 9701-9710: round 10's held-out claim (run once; seen since)")
+    parser.add_argument("--report8", action="store_true",
+                        help="also the seeds 9801-9810: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
@@ -238,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 5", REPORT5_SEEDS)] if args.report5 else []
     families += [("reporting 6", REPORT6_SEEDS)] if args.report6 else []
     families += [("reporting 7", REPORT7_SEEDS)] if args.report7 else []
+    families += [("reporting 8", REPORT8_SEEDS)] if args.report8 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
