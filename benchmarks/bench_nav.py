@@ -399,6 +399,16 @@ TUNING = ("tuning", "tuning-occluded")
 HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
             "fresh10", "fresh11", "fresh12")
 
+
+#: The span of every family up to fresh8 (fresh8's narrow beam and wide view included), with fresh9's
+#: occluders: the held-out-by-seed families from fresh9 on draw each parameter over it.
+_WHOLE_SPAN = dict(light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
+                   albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
+                   semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
+                   bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+                   occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
+                              ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))))
+
 RANGES = (
     FamilyRanges("tuning", light_offset_mm=(1.5, 2.5), beam_sigma_deg=(55.0, 65.0), light_power=(270.0, 330.0),
                  albedo=(0.70, 0.80), albedo_variation=(0.30, 0.40), highlights=(4, 8), hfov_deg=(86.0, 94.0),
@@ -510,49 +520,29 @@ RANGES = (
     # each parameter is drawn over the span of every family above (fresh8's narrow beam and wide
     # view included), with its own occluders and swings, and four clips instead of three.  Run once
     # by the lead at the very end, for the round's rendered claim.
-    FamilyRanges("fresh9", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
-                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
-                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
-                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+    FamilyRanges("fresh9", **_WHOLE_SPAN,
                  seeds=(10101, 10102, 10103, 10104),
-                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
-                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(34.0, 3)),
     # Defined by the lead at the start of the ninth round (2026-12-17 07:55 UTC), before any of
     # that round's changes were measured; every family above (fresh9 included) and both real patients
     # had been seen.  Held out by seed, like fresh9: each parameter over the span of every family
     # above, its own occluders, and faster swings (2 frames a flip) for the lag.  Run once by the
     # lead at the very end, for the round's rendered claim.
-    FamilyRanges("fresh10", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
-                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
-                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
-                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+    FamilyRanges("fresh10", **_WHOLE_SPAN,
                  seeds=(10201, 10202, 10203, 10204),
-                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
-                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(30.0, 2)),
     # Defined by the lead in the tenth round (2026-12-17 10:10 UTC), after round 9's held-out claim
     # (fresh10, torus 9601-9610) had been run and before any change made after it was measured.
     # Held out by seed over the span of every family above, like fresh10, with fresh10's faster
     # swings.  Run once by the lead at the end, for the claim of changes made after round 9's.
-    FamilyRanges("fresh11", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
-                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
-                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
-                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+    FamilyRanges("fresh11", **_WHOLE_SPAN,
                  seeds=(10301, 10302, 10303, 10304, 10305, 10306),
-                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
-                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(30.0, 2)),
     # Defined by the lead in the tenth round (2026-12-17 10:35 UTC), after round 10's claim on
     # fresh11 and torus 9701-9710 had been run and before any later change was measured; the
     # same span and swings.  Run once by the lead, for the claim of changes made after it.
-    FamilyRanges("fresh12", light_offset_mm=(0.05, 5.8), beam_sigma_deg=(24.0, 95.0), light_power=(110.0, 500.0),
-                 albedo=(0.24, 0.95), albedo_variation=(0.03, 0.90), highlights=(1, 42), hfov_deg=(52.0, 125.0),
-                 semi_axis_x_mm=(6.5, 17.0), semi_axis_y_mm=(5.6, 14.0), bend_radius_mm=(14.5, 62.0),
-                 bend_angle_deg=(30.0, 162.0), bend_direction_deg=(0.0, 360.0),
+    FamilyRanges("fresh12", **_WHOLE_SPAN,
                  seeds=(10401, 10402, 10403, 10404, 10405, 10406),
-                 occluders=(((10.0, 240.0), (0.05, 0.55), (0.0, 0.50)),
-                            ((0.15, 1.5), (0.04, 0.40), (0.02, 0.66), (20.0, 255.0))),
                  swing=(30.0, 2)),
 )
 
