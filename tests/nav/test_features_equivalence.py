@@ -27,7 +27,7 @@ from sfs.depth import DepthEstimator
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
 from tests.nav.reference import features_a744901 as reference_features
 from tests.nav.reference import regions_a744901 as reference_regions
-from tests.nav.test_regions_equivalence import _assert_same, _bits, _circle, _random_case
+from tests.nav.test_regions_equivalence import _assert_same, _assert_same_choice, _bits, _circle, _random_case
 
 # a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py): it is off here, so that the
 # frozen copies compute the same point.
@@ -179,13 +179,7 @@ def test_find_regions_is_mains_bit_for_bit_on_random_score_maps():
     for seed in range(60):
         case = _random_case(seed)
         new, old = regions.find_regions(**case), reference_regions.find_regions(**case)
-        for name in ("best", "runner_up"):
-            a, b = getattr(new, name), getattr(old, name)
-            assert (a is None) == (b is None)
-            if b is not None:
-                _assert_same(a, b)
-        assert _bits(new.margin) == _bits(old.margin)
-        assert _bits(new.core_compactness) == _bits(old.core_compactness)
+        _assert_same_choice(new, old)
         assert (new.widest is None) == (old.widest is None)
         if old.widest is not None:
             np.testing.assert_array_equal(new.widest, old.widest)

@@ -55,6 +55,17 @@ def _assert_same(new, old) -> None:
         assert _bits(new) == _bits(old)
 
 
+def _assert_same_choice(new, old) -> None:
+    """Two :class:`nav.regions.RegionChoice` alike: best, runner-up, margin and the core's compactness."""
+    for name in ("best", "runner_up"):
+        a, b = getattr(new, name), getattr(old, name)
+        assert (a is None) == (b is None)
+        if b is not None:
+            _assert_same(a, b)
+    assert _bits(new.margin) == _bits(old.margin)
+    assert _bits(new.core_compactness) == _bits(old.core_compactness)
+
+
 def _random_labels_masks(seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     masks = []
@@ -165,14 +176,7 @@ def test_find_regions_is_the_reference_bit_for_bit_on_random_score_maps():
             .astype(bool)
         bands += bool(np.any(reference_regions._rim_bands(case["score"], case["candidates"], case["field"],
                                                           reference_rim, deep_fraction=case["deep_fraction"])))
-        new, old = regions.find_regions(**case), reference_regions.find_regions(**case)
-        for name in ("best", "runner_up"):
-            a, b = getattr(new, name), getattr(old, name)
-            assert (a is None) == (b is None)
-            if b is not None:
-                _assert_same(a, b)
-        assert _bits(new.margin) == _bits(old.margin)
-        assert _bits(new.core_compactness) == _bits(old.core_compactness)
+        _assert_same_choice(regions.find_regions(**case), reference_regions.find_regions(**case))
     assert bands >= 5
 
 
