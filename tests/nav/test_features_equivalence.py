@@ -24,10 +24,19 @@ from nav.config import NavConfig
 from sfs.camera import ray_cosine
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
-from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
+from sfs.render import RimShadow, occlude, render_elbow
 from tests.nav.reference import features_a744901 as reference_features
 from tests.nav.reference import regions_a744901 as reference_regions
-from tests.nav.test_regions_equivalence import _assert_same, _assert_same_choice, _bits, _circle, _random_case
+from tests.nav.test_regions_equivalence import (
+    CAMERA,
+    POSES,
+    SCENE,
+    _assert_same,
+    _assert_same_choice,
+    _bits,
+    _circle,
+    _random_case,
+)
 
 # a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py): it is off here, so that the
 # frozen copies compute the same point.
@@ -89,14 +98,9 @@ def test_mean_is_numpys_bit_for_bit():
 @functools.cache
 def _rendered() -> list:
     """Rendered elbow frames, clean and with a blade's shadow, smooth and textured, at two working sizes."""
-    scene = ElbowScene(semi_axes_mm=(11.736, 7.797), bend_radius_mm=30.74, bend_angle_deg=89.278,
-                       bend_direction_deg=105.654, albedo=0.756, albedo_variation=0.399, albedo_seed=102)
-    camera = EndoscopeCamera(width=320, height=240, hfov_deg=88.764, light_offset_mm=(-1.424, -0.853),
-                             beam_sigma_deg=57.425, light_power=276.558, noise_sigma=1.0)
+    scene, camera, poses = SCENE, CAMERA, POSES
     estimators = (DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg))),
                   DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg), work_size=(241, 181))))
-    poses = (TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133),
-             TipPose(s_mm=30.0, yaw_deg=-20.0), TipPose(s_mm=5.0))
     rng = np.random.default_rng(29)
     results = []
     for seed, pose in enumerate(poses):

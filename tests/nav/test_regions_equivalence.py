@@ -187,15 +187,19 @@ def test_find_regions_keeps_no_state_from_another_field():
         _assert_same(regions.find_regions(**case).best, reference_regions.find_regions(**case).best)
 
 
+#: The rendered elbow of both frozen-copy tests (a tuning-family draw), its camera and tip poses.
+SCENE = ElbowScene(semi_axes_mm=(11.736, 7.797), bend_radius_mm=30.74, bend_angle_deg=89.278,
+                   bend_direction_deg=105.654, albedo=0.756, albedo_variation=0.399, albedo_seed=102)
+CAMERA = EndoscopeCamera(width=320, height=240, hfov_deg=88.764, light_offset_mm=(-1.424, -0.853),
+                         beam_sigma_deg=57.425, light_power=276.558, noise_sigma=1.0)
+POSES = (TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133),
+         TipPose(s_mm=30.0, yaw_deg=-20.0), TipPose(s_mm=5.0))
+
+
 @functools.cache
 def _rendered() -> list:
-    scene = ElbowScene(semi_axes_mm=(11.736, 7.797), bend_radius_mm=30.74, bend_angle_deg=89.278,
-                       bend_direction_deg=105.654, albedo=0.756, albedo_variation=0.399, albedo_seed=102)
-    camera = EndoscopeCamera(width=320, height=240, hfov_deg=88.764, light_offset_mm=(-1.424, -0.853),
-                             beam_sigma_deg=57.425, light_power=276.558, noise_sigma=1.0)
+    scene, camera, poses = SCENE, CAMERA, POSES
     estimator = DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=camera.hfov_deg)))
-    poses = (TipPose(s_mm=12.859, offset_mm=(3.292, -2.192), yaw_deg=25.0, pitch_deg=16.133),
-             TipPose(s_mm=30.0, yaw_deg=-20.0), TipPose(s_mm=5.0))
     results = []
     for seed, pose in enumerate(poses):
         rendering = render_elbow(scene, camera, pose, highlights=8, seed=seed)
