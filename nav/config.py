@@ -14,6 +14,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
+             "saturating_step_ratio": 1e6,
              "resume_frames": 1e6, "steer_smoothing": 1e3, "switch_hold": 10.0}
 
 
@@ -256,6 +257,37 @@ class NavConfig:
         near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
         median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
         frames' 0.132-0.22.
+    exposure_lit_reference : bool
+        The gain-step and exposure-jump rules take as their reference only a frame whose median is a measured
+        level: at most half its field without an estimate (darker than the SFS's dark threshold).  A frame that
+        passed the gates can still be mostly black (the view down a long lumen): fresh11's clip 10305, frame 58
+        (median 0.01, p90 0.07, 0.61 of the field blank, under ``dark_fraction``) was the gain step's reference,
+        the next ordinary frame (median 0.14, p90 0.51) read as a step x7.5, and its release (the levels back
+        within ``sqrt(gain_step)`` of that black frame) never came: ``overexposed`` held over 80 ordinary frames
+        until ``exposure_max_hold_s``, valid again 46 frames after the over-exposed stretch.  True; False is the
+        rule before round 11.
+    saturating_step : bool
+        Gate: a frame that saturates at least ``saturating_step_fraction`` of its field and whose median rose at
+        least ``saturating_step_ratio`` times over the gain step's reference (by at least ``gain_step_min_rise``)
+        is a gain step too, and so are the frames after it until the saturated share is under
+        ``saturating_step_fraction`` again on two frames in a row (or the other releases of ``gain_step``).
+        A gain on a bright scene that already clips saturates much of its field, while its median cannot rise
+        by the gain: the median's grey is held where the red clipped (fresh11's clips 10303 and 10305, gain x6:
+        saturated 0.48 and 0.44, under ``overexposed_fraction``; the median x2.82 and x3.27, under
+        ``gain_step``; the clipped share +0.15 and +0.27, under ``exposure_jump``: they passed as ``ok``).  The
+        release reads the frame's own state, not the levels before the step: the gain going back
+        un-saturates the field wherever the view moved meanwhile.  True; False is the rule before round 11.
+    saturating_step_ratio : float
+        The median's rise of ``saturating_step`` (ratios of levels plus 0.01).  On the seen sets (bench_nav's
+        tuning, tuning-occluded, fresh6, fresh8-fresh11; bench_nav_torus's 9401-9510) the ordinary frames that
+        saturate ``saturating_step_fraction`` or more rose at most x1.58 with the lumen in view (fresh11 clip
+        10301, frame 90) and x2.8 out of view (clip 10304, frame 72: the view turning onto a near wall, the one
+        ordinary frame the rule gates); the first gain x6 frames the rule is for x2.82 and x3.27.  2.5.
+    saturating_step_fraction : float
+        The saturated share of ``saturating_step``.  Ordinary frames whose median rose ``saturating_step_ratio``
+        times or more (by ``gain_step_min_rise`` at least) saturate at most 0.23 with the lumen in view (fresh9
+        clip 10101, frame 78) on the same sets, 0.41 out of view (the frame above); the gain x6 frames 0.44 and
+        0.48.  0.35.
     resume_frames : int
         ``valid``'s resume after gated frames (:mod:`nav.hysteresis`): a track that was valid on any
         of the this many frames before a gated stretch, not only on the last, comes back at
@@ -523,6 +555,10 @@ class NavConfig:
     exposure_max_hold_s: float = 3.0
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
+    exposure_lit_reference: bool = True
+    saturating_step: bool = True
+    saturating_step_ratio: float = 2.5
+    saturating_step_fraction: float = 0.35
     resume_frames: int = 5
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
@@ -606,6 +642,12 @@ class NavConfig:
             (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
             (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
             (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
+            (isinstance(self.exposure_lit_reference, bool), "exposure_lit_reference must be True or False",
+             self.exposure_lit_reference),
+            (isinstance(self.saturating_step, bool), "saturating_step must be True or False", self.saturating_step),
+            (self.saturating_step_ratio > 1.0, "saturating_step_ratio must be > 1", self.saturating_step_ratio),
+            (0.0 < self.saturating_step_fraction <= 1.0, "saturating_step_fraction must be in (0, 1]",
+             self.saturating_step_fraction),
             (isinstance(self.resume_frames, int) and self.resume_frames >= 0, "resume_frames must be an integer >= 0",
              self.resume_frames),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,

@@ -48,10 +48,12 @@ class _GainStep:
     releasing: bool = False
     #: The highest colour-clipped share of the field since the step began (NaN: no colour information).
     clipped: float = math.nan
+    #: Seen only by the frame's saturated share (``NavConfig.saturating_step``): over when that share is down.
+    saturating: bool = False
 
     def follow(self, levels: tuple[float, float], clipped: float, timestamp_ns: int,
-               cfg: NavConfig) -> _GainStep | None:
-        """The step after a frame of these levels and clipped share, or None once it is over."""
+               cfg: NavConfig, *, saturated: float = math.nan) -> _GainStep | None:
+        """The step after a frame of these levels, clipped and saturated shares, or None once it is over."""
         if timestamp_ns - self.since_ns > round(cfg.exposure_max_hold_s * 1e9):
             return None  # up so long that it is the scene's own exposure
         highest = (max(self.highest[0], levels[0]), max(self.highest[1], levels[1]))
@@ -66,13 +68,16 @@ class _GainStep:
         # median / 3.0-3.7, the p90 / 1.5-2.1, while the view moved, held 'overexposed' to the clip's end).
         unclipped = (math.isfinite(clipped) and clipped < _UPPER_SHARE <= highest_clipped
                      and _ratio(highest[0], levels[0]) >= math.sqrt(cfg.gain_step))
-        released = back or fallen or unclipped
+        # A step seen by its saturated share is judged by the frame's own state, not by the levels before it:
+        # the gain going back un-saturates the field, and a view that moved on meanwhile has other levels.
+        desaturated = self.saturating and not saturated >= cfg.saturating_step_fraction
+        released = back or fallen or unclipped or desaturated
         if released and self.releasing:
             return None
         # One frame is not enough: a swing onto a dark region (a black blade shadow) reads like the gain
         # going back for a frame (fresh5, clip 9702: frame 94 of its gain x6 stretch).
         return _GainStep(before=self.before, highest=highest, since_ns=self.since_ns, releasing=released,
-                         clipped=highest_clipped)
+                         clipped=highest_clipped, saturating=self.saturating)
 
 
 class DepthLike(Protocol):
@@ -204,19 +209,32 @@ class Navigator:
         if not all(math.isfinite(v) for v in levels):
             return self._step is not None
         if self._step is not None:
-            self._step = self._step.follow(levels, quality.clipped, timestamp_ns, cfg)
+            self._step = self._step.follow(levels, quality.clipped, timestamp_ns, cfg, saturated=quality.saturated)
         if self._step is None and reference is not None and quality.ok:
             # A gain lifts the whole distribution by its factor up to the clip; a view that turns onto a
             # wall lifts only the part of it that changed.  A p90 at saturation, or with a tenth of the
             # field colour-clipped (the brightest tenth's grey held by its clipped red), rose as far as it could.
             clipped = quality.clipped >= _UPPER_SHARE  # False when NaN (no colour information)
-            risen = _ratio(levels[0], reference[0]) >= cfg.gain_step and (
+            median_rise = _ratio(levels[0], reference[0])
+            risen = median_rise >= cfg.gain_step and (
                 levels[1] >= 1.0 or clipped or _ratio(levels[1], reference[1]) >= cfg.gain_step)
-            if risen and levels[0] - reference[0] >= cfg.gain_step_min_rise:
-                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns, clipped=quality.clipped)
-        if self._step is None and quality.ok:
+            # A scene that already clips: the gain saturates much of its field while its median is held by
+            # the clip (NavConfig.saturating_step).
+            saturating = (not risen and cfg.saturating_step and quality.saturated >= cfg.saturating_step_fraction
+                          and median_rise >= cfg.saturating_step_ratio)
+            if (risen or saturating) and levels[0] - reference[0] >= cfg.gain_step_min_rise:
+                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns, clipped=quality.clipped,
+                                       saturating=saturating)
+        if self._step is None and quality.ok and self._lit_reference(quality):
             self._last_levels = levels
         return self._step is not None
+
+    def _lit_reference(self, quality: FrameQuality) -> bool:
+        """Whether a frame that passed the gates may be the exposure rules' reference
+        (``NavConfig.exposure_lit_reference``): its median must be a measured level, not in the part of the field
+        without an estimate (darker than the SFS's dark threshold).  Ratios and rises from a mostly black field
+        mean nothing."""
+        return not self.config.exposure_lit_reference or quality.blank < 0.5
 
     def _output(self, step, measurement: np.ndarray | None, runner_up: tuple[float, float]) -> tuple[float, float]:
         """The steering point after the filter: its position, kept from passing the measurement
@@ -283,7 +301,7 @@ class Navigator:
         # A step in the clipped share is an exposure step the grey cannot show (NavConfig.exposure_jump);
         # it has its own release, so it does not arm the floor's hysteresis above (a scene whose lumen
         # is lit, like SimCol3D's, would never be let out of it).
-        reference = passed or not cfg.exposure_jump_gated_reference
+        reference = (passed or not cfg.exposure_jump_gated_reference) and self._lit_reference(quality)
         if self._exposure_jump(quality.clipped, timestamp_ns, reference=reference) and quality.ok:
             quality = dataclasses.replace(quality, reason="overexposed")
             passed = False
