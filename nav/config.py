@@ -279,7 +279,7 @@ class NavConfig:
         un-saturates the field wherever the view moved meanwhile.  True; False is the rule before round 11.
     saturating_step_ratio : float
         The median's rise of ``saturating_step`` (ratios of levels plus 0.01).  On the seen sets (bench_nav's
-        tuning, tuning-occluded, fresh6, fresh8-fresh11; bench_nav_torus's 9401-9510) the ordinary frames that
+        tuning, tuning-occluded, fresh6, fresh8-fresh11; bench_nav_torus's 9401-9710) the ordinary frames that
         saturate ``saturating_step_fraction`` or more rose at most x1.58 with the lumen in view (fresh11 clip
         10301, frame 90) and x2.8 out of view (clip 10304, frame 72: the view turning onto a near wall, the one
         ordinary frame the rule gates); the first gain x6 frames the rule is for x2.82 and x3.27.  2.5.
