@@ -257,14 +257,20 @@ class NavConfig:
         near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
         median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
         frames' 0.132-0.22.
-    exposure_lit_reference : bool
-        The gain-step and exposure-jump rules take as their reference only a frame whose median is a measured
-        level: at most half its field without an estimate (darker than the SFS's dark threshold).  A frame that
-        passed the gates can still be mostly black (the view down a long lumen): fresh11's clip 10305, frame 58
-        (median 0.01, p90 0.07, 0.61 of the field blank, under ``dark_fraction``) was the gain step's reference,
-        the next ordinary frame (median 0.14, p90 0.51) read as a step x7.5, and its release (the levels back
-        within ``sqrt(gain_step)`` of that black frame) never came: ``overexposed`` held over 80 ordinary frames
-        until ``exposure_max_hold_s``, valid again 46 frames after the over-exposed stretch.  True; False is the
+    gain_step_blank_reference : bool
+        A frame with half its field or more without an estimate (darker than the SFS's dark threshold: its median
+        is no measured level) is no reference for ``gain_step``, though it passed the gates.  From a black frame
+        the ratios cannot tell a gain from the view swinging off the black lumen onto a wall: fresh11's clip
+        10305, frame 58 (the view down the lumen: median 0.01, p90 0.07, 0.61 blank) was the reference, the next
+        ordinary frame (median 0.14, p90 0.51) read as a step x7.5, and its release (the levels back within
+        ``sqrt(gain_step)`` of that black frame) never came: ``overexposed`` held over 80 ordinary frames until
+        ``exposure_max_hold_s``, valid again 46 frames after the over-exposed stretch.  The price: a gain step
+        out of such a frame is not seen either; fresh5's clip 9701 (reference median 0.00, 0.64 blank) had its
+        gain x6 frames gated only that way, and 3 of them pass as ``ok`` (fresh5 over-exposed not valid 1.00 ->
+        0.89).  Those frames read as a sound exposure (saturated 0.04-0.07, colour-clipped 0.20-0.24, median
+        0.22-0.24), as 10305's ordinary frame 89 after its black frame 88 does (0.08, 0.18, 0.18), so no test of
+        the frame tells them apart; requiring a tenth of the field colour-clipped from a blank reference kept
+        fresh5 but gated 10305's frames 89-117 (valid again 17 frames after the stretch).  True; False is the
         rule before round 11.
     saturating_step : bool
         Gate: a frame that saturates at least ``saturating_step_fraction`` of its field and whose median rose at
@@ -555,7 +561,7 @@ class NavConfig:
     exposure_max_hold_s: float = 3.0
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
-    exposure_lit_reference: bool = True
+    gain_step_blank_reference: bool = True
     saturating_step: bool = True
     saturating_step_ratio: float = 2.5
     saturating_step_fraction: float = 0.35
@@ -642,8 +648,8 @@ class NavConfig:
             (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
             (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
             (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
-            (isinstance(self.exposure_lit_reference, bool), "exposure_lit_reference must be True or False",
-             self.exposure_lit_reference),
+            (isinstance(self.gain_step_blank_reference, bool), "gain_step_blank_reference must be True or False",
+             self.gain_step_blank_reference),
             (isinstance(self.saturating_step, bool), "saturating_step must be True or False", self.saturating_step),
             (self.saturating_step_ratio > 1.0, "saturating_step_ratio must be > 1", self.saturating_step_ratio),
             (0.0 < self.saturating_step_fraction <= 1.0, "saturating_step_fraction must be in (0, 1]",

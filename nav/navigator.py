@@ -223,18 +223,13 @@ class Navigator:
             saturating = (not risen and cfg.saturating_step and quality.saturated >= cfg.saturating_step_fraction
                           and median_rise >= cfg.saturating_step_ratio)
             if (risen or saturating) and levels[0] - reference[0] >= cfg.gain_step_min_rise:
-                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns, clipped=quality.clipped,
-                                       saturating=saturating)
-        if self._step is None and quality.ok and self._lit_reference(quality):
+                self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns,
+                                       clipped=quality.clipped, saturating=saturating)
+        # A mostly blank frame (its median darker than the SFS's dark threshold: no measured level) is no
+        # reference: from it the ratios cannot tell a gain from the view swinging off the black lumen (NavConfig).
+        if self._step is None and quality.ok and not (cfg.gain_step_blank_reference and quality.blank >= 0.5):
             self._last_levels = levels
         return self._step is not None
-
-    def _lit_reference(self, quality: FrameQuality) -> bool:
-        """Whether a frame that passed the gates may be the exposure rules' reference
-        (``NavConfig.exposure_lit_reference``): its median must be a measured level, not in the part of the field
-        without an estimate (darker than the SFS's dark threshold).  Ratios and rises from a mostly black field
-        mean nothing."""
-        return not self.config.exposure_lit_reference or quality.blank < 0.5
 
     def _output(self, step, measurement: np.ndarray | None, runner_up: tuple[float, float]) -> tuple[float, float]:
         """The steering point after the filter: its position, kept from passing the measurement
@@ -301,7 +296,7 @@ class Navigator:
         # A step in the clipped share is an exposure step the grey cannot show (NavConfig.exposure_jump);
         # it has its own release, so it does not arm the floor's hysteresis above (a scene whose lumen
         # is lit, like SimCol3D's, would never be let out of it).
-        reference = (passed or not cfg.exposure_jump_gated_reference) and self._lit_reference(quality)
+        reference = passed or not cfg.exposure_jump_gated_reference
         if self._exposure_jump(quality.clipped, timestamp_ns, reference=reference) and quality.ok:
             quality = dataclasses.replace(quality, reason="overexposed")
             passed = False

@@ -1,5 +1,5 @@
-"""The gain-step gate on a bright scene that already clips (NavConfig.saturating_step) and on a near-black
-reference (NavConfig.exposure_lit_reference).
+"""The gain-step gate on a bright scene that already clips (NavConfig.saturating_step) and against a near-black
+reference (NavConfig.gain_step_blank_reference).
 
 The frames are a rendered elbow coloured as tissue (sfs.render's mucosa tint: its red clips first) seen
 obliquely, the far wall bright and a third of the rim under a blade's shadow, with wet highlights, as
@@ -30,7 +30,7 @@ POSE = TipPose(s_mm=38.7, offset_mm=(-2.5, -1.1), yaw_deg=-30.0, pitch_deg=13.0)
 SHADOW = RimShadow(angle_deg=300.0, span_deg=200.0, depth=0.45, darkness=0.3)
 FRAME_NS = 33_333_333
 #: The old behaviour: neither rule.
-OLD = NavConfig(saturating_step=False, exposure_lit_reference=False)
+OLD = NavConfig(saturating_step=False, gain_step_blank_reference=False)
 
 
 @functools.cache
@@ -98,24 +98,27 @@ def test_a_saturating_step_is_released_by_the_frame_not_by_the_levels_before_it(
             assert held is not None
 
 
-def test_a_near_black_frame_is_no_reference_for_the_gain_step():
-    # The view at a fraction of the exposure: most of the field has no estimate, yet every gate passes.
-    sound, black = _result(1.0), _result(0.07)
+@pytest.mark.parametrize("gain", [0.5, 1.0])
+def test_a_near_black_frame_is_no_reference_for_the_gain_step(gain):
+    # A near-black frame (most of the field without an estimate, yet every gate passes), then the view lit: a
+    # dimmer exposure that clips almost nothing (as fresh11's clip 10305 swinging off its black lumen, frames
+    # 58-59) or the sound one, which clips a quarter of the field.
+    lit, black = _result(gain), _result(0.07)
     quality = _quality(black)
     assert quality.ok and 0.5 < quality.blank < NavConfig().dark_fraction
-    commands = _run([sound] * 5 + [black] * 2 + [sound] * 25)
-    # The sound exposure after it is not over-exposed, and the track is valid again within 10 frames.
-    assert all(c.reason != "overexposed" for c in commands[7:])
+    commands = _run([lit] * 5 + [black] * 2 + [lit] * 25)
+    # The lit frames after it are not over-exposed, and the track is valid again within 10 frames.
+    assert all(c.reason != "overexposed" for c in commands)
     assert any(c.valid for c in commands[7:17])
-    # The rule is what decides: measured against the black frame, the sound frames read as a gain step held
+    # The rule is what decides: measured against the black frame, the lit frames read as a gain step held
     # for exposure_max_hold_s.
-    old = _run([sound] * 5 + [black] * 2 + [sound] * 25, OLD)
+    old = _run([lit] * 5 + [black] * 2 + [lit] * 25, OLD)
     assert all(c.reason == "overexposed" for c in old[7:])
 
 
 @pytest.mark.parametrize("kwargs", [{"saturating_step_ratio": 1.0}, {"saturating_step_fraction": 0.0},
                                     {"saturating_step_fraction": 1.5}, {"saturating_step": 1},
-                                    {"exposure_lit_reference": "yes"}])
+                                    {"gain_step_blank_reference": "yes"}])
 def test_saturating_step_settings_are_validated(kwargs):
     with pytest.raises(NavConfigError):
         NavConfig(**kwargs)
