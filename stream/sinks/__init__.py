@@ -26,10 +26,13 @@ from stream.sinks.rerun_targets import (
     is_loopback,
     web_viewer_url,
 )
-from stream.stage import Sink
 
-if TYPE_CHECKING:  # not imported at run time: the Rerun child imports this package, and stream.config imports sfs
+if TYPE_CHECKING:
+    # Not imported at run time: the Rerun child's spool (stream.sinks.rerun_spool) starts only once this
+    # package is imported, so it imports nothing heavy (stream.stage would import numpy), and stream.config
+    # imports sfs.
     from stream.config import AppConfig
+    from stream.stage import Sink
 
 __all__ = ["GRPC_PORT", "WEB_VIEWER_PORT", "RerunTargets", "check_output_path", "choose_targets", "grpc_url",
            "is_loopback", "open_sinks", "web_viewer_url"]

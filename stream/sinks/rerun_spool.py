@@ -10,6 +10,12 @@ thread starts reading the pipe into memory (up to :data:`SPOOL_BYTES`, then it w
 is the back-pressure the pipe gave before), and the logger reads its messages from there.
 End of input is still the stop signal: the spool reports it once everything before it has
 been read.
+
+The spool starts before anything heavy is imported, ``numpy`` included: ``python -m`` imports the
+``stream.sinks`` package first, which therefore imports only light modules at run time.  Before, it
+imported numpy (through ``stream.stage``), and the spool started 0.1-0.5 s after the spawn at the
+child's lower priority; meanwhile the pipe and the sink's queue filled and the pipeline loop
+waited on the Rerun sink for 130-630 ms once a run (realtime at 52 fps, load ~4).
 """
 
 from __future__ import annotations
@@ -23,8 +29,11 @@ from typing import BinaryIO
 
 #: Most bytes held in memory ahead of the logger (about 1,600 frames at 640x480).
 SPOOL_BYTES = 256 << 20
-#: Largest single read from the pipe.
-READ_BYTES = 1 << 16
+#: Largest single read from the pipe: the pipe's whole size as the sink sets it
+#: (:data:`stream.sinks.rerun_sink.PIPE_BYTES`), so one pass of the thread drains a full pipe.  While
+#: Rerun imports, the thread may get the interpreter lock only once per switch interval (5 ms): at
+#: 64 KiB a read that is at most ~13 MB/s, against ~9 MB/s of 640x480 frames at 52 fps.
+READ_BYTES = 1 << 20
 
 
 class Spool:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import subprocess
+import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from stream.sinks.rerun_sink import read_message, write_message
+from stream.sinks.rerun_sink import PIPE_BYTES, read_message, write_message
 from stream.sinks.rerun_spool import Spool
 
 
@@ -84,3 +87,36 @@ def test_a_limit_below_one_byte_is_refused() -> None:
     os.close(write_end)
     with os.fdopen(read_end, "rb") as source, pytest.raises(ValueError, match="limit"):
         Spool(source, limit=0)
+
+
+def test_importing_the_spool_imports_nothing_heavy() -> None:
+    # The child runs `python -m stream.sinks.rerun_spool`: the spool thread starts only after the
+    # `stream.sinks` package and the module are imported, so neither may import numpy (before, the
+    # package did, through stream.stage, and the pipe filled while it loaded).
+    code = ("import sys, stream.sinks.rerun_spool; "
+            "print(sorted(m for m in ('numpy', 'cv2', 'rerun') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_a_full_pipe_is_drained_in_one_read() -> None:
+    # The sink sets its pipe to PIPE_BYTES; one read of the spool takes all of it, so the thread
+    # needs the interpreter lock once per full pipe, not 16 times (64 KiB reads).
+
+    read_end, write_end = os.pipe()
+    try:
+        if fcntl.fcntl(write_end, fcntl.F_SETPIPE_SZ, PIPE_BYTES) < PIPE_BYTES:
+            pytest.skip("this system's pipes cannot hold PIPE_BYTES")
+    except OSError:
+        os.close(read_end)
+        os.close(write_end)
+        pytest.skip("this system's pipe-max-size is below PIPE_BYTES")
+    assert os.write(write_end, bytes(PIPE_BYTES)) == PIPE_BYTES
+    with os.fdopen(read_end, "rb") as source:
+        spool = Spool(source)
+        deadline = time.monotonic() + 10.0
+        while spool.held < PIPE_BYTES and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert spool.held == PIPE_BYTES
+        assert len(spool._chunks) == 1
+    os.close(write_end)
