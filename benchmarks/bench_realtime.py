@@ -63,9 +63,11 @@ def summarize(run: dict[str, Any], period_ms: float) -> dict[str, float]:
     sleep = wall - cpu - queued
     slow = latency >= np.percentile(latency, 95)
     writes = Counter()
-    for name, _index, duration in probe["sink_writes"]:
+    longest = Counter()
+    for name, _index, duration, _end in probe["sink_writes"]:
         if duration > 2e6:
             writes[name] += 1
+        longest[name] = max(longest[name], duration)
     return {"p50": float(np.percentile(latency, 50)), "p99": float(np.percentile(latency, 99)),
             "max": float(latency.max()), "p99/period": float(np.percentile(latency, 99) / period_ms),
             "frames": stats["frames"], "dropped": stats["dropped"],
@@ -74,7 +76,9 @@ def summarize(run: dict[str, Any], period_ms: float) -> dict[str, float]:
             "slow: runq": float(queued[slow].mean()), "slow: sleep": float(sleep[slow].mean()),
             "slow: before stages": float((latency - wall)[slow].mean()),
             "sink writes > 2 ms": float(sum(writes.values())),
-            "gc ms": sum(entry[1] for entry in probe["gc"]) / 1e6}
+            "longest mcap write": longest["mcap"] / 1e6, "longest rerun write": longest["rerun"] / 1e6,
+            "gc ms": sum(entry[1] for entry in probe["gc"]) / 1e6,
+            "longest gc": max((entry[1] for entry in probe["gc"]), default=0) / 1e6}
 
 
 def main() -> None:
@@ -84,7 +88,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="alternated rounds")
     parser.add_argument("--baseline", help="a git revision run beside this tree (variant base)")
     parser.add_argument("--variants", default="base", help="comma-separated variants of this tree "
-                        "(realtime_probe.py: base, nowork, swiX)")
+                        "(realtime_probe.py: base, nowork, swiX, gcfreeze, idle, childidle, sliceX; "
+                        "joined with +)")
     args = parser.parse_args()
     clip = distinct_clip(RATIO_SIZE, max(round(args.seconds * args.fps), 10), fps=args.fps)
     period_ms = 1e3 / args.fps

@@ -9,10 +9,19 @@ field 2).  Wall - CPU - run queue is the time the stage's thread slept: these st
 waiting for the interpreter lock.  Also each sink ``write``'s wall time and every garbage collection
 (generation, duration, thread).
 
-``BENCH_REALTIME_VARIANT`` selects an experiment (the tree's own code otherwise):
+``BENCH_REALTIME_VARIANT`` selects an experiment (the tree's own code otherwise); several join with ``+``
+(``idle+childidle``):
 
 * ``nowork``: the writer threads take the frames and do nothing with them;
-* ``swiX``: the switch interval is X ms for the whole process (e.g. ``swi0.5``).
+* ``swiX``: the switch interval is X ms for the whole process (e.g. ``swi0.5``);
+* ``gcfreeze``: ``gc.collect()`` and ``gc.freeze()`` when the first frame is recorded;
+* ``idle``: the writer threads run at ``SCHED_IDLE`` instead of :data:`stream.sinks.writer.WRITER_NICENESS`;
+* ``childidle``: the Rerun child runs at ``SCHED_IDLE`` instead of ``CHILD_NICE``;
+* ``sliceX``: the loop's thread asks the scheduler for an X ms slice (``sched_setattr``, Linux 6.12+'s EEVDF
+  custom slice; the default read 1.4 ms on the 2-core machine).
+
+Sink ``write`` calls and garbage collections are recorded with the monotonic time they ended, so a wait
+can be placed in the run (``bench_realtime.py`` prints the largest wait on each sink and the largest pause).
 
 (Round 8's ``nogate`` and ``noswi`` switched off a scheduling change that was reverted at integration:
 they went with it, so no variant here silently measures the tree's own code under another name.)
@@ -20,6 +29,7 @@ they went with it, so no variant here silently measures the tree's own code unde
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import json
 import os
@@ -77,7 +87,7 @@ def install(variant: str) -> dict[str, list[Any]]:
             try:
                 write(self, frame)
             finally:
-                record["sink_writes"].append((name, frame.index, time.perf_counter_ns() - began))
+                record["sink_writes"].append((name, frame.index, time.perf_counter_ns() - began, time.monotonic_ns()))
 
         cls.write = timed
 
@@ -90,21 +100,78 @@ def install(variant: str) -> dict[str, list[Any]]:
             started[0] = time.perf_counter_ns()
         else:
             record["gc"].append((info["generation"], time.perf_counter_ns() - started[0],
-                                 threading.current_thread().name))
+                                 threading.current_thread().name, time.monotonic_ns()))
 
     gc.callbacks.append(on_gc)
+    for part in variant.split("+"):
+        _apply(part, stream.stats.RunStats)
+    return record
+
+
+def _apply(part: str, run_stats: Any) -> None:
+    """Switch on one experiment of ``BENCH_REALTIME_VARIANT`` (see the module docstring)."""
+    import stream.sinks.rerun_sink
+    import stream.sinks.writer
+
     writer = stream.sinks.writer
-    if variant == "nowork":
+    if part == "nowork":
         def count_only(self: Any, frame: Any, arrival_ns: int) -> None:
             with self._lock:
                 self._written += 1
 
         writer.BackgroundWriter._write_one = count_only  # type: ignore[method-assign]
-    elif variant.startswith("swi"):
-        sys.setswitchinterval(float(variant[3:]) / 1e3)
-    elif variant != "base":
-        raise SystemExit(f"realtime_probe: unknown variant {variant!r}")
-    return record
+    elif part.startswith("swi"):
+        sys.setswitchinterval(float(part[3:]) / 1e3)
+    elif part == "gcfreeze":
+        add_frame = run_stats.add_frame
+
+        def freezing_add_frame(self: Any, **fields: Any) -> None:
+            if self.frames == 0:
+                gc.collect()
+                gc.freeze()
+            add_frame(self, **fields)
+
+        run_stats.add_frame = freezing_add_frame
+    elif part == "idle":
+        writer._lower_priority = lambda: os.sched_setscheduler(threading.get_native_id(), os.SCHED_IDLE,
+                                                                 os.sched_param(0))
+    elif part == "childidle":
+        class _IdleChild:
+            """``os`` for the Rerun sink, whose one ``setpriority`` (the child's) becomes SCHED_IDLE."""
+
+            def __getattr__(self, name: str) -> Any:
+                return getattr(os, name)
+
+            def setpriority(self, _which: int, pid: int, _priority: int) -> None:
+                os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+
+        stream.sinks.rerun_sink.os = _IdleChild()  # type: ignore[assignment]
+    elif part.startswith("slice"):
+        _set_slice(threading.get_native_id(), int(float(part[5:]) * 1e6))
+    elif part != "base":
+        raise SystemExit(f"realtime_probe: unknown variant {part!r}")
+
+
+class _SchedAttr(ctypes.Structure):
+    """``struct sched_attr`` (its first version, 48 bytes) of ``sched_setattr(2)``."""
+
+    _fields_ = [("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32), ("sched_flags", ctypes.c_uint64),
+                ("sched_nice", ctypes.c_int32), ("sched_priority", ctypes.c_uint32),
+                ("sched_runtime", ctypes.c_uint64), ("sched_deadline", ctypes.c_uint64),
+                ("sched_period", ctypes.c_uint64)]
+
+
+#: ``SYS_sched_setattr`` on x86-64.
+_SYS_SCHED_SETATTR = 314
+
+
+def _set_slice(thread_id: int, slice_ns: int) -> None:
+    """Ask for a ``slice_ns`` scheduler slice for ``thread_id`` (SCHED_OTHER, its niceness kept)."""
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
+                      sched_nice=os.getpriority(os.PRIO_PROCESS, thread_id), sched_runtime=slice_ns)
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(_SYS_SCHED_SETATTR, thread_id, ctypes.byref(attr), 0) != 0:
+        raise OSError(ctypes.get_errno(), f"sched_setattr of a {slice_ns} ns slice")
 
 
 def main() -> int:
