@@ -32,7 +32,7 @@ def _pipe_writer(payloads: list[dict], *, close: bool = True) -> tuple[int, thre
 
 
 def test_messages_come_out_in_order_and_whole_then_the_end() -> None:
-    # 40 messages of 100 kB arrays (beyond the pipe's 64 KiB and the spool's reads): each one reads
+    # 40 messages of 100 kB arrays (beyond the test pipe's 64 KiB, so each spans reads): each one reads
     # back equal to what was written, in order; then the end of input, once.
     rng = np.random.default_rng(3)
     payloads = [{"depth": rng.integers(0, 4096, (180, 240)).astype(np.uint16), "jpeg": rng.bytes(5000)}
