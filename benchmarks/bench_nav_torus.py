@@ -72,6 +72,9 @@ REPORT7_SEEDS = (9701, 9702, 9703, 9704, 9705, 9706, 9707, 9708, 9709, 9710)
 #: Defined after round 10's claim on ``--report7`` had been run (2026-12-17 10:35 UTC), before any later
 #: change was measured: the next claim (``--report8``), run once.
 REPORT8_SEEDS = (9801, 9802, 9803, 9804, 9805, 9806, 9807, 9808, 9809, 9810)
+#: Defined after round 11's claim on ``--report8`` had been run (2026-12-17 12:55 UTC), before any later
+#: change was measured: the next claim (``--report9``), run once.
+REPORT9_SEEDS = (9901, 9902, 9903, 9904, 9905, 9906, 9907, 9908, 9909, 9910)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -223,7 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report7", action="store_true",
                         help="also the seeds 9701-9710: round 10's held-out claim (run once; seen since)")
     parser.add_argument("--report8", action="store_true",
-                        help="also the seeds 9801-9810: the next held-out claim, run once at the end")
+                        help="also the seeds 9801-9810: round 11's held-out claim (run once; seen since)")
+    parser.add_argument("--report9", action="store_true",
+                        help="also the seeds 9901-9910: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
@@ -244,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 6", REPORT6_SEEDS)] if args.report6 else []
     families += [("reporting 7", REPORT7_SEEDS)] if args.report7 else []
     families += [("reporting 8", REPORT8_SEEDS)] if args.report8 else []
+    families += [("reporting 9", REPORT9_SEEDS)] if args.report9 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
