@@ -14,6 +14,7 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "advance_radius": 10.0, "advance_settle_frames": 1e6, "blur_sharpness": 1.0,
              "process_noise_max": 1e6, "nis_window": 1000, "advance_max_brightening": 1e6, "lit_level": 1e3,
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
+             "gain_step_blank_hold_s": 3600.0,
              "saturating_step_ratio": 1e6,
              "resume_frames": 1e6, "steer_smoothing": 1e3, "switch_hold": 10.0}
 
@@ -257,21 +258,23 @@ class NavConfig:
         near black mean nothing (fresh5's ordinary frames, a weak light, rise up to x5.8 with the
         median at 0.05: +0.048).  0.1, about the geometric midpoint of that 0.048 and the gain x6
         frames' 0.132-0.22.
-    gain_step_blank_reference : bool
-        A frame with half its field or more without an estimate (darker than the SFS's dark threshold: its median
-        is no measured level) is no reference for ``gain_step``, though it passed the gates.  From a black frame
-        the ratios cannot tell a gain from the view swinging off the black lumen onto a wall: fresh11's clip
-        10305, frame 58 (the view down the lumen: median 0.01, p90 0.07, 0.61 blank) was the reference, the next
-        ordinary frame (median 0.14, p90 0.51) read as a step x7.5, and its release (the levels back within
-        ``sqrt(gain_step)`` of that black frame) never came: ``overexposed`` held over 80 ordinary frames until
-        ``exposure_max_hold_s``, valid again 46 frames after the over-exposed stretch.  The price: a gain step
-        out of such a frame is not seen either; fresh5's clip 9701 (reference median 0.00, 0.64 blank) had its
-        gain x6 frames gated only that way, and 3 of them pass as ``ok`` (fresh5 over-exposed not valid 1.00 ->
-        0.89).  Those frames read as a sound exposure (saturated 0.04-0.07, colour-clipped 0.20-0.24, median
-        0.22-0.24), as 10305's ordinary frame 89 after its black frame 88 does (0.08, 0.18, 0.18), so no test of
-        the frame tells them apart; requiring a tenth of the field colour-clipped from a blank reference kept
-        fresh5 but gated 10305's frames 89-117 (valid again 17 frames after the stretch).  True; False is the
-        rule before round 11.
+    gain_step_blank_hold_s : float
+        The longest a gain step measured from a mostly blank reference holds (s): a frame with half its field or
+        more without an estimate (darker than the SFS's dark threshold), which passed the gates.  From a black
+        frame the ratios cannot tell a gain from the view swinging off the black lumen onto a wall, and the
+        release (the levels back within ``sqrt(gain_step)`` of that black frame) never comes in an ordinary
+        scene: fresh11's clip 10305, frame 58 (the view down the lumen: median 0.01, p90 0.07, 0.61 blank) was
+        the reference, the next ordinary frame (median 0.14, p90 0.51) read as a step x7.5, and ``overexposed``
+        held over 80 ordinary frames until ``exposure_max_hold_s`` (valid again 46 frames after its
+        over-exposed stretch).  Refusing such a frame as the reference (round 11's first rule) lost the gain
+        steps that come out of one: fresh5's clip 9701 (reference median 0.00, 0.64 blank) and fresh12's had
+        their gain x6 frames gated only that way (over-exposed not valid 1.00 -> 0.89 and 1.00 -> 0.83); those
+        frames read as a sound exposure (saturated 0.04-0.07, colour-clipped 0.20-0.24), as 10305's ordinary
+        frame 89 after its black frame 88 does, so no test of the frame tells the two apart.  The step is kept,
+        for a short time: after it the frame's own gates decide.  0.5 s: longer than the gain x6 stretches that
+        follow a blank reference on the seen sets (8-9 frames, 0.27-0.3 s), shorter than the 1.1 s between
+        10305's blank frame and its over-exposed stretch; 15 ordinary frames at most are held at 30 fps.
+        ``exposure_max_hold_s`` (or more) is the rule before round 11.
     saturating_step : bool
         Gate: a frame that saturates at least ``saturating_step_fraction`` of its field and whose median rose at
         least ``saturating_step_ratio`` times over the gain step's reference (by at least ``gain_step_min_rise``)
@@ -561,7 +564,7 @@ class NavConfig:
     exposure_max_hold_s: float = 3.0
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
-    gain_step_blank_reference: bool = True
+    gain_step_blank_hold_s: float = 0.5
     saturating_step: bool = True
     saturating_step_ratio: float = 2.5
     saturating_step_fraction: float = 0.35
@@ -648,8 +651,7 @@ class NavConfig:
             (self.exposure_max_hold_s > 0.0, "exposure_max_hold_s must be > 0", self.exposure_max_hold_s),
             (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
             (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
-            (isinstance(self.gain_step_blank_reference, bool), "gain_step_blank_reference must be True or False",
-             self.gain_step_blank_reference),
+            (self.gain_step_blank_hold_s > 0.0, "gain_step_blank_hold_s must be > 0", self.gain_step_blank_hold_s),
             (isinstance(self.saturating_step, bool), "saturating_step must be True or False", self.saturating_step),
             (self.saturating_step_ratio > 1.0, "saturating_step_ratio must be > 1", self.saturating_step_ratio),
             (0.0 < self.saturating_step_fraction <= 1.0, "saturating_step_fraction must be in (0, 1]",

@@ -31,6 +31,9 @@ from sfs.views import SideView
 _LEVEL_FLOOR = 0.01
 #: The share of the field above ``FrameQuality.upper`` (its 90th percentile).
 _UPPER_SHARE = 0.1
+#: The share of the field without an estimate from which a frame's median is no measured level (it is
+#: darker than the SFS's dark threshold): a gain step measured from it holds ``gain_step_blank_hold_s``.
+_BLANK_REFERENCE = 0.5
 
 
 def _ratio(a: float, b: float) -> float:
@@ -50,12 +53,16 @@ class _GainStep:
     clipped: float = math.nan
     #: Seen only by the frame's saturated share (``NavConfig.saturating_step``): over when that share is down.
     saturating: bool = False
+    #: Measured from a mostly blank frame (``NavConfig.gain_step_blank_hold_s``): held only that long.
+    blank_reference: bool = False
 
     def follow(self, levels: tuple[float, float], clipped: float, timestamp_ns: int,
                cfg: NavConfig, *, saturated: float = math.nan) -> _GainStep | None:
         """The step after a frame of these levels, clipped and saturated shares, or None once it is over."""
         if timestamp_ns - self.since_ns > round(cfg.exposure_max_hold_s * 1e9):
             return None  # up so long that it is the scene's own exposure
+        if self.blank_reference and timestamp_ns - self.since_ns > round(cfg.gain_step_blank_hold_s * 1e9):
+            return None  # a step from a black frame is a guess: the frame's own gates decide from here
         highest = (max(self.highest[0], levels[0]), max(self.highest[1], levels[1]))
         highest_clipped = max((v for v in (clipped, self.clipped) if math.isfinite(v)), default=math.nan)
         # The distribution is back near the one before the step, or has fallen by a step from its
@@ -77,7 +84,7 @@ class _GainStep:
         # One frame is not enough: a swing onto a dark region (a black blade shadow) reads like the gain
         # going back for a frame (fresh5, clip 9702: frame 94 of its gain x6 stretch).
         return _GainStep(before=self.before, highest=highest, since_ns=self.since_ns, releasing=released,
-                         clipped=highest_clipped, saturating=self.saturating)
+                         clipped=highest_clipped, saturating=self.saturating, blank_reference=self.blank_reference)
 
 
 class DepthLike(Protocol):
@@ -137,6 +144,8 @@ class Navigator:
         self._jump: tuple[float, float, int] | None = None
         # (median, p90) brightness of the last frame if it passed every gate: the gain step's reference.
         self._last_levels: tuple[float, float] | None = None
+        # ... and whether that frame was mostly blank (NavConfig.gain_step_blank_hold_s).
+        self._last_blank = False
         # A gain step in force (NavConfig.gain_step).
         self._step: _GainStep | None = None
         # The last command's steering point (NavConfig.steer_no_overshoot, steer_smoothing); None without one.
@@ -205,6 +214,7 @@ class Navigator:
         """
         cfg = self.config
         reference, self._last_levels = self._last_levels, None
+        blank_reference, self._last_blank = self._last_blank, False
         levels = (quality.level, quality.upper)
         if not all(math.isfinite(v) for v in levels):
             return self._step is not None
@@ -224,11 +234,12 @@ class Navigator:
                           and median_rise >= cfg.saturating_step_ratio)
             if (risen or saturating) and levels[0] - reference[0] >= cfg.gain_step_min_rise:
                 self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns,
-                                       clipped=quality.clipped, saturating=saturating)
-        # A mostly blank frame (its median darker than the SFS's dark threshold: no measured level) is no
-        # reference: from it the ratios cannot tell a gain from the view swinging off the black lumen (NavConfig).
-        if self._step is None and quality.ok and not (cfg.gain_step_blank_reference and quality.blank >= 0.5):
+                                       clipped=quality.clipped, saturating=saturating,
+                                       blank_reference=blank_reference)
+        if self._step is None and quality.ok:
             self._last_levels = levels
+            # Its median darker than the SFS's dark threshold: no measured level (NavConfig.gain_step_blank_hold_s).
+            self._last_blank = quality.blank >= _BLANK_REFERENCE
         return self._step is not None
 
     def _output(self, step, measurement: np.ndarray | None, runner_up: tuple[float, float]) -> tuple[float, float]:

@@ -1,5 +1,5 @@
-"""The gain-step gate on a bright scene that already clips (NavConfig.saturating_step) and against a near-black
-reference (NavConfig.gain_step_blank_reference).
+"""The gain-step gate on a bright scene that already clips (NavConfig.saturating_step) and measured from a
+near-black reference (NavConfig.gain_step_blank_hold_s).
 
 The frames are a rendered elbow coloured as tissue (sfs.render's mucosa tint: its red clips first) seen
 obliquely, the far wall bright and a third of the rim under a blade's shadow, with wet highlights, as
@@ -29,8 +29,10 @@ SCENE = ElbowScene(semi_axes_mm=(8.3, 9.7), bend_radius_mm=45.0, bend_angle_deg=
 POSE = TipPose(s_mm=38.7, offset_mm=(-2.5, -1.1), yaw_deg=-30.0, pitch_deg=13.0)
 SHADOW = RimShadow(angle_deg=300.0, span_deg=200.0, depth=0.45, darkness=0.3)
 FRAME_NS = 33_333_333
-#: The old behaviour: neither rule.
-OLD = NavConfig(saturating_step=False, gain_step_blank_reference=False)
+#: The old behaviour: neither rule (a step from a blank frame held as long as any other).
+OLD = NavConfig(saturating_step=False, gain_step_blank_hold_s=NavConfig().exposure_max_hold_s)
+#: Frames a step from a blank reference holds at most.
+BLANK_HOLD = round(NavConfig().gain_step_blank_hold_s * 1e9 / FRAME_NS)
 
 
 @functools.cache
@@ -99,26 +101,39 @@ def test_a_saturating_step_is_released_by_the_frame_not_by_the_levels_before_it(
 
 
 @pytest.mark.parametrize("gain", [0.5, 1.0])
-def test_a_near_black_frame_is_no_reference_for_the_gain_step(gain):
+def test_a_step_measured_from_a_near_black_frame_holds_only_briefly(gain):
     # A near-black frame (most of the field without an estimate, yet every gate passes), then the view lit: a
     # dimmer exposure that clips almost nothing (as fresh11's clip 10305 swinging off its black lumen, frames
     # 58-59) or the sound one, which clips a quarter of the field.
     lit, black = _result(gain), _result(0.07)
     quality = _quality(black)
     assert quality.ok and 0.5 < quality.blank < NavConfig().dark_fraction
-    commands = _run([lit] * 5 + [black] * 2 + [lit] * 25)
-    # The lit frames after it are not over-exposed, and the track is valid again within 10 frames.
-    assert all(c.reason != "overexposed" for c in commands)
-    assert any(c.valid for c in commands[7:17])
-    # The rule is what decides: measured against the black frame, the lit frames read as a gain step held
-    # for exposure_max_hold_s.
-    old = _run([lit] * 5 + [black] * 2 + [lit] * 25, OLD)
+    commands = _run([lit] * 5 + [black] * 2 + [lit] * 40)
+    # From the black frame the lit ones read as a gain step: held for gain_step_blank_hold_s, no longer; then
+    # the track is valid again within 10 frames.
+    assert commands[7].reason == "overexposed"
+    assert all(c.reason != "overexposed" for c in commands[7 + BLANK_HOLD + 1:])
+    assert any(c.valid for c in commands[7 + BLANK_HOLD + 1:7 + BLANK_HOLD + 11])
+    # The rule is what decides: before it the step was held for exposure_max_hold_s.
+    old = _run([lit] * 5 + [black] * 2 + [lit] * 40, OLD)
     assert all(c.reason == "overexposed" for c in old[7:])
+
+
+def test_a_gain_step_out_of_a_near_black_frame_is_still_over_exposure():
+    # The view down the black lumen, then the gain x6 on the same view: its frames pass every other gate (no
+    # more than a sound exposure saturates), the ratio to the black frame is all that shows the step.
+    black, bright = _result(0.07), _result(0.42)
+    assert _quality(bright).ok
+    assert 8 <= BLANK_HOLD
+    commands = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10)
+    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[8:16])
+    assert all(c.reason != "overexposed" for c in commands[18:])
 
 
 @pytest.mark.parametrize("kwargs", [{"saturating_step_ratio": 1.0}, {"saturating_step_fraction": 0.0},
                                     {"saturating_step_fraction": 1.5}, {"saturating_step": 1},
-                                    {"gain_step_blank_reference": "yes"}])
+                                    {"gain_step_blank_hold_s": 0.0}, {"gain_step_blank_hold_s": -1.0},
+                                    {"gain_step_blank_hold_s": float("inf")}, {"gain_step_blank_hold_s": float("nan")}])
 def test_saturating_step_settings_are_validated(kwargs):
     with pytest.raises(NavConfigError):
         NavConfig(**kwargs)
