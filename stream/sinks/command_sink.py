@@ -96,8 +96,14 @@ class Destination:
 
     @property
     def loopback(self) -> bool:
-        """True when the resolved address is on this machine only."""
-        return ipaddress.ip_address(self.address[0].split("%")[0]).is_loopback
+        """True when what is sent (or bound) stays on this machine.
+
+        A UDP datagram to the unspecified address (``0.0.0.0``, ``::``) goes to this machine: the
+        kernel connects such a socket to the loopback address (its peer reads ``127.0.0.1``).  A
+        ZeroMQ endpoint bound to it listens on every interface instead, so it is not loopback.
+        """
+        ip = ipaddress.ip_address(self.address[0].split("%")[0])
+        return ip.is_loopback or (self.scheme == "udp" and ip.is_unspecified)
 
     def describe(self) -> str:
         """One line: where the datagrams go and whether they leave this machine."""

@@ -144,6 +144,21 @@ def test_good_urls_resolve_ipv4_ipv6_and_names() -> None:
     assert not resolve("udp://192.0.2.7:9870").loopback  # TEST-NET-1: never routed, fine to resolve
 
 
+def test_udp_to_the_unspecified_address_is_labelled_as_this_machine_and_arrives_there(listener, make_clip) -> None:
+    # The kernel connects a UDP socket aimed at 0.0.0.0 to 127.0.0.1: the datagrams reach a
+    # loopback listener, so the line must not say they leave the machine.  Before, it said
+    # "NOT loopback".  A ZeroMQ endpoint bound to 0.0.0.0 listens on every interface: not loopback.
+    port = int(listener.url.rsplit(":", 1)[1])
+    url = f"udp://0.0.0.0:{port}"
+    assert resolve(url).loopback and not resolve("zmq+tcp://0.0.0.0:9870").loopback
+    logs: list[str] = []
+    run_pipeline(link_config(url), source=str(make_clip(frames=3)), log=logs.append)
+    where = [line for line in logs if line.startswith("command link: sending")]
+    assert len(where) == 1 and "loopback: this machine only" in where[0], where
+    frames = [d["frame"] for d in listener.wait_for_final() if not d["heartbeat"] and not d["final"]]
+    assert frames == [0, 1, 2]
+
+
 def test_the_cli_rejects_a_bad_url_with_exit_2_in_one_line_before_reading_the_source(tmp_path, capsys) -> None:
     # The source does not even exist: the command link is checked first, so its error is the one shown.
     status = main(["--source", str(tmp_path / "missing.avi"), "--headless", "--command-out", "udp://robot"])
