@@ -16,7 +16,8 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "brightening_window_s": 3600.0, "exposure_max_hold_s": 3600.0, "gain_step": 1e6,
              "gain_step_blank_hold_s": 3600.0,
              "saturating_step_ratio": 1e6,
-             "resume_frames": 1e6, "steer_smoothing": 1e3, "switch_hold": 10.0}
+             "resume_frames": 1e6, "rejoin_frames": 1e6, "rejoin_radius": 10.0,
+             "steer_smoothing": 1e3, "switch_hold": 10.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -308,6 +309,26 @@ class NavConfig:
         its valid frames a steering error of 11.1 / 11.5 / 11.8 / 15.4 deg (median), torus 9006's
         gain x6 stretch never / 1 / 1 / 1; tuning-occluded and the torus reporting seeds are the same
         for all four.  ``advance`` has no resume (``advance_settle_frames``).
+    rejoin : bool
+        ``valid`` comes back at ``min_confidence - confidence_margin`` (not + margin) once ``rejoin_frames``
+        consecutive frames with a measurement read at least that confidence with their raw lumen point within
+        ``rejoin_radius`` of the point of the last valid frame, if that frame is at most ``reset_gap_s`` old
+        (the track the filter still holds).  A lumen the track lost to a low confidence, found again where it
+        was, is the same lumen: fresh12 clip 10404 lost it on the first frame of its gain x6 stretch (the
+        frames pass every gate, confidence 0.05-0.11) and found it again 0.04-0.06 from its last valid point
+        on the first frame after, its raw point 0.6-7 deg off, but the confidence (0.12-0.27) stayed under
+        the entry (0.3) for 17 frames.  On the seen sets (bench_nav tuning, tuning-occluded, fresh5-fresh12;
+        bench_nav_torus 9401-9810, 7691 in-view frames with a measurement), replayed offline
+        (docs/accuracy.md, round 13) the rule makes 18 of them valid, their raw point 4.4 deg off (median),
+        17 of 18 under 10 deg; a re-entry on any stable point instead (3 frames within 0.1, wherever the
+        track was) made 156 valid at 23.7 deg.  True; False is the hysteresis before round 13.
+    rejoin_frames : int
+        The consecutive frames of ``rejoin``.  1 / 2 / 3 (radius 0.1): 31 / 18 / 0 frames made valid, 77 /
+        94 / - % of them under 10 deg; 3 leaves 10404 at 17 frames.  2.
+    rejoin_radius : float
+        The distance (normalized image units) of ``rejoin``: about the measurement's noise
+        (``measurement_noise`` 0.07).  0.1 / 0.15 / 0.2 (2 frames): 18 / 19 / 28 frames made valid, 94 / 89 /
+        93 % under 10 deg.  0.1.
     advance_settle_frames : int
         After a frame that failed a quality gate, ``advance`` needs this many consecutive frames
         that passed them, the current one included (a gate can miss a frame at a stretch's edge; a
@@ -569,6 +590,9 @@ class NavConfig:
     saturating_step_ratio: float = 2.5
     saturating_step_fraction: float = 0.35
     resume_frames: int = 5
+    rejoin: bool = True
+    rejoin_frames: int = 2
+    rejoin_radius: float = 0.1
     advance_settle_frames: int = 3
     dark_fraction: float = 0.9
     blur_sharpness: float = 0.7
@@ -658,6 +682,10 @@ class NavConfig:
              self.saturating_step_fraction),
             (isinstance(self.resume_frames, int) and self.resume_frames >= 0, "resume_frames must be an integer >= 0",
              self.resume_frames),
+            (isinstance(self.rejoin, bool), "rejoin must be True or False", self.rejoin),
+            (isinstance(self.rejoin_frames, int) and self.rejoin_frames >= 1, "rejoin_frames must be an integer >= 1",
+             self.rejoin_frames),
+            (self.rejoin_radius >= 0.0, "rejoin_radius must be >= 0", self.rejoin_radius),
             (isinstance(self.advance_settle_frames, int) and self.advance_settle_frames >= 0,
              "advance_settle_frames must be an integer >= 0", self.advance_settle_frames),
             (0.0 < self.dark_fraction <= 1.0, "dark_fraction must be in (0, 1]", self.dark_fraction),

@@ -18,7 +18,9 @@ before the measurements stopped resumes too, and the lower threshold holds for t
 frames after them: a stretch a gate rejects rarely begins or ends on a clean frame (a cover arriving
 or lifting, a gain stepping, over a frame or two), and the frames at its edges read a low confidence
 without failing a gate (the torus clip 9006: 0.01 on the frame before its gain x6 stretch, 0.19-0.27
-after it; fresh5, clip 9703: valid 4 frames before its covered stretch).
+after it; fresh5, clip 9703: valid 4 frames before its covered stretch).  A caller may also ask
+for the lower threshold on a frame (``rejoin``): the navigator does when a lost track's raw point
+is found again where it was last valid (``NavConfig.rejoin``).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ class Hysteresis:
         """The decision after the last :meth:`update`."""
         return self._on
 
-    def update(self, value: float, *, available: bool = True) -> bool:
+    def update(self, value: float, *, available: bool = True, rejoin: bool = False) -> bool:
         """Fold in this frame's ``value`` and return the decision.
 
         Parameters
@@ -73,6 +75,9 @@ class Hysteresis:
             This frame's confidence.
         available : bool
             False when the frame has no measurement at all: the decision is off at once.
+        rejoin : bool
+            Come on at the lower threshold on this frame, as after an interruption (the caller's
+            evidence that the decision lost is back: ``NavConfig.rejoin``).
 
         Returns
         -------
@@ -84,7 +89,7 @@ class Hysteresis:
                 self._after = 0
             self._on = False
             return False
-        self._on = value >= (self._leave if self._on or self._interrupted else self._enter)
+        self._on = value >= (self._leave if self._on or self._interrupted or rejoin else self._enter)
         self._since_on = 0 if self._on else self._since_on + 1
         self._after += 1
         if self._on or self._after > self._resume_frames:

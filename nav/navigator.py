@@ -19,7 +19,7 @@ import numpy as np
 from nav.command import NavCommand
 from nav.config import NavConfig
 from nav.errors import NavConfigError, NavInputError
-from nav.features import lumen_features
+from nav.features import LumenFeatures, lumen_features
 from nav.filter import SteeringFilter
 from nav.hysteresis import Hysteresis
 from nav.quality import FrameQuality, frame_quality
@@ -152,6 +152,10 @@ class Navigator:
         self._steer: np.ndarray | None = None
         # The last frame's measurement, when the filter took one (NavConfig.switch_hold).
         self._last_measurement: np.ndarray | None = None
+        # The raw lumen point and timestamp of the last valid frame, and the consecutive frames since that
+        # found it again (NavConfig.rejoin).
+        self._valid_point: tuple[float, float, int] | None = None
+        self._rejoin_run = 0
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -242,6 +246,19 @@ class Navigator:
             self._last_blank = quality.blank >= _BLANK_REFERENCE
         return self._step is not None
 
+    def _rejoins(self, features: LumenFeatures, available: bool, timestamp_ns: int) -> bool:
+        """Whether this frame finds a lost track again (``NavConfig.rejoin``): ``rejoin_frames`` consecutive frames
+        with a measurement at ``min_confidence - confidence_margin`` or more, their raw point within
+        ``rejoin_radius`` of the last valid frame's, that frame at most ``reset_gap_s`` old."""
+        cfg = self.config
+        last = self._valid_point
+        found = (cfg.rejoin and available and last is not None
+                 and timestamp_ns - last[2] <= round(cfg.reset_gap_s * 1e9)
+                 and features.confidence >= cfg.min_confidence - cfg.confidence_margin
+                 and math.hypot(features.lumen_x - last[0], features.lumen_y - last[1]) <= cfg.rejoin_radius)
+        self._rejoin_run = self._rejoin_run + 1 if found else 0
+        return self._rejoin_run >= cfg.rejoin_frames
+
     def _output(self, step, measurement: np.ndarray | None, runner_up: tuple[float, float]) -> tuple[float, float]:
         """The steering point after the filter: its position, kept from passing the measurement
         (``NavConfig.steer_no_overshoot``), held on a switch between candidate regions (``switch_hold``) and
@@ -322,7 +339,10 @@ class Navigator:
                                   side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior)
         # A gated frame offers no measurement at all: its lumen point would be noise.
         available = quality.ok and features.valid
-        valid = self._valid.update(features.confidence, available=available)
+        valid = self._valid.update(features.confidence, available=available,
+                                   rejoin=self._rejoins(features, available, timestamp_ns))
+        if valid:
+            self._valid_point = (features.lumen_x, features.lumen_y, timestamp_ns)
         confident = self._confident.update(features.confidence, available=valid)
         # The filter takes every measurement the gates let through, whatever its confidence (which
         # decides ``valid`` and ``advance``): while a rival region (a blade's shadow) kept the
