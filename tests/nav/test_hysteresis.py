@@ -97,3 +97,11 @@ def test_resume_frames_do_not_reach_back_further():
     decisions = [latch.update(v) for v in (0.35, 0.05, 0.05, 0.05)]
     decisions += [latch.update(0.0, available=False), latch.update(0.25)]
     assert decisions == [True, False, False, False, False, False]
+
+
+def test_rejoin_asks_for_the_lower_threshold_on_that_frame_only():
+    # Off, inside the band (0.1..0.3): on only on the frame the caller says the track is found again.
+    latch = Hysteresis(0.2, 0.1)
+    assert [latch.update(v, rejoin=r) for v, r in ((0.15, False), (0.15, True), (0.15, False), (0.05, False),
+                                                   (0.15, False), (0.09, True))] == [
+        False, True, True, False, False, False]
