@@ -756,6 +756,52 @@ def gate_metrics(commands: list, frames: list[VideoFrame], counts: dict) -> None
         c["reasons"] |= {commands[k].reason for k in index}
 
 
+#: The key of ``gate_metrics``' counts under which ``validity_metrics`` keeps the ordinary frames' figures.
+VALIDITY = "ordinary in view"
+#: Raw point errors (deg) under which a frame's raw lumen point counts as right, for ``validity_line``.
+RIGHT_DEG = (10.0, 20.0)
+
+
+def validity_metrics(commands: list, frames: list, intrinsics: tuple, size: tuple[int, int], counts: dict) -> None:
+    """Add one clip's ordinary in-view frames with a measurement (every gate passed, a region found) to ``counts``:
+    each one's confidence, ``valid`` and raw lumen point error (deg)."""
+    c = counts.setdefault(VALIDITY, {"confidence": [], "valid": [], "error": []})
+    for command, frame in zip(commands, frames, strict=True):
+        if frame.stretch != "normal" or command.reason not in ("ok", "low_confidence", "gated"):
+            continue
+        c["confidence"].append(command.confidence)
+        c["valid"].append(bool(command.valid))
+        c["error"].append(angle_deg(ray(command.lumen_x, command.lumen_y, intrinsics, size), frame.lumen_dir))
+
+
+def rank_auc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """The probability that a positive's score exceeds a negative's, ties counting half (Mann-Whitney); NaN
+    without both."""
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return math.nan
+    _, inverse, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    # Mid-ranks of the tied groups: the rank of a group's first member plus half its size.
+    ranks = (np.cumsum(counts) - (counts - 1) / 2.0)[inverse]
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def validity_line(counts: dict) -> str:
+    """How ``valid`` and the confidence separate right raw points from wrong ones (``validity_metrics``)."""
+    c = counts.get(VALIDITY)
+    if not c or not c["error"]:
+        return "no ordinary frame with a measurement"
+    confidence, valid, error = (np.asarray(c[k]) for k in ("confidence", "valid", "error"))
+    parts = [f"n={error.size} valid {valid.mean():.2f}"]
+    for right_deg in RIGHT_DEG:
+        right = error < right_deg
+        not_valid = f"{np.mean(~valid[right]):.2f}" if right.any() else "-"
+        wrong_valid = f"{np.mean(valid[~right]):.2f}" if (~right).any() else "-"
+        parts.append(f"raw < {right_deg:g} deg {right.mean():.2f}: confidence AUC {rank_auc(confidence, right):.3f}, "
+                     f"right not valid {not_valid}, wrong valid {wrong_valid}")
+    return "; ".join(parts)
+
+
 def gate_line(counts: dict) -> str:
     return "; ".join(
         f"{stretch}: n={c['n']} not valid {c['invalid'] / c['n']:.2f}, advance {c['advance']}, valid again after "
@@ -763,7 +809,7 @@ def gate_line(counts: dict) -> str:
         f"(with the lumen in view {'/'.join(str(v) if v >= 0 else 'never' for v in c['back_in_view'])}; "
         f"valid on the frame before {'/'.join('yes' if v else 'no' for v in c['before'])}), "
         f"reasons {'/'.join(sorted(c['reasons']))}"
-        for stretch, c in counts.items())
+        for stretch, c in counts.items() if stretch != VALIDITY)
 
 
 def pooled_methods(configs: dict) -> tuple[dict[str, Pooled], dict[str, dict]]:
@@ -787,6 +833,7 @@ def score_clip(frames: list, results: list[DepthResult], camera: CameraConfig, i
         pooled[f"  raw lumen point [{name}]"].add(np.array([[c.lumen_x, c.lumen_y] for c in commands]), frames,
                                                   intrinsics, size)
         gate_metrics(commands, frames, gates[name])
+        validity_metrics(commands, frames, intrinsics, size, gates[name])
     pooled["trivial darkest 10% (raw)"].add(
         np.array([trivial_cue(f.image, r.field_mask) for f, r in zip(frames, results, strict=True)]), frames,
         intrinsics, size)
@@ -803,6 +850,8 @@ def print_pooled(title: str, pooled: dict[str, Pooled], gates: dict[str, dict]) 
         print(figures.row(name))
     for name, counts in gates.items():
         print(f"    gates [{name}]: {gate_line(counts)}")
+    for name, counts in gates.items():
+        print(f"    validity [{name}]: ordinary in-view frames with a measurement: {validity_line(counts)}")
 
 
 def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cache: Path | None,
