@@ -54,8 +54,9 @@ class NavCommand:
     valid : bool
         False when the frame gave nothing to steer by (blank, saturated, occluded, or too
         little evidence: confidence below ``NavConfig.min_confidence``, with the hysteresis of
-        ``NavConfig.confidence_margin``: a frame becomes valid at ``min_confidence + margin`` and
-        stays valid down to ``min_confidence - margin``).
+        ``NavConfig.confidence_margin``: a frame becomes valid at ``min_confidence + margin``, or at
+        ``min_confidence - margin`` when a lost track's point is found again where it was last valid
+        (``NavConfig.rejoin``), and stays valid down to ``min_confidence - margin``).
     innovation_nis : float
         Normalized innovation squared of the measurement (Mahalanobis distance squared);
         NaN when no measurement was offered to the filter or it (re)started on it.

@@ -319,9 +319,9 @@ class NavConfig:
         on the first frame after, its raw point 0.6-7 deg off, but the confidence (0.12-0.27) stayed under
         the entry (0.3) for 17 frames.  On the seen sets (bench_nav tuning, tuning-occluded, fresh5-fresh12;
         bench_nav_torus 9401-9810, 7691 in-view frames with a measurement), replayed offline
-        (docs/accuracy.md, round 13) the rule makes 18 of them valid, their raw point 4.4 deg off (median),
+        (docs/accuracy.md, round 12) the rule makes 18 of them valid, their raw point 4.4 deg off (median),
         17 of 18 under 10 deg; a re-entry on any stable point instead (3 frames within 0.1, wherever the
-        track was) made 156 valid at 23.7 deg.  True; False is the hysteresis before round 13.
+        track was) made 156 valid at 23.7 deg.  True; False is the hysteresis before round 12.
     rejoin_frames : int
         The consecutive frames of ``rejoin``.  1 / 2 / 3 (radius 0.1): 31 / 18 / 0 frames made valid, 77 /
         94 / - % of them under 10 deg; 3 leaves 10404 at 17 frames.  2.
