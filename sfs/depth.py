@@ -332,6 +332,13 @@ class DepthEstimator:
         #: The last field stop fitted (see the module docstring); None before the first frame.
         self._field_stop: FieldStop | None = None
 
+    @property
+    def field_stop(self) -> FieldStop | None:
+        """The field stop kept for the next frame (None before the first, or without ``field_stop``): the
+        estimator's one state.  A new object whenever it was fitted anew; two estimators of one config
+        keeping equal stops give the next frame the same depth."""
+        return self._field_stop
+
     def _field_mask(self, gray: np.ndarray) -> np.ndarray | None:
         """The field stop's mask for this working-size frame: the kept one while it holds, else a new fit."""
         config = self.config.preprocess

@@ -11,7 +11,8 @@ It is the same computation: the child owns one :class:`~sfs.depth.DepthEstimator
 given every frame in order, so the field stop the estimator keeps between frames evolves as
 it does in :class:`~stream.sfs_stage.SFSStage`, and the depth results are bit for bit the same
 (``tests/stream/test_sfs_worker.py``).  While the child imports, frames are estimated in this
-process and then replayed to the child before its first (:meth:`SFSWorkerStage._hand_over`).
+process, and the one whose field stop it keeps is replayed to the child before its first
+(:meth:`SFSWorkerStage._hand_over`).
 
 Transport: a shared memory file (``memfd``: no name to leak) holds a slot per frame in flight
 for its image and one for its result (the working-size arrays of
@@ -61,7 +62,7 @@ MEMORY_BYTES = 2 * SLOTS * SLOT_BYTES
 #: a working-size result fits, so the child does not wait for the loop to read it.
 PIPE_BYTES = 1 << 20
 #: Frames estimated in this process while the child starts; the next one waits for the child
-#: (whose import takes ~0.3 s on a quiet machine; the history is replayed to it, see _hand_over).
+#: (whose import takes ~0.3 s on a quiet machine; see _hand_over for what it is then given).
 HISTORY_LIMIT = 64
 #: Seconds a frame waits for a child that is not ready once HISTORY_LIMIT frames were estimated here.
 STARTUP_TIMEOUT_S = 60.0
@@ -180,7 +181,10 @@ class SFSWorkerStage:
         self._fallen_back = False
         # Frames are estimated here until the child is ready (see _hand_over); None after.
         self._local: DepthEstimator | None = DepthEstimator(config)
+        # The image this process's estimator last fitted its field stop to (the one state it keeps between
+        # frames), replayed to the child at the hand-over; [] before any; None after the hand-over.
         self._history: list[np.ndarray] | None = []
+        self._estimated_here = 0
         self._memfd = os.memfd_create("oralstream-sfs", os.MFD_CLOEXEC)
         try:
             os.ftruncate(self._memfd, MEMORY_BYTES)
@@ -216,9 +220,11 @@ class SFSWorkerStage:
                 self._fall_back(error)
                 ready = False
             if not ready:
-                if self._history is not None:
-                    self._history.append(frame.image)
+                stop = self._local.field_stop
                 self._inflight.append((frame, *self._estimate_here(frame)))
+                self._estimated_here += 1
+                if self._history is not None and self._local.field_stop is not stop:
+                    self._history = [frame.image]  # fitted anew: what came before no longer counts
                 return
         image = np.asarray(frame.image)
         # Slot k of the images and of the results is this frame's until it is collected.
@@ -276,16 +282,19 @@ class SFSWorkerStage:
         return self._local is None or self._hand_over(wait=timeout)
 
     def _must_wait(self) -> float:
-        assert self._history is not None
-        return STARTUP_TIMEOUT_S if len(self._history) >= HISTORY_LIMIT else 0.0
+        return STARTUP_TIMEOUT_S if self._estimated_here >= HISTORY_LIMIT else 0.0
 
     def _hand_over(self, *, wait: float) -> bool:
         """Whether the child is ready; the first time it is, bring its estimator to this one's state.
 
-        The estimator keeps the field stop it fitted from frame to frame: the child is given every
-        image estimated here so far (it estimates them and replies nothing), so that its estimator
-        has seen the same frames in the same order, hence gives the next frame the depth this one
-        would.  Once :data:`HISTORY_LIMIT` frames were estimated here, the next waits for the child.
+        The estimator keeps one thing from frame to frame, the field stop it fitted last
+        (:attr:`~sfs.depth.DepthEstimator.field_stop`), re-fitted to a frame only when the kept one does
+        not hold for it: the child is given the image this process's estimator last fitted its stop to
+        (it preprocesses it and replies nothing), so that its estimator keeps the same stop, hence gives
+        the next frame the depth this one would.  (The frames after it kept that stop: they changed
+        nothing.  Replaying every frame estimated here, as before, held the next frame for as many
+        estimates in the child: 0.1-0.4 s once a run at realtime on the loaded 2-core machine.)  Once
+        :data:`HISTORY_LIMIT` frames were estimated here, the next waits for the child.
         """
         assert self._history is not None
         if self._child.poll() is not None:
@@ -382,9 +391,9 @@ def serve(requests: IO[bytes], replies: IO[bytes], memory: mmap.mmap) -> int:
     write_message(replies, "ready", {})
     while (message := read_message(requests)) is not None:
         kind, fields = message
-        if kind == "replay":  # a frame the parent estimated itself while this process started
+        if kind == "replay":  # the frame the parent last fitted its field stop to while this process started
             try:
-                estimator(fields["image"])
+                estimator(fields["image"])  # its field stop is checked and fitted as here
             except Exception:  # the parent raised it for that frame already
                 pass
             continue

@@ -248,3 +248,41 @@ def test_the_loop_takes_the_next_frame_ahead_only_when_it_need_not_wait_for_it(p
         indices = [step.frame.index for step in running]
     assert indices == list(range(12))
     assert stage.most_in_flight == most
+
+
+def _narrowed(image: np.ndarray, scale: float) -> np.ndarray:
+    """``image`` through a circular stop ``scale`` times the inscribed one (another scope's field stop)."""
+    height, width = image.shape[:2]
+    y, x = np.mgrid[:height, :width]
+    radius = scale * (min(height, width) - 1) / 2.0
+    inside = (x - (width - 1) / 2.0) ** 2 + (y - (height - 1) / 2.0) ** 2 <= radius**2
+    return np.where(inside[..., None], image, 0).astype(np.uint8)
+
+
+@pytest.mark.parametrize("change", ["stop", "size", "none"])
+def test_the_hand_over_replays_only_the_frame_whose_field_stop_is_kept_and_the_depth_stays_bit_for_bit(
+        change) -> None:
+    # Frames estimated here while the child starts: a change of field stop or of size among them re-fits the
+    # stop.  The child is given the one image the kept stop was fitted to, not every frame, and from then on
+    # its depths are the in-process stage's, bit for bit (its estimator keeps the same stop).
+    frames = [frame(k) for k in range(8)]
+    if change == "stop":
+        frames[2:] = [f.with_(image=_narrowed(f.image, 0.8)) for f in frames[2:]]
+    elif change == "size":
+        frames[2:] = [frame(k, (80, 60)) for k in range(2, 8)]
+    local = SFSStage(SFSConfig())
+    expected = [local.process(f) for f in frames]
+    worker = SFSWorkerStage(SFSConfig())
+    replays: list[str] = []
+    send = worker._send
+    worker._send = lambda kind, fields: (replays.append(kind) if kind == "replay" else None, send(kind, fields))
+    try:
+        got = [worker.process(f) for f in frames[:4]]  # not asked to be ready: estimated here
+        assert worker.ready(timeout=60.0)
+        got += [worker.process(f) for f in frames[4:]]
+        assert worker._local is None
+    finally:
+        worker.close()
+    assert replays.count("replay") <= 1
+    for out, want in zip(got, expected, strict=True):
+        assert_same_depth(out.depth, want.depth)
