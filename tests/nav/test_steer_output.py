@@ -1,5 +1,6 @@
-"""The steering command after the filter: it does not carry a swing past its end (``NavConfig.steer_no_overshoot``)
-and does not follow a one-frame switch between candidate regions (``NavConfig.switch_hold``).
+"""The steering command after the filter: it does not carry a swing past its end (``NavConfig.steer_no_overshoot``),
+does not follow a one-frame switch between candidate regions (``NavConfig.switch_hold``) and damps the measured
+point's wobble on a steady view (``NavConfig.steer_smoothing``).
 
 The swing:
 
@@ -109,7 +110,7 @@ def test_the_command_stays_between_the_last_one_and_the_measurement():
 
 
 def test_settings_validated():
-    assert NavConfig().steer_smoothing == 0.0
+    assert NavConfig().steer_smoothing == 0.5
     with pytest.raises(Exception, match="steer_smoothing"):
         NavConfig(steer_smoothing=-1.0)
     with pytest.raises(Exception, match="steer_smoothing_floor"):
@@ -185,3 +186,54 @@ def test_command_holds_on_a_one_frame_switch_between_regions(hold):
     else:
         assert excess > 5.0
         assert error[LEAP] > error[LEAP - 1] + 3.0
+
+
+#: The steady view: the tip held at one place but for a small sway (0.3 mm, 1.5 deg of yaw), the wet highlights
+#: and the sensor noise drawn anew each frame.
+N_STEADY = 20
+
+
+@functools.cache
+def _steady_clip():
+    scene = ElbowScene(albedo_variation=0.2)
+    return [render_elbow(scene, CAMERA, TipPose(s_mm=12.0, offset_mm=(0.3 * math.sin(k / 2.0), 0.0),
+                                                yaw_deg=-15.0 + 1.5 * math.sin(k / 3.0)), highlights=3, seed=k)
+            for k in range(N_STEADY)]
+
+
+def _run_steady(config: NavConfig):
+    estimator = DepthEstimator(SFSConfig())
+    navigator = Navigator(config)
+    commands = [navigator.update(estimator(r.image), frame=k, timestamp_ns=k * FRAME_NS)
+                for k, r in enumerate(_steady_clip())]
+    return commands, [np.asarray(r.lumen_dir) for r in _steady_clip()]
+
+
+def test_command_wobble_is_damped_on_a_steady_view():
+    # The measured point wobbles by a few hundredths of the half image from frame to frame (the highlights move,
+    # the noise is new); the command moves by less than it, the true lumen's own motion aside, without moving off
+    # the lumen.  Measured (frames 3-19): excess 0.65 deg with the smoothing, 2.12 without it (0, before round
+    # 12), the raw point 3.63; median error 6.55 against 6.47 deg.
+    frames = range(3, N_STEADY)
+    smoothed, truth = _run_steady(NavConfig())
+    followed, _ = _run_steady(NavConfig(steer_smoothing=0.0))
+    assert all(c.valid for c in smoothed[3:])
+    excess_smoothed = _excess(smoothed, truth, frames)
+    excess_followed = _excess(followed, truth, frames)
+    assert excess_smoothed < 0.5 * excess_followed
+
+    def median_error(commands):
+        return float(np.median([_angle_deg(_ray(c.steer_x, c.steer_y), truth[k]) for k, c in enumerate(commands)
+                                if k in frames]))
+
+    assert median_error(smoothed) < median_error(followed) + 0.5
+
+
+def test_smoothing_follows_a_swing_at_once():
+    # A swing is a step far beyond the measurement's noise: followed on its frames, not damped into a lag.  From
+    # the frame after the swing the command is within 1.5 deg of the raw point (measured: -11.7 on the swing's last
+    # frame, then -14.0, -14.1, -14.2 against the raw point's -14.9, -14.6, -14.4, -14.5 and the truth's -15.0).
+    _, truth, steer, raw = _run(NavConfig())
+    end = HOLD + SWING
+    assert abs(steer[end - 1] - truth[end - 1]) < abs(steer[HOLD - 1] - truth[end - 1]) * 0.3
+    assert all(abs(s - r) < 1.5 for s, r in zip(steer[end:], raw[end:], strict=True))
