@@ -455,13 +455,13 @@ class NavConfig:
         excess jitter deg/frame, 0 -> 0.5, all seen (``bench_nav.py --families tuning tuning-occluded --fresh5 ...
         --fresh12``, ``bench_nav_torus.py --report4 ... --report8``, one run each with ``--variant steer_smoothing=0``):
         tuning 7.1 / 11.6, 0.38 -> 7.1 / 11.7, 0.24 (trivial 0.20); tuning-occluded 8.9 / 20.0, 0.91 -> 8.8 / 20.3,
-        0.78; fresh5 5.69 -> 5.59; fresh6 12.7 / 21.1, 1.09 -> 12.9 / 21.1, 0.90; fresh7 12.5 / 19.8, 1.21 -> 12.7 /
-        19.7, 1.07; fresh8 3.63 -> 3.33; fresh9 1.77 -> 1.61; fresh10 9.1 / 22.1, 1.08 -> 9.3 / 22.3, 0.98; fresh11 1.16
-        -> 1.02; fresh12 11.0 / 32.0, 2.70 -> 11.0 / 31.8, 2.51; torus 9401-9410 1.14 -> 1.06, 9501-9510 0.81 -> 0.75,
-        9601-9610 0.95 -> 0.90, 9701-9710 0.97 -> 0.91, 9801-9810 7.7 / 16.0, 0.62 -> 7.6 / 15.6, 0.56 (the other
-        medians and p90s within 0.1 deg); the lag per clip unchanged on every bench_nav clip and 0 -> 1 or 2 -> 3 frames
-        on 4 of the 50 torus clips (9410, 9506, 9507, 9803); the gates' lines unchanged.  Still above the trivial cue's
-        jitter on every set.
+        0.78; fresh5 5.69 -> 5.59; fresh6 12.7 / 21.1, 1.09 -> 12.9 / 21.1, 0.90 (the median now over the trivial cue's
+        12.8); fresh7 12.5 / 19.8, 1.21 -> 12.7 / 19.7, 1.07; fresh8 3.63 -> 3.33; fresh9 1.77 -> 1.61; fresh10 9.1 /
+        22.1, 1.08 -> 9.3 / 22.3, 0.98; fresh11 1.16 -> 1.02; fresh12 11.0 / 32.0, 2.70 -> 11.0 / 31.8, 2.51; torus
+        9401-9410 1.14 -> 1.06, 9501-9510 0.81 -> 0.75, 9601-9610 0.95 -> 0.90, 9701-9710 0.97 -> 0.91, 9801-9810 7.7 /
+        16.0, 0.62 -> 7.6 / 15.6, 0.56 (the other medians and p90s within 0.1 deg); the lag per clip unchanged on every
+        bench_nav clip and 0 -> 1 or 2 -> 3 frames on 4 of the 50 torus clips (9410, 9506, 9507, 9803); the gates' lines
+        unchanged.  Still above the trivial cue's jitter on every set.
     steer_smoothing_floor : float
         The least share ``f`` of ``steer_smoothing``'s step (0..1).
     switch_hold : float
