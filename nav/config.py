@@ -450,7 +450,7 @@ class NavConfig:
         measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once. 0.5 (round 12;
         0 before, the old behaviour).  Round 12's per-pair trace of the excess jitter (docs/accuracy.md, "Round 12: the
         steering's excess jitter") has pairs under 1 deg/frame, the steady wobble, at 0.10-0.19 deg/frame on every seen
-        set: a quarter to a third of the trivial cue's whole excess on the torus sets, and what this damps; the rest is
+        set: 28-39 % of the trivial cue's whole excess on the torus sets, and what this damps; the rest is
         the raw point's leaps between regions, which no output stage removes without lag.  Steering median / p90 deg,
         excess jitter deg/frame, 0 -> 0.5, all seen (``bench_nav.py --families tuning tuning-occluded --fresh5 ...
         --fresh12``, ``bench_nav_torus.py --report4 ... --report8``, one run each with ``--variant steer_smoothing=0``):
