@@ -22,8 +22,10 @@ from tests.nav.scenes import blob_depth, depth_result
 from tests.nav.test_rendered import FRAME_NS, _angle_deg, _depth, _ray, _swinging_video
 
 # The blend applies to the region's point: the z-deepest point (NavConfig.depth_point) and the silhouette's
-# pull (NavConfig.silhouette_pull, round 9) off, so that the blend is seen alone.
-BLEND = NavConfig(depth_point=0.0, silhouette_pull=0.0)
+# pull (NavConfig.silhouette_pull, round 9) off, so that the blend is seen alone; so is the command's smoothing
+# (NavConfig.steer_smoothing, round 12), which damps the same frame-to-frame wobble after the filter (with it the
+# near-light jitter reads 0.80 with the blend against 0.91 without, a ratio of 0.88).
+BLEND = NavConfig(depth_point=0.0, silhouette_pull=0.0, steer_smoothing=0.0)
 
 
 def _features(result, config):
