@@ -468,21 +468,17 @@ class NavConfig:
         A speed-adaptive output stage after ``steer_no_overshoot``: the command moves the share
         ``a = f + (1 - f) (1 - exp(-u^2 / 2))`` of the way to its target, u the step over
         ``steer_smoothing * measurement_noise`` and f ``steer_smoothing_floor``: a step within the
-        measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once. 0.5 (round 12;
-        0 before, the old behaviour).  Round 12's per-pair trace of the excess jitter (docs/accuracy.md, "Round 12: the
-        steering's excess jitter") has pairs under 1 deg/frame, the steady wobble, at 0.10-0.19 deg/frame on every seen
-        set: 28-39 % of the trivial cue's whole excess on the torus sets, and what this damps; the rest is
-        the raw point's leaps between regions, which no output stage removes without lag.  Steering median / p90 deg,
-        excess jitter deg/frame, 0 -> 0.5, all seen (``bench_nav.py --families tuning tuning-occluded --fresh5 ...
-        --fresh12``, ``bench_nav_torus.py --report4 ... --report8``, one run each with ``--variant steer_smoothing=0``):
-        tuning 7.1 / 11.6, 0.38 -> 7.1 / 11.7, 0.24 (trivial 0.20); tuning-occluded 8.9 / 20.0, 0.91 -> 8.8 / 20.3,
-        0.78; fresh5 5.69 -> 5.59; fresh6 12.7 / 21.1, 1.09 -> 12.9 / 21.1, 0.90 (the median now over the trivial cue's
-        12.8); fresh7 12.5 / 19.8, 1.21 -> 12.7 / 19.7, 1.07; fresh8 3.63 -> 3.33; fresh9 1.77 -> 1.61; fresh10 9.1 /
-        22.1, 1.08 -> 9.3 / 22.3, 0.98; fresh11 1.16 -> 1.02; fresh12 11.0 / 32.0, 2.70 -> 11.0 / 31.8, 2.51; torus
-        9401-9410 1.14 -> 1.06, 9501-9510 0.81 -> 0.75, 9601-9610 0.95 -> 0.90, 9701-9710 0.97 -> 0.91, 9801-9810 7.7 /
-        16.0, 0.62 -> 7.6 / 15.6, 0.56 (the other medians and p90s within 0.1 deg); the lag per clip unchanged on every
-        bench_nav clip and 0 -> 1 or 2 -> 3 frames on 4 of the 50 torus clips (9410, 9506, 9507, 9803); the gates' lines
-        unchanged.  Still above the trivial cue's jitter on every set.
+        measurement's noise is mostly noise and damped, a step far beyond it (a swing) followed at once.
+        0: off (the default).  Measured twice and not kept.  Round 9: 0.5 with the floor 0.3 lowered the
+        excess jitter (tuning 0.25 -> 0.19, fresh9 1.68 -> 1.61) but added a frame of lag on torus clip 9504 and
+        took fresh8's median from 22.9 to 23.5 deg.  Round 12 (docs/accuracy.md, "Round 12: the steering's excess
+        jitter"; all seen sets, ``--variant steer_smoothing=0.5``): excess jitter lower on every set (tuning 0.38 ->
+        0.24, fresh12 2.70 -> 2.51, torus 9801-9810 0.62 -> 0.56; still above the trivial cue's everywhere), what it
+        damps being the steady wobble (pairs under 1 deg/frame, 0.10-0.19 deg/frame on every set), not the raw point's
+        leaps between regions that make most of the excess; but fresh6's median 12.7 -> 12.9 deg (over the trivial
+        cue's 12.8), fresh10's 9.1 -> 9.3, a frame more lag on 4 of 50 torus clips, and the recordings' steering
+        error up (pass 1.11 / 2.29 -> 1.28 / 2.68 deg, approach 6.53 / 7.34 -> 6.60 / 7.75, saliva 6.24 / 6.78 ->
+        6.36 / 7.27): a regression of rows issue #13 keeps, for a jitter target it does not reach.
     steer_smoothing_floor : float
         The least share ``f`` of ``steer_smoothing``'s step (0..1).
     switch_hold : float
@@ -616,7 +612,7 @@ class NavConfig:
     depth_agreement: float = 0.5
     depth_blend: float = 0.3
     steer_no_overshoot: bool = True
-    steer_smoothing: float = 0.5
+    steer_smoothing: float = 0.0
     steer_smoothing_floor: float = 0.3
     switch_hold: float = 0.1
     silhouette_pull: float = 0.3

@@ -110,7 +110,7 @@ def test_the_command_stays_between_the_last_one_and_the_measurement():
 
 
 def test_settings_validated():
-    assert NavConfig().steer_smoothing == 0.5
+    assert NavConfig().steer_smoothing == 0.0
     with pytest.raises(Exception, match="steer_smoothing"):
         NavConfig(steer_smoothing=-1.0)
     with pytest.raises(Exception, match="steer_smoothing_floor"):
@@ -213,9 +213,9 @@ def test_command_wobble_is_damped_on_a_steady_view():
     # The measured point wobbles by a few hundredths of the half image from frame to frame (the highlights move,
     # the noise is new); the command moves by less than it, the true lumen's own motion aside, without moving off
     # the lumen.  Measured (frames 3-19): excess 0.65 deg with the smoothing, 2.12 without it (0, before round
-    # 12), the raw point 3.63; median error 6.55 against 6.47 deg.
+    # 12 and after it, the default), the raw point 3.63; median error 6.55 against 6.47 deg.
     frames = range(3, N_STEADY)
-    smoothed, truth = _run_steady(NavConfig())
+    smoothed, truth = _run_steady(NavConfig(steer_smoothing=0.5))
     followed, _ = _run_steady(NavConfig(steer_smoothing=0.0))
     assert all(c.valid for c in smoothed[3:])
     excess_smoothed = _excess(smoothed, truth, frames)
@@ -233,7 +233,7 @@ def test_smoothing_follows_a_swing_at_once():
     # A swing is a step far beyond the measurement's noise: followed on its frames, not damped into a lag.  From
     # the frame after the swing the command is within 1.5 deg of the raw point (measured: -11.7 on the swing's last
     # frame, then -14.0, -14.1, -14.2 against the raw point's -14.9, -14.6, -14.4, -14.5 and the truth's -15.0).
-    _, truth, steer, raw = _run(NavConfig())
+    _, truth, steer, raw = _run(NavConfig(steer_smoothing=0.5))
     end = HOLD + SWING
     assert abs(steer[end - 1] - truth[end - 1]) < abs(steer[HOLD - 1] - truth[end - 1]) * 0.3
     assert all(abs(s - r) < 1.5 for s, r in zip(steer[end:], raw[end:], strict=True))
