@@ -7,6 +7,10 @@ pixels, so consecutive frames differ like a scope sweeping slowly.
 
 ``make_clip(frames=..., size=..., fps=...)`` writes those frames as an MJPG ``.avi``
 (this OpenCV wheel cannot write H.264) and returns its path.
+
+Under pytest-xdist (the README's test command runs ``-n 2 --dist loadgroup``) each test file runs
+whole in one worker, so a module's fixtures and ``functools.cache`` renders are made once, as in a
+serial run; files that import another file's cached render share its worker (``SHARED_RENDERS``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,26 @@ import numpy as np
 import pytest
 
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+
+#: Test files that use another file's ``functools.cache``-d render, and the group they run in under
+#: ``--dist loadgroup``: the torus clips of seeds 9005 and 9006 (tests/nav/test_ray_distance.py,
+#: ~20 s of rendering and SFS each) and the swinging elbow video (tests/nav/test_rendered.py).
+SHARED_RENDERS = {
+    "tests/nav/test_ray_distance.py": "torus-clips",
+    "tests/nav/test_depth_point.py": "torus-clips",
+    "tests/nav/test_silhouette.py": "torus-clips",
+    "tests/nav/test_rendered.py": "swinging-video",
+    "tests/nav/test_dark_blend.py": "swinging-video",
+}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Group each test by its file (or its ``SHARED_RENDERS`` group) for ``--dist loadgroup``."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        path = item.path.relative_to(config.rootpath).as_posix()
+        item.add_marker(pytest.mark.xdist_group(name=SHARED_RENDERS.get(path, path)))
 
 
 @functools.cache

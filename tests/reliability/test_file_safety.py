@@ -78,13 +78,27 @@ def _png_header_only(path: Path, width: int, height: int) -> Path:
 
 
 def _big_valid_png(path: Path, side: int) -> Path:
-    """A valid, all-black, 8-bit gray PNG of ``side`` x ``side`` written row by row (never in memory)."""
+    """A valid, all-black, 8-bit gray PNG of ``side`` x ``side`` (never whole in memory)."""
     def chunk(kind: bytes, body: bytes) -> bytes:
         return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
 
-    compressor = zlib.compressobj(9)
+    # The rows are all alike: deflate a block of them once, ending in a full flush (which resets the
+    # compressor, so the same block compresses to the same bytes again), and repeat it; the zlib
+    # stream is its header, the blocks, an empty final block and the Adler-32 of all the rows.
     row = bytes(side + 1)  # filter byte 0, then the pixels
-    data = b"".join(compressor.compress(row) for _ in range(side)) + compressor.flush()
+    rows_per_block = 1000
+    blocks, rest = divmod(side, rows_per_block)
+
+    def deflated(rows: int) -> bytes:
+        compressor = zlib.compressobj(9, zlib.DEFLATED, -15)
+        return compressor.compress(row * rows) + compressor.flush(zlib.Z_FULL_FLUSH)
+
+    block, checksum = deflated(rows_per_block), 1
+    for _ in range(blocks):
+        checksum = zlib.adler32(row * rows_per_block, checksum)
+    checksum = zlib.adler32(row * rest, checksum)
+    ending = zlib.compressobj(9, zlib.DEFLATED, -15).flush(zlib.Z_FINISH)
+    data = b"\x78\xda" + block * blocks + deflated(rest) + ending + struct.pack(">I", checksum)
     path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 0, 0, 0, 0))
                      + chunk(b"IDAT", data) + chunk(b"IEND", b""))
     return path
