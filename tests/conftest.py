@@ -36,6 +36,10 @@ SHARED_RENDERS = {
     "tests/nav/test_dark_blend.py": "swinging-video",
 }
 
+#: Test files whose tests are spread over the workers one by one: the viewer check, whose tests wait
+#: (``SETTLE_S``) in a headless viewer each worker starts for itself.
+SPREAD = {"tests/stream/test_viewer.py"}
+
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group each test by its file (or its ``SHARED_RENDERS`` group) for ``--dist loadgroup``."""
@@ -43,6 +47,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         return
     for item in items:
         path = item.path.relative_to(config.rootpath).as_posix()
+        if path in SPREAD:
+            continue
         item.add_marker(pytest.mark.xdist_group(name=SHARED_RENDERS.get(path, path)))
 
 
