@@ -16,6 +16,7 @@ serial run; files that import another file's cached render share its worker (``S
 from __future__ import annotations
 
 import functools
+import signal
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,6 +25,20 @@ import numpy as np
 import pytest
 
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Give the tests Ctrl-C at Python's default even when pytest was started with SIGINT ignored.
+
+    A shell without job control starts a background command (``.ci/run &``, ``nohup``) with SIGINT
+    ignored, and the command and its children inherit that: the CLI rightly keeps an ignored SIGINT
+    ignored, so the tests of its Ctrl-C handling (tests/stream/test_interrupts.py,
+    tests/reliability/test_file_safety.py) would fail for the way the suite was started, not for the
+    code.  They test a terminal's Ctrl-C; child processes started from here inherit the default.
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 #: Test files that use another file's ``functools.cache``-d render, and the group they run in under
 #: ``--dist loadgroup``: the torus clips of seeds 9005 and 9006 (tests/nav/test_ray_distance.py,
