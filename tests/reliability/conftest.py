@@ -1,8 +1,8 @@
 """Keep this folder's slow tests (the soak) out of the default run: they run with ``-m slow``.
 
-``pyproject.toml`` declares the ``slow`` marker but its ``addopts`` do not deselect it; until
-they do (``-m "not slow"``), a slow test here is skipped unless the ``-m`` expression names
-``slow``.
+``pyproject.toml``'s ``addopts`` deselect it (``-m "not slow and not viewer"``), but a ``-m`` given
+on the command line replaces theirs (``-m shared_data``): a slow test here is then still skipped
+unless the ``-m`` expression names ``slow``.
 """
 
 from __future__ import annotations
