@@ -17,7 +17,8 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "gain_step_blank_hold_s": 3600.0,
              "saturating_step_ratio": 1e6,
              "resume_frames": 1e6, "rejoin_frames": 1e6, "rejoin_radius": 10.0,
-             "steer_smoothing": 1e3, "switch_hold": 10.0}
+             "steer_smoothing": 1e3, "switch_hold": 10.0,
+             "region_hold_radius": 10.0, "region_hold_frames": 1e6}
 
 
 @dataclass(frozen=True, slots=True)
@@ -615,6 +616,10 @@ class NavConfig:
     steer_smoothing: float = 0.0
     steer_smoothing_floor: float = 0.3
     switch_hold: float = 0.1
+    region_hold: bool = True
+    region_hold_margin: float = 0.15
+    region_hold_radius: float = 0.2
+    region_hold_frames: int = 3
     silhouette_pull: float = 0.3
     silhouette_share: float = 0.2
     silhouette_roughness: float = 0.4
@@ -714,6 +719,11 @@ class NavConfig:
             (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
              self.steer_smoothing_floor),
             (self.switch_hold >= 0.0, "switch_hold must be >= 0 (0: off)", self.switch_hold),
+            (isinstance(self.region_hold, bool), "region_hold must be True or False", self.region_hold),
+            (0.0 <= self.region_hold_margin < 1.0, "region_hold_margin must be in [0, 1)", self.region_hold_margin),
+            (self.region_hold_radius >= 0.0, "region_hold_radius must be >= 0", self.region_hold_radius),
+            (isinstance(self.region_hold_frames, int) and self.region_hold_frames >= 1,
+             "region_hold_frames must be an integer >= 1", self.region_hold_frames),
             (0.0 <= self.silhouette_pull <= 1.0, "silhouette_pull must be in [0, 1]", self.silhouette_pull),
             (0.0 < self.silhouette_share <= 1.0, "silhouette_share must be in (0, 1]", self.silhouette_share),
             (self.silhouette_roughness >= 0.0, "silhouette_roughness must be >= 0", self.silhouette_roughness),

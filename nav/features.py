@@ -140,6 +140,9 @@ class LumenFeatures:
     runner_up_y: float = math.nan
     outline: tuple[tuple[float, float], ...] = ()
     at_rim: bool = False
+    centroid_x: float = math.nan
+    centroid_y: float = math.nan
+    held_over: bool = False
 
     @property
     def lumen(self) -> np.ndarray | None:
@@ -627,6 +630,7 @@ def lumen_features(
     side: SideView | None = None,
     ray_cosine: np.ndarray | None = None,
     prior: tuple[float, float] | None = None,
+    held: tuple[float, float] | None = None,
 ) -> LumenFeatures:
     """Read the lumen position, the side-view bend and their evidence from one depth map.
 
@@ -655,6 +659,9 @@ def lumen_features(
     prior : tuple of 2 floats, optional
         The lumen position tracked so far (the filter's prediction), favouring the region that
         continues it (:mod:`nav.regions`).
+    held : tuple of 2 floats, optional
+        The centroid of the last frame's chosen region (``centroid_x``, ``centroid_y``), kept over a rival
+        that does not beat it clearly (``NavConfig.region_hold``).
 
     Returns
     -------
@@ -686,8 +693,10 @@ def lumen_features(
                          cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride),
                          brightness=brightness)
     candidates = usable | blank
+    hold = held is not None and config.region_hold
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
-                          deep_fraction=config.deep_fraction)
+                          deep_fraction=config.deep_fraction, held=held if hold else None,
+                          hold_margin=config.region_hold_margin, hold_radius=config.region_hold_radius)
     best = choice.best
     if best is None:
         return _invalid(slope, slope_x, bend, support)
@@ -735,4 +744,5 @@ def lumen_features(
                          confidence=confidence, valid=True, area=best.area, margin=choice.margin,
                          runner_up_x=math.nan if runner_up is None else runner_up.x,
                          runner_up_y=math.nan if runner_up is None else runner_up.y,
-                         outline=best.outline, at_rim=best.at_rim)
+                         outline=best.outline, at_rim=best.at_rim, centroid_x=best.centroid_x,
+                         centroid_y=best.centroid_y, held_over=choice.held_over)

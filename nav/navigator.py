@@ -156,6 +156,10 @@ class Navigator:
         # found it again (NavConfig.rejoin).
         self._valid_point: tuple[float, float, int] | None = None
         self._rejoin_run = 0
+        # The centroid of the last frame's chosen region, and the consecutive frames it was kept over a
+        # higher-scoring rival (NavConfig.region_hold).
+        self._held: tuple[float, float] | None = None
+        self._held_run = 0
         # Ray cosines per working size and pinhole: a stream keeps one, so this is computed once.
         self._ray_cosines: dict[tuple, np.ndarray] = {}
 
@@ -334,11 +338,16 @@ class Navigator:
             quality = dataclasses.replace(quality, reason="overexposed")
             passed = False
         prior = self._filter.predicted_position(timestamp_ns)
+        # A rival that outscored the held region region_hold_frames frames in a row takes over.
+        held = self._held if self._held_run < cfg.region_hold_frames else None
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,
-                                  side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior)
+                                  side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior,
+                                  held=held)
         # A gated frame offers no measurement at all: its lumen point would be noise.
         available = quality.ok and features.valid
+        self._held = (features.centroid_x, features.centroid_y) if available else None
+        self._held_run = self._held_run + 1 if available and features.held_over else 0
         valid = self._valid.update(features.confidence, available=available,
                                    rejoin=self._rejoins(features, available, timestamp_ns))
         if valid:

@@ -142,6 +142,8 @@ class RegionChoice:
     #: The component labels of the widest level (the last of :data:`LEVELS`; 0 outside them), or None
     #: with no choice.  The levels nest: the chosen region lies in one of its components.
     widest: np.ndarray | None = None
+    #: Whether the held region (``find_regions``'s ``held``) was kept over a higher-scoring rival.
+    held_over: bool = False
 
 
 def compactness(xs: np.ndarray, ys: np.ndarray, cell_area: float) -> float:
@@ -303,7 +305,9 @@ def _order_statistics(ranked: np.ndarray, kth: list[int], placed: tuple[int, np.
 
 
 def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
-                 shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float) -> RegionChoice:
+                 shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float,
+                 held: tuple[float, float] | None = None, hold_margin: float = 0.0,
+                 hold_radius: float = 0.0) -> RegionChoice:
     """Candidate regions of the score map and the choice among them (see the module docstring).
 
     Parameters
@@ -322,6 +326,12 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         The tracked lumen position (normalized), or None.
     deep_fraction : float
         The smallest level (``NavConfig.deep_fraction``); the others are its :data:`LEVELS` multiples.
+    held : tuple of 2 floats or None
+        The centroid of the region chosen on the last frame (normalized), or None: the best region whose
+        centroid lies within ``hold_radius`` of it is kept over a rival far from it unless the rival's
+        score is more than ``1 / (1 - hold_margin)`` times its own (``NavConfig.region_hold``).
+    hold_margin, hold_radius : float
+        See ``held``; ``hold_margin`` 0 keeps nothing.
 
     Returns
     -------
@@ -371,10 +381,23 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     # regions.sort(key=score, reverse=True), with each region's level: the same stable order.
     order = sorted(range(len(regions)), key=lambda i: regions[i].score, reverse=True)
+    held_over = False
+    if held is not None and hold_margin > 0.0:
+        # The held region stays unless a rival beats it clearly (NavConfig.region_hold).
+        def near(i: int) -> bool:
+            return math.hypot(regions[i].centroid_x - held[0], regions[i].centroid_y - held[1]) <= hold_radius
+        if not near(order[0]):
+            kept = next((i for i in order[1:] if near(i)), None)
+            if kept is not None and regions[kept].score >= (1.0 - hold_margin) * regions[order[0]].score:
+                order.remove(kept)
+                order.insert(0, kept)
+                held_over = True
     best, best_level = regions[order[0]], region_levels[order[0]]
     runner_up = next((regions[i] for i in order[1:] if region_levels[i] == best_level
                       or not np.any(regions[i].mask & best.mask)), None)
-    margin = 1.0 if runner_up is None else 1.0 - runner_up.score / best.score if best.score > 0.0 else 0.0
+    # A held region may score under its runner-up: the margin is between the two, whichever leads.
+    high = None if runner_up is None else max(best.score, runner_up.score)
+    margin = 1.0 if runner_up is None else 1.0 - min(best.score, runner_up.score) / high if high > 0.0 else 0.0
     # The levels choose the region; its cores locate the lumen in it.  A wide level's centroid
     # sits in the middle of the whole dark opening, short of its far end (where the tube bends
     # away), by a quarter of the half height on the rendered elbow recordings; the top level's
@@ -407,7 +430,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
                   score=best.score, at_rim=best.at_rim, outline=_outline(best.mask, stride, shape), mask=best.mask)
     core_compactness = compactness(top_core[2], top_core[3], float(stride**2))
     return RegionChoice(best=best, runner_up=runner_up, margin=float(margin), core_compactness=core_compactness,
-                        widest=labelled.labels)
+                        widest=labelled.labels, held_over=held_over)
 
 
 def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:

@@ -1,0 +1,55 @@
+"""NavConfig.region_hold: the region chosen last frame is kept over a rival that does not beat it clearly.
+
+Two round deep regions lit like :mod:`tests.nav.scenes`' (``depth_result``: the tube's inverse-square falloff,
+the deepest place the darkest), ``A`` upper left and ``B`` lower right.  ``A`` is the lumen tracked (5 frames
+with ``B`` smaller); then ``B`` grows past ``A`` and shrinks again frame by frame (an ambiguous choice, the
+rivals' scores within ``region_hold_margin`` of each other after the continuity prior), wins clearly, or wins
+narrowly but on every frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from tests.nav.scenes import NARROW_CAMERA, blob_depth, depth_result
+
+FRAME_NS = 33_333_333
+A, B = (-0.45, -0.3), (0.45, 0.3)
+SIGMA_A = 0.15
+
+
+def _scene(sigma_b: float):
+    depth = np.maximum(blob_depth(*A, sigma=SIGMA_A), blob_depth(*B, sigma=sigma_b))
+    return depth_result(depth, np.ones(depth.shape, bool))
+
+
+def _sides(config: NavConfig, sigmas_b: list[float]) -> str:
+    """The side ('A' or 'B') of each frame's raw lumen point, after 5 frames on A."""
+    navigator = Navigator(config, camera=NARROW_CAMERA)
+    scenes = [_scene(0.10)] * 5 + [_scene(s) for s in sigmas_b]
+    commands = [navigator.update(s, frame=k, timestamp_ns=k * FRAME_NS) for k, s in enumerate(scenes)]
+    assert all(c.reason == "ok" for c in commands[:5])
+    return "".join("A" if c.lumen_x < 0 else "B" for c in commands)
+
+
+def test_an_ambiguous_rival_does_not_make_the_raw_point_leap():
+    # B alternates between smaller (0.10) and larger (0.24) than A: without the rule the raw point leaps
+    # between the two regions frame by frame (0.6-1.0 of the half image, as on fresh12 clip 10405).
+    alternating = [0.24 if k % 2 == 0 else 0.10 for k in range(10)]
+    assert _sides(NavConfig(), alternating) == "A" * 15
+    old = _sides(NavConfig(region_hold=False), alternating)
+    assert old[:5] == "AAAAA" and sum(a != b for a, b in zip(old, old[1:])) >= 6
+
+
+def test_a_clear_winner_takes_over_on_its_first_frame():
+    assert _sides(NavConfig(), [0.30] * 10) == "A" * 5 + "B" * 10
+
+
+def test_a_narrow_winner_takes_over_after_region_hold_frames():
+    config = NavConfig()
+    # B at 0.24 outscores A on every frame, within the margin: A is kept region_hold_frames frames, then B.
+    sides = _sides(config, [0.24] * 10)
+    assert sides == "A" * (5 + config.region_hold_frames) + "B" * (10 - config.region_hold_frames)
+    assert _sides(NavConfig(region_hold_frames=1), [0.24] * 10) == "A" * 6 + "B" * 9
