@@ -497,6 +497,32 @@ class NavConfig:
         31.9, 2.13 -> 11.6 / 28.4, 1.68; tuning-occluded 8.8 / 18.7, 0.88 -> 8.8 / 17.9, 0.88; torus
         9401-9410 13.2 / 30.2, 1.21 -> 13.2 / 30.0, 1.18; fresh8 4.50 -> 4.54; tuning and torus 9501-9510
         unchanged; the lag per clip unchanged on every clip.  0: off.
+    region_hold : bool
+        The region chosen on the last frame with a measurement is kept over a higher-scoring rival whose centroid
+        lies farther than ``region_hold_radius`` from it, unless the rival's score is more than
+        ``1 / (1 - region_hold_margin)`` times the kept region's (a clear win) or it has won
+        ``region_hold_frames`` frames in a row (a persistent one) (:func:`nav.regions.find_regions`'s ``held``).
+        The steering's excess jitter is a few leaps of the raw point between rival dark regions at low
+        confidence (docs/accuracy.md, round 12: fresh12 clip 10405 frames 137-149, 20-36 deg a frame); a
+        stronger continuity prior (the filter's prediction) holds them too but sticks on a wrong region.  The
+        margin reported is between the two, whichever is kept.  On the seen sets (docs/accuracy.md, round 12,
+        nav13c), True beside False, raw point excess jitter deg/frame: fresh9 3.41 -> 2.49, fresh12 3.21 ->
+        2.90, fresh5 6.91 -> 6.58, fresh7 1.71 -> 1.54, torus 9401-9410 1.35 -> 1.24; steering 2.70 -> 2.43
+        (fresh12), 1.08 -> 1.02 (fresh10), 1.14 -> 1.09 (torus 9401-9410), the rest within 0.03 (fresh5, fresh11
+        +0.01); but a lag
+        frame more on fresh9 10102, fresh10 10201 and torus 9410, and torus 9410 never valid again after its
+        covered stretch (52 frames without the rule).  False is integ12's choice.
+    region_hold_margin : float
+        See ``region_hold`` (0..1).  0.3 (frames 3) sticks on fresh12 10405's wrong region (steering p90 32.0
+        -> 39.1, lag 10 frames, as a continuity gain of 1-2 did); 0.1 gives up fresh12's gain (steering jitter
+        2.70 -> 2.76); 0.15.
+    region_hold_radius : float
+        The distance (normalized image units) from the last frame's region centroid within which a region
+        is the one held: about 3 ``measurement_noise``, under the leaps (0.5-1.0).  0.2, not tuned.
+    region_hold_frames : int
+        See ``region_hold``.  At margin 0.3, 2 keeps fresh12 10405's 10 frames of lag; at 0.15, 1 gives up most
+        of fresh12's gain (steering jitter 2.65, 3: 2.43) and makes torus 9410 valid again after 53 frames, 2
+        is as 3 there (never).  3 (a tenth of a second at 30 fps).
     silhouette_pull : float
         The lumen point moves this share of the way toward the silhouette point (:mod:`nav.features`): the
         centroid of the ``silhouette_share`` of the chosen region's widest part's boundary with the steepest

@@ -9,6 +9,8 @@ narrowly but on every frame.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from nav.config import NavConfig
@@ -40,7 +42,7 @@ def test_an_ambiguous_rival_does_not_make_the_raw_point_leap():
     alternating = [0.24 if k % 2 == 0 else 0.10 for k in range(10)]
     assert _sides(NavConfig(), alternating) == "A" * 15
     old = _sides(NavConfig(region_hold=False), alternating)
-    assert old[:5] == "AAAAA" and sum(a != b for a, b in zip(old, old[1:])) >= 6
+    assert old[:5] == "AAAAA" and sum(a != b for a, b in itertools.pairwise(old)) >= 6
 
 
 def test_a_clear_winner_takes_over_on_its_first_frame():
