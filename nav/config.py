@@ -506,14 +506,13 @@ class NavConfig:
         confidence (docs/accuracy.md, round 12: fresh12 clip 10405 frames 137-149, 20-36 deg a frame); a
         stronger continuity prior (the filter's prediction) holds them too but sticks on a wrong region.  The
         margin reported is between the two, whichever is kept.  On the seen sets (docs/accuracy.md, round 12,
-        nav13c), True beside False, raw point excess jitter deg/frame: fresh9 3.41 -> 2.49, fresh12 3.21 ->
-        2.90, fresh5 6.91 -> 6.58, fresh7 1.71 -> 1.54, torus 9401-9410 1.35 -> 1.24; steering 2.70 -> 2.43
-        (fresh12), 1.08 -> 1.02 (fresh10), 1.14 -> 1.09 (torus 9401-9410), the rest within 0.03 (fresh5, fresh11
-        +0.01); but a lag
-        frame more on fresh9 10102, fresh10 10201 and torus 9410, and torus 9410 never valid again after its
-        covered stretch (52 frames without the rule).  False is integ12's choice.
+        nav13c), True beside False, steering excess jitter deg/frame: fresh12 2.70 -> 2.43, fresh10 1.08 -> 1.02,
+        torus 9401-9410 1.14 -> 1.09, fresh7 1.21 -> 1.18, the rest within 0.02 (fresh9, fresh11 +0.01); raw
+        point fresh9 3.41 -> 3.05; the gates' lines unchanged; a lag frame more on fresh10 10201 and torus 9410.
+        False is integ12's choice.
     region_hold_margin : float
-        See ``region_hold`` (0..1).  0.3 (frames 3) sticks on fresh12 10405's wrong region (steering p90 32.0
+        See ``region_hold`` (0..1).  Measured with the hold on every frame (``region_hold_track`` False): 0.3
+        (frames 3) sticks on fresh12 10405's wrong region (steering p90 32.0
         -> 39.1, lag 10 frames, as a continuity gain of 1-2 did); 0.1 gives up fresh12's gain (steering jitter
         2.70 -> 2.76); 0.15.
     region_hold_radius : float
@@ -522,7 +521,12 @@ class NavConfig:
     region_hold_frames : int
         See ``region_hold``.  At margin 0.3, 2 keeps fresh12 10405's 10 frames of lag; at 0.15, 1 gives up most
         of fresh12's gain (steering jitter 2.65, 3: 2.43) and makes torus 9410 valid again after 53 frames, 2
-        is as 3 there (never).  3 (a tenth of a second at 30 fps).
+        is as 3 there (never; both with the hold on every frame).  3 (a tenth of a second at 30 fps).
+    region_hold_track : bool
+        ``region_hold`` acts only while the track lasts: the last valid frame at most ``reset_gap_s`` old (the
+        notion of ``rejoin``).  A region held once the track is lost keeps the choice on whatever the first frame
+        after a cover found, and the confidence may never come back: torus 9410, valid again 52 frames after its
+        covered stretch without the hold, never with the hold on every frame.  True (False: on every frame).
     silhouette_pull : float
         The lumen point moves this share of the way toward the silhouette point (:mod:`nav.features`): the
         centroid of the ``silhouette_share`` of the chosen region's widest part's boundary with the steepest
@@ -646,6 +650,7 @@ class NavConfig:
     region_hold_margin: float = 0.15
     region_hold_radius: float = 0.2
     region_hold_frames: int = 3
+    region_hold_track: bool = True
     silhouette_pull: float = 0.3
     silhouette_share: float = 0.2
     silhouette_roughness: float = 0.4

@@ -340,6 +340,9 @@ class Navigator:
         prior = self._filter.predicted_position(timestamp_ns)
         # A rival that outscored the held region region_hold_frames frames in a row takes over.
         held = self._held if self._held_run < cfg.region_hold_frames else None
+        last = self._valid_point
+        if cfg.region_hold_track and (last is None or timestamp_ns - last[2] > round(cfg.reset_gap_s * 1e9)):
+            held = None
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,
                                   side=depth.work_side_view, ray_cosine=self._ray_cosine(depth), prior=prior,
