@@ -55,3 +55,30 @@ def test_a_narrow_winner_takes_over_after_region_hold_frames():
     sides = _sides(config, [0.24] * 10)
     assert sides == "A" * (5 + config.region_hold_frames) + "B" * (10 - config.region_hold_frames)
     assert _sides(NavConfig(region_hold_frames=1), [0.24] * 10) == "A" * 6 + "B" * 9
+
+
+def _slits():
+    """A and B both seen as slits, three times as wide as high, equally deep: confidence 0.07, not valid."""
+    h, w = 120, 160
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    dx, dy = (x - (w - 1) / 2) / (w / 2), (y - (h - 1) / 2) / (h / 2)
+    depth = np.maximum(*(np.exp(-0.5 * (((dx - c[0]) / 0.6) ** 2 + ((dy - c[1]) / 0.08) ** 2)) for c in (A, B)))
+    depth = (depth - depth.min()) / (depth.max() - depth.min())
+    return depth_result(depth.astype(np.float32), np.ones(depth.shape, bool))
+
+
+def test_no_region_is_held_once_the_track_is_lost():
+    # Valid on A, then 35 frames (over reset_gap_s, 1 s) not valid on two equal slits, then B narrowly ahead: with the
+    # track gone nothing is held, B is taken on its first frame; held on every frame, A is kept region_hold_frames more.
+    scenes = [_scene(0.10)] * 5 + [_slits()] * 35 + [_scene(0.24)] * 6
+
+    def run(config: NavConfig) -> list:
+        navigator = Navigator(config, camera=NARROW_CAMERA)
+        return [navigator.update(s, frame=k, timestamp_ns=k * FRAME_NS) for k, s in enumerate(scenes)]
+
+    commands = run(NavConfig())
+    assert all(c.reason == "low_confidence" for c in commands[5:40])
+    assert all(c.lumen_x > 0 for c in commands[40:])
+    config = NavConfig(region_hold_track=False)
+    every_frame = run(config)
+    assert all(c.lumen_x < 0 for c in every_frame[40 : 40 + config.region_hold_frames])
