@@ -17,7 +17,8 @@ _CEILINGS = {"depth_offset": 1e3, "bend_slope": 1e3, "process_noise": 1e6, "init
              "gain_step_blank_hold_s": 3600.0,
              "saturating_step_ratio": 1e6,
              "resume_frames": 1e6, "rejoin_frames": 1e6, "rejoin_radius": 10.0,
-             "steer_smoothing": 1e3, "switch_hold": 10.0}
+             "steer_smoothing": 1e3, "switch_hold": 10.0,
+             "region_hold_radius": 10.0, "region_hold_frames": 1e6}
 
 
 @dataclass(frozen=True, slots=True)
@@ -496,6 +497,36 @@ class NavConfig:
         31.9, 2.13 -> 11.6 / 28.4, 1.68; tuning-occluded 8.8 / 18.7, 0.88 -> 8.8 / 17.9, 0.88; torus
         9401-9410 13.2 / 30.2, 1.21 -> 13.2 / 30.0, 1.18; fresh8 4.50 -> 4.54; tuning and torus 9501-9510
         unchanged; the lag per clip unchanged on every clip.  0: off.
+    region_hold : bool
+        The region chosen on the last frame with a measurement is kept over a higher-scoring rival whose centroid
+        lies farther than ``region_hold_radius`` from it, unless the rival's score is more than
+        ``1 / (1 - region_hold_margin)`` times the kept region's (a clear win) or it has won
+        ``region_hold_frames`` frames in a row (a persistent one) (:func:`nav.regions.find_regions`'s ``held``).
+        The steering's excess jitter is a few leaps of the raw point between rival dark regions at low
+        confidence (docs/accuracy.md, round 12: fresh12 clip 10405 frames 137-149, 20-36 deg a frame); a
+        stronger continuity prior (the filter's prediction) holds them too but sticks on a wrong region.  The
+        margin reported is between the two, whichever is kept.  On the seen sets (docs/accuracy.md, round 12,
+        nav13c), True beside False, steering excess jitter deg/frame: fresh12 2.70 -> 2.43, fresh10 1.08 -> 1.02,
+        torus 9401-9410 1.14 -> 1.09, fresh7 1.21 -> 1.18, the rest within 0.02 (fresh9, fresh11 +0.01); raw
+        point fresh9 3.41 -> 3.05; the gates' lines unchanged; a lag frame more on fresh10 10201 and torus 9410.
+        False is integ12's choice.
+    region_hold_margin : float
+        See ``region_hold`` (0..1).  Measured with the hold on every frame (``region_hold_track`` False): 0.3
+        (frames 3) sticks on fresh12 10405's wrong region (steering p90 32.0
+        -> 39.1, lag 10 frames, as a continuity gain of 1-2 did); 0.1 gives up fresh12's gain (steering jitter
+        2.70 -> 2.76); 0.15.
+    region_hold_radius : float
+        The distance (normalized image units) from the last frame's region centroid within which a region
+        is the one held: about 3 ``measurement_noise``, under the leaps (0.5-1.0).  0.2, not tuned.
+    region_hold_frames : int
+        See ``region_hold``.  At margin 0.3, 2 keeps fresh12 10405's 10 frames of lag; at 0.15, 1 gives up most
+        of fresh12's gain (steering jitter 2.65, 3: 2.43) and makes torus 9410 valid again after 53 frames, 2
+        is as 3 there (never; both with the hold on every frame).  3 (a tenth of a second at 30 fps).
+    region_hold_track : bool
+        ``region_hold`` acts only while the track lasts: the last valid frame at most ``reset_gap_s`` old (the
+        notion of ``rejoin``).  A region held once the track is lost keeps the choice on whatever the first frame
+        after a cover found, and the confidence may never come back: torus 9410, valid again 52 frames after its
+        covered stretch without the hold, never with the hold on every frame.  True (False: on every frame).
     silhouette_pull : float
         The lumen point moves this share of the way toward the silhouette point (:mod:`nav.features`): the
         centroid of the ``silhouette_share`` of the chosen region's widest part's boundary with the steepest
@@ -615,6 +646,11 @@ class NavConfig:
     steer_smoothing: float = 0.0
     steer_smoothing_floor: float = 0.3
     switch_hold: float = 0.1
+    region_hold: bool = True
+    region_hold_margin: float = 0.15
+    region_hold_radius: float = 0.2
+    region_hold_frames: int = 3
+    region_hold_track: bool = True
     silhouette_pull: float = 0.3
     silhouette_share: float = 0.2
     silhouette_roughness: float = 0.4
@@ -714,6 +750,11 @@ class NavConfig:
             (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
              self.steer_smoothing_floor),
             (self.switch_hold >= 0.0, "switch_hold must be >= 0 (0: off)", self.switch_hold),
+            (isinstance(self.region_hold, bool), "region_hold must be True or False", self.region_hold),
+            (0.0 <= self.region_hold_margin < 1.0, "region_hold_margin must be in [0, 1)", self.region_hold_margin),
+            (self.region_hold_radius >= 0.0, "region_hold_radius must be >= 0", self.region_hold_radius),
+            (isinstance(self.region_hold_frames, int) and self.region_hold_frames >= 1,
+             "region_hold_frames must be an integer >= 1", self.region_hold_frames),
             (0.0 <= self.silhouette_pull <= 1.0, "silhouette_pull must be in [0, 1]", self.silhouette_pull),
             (0.0 < self.silhouette_share <= 1.0, "silhouette_share must be in (0, 1]", self.silhouette_share),
             (self.silhouette_roughness >= 0.0, "silhouette_roughness must be >= 0", self.silhouette_roughness),
