@@ -78,6 +78,9 @@ REPORT9_SEEDS = (9901, 9902, 9903, 9904, 9905, 9906, 9907, 9908, 9909, 9910)
 #: Defined after round 12's claim on ``--report9`` had been run (2026-12-17 13:10 UTC), before any later
 #: change was measured: the next claim (``--report10``), run once.
 REPORT10_SEEDS = (10901, 10902, 10903, 10904, 10905, 10906, 10907, 10908, 10909, 10910)
+#: Defined after round 13's claim on ``--report10`` had been run (2026-12-17 16:05 UTC), before any later
+#: change was measured: the next claim (``--report11``), run once.
+REPORT11_SEEDS = (11001, 11002, 11003, 11004, 11005, 11006, 11007, 11008, 11009, 11010)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -233,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report9", action="store_true",
                         help="also the seeds 9901-9910: round 12's held-out claim (run once; seen since)")
     parser.add_argument("--report10", action="store_true",
-                        help="also the seeds 10901-10910: the next held-out claim, run once at the end")
+                        help="also the seeds 10901-10910: round 13's held-out claim (run once; seen since)")
+    parser.add_argument("--report11", action="store_true",
+                        help="also the seeds 11001-11010: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
@@ -256,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 8", REPORT8_SEEDS)] if args.report8 else []
     families += [("reporting 9", REPORT9_SEEDS)] if args.report9 else []
     families += [("reporting 10", REPORT10_SEEDS)] if args.report10 else []
+    families += [("reporting 11", REPORT11_SEEDS)] if args.report11 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
