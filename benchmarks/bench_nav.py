@@ -556,7 +556,7 @@ RANGES = (
     FamilyRanges("fresh14", **_WHOLE_SPAN,
                  seeds=(10601, 10602, 10603, 10604, 10605, 10606),
                  swing=(30.0, 2)),
-    # Defined by the lead in the twelfth round (2026-12-17 16:05 UTC), after round 13's claim on
+    # Defined by the lead in the twelfth round (2026-12-17 16:02 UTC), after round 13's claim on
     # fresh14 and torus 10901-10910 had been run and before any later change was measured; the same
     # span and swings.  Run once by the lead, for the claim of changes made after it.
     FamilyRanges("fresh15", **_WHOLE_SPAN,

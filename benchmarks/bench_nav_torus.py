@@ -78,7 +78,7 @@ REPORT9_SEEDS = (9901, 9902, 9903, 9904, 9905, 9906, 9907, 9908, 9909, 9910)
 #: Defined after round 12's claim on ``--report9`` had been run (2026-12-17 13:10 UTC), before any later
 #: change was measured: the next claim (``--report10``), run once.
 REPORT10_SEEDS = (10901, 10902, 10903, 10904, 10905, 10906, 10907, 10908, 10909, 10910)
-#: Defined after round 13's claim on ``--report10`` had been run (2026-12-17 16:05 UTC), before any later
+#: Defined after round 13's claim on ``--report10`` had been run (2026-12-17 16:02 UTC), before any later
 #: change was measured: the next claim (``--report11``), run once.
 REPORT11_SEEDS = (11001, 11002, 11003, 11004, 11005, 11006, 11007, 11008, 11009, 11010)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
