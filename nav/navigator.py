@@ -250,14 +250,19 @@ class Navigator:
             self._last_blank = quality.blank >= _BLANK_REFERENCE
         return self._step is not None
 
+    def _track_recent(self, timestamp_ns: int) -> bool:
+        """Whether the last valid frame is at most ``reset_gap_s`` old: the track ``rejoin`` finds again and
+        ``region_hold_track`` holds its region for."""
+        last = self._valid_point
+        return last is not None and timestamp_ns - last[2] <= round(self.config.reset_gap_s * 1e9)
+
     def _rejoins(self, features: LumenFeatures, available: bool, timestamp_ns: int) -> bool:
         """Whether this frame finds a lost track again (``NavConfig.rejoin``): ``rejoin_frames`` consecutive frames
         with a measurement at ``min_confidence - confidence_margin`` or more, their raw point within
         ``rejoin_radius`` of the last valid frame's, that frame at most ``reset_gap_s`` old."""
         cfg = self.config
         last = self._valid_point
-        found = (cfg.rejoin and available and last is not None
-                 and timestamp_ns - last[2] <= round(cfg.reset_gap_s * 1e9)
+        found = (cfg.rejoin and available and last is not None and self._track_recent(timestamp_ns)
                  and features.confidence >= cfg.min_confidence - cfg.confidence_margin
                  and math.hypot(features.lumen_x - last[0], features.lumen_y - last[1]) <= cfg.rejoin_radius)
         self._rejoin_run = self._rejoin_run + 1 if found else 0
@@ -340,8 +345,7 @@ class Navigator:
         prior = self._filter.predicted_position(timestamp_ns)
         # A rival that outscored the held region region_hold_frames frames in a row takes over.
         held = self._held if self._held_run < cfg.region_hold_frames else None
-        last = self._valid_point
-        if cfg.region_hold_track and (last is None or timestamp_ns - last[2] > round(cfg.reset_gap_s * 1e9)):
+        if cfg.region_hold_track and not self._track_recent(timestamp_ns):
             held = None
         features = lumen_features(depth.work_depth, depth.work_valid_mask, config=cfg,
                                   field_mask=depth.work_field_mask, brightness=depth.work_brightness,
