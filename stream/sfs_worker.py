@@ -182,8 +182,8 @@ class SFSWorkerStage:
         # Frames are estimated here until the child is ready (see _hand_over); None after.
         self._local: DepthEstimator | None = DepthEstimator(config)
         # The image this process's estimator last fitted its field stop to (the one state it keeps between
-        # frames), replayed to the child at the hand-over; [] before any; None after the hand-over.
-        self._history: list[np.ndarray] | None = []
+        # frames), replayed to the child at the hand-over; None before any frame and after the hand-over.
+        self._fitted_image: np.ndarray | None = None
         self._estimated_here = 0
         self._memfd = os.memfd_create("oralstream-sfs", os.MFD_CLOEXEC)
         try:
@@ -223,8 +223,8 @@ class SFSWorkerStage:
                 stop = self._local.field_stop
                 self._inflight.append((frame, *self._estimate_here(frame)))
                 self._estimated_here += 1
-                if self._history is not None and self._local.field_stop is not stop:
-                    self._history = [frame.image]  # fitted anew: what came before no longer counts
+                if self._local.field_stop is not stop:
+                    self._fitted_image = frame.image  # fitted anew: what came before no longer counts
                 return
         image = np.asarray(frame.image)
         # Slot k of the images and of the results is this frame's until it is collected.
@@ -265,7 +265,7 @@ class SFSWorkerStage:
             return
         self._fallen_back = True
         self._local = DepthEstimator(self._config)
-        self._history = None
+        self._fitted_image = None
         pending = list(self._inflight)
         first = next((f.index for f, done, _ in pending if done is None), None)
         self._log(f"{error}; estimating depth in this process from "
@@ -290,13 +290,13 @@ class SFSWorkerStage:
         The estimator keeps one thing from frame to frame, the field stop it fitted last
         (:attr:`~sfs.depth.DepthEstimator.field_stop`), re-fitted to a frame only when the kept one does
         not hold for it: the child is given the image this process's estimator last fitted its stop to
-        (it preprocesses it and replies nothing), so that its estimator keeps the same stop, hence gives
+        (it estimates it and replies nothing), so that its estimator keeps the same stop, hence gives
         the next frame the depth this one would.  (The frames after it kept that stop: they changed
         nothing.  Replaying every frame estimated here, as before, held the next frame for as many
         estimates in the child: 0.1-0.4 s once a run at realtime on the loaded 2-core machine.)  Once
         :data:`HISTORY_LIMIT` frames were estimated here, the next waits for the child.
         """
-        assert self._history is not None
+        assert self._local is not None
         if self._child.poll() is not None:
             raise self._gone()
         readable, _, _ = select.select([self._out], [], [], wait)
@@ -307,9 +307,9 @@ class SFSWorkerStage:
         reply = read_message(self._out)
         if reply is None or reply[0] != "ready":
             raise self._gone()
-        for image in self._history:
-            self._send("replay", {"image": np.asarray(image)})
-        self._history = None
+        if self._fitted_image is not None:
+            self._send("replay", {"image": np.asarray(self._fitted_image)})
+        self._fitted_image = None
         self._local = None
         return True
 
