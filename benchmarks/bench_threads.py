@@ -62,7 +62,12 @@ def _ticks(python_names: dict[int, str]) -> dict[tuple[int, int], tuple[str, int
             command = open(f"/proc/{pid}/cmdline", "rb").read()
         except OSError:
             continue
-        who = "sfs worker" if b"sfs_worker" in command else "rerun child" if b"rerun" in command else "child"
+        try:  # the SFS worker forked from the command names itself (it has the command's command line)
+            own_name = open(f"/proc/{pid}/comm").read().strip()
+        except OSError:
+            continue
+        who = "sfs worker" if b"sfs_worker" in command or own_name == "oralstream-sfs" else \
+            "rerun child" if b"rerun" in command else "child"
         for task in tasks:
             try:
                 stat = open(f"/proc/{pid}/task/{task}/stat").read()
@@ -75,7 +80,7 @@ def _ticks(python_names: dict[int, str]) -> dict[tuple[int, int], tuple[str, int
                 name = "mcap writer" if name.startswith("oralstream-mcap") else \
                     "rerun writer" if name.startswith("oralstream-rerun") else name
             else:
-                name = who if comm in ("python", "python3") else f"{who}: {comm}"
+                name = who if comm in ("python", "python3", "oralstream-sfs") else f"{who}: {comm}"
             found[(pid, int(task))] = (name, int(fields[11]) + int(fields[12]))
     return found
 
@@ -114,8 +119,10 @@ def probe(argv: list[str]) -> int:
             sample()
             time.sleep(0.1)
 
+    # Started at the first frame, not before the command: a second thread while the stages are built would make
+    # the command spawn its SFS worker instead of forking it (stream.sfs_worker.can_fork).  Ticks add up, so
+    # nothing before it is lost; no thread or child ends before the first frame.
     sampler = threading.Thread(target=keep_sampling, name="sampler", daemon=True)
-    sampler.start()
     import stream.stats
     from stream.__main__ import entry
 
@@ -123,6 +130,8 @@ def probe(argv: list[str]) -> int:
     add_frame = stream.stats.RunStats.add_frame
 
     def counted(self, **fields):
+        if sampler.ident is None:
+            sampler.start()
         add_frame(self, **fields)
         marks["frames"] = self.frames
         if self.frames in (FIRST, LAST):
@@ -132,7 +141,8 @@ def probe(argv: list[str]) -> int:
     sys.argv = ["oralstream", *argv]
     status = entry()
     stop.set()
-    sampler.join()
+    if sampler.ident is not None:
+        sampler.join()
     whole = sample()
     frames = marks["frames"]
     for label, table in (("steady", _per_frame(marks[LAST], marks[FIRST], LAST - FIRST)),

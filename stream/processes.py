@@ -55,6 +55,17 @@ def tune_cli_process() -> None:
     elsewhere nothing changes).  Not done for the Python API: an embedding program's process is its own.
     """
     os.environ.setdefault("OPENBLAS_NUM_THREADS", CHILD_DEFAULTS["OPENBLAS_NUM_THREADS"])
+    _tune_malloc()
+
+
+def tune_forked_child() -> None:
+    """malloc's settings of :data:`CHILD_DEFAULTS` in a child forked from a running process (the SFS
+    worker, :mod:`stream.sfs_worker`), which has its parent's: a spawned child reads them from its
+    environment.  (OpenBLAS is loaded already; the worker is forked only from a process of one thread.)"""
+    _tune_malloc()
+
+
+def _tune_malloc() -> None:
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (AttributeError, OSError):

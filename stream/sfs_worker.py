@@ -22,6 +22,14 @@ the child's stdin and stdout.  The child's stdin reaching EOF is its one stop si
 the stage closes or this process dies (even by SIGKILL); its process group is its own, so a
 Ctrl-C at the terminal reaches only this process, which coordinates the stop.
 
+Start-up: when this process runs one thread only (the command's, when its stages are built: before
+the source's reader and the sinks' threads start), the child is forked (:class:`_ForkedChild`): it
+has numpy, OpenCV and :mod:`sfs` imported already and is ready at once, instead of a fresh
+interpreter's ~0.45 s of imports (~1.5 ms of CPU a frame over a 300-frame run) and the frames this
+process estimated meanwhile without the overlap.  With other threads running (a program that embeds
+the pipeline), a fork could copy a lock another thread holds, so the child is a fresh ``python -m
+stream.sfs_worker`` as before.  Either way it runs :func:`serve` on the same messages.
+
 A child that ends mid-run (killed by the out-of-memory killer, say) or never becomes ready
 does not end the run: the stage says so once (``log``) and estimates the frames in flight and
 every later one in this process, with a fresh estimator (its field stop fitted again on the
@@ -32,13 +40,16 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
+import gc
 import json
 import mmap
 import os
 import select
+import signal
 import subprocess
 import sys
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from typing import IO, Any
@@ -189,9 +200,11 @@ class SFSWorkerStage:
         try:
             os.ftruncate(self._memfd, MEMORY_BYTES)
             self._memory = mmap.mmap(self._memfd, MEMORY_BYTES)
-            self._child = subprocess.Popen(
-                [sys.executable, "-m", "stream.sfs_worker", str(self._memfd)], stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE, pass_fds=(self._memfd,), env=child_environment(), start_new_session=True)
+            self._child: subprocess.Popen[bytes] | _ForkedChild = (
+                _ForkedChild(self._memfd, self._memory) if can_fork() else subprocess.Popen(
+                    [sys.executable, "-m", "stream.sfs_worker", str(self._memfd)], stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE, pass_fds=(self._memfd,), env=child_environment(),
+                    start_new_session=True))
         except BaseException:
             if hasattr(self, "_memory"):
                 self._memory.close()
@@ -379,6 +392,128 @@ class SFSWorkerStage:
         os.close(self._memfd)
 
 
+def can_fork() -> bool:
+    """Whether the worker may be forked from this process: POSIX ``fork``, and this process runs one thread.
+
+    Counted in ``/proc/self/task`` (Linux), so native threads count too (OpenBLAS's, OpenCV's pool,
+    FFmpeg's); elsewhere, or with a second thread, the worker is spawned.
+    """
+    if not hasattr(os, "fork"):
+        return False
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return False
+
+
+#: The name the forked child gives itself (``/proc/<pid>/comm``): it has no command line of its own.
+FORKED_NAME = b"oralstream-sfs"
+
+
+class _ForkedChild:
+    """The worker forked from this process: the part of :class:`subprocess.Popen` the stage uses.
+
+    ``stdin`` and ``stdout`` are this side's ends of the request and reply pipes; ``pid``,
+    ``returncode``, ``poll``, ``wait`` and ``kill`` as Popen's.  The child runs :func:`serve` and
+    leaves by ``os._exit``, so nothing of this process (its exit handlers, its buffered output, its
+    ``finally`` blocks) runs in it.
+    """
+
+    def __init__(self, memfd: int, memory: mmap.mmap) -> None:
+        request_read, request_write = os.pipe()
+        reply_read, reply_write = os.pipe()
+        try:
+            pid = os.fork()
+        except BaseException:
+            for fd in (request_read, request_write, reply_read, reply_write):
+                os.close(fd)
+            raise
+        if pid == 0:  # the child: never returns
+            status = 1
+            try:
+                status = _forked_main(request_read, reply_write, memfd, memory)
+            except BaseException:
+                traceback.print_exc()
+            finally:
+                os._exit(status)
+        os.close(request_read)
+        os.close(reply_write)
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdin: IO[bytes] = os.fdopen(request_write, "wb")
+        self.stdout: IO[bytes] = os.fdopen(reply_read, "rb")
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler of the embedding program)
+                self.returncode = 0
+                return self.returncode
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        pause = 0.0005
+        while (status := self.poll()) is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(["sfs worker", str(self.pid)], timeout or 0.0)
+            time.sleep(pause)
+            pause = min(pause * 2, 0.05)
+        return status
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def _forked_main(requests_fd: int, replies_fd: int, memfd: int, memory: mmap.mmap) -> int:
+    """The forked child, as :func:`_main` is the spawned one: its own session, none of this process's
+    signal handlers or descriptors but its pipes, the shared memory and the standard ones."""
+    gc.freeze()  # this process's objects, never collected here: no page of them is touched to scan it
+    os.setsid()
+    signal.set_wakeup_fd(-1)
+    for signum in signal.valid_signals():
+        try:
+            if callable(signal.getsignal(signum)):
+                signal.signal(signum, signal.SIG_DFL)
+        except (OSError, ValueError):
+            pass
+    for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(signum, signal.SIG_IGN)
+    kept = sorted({0, 1, 2, requests_fd, replies_fd, memfd})
+    low = 0
+    for fd in kept:
+        if low < fd:  # closerange(n, n) would close from n on: it passes high - 1 to close_range(2)
+            os.closerange(low, fd)
+        low = fd + 1
+    os.closerange(low, os.sysconf("SC_OPEN_MAX"))
+    _set_name(FORKED_NAME)
+    from stream.processes import tune_forked_child
+
+    tune_forked_child()
+    if "OPENCV_FOR_THREADS_NUM" not in os.environ:
+        import cv2
+
+        cv2.setNumThreads(1)
+    try:
+        return serve(os.fdopen(requests_fd, "rb"), os.fdopen(replies_fd, "wb"), memory)
+    except BrokenPipeError:
+        return 0
+
+
+def _set_name(name: bytes) -> None:
+    """``prctl(PR_SET_NAME)``: the name ``ps`` and ``/proc/<pid>/comm`` show (Linux; elsewhere nothing)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).prctl(15, ctypes.c_char_p(name), 0, 0, 0)
+    except (AttributeError, OSError):
+        pass
+
+
 def serve(requests: IO[bytes], replies: IO[bytes], memory: mmap.mmap) -> int:
     """The child: estimate each requested frame in order and reply; returns at EOF of ``requests``."""
     from sfs.depth import DepthEstimator
@@ -414,8 +549,6 @@ def serve(requests: IO[bytes], replies: IO[bytes], memory: mmap.mmap) -> int:
 
 
 def _main(argv: list[str]) -> int:
-    import signal
-
     # The parent coordinates every stop (and closes our stdin); a signal to the group is not ours to act on.
     for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(signum, signal.SIG_IGN)

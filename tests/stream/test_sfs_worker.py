@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +18,9 @@ from stream.config import AppConfig, PipelineConfig
 from stream.errors import ConfigError, SourceError
 from stream.frame import Frame
 from stream.pipeline import Pipeline, default_stages
+from stream.processes import child_environment
 from stream.sfs_stage import SFSStage
-from stream.sfs_worker import SLOT_BYTES, SFSWorkerStage
+from stream.sfs_worker import SLOT_BYTES, SFSWorkerStage, can_fork
 from tests.conftest import endoscope_frame
 
 ARRAYS = ("depth", "brightness", "field_mask", "valid_mask", "highlight_mask", "work_depth", "work_brightness",
@@ -138,6 +143,71 @@ def test_a_pipeline_whose_worker_is_killed_yields_every_frame_with_a_command() -
     assert all(f.depth is not None and f.nav is not None for f in out)
     assert running.result.stop_reason == "end"
     assert sum("SFS worker process ended" in line for line in lines) == 1
+
+
+#: Run in a fresh process of one thread (OpenBLAS at one, as the command sets it), where the worker is forked.
+_FORKED_RUN = r"""
+from sfs.config import SFSConfig
+from stream.sfs_stage import SFSStage
+from stream.sfs_worker import SFSWorkerStage, can_fork
+from tests.stream.test_sfs_worker import assert_same_depth, frame
+
+print("before")  # still in this process's buffer at the fork: stdout is a pipe
+assert can_fork()
+worker = SFSWorkerStage(SFSConfig())
+later = SFSWorkerStage(SFSConfig())  # forked while the first worker's pipes are open here
+assert worker.ready(timeout=60.0) and later.ready(timeout=60.0)
+print(open(f"/proc/{worker._child.pid}/comm").read().strip())
+local = SFSStage(SFSConfig())
+frames = [frame(k) for k in range(4)] + [frame(4, (80, 60))]
+for k, f in enumerate(frames):
+    worker.submit(f)  # two in flight, as the pipeline keeps them
+    if k:
+        got, _ = worker.collect()
+        assert_same_depth(got.depth, local.process(frames[k - 1]).depth)
+assert_same_depth(worker.collect()[0].depth, local.process(frames[-1]).depth)
+worker.close()  # its child sees the end of its input only if the later child holds no copy of that pipe
+print(worker._child.returncode)
+later.close()
+print(later._child.returncode)
+print("after")
+"""
+
+
+def test_from_a_process_of_one_thread_the_worker_is_forked_gives_the_same_depth_and_holds_nothing_of_it() -> None:
+    # Forked, the child has numpy, OpenCV and sfs imported already.  It must give the in-process depth,
+    # leave without flushing this process's buffered output a second time, and hold no descriptor of
+    # this process's but its own: the first child ends at the end of its input (status 0), not killed
+    # after close()'s wait (-9) because the second child kept the first one's pipe open.
+    root = Path(__file__).resolve().parents[2]
+    env = child_environment() | {"OPENBLAS_NUM_THREADS": "1", "PYTHONPATH": str(root)}
+    out = subprocess.run([sys.executable, "-c", _FORKED_RUN], cwd=root, env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n") == ["before", "oralstream-sfs", "0", "0", "after", ""]
+
+
+def test_beside_another_thread_the_worker_is_a_fresh_interpreter_with_the_same_depth() -> None:
+    # A fork would copy a lock another thread may hold: the child is spawned as before.
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert not can_fork()
+        worker = SFSWorkerStage(SFSConfig())
+    finally:
+        release.set()
+        other.join()
+    local = SFSStage(SFSConfig())
+    try:
+        assert worker.ready(timeout=60.0)
+        with open(f"/proc/{worker._child.pid}/cmdline", "rb") as command:
+            assert b"stream.sfs_worker" in command.read()
+        for f in [frame(k) for k in range(3)]:
+            assert_same_depth(worker.process(f).depth, local.process(f).depth)
+    finally:
+        worker.close()
+    assert worker._child.returncode == 0
 
 
 def test_close_ends_the_child_and_is_idempotent() -> None:
