@@ -490,6 +490,14 @@ def _forked_main(requests_fd: int, replies_fd: int, memfd: int, memory: mmap.mma
             os.closerange(low, fd)
         low = fd + 1
     os.closerange(low, os.sysconf("SC_OPEN_MAX"))
+    # Standard input and output on /dev/null (a spawned child's are its pipes): a library's stray line in this
+    # process must not land in this process's output, which may carry the commands (--command-out -).
+    null = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1):
+        if fd not in (requests_fd, replies_fd, memfd, null):
+            os.dup2(null, fd)
+    if null not in (0, 1):
+        os.close(null)
     _set_name(FORKED_NAME)
     from stream.processes import tune_forked_child
 

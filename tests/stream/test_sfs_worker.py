@@ -147,6 +147,8 @@ def test_a_pipeline_whose_worker_is_killed_yields_every_frame_with_a_command() -
 
 #: Run in a fresh process of one thread (OpenBLAS at one, as the command sets it), where the worker is forked.
 _FORKED_RUN = r"""
+import os
+
 from sfs.config import SFSConfig
 from stream.sfs_stage import SFSStage
 from stream.sfs_worker import SFSWorkerStage, can_fork
@@ -158,6 +160,9 @@ worker = SFSWorkerStage(SFSConfig())
 later = SFSWorkerStage(SFSConfig())  # forked while the first worker's pipes are open here
 assert worker.ready(timeout=60.0) and later.ready(timeout=60.0)
 print(open(f"/proc/{worker._child.pid}/comm").read().strip())
+folder = f"/proc/{later._child.pid}/fd"
+descriptors = {int(fd): os.readlink(f"{folder}/{fd}") for fd in os.listdir(folder)}
+print(descriptors[0], descriptors[1], len(descriptors))  # its two pipes, the shared memory, stderr
 local = SFSStage(SFSConfig())
 frames = [frame(k) for k in range(4)] + [frame(4, (80, 60))]
 for k, f in enumerate(frames):
@@ -184,7 +189,8 @@ def test_from_a_process_of_one_thread_the_worker_is_forked_gives_the_same_depth_
     out = subprocess.run([sys.executable, "-c", _FORKED_RUN], cwd=root, env=env, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n") == ["before", "oralstream-sfs", "0", "0", "after", ""]
+    assert out.stdout.split("\n") == ["before", "oralstream-sfs", "/dev/null /dev/null 6", "0", "0", "after",
+                                      ""]
 
 
 def test_beside_another_thread_the_worker_is_a_fresh_interpreter_with_the_same_depth() -> None:
