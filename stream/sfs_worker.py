@@ -10,7 +10,7 @@ takes the depths back in the order the frames went in (:meth:`SFSWorkerStage.col
 It is the same computation: the child owns one :class:`~sfs.depth.DepthEstimator` and is
 given every frame in order, so the field stop the estimator keeps between frames evolves as
 it does in :class:`~stream.sfs_stage.SFSStage`, and the depth results are bit for bit the same
-(``tests/stream/test_sfs_worker.py``).  While the child imports, frames are estimated in this
+(``tests/stream/test_sfs_worker.py``).  Until the child is ready, frames are estimated in this
 process, and the one whose field stop it keeps is replayed to the child before its first
 (:meth:`SFSWorkerStage._hand_over`).
 
@@ -73,7 +73,7 @@ MEMORY_BYTES = 2 * SLOTS * SLOT_BYTES
 #: a working-size result fits, so the child does not wait for the loop to read it.
 PIPE_BYTES = 1 << 20
 #: Frames estimated in this process while the child starts; the next one waits for the child
-#: (whose import takes ~0.3 s on a quiet machine; see _hand_over for what it is then given).
+#: (a spawned one's imports take ~0.3 s on a quiet machine; see _hand_over for what it is then given).
 HISTORY_LIMIT = 64
 #: Seconds a frame waits for a child that is not ready once HISTORY_LIMIT frames were estimated here.
 STARTUP_TIMEOUT_S = 60.0
@@ -221,7 +221,7 @@ class SFSWorkerStage:
     def submit(self, frame: Any) -> None:
         """Hand ``frame`` to the child; its depth comes back from :meth:`collect`, in submission order.
 
-        Until the child is ready (it imports numpy, OpenCV and :mod:`sfs` as this process starts),
+        Until the child is ready (a forked one within milliseconds; a spawned one imports numpy, OpenCV, :mod:`sfs`),
         the frame is estimated here, at once, by this process's own estimator; see :meth:`_hand_over`.
         """
         if len(self._inflight) >= SLOTS:
