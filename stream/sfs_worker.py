@@ -476,11 +476,8 @@ def _forked_main(requests_fd: int, replies_fd: int, memfd: int, memory: mmap.mma
     os.setsid()
     signal.set_wakeup_fd(-1)
     for signum in signal.valid_signals():
-        try:
-            if callable(signal.getsignal(signum)):
-                signal.signal(signum, signal.SIG_DFL)
-        except (OSError, ValueError):
-            pass
+        if callable(signal.getsignal(signum)):  # a Python handler of this process's (the run's stop handlers)
+            signal.signal(signum, signal.SIG_DFL)
     for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(signum, signal.SIG_IGN)
     kept = sorted({0, 1, 2, requests_fd, replies_fd, memfd})
