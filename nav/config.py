@@ -277,6 +277,26 @@ class NavConfig:
         follow a blank reference on the seen sets (8-9 frames, 0.27-0.3 s), shorter than the 1.1 s between
         10305's blank frame and its over-exposed stretch; 15 ordinary frames at most are held at 30 fps.
         ``exposure_max_hold_s`` (or more) is the rule before round 11.
+    gain_step_release_upper : float
+        A gain step (``gain_step``, ``saturating_step``) is also over, on two frames in a row, at a frame that
+        shows nothing a gain over-exposes: under a tenth of its field colour-clipped and its 90th percentile of
+        brightness (``FrameQuality.upper``) under this.  Whatever the levels before the step were, such a frame's
+        shading is whole: tissue's red clips first, and a red-clipped pixel over green and blue at half is a grey
+        of 0.6.  The releases by the levels fail where the step was read off a change of view: fresh14's clip
+        10603 looked down its black lumen (frame 114, 0.62 of the field blank), swung onto the wall (median 0.00
+        -> 0.11, p90 0.08 -> 0.42: a step) and back onto the lumen; ``overexposed`` held 16 frames (the whole
+        ``gain_step_blank_hold_s``), 8 of them with the lumen in view (123-130, clipped 0.00-0.01, p90 0.29-0.32),
+        while the command coasted 51-55 deg off and the raw point was 12-20 deg off.  The same held fresh11's clip
+        10305 (frames 59-74, 12 in view), fresh9's 10103 (122-149, a reference that was not blank: 3 in view) and
+        fresh14's 10605 (41-69, 12 in view).  On the seen sets (bench_nav's tuning, tuning-occluded, fresh5-fresh12,
+        fresh14; bench_nav_torus's 9401-9810, 10901-10910) every gain x6 frame either clips 0.12 or more of its
+        field (fresh5's 9701, dimmest: 0.12-0.24, p90 0.73-0.89; the torus renderer's 0.25-0.93) or is one frame of
+        a stretch whose neighbours do (fresh5's 9702 frame 94 and 9703 frame 101: the view onto the black lumen),
+        and the wrongly held frames read p90 0.29-0.51 once the release began.  0.6; 0 turns the release off
+        (the rule before round 13).  The price: a gain on a scene dim enough that it clips nothing after it is
+        measured from its third frame on (a step from a near-black frame at 0.07 of the light to 0.42:
+        ``tests/nav/test_saturating_step.py``); ``advance`` stays off for ``brightening_window_s`` after it
+        (``advance_max_brightening``).
     saturating_step : bool
         Gate: a frame that saturates at least ``saturating_step_fraction`` of its field and whose median rose at
         least ``saturating_step_ratio`` times over the gain step's reference (by at least ``gain_step_min_rise``)
@@ -623,6 +643,7 @@ class NavConfig:
     gain_step: float = 3.5
     gain_step_min_rise: float = 0.1
     gain_step_blank_hold_s: float = 0.5
+    gain_step_release_upper: float = 0.6
     saturating_step: bool = True
     saturating_step_ratio: float = 2.5
     saturating_step_fraction: float = 0.35
@@ -718,6 +739,8 @@ class NavConfig:
             (self.gain_step > 1.0, "gain_step must be > 1", self.gain_step),
             (0.0 <= self.gain_step_min_rise <= 1.0, "gain_step_min_rise must be in [0, 1]", self.gain_step_min_rise),
             (self.gain_step_blank_hold_s > 0.0, "gain_step_blank_hold_s must be > 0", self.gain_step_blank_hold_s),
+            (0.0 <= self.gain_step_release_upper <= 1.0, "gain_step_release_upper must be in [0, 1] (0: off)",
+             self.gain_step_release_upper),
             (isinstance(self.saturating_step, bool), "saturating_step must be True or False", self.saturating_step),
             (self.saturating_step_ratio > 1.0, "saturating_step_ratio must be > 1", self.saturating_step_ratio),
             (0.0 < self.saturating_step_fraction <= 1.0, "saturating_step_fraction must be in (0, 1]",

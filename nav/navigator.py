@@ -78,7 +78,13 @@ class _GainStep:
         # A step seen by its saturated share is judged by the frame's own state, not by the levels before it:
         # the gain going back un-saturates the field, and a view that moved on meanwhile has other levels.
         desaturated = self.saturating and not saturated >= cfg.saturating_step_fraction
-        released = back or fallen or unclipped or desaturated
+        # Whatever the levels before it, a frame that shows nothing a gain over-exposes ends the step
+        # (NavConfig.gain_step_release_upper): under a tenth of the field colour-clipped and its brightest tenth
+        # well under saturation.  From a black reference the view swinging off the lumen onto a wall reads as a
+        # step, and the levels never come back near black (fresh14 clip 10603: held 16 frames, 8 with the lumen
+        # in view, clipped 0.00-0.03, p90 0.29-0.42).
+        sound = levels[1] < cfg.gain_step_release_upper and clipped < _UPPER_SHARE  # False when NaN: no colour
+        released = back or fallen or unclipped or desaturated or sound
         if released and self.releasing:
             return None
         # One frame is not enough: a swing onto a dark region (a black blade shadow) reads like the gain

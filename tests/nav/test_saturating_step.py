@@ -29,8 +29,9 @@ SCENE = ElbowScene(semi_axes_mm=(8.3, 9.7), bend_radius_mm=45.0, bend_angle_deg=
 POSE = TipPose(s_mm=38.7, offset_mm=(-2.5, -1.1), yaw_deg=-30.0, pitch_deg=13.0)
 SHADOW = RimShadow(angle_deg=300.0, span_deg=200.0, depth=0.45, darkness=0.3)
 FRAME_NS = 33_333_333
-#: The old behaviour: neither rule (a step from a blank frame held as long as any other).
-OLD = NavConfig(saturating_step=False, gain_step_blank_hold_s=NavConfig().exposure_max_hold_s)
+#: The old behaviour: neither rule (a step from a blank frame held as long as any other, whatever its frames show).
+OLD = NavConfig(saturating_step=False, gain_step_blank_hold_s=NavConfig().exposure_max_hold_s,
+                gain_step_release_upper=0.0)
 #: Frames a step from a blank reference holds at most.
 BLANK_HOLD = round(NavConfig().gain_step_blank_hold_s * 1e9 / FRAME_NS)
 
@@ -120,14 +121,32 @@ def test_a_step_measured_from_a_near_black_frame_holds_only_briefly(gain):
 
 
 def test_a_gain_step_out_of_a_near_black_frame_is_still_over_exposure():
-    # The view down the black lumen, then the gain x6 on the same view: its frames pass every other gate (no
-    # more than a sound exposure saturates), the ratio to the black frame is all that shows the step.
-    black, bright = _result(0.07), _result(0.42)
-    assert _quality(bright).ok
+    # The view down the black lumen, then a gain on the same view that clips as the seen sets' gain x6 frames
+    # after a black one do (fresh5's 9701: clipped 0.12-0.24, p90 0.73-0.89): its frames pass every other gate
+    # (no more than a sound exposure saturates), the ratio to the black frame is all that shows the step.
+    black, bright = _result(0.07), _result(0.84)
+    quality = _quality(bright)
+    assert quality.ok and quality.clipped >= 0.1
     assert 8 <= BLANK_HOLD
     commands = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10)
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[8:16])
     assert all(c.reason != "overexposed" for c in commands[18:])
+
+
+def test_a_gain_step_out_of_a_near_black_frame_that_clips_nothing_is_measured_from_its_third_frame():
+    # Gain x6 on the black frame lands on a sound exposure (clipped 0.01, p90 0.44: NavConfig.gain_step_release_upper):
+    # nothing in it is over-exposed, as nothing is in a view swung off the black lumen onto a wall, which reads the
+    # same.  Its first two frames are held (one frame does not release), then it is measured; advance stays off.
+    black, bright = _result(0.07), _result(0.42)
+    quality = _quality(bright)
+    assert quality.ok and quality.clipped < 0.1 and quality.upper < NavConfig().gain_step_release_upper
+    commands = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10)
+    assert all(c.reason == "overexposed" and not c.valid for c in commands[8:10])
+    assert all(c.reason != "overexposed" for c in commands[10:])
+    assert not any(c.advance for c in commands[8:16])
+    # With the release off (the rule before round 13) the whole stretch is held.
+    old = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8, NavConfig(gain_step_release_upper=0.0))
+    assert all(c.reason == "overexposed" for c in old[8:16])
 
 
 @pytest.mark.parametrize("kwargs", [{"saturating_step_ratio": 1.0}, {"saturating_step_fraction": 0.0},
