@@ -289,14 +289,17 @@ class NavConfig:
         while the command coasted 51-55 deg off and the raw point was 12-20 deg off.  The same held fresh11's clip
         10305 (frames 59-74, 12 in view), fresh9's 10103 (122-149, a reference that was not blank: 3 in view) and
         fresh14's 10605 (41-69, 12 in view).  On the seen sets (bench_nav's tuning, tuning-occluded, fresh5-fresh12,
-        fresh14; bench_nav_torus's 9401-9810, 10901-10910) every gain x6 frame either clips 0.12 or more of its
-        field (fresh5's 9701, dimmest: 0.12-0.24, p90 0.73-0.89; the torus renderer's 0.25-0.93) or is one frame of
-        a stretch whose neighbours do (fresh5's 9702 frame 94 and 9703 frame 101: the view onto the black lumen),
-        and the wrongly held frames read p90 0.29-0.51 once the release began.  0.6; 0 turns the release off
-        (the rule before round 13).  The price: a gain on a scene dim enough that it clips nothing after it is
-        measured from its third frame on (a step from a near-black frame at 0.07 of the light to 0.42:
-        ``tests/nav/test_saturating_step.py``); ``advance`` stays off for ``brightening_window_s`` after it
-        (``advance_max_brightening``).
+        fresh14; bench_nav_torus's 9401-9810, 10901-10910) every gain x6 frame clips a tenth of its field or more or
+        has a p90 of 0.70 or more (fresh5's 9701, the dimmest after a blank reference: clipped 0.12-0.24, p90
+        0.73-0.89; the torus renderer's: p90 0.30-0.47, clipped 0.25-0.93), or is one frame of a stretch whose
+        neighbours do (fresh5's 9702 frame 94 and 9703 frame 101: the view onto the black lumen); the frames that
+        released the wrongly held steps read p90 0.31-0.47 (0.56-0.59 for fresh9's 10103, whose p90 falls on to
+        0.40, and for 10605's covered frames).  0.6; 0 turns the release off (the rule before round 13).
+        docs/accuracy.md, round 13: fresh14 13.3 / 34.1 -> 13.1 / 24.0 deg (median / p90), fresh9 11.1 / 31.9 ->
+        10.9 / 25.5, fresh11's p90 16.8 -> 16.5, every other seen set, the gates and the real frames unchanged.
+        The price: a gain on a scene dim enough that it clips nothing after it is measured from its third frame on
+        (a step from a near-black frame at 0.07 of the light to 0.42: ``tests/nav/test_saturating_step.py``);
+        ``advance`` stays off for ``brightening_window_s`` after it (``advance_max_brightening``).
     saturating_step : bool
         Gate: a frame that saturates at least ``saturating_step_fraction`` of its field and whose median rose at
         least ``saturating_step_ratio`` times over the gain step's reference (by at least ``gain_step_min_rise``)
