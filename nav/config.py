@@ -497,6 +497,27 @@ class NavConfig:
         31.9, 2.13 -> 11.6 / 28.4, 1.68; tuning-occluded 8.8 / 18.7, 0.88 -> 8.8 / 17.9, 0.88; torus
         9401-9410 13.2 / 30.2, 1.21 -> 13.2 / 30.0, 1.18; fresh8 4.50 -> 4.54; tuning and torus 9501-9510
         unchanged; the lag per clip unchanged on every clip.  0: off.
+    confidence_noise_floor : float
+        A measurement whose confidence ``c`` is under ``confidence_noise_reference`` (``c_ref``) is weighed in the
+        filter's update as if its noise were ``c_ref / max(c, confidence_noise_floor)`` times
+        ``measurement_noise`` (:mod:`nav.filter`); the gate, the swing test and the roll-back still test it under
+        ``measurement_noise``, so what they reject they still reject.  The steering's excess jitter is mostly
+        leaps of the raw point between rival regions that persist for frames (docs/accuracy.md, round 13:
+        50-84 % of the steering's excess in pairs over 5 deg on fresh9, fresh12 and tuning-occluded does not come
+        back within 3 frames), many of them at confidences of 0.01-0.2; a doubted leap is now followed a share of
+        the way, and a confident point (the real swing, the way back) at once.  0.03, chosen on the seen sets
+        fresh9, fresh12, fresh14, tuning and tuning-occluded (an offline replay of the benchmark's scoring,
+        steering excess jitter deg/frame, reference 0.2): 0 (off) 1.78 / 2.43 / 1.52 / 0.36 / 0.90, 0.01 1.65 / 2.35
+        / 1.45 / 0.36 / 0.92, 0.03 1.68 / 2.26 / 1.45 / 0.36 / 0.92, 0.06 1.75 / 2.26 / 1.45 / 0.36 / 0.92.  0: off.
+    confidence_noise_reference : float
+        See ``confidence_noise_floor``: the confidence from which a measurement is weighed as ``measurement_noise``
+        says.  0.5, chosen on the same sets (steering median deg, excess jitter deg/frame, lag frames per clip):
+        0.2 (``min_confidence``) gives fresh9 10.9, 1.68, fresh12 10.7, 2.26, fresh14 13.3, 1.45, tuning 7.1,
+        0.36, tuning-occluded 8.9, 0.92; 0.3 11.0, 1.59 / 10.7, 2.30 / 13.3, 1.42 / 7.1, 0.36 / 9.0, 0.92; 0.5
+        10.8, 1.46 / 10.7, 2.02 / 13.4, 1.38 / 7.2, 0.35 / 9.0, 0.87, a frame more lag on 3 of fresh12's 6 clips;
+        0.7 10.8, 1.43 / 10.5, 1.96 / 13.3, 1.27 / 7.3, 0.35 / 8.9, 0.81; 1.0 11.0, 1.41 / 10.4, 1.93 / 13.4, 1.23
+        / 7.5, 0.36 / 9.0, 0.77, a frame more on tuning-occluded's and fresh14's clips: the higher, the less
+        jitter and the later into a low-confidence swing (tuning's median 7.1 -> 7.5 at 1.0).
     region_hold : bool
         The region chosen on the last frame with a measurement is kept over a higher-scoring rival whose centroid
         lies farther than ``region_hold_radius`` from it, unless the rival's score is more than
@@ -646,6 +667,8 @@ class NavConfig:
     steer_smoothing: float = 0.0
     steer_smoothing_floor: float = 0.3
     switch_hold: float = 0.1
+    confidence_noise_floor: float = 0.03
+    confidence_noise_reference: float = 0.5
     region_hold: bool = True
     region_hold_margin: float = 0.15
     region_hold_radius: float = 0.2
@@ -750,6 +773,12 @@ class NavConfig:
             (0.0 <= self.steer_smoothing_floor <= 1.0, "steer_smoothing_floor must be in [0, 1]",
              self.steer_smoothing_floor),
             (self.switch_hold >= 0.0, "switch_hold must be >= 0 (0: off)", self.switch_hold),
+            (0.0 <= self.confidence_noise_floor <= 1.0, "confidence_noise_floor must be in [0, 1]",
+             self.confidence_noise_floor),
+            (0.0 < self.confidence_noise_reference <= 1.0, "confidence_noise_reference must be in (0, 1]",
+             self.confidence_noise_reference),
+            (self.confidence_noise_floor <= self.confidence_noise_reference,
+             "confidence_noise_floor must be <= confidence_noise_reference", self.confidence_noise_floor),
             (isinstance(self.region_hold, bool), "region_hold must be True or False", self.region_hold),
             (0.0 <= self.region_hold_margin < 1.0, "region_hold_margin must be in [0, 1)", self.region_hold_margin),
             (self.region_hold_radius >= 0.0, "region_hold_radius must be >= 0", self.region_hold_radius),

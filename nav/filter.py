@@ -18,7 +18,11 @@ covariances step by step.
 
 Around that filter:
 
-* ``R = sigma^2 I`` whatever the measurement's confidence; the navigator offers every frame that
+* ``R = sigma^2 I`` in the gate whatever the measurement's confidence, and in the update too for a
+  confident one; a doubted one (confidence under ``NavConfig.confidence_noise_reference``) is weighed by
+  ``R = (sigma c_ref / max(c, c_floor))^2 I`` in the update (``step``'s ``noise_scale``, set by the navigator:
+  see ``NavConfig.confidence_noise_floor``), so a leap of the raw point to a region it doubts moves the state
+  a share of the way.  The navigator offers every frame that
   passed the quality gates and has a region, and the confidence decides only whether the command
   is ``valid`` (``min_confidence`` with its hysteresis) and may advance.  Offering only the valid
   ones left the steering on a stale prediction through low-confidence stretches (on the rendered
@@ -174,6 +178,8 @@ class SteeringFilter:
         self._recent_nis: list[float] = []
         # (x, P, q, recent NIS, its time) before the last step, when that step accepted a measurement.
         self._undo: tuple | None = None
+        # This step's measurement standard deviation over measurement_noise (step's noise_scale).
+        self._noise_scale = 1.0
 
     @property
     def initialized(self) -> bool:
@@ -201,7 +207,7 @@ class SteeringFilter:
         x = self._kf.x[:, 0]
         return float(x[0] + dt * x[1]), float(x[2] + dt * x[3])
 
-    def step(self, measurement: np.ndarray | None, *, timestamp_ns: int) -> FilterStep:
+    def step(self, measurement: np.ndarray | None, *, timestamp_ns: int, noise_scale: float = 1.0) -> FilterStep:
         """Advance to ``timestamp_ns`` and fold in ``measurement`` if it is usable.
 
         Parameters
@@ -211,12 +217,20 @@ class SteeringFilter:
             evidence for one): the filter coasts.
         timestamp_ns : int
             The frame's media timestamp; must increase from call to call.
+        noise_scale : float
+            The measurement's standard deviation in units of ``measurement_noise`` (1: the configured noise) in
+            the update, which moves the state less the larger it is.  The gate, the swing test and the roll-back
+            still test it under ``measurement_noise``: a larger ``R`` there would let through the leaps they
+            reject.
 
         Returns
         -------
         FilterStep
         """
         z = self._check(measurement, timestamp_ns)
+        if not (math.isfinite(noise_scale) and noise_scale > 0.0):
+            raise NavInputError(f"noise_scale must be a finite number > 0, got {noise_scale!r}")
+        self._noise_scale = noise_scale
         cfg = self._config
         reset = False
         if self._initialized and (timestamp_ns - self._last_accepted_ns) * 1e-9 > cfg.reset_gap_s:
@@ -266,7 +280,7 @@ class SteeringFilter:
             self._initialize(z, timestamp_ns)
             return self._result(nis=nis, gated=False, coasting=False, reset=True)
 
-        self._kf.update(z, R=R)
+        self._kf.update(z, R=self._measurement_covariance(self._noise_scale))
         self._symmetrize()
         self._n_gated = 0
         self._last_accepted_ns = timestamp_ns
@@ -295,7 +309,7 @@ class SteeringFilter:
             self._kf.x, self._kf.P, self._q, self._recent_nis, self._F, self._Q = current
             return None
         self._adapt(nis)
-        self._kf.update(z, R=R)
+        self._kf.update(z, R=self._measurement_covariance(self._noise_scale))
         self._symmetrize()
         self._n_gated = 0
         self._last_accepted_ns = timestamp_ns
@@ -331,8 +345,10 @@ class SteeringFilter:
             )
         return z
 
-    def _measurement_covariance(self) -> np.ndarray:
-        return np.eye(2) * self._config.measurement_noise**2
+    def _measurement_covariance(self, scale: float = 1.0) -> np.ndarray:
+        """``R``: the configured noise, which the gate tests every measurement under, or ``scale`` times its
+        standard deviation, which a measurement's update weighs it by (``step``'s ``noise_scale``)."""
+        return np.eye(2) * (self._config.measurement_noise * scale)**2
 
     def _initialize(self, z: np.ndarray, timestamp_ns: int) -> None:
         kf = self._kf

@@ -365,7 +365,11 @@ class Navigator:
         # confidence under the hysteresis, the steering coasted on a stale point for up to
         # reset_gap_s (tuning-occluded, clip 102: 61 deg off for 28 frames, the raw point 10-17).
         measurement = features.lumen if available else None
-        step = self._filter.step(measurement, timestamp_ns=timestamp_ns)
+        noise_scale = 1.0
+        if cfg.confidence_noise_floor > 0.0 and features.confidence < cfg.confidence_noise_reference:
+            # A point the navigator doubts moves the state less (NavConfig.confidence_noise_floor).
+            noise_scale = cfg.confidence_noise_reference / max(features.confidence, cfg.confidence_noise_floor)
+        step = self._filter.step(measurement, timestamp_ns=timestamp_ns, noise_scale=noise_scale)
         steer_x, steer_y = self._output(step, measurement, (features.runner_up_x, features.runner_up_y))
         ahead = math.hypot(steer_x, steer_y) <= cfg.advance_radius
         self._ok_run = self._ok_run + 1 if quality.ok else 0
