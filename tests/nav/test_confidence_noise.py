@@ -12,8 +12,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from nav.config import NavConfig
+from nav.errors import NavConfigError, NavInputError
+from nav.filter import SteeringFilter
 from nav.navigator import Navigator
 from tests.nav.scenes import NARROW_CAMERA, blob_depth, depth_result
 
@@ -73,3 +76,14 @@ def test_a_confident_point_is_weighed_as_before():
     assert all(c.confidence >= NavConfig().confidence_noise_reference for c in new[1:])
     assert new[-1].steer_x > 0.4
     assert [(c.steer_x, c.steer_y) for c in new] == [(c.steer_x, c.steer_y) for c in old]
+
+
+def test_bad_settings_and_noise_scales_are_refused():
+    with pytest.raises(NavConfigError, match="confidence_noise_floor must be <= confidence_noise_reference"):
+        NavConfig(confidence_noise_floor=0.6, confidence_noise_reference=0.5)
+    with pytest.raises(NavConfigError, match="confidence_noise_reference must be in"):
+        NavConfig(confidence_noise_reference=0.0)
+    steering = SteeringFilter(NavConfig())
+    for scale in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(NavInputError, match="noise_scale must be a finite number > 0"):
+            steering.step(np.zeros(2), timestamp_ns=1, noise_scale=scale)
