@@ -503,9 +503,9 @@ class NavConfig:
         ``measurement_noise`` (:mod:`nav.filter`); the gate, the swing test and the roll-back still test it under
         ``measurement_noise``, so what they reject they still reject.  The steering's excess jitter is mostly
         leaps of the raw point between rival regions that persist for frames (docs/accuracy.md, round 13:
-        50-84 % of the steering's excess in pairs over 5 deg on fresh9, fresh12 and tuning-occluded does not come
-        back within 3 frames), many of them at confidences of 0.01-0.2; a doubted leap is now followed a share of
-        the way, and a confident point (the real swing, the way back) at once.  0.03, chosen on the seen sets
+        69-96 % of the steering's excess in pairs over 5 deg on fresh9, fresh12 and tuning-occluded does not come
+        back half way within 3 frames), many of them at confidences of 0.01-0.2; a doubted leap is now followed a
+        share of the way, and a confident point (the real swing, the way back) at once.  0.03, chosen on the seen sets
         fresh9, fresh12, fresh14, tuning and tuning-occluded (an offline replay of the benchmark's scoring,
         steering excess jitter deg/frame, reference 0.2): 0 (off) 1.78 / 2.43 / 1.52 / 0.36 / 0.90, 0.01 1.65 / 2.35
         / 1.45 / 0.36 / 0.92, 0.03 1.68 / 2.26 / 1.45 / 0.36 / 0.92, 0.06 1.75 / 2.26 / 1.45 / 0.36 / 0.92.  0: off.
@@ -517,7 +517,11 @@ class NavConfig:
         10.8, 1.46 / 10.7, 2.02 / 13.4, 1.38 / 7.2, 0.35 / 9.0, 0.87, a frame more lag on 3 of fresh12's 6 clips;
         0.7 10.8, 1.43 / 10.5, 1.96 / 13.3, 1.27 / 7.3, 0.35 / 8.9, 0.81; 1.0 11.0, 1.41 / 10.4, 1.93 / 13.4, 1.23
         / 7.5, 0.36 / 9.0, 0.77, a frame more on tuning-occluded's and fresh14's clips: the higher, the less
-        jitter and the later into a low-confidence swing (tuning's median 7.1 -> 7.5 at 1.0).
+        jitter and the later into a low-confidence swing (tuning's median 7.1 -> 7.5 at 1.0).  In the benchmarks
+        beside 0 (docs/accuracy.md, round 13; 18 seen sets, 13 of them not tuned on): the excess jitter lower on 16
+        (fresh12 2.43 -> 2.02, fresh14 1.52 -> 1.38, torus 10901-10910 0.88 -> 0.84), higher on fresh11 (1.17 ->
+        1.28, clip 10305's lag 1 -> 10 frames); a frame more lag on 10 of 114 clips; still over the trivial cue's
+        on every set.
     region_hold : bool
         The region chosen on the last frame with a measurement is kept over a higher-scoring rival whose centroid
         lies farther than ``region_hold_radius`` from it, unless the rival's score is more than
