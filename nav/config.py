@@ -584,6 +584,25 @@ class NavConfig:
         0.9 leaves more); 0.9: torus 9401-9410 11.6 / 30.4, tuning 7.1 / 12.0, tuning-occluded 8.9 / 20.0,
         the recordings as with 0.95; 0.97 (offline replay of the torus and pass frames) pulls on some of
         pass's frames again.  1: every region (no gate).
+    rim_opening : bool
+        An opening cut by the field's rim is judged as the opening, not as the sliver the rim leaves of it
+        (:mod:`nav.regions`): a candidate with at least ``regions.BAND_RIM`` (0.2) of its outline on the
+        rim, near black against its own border (``rim_opening_contrast``), counts as compact (1, hence no
+        rim penalty), as large as the disc on its chord along the rim if that is larger than what is in
+        view, and is not taken out as a rim band.  Physics: the airway is far, so near black by the
+        inverse-square falloff, and its edge is a step from the lit wall around it; a dark patch on a near
+        wall (pigment, a fold's shade, gauze) is only somewhat darker than its surround; the part of the
+        opening beyond the rim is unseen, so its visible shape says nothing of its compactness, but it is
+        at least as wide as the stretch of the rim it crosses.  Made for patient 1 sequence 4's glottis
+        slivers along the bottom edge (docs/accuracy.md, round 11, kind A: taken out as rim bands, or losing
+        on compactness and area to a compact dark patch at the top edge).  False: round 12's choice.
+    rim_opening_contrast : float
+        The least ratio of the border's median brightness to the candidate's own (linear brightness) for
+        ``rim_opening``.  Patient 1 sequence 4 (the tuning half, docs/accuracy.md round 13): the glottis
+        slivers read 4.7-5.1, the compact dark patches at the top edge that beat them 1.5-3.3.  3.0.
+    rim_opening_ring : int
+        The border's width for ``rim_opening_contrast``, in grid samples (at most 160 across: 4 is 2.5 % of
+        the width), wide enough to reach the lit wall past the opening's blurred edge.
     """
 
     deep_fraction: float = 0.05
@@ -656,6 +675,9 @@ class NavConfig:
     silhouette_roughness: float = 0.4
     silhouette_outward: float = 0.0
     silhouette_solidity: float = 0.95
+    rim_opening: bool = True
+    rim_opening_contrast: float = 3.0
+    rim_opening_ring: int = 4
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -742,6 +764,8 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (self.rim_opening_contrast >= 1.0, "rim_opening_contrast must be >= 1", self.rim_opening_contrast),
+            (1 <= self.rim_opening_ring <= 64, "rim_opening_ring must be in [1, 64]", self.rim_opening_ring),
             (isinstance(self.exposure_jump_gated_reference, bool),
              "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",

@@ -66,7 +66,7 @@ from nav import reductions
 from nav.config import NavConfig
 from nav.errors import NavInputError
 from nav.fieldcache import LastField
-from nav.regions import find_regions
+from nav.regions import RimOpening, find_regions
 from sfs.views import SideView, side_view
 
 #: Feature maps are computed on a grid at most this many samples wide: the lumen is a large
@@ -694,9 +694,13 @@ def lumen_features(
                          brightness=brightness)
     candidates = usable | blank
     hold = held is not None and config.region_hold
+    # An opening cut by the rim is judged by its darkness against its border (NavConfig.rim_opening).
+    opening = (RimOpening(brightness=brightness, contrast=config.rim_opening_contrast, ring=config.rim_opening_ring)
+               if config.rim_opening and brightness is not None else None)
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction, held=held if hold else None,
-                          hold_margin=config.region_hold_margin, hold_radius=config.region_hold_radius)
+                          hold_margin=config.region_hold_margin, hold_radius=config.region_hold_radius,
+                          opening=opening)
     best = choice.best
     if best is None:
         return _invalid(slope, slope_x, bend, support)

@@ -30,6 +30,14 @@ centroid, which lies inward of the true lumen.
 Before the levels, the top level's components that hug the rim (a thin band along it, the shadow of
 a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.
 
+**An opening cut by the rim** (``NavConfig.rim_opening``): a candidate on the rim (at least
+:data:`BAND_RIM` of its outline) that is near black against its own border (the median brightness of
+the field samples within ``rim_opening_ring`` grid samples outside it at least ``rim_opening_contrast``
+times its own) is a far opening running out of the view, not a dark patch on a near wall, whatever the
+shape of the sliver the rim leaves of it.  It is judged as the opening it is part of: compact (1, so no
+rim penalty either), and at least as large as the disc on its chord along the rim (an opening is at
+least as wide as the stretch of the rim it crosses); and it is no rim band.
+
 These weights were chosen on the tuning split only (rendered tuning family and vocalfolds
 sequences 1-2; benchmarks/bench_nav.py prints both splits).
 """
@@ -193,7 +201,7 @@ class _FieldGeometry:
     distance transform are computed once per field stop rather than per frame.
     """
 
-    __slots__ = ("_field", "_rim_distance", "n_field", "rim", "rim_index")
+    __slots__ = ("_field", "_rim_distance", "edge", "n_field", "rim", "rim_index")
 
     def __init__(self, field: np.ndarray) -> None:
         self._field = field.copy()
@@ -205,6 +213,12 @@ class _FieldGeometry:
         self.rim.flags.writeable = False
         self.rim_index = np.flatnonzero(self.rim)
         self.rim_index.flags.writeable = False
+        # The frame's edge: field samples on the grid's border (all of the rim without a field stop).
+        edge = np.zeros(field.shape, bool)
+        edge[[0, -1], :] = True
+        edge[:, [0, -1]] = True
+        self.edge = field & edge
+        self.edge.flags.writeable = False
         self._rim_distance: np.ndarray | None = None
 
     def rim_distance(self) -> np.ndarray:
@@ -304,10 +318,49 @@ def _order_statistics(ranked: np.ndarray, kth: list[int], placed: tuple[int, np.
     return values
 
 
+@dataclass(frozen=True, slots=True)
+class RimOpening:
+    """The evidence of an opening cut by the rim (``NavConfig.rim_opening``; see the module docstring).
+
+    Attributes
+    ----------
+    brightness : ndarray, shape (h, w), float
+        Linear brightness on the score's grid.
+    contrast : float
+        The least ratio of the border's median brightness to the candidate's (``rim_opening_contrast``).
+    ring : int
+        The border's width in grid samples (``rim_opening_ring``).
+    """
+
+    brightness: np.ndarray
+    contrast: float
+    ring: int
+
+    def near_black(self, inside: np.ndarray, top: int, left: int, field: np.ndarray) -> bool:
+        """Whether the samples ``inside`` (a bool array whose corner is the grid sample (top, left)) are near
+        black against their border: the field samples within ``ring`` outside them, in a box ``ring`` wider."""
+        ring = self.ring
+        rows, cols = field.shape
+        r0, c0 = max(0, top - ring), max(0, left - ring)
+        r1, c1 = min(rows, top + inside.shape[0] + ring), min(cols, left + inside.shape[1] + ring)
+        region = np.zeros((r1 - r0, c1 - c0), bool)
+        region[top - r0:top - r0 + inside.shape[0], left - c0:left - c0 + inside.shape[1]] = inside
+        size = 2 * ring + 1
+        grown = cv2.dilate(region.view(np.uint8), np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=0).view(bool)
+        box = (slice(r0, r1), slice(c0, c1))
+        border = grown & ~region & field[box]
+        if not border.any() or not region.any():
+            return False
+        brightness = self.brightness[box]
+        own = float(np.median(brightness[region]))
+        return float(np.median(brightness[border])) >= self.contrast * max(own, 1e-4)
+
+
 def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
                  shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float,
                  held: tuple[float, float] | None = None, hold_margin: float = 0.0,
-                 hold_radius: float = 0.0) -> RegionChoice:
+                 hold_radius: float = 0.0, opening: RimOpening | None = None) -> RegionChoice:
     """Candidate regions of the score map and the choice among them (see the module docstring).
 
     Parameters
@@ -332,6 +385,9 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         score is more than ``1 / (1 - hold_margin)`` times its own (``NavConfig.region_hold``).
     hold_margin, hold_radius : float
         See ``held``; ``hold_margin`` 0 keeps nothing.
+    opening : RimOpening or None
+        The evidence of an opening cut by the rim (``NavConfig.rim_opening``), or None: no candidate is
+        judged as one.
 
     Returns
     -------
@@ -350,7 +406,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
-    bands = _rim_bands(labelled, geometry)
+    bands = _rim_bands(labelled, geometry, field, opening)
     if bands is not None:
         candidates = candidates & ~bands
         ranked = score[candidates]
@@ -375,7 +431,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
         areas = labelled.stats[:, cv2.CC_STAT_AREA]
         for label in (areas[1:] >= min_area).nonzero()[0] + 1:
             regions.append(_region(labelled, int(label), score, field, coordinates, stride=stride, shape=shape,
-                                   n_field=n_field, prior=prior, threshold=float(threshold)))
+                                   n_field=n_field, prior=prior, threshold=float(threshold),
+                                   opening=opening, edge=geometry.edge))
             region_levels.append(level)
     if not regions:
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
@@ -433,10 +490,12 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
                         widest=labelled.labels, held_over=held_over)
 
 
-def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
+def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
+               opening: RimOpening | None = None) -> np.ndarray | None:
     """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow.
 
-    None when no component is a band.  Each component is read inside its bounding box: outside it
+    None when no component is a band.  A component near black against its border (``opening``) is an
+    opening cut by the rim, no band.  Each component is read inside its bounding box: outside it
     lies none of it, and inside it its samples come in the same row-major order as on the whole grid.
     """
     # Only components with a sample on the rim can touch it (such a sample is on their boundary).
@@ -457,10 +516,33 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry) -> np.ndarray | None:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
             if compactness(col[box][inside], row[box][inside], 1.0) < BAND_COMPACT:
+                if _opening_chord(level, label, box, inside, field, geometry.edge, opening) is not None:
+                    continue  # an opening the frame's edge cuts, not a shadow along it
                 if bands is None:
                     bands = np.zeros(level.labels.shape, bool)
                 bands[box] |= inside
     return bands
+
+
+def _opening_chord(level: _Level, label: int, box: tuple[slice, slice], inside: np.ndarray, field: np.ndarray,
+                   edge: np.ndarray, opening: RimOpening | None) -> float | None:
+    """The chord (grid samples) along the frame's edge of a component that is an opening the edge cuts
+    (``NavConfig.rim_opening``), else None.
+
+    An opening: at least :data:`BAND_RIM` of the component's outline on the frame's edge (``edge``, the
+    field samples on the grid's border), and near black against its border (:meth:`RimOpening.near_black`).
+    The chord is the diagonal of the box round its samples on the edge.
+    """
+    if opening is None:
+        return None
+    on_edge = inside & edge[box]
+    n_boundary = int(level.stats[label, cv2.CC_STAT_AREA] - level.interior_count[label])
+    if np.count_nonzero(on_edge) < BAND_RIM * max(1, n_boundary):
+        return None
+    if not opening.near_black(inside, box[0].start, box[1].start, field):
+        return None
+    rows, cols = on_edge.nonzero()
+    return math.hypot(float(np.ptp(cols)), float(np.ptp(rows)))
 
 
 def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
@@ -485,7 +567,8 @@ def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tup
 
 
 def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coordinates: tuple, *, stride: int,
-            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float) -> Region:
+            shape: tuple[int, int], n_field: int, prior: tuple[float, float] | None, threshold: float,
+            opening: RimOpening | None = None, edge: np.ndarray | None = None) -> Region:
     stat = level.stats[label]
     mask = level.labels == label
     # The samples in row-major order, their four coordinates in one np.take: C-ordered, each row
@@ -507,6 +590,13 @@ def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coo
     compact = compactness(cols, rows, float(stride**2))
     mean_score = float(reductions.mean(values))
     area = int(stat[cv2.CC_STAT_AREA]) / n_field
+    if opening is not None and edge is not None and rim_contact >= BAND_RIM:
+        box = _box(stat)
+        chord = _opening_chord(level, label, box, mask[box], field, edge, opening)
+        if chord is not None:
+            # An opening cut by the frame's edge (NavConfig.rim_opening): compact, at least the disc on its chord.
+            compact = 1.0
+            area = max(area, math.pi * chord * chord / 4.0 / n_field)
     value = mean_score**SCORE_POWER * compact * area**AREA_POWER
     value *= 1.0 - RIM_PENALTY * rim_contact * (1.0 - compact)
     if prior is not None:
