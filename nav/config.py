@@ -585,11 +585,15 @@ class NavConfig:
         the recordings as with 0.95; 0.97 (offline replay of the torus and pass frames) pulls on some of
         pass's frames again.  1: every region (no gate).
     rim_opening : bool
-        An opening cut by the field's rim is judged as the opening, not as the sliver the rim leaves of it
+        An opening cut by the frame's edge is judged as the opening, not as the sliver the edge leaves of it
         (:mod:`nav.regions`): a candidate with at least ``regions.BAND_RIM`` (0.2) of its outline on the
-        rim, near black against its own border (``rim_opening_contrast``), counts as compact (1, hence no
-        rim penalty), as large as the disc on its chord along the rim if that is larger than what is in
-        view, and is not taken out as a rim band.  Physics: the airway is far, so near black by the
+        frame's edge (the field's rim where it runs along the image border, ``regions.EDGE_RUN``: all of it
+        without a field stop, none of a round stop inside the frame), convex (``rim_opening_solidity``), not
+        mostly blank (``regions.OPENING_MAX_BLANK``) and near black against its own border
+        (``rim_opening_contrast``), counts as compact (1, hence no rim penalty), as large as the disc on its
+        chord along the edge if that is larger than what is in view, and is not taken out as a rim band.
+        Not at a round field stop: the renders' blade shadows along the stop are as black against their
+        border as an opening (tuning-occluded, seen: with the rule at every rim, steering p90 20.0 -> 54.0).  Physics: the airway is far, so near black by the
         inverse-square falloff, and its edge is a step from the lit wall around it; a dark patch on a near
         wall (pigment, a fold's shade, gauze) is only somewhat darker than its surround; the part of the
         opening beyond the rim is unseen, so its visible shape says nothing of its compactness, but it is
@@ -603,6 +607,14 @@ class NavConfig:
     rim_opening_ring : int
         The border's width for ``rim_opening_contrast``, in grid samples (at most 160 across: 4 is 2.5 % of
         the width), wide enough to reach the lit wall past the opening's blurred edge.
+    rim_opening_solidity : float
+        The least solidity (:func:`nav.regions.hull_solidity`, area over convex hull's) of a ``rim_opening``
+        candidate: an opening is convex and so is the frame, hence what the frame shows of it; a black corner
+        outside a round field stop, or a shadow following the rim's arc, is concave.  Patient 1 sequence 4 (the
+        tuning half): the glottis slivers 0.64-0.92; the two candidates the rule wrongly took (0008, 0068, on
+        neither airway nor tool) 0.57 and 0.51, the other non-airway ones 0.63-0.66 (on frames it did not change).
+        0.6: sequence 4 0.80 -> 0.84 (no gate: those two frames lost).  Candidates mostly blank are refused
+        before (``regions.OPENING_MAX_BLANK``).
     """
 
     deep_fraction: float = 0.05
@@ -678,6 +690,7 @@ class NavConfig:
     rim_opening: bool = True
     rim_opening_contrast: float = 3.0
     rim_opening_ring: int = 4
+    rim_opening_solidity: float = 0.6
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -766,6 +779,8 @@ class NavConfig:
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
             (self.rim_opening_contrast >= 1.0, "rim_opening_contrast must be >= 1", self.rim_opening_contrast),
             (1 <= self.rim_opening_ring <= 64, "rim_opening_ring must be in [1, 64]", self.rim_opening_ring),
+            (0.0 <= self.rim_opening_solidity <= 1.0, "rim_opening_solidity must be in [0, 1]",
+             self.rim_opening_solidity),
             (isinstance(self.exposure_jump_gated_reference, bool),
              "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",

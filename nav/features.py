@@ -695,7 +695,8 @@ def lumen_features(
     candidates = usable | blank
     hold = held is not None and config.region_hold
     # An opening cut by the rim is judged by its darkness against its border (NavConfig.rim_opening).
-    opening = (RimOpening(brightness=brightness, contrast=config.rim_opening_contrast, ring=config.rim_opening_ring)
+    opening = (RimOpening(brightness=brightness, contrast=config.rim_opening_contrast, ring=config.rim_opening_ring,
+                          solidity=config.rim_opening_solidity, blank=blank)
                if config.rim_opening and brightness is not None else None)
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction, held=held if hold else None,

@@ -30,11 +30,12 @@ centroid, which lies inward of the true lumen.
 Before the levels, the top level's components that hug the rim (a thin band along it, the shadow of
 a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.
 
-**An opening cut by the rim** (``NavConfig.rim_opening``): a candidate on the rim (at least
-:data:`BAND_RIM` of its outline) that is near black against its own border (the median brightness of
-the field samples within ``rim_opening_ring`` grid samples outside it at least ``rim_opening_contrast``
-times its own) is a far opening running out of the view, not a dark patch on a near wall, whatever the
-shape of the sliver the rim leaves of it.  It is judged as the opening it is part of: compact (1, so no
+**An opening cut by the frame's edge** (``NavConfig.rim_opening``): a candidate on the frame's edge (at
+least :data:`BAND_RIM` of its outline; :func:`_frame_edge`), convex, not mostly blank
+(:data:`OPENING_MAX_BLANK`) and near black against its own border (the median brightness of the field
+samples within ``rim_opening_ring`` grid samples outside it at least ``rim_opening_contrast`` times its
+own) is a far opening running out of the view, not a dark patch on a near wall, whatever the shape of
+the sliver the edge leaves of it.  It is judged as the opening it is part of: compact (1, so no
 rim penalty either), and at least as large as the disc on its chord along the rim (an opening is at
 least as wide as the stretch of the rim it crosses); and it is no rim band.
 
@@ -87,6 +88,15 @@ CORE_LEVELS = 2
 BAND_HUG = 0.45
 BAND_RIM = 0.2
 BAND_COMPACT = 0.75
+#: The frame's edge cuts the view where the field runs along the grid's border for at least this share of the
+#: side (:func:`_frame_edge`): a round field stop inscribed in the frame touches the border over 15 of 160 grid
+#: samples (0.09: bench_nav's rendered families, 320 x 240 with the stop's radius half the height).
+EDGE_RUN = 0.25
+#: An opening cut by the frame's edge (``NavConfig.rim_opening``) is near black, not black: its far walls send a
+#: little light back (patient 1 sequence 4's glottis slivers: median linear brightness 0.008-0.034, none of them
+#: blank).  A candidate with more than this share of its samples blank (no light came back at all: the outside of
+#: a field stop the SFS stage's fit missed, a black occluder; rendered fresh5, seen) shows nothing of what is there.
+OPENING_MAX_BLANK = 0.5
 #: A region with at least this share of its outline on the rim leaves the view.
 AT_RIM_CONTACT = 0.5
 #: Outlines are simplified to at most this many points.
@@ -213,11 +223,7 @@ class _FieldGeometry:
         self.rim.flags.writeable = False
         self.rim_index = np.flatnonzero(self.rim)
         self.rim_index.flags.writeable = False
-        # The frame's edge: field samples on the grid's border (all of the rim without a field stop).
-        edge = np.zeros(field.shape, bool)
-        edge[[0, -1], :] = True
-        edge[:, [0, -1]] = True
-        self.edge = field & edge
+        self.edge = _frame_edge(field)
         self.edge.flags.writeable = False
         self._rim_distance: np.ndarray | None = None
 
@@ -228,6 +234,24 @@ class _FieldGeometry:
             distance.flags.writeable = False
             self._rim_distance = distance
         return self._rim_distance
+
+
+def _frame_edge(field: np.ndarray) -> np.ndarray:
+    """The frame's edge where it cuts the view: the field samples on the grid's border in straight runs along it of
+    at least :data:`EDGE_RUN` of that side (the whole border without a field stop; the top and bottom of a stop
+    wider than the frame; nothing of a round stop inside the frame, which meets the border at a point if at all)."""
+    edge = np.zeros(field.shape, bool)
+    for index in ((0, slice(None)), (-1, slice(None)), (slice(None), 0), (slice(None), -1)):
+        line = field[index]
+        # The runs of the field along this side: their starts and ends from the steps of the padded line.
+        steps = np.diff(np.concatenate(([0], line.view(np.uint8), [0])).astype(np.int8))
+        starts, ends = (steps == 1).nonzero()[0], (steps == -1).nonzero()[0]
+        on_side = np.zeros(line.size, bool)
+        for start, end in zip(starts, ends, strict=True):
+            if end - start >= EDGE_RUN * line.size:
+                on_side[start:end] = True
+        edge[index] |= on_side
+    return edge
 
 
 #: The last field's geometry (see :class:`_FieldGeometry`).
@@ -330,11 +354,18 @@ class RimOpening:
         The least ratio of the border's median brightness to the candidate's (``rim_opening_contrast``).
     ring : int
         The border's width in grid samples (``rim_opening_ring``).
+    solidity : float
+        The least area over convex hull's area (:func:`hull_solidity`, ``rim_opening_solidity``).
+    blank : ndarray, shape (h, w), bool, or None
+        The field's samples with no estimate (no light came back); a candidate more than
+        :data:`OPENING_MAX_BLANK` of them is black, not near black (None: no sample is blank).
     """
 
     brightness: np.ndarray
     contrast: float
     ring: int
+    solidity: float = 0.0
+    blank: np.ndarray | None = None
 
     def near_black(self, inside: np.ndarray, top: int, left: int, field: np.ndarray) -> bool:
         """Whether the samples ``inside`` (a bool array whose corner is the grid sample (top, left)) are near
@@ -351,6 +382,9 @@ class RimOpening:
         box = (slice(r0, r1), slice(c0, c1))
         border = grown & ~region & field[box]
         if not border.any() or not region.any():
+            return False
+        if self.blank is not None and np.count_nonzero(self.blank[box] & region) > OPENING_MAX_BLANK * np.count_nonzero(
+                region):
             return False
         brightness = self.brightness[box]
         own = float(np.median(brightness[region]))
@@ -529,8 +563,10 @@ def _opening_chord(level: _Level, label: int, box: tuple[slice, slice], inside: 
     """The chord (grid samples) along the frame's edge of a component that is an opening the edge cuts
     (``NavConfig.rim_opening``), else None.
 
-    An opening: at least :data:`BAND_RIM` of the component's outline on the frame's edge (``edge``, the
-    field samples on the grid's border), and near black against its border (:meth:`RimOpening.near_black`).
+    An opening: at least :data:`BAND_RIM` of the component's outline on the frame's edge (``edge``,
+    :func:`_frame_edge`), convex (:func:`hull_solidity` at least ``opening.solidity``: an opening and the
+    frame are convex, so is what the frame shows of it) and near black against its border
+    (:meth:`RimOpening.near_black`).
     The chord is the diagonal of the box round its samples on the edge.
     """
     if opening is None:
@@ -539,10 +575,22 @@ def _opening_chord(level: _Level, label: int, box: tuple[slice, slice], inside: 
     n_boundary = int(level.stats[label, cv2.CC_STAT_AREA] - level.interior_count[label])
     if np.count_nonzero(on_edge) < BAND_RIM * max(1, n_boundary):
         return None
-    if not opening.near_black(inside, box[0].start, box[1].start, field):
+    if hull_solidity(inside) < opening.solidity or not opening.near_black(inside, box[0].start, box[1].start, field):
         return None
     rows, cols = on_edge.nonzero()
     return math.hypot(float(np.ptp(cols)), float(np.ptp(rows)))
+
+
+def hull_solidity(inside: np.ndarray) -> float:
+    """The count of ``inside``'s samples over the area of their convex hull, the hull of the sample centres grown by
+    half a sample round its perimeter (its area plus half its perimeter plus 1: a lone sample, a straight run and a
+    sampled rectangle read 1; a sampled disc about 0.97; a crescent or the black corner outside a round field stop
+    far less)."""
+    rows, cols = inside.nonzero()
+    if rows.size < 3:
+        return 1.0
+    hull = cv2.convexHull(np.stack([cols, rows], axis=1).astype(np.int32))
+    return rows.size / (cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0)
 
 
 def _rim_point(field: np.ndarray, x: float, y: float, *, stride: int, shape: tuple[int, int]) -> tuple[float, float]:
