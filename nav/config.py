@@ -586,20 +586,19 @@ class NavConfig:
         pass's frames again.  1: every region (no gate).
     rim_opening : bool
         An opening cut by the frame's edge is judged as the opening, not as the sliver the edge leaves of it
-        (:mod:`nav.regions`): a candidate with at least ``regions.BAND_RIM`` (0.2) of its outline on the
-        frame's edge (the field's rim where it runs along the image border, ``regions.EDGE_RUN``: all of it
-        without a field stop, none of a round stop inside the frame), convex (``rim_opening_solidity``), not
-        mostly blank (``regions.OPENING_MAX_BLANK``) and near black against its own border
-        (``rim_opening_contrast``), counts as compact (1, hence no rim penalty), as large as the disc on its
-        chord along the edge if that is larger than what is in view, and is not taken out as a rim band.
-        Not at a round field stop: the renders' blade shadows along the stop are as black against their
-        border as an opening (tuning-occluded, seen: with the rule at every rim, steering p90 20.0 -> 54.0).  Physics: the airway is far, so near black by the
-        inverse-square falloff, and its edge is a step from the lit wall around it; a dark patch on a near
-        wall (pigment, a fold's shade, gauze) is only somewhat darker than its surround; the part of the
-        opening beyond the rim is unseen, so its visible shape says nothing of its compactness, but it is
-        at least as wide as the stretch of the rim it crosses.  Made for patient 1 sequence 4's glottis
-        slivers along the bottom edge (docs/accuracy.md, round 11, kind A: taken out as rim bands, or losing
-        on compactness and area to a compact dark patch at the top edge).  False: round 12's choice.
+        (:mod:`nav.regions`): a candidate with at least ``regions.BAND_RIM`` (0.2) of its outline on the frame's edge
+        (the field's rim where it runs along the image border, ``regions.EDGE_RUN``: all of it without a field stop,
+        none of a round stop inside the frame), convex (``rim_opening_solidity``), not mostly blank
+        (``regions.OPENING_MAX_BLANK``) and near black against its own border (``rim_opening_contrast``), counts as
+        compact (1, hence no rim penalty), as large as the disc on its chord along the edge if that is larger than what
+        is in view, and is not taken out as a rim band. Not at a round field stop: the renders' blade shadows along the
+        stop are as black against their border as an opening (tuning-occluded, seen: with the rule at every rim,
+        steering p90 20.0 -> 54.0). Physics: the airway is far, so near black by the inverse-square falloff, and its
+        edge is a step from the lit wall around it; a dark patch on a near wall (pigment, a fold's shade, gauze) is only
+        somewhat darker than its surround; the part of the opening beyond the rim is unseen, so its visible shape says
+        nothing of its compactness, but it is at least as wide as the stretch of the rim it crosses.  Made for patient 1
+        sequence 4's glottis slivers along the bottom edge (docs/accuracy.md, round 11, kind A: taken out as rim bands,
+        or losing on compactness and area to a compact dark patch at the top edge).  False: round 12's choice.
     rim_opening_contrast : float
         The least ratio of the border's median brightness to the candidate's own (linear brightness) for
         ``rim_opening``.  Patient 1 sequence 4 (the tuning half, docs/accuracy.md round 13): the glottis

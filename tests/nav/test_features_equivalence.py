@@ -38,9 +38,9 @@ from tests.nav.test_regions_equivalence import (
     _random_case,
 )
 
-# a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py): it is off here, so that the
-# frozen copies compute the same point.
-_NO_PULL = dict(silhouette_pull=0.0)
+# a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py) and no rim opening (nav14r's rule,
+# tested in test_rim_opening.py): they are off here, so that the frozen copies compute the same point.
+_NO_PULL = dict(silhouette_pull=0.0, rim_opening=False)
 CONFIGS = (NavConfig(**_NO_PULL), NavConfig(depth_point=0.0, **_NO_PULL),
            NavConfig(ray_distance_power=1.0, dark_blend=0.0, **_NO_PULL),
            NavConfig(lit_penalty=0.0, deep_fraction=0.3, **_NO_PULL),
