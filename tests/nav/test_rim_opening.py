@@ -100,3 +100,43 @@ def test_bad_settings_are_refused():
         NavConfig(rim_opening_contrast=0.5)
     with pytest.raises(NavConfigError, match="rim_opening_ring"):
         NavConfig(rim_opening_ring=0)
+
+
+def test_a_blank_band_on_the_frame_edge_is_no_opening(monkeypatch):
+    # A band along the bottom edge with no estimate at all (no light came back: the outside of a field stop the
+    # SFS stage's fit missed, a black occluder; rendered fresh5) beside an opening in view at (0, -0.4).  It is
+    # black, not near black: the rule leaves it alone and the point stays on the opening, as without the rule.
+    # Without the blank gate (OPENING_MAX_BLANK above 1) the band is judged an opening and wins (measured:
+    # (0.00, 0.97)).
+    import nav.regions
+
+    result, opening = _scene(opening_y=-0.4, opening_sigma=0.2, patch_y=5.0, albedo=0.45)
+    y, x = np.mgrid[0:H, 0:W]
+    band = (y > (H - 1) / 2 + 0.94 * H / 2) & (np.abs(x - (W - 1) / 2) < 0.7 * W / 2)
+    valid = ~band
+    blank_band = depth_result(np.where(valid, result.depth, 0.0), valid,
+                              brightness=np.where(valid, result.brightness, 0.0))
+    features, old = _features(blank_band, CONFIG), _features(blank_band, _old())
+    assert _in_opening(features, opening) and features.lumen_y == pytest.approx(-0.4, abs=0.05)
+    assert (features.lumen_x, features.lumen_y) == (old.lumen_x, old.lumen_y)
+    monkeypatch.setattr(nav.regions, "OPENING_MAX_BLANK", 1.01)
+    ungated = _features(blank_band, CONFIG)
+    assert not _in_opening(ungated, opening) and ungated.lumen_y > 0.9
+
+
+def test_a_concave_near_black_region_on_the_frame_edge_is_no_opening():
+    # A near-black U along the bottom edge (a band with two horns rising from it: the shape of the black outside
+    # of a round stop, or of a shadow round an arc; solidity 0.33, under rim_opening_solidity 0.6) beside an opening
+    # in view at (0, -0.4).  An opening and the frame are convex, so is what the frame shows of it: the rule leaves
+    # the U alone.  Without the solidity gate the U is judged an opening and wins (measured: (0.00, 0.92)).
+    result, opening = _scene(opening_y=-0.4, opening_sigma=0.2, patch_y=5.0, albedo=0.45)
+    y, x = np.mgrid[0:H, 0:W]
+    nx, ny = (x - (W - 1) / 2) / (W / 2), (y - (H - 1) / 2) / (H / 2)
+    u_shape = ((ny > 0.94) & (np.abs(nx) < 0.7)) | ((np.abs(np.abs(nx) - 0.65) < 0.05) & (ny > 0.7))
+    scene = depth_result(np.where(u_shape, 0.8, result.depth), np.ones((H, W), bool),
+                         brightness=np.where(u_shape, 0.01, result.brightness))
+    features, old = _features(scene, CONFIG), _features(scene, _old())
+    assert _in_opening(features, opening) and features.lumen_y == pytest.approx(-0.4, abs=0.05)
+    assert (features.lumen_x, features.lumen_y) == (old.lumen_x, old.lumen_y)
+    ungated = _features(scene, dataclasses.replace(CONFIG, rim_opening_solidity=0.0))
+    assert not _in_opening(ungated, opening) and ungated.lumen_y > 0.9
