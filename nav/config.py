@@ -632,6 +632,36 @@ class NavConfig:
         0.9 leaves more); 0.9: torus 9401-9410 11.6 / 30.4, tuning 7.1 / 12.0, tuning-occluded 8.9 / 20.0,
         the recordings as with 0.95; 0.97 (offline replay of the torus and pass frames) pulls on some of
         pass's frames again.  1: every region (no gate).
+    rim_opening : bool
+        An opening cut by the frame's edge is judged as the opening, not as the sliver the edge leaves of it
+        (:mod:`nav.regions`): a candidate with at least ``regions.BAND_RIM`` (0.2) of its outline on the frame's edge
+        (the field's rim where it runs along the image border, ``regions.EDGE_RUN``: all of it without a field stop,
+        none of a round stop inside the frame), convex (``rim_opening_solidity``), not mostly blank
+        (``regions.OPENING_MAX_BLANK``) and near black against its own border (``rim_opening_contrast``), counts as
+        compact (1, hence no rim penalty), as large as the disc on its chord along the edge if that is larger than what
+        is in view, and is not taken out as a rim band. Not at a round field stop: the renders' blade shadows along the
+        stop are as black against their border as an opening (tuning-occluded, seen: with the rule at every rim,
+        steering p90 20.0 -> 54.0). Physics: the airway is far, so near black by the inverse-square falloff, and its
+        edge is a step from the lit wall around it; a dark patch on a near wall (pigment, a fold's shade, gauze) is only
+        somewhat darker than its surround; the part of the opening beyond the rim is unseen, so its visible shape says
+        nothing of its compactness, but it is at least as wide as the stretch of the rim it crosses.  Made for patient 1
+        sequence 4's glottis slivers along the bottom edge (docs/accuracy.md, round 11, kind A: taken out as rim bands,
+        or losing on compactness and area to a compact dark patch at the top edge).  False: round 12's choice.
+    rim_opening_contrast : float
+        The least ratio of the border's median brightness to the candidate's own (linear brightness) for
+        ``rim_opening``.  Patient 1 sequence 4 (the tuning half, docs/accuracy.md round 13): the glottis
+        slivers read 4.7-5.1, the compact dark patches at the top edge that beat them 1.5-3.3.  3.0.
+    rim_opening_ring : int
+        The border's width for ``rim_opening_contrast``, in grid samples (at most 160 across: 4 is 2.5 % of
+        the width), wide enough to reach the lit wall past the opening's blurred edge.
+    rim_opening_solidity : float
+        The least solidity (:func:`nav.regions.hull_solidity`, area over convex hull's) of a ``rim_opening``
+        candidate: an opening is convex and so is the frame, hence what the frame shows of it; a black corner
+        outside a round field stop, or a shadow following the rim's arc, is concave.  Patient 1 sequence 4 (the
+        tuning half): the glottis slivers 0.64-0.92; the two candidates the rule wrongly took (0008, 0068, on
+        neither airway nor tool) 0.57 and 0.51, the other non-airway ones 0.63-0.66 (on frames it did not change).
+        0.6: sequence 4 0.80 -> 0.84 (no gate: those two frames lost).  Candidates mostly blank are refused
+        before (``regions.OPENING_MAX_BLANK``).
     """
 
     deep_fraction: float = 0.05
@@ -707,6 +737,10 @@ class NavConfig:
     silhouette_roughness: float = 0.4
     silhouette_outward: float = 0.0
     silhouette_solidity: float = 0.95
+    rim_opening: bool = True
+    rim_opening_contrast: float = 3.0
+    rim_opening_ring: int = 4
+    rim_opening_solidity: float = 0.6
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -795,6 +829,10 @@ class NavConfig:
             (self.depth_roughness >= 0.0, "depth_roughness must be >= 0", self.depth_roughness),
             (0.0 <= self.depth_agreement <= 1.0, "depth_agreement must be in [0, 1]", self.depth_agreement),
             (0.0 <= self.depth_blend <= 1.0, "depth_blend must be in [0, 1]", self.depth_blend),
+            (self.rim_opening_contrast >= 1.0, "rim_opening_contrast must be >= 1", self.rim_opening_contrast),
+            (1 <= self.rim_opening_ring <= 64, "rim_opening_ring must be in [1, 64]", self.rim_opening_ring),
+            (0.0 <= self.rim_opening_solidity <= 1.0, "rim_opening_solidity must be in [0, 1]",
+             self.rim_opening_solidity),
             (isinstance(self.exposure_jump_gated_reference, bool),
              "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",
