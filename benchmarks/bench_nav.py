@@ -397,7 +397,7 @@ class FamilyRanges:
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
 HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
-            "fresh10", "fresh11", "fresh12", "fresh13", "fresh14", "fresh15")
+            "fresh10", "fresh11", "fresh12", "fresh13", "fresh14", "fresh15", "fresh16")
 
 
 #: The span of every family up to fresh8 (fresh8's narrow beam and wide view included), with fresh9's
@@ -561,6 +561,12 @@ RANGES = (
     # span and swings.  Run once by the lead, for the claim of changes made after it.
     FamilyRanges("fresh15", **_WHOLE_SPAN,
                  seeds=(10701, 10702, 10703, 10704, 10705, 10706),
+                 swing=(30.0, 2)),
+    # Defined by the lead in the thirteenth round (2026-12-17 18:07 UTC), after round 14's claim on
+    # fresh15 and torus 11001-11010 had been run and before any later change was measured; the same
+    # span and swings.  Run once by the lead, for the claim of changes made after it.
+    FamilyRanges("fresh16", **_WHOLE_SPAN,
+                 seeds=(10801, 10802, 10803, 10804, 10805, 10806),
                  swing=(30.0, 2)),
 )
 
@@ -1037,7 +1043,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh14", action="store_true",
                         help="also run the 'fresh14' family: round 13's held-out rendered claim (run; seen since)")
     parser.add_argument("--fresh15", action="store_true",
-                        help="also run the 'fresh15' family: the next held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh15' family: round 14's held-out rendered claim (run; seen since)")
+    parser.add_argument("--fresh16", action="store_true",
+                        help="also run the 'fresh16' family: the next held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")
