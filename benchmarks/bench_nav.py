@@ -564,9 +564,11 @@ RANGES = (
                  swing=(30.0, 2)),
     # Defined by the lead in the thirteenth round (2026-12-17 18:07 UTC), after round 14's claim on
     # fresh15 and torus 11001-11010 had been run and before any later change was measured; the same
-    # span and swings.  Run once by the lead, for the claim of changes made after it.
+    # span and swings.  Run once by the lead, for the claim of changes made after it.  Seed 10804 draws
+    # a tube that folds onto itself (bend radius 16.3 mm under its 17.0 mm semi-axis: ElbowScene refuses
+    # it), so the next seed, 10807, takes its place: chosen by whether the scene exists, nothing scored.
     FamilyRanges("fresh16", **_WHOLE_SPAN,
-                 seeds=(10801, 10802, 10803, 10804, 10805, 10806),
+                 seeds=(10801, 10802, 10803, 10805, 10806, 10807),
                  swing=(30.0, 2)),
 )
 
