@@ -17,6 +17,8 @@ waiting for the interpreter lock.  Also each sink ``write``'s wall time and ever
 * ``gcfreeze``: ``gc.collect()`` and ``gc.freeze()`` when the first frame is recorded;
 * ``idle``: the writer threads run at ``SCHED_IDLE`` instead of :data:`stream.sinks.writer.WRITER_NICENESS`;
 * ``childidle``: the Rerun child runs at ``SCHED_IDLE`` instead of ``CHILD_NICE``;
+* ``worker``: the command runs with ``--sfs-worker always`` (the SFS stage in its worker process, which realtime
+  pace otherwise runs in the loop's own thread), to measure the worker path at realtime beside the default;
 * ``sliceX``: the loop's thread asks the scheduler for an X ms slice (``sched_setattr``, Linux 6.12+'s EEVDF
   custom slice; the default read 1.4 ms on the 2-core machine).
 
@@ -146,6 +148,8 @@ def _apply(part: str, run_stats: Any) -> None:
                 os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
 
         stream.sinks.rerun_sink.os = _IdleChild()  # type: ignore[assignment]
+    elif part == "worker":
+        sys.argv += ["--sfs-worker", "always"]
     elif part.startswith("slice"):
         _set_slice(threading.get_native_id(), int(float(part[5:]) * 1e6))
     elif part != "base":
