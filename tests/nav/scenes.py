@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from nav.config import NavConfig
+from nav.navigator import Navigator
+from nav.quality import frame_quality
 from sfs.config import CameraConfig
 from sfs.depth import DepthResult, normalize_depth
 from sfs.views import side_view, top_view
@@ -11,6 +14,8 @@ from sfs.views import side_view, top_view
 #: A narrow-field camera: every ray is within 2.5 deg of the axis, so ray distance and z-depth
 #: differ by under 0.1 % and an analytic z-depth blob's centre is where the navigator ranks deepest.
 NARROW_CAMERA = CameraConfig(hfov_deg=5.0)
+#: A 30 fps stream's frame period, the media time between the frames :func:`navigate` hands on.
+FRAME_NS = 33_333_333
 
 
 def depth_result(depth: np.ndarray, valid_mask: np.ndarray, *, field_mask: np.ndarray | None = None,
@@ -54,3 +59,16 @@ def truth_result(rendering) -> DepthResult:
 def blank_result(shape: tuple[int, int] = (120, 160)) -> DepthResult:
     """A frame where nothing came back (lens covered)."""
     return depth_result(np.full(shape, np.nan, np.float32), np.zeros(shape, dtype=bool))
+
+
+def result_quality(result: DepthResult, config: NavConfig | None = None):
+    """The navigator's frame-quality gates on ``result``'s working-size images (the default NavConfig's)."""
+    return frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask,
+                         config=NavConfig() if config is None else config, clipped_mask=result.work_clipped_mask)
+
+
+def navigate(results: list[DepthResult], config: NavConfig | None = None, *, hfov_deg: float,
+             frame_ns: int = FRAME_NS) -> list:
+    """A fresh navigator's commands over ``results`` (a camera of ``hfov_deg``), one frame every ``frame_ns``."""
+    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=hfov_deg))
+    return [navigator.update(r, frame=k, timestamp_ns=k * frame_ns) for k, r in enumerate(results)]

@@ -14,16 +14,14 @@ import pytest
 
 from nav.config import NavConfig
 from nav.errors import NavConfigError
-from nav.navigator import Navigator
-from nav.quality import frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from tests.nav.scenes import FRAME_NS, navigate, result_quality
 
 CAMERA = EndoscopeCamera(width=320, height=240, light_offset_mm=(2.0, 1.0), noise_sigma=1.0)
 SCENE = ElbowScene(albedo_variation=0.35, albedo_seed=3)
 POSE = TipPose(s_mm=5.0)
-FRAME_NS = 33_333_333
 #: BGR reflectance of tissue relative to its red.
 TINT = np.array([0.45, 0.55, 1.0])
 
@@ -46,9 +44,6 @@ def _result(gain: float, red_gain: float = 1.0) -> DepthResult:
     return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=CAMERA.hfov_deg)))(_red(gain, red_gain))
 
 
-def _run(sequence: list[DepthResult], config: NavConfig | None = None) -> list:
-    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=CAMERA.hfov_deg))
-    return [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
 
 
 def _clipped_share(result: DepthResult) -> float:
@@ -58,17 +53,18 @@ def _clipped_share(result: DepthResult) -> float:
 def test_a_gain_step_that_clips_red_is_over_exposure_the_grey_cannot_see():
     sound, bright = _result(1.0), _result(6.0)
     # The grey never reaches full scale: the saturation gates pass the gain x6 frame alone...
-    assert _run([bright])[0].reason == "ok"
+    assert navigate([bright], hfov_deg=CAMERA.hfov_deg)[0].reason == "ok"
     # ... while its red channel clips over far more of the field than before.
     assert _clipped_share(bright) - _clipped_share(sound) >= NavConfig().exposure_jump
-    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 15)
+    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 15, hfov_deg=CAMERA.hfov_deg)
     assert all(c.valid for c in commands[5:10])
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     back = next(k for k, c in enumerate(commands[18:]) if c.valid)
     assert back <= 10
     # The rule is what decides: off, the gain x6 frames pass as ok (with the gain-step gate off too, which
     # sees this step as well: the median rises several times and the clipped red holds the p90).
-    off = _run([sound] * 10 + [bright] * 8, NavConfig(exposure_jump=1.0, exposure_release=0.0, gain_step=1e6))
+    off = navigate([sound] * 10 + [bright] * 8, NavConfig(exposure_jump=1.0, exposure_release=0.0, gain_step=1e6),
+                   hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason == "ok" for c in off[10:18])
 
 
@@ -76,13 +72,13 @@ def test_a_camera_that_always_clips_red_is_not_over_exposed():
     # SimCol3D's colon clips red over 0.42-0.48 of every ordinary frame: steady, no step.
     steady = _result(1.0, red_gain=4.0)
     assert _clipped_share(steady) > NavConfig().exposure_jump
-    commands = _run([steady] * 30)
+    commands = navigate([steady] * 30, hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason != "overexposed" for c in commands)
 
 
 def test_a_clipped_share_that_stays_up_is_released_after_the_longest_hold():
     config = NavConfig(exposure_max_hold_s=1.0)
-    commands = _run([_result(1.0)] * 10 + [_result(6.0)] * 60, config)
+    commands = navigate([_result(1.0)] * 10 + [_result(6.0)] * 60, config, hfov_deg=CAMERA.hfov_deg)
     held = [c.reason == "overexposed" for c in commands[10:]]
     hold = round(config.exposure_max_hold_s * 1e9 / FRAME_NS)
     assert all(held[: hold + 1]) and not any(held[hold + 2:])
@@ -94,7 +90,7 @@ def test_the_gain_going_back_while_the_view_changes_ends_the_jump():
     before, bright, after = _result(1.0), _result(6.0, red_gain=1.5), _result(1.0, red_gain=2.5)
     assert _clipped_share(after) > _clipped_share(before) + NavConfig().exposure_release
     assert _clipped_share(bright) - _clipped_share(after) >= NavConfig().exposure_jump
-    commands = _run([before] * 10 + [bright] * 5 + [after] * 5)
+    commands = navigate([before] * 10 + [bright] * 5 + [after] * 5, hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason == "overexposed" for c in commands[10:15])
     assert all(c.reason != "overexposed" for c in commands[15:])
 
@@ -105,7 +101,7 @@ def test_without_colour_information_the_rule_does_not_judge():
     strip = [DepthResult(depth=r.work_depth, brightness=r.work_brightness, field_mask=r.work_field_mask,
                          valid_mask=r.work_valid_mask, highlight_mask=r.work_highlight_mask,
                          side_view=r.work_side_view, top_view=r.work_top_view, model=r.model) for r in (sound, bright)]
-    commands = _run([strip[0]] * 10 + [strip[1]] * 8)
+    commands = navigate([strip[0]] * 10 + [strip[1]] * 8, hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason == "ok" for c in commands[10:18])
 
 
@@ -122,15 +118,15 @@ def test_the_gain_step_gate_sees_a_red_clipping_step_by_its_clipped_p90():
     # (the brightest tenth's grey is held where its red clipped), but half the field is colour-clipped,
     # so the p90 counts as risen as far as it could (NavConfig.gain_step).
     def levels(result: DepthResult) -> tuple[float, float]:
-        q = frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask, config=NavConfig(),
-                          clipped_mask=result.work_clipped_mask)
+        q = result_quality(result)
         return q.level + 0.01, q.upper + 0.01
 
     (m0, u0), (m1, u1) = levels(_result(1.0)), levels(_result(6.0))
     assert m1 / m0 >= NavConfig().gain_step > u1 / u0
     assert _clipped_share(_result(6.0)) >= 0.1
     sound, bright = _result(1.0), _result(6.0)
-    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 15, NavConfig(exposure_jump=1.0, exposure_release=0.0))
+    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 15, NavConfig(exposure_jump=1.0, exposure_release=0.0),
+                        hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     assert next(k for k, c in enumerate(commands[18:]) if c.valid) <= 10
 
@@ -158,13 +154,13 @@ def test_a_scene_that_clips_red_is_not_over_exposed_after_a_covered_lens():
     assert all(_clipped_share(c) == 0.0 for c in covered)
     assert _clipped_share(steady) >= NavConfig().exposure_jump
     sequence = [steady] * 10 + covered + [steady] * 20
-    commands = _run(sequence)
+    commands = navigate(sequence, hfov_deg=CAMERA.hfov_deg)
     assert all(c.valid for c in commands[5:10])
     assert all(c.reason == "covered" and not c.valid and not c.advance for c in commands[10:16])
     back = next(k for k, c in enumerate(commands[16:]) if c.valid)
     assert back <= 10
     assert all(c.reason == "ok" for c in commands[16 + back:])
     # The rule is what decides: measured against the covered frame, the scene is held over-exposed.
-    old = _run(sequence, NavConfig(exposure_jump_gated_reference=False))
+    old = navigate(sequence, NavConfig(exposure_jump_gated_reference=False), hfov_deg=CAMERA.hfov_deg)
     assert all(c.reason == "overexposed" and not c.valid for c in old[16:])
 

@@ -17,11 +17,10 @@ import pytest
 
 from nav.config import NavConfig
 from nav.errors import NavConfigError
-from nav.navigator import Navigator
-from nav.quality import frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, ToolBar, occlude, render_elbow
+from tests.nav.scenes import FRAME_NS, navigate, result_quality
 
 HFOV_DEG = 55.0
 SCENE = ElbowScene(semi_axes_mm=(15.0, 8.7), bend_radius_mm=50.0, bend_angle_deg=34.0, bend_direction_deg=120.0,
@@ -29,7 +28,6 @@ SCENE = ElbowScene(semi_axes_mm=(15.0, 8.7), bend_radius_mm=50.0, bend_angle_deg
 POSE = TipPose(s_mm=20.0, yaw_deg=8.0, pitch_deg=5.0)
 OCCLUDERS = (RimShadow(angle_deg=180.0, span_deg=180.0, depth=0.42, darkness=0.02),
              ToolBar(angle_deg=20.0, length=1.1, width=0.3, darkness=0.05, highlight=240.0))
-FRAME_NS = 33_333_333
 
 
 @functools.cache
@@ -41,24 +39,18 @@ def _result(gain: float) -> DepthResult:
     return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=HFOV_DEG)))(image)
 
 
-def _quality(result: DepthResult, config: NavConfig | None = None):
-    return frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask,
-                         config=NavConfig() if config is None else config, clipped_mask=result.work_clipped_mask)
 
 
-def _run(sequence: list[DepthResult], config: NavConfig | None = None) -> list:
-    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=HFOV_DEG))
-    return [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
 
 
 def _rise(sound: DepthResult, bright: DepthResult) -> float:
     """The smaller of the median's and the p90's ratio, as the gate reads them (plus 0.01)."""
-    a, b = _quality(sound), _quality(bright)
+    a, b = result_quality(sound), result_quality(bright)
     return min((b.level + 0.01) / (a.level + 0.01), (b.upper + 0.01) / (a.upper + 0.01))
 
 
 def test_a_gain_step_of_a_dim_occluded_scene_passes_every_other_gate():
-    sound, bright = _quality(_result(1.0)), _quality(_result(6.0))
+    sound, bright = result_quality(_result(1.0)), result_quality(_result(6.0))
     assert sound.ok and bright.ok
     # The occluders keep the darkest tenth black, under half the field saturates ...
     assert bright.floor < NavConfig().overexposed_floor
@@ -71,27 +63,27 @@ def test_a_gain_step_of_a_dim_occluded_scene_passes_every_other_gate():
 
 def test_a_gain_step_is_over_exposure_until_the_gain_is_back():
     sound, bright = _result(1.0), _result(6.0)
-    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 12)
+    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 12, hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     # The release needs two frames that look released: the first frame back is still gated.
     assert commands[18].reason == "overexposed"
     assert all(c.reason != "overexposed" for c in commands[19:])
     # The rule is what decides: off, the gain x6 frames pass the gates.
-    off = _run([sound] * 10 + [bright] * 8, NavConfig(gain_step=1e6))
+    off = navigate([sound] * 10 + [bright] * 8, NavConfig(gain_step=1e6), hfov_deg=HFOV_DEG)
     assert all(c.reason != "overexposed" for c in off[10:18])
 
 
 def test_a_gain_step_is_not_released_by_one_dark_frame():
     # A swing onto the black shadow reads like the gain going back for one frame (fresh5, clip 9702).
     sound, bright, dark = _result(1.0), _result(6.0), _result(0.05)
-    commands = _run([sound] * 10 + [bright] * 3 + [dark] + [bright] * 4)
+    commands = navigate([sound] * 10 + [bright] * 3 + [dark] + [bright] * 4, hfov_deg=HFOV_DEG)
     assert all(c.reason in ("overexposed", "dark") and not c.valid for c in commands[10:18])
 
 
 def test_a_gain_that_stays_up_is_the_scene_s_own_after_the_hold():
     sound, bright = _result(1.0), _result(6.0)
     hold = round(NavConfig().exposure_max_hold_s * 1e9 / FRAME_NS)
-    commands = _run([sound] * 5 + [bright] * (hold + 10))
+    commands = navigate([sound] * 5 + [bright] * (hold + 10), hfov_deg=HFOV_DEG)
     assert commands[5].reason == "overexposed"
     assert commands[-1].reason != "overexposed"
 
@@ -99,14 +91,15 @@ def test_a_gain_that_stays_up_is_the_scene_s_own_after_the_hold():
 @pytest.mark.parametrize("margin, gated", [(0.95, True), (1.05, False)])
 def test_the_gain_step_is_the_configured_one(margin, gated):
     rise = _rise(_result(1.0), _result(6.0))
-    commands = _run([_result(1.0)] * 5 + [_result(6.0)] * 3, NavConfig(gain_step=rise * margin))
+    commands = navigate([_result(1.0)] * 5 + [_result(6.0)] * 3, NavConfig(gain_step=rise * margin), hfov_deg=HFOV_DEG)
     assert (commands[5].reason == "overexposed") is gated
 
 
 def test_a_small_rise_near_black_is_no_gain_step():
     # gain_step_min_rise: the same ratio with the median rising less than the threshold is not a step.
-    rise = _quality(_result(6.0)).level - _quality(_result(1.0)).level
-    commands = _run([_result(1.0)] * 5 + [_result(6.0)] * 3, NavConfig(gain_step_min_rise=min(1.0, rise + 0.01)))
+    rise = result_quality(_result(6.0)).level - result_quality(_result(1.0)).level
+    commands = navigate([_result(1.0)] * 5 + [_result(6.0)] * 3, NavConfig(gain_step_min_rise=min(1.0, rise + 0.01)),
+                        hfov_deg=HFOV_DEG)
     assert commands[5].reason != "overexposed"
 
 
@@ -121,8 +114,8 @@ def test_the_gain_step_reference_is_a_frame_that_passed_the_gates():
     # After a dark (blank) frame there is no reference: a lit frame is not a "step" from black.
     sound = _result(1.0)
     dark = _result(0.02)
-    assert _quality(dark).reason == "dark"
-    commands = _run([sound] * 3 + [dark] * 3 + [sound] * 3)
+    assert result_quality(dark).reason == "dark"
+    commands = navigate([sound] * 3 + [dark] * 3 + [sound] * 3, hfov_deg=HFOV_DEG)
     assert all(c.reason != "overexposed" for c in commands)
     assert np.isfinite(commands[-1].lumen_x)
 

@@ -19,18 +19,16 @@ import pytest
 
 from nav.config import NavConfig
 from nav.errors import NavConfigError
-from nav.navigator import Navigator
-from nav.quality import frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
+from tests.nav.scenes import FRAME_NS, navigate, result_quality
 
 HFOV_DEG = 85.0
 WIDTH, HEIGHT = 160, 120
 SCENE = ElbowScene(semi_axes_mm=(12.6, 14.0), bend_radius_mm=47.7, bend_angle_deg=49.3, bend_direction_deg=330.6,
                    albedo=0.26, albedo_variation=0.42, albedo_seed=3)
 SHADOW = RimShadow(angle_deg=226.8, span_deg=159.2, depth=0.455, darkness=0.246)
-FRAME_NS = 33_333_333
 #: Frames looking along the tube at the lumen, then the one looking down it (black), then the swing.
 LIT, BLACK = 8, 8
 SWING = 9
@@ -63,14 +61,8 @@ def _clip(gain: float = 1.0) -> tuple[list, list[DepthResult]]:
     return renderings, results
 
 
-def _quality(result: DepthResult):
-    return frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask, config=NavConfig(),
-                         clipped_mask=result.work_clipped_mask)
 
 
-def _run(results: list[DepthResult], config: NavConfig | None = None) -> list:
-    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=HFOV_DEG))
-    return [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(results)]
 
 
 def _steering_error_deg(command, rendering) -> float:
@@ -83,7 +75,7 @@ def _steering_error_deg(command, rendering) -> float:
 def test_the_scene_is_the_ambiguous_step_from_a_black_frame():
     cfg = NavConfig()
     renderings, results = _clip()
-    black, wall = _quality(results[BLACK]), _quality(results[SWING])
+    black, wall = result_quality(results[BLACK]), result_quality(results[SWING])
     # The view down the lumen passes every gate with half its field or more without an estimate (a blank reference).
     assert black.ok and black.blank >= 0.5
     # The wall's median and p90 rise by a gain step over it, and nothing of the wall clips or saturates.
@@ -98,7 +90,7 @@ def test_the_scene_is_the_ambiguous_step_from_a_black_frame():
 
 def test_frames_that_show_no_over_exposure_are_measured_again_after_two():
     renderings, results = _clip()
-    commands = _run(results)
+    commands = navigate(results, hfov_deg=HFOV_DEG)
     # The swing reads as a gain step: its first frame and the one that begins the release are held ...
     assert [c.reason for c in commands[SWING:SWING + 2]] == ["overexposed"] * 2
     assert not any(c.valid or c.advance for c in commands[SWING:SWING + 2])
@@ -111,7 +103,7 @@ def test_frames_that_show_no_over_exposure_are_measured_again_after_two():
     assert max(errors) < 20.0
     # The rule is what decides: before it, the step held for gain_step_blank_hold_s and the command coasted
     # on the point it had before the swing, with the lumen in view.
-    old = _run(results, OLD)
+    old = navigate(results, OLD, hfov_deg=HFOV_DEG)
     hold = round(NavConfig().gain_step_blank_hold_s * 1e9 / FRAME_NS)
     assert all(c.reason == "overexposed" for c in old[SWING:SWING + hold + 1])
     assert min(_steering_error_deg(old[k], renderings[k]) for k in range(back, SWING + hold + 1)) > 45.0
@@ -120,8 +112,8 @@ def test_frames_that_show_no_over_exposure_are_measured_again_after_two():
 def test_a_gain_out_of_the_black_frame_that_clips_is_still_over_exposure():
     # The same swing at gain x6: the wall clips, and the frames stay over-exposed (by this or another gate).
     _, results = _clip(6.0)
-    assert all(_quality(r).clipped >= 0.1 for r in results[SWING:])
-    commands = _run(results)
+    assert all(result_quality(r).clipped >= 0.1 for r in results[SWING:])
+    commands = navigate(results, hfov_deg=HFOV_DEG)
     assert all(not c.valid and not c.advance and c.reason == "overexposed" for c in commands[SWING:])
 
 

@@ -17,18 +17,16 @@ import pytest
 
 from nav.config import NavConfig
 from nav.errors import NavConfigError
-from nav.navigator import Navigator
-from nav.quality import frame_quality
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
+from tests.nav.scenes import FRAME_NS, navigate, result_quality
 
 HFOV_DEG = 116.5
 SCENE = ElbowScene(semi_axes_mm=(8.3, 9.7), bend_radius_mm=45.0, bend_angle_deg=34.0, bend_direction_deg=335.0,
                    albedo=0.44, albedo_variation=0.42, albedo_seed=3)
 POSE = TipPose(s_mm=38.7, offset_mm=(-2.5, -1.1), yaw_deg=-30.0, pitch_deg=13.0)
 SHADOW = RimShadow(angle_deg=300.0, span_deg=200.0, depth=0.45, darkness=0.3)
-FRAME_NS = 33_333_333
 #: The old behaviour: neither rule (a step from a blank frame held as long as any other, whatever its frames show).
 OLD = NavConfig(saturating_step=False, gain_step_blank_hold_s=NavConfig().exposure_max_hold_s,
                 gain_step_release_upper=0.0)
@@ -45,19 +43,13 @@ def _result(gain: float) -> DepthResult:
     return DepthEstimator(SFSConfig(camera=CameraConfig(hfov_deg=HFOV_DEG)))(image)
 
 
-def _quality(result: DepthResult):
-    return frame_quality(result.work_brightness, result.work_field_mask, result.work_valid_mask, config=NavConfig(),
-                         clipped_mask=result.work_clipped_mask)
 
 
-def _run(sequence: list[DepthResult], config: NavConfig | None = None) -> list:
-    navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=HFOV_DEG))
-    return [navigator.update(r, frame=k, timestamp_ns=k * FRAME_NS) for k, r in enumerate(sequence)]
 
 
 def test_a_gain_step_of_a_clipping_scene_stops_short_of_every_other_gate():
     cfg = NavConfig()
-    sound, bright = _quality(_result(1.0)), _quality(_result(6.0))
+    sound, bright = result_quality(_result(1.0)), result_quality(_result(6.0))
     assert sound.ok and bright.ok
     # Half the field saturates, but not more than half; the darkest tenth stays under the floor rule's
     # threshold; the clipped share rises by less than an exposure jump ...
@@ -71,14 +63,14 @@ def test_a_gain_step_of_a_clipping_scene_stops_short_of_every_other_gate():
 
 def test_a_gain_step_of_a_clipping_scene_is_over_exposure_until_the_field_desaturates():
     sound, bright = _result(1.0), _result(6.0)
-    commands = _run([sound] * 10 + [bright] * 8 + [sound] * 12)
+    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 12, hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
     # Released by the frame's own state, on the second frame back (one frame alone does not release).
     assert commands[18].reason == "overexposed"
     assert all(c.reason != "overexposed" for c in commands[19:])
     assert any(c.valid for c in commands[19:29])
     # The rule is what decides: without it the gain x6 frames pass the gates.
-    old = _run([sound] * 10 + [bright] * 8, OLD)
+    old = navigate([sound] * 10 + [bright] * 8, OLD, hfov_deg=HFOV_DEG)
     assert all(c.reason != "overexposed" for c in old[10:18])
 
 
@@ -107,16 +99,16 @@ def test_a_step_measured_from_a_near_black_frame_holds_only_briefly(gain):
     # dimmer exposure that clips almost nothing (as fresh11's clip 10305 swinging off its black lumen, frames
     # 58-59) or the sound one, which clips a quarter of the field.
     lit, black = _result(gain), _result(0.07)
-    quality = _quality(black)
+    quality = result_quality(black)
     assert quality.ok and 0.5 < quality.blank < NavConfig().dark_fraction
-    commands = _run([lit] * 5 + [black] * 2 + [lit] * 40)
+    commands = navigate([lit] * 5 + [black] * 2 + [lit] * 40, hfov_deg=HFOV_DEG)
     # From the black frame the lit ones read as a gain step: held for gain_step_blank_hold_s, no longer; then
     # the track is valid again within 10 frames.
     assert commands[7].reason == "overexposed"
     assert all(c.reason != "overexposed" for c in commands[7 + BLANK_HOLD + 1:])
     assert any(c.valid for c in commands[7 + BLANK_HOLD + 1:7 + BLANK_HOLD + 11])
     # The rule is what decides: before it the step was held for exposure_max_hold_s.
-    old = _run([lit] * 5 + [black] * 2 + [lit] * 40, OLD)
+    old = navigate([lit] * 5 + [black] * 2 + [lit] * 40, OLD, hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" for c in old[7:])
 
 
@@ -125,10 +117,10 @@ def test_a_gain_step_out_of_a_near_black_frame_is_still_over_exposure():
     # after a black one do (fresh5's 9701: clipped 0.12-0.24, p90 0.73-0.89): its frames pass every other gate
     # (no more than a sound exposure saturates), the ratio to the black frame is all that shows the step.
     black, bright = _result(0.07), _result(0.84)
-    quality = _quality(bright)
+    quality = result_quality(bright)
     assert quality.ok and quality.clipped >= 0.1
     assert 8 <= BLANK_HOLD
-    commands = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10)
+    commands = navigate([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10, hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[8:16])
     assert all(c.reason != "overexposed" for c in commands[18:])
 
@@ -138,14 +130,15 @@ def test_a_gain_step_out_of_a_near_black_frame_that_clips_nothing_is_measured_fr
     # nothing in it is over-exposed, as nothing is in a view swung off the black lumen onto a wall, which reads the
     # same.  Its first two frames are held (one frame does not release), then it is measured; advance stays off.
     black, bright = _result(0.07), _result(0.42)
-    quality = _quality(bright)
+    quality = result_quality(bright)
     assert quality.ok and quality.clipped < 0.1 and quality.upper < NavConfig().gain_step_release_upper
-    commands = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10)
+    commands = navigate([_result(1.0)] * 5 + [black] * 3 + [bright] * 8 + [black] * 10, hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" and not c.valid for c in commands[8:10])
     assert all(c.reason != "overexposed" for c in commands[10:])
     assert not any(c.advance for c in commands[8:16])
     # With the release off (the rule before round 13) the whole stretch is held.
-    old = _run([_result(1.0)] * 5 + [black] * 3 + [bright] * 8, NavConfig(gain_step_release_upper=0.0))
+    old = navigate([_result(1.0)] * 5 + [black] * 3 + [bright] * 8, NavConfig(gain_step_release_upper=0.0),
+                   hfov_deg=HFOV_DEG)
     assert all(c.reason == "overexposed" for c in old[8:16])
 
 
