@@ -662,6 +662,18 @@ class NavConfig:
         neither airway nor tool) 0.57 and 0.51, the other non-airway ones 0.63-0.66 (on frames it did not change).
         0.6: sequence 4 0.80 -> 0.84 (no gate: those two frames lost).  Candidates mostly blank are refused
         before (``regions.OPENING_MAX_BLANK``).
+    rim_shadow_blank : bool
+        A top-level dark component on a round field stop's rim (at least ``regions.BAND_RIM`` of its outline, none
+        of it on the frame's edge), more than ``regions.OPENING_MAX_BLANK`` of its samples blank (no light came back)
+        and hugging the rim (``rim_shadow_hug``) is a blade's shadow, taken out of the candidates like a rim band
+        even when it is too short and thick for ``regions.BAND_COMPACT`` / ``regions.BAND_HUG``.  Physics: an airway
+        in view sends some light back from its walls, so it is dim, not blank; a near-black multiplicative shadow
+        (a blade in front of the light) leaves nothing.  Made for fresh15's clip 10701 (docs/accuracy.md round 14,
+        nav14s: shadow darkness 0.005, compactness 0.75, hug 0.53).  False: round 13's choice.
+    rim_shadow_hug : float
+        The hug (mean distance to the rim over ``sqrt(area / pi)``, see ``regions.BAND_HUG``) under which a blank
+        rim component is a shadow (``rim_shadow_blank``): a band of length L over thickness t reads
+        ``0.5 sqrt(pi t / L)`` (10701's shadow, L about 3 t: 0.53), a half disc cut by the rim 0.6.  0.6.
     """
 
     deep_fraction: float = 0.05
@@ -741,6 +753,8 @@ class NavConfig:
     rim_opening_contrast: float = 3.0
     rim_opening_ring: int = 4
     rim_opening_solidity: float = 0.6
+    rim_shadow_blank: bool = True
+    rim_shadow_hug: float = 0.6
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -833,6 +847,7 @@ class NavConfig:
             (1 <= self.rim_opening_ring <= 64, "rim_opening_ring must be in [1, 64]", self.rim_opening_ring),
             (0.0 <= self.rim_opening_solidity <= 1.0, "rim_opening_solidity must be in [0, 1]",
              self.rim_opening_solidity),
+            (self.rim_shadow_hug >= 0.0, "rim_shadow_hug must be >= 0", self.rim_shadow_hug),
             (isinstance(self.exposure_jump_gated_reference, bool),
              "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",

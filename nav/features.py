@@ -701,7 +701,8 @@ def lumen_features(
     choice = find_regions(score, candidates, field, stride=stride, shape=(h, w), prior=prior,
                           deep_fraction=config.deep_fraction, held=held if hold else None,
                           hold_margin=config.region_hold_margin, hold_radius=config.region_hold_radius,
-                          opening=opening)
+                          opening=opening, shadow_blank=blank if config.rim_shadow_blank else None,
+                          shadow_hug=config.rim_shadow_hug)
     best = choice.best
     if best is None:
         return _invalid(slope, slope_x, bend, support)

@@ -28,7 +28,10 @@ centroid leaves the field (the steering points at the rim in the region's direct
 centroid, which lies inward of the true lumen.
 
 Before the levels, the top level's components that hug the rim (a thin band along it, the shadow of
-a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.
+a laryngoscope blade at the frame's edge: :data:`BAND_HUG`) are taken out of the candidates.  So are those
+on a round field stop's rim that are mostly blank and hug it closer than ``NavConfig.rim_shadow_hug``
+(``NavConfig.rim_shadow_blank``): a near-black blade shadow, however short and thick; a lumen in view is dim,
+not blank.
 
 **An opening cut by the frame's edge** (``NavConfig.rim_opening``): a candidate on the frame's edge (at
 least :data:`BAND_RIM` of its outline; :func:`_frame_edge`), convex, not mostly blank
@@ -394,7 +397,8 @@ class RimOpening:
 def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *, stride: int,
                  shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float,
                  held: tuple[float, float] | None = None, hold_margin: float = 0.0,
-                 hold_radius: float = 0.0, opening: RimOpening | None = None) -> RegionChoice:
+                 hold_radius: float = 0.0, opening: RimOpening | None = None,
+                 shadow_blank: np.ndarray | None = None, shadow_hug: float = 0.0) -> RegionChoice:
     """Candidate regions of the score map and the choice among them (see the module docstring).
 
     Parameters
@@ -422,6 +426,12 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     opening : RimOpening or None
         The evidence of an opening cut by the rim (``NavConfig.rim_opening``), or None: no candidate is
         judged as one.
+    shadow_blank : ndarray, shape (h, w), bool, or None
+        The field's blank samples (no light came back) for ``NavConfig.rim_shadow_blank``: a top-level
+        component at a round field stop, more than :data:`OPENING_MAX_BLANK` of it blank and hugging the rim
+        closer than ``shadow_hug``, is a blade's shadow whatever its compactness.  None: the rule is off.
+    shadow_hug : float
+        See ``shadow_blank``.
 
     Returns
     -------
@@ -440,7 +450,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
-    bands = _rim_bands(labelled, geometry, field, opening)
+    bands = _rim_bands(labelled, geometry, field, opening, shadow_blank, shadow_hug)
     if bands is not None:
         candidates = candidates & ~bands
         ranked = score[candidates]
@@ -525,12 +535,16 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
 
 
 def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
-               opening: RimOpening | None = None) -> np.ndarray | None:
+               opening: RimOpening | None = None, shadow_blank: np.ndarray | None = None,
+               shadow_hug: float = 0.0) -> np.ndarray | None:
     """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow.
 
     None when no component is a band.  A component near black against its border (``opening``) is an
-    opening cut by the rim, no band.  Each component is read inside its bounding box: outside it
-    lies none of it, and inside it its samples come in the same row-major order as on the whole grid.
+    opening cut by the rim, no band.  A component off the frame's edge (a round field stop), mostly blank
+    (``shadow_blank``, more than :data:`OPENING_MAX_BLANK`) and hugging the rim closer than ``shadow_hug`` is a
+    blade's shadow however short and thick (``NavConfig.rim_shadow_blank``).  Each component is read inside its
+    bounding box: outside it lies none of it, and inside it its samples come in the same row-major order as on the
+    whole grid.
     """
     # Only components with a sample on the rim can touch it (such a sample is on their boundary).
     touching = level.rim_count[1:].nonzero()[0] + 1
@@ -546,6 +560,12 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
         hug = float(reductions.mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
+        if shadow_blank is not None and hug < shadow_hug and _blank_shadow(inside, box, shadow_blank,
+                                                                                      geometry.edge):
+            if bands is None:
+                bands = np.zeros(level.labels.shape, bool)
+            bands[box] |= inside
+            continue
         if hug < BAND_HUG:
             _, _, _, _, col, row, _ = _coordinates(level.labels.shape, 1, level.labels.shape)
             # Elongated too (BAND_COMPACT): a quarter disc in a corner hugs its two edges as closely.
@@ -556,6 +576,20 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
                     bands = np.zeros(level.labels.shape, bool)
                 bands[box] |= inside
     return bands
+
+
+def _blank_shadow(inside: np.ndarray, box: tuple[slice, slice], blank: np.ndarray, edge: np.ndarray) -> bool:
+    """Whether a rim component is a blade's shadow by its blackness (``NavConfig.rim_shadow_blank``): more than
+    :data:`OPENING_MAX_BLANK` of its samples blank, none of them on the frame's edge (a round field stop's rim).
+
+    An airway in view, however far, sends some light back from its walls (the glottis slivers and the rendered
+    lumens at the stop are dim, not blank); a blade in front of the light casts a multiplicative shadow, and a
+    near-black one (darkness 0.005) leaves no light at all.  At the frame's edge a black sliver may be the part of
+    an opening the frame cuts, which ``NavConfig.rim_opening`` judges instead.
+    """
+    if np.any(inside & edge[box]):
+        return False
+    return np.count_nonzero(blank[box] & inside) > OPENING_MAX_BLANK * np.count_nonzero(inside)
 
 
 def _opening_chord(level: _Level, label: int, box: tuple[slice, slice], inside: np.ndarray, field: np.ndarray,
