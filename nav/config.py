@@ -674,6 +674,13 @@ class NavConfig:
         The hug (mean distance to the rim over ``sqrt(area / pi)``, see ``regions.BAND_HUG``) under which a blank
         rim component is a shadow (``rim_shadow_blank``): a band of length L over thickness t reads
         ``0.5 sqrt(pi t / L)`` (10701's shadow, L about 3 t: 0.53), a half disc cut by the rim 0.6.  0.6.
+    rim_shadow_border : float
+        For ``rim_shadow_blank``: the component's ring (the field samples within ``regions.SHADOW_RING`` outside it)
+        must be black too, its median linear brightness under this times the field's median.  A lumen fades into
+        its blackness (the walls leading into it dim but lit); a near-black shadow covers its deepest part and the
+        ring round it.  Measured per frame on the seen sets (``/work/scratch/nav14s/diag.py``, docs/accuracy.md
+        round 14, nav14s): 10701's shadow components 0.00-0.01, blank lumens at the rim (fresh14 10602, 10603,
+        fresh15 10704) 0.02-0.21.  0.015: a thin margin.
     """
 
     deep_fraction: float = 0.05
@@ -755,6 +762,7 @@ class NavConfig:
     rim_opening_solidity: float = 0.6
     rim_shadow_blank: bool = True
     rim_shadow_hug: float = 0.6
+    rim_shadow_border: float = 0.015
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).
@@ -848,6 +856,7 @@ class NavConfig:
             (0.0 <= self.rim_opening_solidity <= 1.0, "rim_opening_solidity must be in [0, 1]",
              self.rim_opening_solidity),
             (self.rim_shadow_hug >= 0.0, "rim_shadow_hug must be >= 0", self.rim_shadow_hug),
+            (self.rim_shadow_border >= 0.0, "rim_shadow_border must be >= 0", self.rim_shadow_border),
             (isinstance(self.exposure_jump_gated_reference, bool),
              "exposure_jump_gated_reference must be True or False", self.exposure_jump_gated_reference),
             (isinstance(self.steer_no_overshoot, bool), "steer_no_overshoot must be True or False",

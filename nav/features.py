@@ -702,7 +702,8 @@ def lumen_features(
                           deep_fraction=config.deep_fraction, held=held if hold else None,
                           hold_margin=config.region_hold_margin, hold_radius=config.region_hold_radius,
                           opening=opening, shadow_blank=blank if config.rim_shadow_blank else None,
-                          shadow_hug=config.rim_shadow_hug)
+                          shadow_hug=config.rim_shadow_hug, shadow_brightness=brightness,
+                          shadow_border=config.rim_shadow_border)
     best = choice.best
     if best is None:
         return _invalid(slope, slope_x, bend, support)

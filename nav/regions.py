@@ -100,6 +100,9 @@ EDGE_RUN = 0.25
 #: blank).  A candidate with more than this share of its samples blank (no light came back at all: the outside of
 #: a field stop the SFS stage's fit missed, a black occluder; rendered fresh5, seen) shows nothing of what is there.
 OPENING_MAX_BLANK = 0.5
+#: The ring round a blank rim component in which ``NavConfig.rim_shadow_blank`` looks for light, in grid samples
+#: (``NavConfig.rim_opening_ring``'s width: 2.5 % of the width at most 160 samples across).
+SHADOW_RING = 4
 #: A region with at least this share of its outline on the rim leaves the view.
 AT_RIM_CONTACT = 0.5
 #: Outlines are simplified to at most this many points.
@@ -398,7 +401,8 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
                  shape: tuple[int, int], prior: tuple[float, float] | None, deep_fraction: float,
                  held: tuple[float, float] | None = None, hold_margin: float = 0.0,
                  hold_radius: float = 0.0, opening: RimOpening | None = None,
-                 shadow_blank: np.ndarray | None = None, shadow_hug: float = 0.0) -> RegionChoice:
+                 shadow_blank: np.ndarray | None = None, shadow_hug: float = 0.0,
+                 shadow_brightness: np.ndarray | None = None, shadow_border: float = 0.0) -> RegionChoice:
     """Candidate regions of the score map and the choice among them (see the module docstring).
 
     Parameters
@@ -429,9 +433,13 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     shadow_blank : ndarray, shape (h, w), bool, or None
         The field's blank samples (no light came back) for ``NavConfig.rim_shadow_blank``: a top-level
         component at a round field stop, more than :data:`OPENING_MAX_BLANK` of it blank and hugging the rim
-        closer than ``shadow_hug``, is a blade's shadow whatever its compactness.  None: the rule is off.
-    shadow_hug : float
+        closer than ``shadow_hug``, and black round it too (the median of ``shadow_brightness`` over the field
+        samples within :data:`SHADOW_RING` outside it under ``shadow_border`` times the field's median), is a blade's
+        shadow whatever its compactness.  None: the rule is off.
+    shadow_hug, shadow_border : float
         See ``shadow_blank``.
+    shadow_brightness : ndarray, shape (h, w), float, or None
+        Linear brightness on the grid, for ``shadow_blank``; None: the rule is off.
 
     Returns
     -------
@@ -450,7 +458,10 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     threshold = placed[k_top]
     top = candidates & (score >= threshold)
     labelled = _Level.of(top, geometry.rim_index)
-    bands = _rim_bands(labelled, geometry, field, opening, shadow_blank, shadow_hug)
+    shadow = None
+    if shadow_blank is not None and shadow_brightness is not None:
+        shadow = _BlankShadow(blank=shadow_blank, brightness=shadow_brightness, hug=shadow_hug, border=shadow_border)
+    bands = _rim_bands(labelled, geometry, field, opening, shadow)
     if bands is not None:
         candidates = candidates & ~bands
         ranked = score[candidates]
@@ -535,14 +546,13 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
 
 
 def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
-               opening: RimOpening | None = None, shadow_blank: np.ndarray | None = None,
-               shadow_hug: float = 0.0) -> np.ndarray | None:
+               opening: RimOpening | None = None, shadow: _BlankShadow | None = None) -> np.ndarray | None:
     """Samples of the top level's components that hug the field's rim (:data:`BAND_HUG`): a blade's shadow.
 
     None when no component is a band.  A component near black against its border (``opening``) is an
-    opening cut by the rim, no band.  A component off the frame's edge (a round field stop), mostly blank
-    (``shadow_blank``, more than :data:`OPENING_MAX_BLANK`) and hugging the rim closer than ``shadow_hug`` is a
-    blade's shadow however short and thick (``NavConfig.rim_shadow_blank``).  Each component is read inside its
+    opening cut by the rim, no band.  A component off the frame's edge (a round field stop), mostly blank, black
+    round it and hugging the rim (``shadow``, :meth:`_BlankShadow.takes`) is a blade's shadow however short and
+    thick (``NavConfig.rim_shadow_blank``).  Each component is read inside its
     bounding box: outside it lies none of it, and inside it its samples come in the same row-major order as on the
     whole grid.
     """
@@ -560,8 +570,7 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
         inside = level.labels[box] == label
         n = int(stat[cv2.CC_STAT_AREA])
         hug = float(reductions.mean(rim_distance[box][inside])) / math.sqrt(n / math.pi)
-        if shadow_blank is not None and hug < shadow_hug and _blank_shadow(inside, box, shadow_blank,
-                                                                                      geometry.edge):
+        if shadow is not None and hug < shadow.hug and shadow.takes(inside, box, field, geometry.edge):
             if bands is None:
                 bands = np.zeros(level.labels.shape, bool)
             bands[box] |= inside
@@ -578,18 +587,45 @@ def _rim_bands(level: _Level, geometry: _FieldGeometry, field: np.ndarray,
     return bands
 
 
-def _blank_shadow(inside: np.ndarray, box: tuple[slice, slice], blank: np.ndarray, edge: np.ndarray) -> bool:
-    """Whether a rim component is a blade's shadow by its blackness (``NavConfig.rim_shadow_blank``): more than
-    :data:`OPENING_MAX_BLANK` of its samples blank, none of them on the frame's edge (a round field stop's rim).
+@dataclass(slots=True)
+class _BlankShadow:
+    """A near-black blade shadow on a round field stop's rim (``NavConfig.rim_shadow_blank``).
 
-    An airway in view, however far, sends some light back from its walls (the glottis slivers and the rendered
-    lumens at the stop are dim, not blank); a blade in front of the light casts a multiplicative shadow, and a
-    near-black one (darkness 0.005) leaves no light at all.  At the frame's edge a black sliver may be the part of
-    an opening the frame cuts, which ``NavConfig.rim_opening`` judges instead.
+    An airway in view, however far, fades into its blackness: the walls leading into it are dim but lit, so the
+    samples round its blank core send light back.  A blade in front of the light casts a multiplicative shadow, and
+    a near-black one (fresh15's clip 10701: the image times 0.005) leaves no light over all of it, so the deepest
+    part of it the score picks out is black and so is the ring round it.  At the frame's edge a black sliver may be
+    the part of an opening the frame cuts, which ``NavConfig.rim_opening`` judges instead.
     """
-    if np.any(inside & edge[box]):
-        return False
-    return np.count_nonzero(blank[box] & inside) > OPENING_MAX_BLANK * np.count_nonzero(inside)
+
+    blank: np.ndarray
+    brightness: np.ndarray
+    hug: float
+    border: float
+    _field_median: float | None = None
+
+    def takes(self, inside: np.ndarray, box: tuple[slice, slice], field: np.ndarray, edge: np.ndarray) -> bool:
+        """Whether the rim component ``inside`` (its bounding box ``box`` on the grid) is such a shadow: none of it
+        on the frame's edge, more than :data:`OPENING_MAX_BLANK` of it blank, and the median brightness of the
+        field samples within :data:`SHADOW_RING` outside it under ``border`` times the field's median."""
+        if np.any(inside & edge[box]):
+            return False
+        if np.count_nonzero(self.blank[box] & inside) <= OPENING_MAX_BLANK * np.count_nonzero(inside):
+            return False
+        rows, cols = field.shape
+        r0, c0 = max(0, box[0].start - SHADOW_RING), max(0, box[1].start - SHADOW_RING)
+        r1, c1 = min(rows, box[0].stop + SHADOW_RING), min(cols, box[1].stop + SHADOW_RING)
+        region = np.zeros((r1 - r0, c1 - c0), bool)
+        region[box[0].start - r0:box[0].stop - r0, box[1].start - c0:box[1].stop - c0] = inside
+        size = 2 * SHADOW_RING + 1
+        grown = cv2.dilate(region.view(np.uint8), np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=0).view(bool)
+        ring = grown & ~region & field[r0:r1, c0:c1]
+        if not ring.any():
+            return False
+        if self._field_median is None:
+            self._field_median = float(np.median(self.brightness[field]))
+        return float(np.median(self.brightness[r0:r1, c0:c1][ring])) < self.border * self._field_median
 
 
 def _opening_chord(level: _Level, label: int, box: tuple[slice, slice], inside: np.ndarray, field: np.ndarray,
