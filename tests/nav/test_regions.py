@@ -181,8 +181,12 @@ def test_a_blade_shadow_along_the_rim_is_not_the_lumen(monkeypatch):
     on_shadow, angle = on_shadow_and_angle(_features(result, gate_off))
     assert not on_shadow and angle < 16.5
     monkeypatch.setattr(nav.regions, "BAND_HUG", 0.0)
-    on_shadow, angle_without = on_shadow_and_angle(_features(result, gate_off))
+    # The blank-shadow rule (NavConfig.rim_shadow_blank) off too: it takes this shadow out by itself (measured).
+    on_shadow, angle_without = on_shadow_and_angle(_features(result, dataclasses.replace(gate_off,
+                                                                                         rim_shadow_blank=False)))
     assert on_shadow and angle_without > angle
+    on_shadow, _ = on_shadow_and_angle(_features(result, gate_off))
+    assert not on_shadow
 
 
 @pytest.mark.parametrize(("x", "y"), [(0.3, 0.0), (0.0, -0.5), (0.2, 0.2)])
