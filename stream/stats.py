@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sfs.stats import percentiles
 from stream.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -65,10 +66,14 @@ class Reservoir:
             self._values[slot] = float(value)
 
     def percentiles(self, qs: tuple[float, ...]) -> list[float]:
-        """Percentiles ``qs`` (0..100, linear interpolation) of the sample; NaN when empty."""
+        """Percentiles ``qs`` (0..100, linear interpolation) of the sample; NaN when empty.
+
+        ``np.percentile``'s values (:func:`sfs.stats.percentiles`): its own call imports ``numpy.ma``
+        on first use (``np.unique``), ~45 ms of CPU once per run in the command, at its end.
+        """
         if not self._values:
             return [float("nan")] * len(qs)
-        return [float(v) for v in np.percentile(np.asarray(self._values), qs)]
+        return [float(v) for v in percentiles(np.asarray(self._values, np.float64), qs)]
 
 
 class RunStats:

@@ -70,3 +70,31 @@ def test_a_sink_name_recorded_twice_is_rejected() -> None:
     stats.add_sink("mcap", WriterStats())
     with pytest.raises(ConfigError, match="'mcap' is recorded twice"):
         stats.add_sink("mcap", WriterStats())
+
+
+def test_percentiles_are_numpys_without_importing_numpy_ma() -> None:
+    # np.percentile imports numpy.ma on its first call (~45 ms of CPU at the end of every run); the report's
+    # values must be np.percentile's all the same, with ties, one value, and the edges of the range.
+    script = """
+import sys
+import numpy as np
+from stream.stats import Reservoir
+rng = np.random.default_rng(2)
+samples = [rng.uniform(0.0, 80.0, 300), rng.uniform(0.0, 80.0, 1), np.round(rng.uniform(0.0, 3.0, 500)),
+           rng.exponential(5.0, 4096)]
+qs = (0.0, 1.0, 50.0, 95.0, 99.0, 100.0)
+reported = []
+for values in samples:
+    reservoir = Reservoir()
+    for value in values:
+        reservoir.add(float(value))
+    reported.append(reservoir.percentiles(qs))
+assert "numpy.ma" not in sys.modules
+for values, got in zip(samples, reported):
+    assert got == [float(v) for v in np.percentile(values, qs)], values.size
+"""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
