@@ -539,7 +539,8 @@ def bench_pipeline(*, frames: int, realtime_frames: int) -> dict[str, Any]:
 
 #: Input size of the ratio section.
 RATIO_SIZE = (640, 480)
-#: Launches the command as ``python -m stream`` would, and prints the monotonic time (ns, the
+#: Launches the command as ``python -m stream`` does (its ``entry``, which starts the Rerun child before the
+#: command's imports, stream.sinks.rerun_start), and prints the monotonic time (ns, the
 #: clock is system-wide) at which the first frame leaves the navigation stage.
 _FIRST_FRAME_PROBE = """
 import sys, time
@@ -551,8 +552,9 @@ def _first(self, **changes):
         print("FIRST", time.monotonic_ns(), flush=True)
     return _with(self, **changes)
 stream.frame.Frame.with_ = _first
-from stream.cli import main
-sys.exit(main(sys.argv[1:]))
+from stream.__main__ import entry
+sys.argv = ["oralstream", *sys.argv[1:]]
+sys.exit(entry())
 """
 
 

@@ -112,7 +112,7 @@ def install(variant: str) -> dict[str, list[Any]]:
 
 def _apply(part: str, run_stats: Any) -> None:
     """Switch on one experiment of ``BENCH_REALTIME_VARIANT`` (see the module docstring)."""
-    import stream.sinks.rerun_sink
+    import stream.sinks.rerun_start
     import stream.sinks.writer
 
     writer = stream.sinks.writer
@@ -139,7 +139,7 @@ def _apply(part: str, run_stats: Any) -> None:
                                                                  os.sched_param(0))
     elif part == "childidle":
         class _IdleChild:
-            """``os`` for the Rerun sink, whose one ``setpriority`` (the child's) becomes SCHED_IDLE."""
+            """``os`` for the Rerun child's start (stream.sinks.rerun_start): its ``setpriority`` becomes SCHED_IDLE."""
 
             def __getattr__(self, name: str) -> Any:
                 return getattr(os, name)
@@ -147,7 +147,7 @@ def _apply(part: str, run_stats: Any) -> None:
             def setpriority(self, _which: int, pid: int, _priority: int) -> None:
                 os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
 
-        stream.sinks.rerun_sink.os = _IdleChild()  # type: ignore[assignment]
+        stream.sinks.rerun_start.os = _IdleChild()  # type: ignore[assignment]
     elif part == "worker":
         sys.argv += ["--sfs-worker", "always"]
     elif part.startswith("slice"):

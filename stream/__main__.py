@@ -51,6 +51,9 @@ def entry() -> int:
     from stream.processes import tune_cli_process
 
     tune_cli_process()  # before NumPy loads OpenBLAS
+    from stream.sinks.rerun_start import prestart_for
+
+    prestart_for(sys.argv[1:])  # a run with a Rerun target: its child imports while this process does
     try:
         from stream.cli import main
     except KeyboardInterrupt:

@@ -30,13 +30,10 @@ listed in :mod:`stream.sinks.rerun_child`.
 
 from __future__ import annotations
 
-import fcntl
 import glob
-import os
 import select
 import socket
 import subprocess
-import sys
 import threading
 import uuid
 from collections.abc import Callable
@@ -56,7 +53,6 @@ from stream.config import AppConfig
 from stream.errors import ConfigError, SinkError
 from stream.frame import Frame
 from stream.outputs import is_foreign
-from stream.processes import child_environment
 from stream.sinks.jpeg import JpegCache
 from stream.sinks.rerun_protocol import (
     DEPTH_METER,
@@ -66,6 +62,7 @@ from stream.sinks.rerun_protocol import (
     rrd_final_path,
     rrd_segment_path,
 )
+from stream.sinks.rerun_start import start_child, take_prestarted
 from stream.sinks.rerun_targets import GRPC_PORT, WEB_VIEWER_PORT, RerunTargets, grpc_url, is_loopback, web_viewer_url
 from stream.sinks.writer import CLOSE_TIMEOUT_S, BackgroundWriter, WriterStats, latency_ms
 from stream.wire import read_message, write_message
@@ -88,18 +85,12 @@ CONNECT_PROBE_TIMEOUT_S = 1.0
 #: Seconds the child has to import Rerun and open every target (~1 s; starting the desktop
 #: viewer takes a few) before the sink gives up on it.
 OPEN_TIMEOUT_S = 30.0
-#: Bytes the pipe to the child holds (Linux's default maximum for a pipe): about two frames'
-#: payloads at 640x480, so the writer thread runs ahead of the child by about a frame
-#: instead of waiting on every write.
-PIPE_BYTES = 1 << 20
 #: Widest display of the SFS outputs: SFS's default working width, so at the default
 #: settings the display holds every pixel SFS computed (and no more).
 DISPLAY_WIDTH = WORK_WIDTH
 #: The navigation command's numbers the child logs (``advance`` goes along as a bool).
 _NAV_FIELDS = ("lumen_x", "lumen_y", "steer_x", "steer_y", "confidence", "slope", "runner_up_x", "runner_up_y",
                "margin")
-#: The child's entry point: it spools the pipe, then imports :mod:`stream.sinks.rerun_child`.
-_CHILD_MODULE = "stream.sinks.rerun_spool"
 
 
 def existing_segments(rrd: str, *, force: bool) -> tuple[str, ...]:
@@ -178,8 +169,6 @@ def viewer_unreachable(url: str) -> str | None:
         return exc.strerror or str(exc) or type(exc).__name__
 
 
-#: How much lower the Rerun child's scheduling priority is than the pipeline's (nice steps).
-CHILD_NICE = 10
 
 
 def display_size(height: int, width: int) -> tuple[int, int]:
@@ -380,32 +369,15 @@ class RerunSink:
 
         The child needs about a second to import Rerun: meanwhile the source opens and the
         first frames are computed, and their payloads wait in the pipe and the writer queue
-        (a file's frames are never dropped).  Whether the targets opened is the child's first
-        reply (:meth:`_read_replies`).
+        (a file's frames are never dropped).  The command starts it before its own imports when
+        its command line names a Rerun target (:func:`stream.sinks.rerun_start.prestart_for`), and
+        the sink takes that one.  Whether the targets opened is the child's first reply
+        (:meth:`_read_replies`).
         """
-        # Its own process group: a Ctrl-C at the terminal signals this process only, which
-        # closes the pipe when the run has stopped.  SIGINT and SIGTERM are ignored from the
-        # exec on (a disposition exec keeps, which Python honours): while the child imports,
-        # before it could ignore them itself, a stray signal must not end it either.
-        process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$1"', sys.executable,
-                                    _CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                   env=child_environment(), process_group=0)
+        # Started early by the command when its command line names a Rerun target (stream.sinks.rerun_start).
+        process = take_prestarted() or start_child()
         self._process = process
-        # Below the pipeline's priority: the child only logs for later inspection, while the
-        # steering command is due every frame.  While it imports Rerun (~0.8 s of CPU) it took a
-        # core from the first frames; at 60 % of this machine's asap rate the p99 latency was
-        # 33.0 ms at equal priority and 22.5 ms with the child 10 lower (medians of 4 alternated
-        # 10 s runs, 42 fps, period 23.8 ms).  A machine with a core to spare sees no difference.
-        # Set right after the spawn, before the child starts its threads, which inherit it.
-        try:
-            os.setpriority(os.PRIO_PROCESS, process.pid, min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE))
-        except OSError:
-            pass  # not allowed here (a sandbox): the child runs at the pipeline's priority
         assert process.stdin is not None
-        try:
-            fcntl.fcntl(process.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
-        except OSError:
-            pass  # a lower pipe-max-size: the writer thread then waits on the child more often
         try:
             write_message(process.stdin, "open", asdict(child_targets))
         except BrokenPipeError:

@@ -1,7 +1,7 @@
 """Entry point of the Rerun logging child: the pipe is read into memory while Rerun imports.
 
 Importing ``rerun`` (and pyarrow with it) takes the child 0.5-0.8 s of CPU, more at its lower
-priority on a busy machine (:data:`stream.sinks.rerun_sink.CHILD_NICE`).  Meanwhile the sink
+priority on a busy machine (:data:`stream.sinks.rerun_start.CHILD_NICE`).  Meanwhile the sink
 goes on writing frames: the pipe (1 MiB, about six 640x480 frames) and the sink's queue (16
 frames) were full after about 0.7 s at 30 fps, and then the pipeline itself waited on them.
 On the README's sample (40 frames at 30 fps, played in real time, both sinks) that stall cost
@@ -30,7 +30,7 @@ from typing import BinaryIO
 #: Most bytes held in memory ahead of the logger (about 1,600 frames at 640x480).
 SPOOL_BYTES = 256 << 20
 #: Largest single read from the pipe: the pipe's whole size as the sink sets it
-#: (:data:`stream.sinks.rerun_sink.PIPE_BYTES`), so one pass of the thread drains a full pipe.  While
+#: (:data:`stream.sinks.rerun_start.PIPE_BYTES`), so one pass of the thread drains a full pipe.  While
 #: Rerun imports, the thread may get the interpreter lock only once per switch interval (5 ms): at
 #: 64 KiB a read that is at most ~13 MB/s, against ~9 MB/s of 640x480 frames at 52 fps.
 READ_BYTES = 1 << 20

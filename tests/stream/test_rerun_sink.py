@@ -33,7 +33,6 @@ from stream.sinks.rerun_child import (
     _slope_line,
 )
 from stream.sinks.rerun_sink import (
-    CHILD_NICE,
     DEPTH_METER,
     DEPTH_NEAR,
     DISPLAY_WIDTH,
@@ -45,6 +44,7 @@ from stream.sinks.rerun_sink import (
     rrd_segment_path,
     write_message,
 )
+from stream.sinks.rerun_start import CHILD_NICE
 from tests.stream.test_mcap_sink import make_frames, write_all
 
 NOW = datetime(2026, 12, 13, 9, 5, 7)

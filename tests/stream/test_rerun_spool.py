@@ -12,8 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from stream.sinks.rerun_sink import PIPE_BYTES, read_message, write_message
+from stream.sinks.rerun_sink import read_message, write_message
 from stream.sinks.rerun_spool import Spool
+from stream.sinks.rerun_start import PIPE_BYTES
 
 
 def _pipe_writer(payloads: list[dict], *, close: bool = True) -> tuple[int, threading.Thread]:
