@@ -112,7 +112,7 @@ def install(variant: str) -> dict[str, list[Any]]:
 
 def _apply(part: str, run_stats: Any) -> None:
     """Switch on one experiment of ``BENCH_REALTIME_VARIANT`` (see the module docstring)."""
-    import stream.sinks.rerun_start
+    import stream.sinks.rerun_sink
     import stream.sinks.writer
 
     writer = stream.sinks.writer
@@ -138,16 +138,18 @@ def _apply(part: str, run_stats: Any) -> None:
         writer._lower_priority = lambda: os.sched_setscheduler(threading.get_native_id(), os.SCHED_IDLE,
                                                                  os.sched_param(0))
     elif part == "childidle":
-        class _IdleChild:
-            """``os`` for the Rerun child's start (stream.sinks.rerun_start): its ``setpriority`` becomes SCHED_IDLE."""
+        import stream.sinks.rerun_start
 
-            def __getattr__(self, name: str) -> Any:
-                return getattr(os, name)
+        start_child = stream.sinks.rerun_start.start_child
 
-            def setpriority(self, _which: int, pid: int, _priority: int) -> None:
-                os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+        def idle_child() -> Any:
+            """The Rerun child at ``SCHED_IDLE`` from its spawn (its threads inherit it)."""
+            process = start_child()
+            os.sched_setscheduler(process.pid, os.SCHED_IDLE, os.sched_param(0))
+            return process
 
-        stream.sinks.rerun_start.os = _IdleChild()  # type: ignore[assignment]
+        stream.sinks.rerun_start.start_child = idle_child  # type: ignore[assignment]
+        stream.sinks.rerun_sink.start_child = idle_child  # type: ignore[attr-defined]
     elif part == "worker":
         sys.argv += ["--sfs-worker", "always"]
     elif part.startswith("slice"):

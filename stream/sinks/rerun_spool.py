@@ -99,18 +99,38 @@ class Spool:
             return count
 
 
-def main() -> int:
-    """Ignore the stop signals, keep stdout for the replies, spool stdin, then import and serve."""
+def main(argv: list[str]) -> int:
+    """Ignore the stop signals, keep stdout for the replies, spool stdin, lower the priority, import and serve.
+
+    ``argv``: empty, or the nice value to run at once the spool thread reads the pipe
+    (:data:`stream.sinks.rerun_start.CHILD_NICE` below the pipeline).  The spool thread keeps the
+    priority the child started at, so the pipe is read while Rerun imports however busy the machine
+    is; this thread, and the threads it starts (Rerun's), run at ``nice``.
+    """
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(signum, signal.SIG_IGN)
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     spool = Spool(sys.stdin.buffer)
+    if argv:
+        lower_priority(int(argv[0]))
     # Imported now, while the spool reads: this is the slow part.
     from stream.sinks.rerun_child import serve
 
     return serve(spool, replies)  # type: ignore[arg-type]
 
 
+def lower_priority(nice: int) -> None:
+    """Run the calling thread, and the threads it starts from now on, at ``nice`` (never higher than now).
+
+    Linux keeps a nice value per thread: ``setpriority(PRIO_PROCESS, 0)`` sets the calling thread's,
+    and a new thread inherits its creator's.  Refused (a sandbox): the child runs as it is.
+    """
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, max(nice, os.getpriority(os.PRIO_PROCESS, 0)))
+    except OSError:
+        pass
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -47,23 +47,26 @@ _prestarted: list[subprocess.Popen[bytes]] = []
 
 def start_child() -> subprocess.Popen[bytes]:
     """Start the Rerun logging child: its stdin and stdout are pipes, it waits for the ``open`` message."""
-    # Its own process group: a Ctrl-C at the terminal signals this process only, which
-    # closes the pipe when the run has stopped.  SIGINT and SIGTERM are ignored from the
-    # exec on (a disposition exec keeps, which Python honours): while the child imports,
-    # before it could ignore them itself, a stray signal must not end it either.
-    process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$1"', sys.executable,
-                                CHILD_MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                               env=child_environment(), process_group=0)
     # Below the pipeline's priority: the child only logs for later inspection, while the
     # steering command is due every frame.  While it imports Rerun (~0.8 s of CPU) it took a
     # core from the first frames; at 60 % of this machine's asap rate the p99 latency was
     # 33.0 ms at equal priority and 22.5 ms with the child 10 lower (medians of 4 alternated
     # 10 s runs, 42 fps, period 23.8 ms).  A machine with a core to spare sees no difference.
-    # Set right after the spawn, before the child starts its threads, which inherit it.
+    # The child lowers itself once its spool thread reads the pipe (stream.sinks.rerun_spool), and
+    # that thread keeps this priority: lowered from the spawn on, the interpreter's own start-up
+    # took so long on a busy machine that the pipe and the sink's queue filled and the loop waited
+    # on them (80-200 ms at the 22nd frame of the ratio clip in 5 of 6 runs, load ~6).
     try:
-        os.setpriority(os.PRIO_PROCESS, process.pid, min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE))
+        nice = [str(min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE))]
     except OSError:
-        pass  # not allowed here (a sandbox): the child runs at the pipeline's priority
+        nice = []  # not readable here (a sandbox): the child runs at the pipeline's priority
+    # Its own process group: a Ctrl-C at the terminal signals this process only, which
+    # closes the pipe when the run has stopped.  SIGINT and SIGTERM are ignored from the
+    # exec on (a disposition exec keeps, which Python honours): while the child imports,
+    # before it could ignore them itself, a stray signal must not end it either.
+    process = subprocess.Popen(["/bin/sh", "-c", 'trap "" INT TERM; exec "$0" -m "$@"', sys.executable,
+                                CHILD_MODULE, *nice], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               env=child_environment(), process_group=0)
     assert process.stdin is not None
     try:
         fcntl.fcntl(process.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)

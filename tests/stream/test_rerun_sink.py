@@ -177,19 +177,21 @@ def test_chunks_are_one_per_entity_per_batch_not_per_frame(tmp_path: Path) -> No
 
 def test_the_child_runs_below_the_pipeline_priority_and_its_threads_too(tmp_path: Path) -> None:
     # CHILD_NICE steps lower (capped at 19): the logging child yields the CPU to the steering
-    # pipeline; its threads, started after the spawn, inherit it.
+    # pipeline; its threads, started after it lowered itself, inherit it.  Its spool thread, which
+    # only reads the pipe, keeps the pipeline's priority (stream.sinks.rerun_spool).
     sink = RerunSink(RerunTargets(rrd=str(tmp_path / "nice.rrd")), config=AppConfig(), log=lambda line: None)
     try:
         write_all(sink, make_frames(3), wait=True)
         pid = sink._process.pid
         expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
-        deadline = time.monotonic() + 30.0  # until Rerun's own threads have started
-        while len(list(Path(f"/proc/{pid}/task").iterdir())) < 2 and time.monotonic() < deadline:
+        deadline = time.monotonic() + 30.0  # until Rerun's own threads have started (beside the spool)
+        while len(list(Path(f"/proc/{pid}/task").iterdir())) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
         threads = list(Path(f"/proc/{pid}/task").iterdir())
-        assert len(threads) > 1
-        for task in threads:
-            assert int((task / "stat").read_text().rsplit(")", 1)[1].split()[16]) == expected, task.name
+        assert len(threads) > 2
+        nice = sorted(int((task / "stat").read_text().rsplit(")", 1)[1].split()[16]) for task in threads)
+        # The spool is the one thread at the pipeline's priority (Python 3.11 does not name its threads).
+        assert nice == sorted([os.getpriority(os.PRIO_PROCESS, 0)] + [expected] * (len(threads) - 1)), nice
     finally:
         sink.close()
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -39,9 +40,12 @@ def test_the_sink_takes_the_child_started_early_and_logs_through_it(tmp_path: Pa
     sink = RerunSink(RerunTargets(rrd=str(path)), config=AppConfig(), log=lambda line: None)
     try:
         assert sink._process is early and take_prestarted() is None  # taken, once
-        # The same priority as a child the sink starts itself.
-        assert os.getpriority(os.PRIO_PROCESS, early.pid) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
         write_all(sink, make_frames(4), wait=True)
+        deadline = time.monotonic() + 30.0  # until Rerun's threads run: the child lowered itself before them
+        while len(list(Path(f"/proc/{early.pid}/task").iterdir())) < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        # It logs at the priority of a child the sink starts itself.
+        assert os.getpriority(os.PRIO_PROCESS, early.pid) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
     finally:
         sink.close()
     assert early.returncode == 0 and sink.stats().written == 4
