@@ -3,7 +3,7 @@
 The child (``python -m stream.sinks.rerun_spool``) takes ~0.4 s of CPU to import Rerun's native
 module and pyarrow.  Started by :class:`stream.sinks.rerun_sink.RerunSink` when the sinks are
 built, that import ran beside the first frames: the first 30 frames of bench_perf's ratio clip
-took 1.3-1.9x as long each as the later ones (both sinks, asap, load ~6), against 1.0-1.4x with
+took 1.2-1.9x as long each as the later ones (both sinks, asap, load ~6), against 1.0-1.4x with
 the MCAP sink alone.  The command's own start-up is one thread (its imports, ~0.45 s of CPU, and
 the stages), so the command line's ``oralstream [run] ... --rrd PATH`` (or ``--connect``,
 ``--serve``) starts the child first (:func:`prestart_for`, from :func:`stream.__main__.entry`),
@@ -55,7 +55,7 @@ def start_child() -> subprocess.Popen[bytes]:
     # The child lowers itself once its spool thread reads the pipe (stream.sinks.rerun_spool), and
     # that thread keeps this priority: lowered from the spawn on, the interpreter's own start-up
     # took so long on a busy machine that the pipe and the sink's queue filled and the loop waited
-    # on them (80-200 ms at the 22nd frame of the ratio clip in 5 of 6 runs, load ~6).
+    # on them (70-200 ms at the 22nd frame of the ratio clip in 5 of 7 runs, load ~6).
     try:
         nice = [str(min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE))]
     except OSError:
