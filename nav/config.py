@@ -545,6 +545,18 @@ class NavConfig:
         (fresh12 2.43 -> 2.02, fresh14 1.52 -> 1.38, torus 10901-10910 0.88 -> 0.84), higher on fresh11 (1.17 ->
         1.28, clip 10305's lag 1 -> 10 frames); a frame more lag on 10 of 114 clips; still over the trivial cue's
         on every set.
+    confirm_doubted : bool
+        A doubted measurement (weighed down by ``confidence_noise_floor``) that the next, confident one confirms is
+        taken again at full weight (:mod:`nav.filter`): when the confident measurement fails the gate against the
+        state the doubted one moved only a share of the way, the filter re-runs the doubted one in full from the
+        state before it (with the swing test) and tests the confident one there; within the gate, both are taken.
+        A swing whose first frame is doubted (the region at the start of a swing scores low) otherwise left the state
+        behind it and gated the confident frame after it: fresh11 clip 10305 (docs/accuracy.md, round 15), frame
+        147 at confidence 0.06 moved the state 0.05 of the half image toward the lumen's new place (0.5 on main, without
+        the noise floor), frame 148 at 0.66 was gated 48 deg off the lumen, and the clip's lag read 2 frames against
+        main's 1.  True, chosen on the seen sets (an offline replay of bench_nav's scoring: tuning, tuning-occluded,
+        fresh9, fresh12, fresh14, fresh15 unchanged to 0.1 deg / 0.01 deg/frame; fresh11 excess jitter 1.21 ->
+        1.16, clip 10305 lag 2 -> 1).  False: round 14's behaviour.
     region_hold : bool
         The region chosen on the last frame with a measurement is kept over a higher-scoring rival whose centroid
         lies farther than ``region_hold_radius`` from it, unless the rival's score is more than
@@ -746,6 +758,7 @@ class NavConfig:
     switch_hold: float = 0.1
     confidence_noise_floor: float = 0.03
     confidence_noise_reference: float = 0.5
+    confirm_doubted: bool = True
     region_hold: bool = True
     region_hold_margin: float = 0.15
     region_hold_radius: float = 0.2
@@ -872,6 +885,7 @@ class NavConfig:
             (self.confidence_noise_floor <= self.confidence_noise_reference,
              "confidence_noise_floor must be <= confidence_noise_reference", self.confidence_noise_floor),
             (isinstance(self.region_hold, bool), "region_hold must be True or False", self.region_hold),
+            (isinstance(self.confirm_doubted, bool), "confirm_doubted must be True or False", self.confirm_doubted),
             (0.0 <= self.region_hold_margin < 1.0, "region_hold_margin must be in [0, 1)", self.region_hold_margin),
             (self.region_hold_radius >= 0.0, "region_hold_radius must be >= 0", self.region_hold_radius),
             (isinstance(self.region_hold_frames, int) and self.region_hold_frames >= 1,

@@ -22,7 +22,9 @@ Around that filter:
   confident one; a doubted one (confidence under ``NavConfig.confidence_noise_reference``) is weighed by
   ``R = (sigma c_ref / max(c, c_floor))^2 I`` in the update (``step``'s ``noise_scale``, set by the navigator:
   see ``NavConfig.confidence_noise_floor``), so a leap of the raw point to a region it doubts moves the state
-  a share of the way.  The navigator offers every frame that
+  a share of the way; when the next, confident measurement fails the gate there and passes it once the doubted
+  one is taken in full, the doubted one was a swing's first frame and both are taken
+  (``NavConfig.confirm_doubted``).  The navigator offers every frame that
   passed the quality gates and has a region, and the confidence decides only whether the command
   is ``valid`` (``min_confidence`` with its hysteresis) and may advance.  Offering only the valid
   ones left the steering on a stale prediction through low-confidence stretches (on the rendered
@@ -180,6 +182,8 @@ class SteeringFilter:
         self._undo: tuple | None = None
         # This step's measurement standard deviation over measurement_noise (step's noise_scale).
         self._noise_scale = 1.0
+        # The last accepted measurement and its noise_scale, when that was over 1 (NavConfig.confirm_doubted).
+        self._doubted: np.ndarray | None = None
 
     @property
     def initialized(self) -> bool:
@@ -266,10 +270,15 @@ class SteeringFilter:
                 self._kf.P = self._kf.P + extra
                 self._q = cfg.process_noise_max
                 S, nis = S_swing, nis_swing
+        doubted, self._doubted = self._doubted, None
         if nis > cfg.gate_chi2 and undo is not None and cfg.max_rollback >= 1:
             rolled = self._roll_back(undo, z, timestamp_ns)
             if rolled is not None:
                 return self._result(nis=rolled, gated=False, coasting=False, reset=reset)
+        if nis > cfg.gate_chi2 and undo is not None and doubted is not None and noise_scale == 1.0:
+            confirmed = self._confirm(undo, doubted, previous_ns, z, timestamp_ns)
+            if confirmed is not None:
+                return self._result(nis=confirmed, gated=False, coasting=False, reset=reset)
         self._adapt(nis)
         if nis > cfg.gate_chi2:
             self._n_gated += 1
@@ -285,7 +294,47 @@ class SteeringFilter:
         self._n_gated = 0
         self._last_accepted_ns = timestamp_ns
         self._undo = snapshot
+        if cfg.confirm_doubted and noise_scale > 1.0:
+            self._doubted = z
         return self._result(nis=nis, gated=False, coasting=False, reset=reset)
+
+    def _confirm(self, undo: tuple, doubted: np.ndarray, doubted_ns: int, z: np.ndarray,
+                 timestamp_ns: int) -> float | None:
+        """Take the last measurement again at full weight when the confident ``z`` confirms it
+        (``NavConfig.confirm_doubted``).
+
+        The last step accepted a doubted measurement (``noise_scale`` over 1), which moved the state a share of
+        the way; ``z``, a confident one, failed the gate against that state.  If ``z`` passes the gate against the
+        state that takes the doubted measurement in full (from before it, the swing test applied to it as to any
+        measurement), the doubted leap was the first frame of a swing, and the state becomes that one with ``z``.
+        Returns the NIS of ``z`` there, or None (nothing changed) when it fails that gate too.
+        """
+        cfg = self._config
+        current = (self._kf.x, self._kf.P, self._q, list(self._recent_nis), self._F.copy(), self._Q.copy())
+        x, P, q, recent, state_ns = undo
+        self._kf.x, self._kf.P, self._q, self._recent_nis = x.copy(), P.copy(), q, list(recent)
+        for point, ns, previous in ((doubted, doubted_ns, state_ns), (z, timestamp_ns, doubted_ns)):
+            self._predict((ns - previous) * 1e-9)
+            R = self._measurement_covariance()
+            innovation = point - _H @ self._kf.x[:, 0]
+            S = _H @ self._kf.P @ _H.T + R
+            nis = float(innovation @ np.linalg.solve(S, innovation))
+            if nis > cfg.gate_chi2 and self._q < cfg.process_noise_max:
+                extra = self._Q * ((cfg.process_noise_max - self._q) / self._q)
+                nis_swing = float(innovation @ np.linalg.solve(S + _H @ extra @ _H.T, innovation))
+                if nis_swing <= cfg.gate_chi2:
+                    self._kf.P = self._kf.P + extra
+                    self._q = cfg.process_noise_max
+                    nis = nis_swing
+            if nis > cfg.gate_chi2:
+                self._kf.x, self._kf.P, self._q, self._recent_nis, self._F, self._Q = current
+                return None
+            self._adapt(nis)
+            self._kf.update(point, R=R)
+            self._symmetrize()
+        self._n_gated = 0
+        self._last_accepted_ns = timestamp_ns
+        return nis
 
     def _roll_back(self, undo: tuple, z: np.ndarray, timestamp_ns: int) -> float | None:
         """Take back the last accepted measurement when it, not ``z``, was the outlier (``NavConfig.max_rollback``).
