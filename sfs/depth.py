@@ -340,13 +340,21 @@ class DepthEstimator:
         return self._field_stop
 
     def _field_mask(self, gray: np.ndarray) -> np.ndarray | None:
-        """The field stop's mask for this working-size frame: the kept one while it holds, else a new fit."""
+        """The field stop's mask for this working-size frame: the kept one while it holds, else a new fit.
+
+        A new fit that finds no circle does not replace a kept circle the frame is dark outside of
+        (:meth:`sfs.preprocess.FieldStop.dark_beyond`): the stop is the optics', and a dark frame
+        whose rim is too dim to fit (a weak beam, a lumen over the rim) is no evidence it changed;
+        dropping it made the whole frame the field on fresh5's dark clips.
+        """
         config = self.config.preprocess
         if not config.field_stop:
             return None
         stop = self._field_stop
         if stop is None or not stop.holds(gray):
-            stop = fit_field_stop(gray, threshold=config.field_stop_threshold)
+            fitted = fit_field_stop(gray, threshold=config.field_stop_threshold)
+            if fitted.circle is not None or stop is None or not stop.dark_beyond(gray):
+                stop = fitted
             self._field_stop = stop
         return stop.mask
 

@@ -137,6 +137,11 @@ _RIM_LIT_SHARE = _MIN_ARC_DEG / 360.0
 _RIM_INSET = (3.0, 1.0)
 #: ... and at most this share less of it is lit than on the frame it was fitted to.
 _RIM_LIT_DROP = 0.2
+#: Lowest fraction of the field stop threshold a fit without a circle is retried at (halving):
+#: 1/8 of the default 0.04 is 1.3 grey levels of 255, just above the black of a rendered
+#: frame's stop (0, its noise clipped); on fresh5's dark clips the rim's median is ~0.01 and
+#: a fit at 0.04 found a circle on 36 of 150 frames of clip 9701, at 0.005 on 136.
+_DIM_FLOOR = 0.125
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,6 +246,19 @@ class FieldStop:
         if np.count_nonzero(gray.ravel()[self._beyond] >= threshold) > _OUTSIDE_LIT * lit:
             return False
         return self._rim_lit_share(gray) >= max(_RIM_LIT_SHARE, self._rim_lit - _RIM_LIT_DROP)
+
+    def dark_beyond(self, gray: np.ndarray) -> bool:
+        """Whether ``gray`` is dark outside this circular stop: test (1) of :meth:`holds` alone.
+
+        A frame that fails only test (2), its rim dim, does not contradict the stop (a weak beam
+        or a lumen over the rim); a wider, shifted or vanished stop lights pixels outside it.
+        False for a stop that is not a circle or a frame of another size.
+        """
+        if self.circle is None or gray.shape != self.mask.shape:
+            return False
+        threshold = np.float32(self.threshold)
+        lit = np.count_nonzero(gray >= threshold)
+        return np.count_nonzero(gray.ravel()[self._beyond] >= threshold) <= _OUTSIDE_LIT * lit
 
 
 def gray_levels(image: np.ndarray) -> tuple[np.ndarray, np.float32]:
@@ -423,6 +441,16 @@ def field_stop_mask(gray: np.ndarray, *, threshold: float) -> np.ndarray:
 def fit_field_stop(gray: np.ndarray, *, threshold: float) -> FieldStop:
     """Fit the field stop of one frame (see :func:`field_stop_mask` for how).
 
+    A dark view (a weak or narrow beam) leaves most of the field's rim below ``threshold``:
+    the lit disc then merges with the stop's black, its few step points on the rim are
+    outnumbered by the sharp edges of a black lumen inside, and no circle passes.  The rim
+    is still there, only dimmer: the stop's outside is the sensor's black, the tissue just
+    inside it is not.  So when no circle is found, the fit is retried at the threshold
+    halved, down to ``threshold * _DIM_FLOOR``, and the first circle found is the stop
+    (every test of :func:`_fit_disc` applied at that threshold, including the lit pixels
+    outside it, so a noisy black outside that reaches the lower threshold gives no circle).
+    Without a circle at any of them, the fit at ``threshold`` is the result.
+
     Parameters
     ----------
     gray : ndarray, shape (H, W), float32
@@ -434,8 +462,21 @@ def fit_field_stop(gray: np.ndarray, *, threshold: float) -> FieldStop:
     -------
     FieldStop
         Its ``mask`` is :func:`field_stop_mask`'s result; a circular stop can be checked
-        against later frames (:meth:`FieldStop.holds`).
+        against later frames (:meth:`FieldStop.holds`); its ``threshold`` is the one it was
+        found at.
     """
+    stop = _fit_at(gray, threshold)
+    dim = threshold
+    while stop.circle is None and dim > threshold * _DIM_FLOOR * 1.5:
+        dim *= 0.5
+        retry = _fit_at(gray, dim)
+        if retry.circle is not None:
+            return retry
+    return stop
+
+
+def _fit_at(gray: np.ndarray, threshold: float) -> FieldStop:
+    """:func:`fit_field_stop` at one threshold."""
     height, width = gray.shape
     dark = (gray < threshold).view(np.uint8)
     # A stop is a region, not a line of dark pixels: open away anything thinner than 5 px.

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.ndimage
 
+from sfs.preprocess import to_gray
+from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, occlude, render_elbow
+
 
 @dataclass(frozen=True)
 class Scene:
@@ -51,3 +54,23 @@ def to_uint8(brightness: np.ndarray) -> np.ndarray:
 def fitted_pearson(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> float:
     """Pearson r of estimate vs truth on ``mask`` (invariant to the best scale and offset fit)."""
     return float(np.corrcoef(estimate[mask].astype(np.float64), truth[mask].astype(np.float64))[0, 1])
+
+
+#: A dark, broad-beam view (bench_nav's fresh5 clip 9701, frame 10): a weak light close to the lens,
+#: a dark textured wall, half the rim under a blade's shadow and a black lumen inside the field.
+DIM_SCENE = ElbowScene(semi_axes_mm=(15.183, 8.577), bend_radius_mm=52.214, bend_angle_deg=34.871,
+                       bend_direction_deg=122.886, albedo=0.674, albedo_variation=0.759, albedo_seed=9701)
+DIM_CAMERA = EndoscopeCamera(width=240, height=180, hfov_deg=55.783, light_offset_mm=(0.386, -0.174),
+                             beam_sigma_deg=83.584, light_power=120.911, noise_sigma=1.0)
+DIM_SHADOW = RimShadow(angle_deg=169.335, span_deg=180.026, depth=0.423, darkness=0.033)
+
+
+def dim_rendering(pose: TipPose, seed: int, camera: EndoscopeCamera = DIM_CAMERA) -> tuple[np.ndarray, np.ndarray]:
+    """The dim view's gray image and the renderer's field mask."""
+    rendering = render_elbow(DIM_SCENE, camera, pose, highlights=28, seed=seed)
+    image, _ = occlude(rendering.image, rendering.field_mask, (DIM_SHADOW,))
+    return to_gray(image), rendering.field_mask
+
+
+DIM_POSE = TipPose(s_mm=6.35, offset_mm=(-1.68, -0.22), yaw_deg=-32.0, pitch_deg=10.8)
+

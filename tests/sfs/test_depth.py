@@ -12,7 +12,8 @@ from sfs.config import WORK_WIDTH, CameraConfig, SFSConfig
 from sfs.depth import MODELS, DepthEstimator, DepthResult, estimate_depth, normalize_depth
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
-from tests.sfs.scenes import fitted_pearson
+from sfs.preprocess import fit_field_stop
+from tests.sfs.scenes import DIM_CAMERA, DIM_POSE, dim_rendering, fitted_pearson, to_uint8
 
 CAMERA = EndoscopeCamera(width=160, height=120)
 
@@ -298,3 +299,18 @@ def test_a_kept_field_stop_is_refitted_for_another_image_size(moving_tip):
     small = cv2.resize(moving_tip[1].image, (160, 120), interpolation=cv2.INTER_AREA)
     np.testing.assert_array_equal(estimator(small).field_mask,
                                   estimate_depth(small, SFSConfig(work_size="full")).field_mask)
+
+
+def test_a_kept_field_stop_survives_a_frame_too_dark_to_fit():
+    # The dim view lit as bench_nav renders it, then at a quarter of the light: most of its rim is
+    # under the blade's shadow and the rest below the threshold, no fit finds a circle (the whole
+    # frame the field).  The kept stop does not hold (its rim is dim) but the frame is dark outside
+    # it, so the estimator keeps it, not the fit.  Bounds: IoU >= 0.98 with the renderer's field.
+    bright, truth = dim_rendering(TipPose(s_mm=12.0, yaw_deg=25.0, pitch_deg=10.0), seed=3)
+    dark, _ = dim_rendering(DIM_POSE, seed=3, camera=replace(DIM_CAMERA, light_power=30.0))
+    assert fit_field_stop(dark, threshold=0.04).circle is None
+    estimator = DepthEstimator(SFSConfig())
+    estimator(to_uint8(bright))
+    assert estimator.field_stop.circle is not None
+    mask = estimator(to_uint8(dark)).work_field_mask
+    assert np.count_nonzero(mask & truth) >= 0.98 * np.count_nonzero(mask | truth)

@@ -20,7 +20,7 @@ from sfs.preprocess import (
     to_gray,
 )
 from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
-from tests.sfs.scenes import sphere, to_uint8
+from tests.sfs.scenes import DIM_POSE, dim_rendering, sphere, to_uint8
 
 NO_STOP = PreprocessConfig(field_stop=False)
 #: The navigation benchmark's textured oral elbow (benchmarks/bench_nav.py).
@@ -480,3 +480,16 @@ def test_saturated_spots_in_their_box_are_those_of_the_whole_frame(seed):
     whole = _spots_in(gray8, valid, saturated, _SPOT_MAX_AREA * np.count_nonzero(valid))
     assert whole.any()
     np.testing.assert_array_equal(saturated_spot_mask(gray8, valid), whole)
+
+
+def test_field_stop_of_a_dark_rendered_view_is_the_renderers():
+    # Most of the rim is below the stop threshold (0.04) there: the lit disc merges with the stop's
+    # black and the fit at 0.04 alone found no circle (the whole frame the field, 41 % of it wrong).
+    # The rim is still lit above the stop's black, so the fit retried at a lower threshold finds it.
+    # Bounds: IoU >= 0.98 with the renderer's field.
+    gray, truth = dim_rendering(DIM_POSE, seed=10)
+    rim = truth & ~cv2.erode(truth.view(np.uint8), np.ones((7, 7), np.uint8)).view(bool)
+    assert np.mean(gray[rim] >= 0.04) < 0.5  # a dark rim: most of it under the threshold
+    stop = fit_field_stop(gray, threshold=0.04)
+    assert stop.circle is not None
+    assert _iou(stop.mask, truth) >= 0.98
