@@ -190,14 +190,21 @@ class FieldStop:
         The sensor's rectangular crop (slice bounds) that cuts the circle.
     gray : ndarray, shape (H, W), float32, or None
         The frame a circle was fitted to (required with ``circle``): how much of its rim is lit.
+    provisional : bool
+        True for a circle :func:`fit_field_stop` found only below its threshold, on a dark frame: a
+        halo just outside the stop (a soft or JPEG-ringing edge: torus clip 9402 at q71, the outside's
+        99th percentile 0.05-0.07) passes a lowered threshold and widens the circle (by 1.8 px at
+        0.02, 3.5 px at 0.01 there, of 81), so it never :meth:`holds`: each frame is fitted anew
+        until a fit at the threshold finds the stop.
     """
 
-    __slots__ = ("_beyond", "_rim", "_rim_lit", "circle", "mask", "threshold")
+    __slots__ = ("_beyond", "_rim", "_rim_lit", "circle", "mask", "provisional", "threshold")
 
     def __init__(self, mask: np.ndarray, threshold: float, *, circle: tuple[float, float, float] | None = None,
-                 crop: tuple[int, int, int, int] | None = None, gray: np.ndarray | None = None) -> None:
+                 crop: tuple[int, int, int, int] | None = None, gray: np.ndarray | None = None,
+                 provisional: bool = False) -> None:
         mask.flags.writeable = False
-        self.mask, self.threshold, self.circle = mask, float(threshold), circle
+        self.mask, self.threshold, self.circle, self.provisional = mask, float(threshold), circle, provisional
         self._beyond = self._rim = np.empty(0, np.intp)
         self._rim_lit = 0.0
         if circle is None:
@@ -236,10 +243,10 @@ class FieldStop:
         inside the circle is as bright as a step's lit side, and at most ``_RIM_LIT_DROP``
         less of it than on the fitted frame: a narrower or shifted stop inside the circle
         darkens most of it.  A dark lumen moving over the rim may fail (2) too, and then the
-        next fit decides.  Always False for a stop that is not a circle or a frame of another
-        size.
+        next fit decides.  Always False for a stop that is not a circle, a ``provisional`` one or
+        a frame of another size.
         """
-        if self.circle is None or gray.shape != self.mask.shape or self._rim.size == 0:
+        if self.circle is None or self.provisional or gray.shape != self.mask.shape or self._rim.size == 0:
             return False
         threshold = np.float32(self.threshold)
         lit = np.count_nonzero(gray >= threshold)
@@ -462,21 +469,21 @@ def fit_field_stop(gray: np.ndarray, *, threshold: float) -> FieldStop:
     -------
     FieldStop
         Its ``mask`` is :func:`field_stop_mask`'s result; a circular stop can be checked
-        against later frames (:meth:`FieldStop.holds`); its ``threshold`` is the one it was
-        found at.
+        against later frames (:meth:`FieldStop.holds`); one found below ``threshold`` is
+        ``provisional``.
     """
     stop = _fit_at(gray, threshold)
     dim = threshold
     while stop.circle is None and dim > threshold * _DIM_FLOOR * 1.5:
         dim *= 0.5
-        retry = _fit_at(gray, dim)
+        retry = _fit_at(gray, dim, provisional=True)
         if retry.circle is not None:
             return retry
     return stop
 
 
-def _fit_at(gray: np.ndarray, threshold: float) -> FieldStop:
-    """:func:`fit_field_stop` at one threshold."""
+def _fit_at(gray: np.ndarray, threshold: float, *, provisional: bool = False) -> FieldStop:
+    """:func:`fit_field_stop` at one threshold (a circle found ``provisional``: see :class:`FieldStop`)."""
     height, width = gray.shape
     dark = (gray < threshold).view(np.uint8)
     # A stop is a region, not a line of dark pixels: open away anything thinner than 5 px.
@@ -502,7 +509,7 @@ def _fit_at(gray: np.ndarray, threshold: float) -> FieldStop:
     fitted = _fit_disc(step, gray >= threshold)
     if fitted is not None:
         disc, circle = fitted
-        return FieldStop(disc & crop, threshold, circle=circle, crop=sides, gray=gray)
+        return FieldStop(disc & crop, threshold, circle=circle, crop=sides, gray=gray, provisional=provisional)
     if step.sum() >= _STEP_SHARE * edge.sum():
         return FieldStop(crop & ~inner_dark, threshold)
     return FieldStop(crop, threshold)

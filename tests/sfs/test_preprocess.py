@@ -493,3 +493,5 @@ def test_field_stop_of_a_dark_rendered_view_is_the_renderers():
     stop = fit_field_stop(gray, threshold=0.04)
     assert stop.circle is not None
     assert _iou(stop.mask, truth) >= 0.98
+    # Found below the threshold: a dark frame's guess, fitted anew on the next frame.
+    assert stop.provisional and not stop.holds(gray)
