@@ -38,7 +38,9 @@ OLD = NavConfig(gain_step_release_upper=0.0)
 
 def _poses() -> list[TipPose]:
     lit = [TipPose(s_mm=58.2, offset_mm=(-2.5, 0.6), yaw_deg=30.0, pitch_deg=1.1)] * LIT
-    black = [TipPose(s_mm=58.7, offset_mm=(-2.3, 0.8), yaw_deg=0.0, pitch_deg=0.6)]
+    # Looking down the lumen past the bend's inner wall (yawed 10 degrees into the bend): over half of the field
+    # (the renderer's field stop, as the SFS now fits it on a dark view) returns no light.
+    black = [TipPose(s_mm=58.7, offset_mm=(0.0, 0.8), yaw_deg=10.0, pitch_deg=-8.0)]
     # The swing: yawed onto the wall, then pitching and moving on until the lumen is back in view.
     swing = [TipPose(s_mm=59.2 + 0.5 * k, offset_mm=(-2.2 + 0.17 * k, 0.9 + 0.13 * k), yaw_deg=-30.0,
                      pitch_deg=-0.55 * k) for k in range(20)]
@@ -101,12 +103,13 @@ def test_frames_that_show_no_over_exposure_are_measured_again_after_two():
     assert valid and valid[0] - back <= 5
     errors = [_steering_error_deg(commands[k], renderings[k]) for k in valid]
     assert max(errors) < 20.0
-    # The rule is what decides: before it, the step held for gain_step_blank_hold_s and the command coasted
-    # on the point it had before the swing, with the lumen in view.
+    # The rule is what decides: before it, the step held for gain_step_blank_hold_s, and every frame with the
+    # lumen back in view until the hold ran out was gated (no valid command: the filter coasted).
     old = navigate(results, OLD, hfov_deg=HFOV_DEG)
     hold = round(NavConfig().gain_step_blank_hold_s * 1e9 / FRAME_NS)
     assert all(c.reason == "overexposed" for c in old[SWING:SWING + hold + 1])
-    assert min(_steering_error_deg(old[k], renderings[k]) for k in range(back, SWING + hold + 1)) > 45.0
+    assert SWING + hold + 1 - back >= 5
+    assert not any(c.valid for c in old[back:SWING + hold + 1])
 
 
 def test_a_gain_out_of_the_black_frame_that_clips_is_still_over_exposure():
