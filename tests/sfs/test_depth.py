@@ -11,8 +11,8 @@ import pytest
 from sfs.config import WORK_WIDTH, CameraConfig, SFSConfig
 from sfs.depth import MODELS, DepthEstimator, DepthResult, estimate_depth, normalize_depth
 from sfs.errors import ImageFormatError, SFSConfigError
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from sfs.preprocess import fit_field_stop
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
 from tests.sfs.scenes import DIM_CAMERA, DIM_POSE, dim_rendering, fitted_pearson, to_uint8
 
 CAMERA = EndoscopeCamera(width=160, height=120)
