@@ -397,7 +397,8 @@ class FamilyRanges:
 #: each once for a claim.
 TUNING = ("tuning", "tuning-occluded")
 HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
-            "fresh10", "fresh11", "fresh12", "fresh13", "fresh14", "fresh15", "fresh16")
+            "fresh10", "fresh11", "fresh12", "fresh13", "fresh14", "fresh15", "fresh16",
+            "fresh17")
 
 
 #: The span of every family up to fresh8 (fresh8's narrow beam and wide view included), with fresh9's
@@ -569,6 +570,13 @@ RANGES = (
     # it), so the next seed, 10807, takes its place: chosen by whether the scene exists, nothing scored.
     FamilyRanges("fresh16", **_WHOLE_SPAN,
                  seeds=(10801, 10802, 10803, 10805, 10806, 10807),
+                 swing=(30.0, 2)),
+    # Defined by the lead in the fifteenth round (2026-12-17 21:00 UTC), after round 15's claim on
+    # fresh16 and torus 11101-11110 had been run and before any later change was measured; the same
+    # span and swings (seeds 10901-10906 each draw a scene ElbowScene accepts: checked, nothing scored).
+    # Run once by the lead, for the claim of changes made after it.
+    FamilyRanges("fresh17", **_WHOLE_SPAN,
+                 seeds=(10901, 10902, 10903, 10904, 10905, 10906),
                  swing=(30.0, 2)),
 )
 
@@ -1047,7 +1055,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh15", action="store_true",
                         help="also run the 'fresh15' family: round 14's held-out rendered claim (run; seen since)")
     parser.add_argument("--fresh16", action="store_true",
-                        help="also run the 'fresh16' family: the next held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh16' family: round 15's held-out rendered claim (run; seen since)")
+    parser.add_argument("--fresh17", action="store_true",
+                        help="also run the 'fresh17' family: the next held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

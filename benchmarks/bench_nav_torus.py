@@ -84,6 +84,9 @@ REPORT11_SEEDS = (11001, 11002, 11003, 11004, 11005, 11006, 11007, 11008, 11009,
 #: Defined after round 14's claim on ``--report11`` had been run (2026-12-17 18:07 UTC), before any later
 #: change was measured: the next claim (``--report12``), run once.
 REPORT12_SEEDS = (11101, 11102, 11103, 11104, 11105, 11106, 11107, 11108, 11109, 11110)
+#: Defined after round 15's claim on ``--report12`` had been run (2026-12-17 21:00 UTC), before any later
+#: change was measured: the next claim (``--report13``), run once.
+REPORT13_SEEDS = (11201, 11202, 11203, 11204, 11205, 11206, 11207, 11208, 11209, 11210)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -243,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report11", action="store_true",
                         help="also the seeds 11001-11010: round 14's held-out claim (run once; seen since)")
     parser.add_argument("--report12", action="store_true",
-                        help="also the seeds 11101-11110: the next held-out claim, run once at the end")
+                        help="also the seeds 11101-11110: round 15's held-out claim (run once; seen since)")
+    parser.add_argument("--report13", action="store_true",
+                        help="also the seeds 11201-11210: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
@@ -268,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 10", REPORT10_SEEDS)] if args.report10 else []
     families += [("reporting 11", REPORT11_SEEDS)] if args.report11 else []
     families += [("reporting 12", REPORT12_SEEDS)] if args.report12 else []
+    families += [("reporting 13", REPORT13_SEEDS)] if args.report13 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs)
     print(f"whole run {time.perf_counter() - start:.0f} s")
