@@ -256,20 +256,7 @@ class SteeringFilter:
         if z is None:
             return self._result(nis=math.nan, gated=False, coasting=True, reset=reset)
 
-        R = self._measurement_covariance()
-        innovation = z - _H @ self._kf.x[:, 0]
-        S = _H @ self._kf.P @ _H.T + R
-        nis = float(innovation @ np.linalg.solve(S, innovation))
-        if nis > cfg.gate_chi2 and self._q < cfg.process_noise_max:
-            # Beyond the gate under the steady process noise: is it a swing the largest process
-            # noise would expect?  Then it is followed at once, with that noise, rather than gated.
-            extra = self._Q * ((cfg.process_noise_max - self._q) / self._q)
-            S_swing = S + _H @ extra @ _H.T
-            nis_swing = float(innovation @ np.linalg.solve(S_swing, innovation))
-            if nis_swing <= cfg.gate_chi2:
-                self._kf.P = self._kf.P + extra
-                self._q = cfg.process_noise_max
-                S, nis = S_swing, nis_swing
+        nis = self._swing_tested_nis(z, self._measurement_covariance())
         doubted, self._doubted = self._doubted, None
         if nis > cfg.gate_chi2 and undo is not None and cfg.max_rollback >= 1:
             rolled = self._roll_back(undo, z, timestamp_ns)
@@ -298,6 +285,26 @@ class SteeringFilter:
             self._doubted = z
         return self._result(nis=nis, gated=False, coasting=False, reset=reset)
 
+    def _swing_tested_nis(self, z: np.ndarray, R: np.ndarray) -> float:
+        """The NIS of ``z`` (noise ``R``) against the predicted state, with the swing test.
+
+        Beyond the gate under the steady process noise: is it a swing the largest process noise would
+        expect?  Then it is followed at once, with that noise (``P`` and ``q`` raised here), rather than
+        gated, and the NIS returned is the swing's.
+        """
+        cfg = self._config
+        innovation = z - _H @ self._kf.x[:, 0]
+        S = _H @ self._kf.P @ _H.T + R
+        nis = float(innovation @ np.linalg.solve(S, innovation))
+        if nis > cfg.gate_chi2 and self._q < cfg.process_noise_max:
+            extra = self._Q * ((cfg.process_noise_max - self._q) / self._q)
+            nis_swing = float(innovation @ np.linalg.solve(S + _H @ extra @ _H.T, innovation))
+            if nis_swing <= cfg.gate_chi2:
+                self._kf.P = self._kf.P + extra
+                self._q = cfg.process_noise_max
+                nis = nis_swing
+        return nis
+
     def _confirm(self, undo: tuple, doubted: np.ndarray, doubted_ns: int, z: np.ndarray,
                  timestamp_ns: int) -> float | None:
         """Take the last measurement again at full weight when the confident ``z`` confirms it
@@ -316,16 +323,7 @@ class SteeringFilter:
         for point, ns, previous in ((doubted, doubted_ns, state_ns), (z, timestamp_ns, doubted_ns)):
             self._predict((ns - previous) * 1e-9)
             R = self._measurement_covariance()
-            innovation = point - _H @ self._kf.x[:, 0]
-            S = _H @ self._kf.P @ _H.T + R
-            nis = float(innovation @ np.linalg.solve(S, innovation))
-            if nis > cfg.gate_chi2 and self._q < cfg.process_noise_max:
-                extra = self._Q * ((cfg.process_noise_max - self._q) / self._q)
-                nis_swing = float(innovation @ np.linalg.solve(S + _H @ extra @ _H.T, innovation))
-                if nis_swing <= cfg.gate_chi2:
-                    self._kf.P = self._kf.P + extra
-                    self._q = cfg.process_noise_max
-                    nis = nis_swing
+            nis = self._swing_tested_nis(point, R)
             if nis > cfg.gate_chi2:
                 self._kf.x, self._kf.P, self._q, self._recent_nis, self._F, self._Q = current
                 return None
