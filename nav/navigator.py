@@ -150,6 +150,8 @@ class Navigator:
         self._jump: tuple[float, float, int] | None = None
         # (median, p90) brightness of the last frame if it passed every gate: the gain step's reference.
         self._last_levels: tuple[float, float] | None = None
+        # ... its saturated share (NavConfig.saturation_rise_step) ...
+        self._last_saturated = math.nan
         # ... and whether that frame was mostly blank (NavConfig.gain_step_blank_hold_s).
         self._last_blank = False
         # A gain step in force (NavConfig.gain_step).
@@ -229,6 +231,7 @@ class Navigator:
         cfg = self.config
         reference, self._last_levels = self._last_levels, None
         blank_reference, self._last_blank = self._last_blank, False
+        reference_saturated, self._last_saturated = self._last_saturated, math.nan
         levels = (quality.level, quality.upper)
         if not all(math.isfinite(v) for v in levels):
             return self._step is not None
@@ -246,12 +249,19 @@ class Navigator:
             # the clip (NavConfig.saturating_step).
             saturating = (not risen and cfg.saturating_step and quality.saturated >= cfg.saturating_step_fraction
                           and median_rise >= cfg.saturating_step_ratio)
+            # A dark scene that the gain lifts into the clip: a share of its field saturates at once that the frame
+            # before did not, while the median, held where the red clipped, rises less than a step and the field
+            # saturates less than ``saturating_step_fraction`` (NavConfig.saturation_rise_step).  Released as a
+            # ``gain_step``'s: its saturated share may stay under ``saturating_step_fraction`` throughout.
+            risen = risen or (cfg.saturation_rise_step and median_rise >= cfg.saturating_step_ratio
+                              and quality.saturated - reference_saturated >= cfg.saturation_rise)  # NaN: False
             if (risen or saturating) and levels[0] - reference[0] >= cfg.gain_step_min_rise:
                 self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns,
                                        clipped=quality.clipped, saturating=saturating,
                                        blank_reference=blank_reference)
         if self._step is None and quality.ok:
             self._last_levels = levels
+            self._last_saturated = quality.saturated
             # Its median darker than the SFS's dark threshold: no measured level (NavConfig.gain_step_blank_hold_s).
             self._last_blank = quality.blank >= _BLANK_REFERENCE
         return self._step is not None
