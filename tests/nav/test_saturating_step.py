@@ -27,9 +27,10 @@ SCENE = ElbowScene(semi_axes_mm=(8.3, 9.7), bend_radius_mm=45.0, bend_angle_deg=
                    albedo=0.44, albedo_variation=0.42, albedo_seed=3)
 POSE = TipPose(s_mm=38.7, offset_mm=(-2.5, -1.1), yaw_deg=-30.0, pitch_deg=13.0)
 SHADOW = RimShadow(angle_deg=300.0, span_deg=200.0, depth=0.45, darkness=0.3)
-#: The old behaviour: neither rule (a step from a blank frame held as long as any other, whatever its frames show).
+#: The old behaviour: neither rule (a step from a blank frame held as long as any other, whatever its frames show),
+#: nor round 15's saturation_rise_step, which also sees this step (saturated 0.03 -> 0.48, the median x2.92).
 OLD = NavConfig(saturating_step=False, gain_step_blank_hold_s=NavConfig().exposure_max_hold_s,
-                gain_step_release_upper=0.0)
+                gain_step_release_upper=0.0, saturation_rise_step=False)
 #: Frames a step from a blank reference holds at most.
 BLANK_HOLD = round(NavConfig().gain_step_blank_hold_s * 1e9 / FRAME_NS)
 
