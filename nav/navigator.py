@@ -148,12 +148,9 @@ class Navigator:
         self._last_clipped = math.nan
         # An exposure jump in force: (the clipped share before it, the highest since, when it began).
         self._jump: tuple[float, float, int] | None = None
-        # (median, p90) brightness of the last frame if it passed every gate: the gain step's reference.
-        self._last_levels: tuple[float, float] | None = None
-        # ... its saturated share (NavConfig.saturation_rise_step) ...
-        self._last_saturated = math.nan
-        # ... and whether that frame was mostly blank (NavConfig.gain_step_blank_hold_s).
-        self._last_blank = False
+        # The quality of the last frame if it passed every gate and no gain step held: the gain step's reference
+        # (its median and p90, its saturated share, whether it was mostly blank).
+        self._reference: FrameQuality | None = None
         # A gain step in force (NavConfig.gain_step).
         self._step: _GainStep | None = None
         # The last command's steering point (NavConfig.steer_no_overshoot, steer_smoothing); None without one.
@@ -229,9 +226,11 @@ class Navigator:
         against the previous frame if it passed them too.
         """
         cfg = self.config
-        reference, self._last_levels = self._last_levels, None
-        blank_reference, self._last_blank = self._last_blank, False
-        reference_saturated, self._last_saturated = self._last_saturated, math.nan
+        last, self._reference = self._reference, None
+        reference = None if last is None else (last.level, last.upper)
+        # Its median darker than the SFS's dark threshold: no measured level (NavConfig.gain_step_blank_hold_s).
+        blank_reference = last is not None and last.blank >= _BLANK_REFERENCE
+        reference_saturated = math.nan if last is None else last.saturated
         levels = (quality.level, quality.upper)
         if not all(math.isfinite(v) for v in levels):
             return self._step is not None
@@ -260,10 +259,7 @@ class Navigator:
                                        clipped=quality.clipped, saturating=saturating,
                                        blank_reference=blank_reference)
         if self._step is None and quality.ok:
-            self._last_levels = levels
-            self._last_saturated = quality.saturated
-            # Its median darker than the SFS's dark threshold: no measured level (NavConfig.gain_step_blank_hold_s).
-            self._last_blank = quality.blank >= _BLANK_REFERENCE
+            self._reference = quality
         return self._step is not None
 
     def _track_recent(self, timestamp_ns: int) -> bool:
