@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -198,7 +199,9 @@ def test_a_corrupt_input_fails_alone_with_the_clis_reason(clips: list[Path], sch
     inputs = tmp_path / "in"
     inputs.mkdir()
     corrupt = inputs / "corrupt.avi"
-    corrupt.write_bytes(os.urandom(4096))
+    # Fixed bytes, not os.urandom: FFmpeg decodes the odd random 4 KiB as a one-frame video (one such file is kept
+    # for the next round: a CI run of 6f63c97 drew one), so a fresh draw made this test fail now and then.
+    corrupt.write_bytes(np.random.default_rng(20261217).bytes(4096))
     empty = inputs / "empty.mp4"
     empty.write_bytes(b"")
     shutil.copy(clips[0], inputs / "good.avi")
