@@ -14,6 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from sfs.errors import SFSConfigError
+from sfs.flatfield import FlatField
 
 
 def _require_camera(condition: bool, message: str) -> None:
@@ -44,11 +45,19 @@ class CameraConfig:
     gamma : float
         Camera response: linear radiance is ``(I / 255) ** gamma``.  1.0 means a linear
         sensor; sRGB-encoded video is close to 2.2.
+    flat_field : FlatField or None
+        The scope's radial falloff ``F(theta)`` (beam x vignetting), calibrated from a white plane
+        (:mod:`sfs.flatfield`, ``oralstream calibrate``).  Given, the SFS model reads each frame's
+        linear brightness divided by ``F``; the masks (field stop, blank, highlights) and the
+        brightness the navigator's gates read stay the recorded frame's.  None (the default) is the
+        uncalibrated pipeline, bit for bit: on bench_nav's broad beams the division buys nothing
+        (docs/accuracy.md, Round 16), so no falloff is assumed for a scope never calibrated.
     """
 
     hfov_deg: float = 90.0
     intrinsics: tuple[float, float, float, float] | None = None
     gamma: float = 1.0
+    flat_field: FlatField | None = None
 
     def __post_init__(self) -> None:
         _require_camera(MIN_HFOV_DEG <= self.hfov_deg < MAX_HFOV_DEG,
@@ -60,6 +69,8 @@ class CameraConfig:
             _require_camera(self.intrinsics[0] >= 0.1 and self.intrinsics[1] >= 0.1,
                             f"intrinsics fx and fy must be >= 0.1 pixels, got {self.intrinsics!r}")
         _require_camera(0.1 <= self.gamma <= 5.0, f"gamma must be in [0.1, 5], got {self.gamma!r}")
+        _require_camera(self.flat_field is None or isinstance(self.flat_field, FlatField),
+                        f"flat_field must be a FlatField or None, got {type(self.flat_field).__name__}")
 
     def pinhole(self, height: int, width: int, *, scale: float = 1.0) -> tuple[float, float, float, float]:
         """Return ``(fx, fy, cx, cy)`` for an image of ``height`` x ``width`` pixels.

@@ -34,6 +34,7 @@ normalizes to 0 (nearest).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import cv2
@@ -44,9 +45,11 @@ from sfs.camera import ray_cosine
 from sfs.config import SFSConfig
 from sfs.cues import depth_inverse_sqrt
 from sfs.errors import SFSConfigError
+from sfs.flatfield import divide_falloff
 from sfs.model import ModelContext, ModelFunction
 from sfs.nearlight import model_near_light
 from sfs.preprocess import (
+    CLIP_LEVEL,
     FieldStop,
     Preprocessed,
     clipped_mask,
@@ -331,6 +334,8 @@ class DepthEstimator:
         self._model = MODELS[config.model]
         #: The last field stop fitted (see the module docstring); None before the first frame.
         self._field_stop: FieldStop | None = None
+        #: ``CameraConfig.flat_field``'s F per pixel, for the last working size and pinhole.
+        self._falloff: tuple[tuple[Any, ...], np.ndarray] | None = None
 
     @property
     def field_stop(self) -> FieldStop | None:
@@ -357,6 +362,24 @@ class DepthEstimator:
                 stop = fitted
             self._field_stop = stop
         return stop.mask
+
+    def _flattened(self, pre: Preprocessed, context: ModelContext) -> Preprocessed:
+        """``pre`` with its brightness divided by the camera's falloff, for the model only (or ``pre``).
+
+        Only the model reads the divided brightness.  The masks were made on the recorded frame (blank
+        and saturated are statements about the sensor's signal), and the :class:`DepthResult` keeps the
+        recorded brightness, so the navigator's gates (a covered lens: no beam or vignetting falls on
+        tissue pressed on the lens; over-exposure: the sensor's clipping) read what they read without a
+        calibration (docs/accuracy.md, Round 16).
+        """
+        flat_field = self.config.camera.flat_field
+        if flat_field is None:
+            return pre
+        key = (pre.brightness.shape, context.fx, context.fy, context.cx, context.cy)
+        if self._falloff is None or self._falloff[0] != key:
+            self._falloff = (key, flat_field.image(context.ray_cosine))
+        saturated = pre.brightness >= np.float32(CLIP_LEVEL)
+        return replace(pre, brightness=divide_falloff(pre.brightness, self._falloff[1], pre.valid_mask, saturated))
 
     def __call__(self, image: np.ndarray) -> DepthResult:
         """Estimate the depth of one frame.
@@ -389,7 +412,7 @@ class DepthEstimator:
         fx, fy, cx, cy = pinhole
         pre = preprocess(gray, config.preprocess, config.camera, fx=fx, field_mask=self._field_mask(gray))
         context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine(work_shape, fx=fx, fy=fy, cx=cx, cy=cy))
-        depth = normalize_depth(self._model(pre, config, context), pre.valid_mask)
+        depth = normalize_depth(self._model(self._flattened(pre, context), config, context), pre.valid_mask)
         return DepthResult.at_working_size(
             work_depth=depth, work_brightness=pre.brightness, work_field_mask=pre.field_mask,
             work_highlight_mask=pre.highlight_mask, work_side_view=side_view(depth), n_levels=config.n_levels,
