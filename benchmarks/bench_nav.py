@@ -84,10 +84,23 @@ from benchmarks.nav_eval import (
 )
 from nav.config import NavConfig
 from nav.navigator import Navigator
+from sfs.calibrate import flat_field_from_image
+from sfs.camera import ray_cosine
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult, normalize_depth
+from sfs.flatfield import FlatField
 from sfs.preprocess import to_gray
-from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, ToolBar, elbow_path, occlude, render_elbow
+from sfs.render import (
+    ElbowScene,
+    EndoscopeCamera,
+    RimShadow,
+    TipPose,
+    ToolBar,
+    elbow_path,
+    occlude,
+    render_elbow,
+    render_white_plane,
+)
 from sfs.views import side_view, top_view
 
 FPS = 30.0
@@ -876,11 +889,59 @@ def print_pooled(title: str, pooled: dict[str, Pooled], gates: dict[str, dict]) 
         print(f"    validity [{name}]: ordinary in-view frames with a measurement: {validity_line(counts)}")
 
 
+#: Distance of the calibration's white plane (``--flat-field``): nav15c's white-plane check found 50 mm or
+#: more keeps the error of a light assumed at the lens small (docs/accuracy.md, Round 15).
+WHITE_PLANE_MM = 50.0
+
+
+def divided_frames(frames: list, flat: FlatField, camera: CameraConfig) -> list:
+    """The frames as a calibrated camera would show them, for the cues that read the image (trivial, peer).
+
+    Each frame's encoded image divided by ``F ** (1 / gamma)`` (linear light divided by F), rescaled so
+    its brightest unclipped field value is unchanged, clipped channels kept at 255 (nav15c's oracle.py).
+    The pipeline itself divides inside the SFS (``CameraConfig.flat_field``); this is the cues' view.
+    """
+    out = []
+    falloff = None
+    for f in frames:
+        if falloff is None:
+            h, w = f.image.shape[:2]
+            fx, fy, cx, cy = camera.pinhole(h, w)
+            falloff = flat.image(ray_cosine((h, w), fx=fx, fy=fy, cx=cx, cy=cy)).astype(np.float64)
+            scale = falloff ** (1.0 / camera.gamma)
+        image = f.image.astype(np.float64)
+        clipped = f.image >= 255
+        field = f.image.max(axis=-1) > 0 if f.image.ndim == 3 else f.image > 0
+        divided = image / (scale[..., None] if image.ndim == 3 else scale)
+        ok = (field[..., None] if image.ndim == 3 else field) & ~clipped
+        if ok.any():
+            divided *= image[ok].max() / max(float(divided[ok].max()), 1e-9)
+        divided[clipped] = 255.0
+        out.append(dataclasses.replace(f, image=np.clip(np.rint(divided), 0, 255).astype(np.uint8)))
+    return out
+
+
+def falloff_error(flat: FlatField, true: np.ndarray, camera: CameraConfig, field: np.ndarray) -> tuple[float, float]:
+    """Median and worst ``|F_est / F - 1|`` over the field (the renderer's true F: reported, never used)."""
+    h, w = field.shape
+    fx, fy, cx, cy = camera.pinhole(h, w)
+    error = np.abs(flat.image(ray_cosine((h, w), fx=fx, fy=fy, cx=cx, cy=cy)) / true - 1.0)[field]
+    return float(np.median(error)), float(error.max())
+
+
 def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cache: Path | None,
-               configs: dict) -> None:
-    """Every clip of the family through the SFS and the navigator; figures pooled over the clips."""
+               configs: dict, *, flat_field: bool = False) -> None:
+    """Every clip of the family through the SFS and the navigator; figures pooled over the clips.
+
+    With ``flat_field`` the same clips also run calibrated, in the same run: a 50 mm white plane rendered
+    with each clip's own camera (:func:`sfs.render.render_white_plane`), the falloff estimated from that
+    image with the light assumed at the lens (:func:`sfs.calibrate.flat_field_from_image`; the true F is
+    only printed against), the estimator given it (``CameraConfig.flat_field``), the trivial cue and the
+    peer on the divided frames (:func:`divided_frames`).
+    """
     size = (width, height)
     pooled, gates = pooled_methods(configs)
+    calibrated, calibrated_gates = pooled_methods(configs)
     stretches: dict[str, int] = {}
     for seed in ranges.seeds:
         family = sample_family(ranges, seed)
@@ -891,9 +952,30 @@ def run_family(ranges: FamilyRanges, n_frames: int, width: int, height: int, cac
         intrinsics = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg).intrinsics
         estimator = DepthEstimator(SFSConfig(camera=camera))
         score_clip(frames, [estimator(f.image) for f in frames], camera, intrinsics, size, configs, pooled, gates)
-    print_pooled(f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames "
-                 f"each {width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()),
-                 pooled, gates)
+        if flat_field:
+            scope = EndoscopeCamera(width=width, height=height, hfov_deg=family.hfov_deg,
+                                    light_offset_mm=family.light_offset_mm, beam_sigma_deg=family.beam_sigma_deg,
+                                    light_power=family.light_power, noise_sigma=1.0)
+            flat = flat_field_from_image(render_white_plane(scope, WHITE_PLANE_MM, seed=seed), camera,
+                                         distance_mm=WHITE_PLANE_MM)
+            cal_camera = dataclasses.replace(camera, flat_field=flat)
+            cal_estimator = DepthEstimator(SFSConfig(camera=cal_camera))
+            score_clip(divided_frames(frames, flat, camera), [cal_estimator(f.image) for f in frames], cal_camera,
+                       intrinsics, size, configs, calibrated, calibrated_gates)
+            theta = np.arccos(np.clip(ray_cosine((height, width), fx=intrinsics[0], fy=intrinsics[1],
+                                                 cx=intrinsics[2], cy=intrinsics[3]).astype(np.float64), -1, 1))
+            true = np.exp(-0.5 * (theta / math.radians(family.beam_sigma_deg)) ** 2)
+            median, worst = falloff_error(flat, true, camera, frames[0].field_mask)
+            edge = float(true[frames[0].field_mask].min())
+            print(f"  clip {seed}: beam sigma {family.beam_sigma_deg:.0f} deg, offset "
+                  f"{math.hypot(*family.light_offset_mm):.1f} mm, true F at the field's edge {edge:.2f}; "
+                  f"|F_est / F - 1| median {median:.3f}, worst {worst:.3f}", flush=True)
+    title = (f"family {ranges.name!r}: clips (seeds) {', '.join(str(s) for s in ranges.seeds)}, {n_frames} frames "
+             f"each {width}x{height}; stretches " + ", ".join(f"{s} {n}" for s, n in stretches.items()))
+    print_pooled(title, pooled, gates)
+    if flat_field:
+        print_pooled(f"{title}; CALIBRATED (--flat-field: F from a {WHITE_PLANE_MM:g} mm white plane; trivial cue "
+                     f"and peer on the divided frames)", calibrated, calibrated_gates)
 
 
 # --- The real laryngoscopy frames ------------------------------------------------------------------
@@ -1073,6 +1155,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="only these sequences of --vocalfolds-repo (a split's tuning or reporting half)")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also run NavConfig with these settings (repeatable), beside the default")
+    parser.add_argument("--flat-field", action="store_true",
+                        help="also run each rendered clip calibrated (CameraConfig.flat_field, estimated from a 50 mm "
+                             "white plane rendered with the clip's camera), beside the uncalibrated run")
     parser.add_argument("--process-noise", type=float, nargs="*", default=[],
                         help="also run these NavConfig.process_noise values (the lag / jitter sweep)")
     args = parser.parse_args(argv)
@@ -1092,7 +1177,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.real_only and args.no_real:
         parser.error("--real-only and --no-real exclude each other: drop one")
     for ranges in [] if args.real_only else families:
-        run_family(ranges, args.frames, width, height, args.cache, configs)
+        run_family(ranges, args.frames, width, height, args.cache, configs, flat_field=args.flat_field)
     root = data_root()
     if args.no_real:
         pass

@@ -39,9 +39,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.bench_nav import parse_variant, pooled_methods, print_pooled, score_clip
+from benchmarks.bench_nav import (
+    WHITE_PLANE_MM,
+    divided_frames,
+    falloff_error,
+    parse_variant,
+    pooled_methods,
+    print_pooled,
+    score_clip,
+)
 from benchmarks.torus_render import TorusPose, TorusRenderer, TorusScene, intrinsics, lumen_truth
 from nav.config import NavConfig
+from sfs.calibrate import flat_field_from_image
+from sfs.camera import ray_cosine
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator
 
@@ -195,11 +205,19 @@ def render_clip(seed: int, n: int, width: int, height: int, cache: Path | None) 
 
 
 def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[int, int], cache: Path | None,
-               configs: dict | None = None) -> None:
-    """Every clip of ``seeds`` through the SFS and the navigator; figures pooled over the clips."""
+               configs: dict | None = None, *, flat_field: bool = False) -> None:
+    """Every clip of ``seeds`` through the SFS and the navigator; figures pooled over the clips.
+
+    With ``flat_field`` the clips also run calibrated in the same run (``bench_nav.run_family``'s
+    ``flat_field``): a 50 mm white plane through each clip's own camera
+    (:meth:`benchmarks.torus_render.TorusRenderer.white_plane`, a renderer of its own so the clip's noise is
+    untouched), the falloff estimated from it with the light assumed at the lens and the pipeline's gamma
+    2.2; the true ``cos^(m+4)`` is only printed against.
+    """
     configs = {"default": NavConfig()} if configs is None else configs
     width, height = size
     pooled, gates = pooled_methods(configs)
+    calibrated, calibrated_gates = pooled_methods(configs)
     stretches: dict[str, int] = {}
     for seed in seeds:
         scene, frames = render_clip(seed, n_frames, width, height, cache)
@@ -210,12 +228,29 @@ def run_family(family: str, seeds: tuple[int, ...], n_frames: int, size: tuple[i
         estimator = DepthEstimator(SFSConfig(camera=camera))
         score_clip(frames, [estimator(f.image) for f in frames], camera, intrinsics(width, height, scene.hfov_deg),
                    size, configs, pooled, gates)
+        if flat_field:
+            white = TorusRenderer(scene, width, height).white_plane(WHITE_PLANE_MM)
+            flat = flat_field_from_image(white, camera, distance_mm=WHITE_PLANE_MM)
+            cal_camera = replace(camera, flat_field=flat)
+            cal_estimator = DepthEstimator(SFSConfig(camera=cal_camera))
+            score_clip(divided_frames(frames, flat, camera), [cal_estimator(f.image) for f in frames], cal_camera,
+                       intrinsics(width, height, scene.hfov_deg), size, configs, calibrated, calibrated_gates)
+            fx, fy, cx, cy = intrinsics(width, height, scene.hfov_deg)
+            true = ray_cosine((height, width), fx=fx, fy=fy, cx=cx, cy=cy).astype(np.float64) ** (scene.beam_power + 4)
+            median, worst = falloff_error(flat, true, camera, frames[0].field_mask)
+            print(f"  clip {seed}: calibrated: offset {math.hypot(*scene.light_offset_mm):.1f} mm, true F at the "
+                  f"field's edge {float(true[frames[0].field_mask].min()):.2f}; |F_est / F - 1| median {median:.3f}, "
+                  f"worst {worst:.3f}", flush=True)
         print(f"  clip {seed}: bend R {scene.bend_radius_mm:.1f} mm, tube r {scene.tube_radius_mm:.1f} mm, hfov "
               f"{scene.hfov_deg:.0f} deg, beam cos^{scene.beam_power:.1f}, roughness {scene.roughness:.2f}, "
               f"inter-reflection {scene.interreflection:.2f}, JPEG q{scene.jpeg_quality}", flush=True)
-    print_pooled(f"torus renderer (held out by model), {family} seeds: clips {', '.join(map(str, seeds))}, "
-                 f"{n_frames} frames each {width}x{height}; stretches "
-                 + ", ".join(f"{s} {n}" for s, n in stretches.items()), pooled, gates)
+    title = (f"torus renderer (held out by model), {family} seeds: clips {', '.join(map(str, seeds))}, "
+             f"{n_frames} frames each {width}x{height}; stretches "
+             + ", ".join(f"{s} {n}" for s, n in stretches.items()))
+    print_pooled(title, pooled, gates)
+    if flat_field:
+        print_pooled(f"{title}; CALIBRATED (--flat-field: F from a {WHITE_PLANE_MM:g} mm white plane; trivial cue "
+                     f"and peer on the divided frames)", calibrated, calibrated_gates)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -250,6 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report13", action="store_true",
                         help="also the seeds 11201-11210: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
+    parser.add_argument("--flat-field", action="store_true",
+                        help="also run each clip calibrated (CameraConfig.flat_field, estimated from a 50 mm white "
+                             "plane through the clip's camera), beside the uncalibrated run")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
                         help="also a NavConfig with these settings beside the default (repeatable)")
     args = parser.parse_args(argv)
@@ -275,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 12", REPORT12_SEEDS)] if args.report12 else []
     families += [("reporting 13", REPORT13_SEEDS)] if args.report13 else []
     for name, seeds in families:
-        run_family(name, seeds, args.frames, (width, height), args.cache, configs)
+        run_family(name, seeds, args.frames, (width, height), args.cache, configs, flat_field=args.flat_field)
     print(f"whole run {time.perf_counter() - start:.0f} s")
     return 0
 

@@ -264,6 +264,25 @@ class TorusRenderer:
         out *= self._cos_axis ** 4
         return np.where(inside, out, np.nan)
 
+    def white_plane(self, distance_mm: float) -> np.ndarray:
+        """A white Lambertian plane across the optical axis at ``distance_mm``, through this camera: BGR uint8.
+
+        The calibration target of ``oralstream calibrate``: this renderer's light (the ``cos^m`` beam from
+        the light at its offset, inverse square), ``cos^4`` vignetting and sensor (auto-exposure settled on
+        the plane, noise, sRGB, JPEG), the clip's tint; a matte target (Lambert: roughness 0), albedo 1,
+        no inter-reflection (a plane sends none to itself) and no wet spots.  Uses the renderer's noise
+        generator: call it on a renderer of its own, not on one rendering a clip.
+        """
+        scene = self.scene
+        hit = self._rays * (distance_mm / self._rays[..., 2])[..., None]
+        to_light = np.array([scene.light_offset_mm[0], scene.light_offset_mm[1], 0.0]) - hit
+        distance = np.linalg.norm(to_light, axis=-1)
+        l_dir = to_light / distance[..., None]
+        cos_i = np.clip(-l_dir[..., 2], 0.0, 1.0)  # the plane's normal (0, 0, -1); the beam's axis is +z
+        radiance = cos_i * cos_i ** scene.beam_power / np.maximum(distance, 1e-3) ** 2 * self._cos_axis ** 4
+        self._exposure = None  # settled on the plane at once, as a calibration waits for the exposure to settle
+        return self._sensor(np.where(self.field_mask, radiance, np.nan), 1.0)
+
     def _sensor(self, radiance: np.ndarray, gain: float) -> np.ndarray:
         """Auto-exposure (slow), gain, shot and read noise, clipping, sRGB and JPEG: BGR uint8."""
         scene = self.scene

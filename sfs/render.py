@@ -721,6 +721,46 @@ def render_elbow(scene: ElbowScene, camera: EndoscopeCamera, pose: TipPose, *, h
                      intrinsics=(fx, fy, cx, cy))
 
 
+def render_white_plane(camera: EndoscopeCamera, distance_mm: float, *, seed: int = 0) -> np.ndarray:
+    """A white Lambertian plane across the optical axis at ``distance_mm``, as this camera images it.
+
+    A calibration target (``oralstream calibrate``, :mod:`sfs.flatfield`): the pixel ray ``(x, y, 1)``
+    meets the plane at ``P = d (x, y, 1)``; the light, the beam and the sensor are the camera's own
+    (``render_elbow``'s photometry: ``cos(incidence) * beam(angle off the light axis) / r_light**2``,
+    no vignetting, albedo 1, untinted white), with the gain set so the brightest pixel reads 0.85 of
+    full scale (as one sets a camera for a calibration), then its gamma, noise and 8-bit quantization.
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3) (colour camera) or (H, W), uint8
+        Black outside the field stop.
+    """
+    _require(math.isfinite(distance_mm) and distance_mm > 0.0, f"distance_mm must be > 0, got {distance_mm!r}")
+    h, w = camera.height, camera.width
+    fx, fy, cx, cy = camera.intrinsics
+    field_mask = _field_mask(camera)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    hit = np.stack([(xx - cx) / fx * distance_mm, (yy - cy) / fy * distance_mm, np.full((h, w), distance_mm)], -1)
+    to_light = np.array([camera.light_offset_mm[0], camera.light_offset_mm[1], 0.0]) - hit
+    r_light = np.linalg.norm(to_light, axis=-1)
+    to_light /= r_light[..., None]
+    cos_incidence = np.maximum(-to_light[..., 2], 0.0)  # the plane's normal (0, 0, -1) faces the scope
+    if camera.beam_sigma_deg is None:
+        beam = np.ones_like(r_light)
+    else:
+        beam = np.exp(-0.5 * (np.arccos(np.clip(-to_light[..., 2], -1.0, 1.0)) / math.radians(camera.beam_sigma_deg))
+                      ** 2)
+    radiance = np.where(field_mask, cos_incidence * beam / r_light**2, 0.0)
+    radiance *= 0.85 / radiance.max()
+    linear = radiance[..., None] * np.ones(3) if camera.color else radiance
+    encoded = 255.0 * np.clip(linear, 0.0, 1.0) ** (1.0 / camera.gamma)
+    if camera.noise_sigma > 0.0:
+        encoded += camera.noise_sigma * np.random.default_rng(seed).standard_normal(encoded.shape)
+    image = np.clip(np.rint(encoded), 0, 255).astype(np.uint8)
+    image[~field_mask] = 0
+    return image
+
+
 def elbow_path(scene: ElbowScene, n_frames: int, *, start_mm: float, end_mm: float, sway_mm: float = 0.0,
                swing_deg: float = 0.0, seed: int = 0) -> list[TipPose]:
     """Tip poses advancing along the centreline, optionally swaying toward the walls and swinging.

@@ -17,12 +17,13 @@ import math
 import numpy as np
 import pytest
 
+from sfs.calibrate import flat_field_from_image
 from sfs.camera import CameraConfig, ray_cosine
 from sfs.config import SFSConfig
 from sfs.depth import DepthEstimator
 from sfs.errors import ImageFormatError, SFSConfigError
 from sfs.flatfield import FlatField, estimate_flat_field, white_plane_falloff
-from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow
+from sfs.render import ElbowScene, EndoscopeCamera, TipPose, render_elbow, render_white_plane
 
 WIDTH, HEIGHT = 320, 240
 GAMMA = 2.2
@@ -199,3 +200,20 @@ def test_no_flat_field_is_bit_for_bit_the_default():
     frame = _elbow(60.0).image
     a, b = DepthEstimator(SFSConfig())(frame), DepthEstimator(SFSConfig(camera=CameraConfig(flat_field=None)))(frame)
     assert np.array_equal(a.work_depth, b.work_depth, equal_nan=True)
+
+
+@pytest.mark.parametrize(("sigma", "offset", "hfov"), [(26.0, (0.2, 0.0), 120.0), (60.0, (2.0, 0.0), 90.0),
+                                                        (92.0, (5.8, 0.0), 115.0)])
+def test_calibration_from_the_renderers_white_plane(sigma, offset, hfov):
+    # sfs/render.py's own white plane through its sensor (colour, gamma 1, noise 1 grey level), read as a
+    # frame is (grey, field stop fitted, light assumed at the lens): within 0.06 of its Gaussian beam, the
+    # worst case the 92-degree beam 5.8 mm off the lens (bench_nav's broadest).
+    camera = EndoscopeCamera(width=WIDTH, height=HEIGHT, hfov_deg=hfov, beam_sigma_deg=sigma, light_offset_mm=offset,
+                             noise_sigma=1.0)
+    image = render_white_plane(camera, 50.0)
+    config = CameraConfig(hfov_deg=hfov)
+    flat = flat_field_from_image(image, config, distance_mm=50.0)
+    pinhole, _, _, field = _grid(hfov)
+    true = _gaussian(sigma)(ray_cosine((HEIGHT, WIDTH), fx=pinhole[0], fy=pinhole[1], cx=pinhole[2],
+                                       cy=pinhole[3]).astype(np.float64))
+    assert _worst_error(flat, pinhole, field & (image.max(axis=-1) > 0), true) < 0.06
