@@ -111,6 +111,9 @@ class DepthLike(Protocol):
     input_shape: tuple[int, int]
     #: Pixels with a colour channel clipped, or None (read with a default: optional).
     work_clipped_mask: np.ndarray | None
+    #: The brightness as recorded when ``work_brightness`` had a calibrated falloff divided out, else None
+    #: (read with a default: optional; the gates read it).
+    work_recorded_brightness: np.ndarray | None
 
 
 class Navigator:
@@ -335,7 +338,11 @@ class Navigator:
             raise NavInputError(f"frame must be an integer index, got {frame!r}")
         cfg = self.config
         clipped_mask = getattr(depth, "work_clipped_mask", None)
-        quality = frame_quality(depth.work_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg,
+        # The gates judge the sensor's signal: the brightness as recorded, before a calibrated falloff was
+        # divided out (sfs CameraConfig.flat_field); the lumen features below read the divided one.
+        recorded = getattr(depth, "work_recorded_brightness", None)
+        gate_brightness = depth.work_brightness if recorded is None else recorded
+        quality = frame_quality(gate_brightness, depth.work_field_mask, depth.work_valid_mask, config=cfg,
                                 clipped_mask=clipped_mask)
         passed = quality.ok  # the gates' own verdict, before the over-exposure hysteresis
         # Over-exposure holds until the darkest tenth is dark again (NavConfig.overexposed_release).

@@ -122,17 +122,23 @@ class DepthResult:
     work_clipped_mask : ndarray, shape (h, w), bool, or None
         Pixels with a colour channel clipped (:func:`sfs.preprocess.clipped_mask`), sampled to
         the working size; None when unknown (a result built by keyword without ``clipped_mask``).
+    work_recorded_brightness : ndarray, shape (h, w), float32, or None
+        With ``CameraConfig.flat_field``: the preprocessed linear brightness as recorded, before the
+        falloff was divided out of ``work_brightness`` (what the navigator's exposure and covered-lens
+        gates read: statements about the sensor's signal).  None without a flat field, when
+        ``work_brightness`` is the recorded brightness.
     """
 
     __slots__ = ("_cache", "input_shape", "intrinsics", "model", "n_levels", "work_brightness", "work_clipped_mask",
-                 "work_depth", "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_side_view")
+                 "work_depth", "work_field_mask", "work_highlight_mask", "work_intrinsics", "work_recorded_brightness",
+                 "work_side_view")
 
     def __init__(self, *, depth: np.ndarray, brightness: np.ndarray, field_mask: np.ndarray,
                  valid_mask: np.ndarray, highlight_mask: np.ndarray, side_view: SideView, top_view: TopView,
                  model: str, clipped_mask: np.ndarray | None = None) -> None:
         self._set(work_depth=depth, work_brightness=brightness, work_field_mask=field_mask,
                   work_highlight_mask=highlight_mask, work_side_view=side_view, model=model,
-                  work_clipped_mask=clipped_mask,
+                  work_clipped_mask=clipped_mask, work_recorded_brightness=None,
                   n_levels=top_view.n_levels, input_shape=tuple(depth.shape[:2]), intrinsics=None,
                   work_intrinsics=None, _cache={"work_valid_mask": valid_mask, "work_top_view": top_view})
 
@@ -141,12 +147,13 @@ class DepthResult:
                         work_highlight_mask: np.ndarray, work_side_view: SideView, n_levels: int, model: str,
                         input_shape: tuple[int, int], intrinsics: Pinhole | None = None,
                         work_intrinsics: Pinhole | None = None,
-                        work_clipped_mask: np.ndarray | None = None) -> DepthResult:
+                        work_clipped_mask: np.ndarray | None = None,
+                        work_recorded_brightness: np.ndarray | None = None) -> DepthResult:
         """The estimator's result: everything at the working size, the input size resized on demand."""
         result = cls.__new__(cls)
         result._set(work_depth=work_depth, work_brightness=work_brightness, work_field_mask=work_field_mask,
                     work_highlight_mask=work_highlight_mask, work_side_view=work_side_view, model=model,
-                    work_clipped_mask=work_clipped_mask,
+                    work_clipped_mask=work_clipped_mask, work_recorded_brightness=work_recorded_brightness,
                     n_levels=n_levels, input_shape=tuple(input_shape), intrinsics=intrinsics,
                     work_intrinsics=work_intrinsics, _cache={})
         return result
@@ -364,12 +371,13 @@ class DepthEstimator:
         return stop.mask
 
     def _flattened(self, pre: Preprocessed, context: ModelContext) -> Preprocessed:
-        """``pre`` with its brightness divided by the camera's falloff, for the model only (or ``pre``).
+        """``pre`` with its brightness divided by the camera's falloff (or ``pre`` without a flat field).
 
-        Only the model reads the divided brightness.  The masks were made on the recorded frame (blank
-        and saturated are statements about the sensor's signal), and the :class:`DepthResult` keeps the
-        recorded brightness, so the navigator's gates (a covered lens: no beam or vignetting falls on
-        tissue pressed on the lens; over-exposure: the sensor's clipping) read what they read without a
+        The masks were made on the recorded frame (blank and saturated are statements about the
+        sensor's signal) and are kept.  The model and the navigator's lumen features read the divided
+        brightness; the recorded one travels as ``DepthResult.work_recorded_brightness`` for the
+        navigator's gates (a covered lens: tissue pressed on the lens is lit by no beam or vignetting
+        falloff; over-exposure: the sensor's clipping), so they read what they read without a
         calibration (docs/accuracy.md, Round 16).
         """
         flat_field = self.config.camera.flat_field
@@ -412,12 +420,14 @@ class DepthEstimator:
         fx, fy, cx, cy = pinhole
         pre = preprocess(gray, config.preprocess, config.camera, fx=fx, field_mask=self._field_mask(gray))
         context = ModelContext(fx, fy, cx, cy, ray_cosine=ray_cosine(work_shape, fx=fx, fy=fy, cx=cx, cy=cy))
-        depth = normalize_depth(self._model(self._flattened(pre, context), config, context), pre.valid_mask)
+        flat = self._flattened(pre, context)
+        depth = normalize_depth(self._model(flat, config, context), pre.valid_mask)
         return DepthResult.at_working_size(
-            work_depth=depth, work_brightness=pre.brightness, work_field_mask=pre.field_mask,
+            work_depth=depth, work_brightness=flat.brightness, work_field_mask=pre.field_mask,
             work_highlight_mask=pre.highlight_mask, work_side_view=side_view(depth), n_levels=config.n_levels,
             model=config.model, input_shape=input_shape, intrinsics=config.camera.pinhole(*input_shape),
-            work_intrinsics=pinhole, work_clipped_mask=clipped)
+            work_intrinsics=pinhole, work_clipped_mask=clipped,
+            work_recorded_brightness=None if flat is pre else pre.brightness)
 
 
 def estimate_depth(image: np.ndarray, config: SFSConfig | None = None) -> DepthResult:

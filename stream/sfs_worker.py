@@ -94,6 +94,8 @@ def result_fields(result: DepthResult, duration_ns: int) -> dict[str, Any]:
     fields.update({f"side_{name}": getattr(result.work_side_view, name) for name in _SIDE})
     if result.work_clipped_mask is not None:
         fields["work_clipped_mask"] = result.work_clipped_mask
+    if result.work_recorded_brightness is not None:
+        fields["work_recorded_brightness"] = result.work_recorded_brightness
     fields.update(n_levels=result.n_levels, model=result.model, input_shape=list(result.input_shape),
                   intrinsics=result.intrinsics, work_intrinsics=result.work_intrinsics, duration_ns=duration_ns)
     return fields
@@ -113,7 +115,8 @@ def result_from_fields(fields: dict[str, Any]) -> DepthResult:
         work_side_view=SideView(**{name: fields[f"side_{name}"] for name in _SIDE}),
         n_levels=fields["n_levels"], model=fields["model"], input_shape=(height, width),
         intrinsics=_pinhole(fields["intrinsics"]), work_intrinsics=_pinhole(fields["work_intrinsics"]),
-        work_clipped_mask=fields.get("work_clipped_mask"))
+        work_clipped_mask=fields.get("work_clipped_mask"),
+        work_recorded_brightness=fields.get("work_recorded_brightness"))
 
 
 def _to_memory(fields: dict[str, Any], memory: mmap.mmap, *, offset: int) -> dict[str, Any]:

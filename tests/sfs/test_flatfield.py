@@ -190,8 +190,8 @@ def test_dividing_the_beam_out_gives_the_beamless_depth():
     error_without = float(np.median(np.abs(without.work_depth - reference)[both]))
     error_with = float(np.median(np.abs(with_flat.work_depth - reference)[both]))
     assert error_with < 0.02 < error_without
-    # The gates read the recorded brightness, and the masks were made on it: unchanged by the division.
-    assert np.array_equal(with_flat.work_brightness, without.work_brightness)
+    # The masks were made on the recorded brightness, kept for the navigator's gates: unchanged by the division.
+    assert np.array_equal(with_flat.work_recorded_brightness, without.work_brightness)
     assert np.array_equal(with_flat.work_field_mask, without.work_field_mask)
     assert np.array_equal(with_flat.work_highlight_mask, without.work_highlight_mask)
 

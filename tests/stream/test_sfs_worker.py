@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sfs.camera import CameraConfig
 from sfs.config import SFSConfig
+from sfs.flatfield import FlatField
 from stream.config import AppConfig, PipelineConfig
 from stream.errors import ConfigError, SourceError
 from stream.frame import Frame
@@ -39,14 +41,18 @@ def assert_same_depth(a, b) -> None:
     for name in ("profile_y", "lower_y", "upper_y", "profile_x", "lower_x", "upper_x"):
         assert np.array_equal(getattr(a.side_view, name), getattr(b.side_view, name), equal_nan=True), name
     assert np.array_equal(a.top_view.levels, b.top_view.levels)
+    assert (a.work_recorded_brightness is None) == (b.work_recorded_brightness is None)
+    if a.work_recorded_brightness is not None:
+        assert np.array_equal(a.work_recorded_brightness, b.work_recorded_brightness)
     assert (a.model, a.n_levels, a.input_shape, a.work_shape, a.intrinsics, a.work_intrinsics) == (
         b.model, b.n_levels, b.input_shape, b.work_shape, b.intrinsics, b.work_intrinsics)
 
 
 @pytest.mark.parametrize("ready_after", [0, 1, 4], ids=["child-from-the-first", "hand-over-after-1",
                                                         "hand-over-after-4"])
-@pytest.mark.parametrize("config", [SFSConfig(), SFSConfig(work_size="full"), SFSConfig(model="paper")],
-                         ids=["default", "full-size", "paper"])
+@pytest.mark.parametrize("config", [SFSConfig(), SFSConfig(work_size="full"), SFSConfig(model="paper"),
+                                    SFSConfig(camera=CameraConfig(flat_field=FlatField((-2.0, -0.3), 50.0)))],
+                         ids=["default", "full-size", "paper", "flat-field"])
 def test_bit_for_bit_the_in_process_stage_frame_after_frame_overlapped_and_across_a_size_change(
         config, ready_after) -> None:
     # The estimator keeps its field stop between frames: the child must end up with every frame, in
@@ -149,7 +155,9 @@ def test_a_pipeline_whose_worker_is_killed_yields_every_frame_with_a_command() -
 _FORKED_RUN = r"""
 import os
 
+from sfs.camera import CameraConfig
 from sfs.config import SFSConfig
+from sfs.flatfield import FlatField
 from stream.sfs_stage import SFSStage
 from stream.sfs_worker import SFSWorkerStage, can_fork
 from tests.stream.test_sfs_worker import assert_same_depth, frame
