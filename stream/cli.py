@@ -4,6 +4,7 @@
 
     oralstream --source SRC [flags]          run the pipeline (same as ``oralstream run``)
     oralstream depth IMAGE --out DEPTH.npy   one image's depth (stream.depth_cli)
+    oralstream calibrate --white IMAGE --distance-mm D --out scope.json   the scope's falloff (stream.calibrate)
     oralstream record | inspect | recover | regress ...   (see SUBCOMMANDS)
 
 Flags override the ``--config`` TOML file; everything is validated before the first
@@ -59,6 +60,7 @@ _NUMBER_FLAGS = frozenset({"--work-size", "--intrinsics", "--hfov", "--gamma", "
 #: subcommand is one line here.
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "depth": ("stream.depth_cli", "add_parser", "run"),
+    "calibrate": ("stream.calibrate", "add_parser", "run"),
     "record": ("stream.record", "add_parser", "run"),
     "inspect": ("stream.mcap_tools", "add_inspect_parser", "run_inspect"),
     "recover": ("stream.mcap_tools", "add_recover_parser", "run_recover"),
@@ -100,6 +102,10 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     lens.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view in degrees")
     lens.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pinhole intrinsics in input pixels")
     sfs.add_argument("--gamma", type=float, metavar="G", help="camera response: linear = (I/255)**G")
+    sfs.add_argument("--flat-field", metavar="scope.json",
+                     help="the scope's falloff from 'oralstream calibrate', divided out of each frame before the SFS "
+                          "and the lumen finder (the exposure and covered-lens gates read the recorded frame); "
+                          "default: none (uncalibrated)")
     sfs.add_argument("--work-size", metavar="auto|full|WxH",
                      help=f"size SFS runs at: auto (default: inputs wider than {WORK_WIDTH} px are scaled to that "
                           "width, aspect kept), full (the input size) or WxH, e.g. 320x240; depth and masks are "
@@ -192,6 +198,10 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     if args.hfov is not None:
         # A field of view on the command line replaces intrinsics from the file, not the reverse.
         camera.update(hfov_deg=args.hfov, intrinsics=None)
+    if args.flat_field is not None:
+        from stream.calibrate import load_flat_field
+
+        camera["flat_field"] = load_flat_field(args.flat_field)
     if args.intrinsics is not None:
         camera["intrinsics"] = _numbers(args.intrinsics, flag="--intrinsics", separator=",", count=4, kind=float,
                                         example="300,300,160,120")
