@@ -47,11 +47,13 @@ class CameraConfig:
         sensor; sRGB-encoded video is close to 2.2.
     flat_field : FlatField or None
         The scope's radial falloff ``F(theta)`` (beam x vignetting), calibrated from a white plane
-        (:mod:`sfs.flatfield`, ``oralstream calibrate``).  Given, the SFS model reads each frame's
-        linear brightness divided by ``F``; the masks (field stop, blank, highlights) and the
-        brightness the navigator's gates read stay the recorded frame's.  None (the default) is the
-        uncalibrated pipeline, bit for bit: on bench_nav's broad beams the division buys nothing
-        (docs/accuracy.md, Round 16), so no falloff is assumed for a scope never calibrated.
+        (:mod:`sfs.flatfield`, ``oralstream calibrate``).  Given, the SFS model and the navigator's
+        lumen features read each frame's linear brightness divided by ``F``; the masks (field stop,
+        blank, highlights) and the brightness the navigator's gates read
+        (``DepthResult.work_recorded_brightness``) stay the recorded frame's.  None (the default) is
+        the uncalibrated pipeline, bit for bit: a scope never calibrated has no known falloff, and on
+        bench_nav's broad beams the division changes little (docs/accuracy.md, Round 16; on the torus
+        renderer's strong falloff it took the steering p90 from 19.7-24.3 to 13.2-16.5 deg).
     """
 
     hfov_deg: float = 90.0
