@@ -236,14 +236,40 @@ def _ranks(values: np.ndarray) -> np.ndarray:
 
 
 def _ranked(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_ranks` and the sort's order: ``values[order]`` ascending (equal values, and -0.0 with 0.0, by
-    their index)."""
+    """:func:`_ranks` and the sort's order: ``values[order]`` ascending (equal values, and -0.0 with 0.0, side by
+    side in an order of their indices: rising for positive values and zeros, falling for negative ones when all
+    are finite)."""
     n = values.size
     if n < 2:
         return np.full(n, 0.5), np.arange(n, dtype=np.intp)
-    # An argsort by one sort of 64-bit keys, the value's order-preserving bits above its index:
-    # numpy sorts float64 with SIMD, about five times as fast as it argsorts float32 (and 1.3
-    # times as fast as it sorts int64).
+    if values.dtype != np.float32 or n > _INDEX_MASK:
+        return _ranked_by_bits(values)
+    # An argsort by one sort of float64 keys, each value's float64 (exact) with its index in the 29 low bits of
+    # its significand, which a float32's 24 bits leave zero: numpy sorts float64 with SIMD, about five times as
+    # fast as it argsorts float32.
+    # * adding 0 turns -0.0 into 0.0, so that equal values have equal bits;
+    # * the index moves a key by less than one float32 step, toward zero's far side for a negative value: the
+    #   keys of unequal values keep their order, those of equal ones sort together (by their index, rising for
+    #   a positive value, falling for a negative one), and a key without its index is its value's;
+    # * an infinity with its index reads as NaN, which sorts last, and without it sorts first or last: then
+    #   the sorted keys do not begin and end finite, and the values take _ranked_by_bits.
+    keys = values.astype(np.float64)
+    keys += 0.0
+    bits = keys.view(np.int64)
+    index = _index(n)
+    bits |= index
+    keys.sort()
+    if not (math.isfinite(keys[0]) and math.isfinite(keys[-1])):
+        return _ranked_by_bits(values)
+    order = (bits & _INDEX_MASK).astype(np.intp, copy=False)
+    bits >>= _INDEX_BITS
+    return _mean_ranks(bits, order, n)
+
+
+def _ranked_by_bits(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ranked` by int64 keys, any float32 without NaN: the value's order-preserving bits above a 30-bit
+    index (equal values, and -0.0 with 0.0, by their index)."""
+    n = values.size
     # * adding 0 turns -0.0 into 0.0, so that equal values have equal bits;
     # * flipping all but the sign bit of a negative float32 makes its bits, read as int32, sort
     #   in float order; adding 2**31 makes them 0 .. 2**32 - 1;
@@ -257,18 +283,27 @@ def _ranked(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     keys = flip.astype(np.int64)
     keys += 2**31
     keys <<= 30
-    index = _index(n)
-    keys |= index
+    keys |= _index(n)
     keys.view(np.float64).sort()
     order = (keys & (2**30 - 1)).astype(np.intp, copy=False)
     keys >>= 30
+    return _mean_ranks(keys, order, n)
+
+
+#: The index bits of :func:`_ranked`'s float64 keys: below a float32's significand in a float64's.
+_INDEX_BITS = 29
+_INDEX_MASK = 2**_INDEX_BITS - 1
+
+
+def _mean_ranks(keys: np.ndarray, order: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ranks of :func:`_ranked` from its sorted ``keys`` (one integer per value, ascending) and ``order``."""
     starts_group = np.empty(n, dtype=bool)
     starts_group[0] = True
     np.not_equal(keys[1:], keys[:-1], out=starts_group[1:])
     ranks = np.empty(n)
     if np.count_nonzero(starts_group) == n:
         # No ties: every group one value, starts + ends - 1 = 2 * starts (the same integers, the same quotients).
-        ranks[order] = (index * 2) / (2.0 * (n - 1))
+        ranks[order] = _twice(n) / (2.0 * (n - 1))
         return ranks, order
     starts = starts_group.nonzero()[0]
     ends = np.empty_like(starts)  # np.append(starts[1:], n) without its Python wrapper
@@ -280,6 +315,20 @@ def _ranked(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 #: 0, 1, 2, ... as int64, grown on demand (read-only; the ranking's indices).
 _indices = np.arange(0, dtype=np.int64)
+
+
+#: 0, 2, 4, ... as float64 (exact), grown on demand (read-only): twice the ranking's indices.
+_twice_indices = np.arange(0, dtype=np.float64)
+
+
+def _twice(n: int) -> np.ndarray:
+    """``_index(n) * 2`` as float64: the integers a true division by a float converts them to."""
+    global _twice_indices
+    if _twice_indices.size < n:
+        twice = _index(max(n, 2 * _twice_indices.size)) * 2.0
+        twice.flags.writeable = False
+        _twice_indices = twice
+    return _twice_indices[:n]
 
 
 def _index(n: int) -> np.ndarray:
@@ -336,15 +385,15 @@ def _median(values: np.ndarray) -> np.floating:
 
 
 def _lumen_score(d: np.ndarray, usable: np.ndarray, blank: np.ndarray, field: np.ndarray, *, config: NavConfig,
-                 cos_alpha: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
-    """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring)."""
+                 divisor: np.ndarray | None, brightness: np.ndarray | None) -> np.ndarray:
+    """Per grid sample, how much it looks like the lumen, 0..1 (see the module docstring).  ``divisor``: the ray
+    cosines on the grid to ``NavConfig.ray_distance_power`` (:func:`_ray_divisor`), or None."""
     # Ranked in float32 (the SFS output's precision), which the fast ranking needs.
     distance = d[usable].astype(np.float32, copy=False) + np.float32(config.depth_offset)
-    power = config.ray_distance_power
-    if cos_alpha is not None and power > 0.0:
+    if divisor is not None:
         # Ray distance with the SFS's unmodelled falloff taken back (NavConfig.ray_distance_power); the power
         # of the kept pinhole's cosines kept with them.
-        distance /= (cos_alpha if power == 1.0 else _kept(_raised, cos_alpha, power))[usable]
+        distance /= divisor[usable]
     rank = _ranks(distance)
     if brightness is not None:
         darkness = -brightness[usable].astype(np.float32, copy=False)
@@ -606,6 +655,33 @@ def _normalized_mean(rows: np.ndarray, cols: np.ndarray, stride: int, shape: tup
             (float(reductions.mean(rows)) * stride - (h - 1) / 2.0) / (h / 2.0))
 
 
+def _ray_divisor(ray_cosine: np.ndarray, stride: int, power: float) -> np.ndarray | None:
+    """What the score divides the distance by (``NavConfig.ray_distance_power``): the ray cosines on the grid
+    raised to ``power`` (read-only), None when ``power`` is 0; kept for the last read-only ``ray_cosine`` array.
+
+    A navigator passes the one read-only array of its pinhole every frame (:func:`sfs.camera.ray_cosine`), so
+    its grid copy and that copy's power (:func:`_kept`, keyed on the copy's bytes) are made once per stream
+    rather than per frame: the same floats.  The array is held here, so no other can take its identity; a
+    writeable one, which its owner may change between calls, is read afresh each time.
+    """
+    if not power > 0.0:
+        return None
+    global _last_divisor
+    last = _last_divisor
+    if last is not None and last[0] is ray_cosine and last[1] == stride and last[2] == power:
+        return last[3]
+    cos_alpha = _on_grid(ray_cosine, stride)
+    divisor = cos_alpha if power == 1.0 else _kept(_raised, cos_alpha, power)
+    if not ray_cosine.flags.writeable:
+        divisor.flags.writeable = False
+        _last_divisor = (ray_cosine, stride, power, divisor)
+    return divisor
+
+
+#: The last read-only ray cosine array given to :func:`_ray_divisor`, its stride and power, and its divisor.
+_last_divisor: tuple[np.ndarray, int, float, np.ndarray] | None = None
+
+
 def _on_grid(array: np.ndarray, stride: int) -> np.ndarray:
     """Every ``stride``-th sample of each ``stride``-th row, as a contiguous copy.
 
@@ -690,7 +766,8 @@ def lumen_features(
         return _invalid(slope, slope_x, bend, support)
 
     score = _lumen_score(d, usable, blank, field, config=config,
-                         cos_alpha=None if ray_cosine is None else _on_grid(ray_cosine, stride),
+                         divisor=None if ray_cosine is None else _ray_divisor(ray_cosine, stride,
+                                                                              config.ray_distance_power),
                          brightness=brightness)
     candidates = usable | blank
     hold = held is not None and config.region_hold

@@ -245,17 +245,19 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
     # threshold to zero, the same floats in a third of the time (d_F - d_B is never -0.0: d_F is an absolute
     # difference or a zeroed one, +0.0).  numpy's maximum keeps a NaN, which OpenCV's does not.
     finite = math.isfinite(float(np.add.reduce(light, axis=None)))
-    for kernel, pair in zip(_LINE_KERNELS, pairs, strict=True):
+    # The eight zeroed maps in one allocation: each a contiguous (h, w) block of it, summed as an array of its own.
+    zeroed = np.zeros((2 * len(pairs), *light.shape), np.float32)
+    for k, (kernel, pair) in enumerate(zip(_LINE_KERNELS, pairs, strict=True)):
         here, there = pair.here, pair.there
         reblurred = cv2.filter2D(light, -1, kernel, borderType=cv2.BORDER_REFLECT)
         # cv2.absdiff, cv2.bitwise_and and np.subtract write into the views of the zeroed maps: |a - b| and
         # the zeroed pairs are the same float32 values as numpy's abs and a masked assignment, in one pass each.
-        d_f = np.zeros(light.shape, np.float32)
+        d_f = zeroed[2 * k]
         d_f_here = d_f[here]
         cv2.absdiff(light[there], light[here], dst=d_f_here)
         cv2.bitwise_and(d_f_here.view(np.int32), pair.keep, dst=d_f_here.view(np.int32))
         d_b = cv2.absdiff(reblurred[there], reblurred[here])
-        gain = np.zeros(light.shape, np.float32)
+        gain = zeroed[2 * k + 1]
         gain_here = gain[here]
         # Zero where d_F was zeroed (d_B >= 0), so no mask is needed.
         if finite:

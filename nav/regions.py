@@ -447,7 +447,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
     """
     geometry = _field_geometry(field)
     n_field = geometry.n_field
-    if n_field == 0 or not np.any(candidates):
+    if n_field == 0 or np.count_nonzero(candidates) == 0:  # np.any's wrapper and reduction cost ~4x a count
         return RegionChoice(best=None, runner_up=None, margin=math.nan)
     # The top level of all candidates, labelled once: its components that hug the rim are a blade's
     # shadow, not an opening, and their samples are no candidates (_rim_bands); without such a band it
@@ -506,7 +506,7 @@ def find_regions(score: np.ndarray, candidates: np.ndarray, field: np.ndarray, *
                 held_over = True
     best, best_level = regions[order[0]], region_levels[order[0]]
     runner_up = next((regions[i] for i in order[1:] if region_levels[i] == best_level
-                      or not np.any(regions[i].mask & best.mask)), None)
+                      or np.count_nonzero(regions[i].mask & best.mask) == 0), None)
     # A held region may score under its runner-up: the margin is between the two, whichever leads.
     high = None if runner_up is None else max(best.score, runner_up.score)
     margin = 1.0 if runner_up is None else 1.0 - min(best.score, runner_up.score) / high if high > 0.0 else 0.0
@@ -608,7 +608,7 @@ class _BlankShadow:
         """Whether the rim component ``inside`` (its bounding box ``box`` on the grid) is such a shadow: none of it
         on the frame's edge, more than :data:`OPENING_MAX_BLANK` of it blank, and the median brightness of the
         field samples within :data:`SHADOW_RING` outside it under ``border`` times the field's median."""
-        if np.any(inside & edge[box]):
+        if np.count_nonzero(inside & edge[box]):
             return False
         if np.count_nonzero(self.blank[box] & inside) <= OPENING_MAX_BLANK * np.count_nonzero(inside):
             return False
@@ -696,9 +696,8 @@ def _region(level: _Level, label: int, score: np.ndarray, field: np.ndarray, coo
     # Weighted by the score above the level's threshold: the centroid leans to the region's
     # deepest, darkest part, so a wide low level does not pull it toward the rim or the centre.
     values = score.ravel()[index]
-    # values - threshold + 1e-6 in float64, in place: the same two roundings.
-    weight = values.astype(np.float64)
-    weight -= threshold
+    # values - threshold + 1e-6 in float64 (the float32 values cast exactly), the sum in place: the same two roundings.
+    weight = np.subtract(values, threshold, dtype=np.float64)
     weight += 1e-6
     total = np.add.reduce(weight)
     centroid_x, centroid_y = float(xs @ weight / total), float(ys @ weight / total)
