@@ -350,12 +350,19 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     if n_field == 0:
         return FrameQuality(contrast=math.nan, saturated=0.0, floor=math.nan, blank=1.0, sharpness=math.nan,
                             reason="dark")
-    saturated = float(np.count_nonzero((brightness >= config.saturation_level) & field_mask)) / n_field
-    blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
+    # cv2.copyTo: np.where(field_mask, brightness, 0) in a third of its time.
+    in_field = cv2.copyTo(brightness, field_mask.view(np.uint8))
+    if config.saturation_level > 0.0:
+        # The field's samples at or above a positive level are in_field's (its zeros outside the field are not).
+        n_saturated = np.count_nonzero(in_field >= config.saturation_level)
+    else:
+        n_saturated = np.count_nonzero((brightness >= config.saturation_level) & field_mask)
+    saturated = float(n_saturated) / n_field
+    # The field's samples without an estimate: the field's count less those with one.
+    blank = float(n_field - np.count_nonzero(field_mask & valid_mask)) / n_field
     clipped = math.nan if clipped_mask is None else float(np.count_nonzero(field_mask & clipped_mask)) / n_field
 
-    # cv2.copyTo: np.where(field_mask, brightness, 0) in a third of its time.
-    light = _grid(cv2.copyTo(brightness, field_mask.view(np.uint8)), GRID_WIDTH)
+    light = _grid(in_field, GRID_WIDTH)
     inside = grid.inside
     if grid.any_inside:
         smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA)[inside] / grid.denominator

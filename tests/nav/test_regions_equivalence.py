@@ -282,3 +282,35 @@ def test_ranks_are_the_reference_bit_for_bit():
             values[rng.random(n) < 0.5] = -0.0
             values[rng.random(n) < 0.3] = 0.0
         assert _bits(features._ranks(values)) == _bits(reference_features._ranks(values))
+
+
+def test_ranks_of_negative_ties_and_infinities_are_the_reference_bit_for_bit():
+    # Round 16's float64 keys carry the index in their low bits (toward zero's far side for a negative value) and
+    # hand values with an infinity to the int64 keys: the ranks of both are 2a636b9's, and the order sorts the values.
+    rng = np.random.default_rng(16)
+    for trial in range(300):
+        n = int(rng.integers(2, 3000))
+        values = -np.round(rng.random(n) * 255).astype(np.float32) / np.float32(255)  # -brightness, 8-bit ties
+        if trial % 3 == 1:
+            values = (rng.normal(size=n) * rng.choice([1e-40, 1.0, 1e30])).astype(np.float32)  # subnormal to huge
+        if trial % 4 == 2:
+            values[rng.random(n) < 0.05] = rng.choice([np.inf, -np.inf])
+        ranks, order = features._ranked(values)
+        assert _bits(ranks) == _bits(reference_features._ranks(values))
+        ordered = values[order]
+        assert np.all(ordered[1:] >= ordered[:-1]) and np.array_equal(np.sort(order), np.arange(n))
+
+
+def test_the_ray_divisor_is_kept_only_for_a_read_only_array():
+    # A read-only ray cosine array (as sfs.camera.ray_cosine gives) is read once; a writeable one is read afresh.
+    cos = ray_cosine((180, 240), fx=200.0, fy=200.0, cx=119.5, cy=89.5)
+    assert not cos.flags.writeable
+    first = features._ray_divisor(cos, 2, 0.5)
+    assert features._ray_divisor(cos, 2, 0.5) is first
+    assert _bits(first) == _bits(np.ascontiguousarray(cos[::2, ::2]) ** np.float32(0.5))
+    writeable = cos.copy()
+    before = features._ray_divisor(writeable, 2, 1.0).copy()
+    writeable *= np.float32(0.5)
+    after = features._ray_divisor(writeable, 2, 1.0)
+    assert _bits(after) == _bits(before * np.float32(0.5))
+    assert features._ray_divisor(cos, 2, 0.0) is None
