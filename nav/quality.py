@@ -245,17 +245,19 @@ def _sharpness_maps(light: np.ndarray, pairs: tuple[_Pairs, ...]) -> list[tuple[
     # threshold to zero, the same floats in a third of the time (d_F - d_B is never -0.0: d_F is an absolute
     # difference or a zeroed one, +0.0).  numpy's maximum keeps a NaN, which OpenCV's does not.
     finite = math.isfinite(float(np.add.reduce(light, axis=None)))
-    for kernel, pair in zip(_LINE_KERNELS, pairs, strict=True):
+    # The eight zeroed maps in one allocation: each a contiguous (h, w) block of it, summed as an array of its own.
+    zeroed = np.zeros((2 * len(pairs), *light.shape), np.float32)
+    for k, (kernel, pair) in enumerate(zip(_LINE_KERNELS, pairs, strict=True)):
         here, there = pair.here, pair.there
         reblurred = cv2.filter2D(light, -1, kernel, borderType=cv2.BORDER_REFLECT)
         # cv2.absdiff, cv2.bitwise_and and np.subtract write into the views of the zeroed maps: |a - b| and
         # the zeroed pairs are the same float32 values as numpy's abs and a masked assignment, in one pass each.
-        d_f = np.zeros(light.shape, np.float32)
+        d_f = zeroed[2 * k]
         d_f_here = d_f[here]
         cv2.absdiff(light[there], light[here], dst=d_f_here)
         cv2.bitwise_and(d_f_here.view(np.int32), pair.keep, dst=d_f_here.view(np.int32))
         d_b = cv2.absdiff(reblurred[there], reblurred[here])
-        gain = np.zeros(light.shape, np.float32)
+        gain = zeroed[2 * k + 1]
         gain_here = gain[here]
         # Zero where d_F was zeroed (d_B >= 0), so no mask is needed.
         if finite:
@@ -348,12 +350,19 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     if n_field == 0:
         return FrameQuality(contrast=math.nan, saturated=0.0, floor=math.nan, blank=1.0, sharpness=math.nan,
                             reason="dark")
-    saturated = float(np.count_nonzero((brightness >= config.saturation_level) & field_mask)) / n_field
-    blank = float(np.count_nonzero(field_mask & ~valid_mask)) / n_field
+    # cv2.copyTo: np.where(field_mask, brightness, 0) in a third of its time.
+    in_field = cv2.copyTo(brightness, field_mask.view(np.uint8))
+    if config.saturation_level > 0.0:
+        # The field's samples at or above a positive level are in_field's (its zeros outside the field are not).
+        n_saturated = np.count_nonzero(in_field >= config.saturation_level)
+    else:
+        n_saturated = np.count_nonzero((brightness >= config.saturation_level) & field_mask)
+    saturated = float(n_saturated) / n_field
+    # The field's samples without an estimate: the field's count less those with one.
+    blank = float(n_field - np.count_nonzero(field_mask & valid_mask)) / n_field
     clipped = math.nan if clipped_mask is None else float(np.count_nonzero(field_mask & clipped_mask)) / n_field
 
-    # cv2.copyTo: np.where(field_mask, brightness, 0) in a third of its time.
-    light = _grid(cv2.copyTo(brightness, field_mask.view(np.uint8)), GRID_WIDTH)
+    light = _grid(in_field, GRID_WIDTH)
     inside = grid.inside
     if grid.any_inside:
         smooth = cv2.GaussianBlur(light, (0, 0), _CONTRAST_SIGMA)[inside] / grid.denominator
