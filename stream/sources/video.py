@@ -7,8 +7,14 @@ frame period (``1 / fps``), so timestamps always increase and a file with no usa
 times at all gets exactly ``index / fps``.  ``fps`` comes from ``CAP_PROP_FPS``; when
 the container gives none, ``SourceConfig.fps`` or 30 is used, with a warning.
 
-A truncated file delivers the frames before the cut and then ends normally, with a
-warning naming the frame it stopped at and the count its container lists.
+A file is opened only when its first bytes name a video container (``stream.sources.containers``):
+FFmpeg takes some random bytes for a raw stream and decodes a frame from them.  A truncated file
+delivers the whole frames before the cut and then ends normally, with a warning naming the frame it
+stopped at and why it is known to be cut (the container's own size or packet structure, decoding
+stopping before the count the container lists, or an MJPG frame's JPEG without its end).  The frame
+the cut goes through is not delivered: FFmpeg decodes a cut packet anyway, concealing the missing
+part; so frames are read one ahead, and when the file is known to be cut the last frame decoded is
+dropped, unless its JPEG is known whole.
 
 An MJPG video also hands each frame's own JPEG file to the sinks (``Frame.camera_jpeg``), so
 they store it instead of encoding the image again (~1.2 ms of CPU per 640x480 frame): a
@@ -37,10 +43,13 @@ from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
 from stream.paths import utf8_path
+from stream.sources.containers import KNOWN_CONTAINERS, sniff
 from stream.sources.images import DEFAULT_IMAGE_FPS, MAX_IMAGE_PIXELS
 
 #: A JPEG file starts with SOI and ends with EOI; DHT holds its Huffman tables.
 _SOI, _EOI, _DHT = b"\xff\xd8", b"\xff\xd9", b"\xff\xc4"
+#: A whole JPEG packet ends with EOI, give or take padding: EOI is looked for in its last this many bytes.
+_EOI_SLACK = 16
 #: The first packet, decoded by OpenCV, is the first decoded image when their mean absolute
 #: difference is at most this many grey levels (two JPEG decoders differ by ~0.7).
 _SAME_PICTURE_LEVELS = 4.0
@@ -86,9 +95,18 @@ class VideoFileSource:
         self.uri = uri
         if path.stat().st_size == 0:
             raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
+        container = sniff(path)
+        if container.name is None:
+            raise SourceError(f"video file {uri!r} cannot be opened as a video: its first bytes name no video "
+                              f"container ({', '.join(KNOWN_CONTAINERS)}), so it is corrupt or another kind of "
+                              "file; check it with ffprobe, or pass the original recording")
         # OpenCV takes the name as UTF-8; under a non-UTF-8 locale str(path) holds undecoded bytes.
         self._capture = cv2.VideoCapture(utf8_path(path, flag="--source"))
         if not self._capture.isOpened():
+            if container.cut:
+                raise SourceError(f"video file {uri!r} cannot be opened as a video: it is cut short "
+                                  f"({container.cut}) and FFmpeg finds no playable stream in what is left; "
+                                  "pass the complete recording")
             raise SourceError(f"video file {uri!r} cannot be opened as a video (not a video, corrupt, or a codec "
                               "this OpenCV build lacks); check it with ffprobe, or convert it with "
                               "'ffmpeg -i IN -c:v mjpeg OUT.avi'")
@@ -112,11 +130,21 @@ class VideoFileSource:
         self._packets = self._open_packets(path)
         self._index = 0
         self._last_timestamp_ns: int | None = None
-        self._pending = self._next()
+        # Why the last decoded frame may come from a packet cut by the end of the file (see _next).
+        self._cut = container.cut
+        # Whether the last frame decoded is known whole (its JPEG packet ends with EOI).
+        self._last_frame_whole = False
+        # Whether the packets are JPEG files the sinks may store (see _camera_jpeg).
+        self._jpeg_files = True
+        self._pending: Frame | None = None
+        self._after = self._next()
+        self._advance()
         if self._pending is None:
             self.close()
-            raise NoFramesError(f"video file {uri!r} opened but no frame could be decoded from it; "
-                                "the file is truncated before its first frame or uses an unsupported codec")
+            cut = f" (cut short: {self._cut})" if self._cut else ""
+            raise NoFramesError(f"video file {uri!r} opened but no whole frame could be decoded from it{cut}; "
+                                "the file is truncated before its first frame or uses an unsupported codec: "
+                                "pass the complete recording")
 
     def _open_packets(self, path: Path) -> cv2.VideoCapture | None:
         """The raw-mode capture of an MJPG file (see the module docstring), or None for any other codec."""
@@ -128,23 +156,16 @@ class VideoFileSource:
             return None
         return packets
 
-    def _camera_jpeg(self, image: np.ndarray) -> bytes | None:
-        """The next packet as a JPEG file for ``image``, or None (and no more packets) where it is not one."""
-        ok, packet = self._packets.read()
-        data = packet.tobytes() if ok and packet is not None else b""
-        # In step: the decoder skips a packet it cannot decode, and the two would drift apart.
-        in_step = self._packets.get(cv2.CAP_PROP_POS_MSEC) == self._capture.get(cv2.CAP_PROP_POS_MSEC)
-        usable = in_step and is_jpeg_file(data)
+    def _camera_jpeg(self, image: np.ndarray, packet: np.ndarray, data: bytes) -> bytes | None:
+        """``image``'s packet as a JPEG file, or None (and from then on) where it is not one."""
+        usable = self._jpeg_files and is_jpeg_file(data)
         if usable and self._index == 0:
-            # Once, that the two captures are in step and the packets are this video's frames.
+            # Once, that the packets are this video's frames.
             decoded = cv2.imdecode(packet, cv2.IMREAD_UNCHANGED)
             usable = (decoded is not None and decoded.shape == image.shape
                       and float(cv2.absdiff(decoded, image).mean()) <= _SAME_PICTURE_LEVELS)
-        if not usable:
-            self._packets.release()
-            self._packets = None
-            return None
-        return data
+        self._jpeg_files = usable
+        return data if usable else None
 
     def _timestamp_ns(self) -> int:
         container_ns = self._capture.get(cv2.CAP_PROP_POS_MSEC) * 1e6
@@ -158,15 +179,33 @@ class VideoFileSource:
         return round(container_ns) if valid else fallback
 
     def _next(self) -> Frame | None:
+        """Decode the next frame; at the end, note in ``_cut`` whether the file was cut short."""
         ok, image = self._capture.read()
         if not ok or image is None or image.size == 0:
-            if self._index and self._frame_count - self._index > 1:
+            # (_last_frame_whole stays as the last frame left it.)
+            if self._index and self._frame_count - self._index > 1 and not self._cut:
                 # One frame of slack: containers round their count.
-                self._log(f"video file {self.uri!r} stopped decoding at frame {self._index} of the "
-                          f"{self._frame_count} its container lists (truncated or corrupt from there)")
+                self._cut = f"the next frame, {self._index}, did not decode"
             return None
+        camera_jpeg = None
+        self._last_frame_whole = False
+        if self._packets is not None:
+            ok, packet = self._packets.read()
+            data = packet.tobytes() if ok and packet is not None else b""
+            # In step: the decoder skips a packet it cannot decode, and the two would drift apart.
+            if self._packets.get(cv2.CAP_PROP_POS_MSEC) != self._capture.get(cv2.CAP_PROP_POS_MSEC):
+                self._packets.release()
+                self._packets = None
+            elif data[:2] == _SOI and _EOI not in data[-_EOI_SLACK:]:
+                # A JPEG without its end: the packet the end of the file cut through; the frames before
+                # it had theirs.
+                self._cut = self._cut or f"frame {self._index}'s JPEG has no end (EOI)"
+                self._last_frame_whole = True
+                return None
+            else:
+                self._last_frame_whole = True
+                camera_jpeg = self._camera_jpeg(image, packet, data)
         timestamp_ns = self._timestamp_ns()
-        camera_jpeg = self._camera_jpeg(image) if self._packets is not None else None
         frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,
                       capture_ns=time.monotonic_ns(), camera_jpeg=camera_jpeg)
         self._index += 1
@@ -175,12 +214,26 @@ class VideoFileSource:
 
     def read(self) -> Frame | None:
         """Return the next decoded frame, or ``None`` at the end of the file (or at a cut)."""
-        if self._pending is not None:
-            frame, self._pending = self._pending, None
-            return frame
-        if self._capture is None:
-            return None
-        return self._next()
+        frame = self._pending
+        if frame is not None:
+            self._advance()
+        return frame
+
+    def _advance(self) -> None:
+        """One frame on: ``_pending`` is delivered once ``_after`` decoded, or the file ended whole."""
+        self._pending = self._after
+        self._after = self._next() if self._pending is not None else None
+        if self._pending is None or self._after is not None or not self._cut:
+            return
+        if not self._last_frame_whole:
+            # The file was cut and this is the last frame decoded: the cut may go through its packet,
+            # which FFmpeg decodes anyway with the missing part concealed.
+            self._pending = None
+        delivered = self._index - (not self._last_frame_whole)
+        if delivered:
+            listed = f" of the {self._frame_count} its container lists" if self._frame_count else ""
+            self._log(f"video file {self.uri!r} stopped decoding at frame {delivered}{listed} (cut short: "
+                      f"{self._cut}): truncated or corrupt from there; the frames before it are processed")
 
     def close(self) -> None:
         """Release the decoder; later reads return ``None``."""
@@ -190,4 +243,4 @@ class VideoFileSource:
         if self._packets is not None:
             self._packets.release()
             self._packets = None
-        self._pending = None
+        self._pending = self._after = None

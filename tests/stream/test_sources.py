@@ -84,8 +84,8 @@ def test_truncated_video_delivers_frames_before_the_cut_then_ends(make_clip, tmp
     frames = read_all(source)
     source.close()
     assert 1 <= len(frames) < 12
-    # Every frame wholly before the cut decodes exactly as in the complete file (the last may be partial).
-    for got, expected in zip(frames[:-1], full, strict=False):
+    # Every frame decodes exactly as in the complete file: the one the cut goes through is not delivered.
+    for got, expected in zip(frames, full, strict=False):
         assert got.index == expected.index and got.timestamp_ns == expected.timestamp_ns
         assert np.array_equal(got.image, expected.image)
 
@@ -221,12 +221,14 @@ def test_an_mjpg_video_hands_each_frame_its_own_jpeg_and_decodes_as_before(make_
 
 def test_camera_jpegs_stop_when_the_two_captures_fall_out_of_step(make_clip) -> None:
     source = open_source(str(make_clip(frames=6)), SourceConfig())
-    first = source.read()  # decoded at open, with its packet
+    first = source.read()  # decoded at open, with its packet (and the frames read ahead with theirs)
     source._packets.read()  # the packet capture one frame ahead, as after a packet the decoder skipped
     rest = read_all(source)
     source.close()
-    assert first.camera_jpeg is not None
-    assert len(rest) == 5 and all(frame.camera_jpeg is None for frame in rest)
+    has_jpeg = [frame.camera_jpeg is not None for frame in [first, *rest]]
+    # The frames decoded before the skip have theirs; from the first out of step on, none has.
+    assert len(rest) == 5 and has_jpeg[0] and not has_jpeg[-1]
+    assert has_jpeg == sorted(has_jpeg, reverse=True)
 
 
 def test_a_video_of_another_codec_has_no_camera_jpeg(tmp_path) -> None:
