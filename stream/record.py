@@ -80,9 +80,15 @@ class RawRecordingSink:
             return
         writer, self._writer = self._writer, None
         try:
-            writer.finish()
-        finally:
-            self._file.close()
+            try:
+                writer.finish()
+            finally:
+                self._file.close()  # flushes the last buffered bytes: a full disk fails here too
+        except OSError as exc:
+            rescue = (f" (the chunks already written can be rescued with `oralstream recover {self.path} --out "
+                      "fixed.mcap`)") if self.path.is_file() else ""
+            raise SinkError(f"writing {str(self.path)!r} failed at its end ({exc.strerror or exc}); free space "
+                            f"or pass another --out{rescue}") from None
 
 
 def record(source: str, out: str | Path, config: AppConfig, *,

@@ -95,7 +95,11 @@ class VideoFileSource:
         self.uri = uri
         if path.stat().st_size == 0:
             raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
-        container = sniff(path)
+        try:
+            container = sniff(path)
+        except OSError as exc:
+            raise SourceError(f"video file {uri!r} cannot be read ({exc.strerror or exc}); check its permissions, "
+                              "or pass a readable copy") from None
         if container.name is None:
             raise SourceError(f"video file {uri!r} cannot be opened as a video: its first bytes name no video "
                               f"container ({', '.join(KNOWN_CONTAINERS)}), so it is corrupt or another kind of "

@@ -178,3 +178,15 @@ def test_cli_record_bad_source_is_one_line_and_exit_2(tmp_path: Path, capsys: py
     err = capsys.readouterr().err
     assert err.startswith("oralstream: error: ") and err.count("\n") == 1
     assert not (tmp_path / "r.mcap").exists()
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_cli_record_to_a_full_device_is_one_line_and_exit_2(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    # /dev/full takes the writes into the buffer and fails (ENOSPC) when the end is flushed; main: an
+    # OSError traceback from the sink's close, exit 1.
+    clip = _clip(tmp_path / "clip.avi", frames=4)
+    assert main(["record", "--source", str(clip), "--out", "/dev/full"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("oralstream: error: ") and err.count("\n") == 1, err
+    assert "'/dev/full'" in err and "No space left on device" in err
