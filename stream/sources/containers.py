@@ -10,10 +10,11 @@ is read only when its first bytes name one (:func:`sniff`); anything else is ref
 sees it.
 
 Some containers also say how long the file must be (a RIFF chunk's size, an MP4 box's size, ASF's
-File Size), are built of fixed-size packets (MPEG-TS), or end in a known way (the size of an
-FLV file's last tag): a file shorter than that, or ending otherwise, was cut, and its last decoded
-frame may come from a packet the cut left incomplete (FFmpeg conceals the missing part: up to 95 grey
-levels off in the measurements of round 16).
+File Size), are built of fixed-size packets (MPEG-TS) or of packets that give their length (an MPEG
+program stream), or end in a known way (the size of an FLV file's last tag): a file shorter than
+that, or ending otherwise, was cut, and its last decoded frame may come from a packet the cut left
+incomplete (FFmpeg conceals the missing part: up to 95 grey levels off in the measurements of
+round 16).  A transport or program stream cut exactly between two packets is not seen as cut.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ _TS_PACKET, _M2TS_PACKET = 188, 192
 _BMFF_FIRST_BOXES = frozenset({b"ftyp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid"})
 _ASF_GUID = bytes.fromhex("3026b2758e66cf11a6d900aa0062ce6c")
 #: ASF's File Properties object, whose File Size field (a little-endian QWORD at byte 40) is the file's length.
+#: The final bytes of an MPEG program stream parsed for a cut (FFmpeg's packs are 2 KiB).
+_PS_TAIL_BYTES = 65536
+_PS_CUT = "its last MPEG program stream packet runs past the end of the file"
 _ASF_FILE_PROPERTIES = bytes.fromhex("a1dcab8c47a9cf118ee400c00c205365")
 
 #: The containers :func:`sniff` knows, as named in the error message.
@@ -99,6 +103,40 @@ def _flv_cut(path: Path, size: int) -> str:
     return "its last FLV tag is incomplete"
 
 
+def _ps_cut(path: Path, size: int) -> str:
+    """Why the last packs of an MPEG program stream run past its end, or ''.
+
+    Parsed from the last pack header in the final 64 KiB: each pack header (MPEG-1: 12 bytes;
+    MPEG-2: 14 plus its stuffing), system header and PES packet gives its own length, so a stream
+    cut inside one ends before it does.  A stream cut between two packets is not seen.
+    """
+    tail = _tail(path, size, _PS_TAIL_BYTES)
+    at = tail.rfind(b"\x00\x00\x01\xba")
+    if at < 0:
+        return ""
+    while at + 4 <= len(tail):
+        if tail[at:at + 3] != b"\x00\x00\x01":
+            return ""  # not a structure this check reads; leave it to FFmpeg
+        code = tail[at + 3]
+        if code == 0xB9:  # the program end code
+            return ""
+        if code == 0xBA:
+            if at + 5 > len(tail):
+                return _PS_CUT
+            if tail[at + 4] & 0xC0 == 0x40:  # MPEG-2: 14 bytes and up to 7 of stuffing
+                length = 14 + (tail[at + 13] & 7 if at + 14 <= len(tail) else 0)
+            else:
+                length = 12
+        elif code >= 0xBB:  # a system header or a PES packet: a 16-bit length follows the code
+            if at + 6 > len(tail):
+                return _PS_CUT
+            length = 6 + int.from_bytes(tail[at + 4:at + 6], "big")
+        else:
+            return ""
+        at += length
+    return "" if at == len(tail) else _PS_CUT
+
+
 def _asf_cut(head: bytes, size: int) -> str:
     at = head.find(_ASF_FILE_PROPERTIES)
     if at < 0 or at + 48 > len(head):
@@ -125,8 +163,7 @@ def sniff(path: Path) -> Container:
         cut = f"its size, {size} bytes, is not a whole number of {packet}-byte packets" if size % packet else ""
         return Container("MPEG-TS", cut)
     if head[:4] in (b"\x00\x00\x01\xba", b"\x00\x00\x01\xb3"):  # a pack header, or an MPEG video sequence header
-        # (No cut check: FFmpeg's own muxer ends a program stream with padding, not always its end code.)
-        return Container("MPEG-PS")
+        return Container("MPEG-PS", _ps_cut(path, size) if head[3] == 0xBA else "")
     if head[:4] == b"OggS":
         return Container("Ogg")
     if head[:4] == b"FLV\x01":

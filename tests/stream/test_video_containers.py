@@ -110,9 +110,7 @@ def test_a_whole_video_of_each_container_plays_every_frame(suffix: str, fourcc: 
     assert [frame.index for frame in frames] == list(range(FRAMES))
 
 
-# An MPEG program stream (.mpg) is left out: its cut is not detected (its last frame may be partial).
-@pytest.mark.parametrize(("suffix", "fourcc"), [w for w in WRITERS if w[0] != ".mpg"],
-                         ids=[s for s, _ in WRITERS if s != ".mpg"])
+@pytest.mark.parametrize(("suffix", "fourcc"), WRITERS, ids=[s for s, _ in WRITERS])
 @pytest.mark.parametrize("cut", [1024, 0.1, 0.5, 0.99], ids=["1KiB", "10%", "50%", "99%"])
 def test_a_truncated_video_plays_only_whole_frames_or_is_refused(suffix: str, fourcc: str, cut: float,
                                                                   tmp_path: Path) -> None:
