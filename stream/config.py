@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
-import math
 import re
 import tomllib
 import types
@@ -147,6 +146,12 @@ class PipelineConfig:
 CAMERA_JPEG_MODES = ("source", "encode")
 
 
+#: The segment lengths ``SinkConfig.rrd_segment_minutes`` accepts besides 0: from 0.6 ms of media
+#: (a length in integer nanoseconds that does not round to 0, "one file") to 1e8 minutes, whose
+#: nanoseconds fit in 64 bits (1e308 overflowed the sink's conversion to nanoseconds: a traceback).
+RRD_SEGMENT_MINUTES_RANGE = (1e-5, 1e8)
+
+
 @dataclass(frozen=True, slots=True)
 class SinkConfig:
     """Where results go.
@@ -178,7 +183,8 @@ class SinkConfig:
         resolved before the first frame.
     rrd_segment_minutes : float
         Minutes of media each .rrd file holds before the next one starts (``run.001.rrd``, ...;
-        one recording, one timeline); 0 keeps one file.  Each file's footer index is held in
+        one recording, one timeline); 0 keeps one file; otherwise within
+        :data:`RRD_SEGMENT_MINUTES_RANGE`.  Each file's footer index is held in
         memory until the file closes, so segments keep a long run's memory flat.
     force : bool
         Replace an existing ``mcap`` / ``rrd`` (and the CLI's ``--stats-json``) file even when it
@@ -208,9 +214,11 @@ class SinkConfig:
         repeated = sorted({url for url in self.command_out if self.command_out.count(url) > 1})
         if repeated:
             raise ConfigError(f"sinks.command_out names {repeated[0]!r} twice; give each destination once")
-        if not (math.isfinite(self.rrd_segment_minutes) and self.rrd_segment_minutes >= 0):
-            raise ConfigError(f"sinks.rrd_segment_minutes must be >= 0 (0: one .rrd file), got "
-                              f"{self.rrd_segment_minutes!r}")
+        minutes = self.rrd_segment_minutes
+        if not (minutes == 0 or RRD_SEGMENT_MINUTES_RANGE[0] <= minutes <= RRD_SEGMENT_MINUTES_RANGE[1]):
+            raise ConfigError(f"sinks.rrd_segment_minutes must be 0 (one .rrd file) or in "
+                              f"[{RRD_SEGMENT_MINUTES_RANGE[0]:g}, {RRD_SEGMENT_MINUTES_RANGE[1]:g}] minutes, got "
+                              f"{minutes!r}")
         if self.connect is not None:
             _check_url(self.connect)
         if _DOTTED.fullmatch(self.bind):

@@ -570,7 +570,9 @@ def test_a_run_with_segments_publishes_every_file_under_its_name(tmp_path: Path)
     assert shown == set(range(40))  # the 2 s clip, every frame in exactly one of the files
 
 
-@pytest.mark.parametrize("minutes", [-1.0, float("nan"), float("inf")])
+# 1e308 min overflowed the sink's nanosecond count (an OverflowError traceback, exit 1), 1e-300 rounded to
+# 0 ns (one file, without a word): both refused in round 16.
+@pytest.mark.parametrize("minutes", [-1.0, float("nan"), float("inf"), 1e308, 1e-300])
 def test_a_segment_length_that_is_not_a_duration_is_refused(minutes: float) -> None:
     with pytest.raises(ConfigError, match=r"sinks\.rrd_segment_minutes"):
         SinkConfig(rrd_segment_minutes=minutes)
