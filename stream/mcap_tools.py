@@ -350,29 +350,33 @@ def recover_mcap(path: str | Path, out: str | Path, *, force: bool = False) -> R
         except OSError as exc:
             raise SinkError(f"cannot write {str(out)!r} ({exc.strerror}); check the folder exists and is writable") \
                 from None
-        with out_file:
-            writer = Writer(out_file)
-            writer.start(profile=info.profile, library=info.library)
-            scan = _RecordScan(p, file)
-            for record in scan.records():
-                if isinstance(record, Schema) and record.id not in schema_ids:
-                    schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-                elif isinstance(record, Channel) and record.id not in channel_ids:
-                    channel_ids[record.id] = writer.register_channel(
-                        topic=record.topic, message_encoding=record.message_encoding,
-                        schema_id=schema_ids.get(record.schema_id, 0), metadata=dict(record.metadata))
-                elif isinstance(record, Message):
-                    writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, data=record.data,
-                                       publish_time=record.publish_time, sequence=record.sequence)
-                    messages += 1
-                elif isinstance(record, Metadata):
-                    writer.add_metadata(record.name, dict(record.metadata))
-                    metadata += 1
-                elif isinstance(record, Attachment):
-                    writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type,
-                                          record.data)
-                    attachments += 1
-            writer.finish()
+        try:
+            with out_file:
+                writer = Writer(out_file)
+                writer.start(profile=info.profile, library=info.library)
+                scan = _RecordScan(p, file)
+                for record in scan.records():
+                    if isinstance(record, Schema) and record.id not in schema_ids:
+                        schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                    elif isinstance(record, Channel) and record.id not in channel_ids:
+                        channel_ids[record.id] = writer.register_channel(
+                            topic=record.topic, message_encoding=record.message_encoding,
+                            schema_id=schema_ids.get(record.schema_id, 0), metadata=dict(record.metadata))
+                    elif isinstance(record, Message):
+                        writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, data=record.data,
+                                           publish_time=record.publish_time, sequence=record.sequence)
+                        messages += 1
+                    elif isinstance(record, Metadata):
+                        writer.add_metadata(record.name, dict(record.metadata))
+                        metadata += 1
+                    elif isinstance(record, Attachment):
+                        writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type,
+                                              record.data)
+                        attachments += 1
+                writer.finish()
+        except OSError as exc:  # the writes, or the flush when the file closes (a full disk, /dev/full)
+            raise SinkError(f"writing {str(out)!r} failed ({exc.strerror or exc}); free space or pass another "
+                            f"--out (the recording {str(path)!r} is unchanged)") from None
     return RecoveryResult(messages=messages, metadata=metadata, attachments=attachments, source=info)
 
 

@@ -30,6 +30,7 @@ listed in :mod:`stream.sinks.rerun_child`.
 
 from __future__ import annotations
 
+import errno
 import glob
 import select
 import socket
@@ -120,8 +121,12 @@ def _require_free_port(bind: str, port: int) -> None:
         try:
             probe.bind((bind, port))
         except OSError as exc:
-            raise SinkError(f"cannot serve the Rerun viewer on {bind}:{port}: {exc.strerror}; stop the program "
-                            f"using that port (another viewer?) or pass --connect to use it") from exc
+            if exc.errno in (errno.EADDRINUSE, errno.EACCES):
+                raise SinkError(f"cannot serve the Rerun viewer on {bind}:{port}: {exc.strerror}; stop the program "
+                                f"using that port (another viewer?) or pass --connect to use it") from exc
+            # Not the port: the address is not one of this machine's, or not an address at all.
+            raise SinkError(f"cannot serve the Rerun viewer on --bind {bind!r}: {exc.strerror}; pass an address of "
+                            "this machine without brackets, e.g. 127.0.0.1, ::1 or 0.0.0.0 (every network)") from exc
 
 
 class _WebViewerServer:

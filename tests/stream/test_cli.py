@@ -200,3 +200,15 @@ def test_closed_stdout_pipe_is_not_a_traceback(tmp_path):
     assert "Traceback" not in stderr
     assert "BrokenPipeError" not in stderr
     assert child.returncode == 141
+
+
+@pytest.mark.parametrize("bind", ["[::1]", "192.0.2.1"])  # brackets; an address of no machine (TEST-NET-1)
+def test_serve_on_an_address_not_of_this_machine_says_so(bind: str, make_clip, tmp_path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    # main's line told to "stop the program using that port (another viewer?)": the port was not the problem.
+    stats = tmp_path / "stats.json"
+    assert main(["--source", str(make_clip(frames=2)), "--serve", "--bind", bind, "--pace", "asap",
+                 "--stats-json", str(stats)]) == 2
+    line = one_error_line(capsys)
+    assert f"--bind {bind!r}" in line and "pass an address of this machine" in line
+    assert "port" not in line and not stats.exists()

@@ -326,3 +326,15 @@ def test_inspect_shows_and_recover_keeps_the_depth_channel_levels(tmp_path: Path
     assert line in format_inspection(inspect_mcap(tmp_path / "copy.mcap")).splitlines()
     # Channels without metadata print no such line.
     assert sum("metadata:" in row for row in format_inspection(inspect_mcap(path)).splitlines()) == 1
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_recover_to_a_full_device_is_one_line_and_exit_2(recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # /dev/full takes the writes into the buffer and fails (ENOSPC) when they are flushed; main: an OSError
+    # traceback, exit 1.
+    before = recording.read_bytes()
+    assert main(["recover", str(recording), "--out", "/dev/full"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("oralstream: error: ") and err.count("\n") == 1, err
+    assert "'/dev/full'" in err and "No space left on device" in err
+    assert recording.read_bytes() == before
