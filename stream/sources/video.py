@@ -42,7 +42,7 @@ import numpy as np
 from stream.config import SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
-from stream.paths import utf8_path
+from stream.paths import open_input, utf8_path
 from stream.sources.containers import KNOWN_CONTAINERS, sniff
 from stream.sources.images import DEFAULT_IMAGE_FPS, MAX_IMAGE_PIXELS
 
@@ -93,10 +93,15 @@ class VideoFileSource:
 
     def __init__(self, path: Path, *, uri: str, config: SourceConfig, log: Callable[[str], None]) -> None:
         self.uri = uri
-        if path.stat().st_size == 0:
-            raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
         try:
+            # A device (a link to /dev/zero named .avi) is refused before it is read or stat'ed as empty.
+            with open_input(path, what="video file", fix="pass a video file", error=SourceError):
+                pass
+            if path.stat().st_size == 0:
+                raise SourceError(f"video file {uri!r} is empty (0 bytes); pass a complete recording")
             container = sniff(path)
+        except SourceError:
+            raise
         except OSError as exc:
             raise SourceError(f"video file {uri!r} cannot be read ({exc.strerror or exc}); check its permissions, "
                               "or pass a readable copy") from None

@@ -128,3 +128,12 @@ def test_a_truncated_video_plays_only_whole_frames_or_is_refused(suffix: str, fo
     for got, want in zip(frames, expected, strict=False):
         assert got.index == want.index and got.timestamp_ns == want.timestamp_ns
         assert np.array_equal(got.image, want.image), f"frame {got.index} differs from the complete file's"
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
+def test_a_link_to_a_device_named_as_a_video_is_refused_as_a_device(tmp_path: Path) -> None:
+    # main: "is empty (0 bytes); pass a complete recording", the size a device reports.
+    link = tmp_path / "clip.avi"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(SourceError, match=r"'.*clip\.avi' is a character device, not a regular file"):
+        open_source(str(link), SourceConfig())
