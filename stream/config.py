@@ -45,6 +45,11 @@ MAX_QUEUE_SIZE = 1024
 MAX_TOML_DEPTH = 32
 #: Largest config file read, in bytes: the README's full example is under 4 KiB.
 MAX_CONFIG_BYTES = 1 << 20
+#: Frame rates a source may have, in frames per second (``SourceConfig.fps``, a video container's own):
+#: at most 1000 (no endoscope is faster), and at least one frame in 1000 s (a time-lapse): below that
+#: a frame's timestamp in integer nanoseconds overflows (``--fps 1e-300``: inf at frame 1, a traceback)
+#: or leaves the 64-bit range of an MCAP log time within a few frames (``1e-9``: 31 years a frame).
+FPS_RANGE = (1e-3, 1000.0)
 # An address written as four dotted numbers, which must then be a valid IPv4 address.
 _DOTTED = re.compile(r"[\d.]+")
 
@@ -56,7 +61,8 @@ class SourceConfig:
     Attributes
     ----------
     width, height, fps : int, int, float or None
-        Requested capture format for live cameras (ignored for files).
+        Requested capture format for live cameras (ignored for files); ``fps`` within
+        :data:`FPS_RANGE`, also the rate of an image folder and the fallback of a video without one.
     stall_timeout_s : float
         A live camera that delivers no new frame for this long is reopened.
     reopen_backoff_s : float
@@ -74,8 +80,9 @@ class SourceConfig:
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or not 0 < value <= MAX_CAPTURE_SIDE):
                 raise ConfigError(f"source.{name} must be an integer in [1, {MAX_CAPTURE_SIDE}], got {value!r}")
-        if self.fps is not None and not (0.0 < self.fps <= 1000.0):
-            raise ConfigError(f"source.fps must be in (0, 1000], got {self.fps!r}")
+        if self.fps is not None and not (FPS_RANGE[0] <= self.fps <= FPS_RANGE[1]):
+            raise ConfigError(f"source.fps must be in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] frames per second, got "
+                              f"{self.fps!r}")
         if not 0.0 < self.stall_timeout_s <= MAX_WAIT_S:
             raise ConfigError(f"source.stall_timeout_s must be in (0, {MAX_WAIT_S:g}] seconds, got "
                               f"{self.stall_timeout_s!r}")

@@ -39,7 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from stream.config import SourceConfig
+from stream.config import FPS_RANGE, SourceConfig
 from stream.errors import NoFramesError, SourceError
 from stream.frame import Frame
 from stream.paths import open_input, utf8_path
@@ -130,7 +130,7 @@ class VideoFileSource:
         # The container's frame count, to tell a file whose frames stop decoding from one that ended.
         self._frame_count = int(max(0.0, self._capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0))
         container_fps = self._capture.get(cv2.CAP_PROP_FPS)
-        if math.isfinite(container_fps) and 0.0 < container_fps <= 1000.0:
+        if FPS_RANGE[0] <= container_fps <= FPS_RANGE[1]:  # (NaN compares false)
             self.fps = float(container_fps)
         else:
             self.fps = config.fps or DEFAULT_IMAGE_FPS

@@ -212,3 +212,17 @@ def test_serve_on_an_address_not_of_this_machine_says_so(bind: str, make_clip, t
     line = one_error_line(capsys)
     assert f"--bind {bind!r}" in line and "pass an address of this machine" in line
     assert "port" not in line and not stats.exists()
+
+
+@pytest.mark.parametrize("fps", ["1e-300", "1e-9", "4.9e-324"])
+def test_a_rate_whose_frame_times_overflow_is_one_line(fps: str, tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    # main: 1e-300 passed "(0, 1000]" and frame 1 of the folder got an infinite timestamp (an OverflowError
+    # traceback, exit 1, and the --mcap's X.part left to block the next run).
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for index in range(2):
+        cv2.imwrite(str(folder / f"f{index}.png"), endoscope_frame(index))
+    out = tmp_path / "run.mcap"
+    assert main(["--source", str(folder), "--fps", fps, "--headless", "--pace", "asap", "--mcap", str(out)]) == 2
+    assert "source.fps must be in [0.001, 1000]" in one_error_line(capsys)
+    assert not out.exists() and not list(tmp_path.glob("*.part"))
