@@ -540,6 +540,13 @@ def _default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+#: ``--workers`` may ask for at most this many local worker processes per core this process may run on:
+#: each is single-threaded (one core's work), so more only share the cores, and each holds its own
+#: interpreter, OpenCV and the cores' arrays (a few hundred MiB); a huge count (``--workers 1000000``)
+#: would start that many processes.  4x leaves room for workers waiting on their disk.
+MAX_WORKERS_PER_CORE = 4
+
+
 @contextmanager
 def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
     """A Dask client: of the cluster at ``scheduler``, or of a LocalCluster of ``workers`` processes."""
@@ -660,6 +667,11 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
         raise ConfigError("--workers sizes a local cluster and --scheduler uses an existing one; drop one of them")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}; pass the number of worker processes")
+    if workers is not None and workers > MAX_WORKERS_PER_CORE * _default_workers():
+        raise ConfigError(f"--workers {workers} is over {MAX_WORKERS_PER_CORE} single-threaded processes per core "
+                          f"of the {_default_workers()} this machine gives the batch; pass at most "
+                          f"{MAX_WORKERS_PER_CORE * _default_workers()} (or none: one per core), or --scheduler for "
+                          "a larger cluster")
     paths = expand_inputs(inputs)
     out_dir = Path(out)
     _check_out(out_dir, paths)

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from stream import batch as batch_module
 from stream.batch import (
     COLUMNS,
     MANIFEST_SUFFIX,
@@ -502,3 +503,19 @@ def test_an_input_that_is_there_but_not_a_file_is_named_as_such(kind: str, tmp_p
         expand_inputs([str(path)])
     with pytest.raises(ConfigError, match="does not exist"):
         expand_inputs([str(tmp_path / "typo.avi")])
+
+
+def test_a_huge_worker_count_is_refused_before_any_process_starts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # main: `--workers 1000000` went on to a LocalCluster of a million processes (only the guard below
+    # keeps this test from starting them on main).
+    def no_cluster(**kwargs: Any) -> Any:
+        raise AssertionError(f"a cluster was started with {kwargs}")
+
+    monkeypatch.setattr(batch_module, "_client", no_cluster)
+    (tmp_path / "in").mkdir()
+    shutil.copy(REPO / "recordings" / "oral_elbow_pass.avi", tmp_path / "in" / "clip.avi")
+    assert main(["batch", str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--workers", "1000000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--workers 1000000 is over 4 single-threaded processes per core" in err[0], err
+    assert not (tmp_path / "out").exists()
