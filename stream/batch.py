@@ -60,6 +60,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -547,6 +548,37 @@ def _default_workers() -> int:
 MAX_WORKERS_PER_CORE = 4
 
 
+#: The Dask transports ``--scheduler`` may name (a bare HOST:PORT is ``tcp``).
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def _check_scheduler(scheduler: str) -> None:
+    """Fail in one line on a ``--scheduler`` that is malformed or whose host does not resolve.
+
+    Checked before any work: Dask's own parser raised a ``ValueError`` traceback for a
+    malformed address, and a port or host that cannot be reached cost its 10 s timeout.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    example = "pass the scheduler's address, e.g. --scheduler tcp://127.0.0.1:8786 (IPv6: tcp://[::1]:8786)"
+    scheme, location = parse_address(scheduler, strict=False)
+    if scheme not in SCHEDULER_SCHEMES:
+        raise ConfigError(f"--scheduler {scheduler!r}: {scheme!r} is not a Dask transport "
+                          f"({', '.join(SCHEDULER_SCHEMES)}); {example}")
+    try:
+        host, port = parse_host_port(location)
+    except ValueError as error:
+        raise ConfigError(f"--scheduler {scheduler!r} is not HOST:PORT ({error}); {example}") from None
+    if not (isinstance(port, int) and 1 <= port <= 65535):
+        raise ConfigError(f"--scheduler {scheduler!r}: port {port} is not in 1..65535; {example}")
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError) as error:
+        raise ConfigError(f"--scheduler {scheduler!r}: host {host!r} does not resolve "
+                          f"({getattr(error, 'strerror', None) or error}); pass an IP address or a resolvable host "
+                          "name") from None
+
+
 @contextmanager
 def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
     """A Dask client: of the cluster at ``scheduler``, or of a LocalCluster of ``workers`` processes."""
@@ -676,6 +708,8 @@ def run_batch(inputs: Sequence[str], *, out: str | Path, config: AppConfig, rrd:
     out_dir = Path(out)
     _check_out(out_dir, paths)
     _import_dask()
+    if scheduler is not None:
+        _check_scheduler(scheduler)
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked_folder(out_dir, flag="--out"):
         digest, settings = code_digest(), config_hash(config, rrd=rrd)

@@ -519,3 +519,21 @@ def test_a_huge_worker_count_is_refused_before_any_process_starts(tmp_path: Path
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--workers 1000000 is over 4 single-threaded processes per core" in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+@needs_dask
+@pytest.mark.parametrize(("address", "message"), [
+    ("tcp://[::1", "is not HOST:PORT"),  # main: Dask's ValueError traceback, exit 1
+    ("127.0.0.1", "is not HOST:PORT (missing port number"),  # the same
+    ("udp://127.0.0.1:8786", "'udp' is not a Dask transport"),  # the same
+    ("tcp://127.0.0.1:99999", "port 99999 is not in 1..65535"),  # main: 10 s, then "no Dask scheduler answered"
+    ("tcp://999.1.1.1:1", "host '999.1.1.1' does not resolve"),  # the same
+])
+def test_a_malformed_scheduler_address_is_one_line_before_any_work(address: str, message: str, tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "x.avi").write_bytes(b"x")
+    assert main(["batch", str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--scheduler {address!r}" in err[0] and message in err[0], err
+    assert not (tmp_path / "out").exists()
