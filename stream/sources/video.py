@@ -11,10 +11,10 @@ A file is opened only when its first bytes name a video container (``stream.sour
 FFmpeg takes some random bytes for a raw stream and decodes a frame from them.  A truncated file
 delivers the whole frames before the cut and then ends normally, with a warning naming the frame it
 stopped at and why it is known to be cut (the container's own size or packet structure, decoding
-stopping before the count the container lists, or an MJPG frame's JPEG without its end).  The frame
-the cut goes through is not delivered: FFmpeg decodes a cut packet anyway, concealing the missing
-part; so frames are read one ahead, and when the file is known to be cut the last frame decoded is
-dropped, unless its JPEG is known whole.
+stopping before the count the container lists, or the last MJPG frame's JPEG without its end).  The
+frame the cut goes through is not delivered: FFmpeg decodes a cut packet anyway, concealing the
+missing part; so frames are read one ahead, and when the file is known to be cut the last frame
+decoded is dropped, unless its JPEG is known whole (fill bytes after its EOI allowed).
 
 An MJPG video also hands each frame's own JPEG file to the sinks (``Frame.camera_jpeg``), so
 they store it instead of encoding the image again (~1.2 ms of CPU per 640x480 frame): a
@@ -62,6 +62,15 @@ def is_jpeg_file(data: bytes) -> bool:
     frame is not a file to store as is.
     """
     return data[:2] == _SOI and data[-2:] == _EOI and _DHT in data
+
+
+def has_jpeg_end(data: bytes) -> bool:
+    """Whether ``data`` is a JPEG that reached its end (EOI), give or take fill bytes after it.
+
+    A writer may pad a frame (zeros, 0xFF fill, a few bytes of alignment); a packet that the end
+    of the file cut has no EOI at all near its end.
+    """
+    return data[:2] == _SOI and (_EOI in data[-_EOI_SLACK:] or data.rstrip(b"\x00\xff").endswith(_EOI))
 
 
 class VideoFileSource:
@@ -141,7 +150,8 @@ class VideoFileSource:
         self._last_timestamp_ns: int | None = None
         # Why the last decoded frame may come from a packet cut by the end of the file (see _next).
         self._cut = container.cut
-        # Whether the last frame decoded is known whole (its JPEG packet ends with EOI).
+        # Whether the last frame decoded is known whole (its JPEG packet ends with EOI); a frame
+        # without its EOI is dropped only when it is the last one.
         self._last_frame_whole = False
         # Whether the packets are JPEG files the sinks may store (see _camera_jpeg).
         self._jpeg_files = True
@@ -205,14 +215,9 @@ class VideoFileSource:
             if self._packets.get(cv2.CAP_PROP_POS_MSEC) != self._capture.get(cv2.CAP_PROP_POS_MSEC):
                 self._packets.release()
                 self._packets = None
-            elif data[:2] == _SOI and _EOI not in data[-_EOI_SLACK:]:
-                # A JPEG without its end: the packet the end of the file cut through; the frames before
-                # it had theirs.
-                self._cut = self._cut or f"frame {self._index}'s JPEG has no end (EOI)"
-                self._last_frame_whole = True
-                return None
             else:
-                self._last_frame_whole = True
+                # A JPEG without its end is the packet the end of the file cut through, if it is the last.
+                self._last_frame_whole = has_jpeg_end(data)
                 camera_jpeg = self._camera_jpeg(image, packet, data)
         timestamp_ns = self._timestamp_ns()
         frame = Frame(index=self._index, timestamp_ns=timestamp_ns, image=image, source=self.uri,
@@ -232,7 +237,11 @@ class VideoFileSource:
         """One frame on: ``_pending`` is delivered once ``_after`` decoded, or the file ended whole."""
         self._pending = self._after
         self._after = self._next() if self._pending is not None else None
-        if self._pending is None or self._after is not None or not self._cut:
+        if self._pending is None or self._after is not None:
+            return
+        if self._packets is not None and not self._last_frame_whole:
+            self._cut = self._cut or f"frame {self._index - 1}'s JPEG has no end (EOI)"
+        if not self._cut:
             return
         if not self._last_frame_whole:
             # The file was cut and this is the last frame decoded: the cut may go through its packet,

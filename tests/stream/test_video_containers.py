@@ -137,3 +137,12 @@ def test_a_link_to_a_device_named_as_a_video_is_refused_as_a_device(tmp_path: Pa
     link.symlink_to("/dev/zero")
     with pytest.raises(SourceError, match=r"'.*clip\.avi' is a character device, not a regular file"):
         open_source(str(link), SourceConfig())
+
+
+def test_mjpeg_frames_padded_after_their_end_all_play(tmp_path: Path) -> None:
+    # A writer may pad each JPEG after its EOI (64 zero bytes here, inside each packet FFmpeg hands
+    # over): that is no cut, so every frame plays, the last one too.
+    frames = [cv2.imencode(".jpg", endoscope_frame(index, (160, 120)))[1].tobytes() for index in range(10)]
+    path = tmp_path / "padded.mjpeg"
+    path.write_bytes(b"".join(frame + bytes(64) for frame in frames))
+    assert [frame.index for frame in _read_all(path)] == list(range(10))
