@@ -25,10 +25,12 @@ from pathlib import Path
 
 #: Bytes read from the start of the file: enough for three 192-byte transport packets.
 _HEAD_BYTES = 4096
-#: MPEG transport stream packet sizes: plain, and Blu-ray's M2TS with a 4-byte timecode before each.
-_TS_PACKET, _M2TS_PACKET = 188, 192
+#: MPEG transport stream packets: (size, offset of the sync byte): plain, Blu-ray's M2TS with a 4-byte
+#: timecode before each, and DVB's with 16 bytes of error correction after each.
+_TS_PACKETS = ((188, 0), (192, 4), (204, 0))
 #: Top-level ISO-BMFF (MP4, MOV, 3GP) box types a file may start with.
-_BMFF_FIRST_BOXES = frozenset({b"ftyp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid"})
+_BMFF_FIRST_BOXES = frozenset({b"ftyp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid", b"styp",
+                               b"sidx", b"moof"})
 _ASF_GUID = bytes.fromhex("3026b2758e66cf11a6d900aa0062ce6c")
 #: ASF's File Properties object, whose File Size field (a little-endian QWORD at byte 40) is the file's length.
 #: The final bytes of an MPEG program stream parsed for a cut (FFmpeg's packs are 2 KiB).
@@ -56,7 +58,7 @@ class Container:
 
 def _ts_packets(head: bytes, size: int) -> int:
     """The transport packet size whose sync bytes (0x47) start ``head`` at every packet, or 0."""
-    for packet, offset in ((_TS_PACKET, 0), (_M2TS_PACKET, 4)):
+    for packet, offset in _TS_PACKETS:
         starts = range(offset, min(len(head), offset + 3 * packet), packet)
         if len(starts) >= 2 and all(head[start] == 0x47 for start in starts):
             return packet
