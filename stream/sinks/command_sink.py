@@ -103,6 +103,8 @@ class Destination:
         ZeroMQ endpoint bound to it listens on every interface instead, so it is not loopback.
         """
         ip = ipaddress.ip_address(self.address[0].split("%")[0])
+        # An IPv4 address written as IPv6 (::ffff:127.0.0.1) is judged as the IPv4 one it is.
+        ip = getattr(ip, "ipv4_mapped", None) or ip
         return ip.is_loopback or (self.scheme == "udp" and ip.is_unspecified)
 
     def describe(self) -> str:

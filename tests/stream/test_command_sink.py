@@ -142,6 +142,9 @@ def test_good_urls_resolve_ipv4_ipv6_and_names() -> None:
     assert resolve("udp://[::1]:9870").address[:2] == ("::1", 9870)
     assert resolve("udp://localhost:65535").loopback
     assert not resolve("udp://192.0.2.7:9870").loopback  # TEST-NET-1: never routed, fine to resolve
+    # An IPv4 address in IPv6 form is the IPv4 one (main called ::ffff:127.0.0.1 "NOT loopback").
+    assert resolve("udp://[::ffff:127.0.0.1]:9870").loopback
+    assert not resolve("udp://[::ffff:192.0.2.7]:9870").loopback
 
 
 def test_udp_to_the_unspecified_address_is_labelled_as_this_machine_and_arrives_there(listener, make_clip) -> None:
