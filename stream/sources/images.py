@@ -112,6 +112,10 @@ def read_image_file(path: Path) -> np.ndarray:
             data = np.fromfile(file, dtype=np.uint8)
     except ImageDecodeError:
         raise
+    except FileNotFoundError:
+        # Listed when the folder was read, gone now: removed (or renamed) while the run went on.
+        raise ImageDecodeError("is gone (removed or renamed after the folder was listed); leave a folder's "
+                               "images in place while it is read") from None
     except OSError as error:
         raise ImageDecodeError(f"cannot be read ({error.strerror}); check its permissions") from None
     size = header_size(data[:_HEADER_BYTES].tobytes())

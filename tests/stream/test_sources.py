@@ -115,6 +115,18 @@ def test_image_folder_skips_an_undecodable_file_and_leaves_a_time_gap(tmp_path) 
     assert len(warnings) == 1 and "a1.png" in warnings[0]
 
 
+def test_an_image_removed_while_the_folder_is_read_is_skipped_as_gone(tmp_path) -> None:
+    for index in range(3):
+        cv2.imwrite(str(tmp_path / f"a{index}.png"), endoscope_frame(index))
+    warnings: list[str] = []
+    source = open_source(str(tmp_path), SourceConfig(), log=warnings.append)
+    (tmp_path / "a1.png").unlink()  # after the listing and the first frame
+    frames = read_all(source)
+    assert [f.index for f in frames] == [0, 1]
+    # main: "cannot be read (No such file or directory); check its permissions", the wrong fix.
+    assert len(warnings) == 1 and "a1.png" in warnings[0] and "is gone (removed or renamed" in warnings[0]
+
+
 def test_single_image_is_one_frame(tmp_path) -> None:
     path = tmp_path / "still.jpg"
     cv2.imwrite(str(path), endoscope_frame(3))
