@@ -31,12 +31,13 @@ _TS_PACKETS = ((188, 0), (192, 4), (204, 0))
 #: Top-level ISO-BMFF (MP4, MOV, 3GP) box types a file may start with.
 _BMFF_FIRST_BOXES = frozenset({b"ftyp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid", b"styp",
                                b"sidx", b"moof"})
+#: The ASF header object's GUID, the first 16 bytes of an ASF (WMV) file.
 _ASF_GUID = bytes.fromhex("3026b2758e66cf11a6d900aa0062ce6c")
 #: ASF's File Properties object, whose File Size field (a little-endian QWORD at byte 40) is the file's length.
+_ASF_FILE_PROPERTIES = bytes.fromhex("a1dcab8c47a9cf118ee400c00c205365")
 #: The final bytes of an MPEG program stream parsed for a cut (FFmpeg's packs are 2 KiB).
 _PS_TAIL_BYTES = 65536
 _PS_CUT = "its last MPEG program stream packet runs past the end of the file"
-_ASF_FILE_PROPERTIES = bytes.fromhex("a1dcab8c47a9cf118ee400c00c205365")
 
 #: The containers :func:`sniff` knows, as named in the error message.
 KNOWN_CONTAINERS = ("AVI", "MP4/MOV", "Matroska/WebM", "MPEG-TS", "MPEG-PS", "Ogg", "FLV", "ASF/WMV",
@@ -56,7 +57,7 @@ class Container:
     cut: str = ""
 
 
-def _ts_packets(head: bytes, size: int) -> int:
+def _ts_packets(head: bytes) -> int:
     """The transport packet size whose sync bytes (0x47) start ``head`` at every packet, or 0."""
     for packet, offset in _TS_PACKETS:
         starts = range(offset, min(len(head), offset + 3 * packet), packet)
@@ -87,6 +88,7 @@ def _bmff_cut(path: Path, size: int) -> str:
 
 
 def _tail(path: Path, size: int, count: int) -> bytes:
+    """The last ``count`` bytes of the file (all of it when shorter)."""
     with path.open("rb") as file:
         file.seek(max(0, size - count))
         return file.read(count)
@@ -140,6 +142,7 @@ def _ps_cut(path: Path, size: int) -> str:
 
 
 def _asf_cut(head: bytes, size: int) -> str:
+    """Why the ASF header's File Size is more than the file has, or ''."""
     at = head.find(_ASF_FILE_PROPERTIES)
     if at < 0 or at + 48 > len(head):
         return ""
@@ -160,7 +163,7 @@ def sniff(path: Path) -> Container:
         return Container("MP4/MOV", _bmff_cut(path, size))
     if head[:4] == b"\x1a\x45\xdf\xa3":
         return Container("Matroska/WebM")
-    packet = _ts_packets(head, size)
+    packet = _ts_packets(head)
     if packet:
         cut = f"its size, {size} bytes, is not a whole number of {packet}-byte packets" if size % packet else ""
         return Container("MPEG-TS", cut)
