@@ -713,6 +713,20 @@ class NavConfig:
         ring round it.  Measured per frame on the seen sets (``/work/scratch/nav14s/diag.py``, docs/accuracy.md
         round 14, nav14s): 10701's shadow components 0.00-0.01, blank lumens at the rim (fresh14 10602, 10603,
         fresh15 10704) 0.02-0.21.  0.015: a thin margin.
+    agreement_linearity : bool
+        The agreement of the lumen's direction with the side view's (the confidence's third factor,
+        :func:`nav.features._agreement`) counts the side view's claim only as far as its depth profiles are a
+        ramp: the claim's strength is multiplied by the share of the profiles' variance their least-squares
+        line explains (R^2, the two axes weighted by their slopes).  Physics: a tube seen obliquely, or a bend
+        ahead, deepens steadily across the view, so its profile is a line; a dark patch the shape-from-shading
+        reads as deep (a blade's shadow, an occluder, a lumen at the rim) makes a bump, and the line through
+        it points wherever the bump lies.  fresh16 clip 10802 after its covered stretch: the lumen at the rim
+        by an instrument, its raw point 1-15 deg off, the side view pulled toward the blade's shadow on the
+        other side (cosine about -1, R^2 0.03-0.29 over x, 0.01-0.06 over y), agreement 0.04-0.32 and
+        confidence 0.00-0.09 on 29 frames.  Over 6900 seen frames (bench_nav fresh12, fresh14-fresh16, tuning,
+        tuning-occluded; torus 11001-11110), replayed offline with the confidence of the default navigator:
+        the confidence's AUC for a raw point under 10 deg 0.636 -> 0.659 (under 20 deg 0.710 -> 0.729), no
+        family lower.  False: the claim at full strength (round 15).
     """
 
     deep_fraction: float = 0.05
@@ -798,6 +812,7 @@ class NavConfig:
     rim_shadow_blank: bool = True
     rim_shadow_hug: float = 0.6
     rim_shadow_border: float = 0.015
+    agreement_linearity: bool = True
 
     def __post_init__(self) -> None:
         # An infinite noise or threshold passes every range below and poisons the filter (NaN steering).

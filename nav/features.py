@@ -106,7 +106,8 @@ class LumenFeatures:
         How clearly the lumen is one compact region well ahead of its rival, 0..1: the geometric
         mean of the compactness of the chosen region and of its deepest core, times ``margin``.
     agreement : float
-        Agreement of the side-view slopes with the lumen's direction, 0..1.
+        Agreement of the side-view slopes with the lumen's direction, 0..1; the slopes' claim counts as far
+        as the profiles are a ramp (``NavConfig.agreement_linearity``).
     confidence : float
         ``support score * distinctness * agreement``, 0..1; 0 when not valid.
     valid : bool
@@ -190,6 +191,31 @@ def _profile_slope(profile: np.ndarray) -> float:
     return float(c_centred @ (p - reductions.mean(p)) / (c_centred @ c_centred))
 
 
+def _profile_linearity(profile: np.ndarray, slope: float) -> float:
+    """The share of a profile's variance its least-squares line (:func:`_profile_slope`'s ``slope``) explains:
+    R^2 in [0, 1], 0 for a flat profile or without a slope."""
+    if not math.isfinite(slope):
+        return 0.0
+    coord = _profile_coordinate(profile.size)[0]
+    finite = np.isfinite(profile)
+    c, p = coord[finite], profile[finite].astype(np.float64)
+    c_centred, p_centred = c - reductions.mean(c), p - reductions.mean(p)
+    variance = float(p_centred @ p_centred)
+    # For a least-squares line R^2 = slope^2 * var(c) / var(p), at most 1 (Cauchy-Schwarz; rounded).
+    return 0.0 if variance <= 0.0 else min(1.0, slope * slope * float(c_centred @ c_centred) / variance)
+
+
+def _side_view_linearity(side: SideView, slopes: tuple[float, float]) -> float:
+    """The side view's R^2 (:func:`_profile_linearity`) over columns and rows, weighted by each axis' slope
+    (``slopes``: x, y): how far the direction the slopes claim is a ramp of the depth (NavConfig.agreement_linearity)."""
+    weights = [abs(v) if math.isfinite(v) else 0.0 for v in slopes]
+    total = sum(weights)
+    if total == 0.0:
+        return 0.0
+    fits = (_profile_linearity(side.profile_x, slopes[0]), _profile_linearity(side.profile_y, slopes[1]))
+    return sum(w * f for w, f in zip(weights, fits, strict=True)) / total
+
+
 @functools.lru_cache(maxsize=8)
 def _profile_coordinate(n: int) -> tuple[np.ndarray, np.ndarray, np.float64]:
     """A profile's normalized coordinate (-1..1), it centred, and the centred one's squared norm."""
@@ -205,7 +231,8 @@ def _claim_strength(norm: float, floor: float) -> float:
     return min(1.0, max(0.0, norm / floor - 1.0))
 
 
-def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slope: float) -> float:
+def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slope: float,
+               linearity: float = 1.0) -> float:
     """``1 - strength * (1 - cos) / 2``, the cosine of the angle between the slope vector and the lumen's direction.
 
     The side view points where depth increases; the lumen is the deepest place.  A centred
@@ -215,12 +242,14 @@ def _agreement(lumen: tuple[float, float], slopes: tuple[float, float], bend_slo
     agreement is continuous: with a step at the two floors, a lumen at radius 0.21 and a side
     view barely tilted the other way (both within noise of "centred, flat") scored 0.05, and an
     aligned tip looking down the rendered elbow dropped below ``min_confidence`` on 4 of 40 frames.
-    Two firm claims give ``(1 + cos) / 2``.
+    Two firm claims give ``(1 + cos) / 2``.  ``linearity`` (0..1) scales the side view's claim: the share of
+    its profiles' variance that their slopes' line explains (``NavConfig.agreement_linearity``).
     """
     lx, ly = lumen
     gx, gy = (0.0 if not math.isfinite(s) else s for s in slopes)
     lumen_norm, slope_norm = math.hypot(lx, ly), math.hypot(gx, gy)
-    strength = _claim_strength(lumen_norm, _CENTRE_RADIUS) * _claim_strength(slope_norm, max(bend_slope, 1e-9))
+    strength = (_claim_strength(lumen_norm, _CENTRE_RADIUS) * _claim_strength(slope_norm, max(bend_slope, 1e-9))
+                * linearity)
     if strength == 0.0:
         return 1.0
     cosine = (lx * gx + ly * gy) / (lumen_norm * slope_norm)
@@ -743,7 +772,9 @@ def lumen_features(
     # A clear winner is one compact region, compact down to its deepest core (a band along a wall
     # widens into a compact patch at the lower levels, not in its core), well ahead of its rival.
     distinctness = math.sqrt(choice.core_compactness * best.compactness) * choice.margin
-    agreement = _agreement((lumen_x, lumen_y), (slope_x, slope), config.bend_slope)
+    # A side view that is no ramp (a deep-reading dark patch off the lumen) claims no direction (NavConfig).
+    linearity = _side_view_linearity(side, (slope_x, slope)) if config.agreement_linearity else 1.0
+    agreement = _agreement((lumen_x, lumen_y), (slope_x, slope), config.bend_slope, linearity)
     confidence = min(1.0, support / _FULL_SUPPORT) * distinctness * agreement
     runner_up = choice.runner_up
     return LumenFeatures(lumen_x=lumen_x, lumen_y=lumen_y, slope=slope, slope_x=slope_x, bend=bend,
