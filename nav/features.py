@@ -207,7 +207,8 @@ def _profile_linearity(profile: np.ndarray, slope: float) -> float:
 
 def _side_view_linearity(side: SideView, slopes: tuple[float, float]) -> float:
     """The side view's R^2 (:func:`_profile_linearity`) over columns and rows, weighted by each axis' slope
-    (``slopes``: x, y): how far the direction the slopes claim is a ramp of the depth (NavConfig.agreement_linearity)."""
+    (``slopes``: x, y): how far the direction the slopes claim is a ramp of the depth
+    (``NavConfig.agreement_linearity``)."""
     weights = [abs(v) if math.isfinite(v) else 0.0 for v in slopes]
     total = sum(weights)
     if total == 0.0:
