@@ -814,7 +814,9 @@ def validity_line(counts: dict) -> str:
     if not c or not c["error"]:
         return "no ordinary frame with a measurement"
     confidence, valid, error = (np.asarray(c[k]) for k in ("confidence", "valid", "error"))
-    parts = [f"n={error.size} valid {valid.mean():.2f}"]
+    # Of the frames the navigator trusts, the share whose raw point is wrong (over the last of RIGHT_DEG).
+    trusted_wrong = f"{np.mean(error[valid] >= RIGHT_DEG[-1]):.3f}" if valid.any() else "-"
+    parts = [f"n={error.size} valid {valid.mean():.2f} (of them raw >= {RIGHT_DEG[-1]:g} deg {trusted_wrong})"]
     for right_deg in RIGHT_DEG:
         right = error < right_deg
         not_valid = f"{np.mean(~valid[right]):.2f}" if right.any() else "-"
