@@ -726,7 +726,11 @@ class NavConfig:
         confidence 0.00-0.09 on 29 frames.  Over 6900 seen frames (bench_nav fresh12, fresh14-fresh16, tuning,
         tuning-occluded; torus 11001-11110), replayed offline with the confidence of the default navigator:
         the confidence's AUC for a raw point under 10 deg 0.636 -> 0.659 (under 20 deg 0.710 -> 0.729), no
-        family lower.  False: the claim at full strength (round 15).
+        family lower.  In the benches (docs/accuracy.md, round 16): 10802 valid again 29 -> 2 frames after the
+        cover; the AUC higher on every seen set (torus 11101-11110 0.713 -> 0.783); fresh12's over-exposed frames
+        not valid 1.00 -> 0.83 (clip 10404's gain x6, which no gate catches, now valid on points 3-8 deg off); of
+        the valid frames, those 20 deg off or more 0.061 -> 0.071 and 0.185 -> 0.191 on torus 10901-11010, equal
+        or fewer elsewhere.  False: the claim at full strength (round 15).
     """
 
     deep_fraction: float = 0.05
