@@ -14,6 +14,10 @@ from sfs.views import side_view
 
 H, W = 120, 160
 CONFIG = NavConfig()
+#: The side view's claim at full strength (NavConfig.agreement_linearity off): the point-mirrored blob's side view
+#: below is a bump, not a ramp, which the rule weighs down (tests/nav/test_agreement_linearity.py); here it stands
+#: in for a firm claim, to test the agreement's own formula.
+FULL_CLAIM = NavConfig(agreement_linearity=False)
 
 
 def _grid(h: int = H, w: int = W) -> tuple[np.ndarray, np.ndarray]:
@@ -110,7 +114,7 @@ def test_side_view_disagreeing_with_the_lumen_lowers_confidence():
     depth = _blob(0.5, 0.3, sigma=0.6)
     agreeing = lumen_features(depth, _all_valid(depth), config=CONFIG)
     flipped = side_view(depth[::-1, ::-1].copy())
-    disagreeing = lumen_features(depth, _all_valid(depth), config=CONFIG, side=flipped)
+    disagreeing = lumen_features(depth, _all_valid(depth), config=FULL_CLAIM, side=flipped)
     assert agreeing.agreement > 0.9
     assert disagreeing.agreement < 0.2
     assert disagreeing.confidence < 0.25 * agreeing.confidence
@@ -125,7 +129,7 @@ def test_agreement_falls_continuously_as_the_lumen_leaves_the_centre(radius):
     # It used to drop from 1 to 0 at 0.2: a near-centred lumen with a side view barely tilted
     # the other way lost all its confidence.
     depth = _blob(0.8 * radius, 0.6 * radius, sigma=0.6)
-    features = lumen_features(depth, _all_valid(depth), config=CONFIG, side=side_view(depth[::-1, ::-1].copy()))
+    features = lumen_features(depth, _all_valid(depth), config=FULL_CLAIM, side=side_view(depth[::-1, ::-1].copy()))
     assert np.hypot(features.lumen_x, features.lumen_y) == pytest.approx(radius, abs=0.01)
     assert np.hypot(features.slope_x, features.slope) > 2 * CONFIG.bend_slope
     assert features.agreement == pytest.approx(float(np.clip(2.0 - radius / 0.2, 0.0, 1.0)), abs=0.06)

@@ -38,9 +38,10 @@ from tests.nav.test_regions_equivalence import (
     _random_case,
 )
 
-# a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py) and no rim opening (nav14r's rule,
-# tested in test_rim_opening.py): they are off here, so that the frozen copies compute the same point.
-_NO_PULL = dict(silhouette_pull=0.0, rim_opening=False)
+# a744901 had no silhouette pull (nav9m's rule, tested in test_silhouette.py), no rim opening (nav14r's rule,
+# tested in test_rim_opening.py) and no side view weighed by its linearity (nav16v's agreement_linearity, tested in
+# test_agreement_linearity.py): they are off here, so that the frozen copies compute the same features.
+_NO_PULL = dict(silhouette_pull=0.0, rim_opening=False, agreement_linearity=False)
 CONFIGS = (NavConfig(**_NO_PULL), NavConfig(depth_point=0.0, **_NO_PULL),
            NavConfig(ray_distance_power=1.0, dark_blend=0.0, **_NO_PULL),
            NavConfig(lit_penalty=0.0, deep_fraction=0.3, **_NO_PULL),

@@ -30,7 +30,9 @@ from tests.nav.reference import regions_2a636b9 as reference_regions
 #: 2a636b9's settings: the frozen copies predate NavConfig.dark_blend (round 7) and ray_distance_power
 #: (round 8) and silhouette_pull (round 9), so the blend and the pull are off and the distance the ray
 #: distance here.
-CONFIG = NavConfig(dark_blend=0.0, ray_distance_power=1.0, depth_point=0.0, silhouette_pull=0.0)
+# The reference has no side view weighed by its linearity (NavConfig.agreement_linearity, test_agreement_linearity.py).
+CONFIG = NavConfig(dark_blend=0.0, ray_distance_power=1.0, depth_point=0.0, silhouette_pull=0.0,
+                   agreement_linearity=False)
 
 
 def _bits(value):
