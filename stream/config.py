@@ -117,6 +117,15 @@ class PipelineConfig:
         on the shared 2-core machine at load 2-4, 0.84-0.97x at load 5-8, for ~1-3 ms of CPU a
         640x480 frame more: docs/performance.md, round 6), but only adds the hand-over to each
         frame's latency when none waits (a camera being kept up with).  The results are the same.
+    read_after_command : bool
+        With a file played like a camera (``pace = "realtime"`` without ``no_drop``): the capture
+        thread decodes the next frame once the loop has sent the current frame's command and handed
+        it to the sinks, instead of at once when it released the current one, so the decode (its
+        CPU, and the interpreter lock for its Python part) stays out of that frame's capture to
+        command path; it starts at the latest :data:`stream.pipeline.READ_MARGIN_MS` before the
+        next frame is due, so a slow frame does not make the next one late.  True by default
+        (docs/performance.md, round 16); a camera's frames come when the camera delivers them, and
+        ``"asap"`` or ``no_drop`` read ahead as before.  The frames and results are the same.
     """
 
     pace: str = "realtime"
@@ -124,6 +133,7 @@ class PipelineConfig:
     queue_size: int = 4
     no_drop: bool = False
     sfs_worker: str = "asap"
+    read_after_command: bool = True
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:

@@ -346,12 +346,17 @@ class _MediaClock:
         self._stop = stop
         self._origin: tuple[int, int] | None = None
 
+    def due_ns(self, timestamp_ns: int) -> int:
+        """When (monotonic ns) a frame of media time ``timestamp_ns`` is due; call after the first release."""
+        assert self._origin is not None, "due_ns before the first release"
+        first_release_ns, first_timestamp_ns = self._origin
+        return first_release_ns + timestamp_ns - first_timestamp_ns
+
     def release(self, frame: Frame) -> Frame | None:
         """Wait until ``frame`` is due and return it restamped; None when a stop came first."""
         if self._origin is None:
             self._origin = (time.monotonic_ns(), frame.timestamp_ns)
-        first_release_ns, first_timestamp_ns = self._origin
-        due_s = (first_release_ns + frame.timestamp_ns - first_timestamp_ns - time.monotonic_ns()) / 1e9
+        due_s = (self.due_ns(frame.timestamp_ns) - time.monotonic_ns()) / 1e9
         if due_s > 0.0 and self._stop.event.wait(due_s):
             return None
         return frame.with_(capture_ns=time.monotonic_ns())
@@ -397,11 +402,56 @@ class _IncreasingTimestamps:
         self._source.close()
 
 
-def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaClock | None) -> None:
+#: With ``pipeline.read_after_command``, the capture thread starts decoding the next frame at the latest this
+#: long before it is due: a 640x480 MJPG frame's decode took 1.0-1.5 ms of CPU on the shared 2-core machine, and
+#: the rest covers waiting for a CPU under load (docs/performance.md, round 16).
+READ_MARGIN_MS = 5.0
+
+
+class _LoopProgress:
+    """The loop's word to the capture thread that a frame is done (its command sent, the sinks handed it).
+
+    With ``pipeline.read_after_command`` the reader of a file played like a camera waits for it
+    before decoding the next frame (see :func:`_read_frames`).
+    """
+
+    def __init__(self) -> None:
+        self._changed = threading.Condition()
+        self._done_index = -1
+        self._closed = False
+
+    def done(self, index: int) -> None:
+        """Frame ``index`` (and every frame before it) needs nothing more of the loop's thread."""
+        with self._changed:
+            self._done_index = index
+            self._changed.notify_all()
+
+    def wait(self, index: int, deadline_ns: int) -> None:
+        """Return once frame ``index`` is done, at ``deadline_ns`` (monotonic) or at :meth:`close`."""
+        with self._changed:
+            while self._done_index < index and not self._closed:
+                left_s = (deadline_ns - time.monotonic_ns()) / 1e9
+                if left_s <= 0.0:
+                    return
+                self._changed.wait(left_s)
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify_all()
+
+
+def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaClock | None,
+                 progress: _LoopProgress | None = None) -> None:
     """Reader thread: move frames from the source into the handoff until the end or a stop.
 
     With ``clock`` each frame is handed over at its media time (a file played like a camera).
+    With ``progress`` too, the next frame is read once the loop is done with the one just handed
+    over, or :data:`READ_MARGIN_MS` before the next one is due (one frame interval after this one
+    by the last two timestamps), whichever comes first.
     """
+    margin_ns = round(READ_MARGIN_MS * 1e6)
+    previous_ns: int | None = None
     try:
         while not stop.event.is_set():
             frame = source.read()
@@ -414,13 +464,20 @@ def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaCl
                     return
             if not handoff.put(frame):
                 return
+            if clock is not None and progress is not None and previous_ns is not None:
+                next_ns = frame.timestamp_ns + (frame.timestamp_ns - previous_ns)
+                progress.wait(frame.index, clock.due_ns(next_ns) - margin_ns)
+            previous_ns = frame.timestamp_ns
     except Exception as exc:  # Not swallowed: the loop re-raises it on the main thread.
         handoff.put(_ReaderFailure(exc), final=True)
 
 
-def _stop_reader(thread: threading.Thread, handoff: _Handoff, stop: _Stop, log: Callable[[str], None]) -> None:
+def _stop_reader(thread: threading.Thread, handoff: _Handoff, stop: _Stop, log: Callable[[str], None],
+                 progress: _LoopProgress | None = None) -> None:
     stop.event.set()
     handoff.close()
+    if progress is not None:
+        progress.close()
     thread.join(_READER_JOIN_S)
     if thread.is_alive():
         log(f"the capture thread did not stop within {_READER_JOIN_S:g} s; closing the source under it")
@@ -650,10 +707,13 @@ class Pipeline:
         self._policy = _Release(config, source)
         self._handoff = _Handoff(config.pipeline.queue_size, keep_newest=self._policy.keep_newest)
         clock = _MediaClock(self._stop) if self._policy.clock_in_reader else None
-        reader = threading.Thread(target=_read_frames, args=(source, self._handoff, self._stop, clock),
+        self._loop_progress = (_LoopProgress() if clock is not None and config.pipeline.read_after_command
+                               else None)
+        reader = threading.Thread(target=_read_frames,
+                                  args=(source, self._handoff, self._stop, clock, self._loop_progress),
                                   name="oralstream-reader", daemon=True)
         reader.start()
-        cleanup.callback(_stop_reader, reader, self._handoff, self._stop, log)
+        cleanup.callback(_stop_reader, reader, self._handoff, self._stop, log, self._loop_progress)
 
     def __enter__(self) -> Pipeline:
         return self.open()
@@ -806,6 +866,8 @@ class Pipeline:
             latency_ns = time.monotonic_ns() - frame.capture_ns
             for sink in self._sinks:
                 sink.write(frame)
+            if self._loop_progress is not None:
+                self._loop_progress.done(frame.index)
             # An error from now on keeps the outputs (as X.part) rather than removing frames already written.
             self._outputs.keep_on_error = True
             stats.dropped = handoff.dropped

@@ -350,6 +350,32 @@ def test_realtime_file_behind_a_slow_stage_drops_like_a_camera_with_latency_boun
     assert all(r - release[0] >= m - media[0] for r, m in zip(release, media, strict=True))
 
 
+@pytest.mark.parametrize("read_after_command", [True, False])
+def test_a_realtime_file_decodes_the_next_frame_after_the_current_ones_command(read_after_command: bool) -> None:
+    # A 20 fps file (50 ms apart) behind a 10 ms stage: with read_after_command the capture thread reads
+    # frame k + 1 only after the loop has handed frame k to the sinks (45 ms before it is due at the
+    # latest), so no read falls inside a stage; reading ahead at once, the next read is under way during it.
+    source = ListSource(8, fps=20.0)
+    reads: list[tuple[int, int, int]] = []
+
+    class Recording(Stage):
+        def process(self, frame: Frame) -> Frame:
+            before = source.reads
+            time.sleep(0.01)
+            reads.append((frame.index, before, source.reads))
+            return frame
+
+    sink = Sink()
+    result = run_pipeline(config(pace="realtime", read_after_command=read_after_command), source=source,
+                          stages=[Recording()], sinks=[sink])
+    assert result.stop_reason == "end" and [f.index for f in sink.frames] == list(range(8))
+    later = reads[1:]  # frame 0 has no interval to the next one yet: frame 1 is read at once
+    if read_after_command:
+        assert all(before == after == index + 1 for index, before, after in later)
+    else:
+        assert any(after > index + 1 for index, _, after in later)
+
+
 def test_no_drop_keeps_every_frame_of_a_realtime_file_behind_a_slow_stage() -> None:
     stage = Stage(delay_s=SLOW_STAGE_S)
     started = time.monotonic()
