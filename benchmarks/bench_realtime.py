@@ -77,8 +77,19 @@ def summarize(run: dict[str, Any], period_ms: float) -> dict[str, float]:
             "slow: before stages": float((latency - wall)[slow].mean()),
             "sink writes > 2 ms": float(sum(writes.values())),
             "longest mcap write": longest["mcap"] / 1e6, "longest rerun write": longest["rerun"] / 1e6,
+            **_others(probe), "late releases > 5 ms": float(sum(late > 5e6 for late in probe["late"])),
             "gc ms": sum(entry[1] for entry in probe["gc"]) / 1e6,
             "longest gc": max((entry[1] for entry in probe["gc"]), default=0) / 1e6}
+
+
+def _others(probe: dict[str, Any]) -> dict[str, float]:
+    """Mean CPU ms a frame of the reader, the writers and the Rerun child from the start of SFS to the end of
+    navigation (``realtime_probe``'s ``others``)."""
+    frames = probe["others"]
+    groups = {"during stages: reader": ("oralstream-reader",), "writers": ("oralstream-mcap", "oralstream-rerun"),
+              "child": ("children",)}
+    return {label: float(np.mean([sum(cpu.get(name, 0) for name in names) for _, cpu in frames]) / 1e6)
+            if frames else 0.0 for label, names in groups.items()}
 
 
 def main() -> None:

@@ -22,7 +22,10 @@ waiting for the interpreter lock.  Also each sink ``write``'s wall time and ever
 * ``sliceX``: the loop's thread asks the scheduler for an X ms slice (``sched_setattr``, Linux 6.12+'s EEVDF
   custom slice; the default read 1.4 ms on the 2-core machine).
 
-Sink ``write`` calls and garbage collections are recorded with the monotonic time they ended, so a wait
+Also, per frame, the CPU the process's other threads (by name: the reader, the writers) and its child processes
+(the Rerun child) used from the start of SFS to the end of navigation (read from ``/proc`` before and after, ~0.3
+ms a frame of the probe's own), and how late each frame of a file played like a camera was released after its
+media time.  Sink ``write`` calls and garbage collections are recorded with the monotonic time they ended, so a wait
 can be placed in the run (``bench_realtime.py`` prints the largest wait on each sink and the largest pause).
 
 (Round 8's ``nogate`` and ``noswi`` switched off a scheduling change that was reverted at integration:
@@ -47,6 +50,27 @@ def _schedstat() -> int:
         return int(stat.read().split()[1])
 
 
+def _others_cpu() -> dict[str, int]:
+    """CPU ns so far of each other thread of this process (by thread name) and of its child processes."""
+    loop = threading.get_native_id()
+    names = {thread.native_id: thread.name.split(" ")[0] for thread in threading.enumerate()}
+    cpu: dict[str, int] = {}
+    for task in os.listdir("/proc/self/task"):
+        try:
+            if int(task) != loop:
+                with open(f"/proc/self/task/{task}/schedstat") as stat:
+                    name = names.get(int(task), "other")
+                    cpu[name] = cpu.get(name, 0) + int(stat.read().split()[0])
+            with open(f"/proc/self/task/{task}/children") as children:
+                for pid in children.read().split():
+                    with open(f"/proc/{pid}/stat") as stat:
+                        fields = stat.read().rsplit(")", 1)[1].split()
+                    cpu["children"] = cpu.get("children", 0) + (int(fields[11]) + int(fields[12])) * 10_000_000
+        except OSError:  # a thread or child that just ended
+            continue
+    return cpu
+
+
 def install(variant: str) -> dict[str, list[Any]]:
     """Wrap the pipeline's pieces; returns the lists they fill."""
     import stream.nav_stage
@@ -56,7 +80,20 @@ def install(variant: str) -> dict[str, list[Any]]:
     import stream.sinks.writer
     import stream.stats
 
-    record: dict[str, list[Any]] = {"frames": [], "stages": [], "sink_writes": [], "gc": []}
+    record: dict[str, list[Any]] = {"frames": [], "stages": [], "sink_writes": [], "gc": [], "others": [],
+                                    "late": []}
+    import stream.pipeline
+
+    release = stream.pipeline._MediaClock.release
+
+    def recording_release(self: Any, frame: Any) -> Any:
+        released = release(self, frame)
+        if released is not None:
+            first_release_ns, first_timestamp_ns = self._origin
+            record["late"].append(released.capture_ns - (first_release_ns + frame.timestamp_ns - first_timestamp_ns))
+        return released
+
+    stream.pipeline._MediaClock.release = recording_release  # type: ignore[method-assign]
     add_frame = stream.stats.RunStats.add_frame
 
     def recording_add_frame(self: Any, *, start_ns: int, end_ns: int, latency_ns: int, timings_ns: Any) -> None:
@@ -69,15 +106,23 @@ def install(variant: str) -> dict[str, list[Any]]:
         process = cls.process
 
         def timed(self: Any, frame: Any) -> Any:
+            if name == "sfs":
+                others[:] = [_others_cpu()]
             wall, cpu, queued = time.perf_counter_ns(), time.thread_time_ns(), _schedstat()
             try:
                 return process(self, frame)
             finally:
+                if name == "nav" and others:
+                    after = _others_cpu()
+                    # A thread that ended in between (absent after) counts 0, not minus its CPU before.
+                    record["others"].append((frame.index, {key: after[key] - value
+                                                           for key, value in others[0].items() if key in after}))
                 record["stages"].append((name, frame.index, frame.capture_ns, _schedstat() - queued,
                                          time.thread_time_ns() - cpu, time.perf_counter_ns() - wall))
 
         cls.process = timed
 
+    others: list[dict[str, int]] = []  # the other threads' and children's CPU when this frame's SFS began
     wrap_stage(stream.sfs_stage.SFSStage, "sfs")
     wrap_stage(stream.nav_stage.NavStage, "nav")
 
