@@ -352,10 +352,10 @@ def test_realtime_file_behind_a_slow_stage_drops_like_a_camera_with_latency_boun
 
 @pytest.mark.parametrize("read_after_command", [True, False])
 def test_a_realtime_file_decodes_the_next_frame_after_the_current_ones_command(read_after_command: bool) -> None:
-    # A 20 fps file (50 ms apart) behind a 10 ms stage: with read_after_command the capture thread reads
-    # frame k + 1 only after the loop has handed frame k to the sinks (45 ms before it is due at the
+    # A 10 fps file (100 ms apart) behind a 10 ms stage: with read_after_command the capture thread reads
+    # frame k + 1 only after the loop has handed frame k to the sinks (95 ms after frame k was due at the
     # latest), so no read falls inside a stage; reading ahead at once, the next read is under way during it.
-    source = ListSource(8, fps=20.0)
+    source = ListSource(8, fps=10.0)
     reads: list[tuple[int, int, int]] = []
 
     class Recording(Stage):
