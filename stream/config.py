@@ -122,8 +122,9 @@ class PipelineConfig:
         thread decodes the next frame once the loop has sent the current frame's command and handed
         it to the sinks, instead of at once when it released the current one, so the decode (its
         CPU, and the interpreter lock for its Python part) stays out of that frame's capture to
-        command path; it starts at the latest :data:`stream.pipeline.READ_MARGIN_MS` before the
-        next frame is due, so a slow frame does not make the next one late.  True by default
+        command path; it starts at the latest a margin before the next frame is due
+        (:data:`stream.pipeline.READ_MARGIN_MS`, longer when reads are slow), so a slow frame does not
+        make the next one late.  True by default
         (docs/performance.md, round 16); a camera's frames come when the camera delivers them, and
         ``"asap"`` or ``no_drop`` read ahead as before.  The frames and results are the same.
     """

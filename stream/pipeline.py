@@ -403,9 +403,13 @@ class _IncreasingTimestamps:
 
 
 #: With ``pipeline.read_after_command``, the capture thread starts decoding the next frame at the latest this
-#: long before it is due: a 640x480 MJPG frame's decode took 1.0-1.5 ms of CPU on the shared 2-core machine, and
-#: the rest covers waiting for a CPU under load (docs/performance.md, round 16).
+#: long before it is due, or twice the longest of its last :data:`READ_MARGIN_READS` reads (wall time) if that is
+#: longer: a 640x480 MJPG frame's decode took 1.0-1.5 ms of CPU on the shared 2-core machine, but 10-30 ms of wall
+#: time at load 10, where a fixed 5 ms made more frames late than reading ahead at once (docs/performance.md,
+#: round 16); a machine that slow reads ahead at once again.
 READ_MARGIN_MS = 5.0
+#: Reads whose wall time sets the margin (see :data:`READ_MARGIN_MS`): half a second at 60 fps.
+READ_MARGIN_READS = 30
 
 
 class _LoopProgress:
@@ -447,14 +451,17 @@ def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaCl
 
     With ``clock`` each frame is handed over at its media time (a file played like a camera).
     With ``progress`` too, the next frame is read once the loop is done with the one just handed
-    over, or :data:`READ_MARGIN_MS` before the next one is due (one frame interval after this one
-    by the last two timestamps), whichever comes first.
+    over, or a margin (:data:`READ_MARGIN_MS`) before the next one is due (one frame interval after
+    this one by the last two timestamps), whichever comes first.
     """
-    margin_ns = round(READ_MARGIN_MS * 1e6)
+    floor_ns = round(READ_MARGIN_MS * 1e6)
+    reads_ns: deque[int] = deque(maxlen=READ_MARGIN_READS)
     previous_ns: int | None = None
     try:
         while not stop.event.is_set():
+            began_ns = time.monotonic_ns()
             frame = source.read()
+            reads_ns.append(time.monotonic_ns() - began_ns)
             if frame is None:
                 handoff.put(_END, final=True)
                 return
@@ -466,7 +473,7 @@ def _read_frames(source: Source, handoff: _Handoff, stop: _Stop, clock: _MediaCl
                 return
             if clock is not None and progress is not None and previous_ns is not None:
                 next_ns = frame.timestamp_ns + (frame.timestamp_ns - previous_ns)
-                progress.wait(frame.index, clock.due_ns(next_ns) - margin_ns)
+                progress.wait(frame.index, clock.due_ns(next_ns) - max(floor_ns, 2 * max(reads_ns)))
             previous_ns = frame.timestamp_ns
     except Exception as exc:  # Not swallowed: the loop re-raises it on the main thread.
         handoff.put(_ReaderFailure(exc), final=True)
