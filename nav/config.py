@@ -342,6 +342,28 @@ class NavConfig:
         frame before (fresh9 clip 10101, frame 78; then 0.17, fresh16 10801 frame 17) and fresh16's 10806 frame 93
         (gain x6) 0.32; 0.28, about midway.  Chosen with fresh16 seen (round 15's held-out set, run once before):
         the margin is thin, and fresh12's 10404 (gain x6 from frame 93: +0.20, x3.08) stays missed at its first frame.
+    floor_step : bool
+        Gate: a frame whose darkest tenth (``FrameQuality.floor``) rose at least ``gain_step`` times over the gain
+        step's reference (the frame before, having passed every gate), whose median rose at least
+        ``saturating_step_ratio`` times (by ``gain_step_min_rise`` at least) and whose 90th percentile is at
+        saturation is a gain step too, released as a ``gain_step``'s.  A gain multiplies every pixel: the whole
+        distribution rises by its factor up to the clip.  Where the median is held by the clip (its grey held where
+        the red clipped), the darkest tenth, far from the clip, still rises by the gain, and the brightest tenth
+        reaches the clip; a view turning onto a wall lifts the quantiles by different factors.  fresh12's clip
+        10404 (``benchmarks/bench_nav.py``, gain x6 from frame 93) is what it is for: the median 0.112 -> 0.365
+        (x3.08, under ``gain_step``), saturated 0.07 -> 0.27 (+0.20, under ``saturation_rise``; under
+        ``saturating_step_fraction``), colour-clipped +0.21 (under ``exposure_jump``), the darkest tenth 0.032 ->
+        0.186 (over ``overexposed_floor`` but the median under ``overexposed_min_level``): its 9 gain x6 frames
+        passed as ``ok``; its darkest tenth rose x4.64 (ratios of levels plus 0.01).  On the seen sets (bench_nav's
+        tuning, tuning-occluded, fresh9, fresh11, fresh12, fresh14, fresh15, fresh16, frame against frame before,
+        both passing the frame's gates), of the frames whose median rose ``saturating_step_ratio`` times or more (by
+        ``gain_step_min_rise``) with the 90th percentile at saturation, the ordinary ones' darkest tenth rose at most
+        x3.40 (fresh11 clip 10304, frame 72, out of view; gated by ``saturating_step`` already), the first gain x6
+        frames x3.15-4.64; ``gain_step`` (3.5) is between them and no ordinary frame of those sets is newly gated.
+        The 90th percentile counted as risen only at saturation, not by a tenth of the field colour-clipped as for
+        ``gain_step``: with that, two ordinary frames turning out of view from a near-black floor (fresh16 clip
+        10803 frame 133, x4.89; 10807 frame 114, x3.85) would be gated.  Chosen on 10404 itself (seen).  True;
+        False is the rule before round 16.
     resume_frames : int
         ``valid``'s resume after gated frames (:mod:`nav.hysteresis`): a track that was valid on any
         of the this many frames before a gated stretch, not only on the last, comes back at
@@ -776,6 +798,7 @@ class NavConfig:
     saturating_step_fraction: float = 0.35
     saturation_rise_step: bool = True
     saturation_rise: float = 0.28
+    floor_step: bool = True
     resume_frames: int = 5
     rejoin: bool = True
     rejoin_frames: int = 2
@@ -888,6 +911,7 @@ class NavConfig:
             (isinstance(self.saturation_rise_step, bool), "saturation_rise_step must be True or False",
              self.saturation_rise_step),
             (0.0 < self.saturation_rise <= 1.0, "saturation_rise must be in (0, 1]", self.saturation_rise),
+            (isinstance(self.floor_step, bool), "floor_step must be True or False", self.floor_step),
             (isinstance(self.resume_frames, int) and self.resume_frames >= 0, "resume_frames must be an integer >= 0",
              self.resume_frames),
             (isinstance(self.rejoin, bool), "rejoin must be True or False", self.rejoin),

@@ -257,6 +257,11 @@ class Navigator:
             # ``gain_step``'s: its saturated share may stay under ``saturating_step_fraction`` throughout.
             risen = risen or (cfg.saturation_rise_step and median_rise >= cfg.saturating_step_ratio
                               and quality.saturated - reference_saturated >= cfg.saturation_rise)  # NaN: False
+            # A gain multiplies every pixel: where the median is held by the clip, the darkest tenth, far from it,
+            # still rises by the gain, and the brightest tenth reaches the clip (NavConfig.floor_step).  Released as
+            # a ``gain_step``'s.
+            risen = risen or (cfg.floor_step and levels[1] >= 1.0 and median_rise >= cfg.saturating_step_ratio
+                              and _ratio(quality.floor, last.floor) >= cfg.gain_step)  # NaN: False
             if (risen or saturating) and levels[0] - reference[0] >= cfg.gain_step_min_rise:
                 self._step = _GainStep(before=reference, highest=levels, since_ns=timestamp_ns,
                                        clipped=quality.clipped, saturating=saturating,
