@@ -8,6 +8,7 @@ pixel ray to the optical axis (:func:`ray_cosine`, cached once for both cores).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -39,12 +40,17 @@ class CameraConfig:
     ----------
     hfov_deg : float
         Horizontal field of view in degrees, used when ``intrinsics`` is not given.
-        Endoscopes are wide-angle; 90 degrees is a typical value.
+        Endoscopes are wide-angle; 90 degrees is a typical value.  Valid: [:data:`MIN_HFOV_DEG`,
+        :data:`MAX_HFOV_DEG`) (below 1 degree the focal length overflows the depth computations;
+        180 is no pinhole).
     intrinsics : tuple of 4 floats or None
-        ``(fx, fy, cx, cy)`` in pixels of the full-resolution input image.
+        ``(fx, fy, cx, cy)`` in pixels of the full-resolution input image.  Valid: four finite
+        numbers within +-:data:`MAX_INTRINSIC`, ``fx`` and ``fy`` >= 0.1 (a principal point may lie
+        off the image, so ``cx`` and ``cy`` may be negative).
     gamma : float
         Camera response: linear radiance is ``(I / 255) ** gamma``.  1.0 means a linear
-        sensor; sRGB-encoded video is close to 2.2.
+        sensor; sRGB-encoded video is close to 2.2.  Valid: [0.1, 5] (the curves of real
+        sensors lie well inside; outside it the shading is a step function).
     flat_field : FlatField or None
         The scope's radial falloff ``F(theta)`` (beam x vignetting), calibrated from a white plane
         (:mod:`sfs.flatfield`, ``oralstream calibrate``).  Given, the SFS model and the navigator's
@@ -62,6 +68,14 @@ class CameraConfig:
     flat_field: FlatField | None = None
 
     def __post_init__(self) -> None:
+        for name in ("hfov_deg", "gamma"):
+            value = getattr(self, name)
+            _require_camera(isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value),
+                            f"{name} must be a finite number, got {value!r}")
+        _require_camera(self.intrinsics is None or (
+            isinstance(self.intrinsics, tuple | list)
+            and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in self.intrinsics)),
+            f"intrinsics must be four numbers FX,FY,CX,CY or None, got {self.intrinsics!r}")
         _require_camera(MIN_HFOV_DEG <= self.hfov_deg < MAX_HFOV_DEG,
                         f"hfov_deg must be in [{MIN_HFOV_DEG:g}, {MAX_HFOV_DEG:g}), got {self.hfov_deg!r}")
         if self.intrinsics is not None:

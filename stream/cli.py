@@ -225,6 +225,29 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return {name: values for name, values in sections.items() if values}
 
 
+#: The run flags that set a configuration key, by key: an error in that key's value, when the flag
+#: was given (it wins over the file), names the flag the user typed.
+FLAG_KEYS = {"sfs.camera.gamma": "--gamma", "sfs.camera.hfov_deg": "--hfov", "sfs.camera.intrinsics": "--intrinsics",
+             "sfs.work_size": "--work-size", "source.width": "--width", "source.height": "--height",
+             "source.fps": "--fps", "pipeline.max_frames": "--max-frames"}
+
+
+def load_flagged_config(path: str | None, overrides: dict[str, dict[str, Any]]) -> Any:
+    """``load_config(path, overrides)``, an error in a flag's value naming the flag besides its key."""
+    try:
+        return load_config(path, overrides=overrides)
+    except ConfigError as error:
+        message = str(error)
+        for key, flag in FLAG_KEYS.items():
+            *tables, name = key.split(".")
+            section: Any = overrides
+            for table in tables:
+                section = section.get(table, {}) if isinstance(section, dict) else {}
+            if message.startswith(f"{key} ") and isinstance(section, dict) and name in section:
+                raise ConfigError(f"{flag}: {message}") from error
+        raise
+
+
 def _loss(lost: int, given: int) -> str:
     # "At least": a file written in chunks also loses the frames of the chunk that failed,
     # which its sink had counted as written (stream.sinks.writer.WriterStats).
@@ -298,7 +321,7 @@ def _run_outputs(args: argparse.Namespace, pending: list[str]) -> int:
     # Imported here: `oralstream depth` and `--help` need none of the pipeline.
     from stream.pipeline import Pipeline
 
-    config = load_config(args.config, overrides=build_overrides(args))
+    config = load_flagged_config(args.config, build_overrides(args))
     sinks = config.sinks
     console = Console(sys.stderr, quiet=args.quiet)
     # The pipeline guards the outputs (stream.outputs): --mcap and --rrd as its own, the stats as the

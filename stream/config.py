@@ -342,7 +342,13 @@ def build_dataclass(cls: type, values: dict[str, Any], *, prefix: str = "") -> A
     except ConfigError:
         raise
     except ValueError as exc:
-        raise ConfigError(f"{prefix or cls.__name__}: {exc}") from exc
+        message = str(exc)
+        first = message.split(" ", 1)[0]
+        if prefix and first in names:
+            # "highlight_k must be ..." of [sfs.preprocess] becomes "sfs.preprocess.highlight_k must be ...",
+            # the key as the user wrote it.
+            raise ConfigError(f"{prefix}.{message}") from exc
+        raise ConfigError(f"{prefix or cls.__name__}: {message}") from exc
 
 
 def load_config(path: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> AppConfig:

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from sfs.camera import CameraConfig
+from sfs.config import PreprocessConfig, SFSConfig
+from sfs.errors import SFSConfigError
 from stream.config import AppConfig, load_config
 from stream.errors import ConfigError
 
@@ -77,3 +82,72 @@ def test_missing_and_directory_config(tmp_path) -> None:
 def test_config_error_is_a_value_error() -> None:
     with pytest.raises(ValueError):
         load_config(overrides={"pipeline": {"pace": "warp"}})
+
+
+# Each numeric field of SFSConfig and its nested configs, with values outside its stated range: NaN,
+# infinities, negatives, zero where zero means nothing, and huge finite values (1e308 overflowed
+# highlight_k's threshold into numpy RuntimeWarnings, exit 0).  The error names the key as written.
+BAD_SFS_VALUES = {
+    "sfs.preprocess.field_stop_threshold": ["nan", "inf", "-0.1", "1.0", "1e308"],
+    "sfs.preprocess.dark_threshold": ["nan", "-inf", "-0.01", "1.0", "1e308"],
+    "sfs.preprocess.highlight_window_f": ["nan", "inf", "-0.125", "0.0", "1.5", "1e308"],
+    "sfs.preprocess.highlight_k": ["nan", "inf", "-3.0", "0.0", "1001.0", "1e308"],
+    "sfs.max_slant_deg": ["nan", "inf", "-80.0", "0.0", "90.0", "1e308"],
+    "sfs.n_levels": ["-1", "0", "1", "65", "9223372036854775807"],
+    "sfs.camera.hfov_deg": ["nan", "inf", "-90.0", "0.0", "0.5", "179.0", "1e308"],
+    "sfs.camera.gamma": ["nan", "inf", "-2.2", "0.0", "5.5", "1e308"],
+    "sfs.camera.intrinsics": ["[nan, 300, 160, 120]", "[300, inf, 160, 120]", "[0, 300, 160, 120]",
+                              "[-300, 300, 160, 120]", "[300, 300, 1e308, 120]"],
+    "sfs.work_size": ["[0, 240]", "[-320, 240]", "[15, 240]", "[100000, 100000]"],
+}
+
+
+def _toml(key: str, value: str) -> str:
+    *tables, name = key.split(".")
+    return f"[{'.'.join(tables)}]\n{name} = {value}\n"
+
+
+@pytest.mark.parametrize(("key", "value"), [(key, value) for key, values in BAD_SFS_VALUES.items()
+                                            for value in values])
+def test_bad_sfs_number_names_its_key(tmp_path, key: str, value: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(key, value))
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert message.startswith(f"{key} "), message  # the key as the user wrote it, then the valid range
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("sfs.preprocess.field_stop_threshold", "0.0"), ("sfs.preprocess.field_stop_threshold", "0.999"),
+    ("sfs.preprocess.dark_threshold", "0.0"), ("sfs.preprocess.highlight_window_f", "1.0"),
+    ("sfs.preprocess.highlight_k", "1e-9"), ("sfs.preprocess.highlight_k", "1000.0"),
+    ("sfs.max_slant_deg", "89.9"), ("sfs.n_levels", "2"), ("sfs.n_levels", "64"),
+    ("sfs.camera.hfov_deg", "1.0"), ("sfs.camera.hfov_deg", "178.9"), ("sfs.camera.gamma", "0.1"),
+    ("sfs.camera.gamma", "5.0"), ("sfs.camera.intrinsics", "[0.1, 1e6, -1e6, 1e6]"), ("sfs.work_size", "[16, 16]"),
+])
+def test_sfs_numbers_at_the_ends_of_their_ranges_load(tmp_path, key: str, value: str) -> None:
+    path = tmp_path / "edge.toml"
+    path.write_text(_toml(key, value))
+    load_config(path)
+
+
+@pytest.mark.parametrize(("cls", "kwargs"), [
+    (PreprocessConfig, {"highlight_k": "3"}), (PreprocessConfig, {"dark_threshold": None}),
+    (PreprocessConfig, {"field_stop": 1}), (SFSConfig, {"n_levels": 10.0}), (SFSConfig, {"max_slant_deg": "80"}),
+    (SFSConfig, {"preprocess": {}}), (CameraConfig, {"gamma": "2.2"}), (CameraConfig, {"intrinsics": ("300",) * 4}),
+])
+def test_sfs_config_built_in_python_with_a_wrong_type_is_a_config_error(cls, kwargs) -> None:
+    # Not a TypeError from a comparison deep in __post_init__: the field is named.
+    with pytest.raises(SFSConfigError, match=next(iter(kwargs))):
+        cls(**kwargs)
+
+
+def test_readme_settings_file_loads(tmp_path) -> None:
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    assert "[sfs" in block
+    path = tmp_path / "readme.toml"
+    path.write_text(block)
+    load_config(path)

@@ -211,6 +211,16 @@ def _bad_work_size(folder: Path, clip: Path) -> tuple[list[str], list[str]]:
     return ["--source", str(clip), "--work-size", "320by240"], ["--work-size", "'320by240'"]
 
 
+def _huge_highlight_k(folder: Path, clip: Path) -> tuple[list[str], list[str]]:
+    # main: numpy overflow RuntimeWarnings on every frame, and exit 0.
+    path = _config(folder, "[sfs.preprocess]\nhighlight_k = 1e308\n")
+    return ["--source", str(clip), "--config", str(path)], ["sfs.preprocess.highlight_k", "1e+308", "(0, 1000]"]
+
+
+def _nan_gamma_flag(folder: Path, clip: Path) -> tuple[list[str], list[str]]:
+    return ["--source", str(clip), "--gamma", "nan"], ["--gamma", "sfs.camera.gamma", "finite", "nan"]
+
+
 BAD_INPUTS: dict[str, Case] = {
     "missing path": _missing_path,
     "empty file": _empty_file,
@@ -240,10 +250,12 @@ BAD_INPUTS: dict[str, Case] = {
     "--mcap unwritable": _mcap_unwritable,
     "--mcap in a read-only folder": _mcap_read_only_folder,
     "malformed --work-size": _bad_work_size,
+    "huge sfs.preprocess.highlight_k": _huge_highlight_k,
+    "NaN --gamma": _nan_gamma_flag,
 }
 #: The cases also run as a real process: one of each kind of error path.
 IN_A_PROCESS = ("random bytes named .mp4", "MCAP cut by a crash", "MCAP with a damaged chunk", "device /dev/video9",
-                "malformed TOML", "--rrd unwritable")
+                "malformed TOML", "--rrd unwritable", "huge sfs.preprocess.highlight_k")
 
 
 @pytest.fixture

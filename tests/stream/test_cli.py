@@ -226,3 +226,43 @@ def test_a_rate_whose_frame_times_overflow_is_one_line(fps: str, tmp_path, capsy
     assert main(["--source", str(folder), "--fps", fps, "--headless", "--pace", "asap", "--mcap", str(out)]) == 2
     assert "source.fps must be in [0.001, 1000]" in one_error_line(capsys)
     assert not out.exists() and not list(tmp_path.glob("*.part"))
+
+
+@pytest.mark.parametrize(("flag", "value", "key"), [
+    ("--gamma", "nan", "sfs.camera.gamma"), ("--gamma", "inf", "sfs.camera.gamma"),
+    ("--gamma", "-2.2", "sfs.camera.gamma"), ("--gamma", "1e308", "sfs.camera.gamma"),
+    ("--hfov", "nan", "sfs.camera.hfov_deg"), ("--hfov", "-inf", "sfs.camera.hfov_deg"),
+    ("--hfov", "0", "sfs.camera.hfov_deg"), ("--hfov", "1e308", "sfs.camera.hfov_deg"),
+    ("--intrinsics", "nan,300,160,120", "sfs.camera.intrinsics"),
+    ("--intrinsics", "0,300,160,120", "sfs.camera.intrinsics"),
+    ("--intrinsics", "300,300,1e308,120", "sfs.camera.intrinsics"),
+    ("--work-size", "8x8", "sfs.work_size"), ("--work-size", "100000x100000", "sfs.work_size"),
+])
+def test_bad_sfs_flag_value_names_the_flag_and_its_key(flag: str, value: str, key: str, tmp_path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "f0.png"), endoscope_frame(0))
+    toml = tmp_path / "run.toml"  # the flag wins over the file's valid value, and is the one named
+    toml.write_text("[sfs.camera]\ngamma = 2.2\nhfov_deg = 90\n")
+    out = tmp_path / "run.mcap"
+    assert main(["--source", str(folder), "--config", str(toml), f"{flag}={value}", "--headless", "--pace", "asap",
+                 "--mcap", str(out)]) == 2
+    assert one_error_line(capsys).startswith(f"oralstream: error: {flag}: {key} ")
+    assert not out.exists() and not list(tmp_path.glob("*.part"))  # before any file was written
+
+
+def test_bad_sfs_value_in_the_file_names_the_key_not_an_untouched_flag(tmp_path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "f0.png"), endoscope_frame(0))
+    toml = tmp_path / "run.toml"
+    toml.write_text("[sfs.preprocess]\nhighlight_k = 1e308\n")
+    out = tmp_path / "run.mcap"
+    # main: accepted, numpy overflow RuntimeWarnings on stderr and exit 0.
+    assert main(["--source", str(folder), "--config", str(toml), "--gamma", "2.2", "--headless", "--pace", "asap",
+                 "--mcap", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert line.startswith("oralstream: error: sfs.preprocess.highlight_k must be in (0, 1000]"), line
+    assert "1e+308" in line and not out.exists()
