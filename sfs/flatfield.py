@@ -74,14 +74,16 @@ class FlatField:
 
     def __post_init__(self) -> None:
         _require(isinstance(self.coefficients, tuple) and 1 <= len(self.coefficients) <= MAX_TERMS
-                 and all(isinstance(c, int | float) and math.isfinite(c) for c in self.coefficients),
+                 and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c)
+                         for c in self.coefficients),
                  f"flat_field.coefficients must be 1 to {MAX_TERMS} finite numbers, got {self.coefficients!r}")
         _require(isinstance(self.theta_max_deg, int | float) and 0.0 < self.theta_max_deg < 90.0,
                  f"flat_field.theta_max_deg must be in (0, 90) degrees, got {self.theta_max_deg!r}")
         theta = np.linspace(0.0, math.radians(self.theta_max_deg), 181)
-        profile = self.falloff(theta)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge coefficients: inf or NaN, rejected below
+            profile = self.falloff(theta)
         lowest, highest = float(profile.min()), float(profile.max())
-        _require(lowest >= MIN_FALLOFF and highest <= MAX_FALLOFF,
+        _require(MIN_FALLOFF <= lowest and highest <= MAX_FALLOFF,
                  f"flat_field falls to {lowest:.3g} and rises to {highest:.3g} within {self.theta_max_deg:.1f} "
                  f"degrees; a camera's falloff stays in [{MIN_FALLOFF}, {MAX_FALLOFF}] (recalibrate from a white "
                  f"plane)")

@@ -229,7 +229,7 @@ def build_overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 #: was given (it wins over the file), names the flag the user typed.
 FLAG_KEYS = {"sfs.camera.gamma": "--gamma", "sfs.camera.hfov_deg": "--hfov", "sfs.camera.intrinsics": "--intrinsics",
              "sfs.work_size": "--work-size", "source.width": "--width", "source.height": "--height",
-             "source.fps": "--fps", "pipeline.max_frames": "--max-frames"}
+             "sfs.camera.flat_field": "--flat-field", "source.fps": "--fps", "pipeline.max_frames": "--max-frames"}
 
 
 def load_flagged_config(path: str | None, overrides: dict[str, dict[str, Any]]) -> Any:
@@ -243,7 +243,7 @@ def load_flagged_config(path: str | None, overrides: dict[str, dict[str, Any]]) 
             section: Any = overrides
             for table in tables:
                 section = section.get(table, {}) if isinstance(section, dict) else {}
-            if message.startswith(f"{key} ") and isinstance(section, dict) and name in section:
+            if message.startswith((f"{key} ", f"{key}.")) and isinstance(section, dict) and name in section:
                 raise ConfigError(f"{flag}: {message}") from error
         raise
 

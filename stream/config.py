@@ -344,10 +344,14 @@ def build_dataclass(cls: type, values: dict[str, Any], *, prefix: str = "") -> A
     except ValueError as exc:
         message = str(exc)
         first = message.split(" ", 1)[0]
+        parent, _, last = prefix.rpartition(".")
         if prefix and first in names:
             # "highlight_k must be ..." of [sfs.preprocess] becomes "sfs.preprocess.highlight_k must be ...",
             # the key as the user wrote it.
             raise ConfigError(f"{prefix}.{message}") from exc
+        if prefix and (first == last or first.startswith(f"{last}.")):
+            # A table that names itself ("flat_field.coefficients must ...") gets its parents' keys in front.
+            raise ConfigError(f"{parent}.{message}" if parent else message) from exc
         raise ConfigError(f"{prefix or cls.__name__}: {message}") from exc
 
 

@@ -13,6 +13,7 @@ axis, gamma-encoded to 8 bits with 2.2 and linearized back, as a calibration rea
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -161,6 +162,16 @@ def test_bad_inputs():
         FlatField(coefficients=(-1.0,), theta_max_deg=95.0)
     with pytest.raises(SFSConfigError, match="falls to"):
         FlatField(coefficients=(-20.0,), theta_max_deg=60.0)
+
+
+@pytest.mark.parametrize("coefficients", [(1e308,), (-1e308,), (1e300, 1e300), (1e308, -1e308), (True,)])
+def test_a_huge_flat_field_is_rejected_without_a_numpy_warning(coefficients):
+    # main: the range check computed F first, and exp(1e308 theta^2) printed "RuntimeWarning: overflow
+    # encountered in exp" above the one error line (and True passed as the coefficient 1).
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(SFSConfigError, match=r"falls to|coefficients"):
+            FlatField(coefficients=coefficients, theta_max_deg=40.0)
 
 
 def test_falloff_is_held_beyond_the_calibrated_angle():

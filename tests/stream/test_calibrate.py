@@ -86,6 +86,10 @@ def test_missing_and_unfit_white_images(tmp_path, capsys):
     ('{"format": "oralstream flat field 1", "flat_field": {"coefficients": [-40.0], "theta_max_deg": 40}}',
      "falls to"),
     ('{"format": "oralstream flat field 1", "flat_field": {"coefficients": [-1.0]}}', "theta_max_deg"),
+    ('{"format": "oralstream flat field 1", "flat_field": {"coefficients": [1e308], "theta_max_deg": 40}}',
+     "--flat-field: sfs.camera.flat_field falls to 1 and rises to inf"),
+    ('{"format": "oralstream flat field 1", "flat_field": {"coefficients": [-1.0], "theta_max_deg": 90}}',
+     "--flat-field: sfs.camera.flat_field.theta_max_deg must be in (0, 90)"),
 ])
 def test_bad_scope_file(tmp_path, capsys, content, message):
     scope = tmp_path / "scope.json"
