@@ -50,6 +50,12 @@ MIN_USABLE_PIXELS = 200
 MAX_RESIDUAL = 0.12
 
 
+#: Largest white-plane distance and light offset of a calibration, in mm: a scope's white target
+#: is centimetres away, and 1e308 overflowed ``r ** 3`` into numpy RuntimeWarnings and a NaN fit.
+MAX_DISTANCE_MM = 1e4
+MAX_LIGHT_OFFSET_MM = 1e3
+
+
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise SFSConfigError(message)
@@ -167,10 +173,11 @@ def estimate_flat_field(brightness: np.ndarray, field_mask: np.ndarray, *, fx: f
         For a bad distance, offset or term count, or a fitted profile out of
         [:data:`MIN_FALLOFF`, :data:`MAX_FALLOFF`].
     """
-    if not (isinstance(distance_mm, int | float) and math.isfinite(distance_mm) and distance_mm > 0.0):
-        raise SFSConfigError(f"distance_mm must be a finite number > 0, got {distance_mm!r}")
-    if not (len(light_offset_mm) == 2 and all(math.isfinite(v) for v in light_offset_mm)):
-        raise SFSConfigError(f"light_offset_mm must be two finite numbers, got {light_offset_mm!r}")
+    if not (isinstance(distance_mm, int | float) and 0.0 < distance_mm <= MAX_DISTANCE_MM):
+        raise SFSConfigError(f"distance_mm must be in (0, {MAX_DISTANCE_MM:g}] mm, got {distance_mm!r}")
+    if not (len(light_offset_mm) == 2 and all(abs(v) <= MAX_LIGHT_OFFSET_MM for v in light_offset_mm)):
+        raise SFSConfigError(f"light_offset_mm must be two numbers within +-{MAX_LIGHT_OFFSET_MM:g} mm, got "
+                             f"{light_offset_mm!r}")
     if not (isinstance(terms, int) and 1 <= terms <= MAX_TERMS):
         raise SFSConfigError(f"terms must be an integer in [1, {MAX_TERMS}], got {terms!r}")
     brightness = np.asarray(brightness)

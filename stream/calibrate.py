@@ -26,6 +26,7 @@ from typing import Any
 from sfs.calibrate import flat_field_from_image
 from sfs.camera import CameraConfig
 from sfs.errors import SFSError
+from sfs.flatfield import MAX_DISTANCE_MM, MAX_LIGHT_OFFSET_MM
 from stream.depth_cli import read_image
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
@@ -84,8 +85,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def _calibrate(args: argparse.Namespace) -> str:
-    if not math.isfinite(args.distance_mm) or args.distance_mm <= 0.0:
-        raise ConfigError(f"--distance-mm must be a distance in mm > 0, got {args.distance_mm!r}")
+    if not 0.0 < args.distance_mm <= MAX_DISTANCE_MM:  # NaN compares False
+        raise ConfigError(f"--distance-mm must be a distance in (0, {MAX_DISTANCE_MM:g}] mm, got {args.distance_mm!r}")
+    if not all(abs(v) <= MAX_LIGHT_OFFSET_MM for v in args.light_offset_mm):
+        raise ConfigError(f"--light-offset-mm must be two numbers X,Y within +-{MAX_LIGHT_OFFSET_MM:g} mm, got "
+                          f"{','.join(map(repr, args.light_offset_mm))}")
     planned = check_outputs(inputs={"--white": args.white}, outputs={"--out": args.out},
                             examples={"--out": "scope.json"}, formats={"--out": "json"}, force=args.force)
     try:

@@ -54,8 +54,13 @@ def test_no_flat_field_by_default(tmp_path):
 
 
 @pytest.mark.parametrize(("flags", "message"), [
-    (["--distance-mm", "0"], "--distance-mm must be a distance in mm > 0"),
-    (["--distance-mm", "nan"], "--distance-mm must be a distance in mm > 0"),
+    (["--distance-mm", "0"], "--distance-mm must be a distance in (0, 10000] mm, got 0.0"),
+    (["--distance-mm", "nan"], "--distance-mm must be a distance in (0, 10000] mm, got nan"),
+    # main: 1e308 overflowed r ** 3 into RuntimeWarnings, then "flat_field.coefficients must be 1 to 6
+    # finite numbers, got (nan, nan, nan)" blamed the --white image.
+    (["--distance-mm", "1e308"], "--distance-mm must be a distance in (0, 10000] mm, got 1e+308"),
+    (["--distance-mm", "50", "--light-offset-mm", "1e308,0"],
+     "--light-offset-mm must be two numbers X,Y within +-1000 mm, got 1e+308,0.0"),
 ])
 def test_bad_distance(white_file, tmp_path, capsys, flags, message):
     assert main(["calibrate", "--white", str(white_file), "--out", str(tmp_path / "s.json"), *flags]) == 2
