@@ -110,12 +110,13 @@ class FrameQuality:
         Fraction of the field without a depth estimate.
     sharpness : float
         Sharpness along the blurriest direction over the sharpest, 0..1 (NaN when the frame has
-        no fine detail to judge).
+        no fine detail to judge, or failed a gate before the blur gate: it is measured for that gate alone).
     reason : str
         ``"ok"`` or the first failed gate of :data:`GATES`.
     blur_agreement : float
         Share of the frame's tiles with fine detail that are blurriest along the frame's blurriest
         direction (NaN unless the sharpness is below ``blur_sharpness``, or with fewer than 3 such tiles).
+        NaN too when the frame failed a gate before the blur gate.
     clipped : float
         Fraction of the field with a colour channel clipped (``DepthResult.work_clipped_mask``;
         NaN without that mask): what the navigator's exposure-jump rule follows from frame to frame.
@@ -374,14 +375,6 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     contrast = (high - low) / (high + low) if high + low > 0.0 else 0.0
     floor = min(1.0, floor)
 
-    maps = _sharpness_maps(light, grid.pairs)
-    directional = _directional_sharpness(maps)
-    # A frame without fine detail in any direction (smooth shading) says nothing about blur.
-    sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan
-    agreement = math.nan
-    if math.isfinite(sharpness) and sharpness < config.blur_sharpness:
-        agreement = _blur_agreement(maps, grid.tiles(), int(np.argmin(directional)))
-
     if blank > config.dark_fraction:
         reason = "dark"
     elif saturated > config.overexposed_fraction:
@@ -391,9 +384,19 @@ def frame_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mask: np
     elif (floor > config.overexposed_floor and saturated >= config.overexposed_min_saturated
           and level >= config.overexposed_min_level):
         reason = "overexposed"
-    elif math.isfinite(sharpness) and sharpness < config.blur_sharpness and not agreement < config.blur_agreement:
-        reason = "blur"
     else:
         reason = "ok"
+    sharpness = agreement = math.nan
+    # The blur statistic is read by the blur gate alone, the last one: a frame an earlier gate failed is not
+    # measured for it (its four line blurs and eight maps are ~0.4 ms a frame).
+    if reason == "ok":
+        maps = _sharpness_maps(light, grid.pairs)
+        directional = _directional_sharpness(maps)
+        # A frame without fine detail in any direction (smooth shading) says nothing about blur.
+        sharpness = min(directional) / max(directional) if max(directional) >= _MIN_DETAIL else math.nan
+        if math.isfinite(sharpness) and sharpness < config.blur_sharpness:
+            agreement = _blur_agreement(maps, grid.tiles(), int(np.argmin(directional)))
+            if not agreement < config.blur_agreement:
+                reason = "blur"
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
                         reason=reason, blur_agreement=agreement, level=level, clipped=clipped, upper=upper)

@@ -419,6 +419,9 @@ def _reference_quality(brightness: np.ndarray, field_mask: np.ndarray, valid_mas
              ("blur", math.isfinite(sharpness) and sharpness < config.blur_sharpness
               and not agreement < config.blur_agreement)]
     reason = next((name for name, failed in gates if failed), "ok")
+    if reason not in ("ok", "blur"):
+        # Measured for the blur gate alone: not for a frame an earlier gate failed.
+        sharpness = agreement = math.nan
     return FrameQuality(contrast=contrast, saturated=saturated, floor=floor, blank=blank, sharpness=sharpness,
                         reason=reason, blur_agreement=agreement, level=level, upper=upper)
 
