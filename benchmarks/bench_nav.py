@@ -411,7 +411,7 @@ class FamilyRanges:
 TUNING = ("tuning", "tuning-occluded")
 HELD_OUT = ("fresh", "fresh2", "fresh3", "fresh4", "fresh5", "fresh6", "fresh7", "fresh8", "fresh9",
             "fresh10", "fresh11", "fresh12", "fresh13", "fresh14", "fresh15", "fresh16",
-            "fresh17")
+            "fresh17", "fresh18")
 
 
 #: The span of every family up to fresh8 (fresh8's narrow beam and wide view included), with fresh9's
@@ -590,6 +590,12 @@ RANGES = (
     # Run once by the lead, for the claim of changes made after it.
     FamilyRanges("fresh17", **_WHOLE_SPAN,
                  seeds=(10901, 10902, 10903, 10904, 10905, 10906),
+                 swing=(30.0, 2)),
+    # Defined by the lead in the sixteenth round (2026-12-17 23:35 UTC), after round 16's claim on
+    # fresh17 and torus 11201-11210 had been run and before any later change was measured; the same
+    # span and swings.  Run once by the lead, for the claim of changes made after it.
+    FamilyRanges("fresh18", **_WHOLE_SPAN,
+                 seeds=(11001, 11002, 11003, 11004, 11005, 11006),
                  swing=(30.0, 2)),
 )
 
@@ -1141,7 +1147,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fresh16", action="store_true",
                         help="also run the 'fresh16' family: round 15's held-out rendered claim (run; seen since)")
     parser.add_argument("--fresh17", action="store_true",
-                        help="also run the 'fresh17' family: the next held-out rendered claim, run once by the lead")
+                        help="also run the 'fresh17' family: round 16's held-out rendered claim (run; seen since)")
+    parser.add_argument("--fresh18", action="store_true",
+                        help="also run the 'fresh18' family: the next held-out rendered claim, run once by the lead")
     parser.add_argument("--no-real", action="store_true", help="skip the real laryngoscopy frames")
     parser.add_argument("--families", nargs="+", choices=[r.name for r in RANGES if r.name not in HELD_OUT],
                         default=None, help="run only these of the default families (and any --freshN asked for)")

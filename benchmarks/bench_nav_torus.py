@@ -97,6 +97,9 @@ REPORT12_SEEDS = (11101, 11102, 11103, 11104, 11105, 11106, 11107, 11108, 11109,
 #: Defined after round 15's claim on ``--report12`` had been run (2026-12-17 21:00 UTC), before any later
 #: change was measured: the next claim (``--report13``), run once.
 REPORT13_SEEDS = (11201, 11202, 11203, 11204, 11205, 11206, 11207, 11208, 11209, 11210)
+#: Defined after round 16's claim on ``--report13`` had been run (2026-12-17 23:25 UTC), before any later
+#: change was measured: the next claim (``--report14``), run once.
+REPORT14_SEEDS = (11301, 11302, 11303, 11304, 11305, 11306, 11307, 11308, 11309, 11310)
 #: Covered and over-exposed stretches: (first frame as a share of the clip, frames).
 COVERED, OVEREXPOSED = (0.45, 10), (0.8, 8)
 OVEREXPOSED_GAIN = 6.0
@@ -283,7 +286,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report12", action="store_true",
                         help="also the seeds 11101-11110: round 15's held-out claim (run once; seen since)")
     parser.add_argument("--report13", action="store_true",
-                        help="also the seeds 11201-11210: the next held-out claim, run once at the end")
+                        help="also the seeds 11201-11210: round 16's held-out claim (run once; seen since)")
+    parser.add_argument("--report14", action="store_true",
+                        help="also the seeds 11301-11310: the next held-out claim, run once at the end")
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning seeds")
     parser.add_argument("--flat-field", action="store_true",
                         help="also run each clip calibrated (CameraConfig.flat_field, estimated from a 50 mm white "
@@ -312,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     families += [("reporting 11", REPORT11_SEEDS)] if args.report11 else []
     families += [("reporting 12", REPORT12_SEEDS)] if args.report12 else []
     families += [("reporting 13", REPORT13_SEEDS)] if args.report13 else []
+    families += [("reporting 14", REPORT14_SEEDS)] if args.report14 else []
     for name, seeds in families:
         run_family(name, seeds, args.frames, (width, height), args.cache, configs, flat_field=args.flat_field)
     print(f"whole run {time.perf_counter() - start:.0f} s")
