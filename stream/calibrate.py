@@ -27,7 +27,7 @@ from sfs.calibrate import flat_field_from_image
 from sfs.camera import CameraConfig
 from sfs.errors import SFSError
 from sfs.flatfield import MAX_DISTANCE_MM, MAX_LIGHT_OFFSET_MM
-from stream.depth_cli import read_image
+from stream.depth_cli import parse_intrinsics, read_image
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
 from stream.paths import read_input
@@ -50,16 +50,6 @@ def _pair(text: str) -> tuple[float, float]:
     return values  # type: ignore[return-value]
 
 
-def _intrinsics(text: str) -> tuple[float, float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 4:
-        raise argparse.ArgumentTypeError(f"expected four numbers FX,FY,CX,CY in pixels, got {text!r}")
-    return values  # type: ignore[return-value]
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``oralstream calibrate``; the command runs with :func:`run`."""
     parser = subparsers.add_parser(
@@ -76,7 +66,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     camera = parser.add_mutually_exclusive_group()
     camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
                         help="horizontal field of view in degrees (default: 90), as the runs will use")
-    camera.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
+    camera.add_argument("--intrinsics", type=parse_intrinsics, default=None, metavar="FX,FY,CX,CY",
                         help="pinhole intrinsics in pixels of the image, as the runs will use")
     parser.add_argument("--gamma", type=float, default=1.0,
                         help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")

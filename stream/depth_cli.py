@@ -34,7 +34,8 @@ PROG = "oralstream depth"
 EXIT_USAGE = 2
 
 
-def _intrinsics(text: str) -> tuple[float, float, float, float]:
+def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
+    """A ``--intrinsics FX,FY,CX,CY`` argument (pixels), for the commands that take one (depth, calibrate)."""
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
@@ -55,7 +56,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
     camera = parser.add_mutually_exclusive_group()
     camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
                         help="horizontal field of view in degrees (default: 90)")
-    camera.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
+    camera.add_argument("--intrinsics", type=parse_intrinsics, default=None, metavar="FX,FY,CX,CY",
                         help="pinhole intrinsics in pixels of the image")
     parser.add_argument("--gamma", type=float, default=1.0,
                         help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")
