@@ -72,3 +72,19 @@ def navigate(results: list[DepthResult], config: NavConfig | None = None, *, hfo
     """A fresh navigator's commands over ``results`` (a camera of ``hfov_deg``), one frame every ``frame_ns``."""
     navigator = Navigator(NavConfig() if config is None else config, camera=CameraConfig(hfov_deg=hfov_deg))
     return [navigator.update(r, frame=k, timestamp_ns=k * frame_ns) for k, r in enumerate(results)]
+
+
+def assert_gain_stretch_is_overexposure(sound: DepthResult, bright: DepthResult, old: NavConfig, *,
+                                        hfov_deg: float) -> None:
+    """10 frames of ``sound``, 8 of ``bright`` (a gain), 12 of ``sound`` again through the default navigator.
+
+    The gain frames are over-exposure, never valid, never advancing; it is released on the second frame back
+    (one frame alone does not release), after which the commands read as the frames before the gain did.
+    Under ``old`` (the rule under test switched off) the gain frames pass the gates: the rule is what decides.
+    """
+    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 12, hfov_deg=hfov_deg)
+    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
+    assert commands[18].reason == "overexposed"
+    assert [c.reason for c in commands[19:29]] == [c.reason for c in commands[:10]]
+    before = navigate([sound] * 10 + [bright] * 8, old, hfov_deg=hfov_deg)
+    assert all(c.reason != "overexposed" for c in before[10:18])

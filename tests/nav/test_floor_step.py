@@ -21,7 +21,7 @@ from nav.errors import NavConfigError
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, ToolBar, occlude, render_elbow
-from tests.nav.scenes import navigate, result_quality
+from tests.nav.scenes import assert_gain_stretch_is_overexposure, navigate, result_quality
 
 HFOV_DEG = 115.2
 SCENE = ElbowScene(semi_axes_mm=(6.77, 10.86), straight_mm=35.0, bend_radius_mm=40.7, bend_angle_deg=157.6,
@@ -61,15 +61,7 @@ def test_a_gain_held_at_the_median_stops_short_of_every_other_rule():
 
 
 def test_a_gain_held_at_the_median_is_over_exposure_until_the_gain_is_back():
-    sound, bright = _result(1.0), _result(6.0)
-    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 12, hfov_deg=HFOV_DEG)
-    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
-    # Released on the second frame back (one frame alone does not release).
-    assert commands[18].reason == "overexposed"
-    assert [c.reason for c in commands[19:29]] == [c.reason for c in commands[:10]]
-    # The rule is what decides: without it the gain x6 frames pass the gates.
-    old = navigate([sound] * 10 + [bright] * 8, OLD, hfov_deg=HFOV_DEG)
-    assert all(c.reason != "overexposed" for c in old[10:18])
+    assert_gain_stretch_is_overexposure(_result(1.0), _result(6.0), OLD, hfov_deg=HFOV_DEG)
 
 
 @pytest.mark.parametrize("margin, gated", [(0.95, True), (1.05, False)])

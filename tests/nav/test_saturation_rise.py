@@ -19,7 +19,7 @@ from nav.errors import NavConfigError
 from sfs.config import CameraConfig, SFSConfig
 from sfs.depth import DepthEstimator, DepthResult
 from sfs.render import ElbowScene, EndoscopeCamera, RimShadow, TipPose, ToolBar, occlude, render_elbow
-from tests.nav.scenes import navigate, result_quality
+from tests.nav.scenes import assert_gain_stretch_is_overexposure, navigate, result_quality
 
 HFOV_DEG = 79.3
 SCENE = ElbowScene(semi_axes_mm=(7.8, 11.7), bend_radius_mm=27.0, bend_angle_deg=110.0, bend_direction_deg=84.0,
@@ -53,16 +53,8 @@ def test_a_gain_on_a_dark_scene_stops_short_of_every_other_rule():
 
 
 def test_a_gain_on_a_dark_scene_is_over_exposure_until_the_gain_is_back():
-    sound, bright = _result(1.0), _result(6.0)
-    commands = navigate([sound] * 10 + [bright] * 8 + [sound] * 12, hfov_deg=HFOV_DEG)
-    assert all(c.reason == "overexposed" and not c.valid and not c.advance for c in commands[10:18])
-    # Released on the second frame back (one frame alone does not release); the view is onto the wall, the
-    # lumen out of it, so the frames back read as the same frames before the step did.
-    assert commands[18].reason == "overexposed"
-    assert [c.reason for c in commands[19:29]] == [c.reason for c in commands[:10]]
-    # The rule is what decides: without it the gain x6 frames pass the gates.
-    old = navigate([sound] * 10 + [bright] * 8, OLD, hfov_deg=HFOV_DEG)
-    assert all(c.reason != "overexposed" for c in old[10:18])
+    # The view is onto the wall, the lumen out of it, so the frames back read as the frames before the step.
+    assert_gain_stretch_is_overexposure(_result(1.0), _result(6.0), OLD, hfov_deg=HFOV_DEG)
 
 
 @pytest.mark.parametrize("margin, gated", [(0.95, True), (1.05, False)])
