@@ -27,7 +27,7 @@ from sfs.calibrate import flat_field_from_image
 from sfs.camera import CameraConfig
 from sfs.errors import SFSError
 from sfs.flatfield import MAX_DISTANCE_MM, MAX_LIGHT_OFFSET_MM
-from stream.depth_cli import parse_intrinsics, read_image
+from stream.depth_cli import add_camera_arguments, read_image
 from stream.errors import ConfigError, SinkError, StreamError
 from stream.outputs import check_outputs, reserved_outputs
 from stream.paths import read_input
@@ -63,13 +63,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--light-offset-mm", type=_pair, default=(0.0, 0.0), metavar="X,Y",
                         help="the light's offset from the lens in the image's x and y, in mm (default 0,0: at the "
                              "lens)")
-    camera = parser.add_mutually_exclusive_group()
-    camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
-                        help="horizontal field of view in degrees (default: 90), as the runs will use")
-    camera.add_argument("--intrinsics", type=parse_intrinsics, default=None, metavar="FX,FY,CX,CY",
-                        help="pinhole intrinsics in pixels of the image, as the runs will use")
-    parser.add_argument("--gamma", type=float, default=1.0,
-                        help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")
+    add_camera_arguments(parser, as_used=", as the runs will use")
     parser.add_argument("--force", action="store_true", help="replace an existing --out even if it is not JSON")
     return parser
 

@@ -45,6 +45,20 @@ def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
     return values  # type: ignore[return-value]
 
 
+def add_camera_arguments(parser: argparse.ArgumentParser, *, as_used: str = "") -> None:
+    """The camera of one image: ``--hfov`` or ``--intrinsics``, and ``--gamma`` (depth, calibrate).
+
+    ``as_used`` is appended to the two lens flags' help (calibrate: the runs must use the same camera).
+    """
+    camera = parser.add_mutually_exclusive_group()
+    camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
+                        help=f"horizontal field of view in degrees (default: 90){as_used}")
+    camera.add_argument("--intrinsics", type=parse_intrinsics, default=None, metavar="FX,FY,CX,CY",
+                        help=f"pinhole intrinsics in pixels of the image{as_used}")
+    parser.add_argument("--gamma", type=float, default=1.0,
+                        help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")
+
+
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", help="the image (png, jpg, bmp, tif; 8- or 16-bit, gray or colour)")
     parser.add_argument("--out", required=True, help="where to write the depth map (float32 .npy)")
@@ -53,13 +67,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"shading model (default: {SFSConfig().model})")
     parser.add_argument("--integrator", choices=INTEGRATORS, default="dct",
                         help="gradient integrator of the paper model (default: dct)")
-    camera = parser.add_mutually_exclusive_group()
-    camera.add_argument("--hfov", type=float, default=None, metavar="DEG",
-                        help="horizontal field of view in degrees (default: 90)")
-    camera.add_argument("--intrinsics", type=parse_intrinsics, default=None, metavar="FX,FY,CX,CY",
-                        help="pinhole intrinsics in pixels of the image")
-    parser.add_argument("--gamma", type=float, default=1.0,
-                        help="camera response: linear = (I / 255) ** gamma (default 1; sRGB video ~2.2)")
+    add_camera_arguments(parser)
     parser.add_argument("--figure", default=None, metavar="FIG.png",
                         help="also write the paper's combined figure: image, 3-D contour map, left and top views")
 
